@@ -1,0 +1,55 @@
+// Every difference between the Kokkos versions kdem supports (3.4 from Debian's
+// trilinos, 4.x from a user's own install) lives in this one header.
+#pragma once
+
+#include <Kokkos_Core.hpp>
+
+#include <string>
+
+#ifndef KOKKOS_VERSION
+#error "kdem needs Kokkos 3.4 or newer (KOKKOS_VERSION is not defined)"
+#endif
+
+namespace kdem {
+namespace compat {
+
+// Kokkos 3.4 keeps the device-callable math functions in Kokkos::Experimental;
+// 3.6 and later have them in Kokkos:: (and 4.x removed the old names).
+#if KOKKOS_VERSION >= 30600
+KOKKOS_INLINE_FUNCTION double sqrt(double x) { return Kokkos::sqrt(x); }
+KOKKOS_INLINE_FUNCTION double fabs(double x) { return Kokkos::fabs(x); }
+KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::isfinite(x); }
+#else
+KOKKOS_INLINE_FUNCTION double sqrt(double x) { return Kokkos::Experimental::sqrt(x); }
+KOKKOS_INLINE_FUNCTION double fabs(double x) { return Kokkos::Experimental::fabs(x); }
+KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::Experimental::isfinite(x); }
+#endif
+
+// "3.4.1", "4.3.0" ...
+inline std::string kokkos_version_string() {
+  const int v = KOKKOS_VERSION;
+  return std::to_string(v / 10000) + "." + std::to_string((v / 100) % 100) + "." +
+         std::to_string(v % 100);
+}
+
+// Number of threads / concurrency of an execution space instance (static in 3.x,
+// a member in 4.x: calling it on an instance works for both).
+template <class ExecSpace>
+int concurrency() {
+  return ExecSpace().concurrency();
+}
+
+}  // namespace compat
+}  // namespace kdem
+
+// Kokkos 3.x calls a custom reducer's join through volatile references; 4.x uses
+// plain references and deprecates the volatile form. Reducers declare both through
+// this macro so each version finds the one it wants.
+#if KOKKOS_VERSION < 40000
+#define KDEM_VOLATILE_JOIN(Value, Op)                                                    \
+  KOKKOS_INLINE_FUNCTION void join(volatile Value& dst, const volatile Value& src) const { \
+    Op::join(dst, src);                                                                  \
+  }
+#else
+#define KDEM_VOLATILE_JOIN(Value, Op)
+#endif

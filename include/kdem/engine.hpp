@@ -1,0 +1,82 @@
+// The DEM engine: owns the device state and advances it step by step, in the order
+// of LAMMPS' Verlet loop with fix nve/sphere.
+#pragma once
+
+#include "kdem/io.hpp"
+#include "kdem/particles.hpp"
+#include "kdem/scene.hpp"
+#include "kdem/types.hpp"
+
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+namespace kdem {
+
+// The simulation became invalid (non-finite values, overlap beyond the limit).
+// The message names the step, the particle id(s) and the likely cause.
+class SimulationError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct EngineOptions {
+  double dt = 1e-4;
+  double skin = 0.2;
+  std::int64_t rebuild_every = 0;
+  ContactParams contact;
+  double gravity[3] = {0, 0, 0};
+  WallSet walls;
+  bool outlet = false;
+  double outlet_below_y = 0.0;
+  double max_overlap_fraction = 0.5;
+};
+
+struct EngineStats {
+  std::int64_t list_builds = 0;
+  std::int64_t particles_removed = 0;
+  std::int64_t pairs = 0;  // pairs in the current list
+};
+
+EngineOptions engine_options(const Scene& scene);
+
+class Engine {
+ public:
+  Engine(const EngineOptions& options, const HostParticles& particles, const std::vector<int>& frozen_types);
+  ~Engine();
+  Engine(const Engine&) = delete;
+  Engine& operator=(const Engine&) = delete;
+
+  // Builds the list and computes the initial forces (no history update), as
+  // LAMMPS' run set-up does. Called once before the first step.
+  void setup();
+  // Advances one timestep. Throws SimulationError on a NaN/Inf or excess overlap.
+  void step();
+  // Checks the state left by the last force evaluation (overlap, non-finite).
+  void check();
+
+  std::int64_t current_step() const { return step_; }
+  int particle_count() const;
+  const EngineStats& stats() const { return stats_; }
+  const EngineOptions& options() const { return options_; }
+  // Copies the state to the host (for dumps and analysis).
+  HostParticles snapshot() const;
+  double kinetic_energy() const;  // translational + rotational, mobile particles
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  EngineOptions options_;
+  EngineStats stats_;
+  std::int64_t step_ = 0;
+  bool setup_done_ = false;
+  HostParticles template_;  // box and host layout for snapshots
+
+  void rebuild(bool remove_outlet);
+  void compute_forces(bool update_history, bool integrate);
+  [[noreturn]] void fail_non_finite(std::int64_t step) const;
+  [[noreturn]] void fail_overlap(std::int64_t step, double ratio) const;
+};
+
+}  // namespace kdem

@@ -1,0 +1,69 @@
+// Particle state as structure-of-arrays Kokkos views, and the neighbour-list storage.
+#pragma once
+
+#include "kdem/types.hpp"
+
+#include <Kokkos_Core.hpp>
+#include <string>
+
+namespace kdem {
+
+template <class MemorySpace>
+struct ParticleViews {
+  // LayoutLeft: each component is contiguous (x of all particles, then y, then z).
+  using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutLeft, MemorySpace>;
+  using real_view = Kokkos::View<double*, MemorySpace>;
+  using int_view = Kokkos::View<int*, MemorySpace>;
+  using flag_view = Kokkos::View<std::uint32_t*, MemorySpace>;
+  using history_view = Kokkos::View<double**, Kokkos::LayoutLeft, MemorySpace>;
+
+  vec3_view x, v, omega, force, torque, x_at_build;
+  real_view radius, mass;
+  int_view id, type;
+  flag_view flags;
+  history_view wall_shear;  // (particle, 3 * wall + component)
+  int count = 0;            // particles in use; views hold `capacity()`
+
+  int capacity() const { return static_cast<int>(x.extent(0)); }
+
+  void allocate(int n, int n_walls, const std::string& prefix) {
+    auto alloc = [&](const char* name) {
+      return Kokkos::view_alloc(Kokkos::WithoutInitializing, prefix + name);
+    };
+    x = vec3_view(alloc("x"), n);
+    v = vec3_view(alloc("v"), n);
+    omega = vec3_view(alloc("omega"), n);
+    force = vec3_view(alloc("force"), n);
+    torque = vec3_view(alloc("torque"), n);
+    x_at_build = vec3_view(alloc("x_at_build"), n);
+    radius = real_view(alloc("radius"), n);
+    mass = real_view(alloc("mass"), n);
+    id = int_view(alloc("id"), n);
+    type = int_view(alloc("type"), n);
+    flags = flag_view(alloc("flags"), n);
+    wall_shear = history_view(alloc("wall_shear"), n, 3 * (n_walls > 0 ? n_walls : 1));
+  }
+};
+
+// Half neighbour list (j > i in the current particle order) in CSR form, with the
+// per-pair shear history and the per-pair force terms that make the force sum
+// deterministic: row owners sum their row in order, partners gather theirs through
+// the transposed list in ascending pair order.
+template <class MemorySpace>
+struct PairList {
+  using int_view = Kokkos::View<int*, MemorySpace>;
+  using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutLeft, MemorySpace>;
+  int_view offsets;    // n + 1
+  int_view partner;    // pair -> j
+  vec3_view shear;     // pair -> stored tangential displacement (orientation i->j)
+  vec3_view pair_force;  // pair -> force on i (j receives the opposite)
+  vec3_view pair_n_x_ft; // pair -> n x F_t (torques: -R_i and -R_j times this)
+  int_view t_offsets;  // n + 1: pairs in which the particle is the partner j
+  int_view t_pair;
+  int_view t_cursor;   // scratch for filling the transpose
+  int pairs = 0;
+
+  int pair_capacity() const { return static_cast<int>(partner.extent(0)); }
+};
+
+}  // namespace kdem

@@ -1,0 +1,46 @@
+// Plain parameter types shared by host orchestration and device kernels.
+#pragma once
+
+#include <Kokkos_Core.hpp>
+
+#include <cstdint>
+
+namespace kdem {
+
+using ExecSpace = Kokkos::DefaultExecutionSpace;
+using MemSpace = ExecSpace::memory_space;
+
+// Per-particle flag bits.
+enum ParticleFlag : std::uint32_t { kFrozen = 1u };
+
+// Hertz-history contact law parameters (LAMMPS gran/hertz/history semantics).
+struct ContactParams {
+  double kn = 2.0e5;
+  double kt = 2.0e5 * 2.0 / 7.0;
+  double gamma_n = 50.0;
+  double gamma_t = 0.0;
+  double mu = 0.86;
+};
+
+// A pair of parallel planes normal to `axis` (0=x, 1=y, 2=z), as one LAMMPS
+// `fix wall/gran hertz/history ... xplane lo hi`: only the nearer plane acts, and
+// the two share one shear-history vector per particle.
+struct WallParams {
+  int axis = 0;
+  bool has_lo = false;
+  bool has_hi = false;
+  double lo = 0.0;
+  double hi = 0.0;
+  ContactParams contact;
+};
+
+// Most walls a scene may have; wall parameters live in a fixed-size array so
+// kernels capture them by value (no device allocation, no host pointer).
+constexpr int kMaxWalls = 8;
+
+struct WallSet {
+  int count = 0;
+  WallParams wall[kMaxWalls];
+};
+
+}  // namespace kdem

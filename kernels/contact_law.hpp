@@ -1,0 +1,101 @@
+// The Hertz-history contact law of LAMMPS gran/hertz/history and
+// fix wall/gran hertz/history (version 20220106), shared by pairs and walls.
+#pragma once
+
+#include "kdem/compat.hpp"
+#include "kdem/types.hpp"
+
+namespace kdem {
+namespace kernels {
+
+struct ContactGeometry {
+  double d[3];      // separation vector, from partner (or wall) to particle i
+  double rsq;       // |d|^2, strictly positive and below radsum^2
+  double radsum;    // Ri + Rj (pair) or R (wall)
+  double reff;      // Ri Rj / (Ri + Rj) (pair) or R (wall)
+  double meff;      // effective mass (mobile mass against frozen or wall)
+  double vr[3];     // vi - vj (pair) or v (wall at rest)
+  double wsum[3];   // Ri wi + Rj wj (pair) or R w (wall)
+};
+
+struct ContactForce {
+  double f[3];      // force on i (the partner receives -f)
+  double n_x_ft[3]; // n x F_t: torque on i is -Ri times this, on j -Rj times this
+};
+
+// Evaluates the contact and updates the stored shear `s` (orientation i relative
+// to its partner) exactly as LAMMPS does: increment, projection onto the tangent
+// plane, Coulomb rescale. `update_history` is false during run set-up.
+KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt,
+                                                  bool update_history, const ContactGeometry& g,
+                                                  double s[3]) {
+  const double r = compat::sqrt(g.rsq);
+  const double rinv = 1.0 / r;
+  const double rsqinv = 1.0 / g.rsq;
+  const double* d = g.d;
+
+  const double vnnr = g.vr[0] * d[0] + g.vr[1] * d[1] + g.vr[2] * d[2];
+  double vt[3];
+  for (int k = 0; k < 3; ++k) vt[k] = g.vr[k] - d[k] * vnnr * rsqinv;
+  double wr[3];
+  for (int k = 0; k < 3; ++k) wr[k] = g.wsum[k] * rinv;
+
+  // Normal force, stiffness and damping both scaled by sqrt(delta Reff).
+  const double damp = g.meff * c.gamma_n * vnnr * rsqinv;
+  const double overlap = g.radsum - r;
+  const double polyhertz = compat::sqrt(overlap * g.reff);
+  const double ccel = (c.kn * overlap * rinv - damp) * polyhertz;
+
+  // Relative tangential velocity at the contact point.
+  double vtr[3];
+  vtr[0] = vt[0] - (d[2] * wr[1] - d[1] * wr[2]);
+  vtr[1] = vt[1] - (d[0] * wr[2] - d[2] * wr[0]);
+  vtr[2] = vt[2] - (d[1] * wr[0] - d[0] * wr[1]);
+
+  if (update_history)
+    for (int k = 0; k < 3; ++k) s[k] += vtr[k] * dt;
+  const double shrmag = compat::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+  const double rsht = (s[0] * d[0] + s[1] * d[1] + s[2] * d[2]) * rsqinv;
+  if (update_history)
+    for (int k = 0; k < 3; ++k) s[k] -= rsht * d[k];
+
+  const double damp_t = g.meff * c.gamma_t;
+  double fs[3];
+  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
+
+  const double fsmag = compat::sqrt(fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2]);
+  const double fn = c.mu * compat::fabs(ccel * r);
+  if (fsmag > fn) {
+    if (shrmag != 0.0) {
+      const double scale = fn / fsmag;
+      // LAMMPS divides by kt here; with no tangential damping the term is zero, and
+      // kdem keeps it zero (not 0/0) when kt = 0.
+      const double lag = c.gamma_t > 0.0 ? damp_t / c.kt : 0.0;
+      for (int k = 0; k < 3; ++k) {
+        s[k] = scale * (s[k] + lag * vtr[k]) - lag * vtr[k];
+        fs[k] *= scale;
+      }
+    } else {
+      fs[0] = fs[1] = fs[2] = 0.0;
+    }
+  }
+
+  ContactForce out;
+  for (int k = 0; k < 3; ++k) out.f[k] = d[k] * ccel + fs[k];
+  out.n_x_ft[0] = rinv * (d[1] * fs[2] - d[2] * fs[1]);
+  out.n_x_ft[1] = rinv * (d[2] * fs[0] - d[0] * fs[2]);
+  out.n_x_ft[2] = rinv * (d[0] * fs[1] - d[1] * fs[0]);
+  return out;
+}
+
+// Signed distance vector component from the nearer plane of a lo/hi pair to the
+// coordinate `c` (LAMMPS: dx = c - lo if (c - lo) < (hi - c), else -(hi - c)).
+KOKKOS_INLINE_FUNCTION double wall_offset(const WallParams& w, double c) {
+  const double big = 1e300;
+  const double del_lo = w.has_lo ? c - w.lo : big;
+  const double del_hi = w.has_hi ? w.hi - c : big;
+  return del_lo < del_hi ? del_lo : -del_hi;
+}
+
+}  // namespace kernels
+}  // namespace kdem

@@ -1,0 +1,106 @@
+// Contact history across list rebuilds: before a rebuild the shear of every
+// touching pair goes into a hash map keyed by the two global ids; after it, each
+// new pair looks its shear up. So history survives rebuilds, sorting and removal.
+#pragma once
+
+#include "kdem/particles.hpp"
+
+#include <Kokkos_Core.hpp>
+#include <Kokkos_UnorderedMap.hpp>
+#include <cstdint>
+
+namespace kdem {
+namespace kernels {
+
+struct Shear3 {
+  double s[3];
+};
+
+template <class ExecSpace, class MemorySpace>
+using HistoryMap = Kokkos::UnorderedMap<std::uint64_t, Shear3, Kokkos::Device<ExecSpace, MemorySpace>>;
+
+// Key of an unordered pair; the shear is stored oriented from the lower id to the
+// higher, so a pair whose row owner changes after sorting gets the sign right.
+KOKKOS_INLINE_FUNCTION std::uint64_t pair_key(int id_a, int id_b) {
+  const std::uint64_t lo = static_cast<std::uint64_t>(id_a < id_b ? id_a : id_b);
+  const std::uint64_t hi = static_cast<std::uint64_t>(id_a < id_b ? id_b : id_a);
+  return (lo << 32) | hi;
+}
+
+// Stores every touching pair's shear (non-zero) in `map`. Grows the map and
+// retries when an insert fails (failed_insert()).
+template <class ExecSpace, class MemorySpace>
+void save_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
+                  HistoryMap<ExecSpace, MemorySpace>& map) {
+  auto id = p.id;
+  auto offsets = list.offsets, partner = list.partner;
+  auto shear = list.shear;
+  const int n = p.count;
+  for (int attempt = 0;; ++attempt) {
+    map.clear();
+    auto m = map;
+    Kokkos::parallel_for(
+        "kdem::history_save", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+          for (int k = offsets(i); k < offsets(i + 1); ++k) {
+            const double s0 = shear(k, 0), s1 = shear(k, 1), s2 = shear(k, 2);
+            if (s0 == 0.0 && s1 == 0.0 && s2 == 0.0) continue;
+            const int j = partner(k);
+            const double sign = id(i) < id(j) ? 1.0 : -1.0;
+            Shear3 value;
+            value.s[0] = sign * s0;
+            value.s[1] = sign * s1;
+            value.s[2] = sign * s2;
+            m.insert(pair_key(id(i), id(j)), value);
+          }
+        });
+    if (!map.failed_insert()) return;
+    map.rehash(2 * map.capacity() + 1024);
+  }
+}
+
+// Sets each pair's shear from `map` (zero for pairs not in it).
+template <class ExecSpace, class MemorySpace>
+void restore_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
+                     const HistoryMap<ExecSpace, MemorySpace>& map) {
+  auto id = p.id;
+  auto offsets = list.offsets, partner = list.partner;
+  auto shear = list.shear;
+  auto m = map;
+  Kokkos::parallel_for(
+      "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+        for (int k = offsets(i); k < offsets(i + 1); ++k) {
+          const int j = partner(k);
+          const auto slot = m.find(pair_key(id(i), id(j)));
+          if (m.valid_at(slot)) {
+            const double sign = id(i) < id(j) ? 1.0 : -1.0;
+            const Shear3 value = m.value_at(slot);
+            for (int c = 0; c < 3; ++c) shear(k, c) = sign * value.s[c];
+          } else {
+            for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
+          }
+        }
+      });
+}
+
+// Marks the particles to keep (frozen ones always) and writes their indices, in
+// order, to `order`; returns how many are kept.
+template <class ExecSpace, class MemorySpace>
+int outlet_keep_order(const ParticleViews<MemorySpace>& p, double below_y, Kokkos::View<int*, MemorySpace> order) {
+  auto x = p.x;
+  auto flags = p.flags;
+  int kept = 0;
+  Kokkos::parallel_scan(
+      "kdem::outlet_compact", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      KOKKOS_LAMBDA(const int i, int& update, const bool final) {
+        const bool keep = (flags(i) & kFrozen) || !(x(i, 1) < below_y);
+        if (keep) {
+          if (final) order(update) = i;
+          update += 1;
+        }
+      },
+      kept);
+  return kept;
+}
+
+}  // namespace kernels
+}  // namespace kdem

@@ -1,0 +1,59 @@
+// Time integration: the first half of LAMMPS' fix nve/sphere step. The second half
+// is fused into kernels::finish_forces.
+#pragma once
+
+#include "kdem/particles.hpp"
+#include "kernels/reducers.hpp"
+
+#include <Kokkos_Core.hpp>
+
+namespace kdem {
+namespace kernels {
+
+// First half of the LAMMPS nve/sphere step (v, x, omega) fused with the status the
+// host needs once per step: displacement since the list build, particles below the
+// outlet, non-finite values, and the overlap left by the previous force pass.
+template <class ExecSpace, class MemorySpace>
+StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, bool outlet,
+                             double outlet_y, Kokkos::View<double, MemorySpace> pair_overlap,
+                             Kokkos::View<double, MemorySpace> wall_overlap) {
+  auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
+  auto x_at_build = p.x_at_build;
+  auto radius = p.radius, mass = p.mass;
+  auto flags = p.flags;
+  StepStatus status;
+  Kokkos::parallel_reduce(
+      "kdem::initial_integrate", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      KOKKOS_LAMBDA(const int i, StepStatus& s) {
+        if (i == 0) {
+          const double o = pair_overlap() > wall_overlap() ? pair_overlap() : wall_overlap();
+          if (o > s.max_overlap) s.max_overlap = o;
+        }
+        if (flags(i) & kFrozen) return;
+        const double mi = mass(i), ri = radius(i);
+        const double dtfm = 0.5 * dt / mi;
+        const double dtirot = 0.5 * dt / (0.4 * mi * ri * ri);
+        double d2 = 0.0;
+        bool finite = true;
+        for (int c = 0; c < 3; ++c) {
+          v(i, c) += dtfm * force(i, c);
+          x(i, c) += dt * v(i, c);
+          omega(i, c) += dtirot * torque(i, c);
+          const double dd = x(i, c) - x_at_build(i, c);
+          d2 += dd * dd;
+          finite = finite && compat::isfinite(x(i, c)) && compat::isfinite(v(i, c)) &&
+                   compat::isfinite(omega(i, c));
+        }
+        if (!finite) {
+          s.non_finite += 1;
+          return;
+        }
+        if (d2 > s.max_disp2) s.max_disp2 = d2;
+        if (outlet && x(i, 1) < outlet_y) s.below_outlet += 1;
+      },
+      StepStatusReducer(status));
+  return status;
+}
+
+}  // namespace kernels
+}  // namespace kdem

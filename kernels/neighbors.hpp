@@ -1,0 +1,288 @@
+// Cell binning, spatial sorting and the half Verlet list (count-scan-fill).
+//
+// Particles are sorted by cell at every list build, so each cell's particles form
+// one contiguous index range in ascending order of their previous index. The half
+// list of particle i then holds partners j > i from its own cell and the cells
+// with a larger key, visited in a fixed order: its content and order depend only on
+// the particle state, never on thread scheduling.
+#pragma once
+
+#include "kdem/particles.hpp"
+#include "kernels/reducers.hpp"
+
+#include <Kokkos_Core.hpp>
+#include <algorithm>
+#include <cmath>
+
+namespace kdem {
+namespace kernels {
+
+struct BinGrid {
+  double lo[3];
+  double inv_width[3];
+  int n[3];
+
+  KOKKOS_INLINE_FUNCTION int cell_1d(double x, int d) const {
+    int c = static_cast<int>((x - lo[d]) * inv_width[d]);
+    return c < 0 ? 0 : (c >= n[d] ? n[d] - 1 : c);
+  }
+  KOKKOS_INLINE_FUNCTION int key(int cx, int cy, int cz) const { return (cz * n[1] + cy) * n[0] + cx; }
+  KOKKOS_INLINE_FUNCTION int key_of(double x, double y, double z) const {
+    return key(cell_1d(x, 0), cell_1d(y, 1), cell_1d(z, 2));
+  }
+  int bins() const { return n[0] * n[1] * n[2]; }
+};
+
+// Cells at least `min_width` wide covering `box`; widened if the count would
+// exceed `max_bins` (a few particles flying far away must not blow up memory).
+inline BinGrid make_grid(const Box& box, double min_width, long max_bins) {
+  BinGrid g;
+  double width = min_width;
+  for (int attempt = 0; attempt < 200; ++attempt) {
+    long total = 1;
+    for (int d = 0; d < 3; ++d) {
+      const double extent = std::max(box.hi[d] - box.lo[d], 0.0);
+      g.n[d] = std::max(1, static_cast<int>(std::floor(extent / width)));
+      total *= g.n[d];
+    }
+    if (total <= max_bins) break;
+    width *= 1.25;
+  }
+  for (int d = 0; d < 3; ++d) {
+    g.lo[d] = box.lo[d];
+    const double extent = std::max(box.hi[d] - box.lo[d], 0.0);
+    g.inv_width[d] = extent > 0 ? g.n[d] / extent : 0.0;
+  }
+  return g;
+}
+
+template <class ExecSpace, class MemorySpace>
+Box particle_bounds(const ParticleViews<MemorySpace>& p) {
+  Box box;
+  auto x = p.x;
+  Kokkos::parallel_reduce(
+      "kdem::particle_bounds", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      KOKKOS_LAMBDA(const int i, Box& b) {
+        for (int d = 0; d < 3; ++d) {
+          if (x(i, d) < b.lo[d]) b.lo[d] = x(i, d);
+          if (x(i, d) > b.hi[d]) b.hi[d] = x(i, d);
+        }
+      },
+      BoxReducer(box));
+  if (p.count == 0)
+    for (int d = 0; d < 3; ++d) box.lo[d] = box.hi[d] = 0.0;
+  return box;
+}
+
+template <class MemorySpace>
+struct BinStorage {
+  Kokkos::View<int*, MemorySpace> count, offset, cursor, order;
+  void reserve(int bins, int particles) {
+    if (static_cast<int>(count.extent(0)) < bins) {
+      count = Kokkos::View<int*, MemorySpace>("kdem::bin_count", bins);
+      cursor = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_cursor"), bins);
+      offset = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_offset"), bins + 1);
+    }
+    if (static_cast<int>(order.extent(0)) < particles)
+      order = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::sort_order"), particles);
+  }
+};
+
+// Exclusive scan of `values` in place over [0, n]; values(n) is treated as 0 and
+// receives the total, which is returned.
+template <class ExecSpace, class View>
+int exclusive_scan_in_place(const char* label, View values, int n) {
+  int total = 0;
+  Kokkos::parallel_scan(
+      label, Kokkos::RangePolicy<ExecSpace>(0, n + 1),
+      KOKKOS_LAMBDA(const int i, int& update, const bool final) {
+        const int c = i < n ? values(i) : 0;
+        if (final) values(i) = update;
+        update += c;
+      },
+      total);
+  return total;
+}
+
+// Insertion sort of each CSR row (rows are short: a few entries).
+template <class ExecSpace, class View>
+void sort_rows(const char* label, View offsets, View entries, int rows) {
+  Kokkos::parallel_for(
+      label, Kokkos::RangePolicy<ExecSpace>(0, rows), KOKKOS_LAMBDA(const int r) {
+        const int b = offsets(r), e = offsets(r + 1);
+        for (int a = b + 1; a < e; ++a) {
+          const int v = entries(a);
+          int k = a - 1;
+          while (k >= b && entries(k) > v) {
+            entries(k + 1) = entries(k);
+            --k;
+          }
+          entries(k + 1) = v;
+        }
+      });
+}
+
+// Fills bins.order with the particle indices in cell order (ascending index within
+// a cell) and bins.offset with each cell's range in that order.
+template <class ExecSpace, class MemorySpace>
+void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, BinStorage<MemorySpace>& bins) {
+  const int n = p.count;
+  const int nbins = grid.bins();
+  bins.reserve(nbins, n);
+  auto x = p.x;
+  auto count = bins.count, offset = bins.offset, cursor = bins.cursor, order = bins.order;
+  Kokkos::deep_copy(Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
+  Kokkos::parallel_for(
+      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        Kokkos::atomic_add(&count(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1);
+      });
+  Kokkos::parallel_for(
+      "kdem::bin_copy_count", Kokkos::RangePolicy<ExecSpace>(0, nbins),
+      KOKKOS_LAMBDA(const int b) { offset(b) = count(b); });
+  exclusive_scan_in_place<ExecSpace>("kdem::bin_scan", offset, nbins);
+  Kokkos::parallel_for(
+      "kdem::bin_cursor", Kokkos::RangePolicy<ExecSpace>(0, nbins),
+      KOKKOS_LAMBDA(const int b) { cursor(b) = offset(b); });
+  Kokkos::parallel_for(
+      "kdem::bin_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        const int slot = Kokkos::atomic_fetch_add(&cursor(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1);
+        order(slot) = i;
+      });
+  sort_rows<ExecSpace>("kdem::bin_sort_within", offset, order, nbins);
+}
+
+// dst[k] = src[order[k]] for every per-particle field, k < n_new.
+template <class ExecSpace, class MemorySpace, class OrderView>
+void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<MemorySpace>& dst,
+                      OrderView order, int n_new) {
+  const int hist_cols = static_cast<int>(src.wall_shear.extent(1));
+  auto s = src;
+  auto d = dst;
+  Kokkos::parallel_for(
+      "kdem::gather_particles", Kokkos::RangePolicy<ExecSpace>(0, n_new), KOKKOS_LAMBDA(const int k) {
+        const int o = order(k);
+        for (int c = 0; c < 3; ++c) {
+          d.x(k, c) = s.x(o, c);
+          d.v(k, c) = s.v(o, c);
+          d.omega(k, c) = s.omega(o, c);
+          d.force(k, c) = s.force(o, c);
+          d.torque(k, c) = s.torque(o, c);
+          d.x_at_build(k, c) = s.x_at_build(o, c);
+        }
+        d.radius(k) = s.radius(o);
+        d.mass(k) = s.mass(o);
+        d.id(k) = s.id(o);
+        d.type(k) = s.type(o);
+        d.flags(k) = s.flags(o);
+        for (int c = 0; c < hist_cols; ++c) d.wall_shear(k, c) = s.wall_shear(o, c);
+      });
+  dst.count = n_new;
+}
+
+// Visits the candidate partners j > i of particle i in a fixed order (a functor,
+// not a generic lambda, so it stays valid device code for every backend).
+template <class MemorySpace>
+struct PairStencil {
+  typename ParticleViews<MemorySpace>::vec3_view x;
+  typename ParticleViews<MemorySpace>::real_view radius;
+  typename ParticleViews<MemorySpace>::flag_view flags;
+  Kokkos::View<int*, MemorySpace> bin_offset;
+  BinGrid grid;
+  double skin;
+
+  template <class Visit>
+  KOKKOS_INLINE_FUNCTION void operator()(const int i, Visit&& visit) const {
+    const int cx = grid.cell_1d(x(i, 0), 0), cy = grid.cell_1d(x(i, 1), 1), cz = grid.cell_1d(x(i, 2), 2);
+    const int own = grid.key(cx, cy, cz);
+    const bool frozen_i = (flags(i) & kFrozen) != 0;
+    for (int dz = -1; dz <= 1; ++dz) {
+      const int z = cz + dz;
+      if (z < 0 || z >= grid.n[2]) continue;
+      for (int dy = -1; dy <= 1; ++dy) {
+        const int y = cy + dy;
+        if (y < 0 || y >= grid.n[1]) continue;
+        for (int dx = -1; dx <= 1; ++dx) {
+          const int xx = cx + dx;
+          if (xx < 0 || xx >= grid.n[0]) continue;
+          const int key = grid.key(xx, y, z);
+          if (key < own) continue;  // those cells hold only j < i
+          for (int j = bin_offset(key); j < bin_offset(key + 1); ++j) {
+            if (j <= i) continue;
+            if (frozen_i && (flags(j) & kFrozen)) continue;
+            const double ddx = x(i, 0) - x(j, 0), ddy = x(i, 1) - x(j, 1), ddz = x(i, 2) - x(j, 2);
+            const double cut = radius(i) + radius(j) + skin;
+            if (ddx * ddx + ddy * ddy + ddz * ddz <= cut * cut) visit(j);
+          }
+        }
+      }
+    }
+  }
+};
+
+// Builds the half list of sorted particles `p` (cells as in bins.offset):
+// pairs with r^2 <= (Ri + Rj + skin)^2, frozen-frozen pairs excluded; then its
+// transpose. Grows the pair storage when needed (only on list builds).
+template <class ExecSpace, class MemorySpace>
+void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
+                     const BinStorage<MemorySpace>& bins, double skin, PairList<MemorySpace>& list) {
+  using int_view = Kokkos::View<int*, MemorySpace>;
+  using vec3_view = typename PairList<MemorySpace>::vec3_view;
+  const int n = p.count;
+  if (static_cast<int>(list.offsets.extent(0)) < n + 1) {
+    list.offsets = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_offsets"), n + 1);
+    list.t_offsets = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_offsets"), n + 1);
+    list.t_cursor = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_cursor"), n + 1);
+  }
+  auto x = p.x;
+  auto radius = p.radius;
+  auto flags = p.flags;
+  auto bin_offset = bins.offset;
+  auto offsets = list.offsets;
+
+  const PairStencil<MemorySpace> for_each_partner{x, radius, flags, bin_offset, grid, skin};
+
+  Kokkos::parallel_for(
+      "kdem::pair_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        int c = 0;
+        for_each_partner(i, [&](int) { ++c; });
+        offsets(i) = c;
+      });
+  const int pairs = exclusive_scan_in_place<ExecSpace>("kdem::pair_scan", offsets, n);
+  if (list.pair_capacity() < pairs) {
+    const int cap = pairs + pairs / 2 + 64;
+    list.partner = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_partner"), cap);
+    list.shear = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_shear"), cap);
+    list.pair_force = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_force"), cap);
+    list.pair_n_x_ft = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_n_x_ft"), cap);
+    list.t_pair = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_pair"), cap);
+  }
+  list.pairs = pairs;
+  auto partner = list.partner;
+  Kokkos::parallel_for(
+      "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        int slot = offsets(i);
+        for_each_partner(i, [&](int j) { partner(slot++) = j; });
+      });
+
+  // Transpose: for each particle, the pairs in which it is the partner j.
+  auto t_offsets = list.t_offsets;
+  auto t_pair = list.t_pair;
+  Kokkos::deep_copy(Kokkos::subview(t_offsets, Kokkos::make_pair(0, n + 1)), 0);
+  Kokkos::parallel_for(
+      "kdem::pair_t_count", Kokkos::RangePolicy<ExecSpace>(0, pairs),
+      KOKKOS_LAMBDA(const int k) { Kokkos::atomic_add(&t_offsets(partner(k)), 1); });
+  exclusive_scan_in_place<ExecSpace>("kdem::pair_t_scan", t_offsets, n);
+  // Fill through a cursor per particle, then sort each row into pair order.
+  auto cursor = list.t_cursor;
+  Kokkos::parallel_for(
+      "kdem::pair_t_cursor", Kokkos::RangePolicy<ExecSpace>(0, n),
+      KOKKOS_LAMBDA(const int i) { cursor(i) = t_offsets(i); });
+  Kokkos::parallel_for(
+      "kdem::pair_t_fill", Kokkos::RangePolicy<ExecSpace>(0, pairs), KOKKOS_LAMBDA(const int k) {
+        t_pair(Kokkos::atomic_fetch_add(&cursor(partner(k)), 1)) = k;
+      });
+  sort_rows<ExecSpace>("kdem::pair_t_sort", t_offsets, t_pair, n);
+}
+
+}  // namespace kernels
+}  // namespace kdem

@@ -1,0 +1,290 @@
+#include "kdem/engine.hpp"
+
+#include "kernels/forces.hpp"
+#include "kernels/history.hpp"
+#include "kernels/integrate.hpp"
+#include "kernels/neighbors.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+namespace kdem {
+
+struct Engine::Impl {
+  ParticleViews<MemSpace> p;
+  ParticleViews<MemSpace> scratch;  // target of sorting / compaction gathers
+  PairList<MemSpace> list;
+  kernels::BinStorage<MemSpace> bins;
+  kernels::HistoryMap<ExecSpace, MemSpace> history;
+  Kokkos::View<double, MemSpace> pair_overlap{"kdem::pair_overlap"};
+  Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
+  double cell_width = 1.0;
+};
+
+EngineOptions engine_options(const Scene& scene) {
+  EngineOptions o;
+  o.dt = scene.run.dt;
+  o.skin = scene.neighbor.skin;
+  o.rebuild_every = scene.neighbor.rebuild_every;
+  o.contact = scene.contact;
+  for (int d = 0; d < 3; ++d) o.gravity[d] = scene.gravity[d];
+  o.walls.count = static_cast<int>(scene.walls.size());
+  for (std::size_t w = 0; w < scene.walls.size(); ++w) o.walls.wall[w] = scene.walls[w];
+  o.outlet = scene.outlet.enabled;
+  o.outlet_below_y = scene.outlet.below_y;
+  o.max_overlap_fraction = scene.safety.max_overlap_fraction;
+  return o;
+}
+
+Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std::vector<int>& frozen_types)
+    : impl_(new Impl), options_(options) {
+  const int n = static_cast<int>(hp.size());
+  template_.box_lo = hp.box_lo;
+  template_.box_hi = hp.box_hi;
+  auto& p = impl_->p;
+  p.allocate(n, options.walls.count, "kdem::particles::");
+  impl_->scratch.allocate(n, options.walls.count, "kdem::particles_scratch::");
+  p.count = n;
+  auto x = Kokkos::create_mirror_view(p.x);
+  auto v = Kokkos::create_mirror_view(p.v);
+  auto w = Kokkos::create_mirror_view(p.omega);
+  auto radius = Kokkos::create_mirror_view(p.radius);
+  auto mass = Kokkos::create_mirror_view(p.mass);
+  auto id = Kokkos::create_mirror_view(p.id);
+  auto type = Kokkos::create_mirror_view(p.type);
+  auto flags = Kokkos::create_mirror_view(p.flags);
+  double rmax = 0.0;
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      x(i, c) = hp.x[i][c];
+      v(i, c) = hp.v[i][c];
+      w(i, c) = hp.omega[i][c];
+    }
+    radius(i) = hp.radius[i];
+    mass(i) = hp.mass[i];
+    id(i) = static_cast<int>(hp.id[i]);
+    type(i) = hp.type[i];
+    const bool frozen = std::find(frozen_types.begin(), frozen_types.end(), hp.type[i]) != frozen_types.end();
+    flags(i) = frozen ? kFrozen : 0u;
+    rmax = std::max(rmax, hp.radius[i]);
+  }
+  Kokkos::deep_copy(p.x, x);
+  Kokkos::deep_copy(p.v, v);
+  Kokkos::deep_copy(p.omega, w);
+  Kokkos::deep_copy(p.radius, radius);
+  Kokkos::deep_copy(p.mass, mass);
+  Kokkos::deep_copy(p.id, id);
+  Kokkos::deep_copy(p.type, type);
+  Kokkos::deep_copy(p.flags, flags);
+  Kokkos::deep_copy(p.force, 0.0);
+  Kokkos::deep_copy(p.torque, 0.0);
+  Kokkos::deep_copy(p.wall_shear, 0.0);
+  impl_->cell_width = 2.0 * rmax + options.skin;
+  impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
+  Kokkos::deep_copy(impl_->pair_overlap, 0.0);
+  Kokkos::deep_copy(impl_->wall_overlap, 0.0);
+}
+
+Engine::~Engine() = default;
+
+int Engine::particle_count() const { return impl_->p.count; }
+
+void Engine::rebuild(bool remove_outlet) {
+  auto& m = *impl_;
+  if (m.list.pairs > 0) kernels::save_history<ExecSpace>(m.p, m.list, m.history);
+  else m.history.clear();
+  if (remove_outlet) {
+    m.bins.reserve(1, m.p.count);
+    const int before = m.p.count;
+    const int kept = kernels::outlet_keep_order<ExecSpace>(m.p, options_.outlet_below_y, m.bins.order);
+    kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, kept);
+    std::swap(m.p, m.scratch);
+    stats_.particles_removed += before - kept;
+  }
+  const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.p);
+  const long max_bins = std::max<long>(8L * m.p.count, 1L << 16);
+  const kernels::BinGrid grid = kernels::make_grid(box, m.cell_width, max_bins);
+  kernels::bin_sort_order<ExecSpace>(m.p, grid, m.bins);
+  kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, m.p.count);
+  std::swap(m.p, m.scratch);
+  auto x = m.p.x, x_at_build = m.p.x_at_build;
+  Kokkos::parallel_for(
+      "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, m.p.count), KOKKOS_LAMBDA(const int i) {
+        for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
+      });
+  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, options_.skin, m.list);
+  kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
+  stats_.list_builds += 1;
+  stats_.pairs = m.list.pairs;
+}
+
+void Engine::compute_forces(bool update_history, bool integrate) {
+  auto& m = *impl_;
+  kernels::StepParams sp;
+  sp.dt = options_.dt;
+  sp.update_history = update_history;
+  sp.integrate = integrate;
+  for (int d = 0; d < 3; ++d) sp.gravity[d] = options_.gravity[d];
+  kernels::pair_forces<ExecSpace>(m.p, m.list, options_.contact, sp, m.pair_overlap);
+  kernels::finish_forces<ExecSpace>(m.p, m.list, options_.walls, sp, m.wall_overlap);
+}
+
+void Engine::setup() {
+  rebuild(false);
+  compute_forces(/*update_history=*/false, /*integrate=*/false);
+  setup_done_ = true;
+  check();
+}
+
+void Engine::check() {
+  auto& m = *impl_;
+  double po = 0, wo = 0;
+  Kokkos::deep_copy(po, m.pair_overlap);
+  Kokkos::deep_copy(wo, m.wall_overlap);
+  const double o = std::max(po, wo);
+  if (o > options_.max_overlap_fraction) fail_overlap(step_, o);
+  const HostParticles s = snapshot();
+  for (std::size_t i = 0; i < s.size(); ++i)
+    for (int c = 0; c < 3; ++c)
+      if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
+        fail_non_finite(step_);
+}
+
+void Engine::step() {
+  if (!setup_done_) setup();
+  auto& m = *impl_;
+  const kernels::StepStatus status = kernels::initial_integrate<ExecSpace>(
+      m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
+  if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap);
+  ++step_;
+  if (status.non_finite > 0) fail_non_finite(step_);
+  const double trigger = 0.5 * options_.skin;
+  if (status.below_outlet > 0) rebuild(true);
+  else if (status.max_disp2 > trigger * trigger ||
+           (options_.rebuild_every > 0 && step_ % options_.rebuild_every == 0))
+    rebuild(false);
+  compute_forces(/*update_history=*/true, /*integrate=*/true);
+}
+
+HostParticles Engine::snapshot() const {
+  const auto& p = impl_->p;
+  auto x = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.x);
+  auto v = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.v);
+  auto w = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.omega);
+  auto radius = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.radius);
+  auto mass = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.mass);
+  auto id = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.id);
+  auto type = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.type);
+  HostParticles out;
+  out.box_lo = template_.box_lo;
+  out.box_hi = template_.box_hi;
+  const int n = p.count;
+  out.id.resize(n);
+  out.type.resize(n);
+  out.radius.resize(n);
+  out.mass.resize(n);
+  out.x.resize(n);
+  out.v.resize(n);
+  out.omega.resize(n);
+  for (int i = 0; i < n; ++i) {
+    out.id[i] = id(i);
+    out.type[i] = type(i);
+    out.radius[i] = radius(i);
+    out.mass[i] = mass(i);
+    for (int c = 0; c < 3; ++c) {
+      out.x[i][c] = x(i, c);
+      out.v[i][c] = v(i, c);
+      out.omega[i][c] = w(i, c);
+    }
+  }
+  return out;
+}
+
+double Engine::kinetic_energy() const {
+  const auto& p = impl_->p;
+  auto v = p.v, w = p.omega;
+  auto mass = p.mass, radius = p.radius;
+  auto flags = p.flags;
+  double ke = 0.0;
+  Kokkos::parallel_reduce(
+      "kdem::kinetic_energy", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      KOKKOS_LAMBDA(const int i, double& sum) {
+        if (flags(i) & kFrozen) return;
+        const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
+        double e = 0.0;
+        for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
+        sum += 0.5 * e;
+      },
+      ke);
+  return ke;
+}
+
+namespace {
+// Hertz contact duration for F = K delta^(3/2) with K = kn sqrt(Reff), meff and
+// impact speed v (undamped): t_c = 2.9432 delta_max / v, delta_max = (5 meff v^2 / 4K)^(2/5).
+double hertz_contact_time(double kn, double reff, double meff, double speed) {
+  const double k = kn * std::sqrt(reff);
+  const double dmax = std::pow(5.0 * meff * speed * speed / (4.0 * k), 0.4);
+  return 2.9432 * dmax / speed;
+}
+}  // namespace
+
+void Engine::fail_non_finite(std::int64_t step) const {
+  const HostParticles s = snapshot();
+  std::ostringstream os;
+  os << "step " << step << ": ";
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    bool bad = false;
+    for (int c = 0; c < 3; ++c)
+      bad = bad || !std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]);
+    if (bad) {
+      os << "particle id " << s.id[i] << " has a non-finite position, velocity or spin. ";
+      break;
+    }
+  }
+  os << "Likely cause: dt = " << options_.dt << " is too large for kn = " << options_.contact.kn
+     << " (the contact is under-resolved); reduce run.dt.";
+  throw SimulationError(os.str());
+}
+
+void Engine::fail_overlap(std::int64_t step, double ratio) const {
+  const HostParticles s = snapshot();
+  // Find the worst pair on the host (only on this failure path).
+  double worst = -1.0;
+  std::int64_t a = -1, b = -1;
+  double vmax = 0.0, rmin = 1e300, mmin = 1e300;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    vmax = std::max(vmax, std::sqrt(s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2]));
+    rmin = std::min(rmin, s.radius[i]);
+    mmin = std::min(mmin, s.mass[i]);
+  }
+  const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
+  const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
+  for (int i = 0; i < impl_->p.count; ++i)
+    for (int k = list_offsets(i); k < list_offsets(i + 1); ++k) {
+      const int j = list_partner(k);
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
+      const double r = std::sqrt(d2);
+      const double q = (s.radius[i] + s.radius[j] - r) / std::min(s.radius[i], s.radius[j]);
+      if (q > worst) {
+        worst = q;
+        a = s.id[i];
+        b = s.id[j];
+      }
+    }
+  std::ostringstream os;
+  os << "step " << step << ": overlap of " << ratio << " of the radius exceeds safety.max_overlap_fraction = "
+     << options_.max_overlap_fraction;
+  if (a >= 0 && worst >= 0.999 * ratio) os << " (particles id " << a << " and " << b << ")";
+  else os << " (a particle against a wall)";
+  const double speed = std::max(vmax, 1e-3);
+  const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, 2 * speed);
+  os << ". Likely cause: dt = " << options_.dt << " is too large for kn = " << options_.contact.kn
+     << " at impact speeds up to " << 2 * speed << " (Hertz contact time ~" << tc
+     << "; dt <= " << tc / 50 << " resolves it), or kn is too soft for the load.";
+  throw SimulationError(os.str());
+}
+
+}  // namespace kdem

@@ -1,0 +1,229 @@
+#include "kdem/io.hpp"
+
+#include "kdem/scene.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <sstream>
+#include <unordered_map>
+
+namespace kdem {
+
+namespace {
+constexpr double kPi = 3.14159265358979323846;
+
+std::string trim_comment(const std::string& line) {
+  std::string s = line.substr(0, line.find('#'));
+  const auto b = s.find_first_not_of(" \t\r");
+  if (b == std::string::npos) return "";
+  const auto e = s.find_last_not_of(" \t\r");
+  return s.substr(b, e - b + 1);
+}
+
+bool starts_with_word(const std::string& s, const char* word) {
+  return s.rfind(word, 0) == 0;
+}
+}  // namespace
+
+void HostParticles::push(std::int64_t id_, int type_, double diameter, double density,
+                         std::array<double, 3> pos) {
+  id.push_back(id_);
+  type.push_back(type_);
+  radius.push_back(0.5 * diameter);
+  mass.push_back(density * kPi * diameter * diameter * diameter / 6.0);
+  x.push_back(pos);
+  v.push_back({0, 0, 0});
+  omega.push_back({0, 0, 0});
+}
+
+HostParticles read_lammps_data(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError("cannot open data file '" + path + "'");
+  HostParticles p;
+  std::string line;
+  int lineno = 0;
+  auto fail = [&](const std::string& why) {
+    throw InputError(path + ":" + std::to_string(lineno) + ": " + why);
+  };
+  std::getline(in, line);  // first line is a title, always skipped
+  ++lineno;
+  long long natoms = -1;
+  bool box[3] = {false, false, false};
+  std::string pending;  // section keyword found while reading the header
+  // Header.
+  while (std::getline(in, line)) {
+    ++lineno;
+    const std::string s = trim_comment(line);
+    if (s.empty()) continue;
+    std::istringstream is(s);
+    if (s.find("atom types") != std::string::npos) continue;
+    if (s.find("xlo xhi") != std::string::npos || s.find("ylo yhi") != std::string::npos ||
+        s.find("zlo zhi") != std::string::npos) {
+      const int d = s.find("xlo") != std::string::npos ? 0 : s.find("ylo") != std::string::npos ? 1 : 2;
+      if (!(is >> p.box_lo[d] >> p.box_hi[d])) fail("bad box bounds line");
+      box[d] = true;
+      continue;
+    }
+    if (s.find(" atoms") != std::string::npos && std::isdigit(static_cast<unsigned char>(s[0]))) {
+      if (!(is >> natoms) || natoms < 0) fail("bad atom count");
+      continue;
+    }
+    if (std::isdigit(static_cast<unsigned char>(s[0])) || s[0] == '-' || s[0] == '.') {
+      // other counts (bonds, xy xz yz tilt ...) are not used by sphere scenes
+      if (s.find("xy xz yz") != std::string::npos) fail("triclinic boxes are not supported");
+      continue;
+    }
+    pending = s;
+    break;
+  }
+  if (natoms < 0) fail("header has no 'N atoms' line");
+  for (int d = 0; d < 3; ++d)
+    if (!box[d]) fail(std::string("header has no ") + "xyz"[d] + "lo " + "xyz"[d] + "hi line");
+
+  std::unordered_map<std::int64_t, std::size_t> index;
+  bool have_atoms = false;
+  while (!pending.empty()) {
+    const std::string section = pending;
+    pending.clear();
+    const bool atoms = starts_with_word(section, "Atoms");
+    const bool vels = starts_with_word(section, "Velocities");
+    if (!atoms && !vels)
+      fail("section '" + section + "' is not supported (kdem reads Atoms and Velocities of atom_style sphere)");
+    if (atoms && line.find('#') != std::string::npos) {
+      const std::string style = trim_comment(line.substr(line.find('#') + 1));
+      if (!style.empty() && style != "sphere")
+        fail("Atoms section is for atom_style '" + style + "'; kdem reads atom_style sphere");
+    }
+    long long rows = 0;
+    while (std::getline(in, line)) {
+      ++lineno;
+      const std::string s = trim_comment(line);
+      if (s.empty()) {
+        if (rows == 0 || rows < natoms) continue;
+        continue;
+      }
+      if (std::isalpha(static_cast<unsigned char>(s[0]))) {
+        pending = s;
+        break;
+      }
+      std::istringstream is(s);
+      if (atoms) {
+        std::int64_t id;
+        int type;
+        double diameter, density;
+        std::array<double, 3> pos;
+        if (!(is >> id >> type >> diameter >> density >> pos[0] >> pos[1] >> pos[2]))
+          fail("Atoms row needs: id type diameter density x y z");
+        if (id <= 0 || id >= (std::int64_t(1) << 31)) fail("atom id must be in 1..2^31-1");
+        if (type <= 0) fail("atom type must be positive");
+        if (!(diameter > 0) || !std::isfinite(diameter)) fail("diameter must be > 0 (kdem simulates finite spheres)");
+        if (!(density > 0) || !std::isfinite(density)) fail("density must be > 0");
+        for (double c : pos)
+          if (!std::isfinite(c)) fail("position is not finite");
+        if (index.count(id)) fail("duplicate atom id " + std::to_string(id));
+        index[id] = p.size();
+        p.push(id, type, diameter, density, pos);
+      } else {
+        std::int64_t id;
+        std::array<double, 3> v, w;
+        if (!(is >> id >> v[0] >> v[1] >> v[2] >> w[0] >> w[1] >> w[2]))
+          fail("Velocities row needs: id vx vy vz wx wy wz");
+        auto it = index.find(id);
+        if (it == index.end()) fail("Velocities row for unknown atom id " + std::to_string(id));
+        p.v[it->second] = v;
+        p.omega[it->second] = w;
+      }
+      ++rows;
+    }
+    if (atoms) {
+      if (rows != natoms)
+        fail("Atoms section has " + std::to_string(rows) + " rows but the header says " +
+             std::to_string(natoms) + " atoms");
+      have_atoms = true;
+    }
+  }
+  if (!have_atoms && natoms > 0) fail("no Atoms section");
+  return p;
+}
+
+void write_file_atomic(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw std::runtime_error("cannot write '" + tmp + "'");
+    out << text;
+    out.flush();
+    if (!out) throw std::runtime_error("write to '" + tmp + "' failed (disk full?)");
+  }
+  std::filesystem::rename(tmp, path);
+}
+
+void write_lammps_data(const std::string& path, const HostParticles& p) {
+  std::ostringstream os;
+  os.precision(17);
+  int ntypes = 0;
+  for (int t : p.type) ntypes = std::max(ntypes, t);
+  os << "kdem data file (atom_style sphere)\n\n" << p.size() << " atoms\n"
+     << std::max(ntypes, 1) << " atom types\n\n";
+  const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
+  for (int d = 0; d < 3; ++d) os << p.box_lo[d] << " " << p.box_hi[d] << " " << names[d] << "\n";
+  os << "\nAtoms # sphere\n\n";
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const double d = 2 * p.radius[i];
+    const double density = p.mass[i] / (kPi * d * d * d / 6.0);
+    os << p.id[i] << " " << p.type[i] << " " << d << " " << density << " " << p.x[i][0] << " "
+       << p.x[i][1] << " " << p.x[i][2] << "\n";
+  }
+  os << "\nVelocities\n\n";
+  for (std::size_t i = 0; i < p.size(); ++i)
+    os << p.id[i] << " " << p.v[i][0] << " " << p.v[i][1] << " " << p.v[i][2] << " "
+       << p.omega[i][0] << " " << p.omega[i][1] << " " << p.omega[i][2] << "\n";
+  write_file_atomic(path, os.str());
+}
+
+DumpWriter::~DumpWriter() { close(); }
+
+void DumpWriter::open(const std::string& path) {
+  close();
+  file_ = std::fopen(path.c_str(), "w");
+  if (!file_) throw std::runtime_error("cannot open dump file '" + path + "' for writing");
+  path_ = path;
+}
+
+void DumpWriter::close() {
+  if (file_) std::fclose(file_);
+  file_ = nullptr;
+}
+
+void DumpWriter::write_frame(std::int64_t step, const HostParticles& p) {
+  if (!file_) return;
+  std::vector<std::size_t> order(p.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
+  std::string buf;
+  buf.reserve(64 + p.size() * 220);
+  char tmp[512];
+  std::snprintf(tmp, sizeof tmp, "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
+                static_cast<long long>(step), p.size());
+  buf += tmp;
+  for (int d = 0; d < 3; ++d) {
+    std::snprintf(tmp, sizeof tmp, "%.17g %.17g\n", p.box_lo[d], p.box_hi[d]);
+    buf += tmp;
+  }
+  buf += "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz\n";
+  for (std::size_t k : order) {
+    std::snprintf(tmp, sizeof tmp,
+                  "%lld %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
+                  static_cast<long long>(p.id[k]), p.type[k], p.x[k][0], p.x[k][1], p.x[k][2],
+                  p.v[k][0], p.v[k][1], p.v[k][2], p.omega[k][0], p.omega[k][1], p.omega[k][2]);
+    buf += tmp;
+  }
+  if (std::fwrite(buf.data(), 1, buf.size(), file_) != buf.size() || std::fflush(file_) != 0)
+    throw std::runtime_error("writing dump '" + path_ + "' failed (disk full?)");
+}
+
+}  // namespace kdem

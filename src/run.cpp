@@ -1,0 +1,105 @@
+#include "kdem/run.hpp"
+
+#include "kdem/compat.hpp"
+#include "kdem/engine.hpp"
+#include "kdem/io.hpp"
+#include "kdem/progress.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+
+#ifndef KDEM_VERSION
+#define KDEM_VERSION "0.0.0"
+#endif
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+
+RuntimeInfo runtime_info() {
+  RuntimeInfo info;
+  info.kdem_version = KDEM_VERSION;
+  info.backend = ExecSpace::name();
+  info.kokkos_version = compat::kokkos_version_string();
+  info.threads = compat::concurrency<ExecSpace>();
+  return info;
+}
+
+namespace {
+
+nlohmann::json base_summary(const Scene& scene, const RuntimeInfo& info) {
+  nlohmann::json j;
+  j["kdem_version"] = info.kdem_version;
+  j["backend"] = info.backend;
+  j["kokkos_version"] = info.kokkos_version;
+  j["threads"] = info.threads;
+  j["scene"] = scene.source;
+  j["dt"] = scene.run.dt;
+  j["seed"] = scene.run.seed;
+  return j;
+}
+
+}  // namespace
+
+void run_scene(const Scene& scene) {
+  const RuntimeInfo info = runtime_info();
+  std::fprintf(stderr, "kdem %s | backend %s | Kokkos %s | %d thread(s)\n", info.kdem_version.c_str(),
+               info.backend.c_str(), info.kokkos_version.c_str(), info.threads);
+
+  const HostParticles particles = read_lammps_data(scene.particles.data);
+  std::error_code ec;
+  fs::create_directories(scene.output.dir, ec);
+  if (ec) throw InputError("output.dir '" + scene.output.dir + "' cannot be created: " + ec.message());
+
+  Engine engine(engine_options(scene), particles, scene.particles.frozen_types);
+  DumpWriter dump;
+  const std::string dump_path = scene.output.dump.empty() ? "" : (fs::path(scene.output.dir) / scene.output.dump).string();
+  if (!dump_path.empty()) dump.open(dump_path);
+
+  nlohmann::json summary = base_summary(scene, info);
+  summary["particles_initial"] = particles.size();
+  const auto start = std::chrono::steady_clock::now();
+  double particle_steps = 0.0;
+  std::string failure;
+  try {
+    engine.setup();
+    if (dump.is_open()) dump.write_frame(0, engine.snapshot());
+    Progress progress("run", scene.run.steps, scene.run.thermo_every);
+    for (std::int64_t s = 1; s <= scene.run.steps; ++s) {
+      particle_steps += engine.particle_count();
+      engine.step();
+      if (dump.is_open() && s % scene.output.dump_every == 0) dump.write_frame(s, engine.snapshot());
+      if (progress.wants_update(s))
+        progress.update(s, s * scene.run.dt, engine.particle_count(),
+                        scene.run.thermo_every > 0 && s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
+    }
+    progress.finish();
+    engine.check();
+  } catch (const SimulationError& e) {
+    failure = e.what();
+  }
+  dump.close();
+  if (!scene.output.final_data.empty() && failure.empty())
+    write_lammps_data((fs::path(scene.output.dir) / scene.output.final_data).string(), engine.snapshot());
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  summary["steps"] = engine.current_step();
+  summary["steps_requested"] = scene.run.steps;
+  summary["particles"] = engine.particle_count();
+  summary["particles_removed"] = engine.stats().particles_removed;
+  summary["list_builds"] = engine.stats().list_builds;
+  summary["wall_seconds"] = wall;
+  summary["particle_steps_per_second"] = wall > 0 ? particle_steps / wall : 0.0;
+  summary["status"] = failure.empty() ? "ok" : "failed";
+  if (!failure.empty()) summary["error"] = failure;
+  write_file_atomic((fs::path(scene.output.dir) / "summary.json").string(), summary.dump(2) + "\n");
+  std::fprintf(stderr, "kdem: %lld steps, %d particles, %.3f s, %.4g particle-steps/s -> %s\n",
+               static_cast<long long>(engine.current_step()), engine.particle_count(), wall,
+               wall > 0 ? particle_steps / wall : 0.0, scene.output.dir.c_str());
+  if (!failure.empty()) throw SimulationError(failure);
+}
+
+}  // namespace kdem

@@ -1,0 +1,320 @@
+// Scene parsing: TOML (toml++) with `--set section.key=value` overrides and strict
+// key checks, so a typo is an error that names the key instead of a silent default.
+#include "kdem/scene.hpp"
+
+#include <toml++/toml.h>
+
+#include <cmath>
+#include <filesystem>
+#include <map>
+#include <set>
+#include <sstream>
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+namespace {
+
+// Reads the keys of one table and remembers which were used, so that unknown keys
+// can be reported with the list of known ones.
+class TableReader {
+ public:
+  TableReader(const toml::table* table, std::string where, std::string file)
+      : table_(table), where_(std::move(where)), file_(std::move(file)) {}
+
+  bool has(const std::string& key) {
+    known_.insert(key);
+    return table_ && table_->contains(key);
+  }
+
+  double number(const std::string& key, double fallback) {
+    if (!has(key)) return fallback;
+    const toml::node& node = *table_->get(key);
+    if (auto v = node.value<double>()) return *v;
+    fail(key, "must be a number");
+  }
+
+  std::int64_t integer(const std::string& key, std::int64_t fallback) {
+    if (!has(key)) return fallback;
+    const toml::node& node = *table_->get(key);
+    if (node.is_integer()) return *node.value<std::int64_t>();
+    if (node.is_floating_point()) {
+      const double v = *node.value<double>();
+      if (std::floor(v) == v && std::fabs(v) < 9e15) return static_cast<std::int64_t>(v);
+    }
+    fail(key, "must be an integer");
+  }
+
+  std::string string(const std::string& key, const std::string& fallback) {
+    if (!has(key)) return fallback;
+    const toml::node& node = *table_->get(key);
+    if (auto v = node.value<std::string>()) return *v;
+    fail(key, "must be a string");
+  }
+
+  std::vector<double> numbers(const std::string& key) {
+    std::vector<double> out;
+    if (!has(key)) return out;
+    const toml::array* arr = table_->get(key)->as_array();
+    if (!arr) fail(key, "must be an array of numbers");
+    for (const auto& el : *arr) {
+      auto v = el.value<double>();
+      if (!v) fail(key, "must be an array of numbers");
+      out.push_back(*v);
+    }
+    return out;
+  }
+
+  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
+    throw InputError(file_ + ": " + where_ + "." + key + " " + what);
+  }
+
+  // Throws on any key that no accessor asked for.
+  void finish() const {
+    if (!table_) return;
+    for (const auto& [k, v] : *table_) {
+      const std::string key(k.str());
+      if (!known_.count(key)) {
+        std::string list;
+        for (const auto& n : known_) list += (list.empty() ? "" : ", ") + n;
+        throw InputError(file_ + ": unknown key '" + where_ + "." + key + "' (known keys of [" +
+                         where_ + "]: " + list + ")");
+      }
+    }
+  }
+
+ private:
+  const toml::table* table_;
+  std::string where_;
+  std::string file_;
+  std::set<std::string> known_;
+};
+
+// Parses an override value as TOML ("3", "1e-4", "[0, -1, 0]", "\"x\"", "true");
+// anything that is not a valid TOML value is taken as a bare string.
+toml::table parse_value(const std::string& text) {
+  try {
+    toml::table t = toml::parse("v = " + text);
+    if (t.contains("v")) return t;
+  } catch (const toml::parse_error&) {
+  }
+  toml::table t;
+  t.insert("v", text);
+  return t;
+}
+
+void apply_override(toml::table& root, const std::string& spec, const std::string& file) {
+  const auto eq = spec.find('=');
+  if (eq == std::string::npos || eq == 0)
+    throw InputError("--set '" + spec + "': expected KEY=VALUE with KEY as section.key");
+  const std::string key = spec.substr(0, eq);
+  const std::string value = spec.substr(eq + 1);
+  std::vector<std::string> parts;
+  std::stringstream ss(key);
+  for (std::string p; std::getline(ss, p, '.');) parts.push_back(p);
+  if (parts.size() < 2)
+    throw InputError("--set '" + spec + "': KEY must be section.key (for example run.steps=100)");
+  toml::table* table = &root;
+  for (std::size_t i = 0; i + 1 < parts.size(); ++i) {
+    const std::string& p = parts[i];
+    toml::node* next = table->get(p);
+    if (!next) {
+      table->insert(p, toml::table{});
+      next = table->get(p);
+    }
+    if (auto* arr = next->as_array()) {
+      // walls.0.mu: index into an array of tables
+      char* end = nullptr;
+      const long idx = (i + 1 < parts.size()) ? std::strtol(parts[i + 1].c_str(), &end, 10) : -1;
+      if (!end || *end != '\0' || idx < 0 || static_cast<std::size_t>(idx) >= arr->size() ||
+          !arr->get(idx)->is_table())
+        throw InputError("--set '" + spec + "': '" + p + "' is an array in " + file +
+                         "; address an element as " + p + ".INDEX.key");
+      table = arr->get(idx)->as_table();
+      ++i;
+      if (i + 1 >= parts.size())
+        throw InputError("--set '" + spec + "': missing key after " + p + "." + parts[i]);
+      continue;
+    }
+    table = next->as_table();
+    if (!table) throw InputError("--set '" + spec + "': '" + p + "' is not a table in " + file);
+  }
+  toml::table parsed = parse_value(value);
+  table->insert_or_assign(parts.back(), std::move(*parsed.get("v")));
+}
+
+ContactParams read_contact(TableReader& r, const ContactParams& base, bool kt_given_base) {
+  ContactParams c;
+  c.kn = r.number("kn", base.kn);
+  // kt defaults to 2/7 kn (LAMMPS' NULL), following kn unless kt was given.
+  const double kt_default = kt_given_base ? base.kt : 2.0 / 7.0 * c.kn;
+  c.kt = r.number("kt", kt_default);
+  c.gamma_n = r.number("gamma_n", base.gamma_n);
+  c.gamma_t = r.number("gamma_t", base.gamma_t);
+  c.mu = r.number("mu", base.mu);
+  return c;
+}
+
+void check_contact(const ContactParams& c, const std::string& where, const std::string& file) {
+  auto bad = [&](const std::string& key, const std::string& why) {
+    throw InputError(file + ": " + where + "." + key + " " + why);
+  };
+  if (!(c.kn > 0) || !std::isfinite(c.kn)) bad("kn", "must be a positive finite number");
+  if (!(c.kt >= 0) || !std::isfinite(c.kt)) bad("kt", "must be >= 0");
+  if (!(c.gamma_n >= 0) || !std::isfinite(c.gamma_n)) bad("gamma_n", "must be >= 0");
+  if (!(c.gamma_t >= 0) || !std::isfinite(c.gamma_t)) bad("gamma_t", "must be >= 0");
+  if (!(c.mu >= 0) || std::isnan(c.mu)) bad("mu", "must be >= 0");
+  if (c.gamma_t > 0 && c.kt == 0) bad("kt", "must be > 0 when gamma_t > 0");
+}
+
+}  // namespace
+
+Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+  Scene scene;
+  scene.source = path;
+  if (!fs::exists(path)) throw InputError("scene file '" + path + "' does not exist");
+  toml::table root;
+  try {
+    root = toml::parse_file(path);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream os;
+    os << path << ":" << e.source().begin.line << ":" << e.source().begin.column
+       << ": TOML syntax error: " << e.description();
+    throw InputError(os.str());
+  }
+  for (const auto& o : overrides) apply_override(root, o, path);
+
+  const fs::path base_dir = fs::absolute(fs::path(path)).parent_path();
+  const std::set<std::string> sections = {"run",    "particles", "contact", "gravity",
+                                          "walls",  "outlet",    "output",  "neighbor",
+                                          "safety"};
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    if (!sections.count(key)) {
+      std::string list;
+      for (const auto& s : sections) list += (list.empty() ? "" : ", ") + s;
+      throw InputError(path + ": unknown section [" + key + "] (known: " + list + ")");
+    }
+  }
+  auto section = [&](const char* name) -> const toml::table* {
+    const toml::node* n = root.get(name);
+    if (!n) return nullptr;
+    if (!n->is_table()) throw InputError(path + ": '" + name + "' must be a table [" + name + "]");
+    return n->as_table();
+  };
+
+  {  // [run]
+    TableReader r(section("run"), "run", path);
+    scene.run.dt = r.number("dt", scene.run.dt);
+    scene.run.steps = r.integer("steps", 0);
+    const std::int64_t seed = r.integer("seed", 1);
+    if (seed < 0) r.fail("seed", "must be >= 0");
+    scene.run.seed = static_cast<std::uint64_t>(seed);
+    scene.run.thermo_every = static_cast<int>(r.integer("thermo_every", 1000));
+    r.finish();
+    if (!(scene.run.dt > 0) || !std::isfinite(scene.run.dt))
+      r.fail("dt", "must be > 0 (got " + std::to_string(scene.run.dt) + ")");
+    if (scene.run.steps < 0) r.fail("steps", "must be >= 0");
+    if (scene.run.thermo_every <= 0) r.fail("thermo_every", "must be > 0");
+  }
+  {  // [particles]
+    TableReader r(section("particles"), "particles", path);
+    if (!r.has("data")) r.fail("data", "is required: a LAMMPS data file (atom_style sphere)");
+    fs::path data = r.string("data", "");
+    if (data.is_relative()) data = base_dir / data;
+    scene.particles.data = data.lexically_normal().string();
+    for (double t : r.numbers("frozen_types")) {
+      if (t != std::floor(t) || t < 1) r.fail("frozen_types", "must hold positive integer types");
+      scene.particles.frozen_types.push_back(static_cast<int>(t));
+    }
+    r.finish();
+    if (!fs::exists(scene.particles.data))
+      throw InputError(path + ": particles.data file '" + scene.particles.data +
+                       "' does not exist (relative paths resolve against the scene file's folder)");
+  }
+  bool kt_given = false;
+  {  // [contact]
+    TableReader r(section("contact"), "contact", path);
+    kt_given = r.has("kt");
+    scene.contact = read_contact(r, ContactParams{}, false);
+    r.finish();
+    check_contact(scene.contact, "contact", path);
+  }
+  {  // [gravity]
+    TableReader r(section("gravity"), "gravity", path);
+    if (r.has("g")) {
+      const auto g = r.numbers("g");
+      if (g.size() != 3) r.fail("g", "must be an array of 3 numbers [gx, gy, gz]");
+      scene.gravity = {g[0], g[1], g[2]};
+    }
+    r.finish();
+  }
+  if (const toml::node* wn = root.get("walls")) {
+    const toml::array* arr = wn->as_array();
+    if (!arr) throw InputError(path + ": walls must be an array of tables [[walls]]");
+    int index = 0;
+    for (const auto& el : *arr) {
+      const std::string where = "walls[" + std::to_string(index) + "]";
+      if (!el.is_table()) throw InputError(path + ": " + where + " must be a table");
+      TableReader r(el.as_table(), where, path);
+      WallParams w;
+      const std::string plane = r.string("plane", "");
+      if (plane == "x") w.axis = 0;
+      else if (plane == "y") w.axis = 1;
+      else if (plane == "z") w.axis = 2;
+      else r.fail("plane", "must be \"x\", \"y\" or \"z\" (got \"" + plane + "\")");
+      w.has_lo = r.has("lo");
+      w.has_hi = r.has("hi");
+      w.lo = r.number("lo", 0.0);
+      w.hi = r.number("hi", 0.0);
+      w.contact = read_contact(r, scene.contact, kt_given);
+      r.finish();
+      if (!w.has_lo && !w.has_hi) r.fail("lo", "or hi is required: a wall needs at least one bound");
+      if (w.has_lo && w.has_hi && !(w.lo < w.hi)) r.fail("lo", "must be below hi");
+      check_contact(w.contact, where, path);
+      scene.walls.push_back(w);
+      ++index;
+    }
+    if (scene.walls.size() > static_cast<std::size_t>(kMaxWalls))
+      throw InputError(path + ": at most " + std::to_string(kMaxWalls) + " [[walls]] entries");
+  }
+  {  // [outlet]
+    TableReader r(section("outlet"), "outlet", path);
+    scene.outlet.enabled = r.has("below_y");
+    scene.outlet.below_y = r.number("below_y", 0.0);
+    r.finish();
+  }
+  {  // [neighbor]
+    TableReader r(section("neighbor"), "neighbor", path);
+    scene.neighbor.skin = r.number("skin", scene.neighbor.skin);
+    scene.neighbor.rebuild_every = r.integer("rebuild_every", 0);
+    r.finish();
+    if (scene.neighbor.rebuild_every < 0) r.fail("rebuild_every", "must be >= 0");
+    if (!(scene.neighbor.skin > 0)) r.fail("skin", "must be > 0");
+  }
+  {  // [safety]
+    TableReader r(section("safety"), "safety", path);
+    scene.safety.max_overlap_fraction =
+        r.number("max_overlap_fraction", scene.safety.max_overlap_fraction);
+    r.finish();
+    if (!(scene.safety.max_overlap_fraction > 0 && scene.safety.max_overlap_fraction <= 1))
+      r.fail("max_overlap_fraction", "must be in (0, 1]");
+  }
+  {  // [output]
+    TableReader r(section("output"), "output", path);
+    scene.output.dir = r.string("dir", scene.output.dir);
+    scene.output.dump = r.string("dump", "");
+    scene.output.dump_every = r.integer("dump_every", scene.output.dump_every);
+    scene.output.final_data = r.string("final_data", "");
+    r.finish();
+    if (scene.output.final_data.find('/') != std::string::npos)
+      r.fail("final_data", "is a file name inside output.dir, not a path");
+    if (scene.output.dir.empty()) r.fail("dir", "must not be empty");
+    if (scene.output.dump_every <= 0) r.fail("dump_every", "must be > 0");
+    if (scene.output.dump.find('/') != std::string::npos)
+      r.fail("dump", "is a file name inside output.dir, not a path");
+  }
+  return scene;
+}
+
+}  // namespace kdem

@@ -1,0 +1,5 @@
+#include "kdem/scene.hpp"
+
+#include <gtest/gtest.h>
+
+TEST(Scene, Placeholder) { SUCCEED(); }
