@@ -19,6 +19,7 @@ struct ContactGeometry {
 };
 
 struct ContactForce {
+  double overlap;   // radsum - r
   double f[3];      // force on i (the partner receives -f)
   double n_x_ft[3]; // n x F_t: torque on i is -Ri times this, on j -Rj times this
 };
@@ -54,7 +55,8 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
 
   if (update_history)
     for (int k = 0; k < 3; ++k) s[k] += vtr[k] * dt;
-  const double shrmag = compat::sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2]);
+  // LAMMPS tests |s| != 0 before the projection; the square serves, without a sqrt.
+  const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
   const double rsht = (s[0] * d[0] + s[1] * d[1] + s[2] * d[2]) * rsqinv;
   if (update_history)
     for (int k = 0; k < 3; ++k) s[k] -= rsht * d[k];
@@ -63,11 +65,12 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
   double fs[3];
   for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
 
-  const double fsmag = compat::sqrt(fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2]);
+  // Coulomb limit, compared squared so that sticking contacts need no sqrt.
+  const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
   const double fn = c.mu * compat::fabs(ccel * r);
-  if (fsmag > fn) {
-    if (shrmag != 0.0) {
-      const double scale = fn / fsmag;
+  if (fs2 > fn * fn) {
+    if (shr2 != 0.0) {
+      const double scale = fn / compat::sqrt(fs2);
       // LAMMPS divides by kt here; with no tangential damping the term is zero, and
       // kdem keeps it zero (not 0/0) when kt = 0.
       const double lag = c.gamma_t > 0.0 ? damp_t / c.kt : 0.0;
@@ -81,6 +84,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
   }
 
   ContactForce out;
+  out.overlap = overlap;
   for (int k = 0; k < 3; ++k) out.f[k] = d[k] * ccel + fs[k];
   out.n_x_ft[0] = rinv * (d[1] * fs[2] - d[2] * fs[1]);
   out.n_x_ft[1] = rinv * (d[2] * fs[0] - d[0] * fs[2]);

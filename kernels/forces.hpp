@@ -19,72 +19,63 @@ struct StepParams {
   double gravity[3];
 };
 
-// Pair forces. Row owner i accumulates its own sum (written to force/torque),
-// the pair's terms are stored for the partner's gather. Stores the largest
-// overlap / smaller radius in overlap in pair_overlap.
+// Pair forces: one work item per listed pair; stores the pair's terms for the
+// gather and the largest overlap / smaller radius in max_overlap_out.
 template <class ExecSpace, class MemorySpace>
 void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                  const ContactParams& contact, const StepParams& step,
                  Kokkos::View<double, MemorySpace> max_overlap_out) {
-  auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
+  auto x = p.x, v = p.v, omega = p.omega;
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
-  auto offsets = list.offsets, partner = list.partner;
+  auto owner = list.owner, partner = list.partner;
   auto shear = list.shear, pair_force = list.pair_force, pair_n_x_ft = list.pair_n_x_ft;
+  auto touch = list.touch;
   const double dt = step.dt;
   const bool update = step.update_history;
   Kokkos::parallel_reduce(
-      "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(0, p.count),
-      KOKKOS_LAMBDA(const int i, double& max_overlap) {
-        double fi[3] = {0, 0, 0}, ti[3] = {0, 0, 0};
-        const double ri = radius(i), mi = mass(i);
-        const bool frozen_i = (flags(i) & kFrozen) != 0;
-        for (int k = offsets(i); k < offsets(i + 1); ++k) {
-          const int j = partner(k);
-          ContactGeometry g;
-          g.d[0] = x(i, 0) - x(j, 0);
-          g.d[1] = x(i, 1) - x(j, 1);
-          g.d[2] = x(i, 2) - x(j, 2);
-          g.rsq = g.d[0] * g.d[0] + g.d[1] * g.d[1] + g.d[2] * g.d[2];
-          const double rj = radius(j);
-          g.radsum = ri + rj;
-          if (g.rsq >= g.radsum * g.radsum) {
-            for (int c = 0; c < 3; ++c) {
-              shear(k, c) = 0.0;
-              pair_force(k, c) = 0.0;
-              pair_n_x_ft(k, c) = 0.0;
-            }
-            continue;
+      "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(0, list.pairs),
+      KOKKOS_LAMBDA(const int k, double& max_overlap) {
+        const int i = owner(k), j = partner(k);
+        ContactGeometry g;
+        g.d[0] = x(i, 0) - x(j, 0);
+        g.d[1] = x(i, 1) - x(j, 1);
+        g.d[2] = x(i, 2) - x(j, 2);
+        g.rsq = g.d[0] * g.d[0] + g.d[1] * g.d[1] + g.d[2] * g.d[2];
+        const double ri = radius(i), rj = radius(j);
+        g.radsum = ri + rj;
+        if (g.rsq >= g.radsum * g.radsum) {
+          // Out of contact: the shear resets. Pair terms are only written (and read
+          // by the gather) while touching, so most listed pairs cost one byte.
+          if (touch(k)) {
+            touch(k) = 0;
+            for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
           }
-          const double mj = mass(j);
-          g.reff = ri * rj / g.radsum;
-          g.meff = frozen_i ? mj : ((flags(j) & kFrozen) ? mi : mi * mj / (mi + mj));
-          for (int c = 0; c < 3; ++c) {
-            g.vr[c] = v(i, c) - v(j, c);
-            g.wsum[c] = ri * omega(i, c) + rj * omega(j, c);
-          }
-          double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
-          const ContactForce cf = hertz_history(contact, dt, update, g, s);
-          for (int c = 0; c < 3; ++c) {
-            shear(k, c) = s[c];
-            pair_force(k, c) = cf.f[c];
-            pair_n_x_ft(k, c) = cf.n_x_ft[c];
-            fi[c] += cf.f[c];
-            ti[c] -= ri * cf.n_x_ft[c];
-          }
-          const double ratio = (g.radsum - compat::sqrt(g.rsq)) / (ri < rj ? ri : rj);
-          if (ratio > max_overlap) max_overlap = ratio;
+          return;
         }
+        const double mi = mass(i), mj = mass(j);
+        g.reff = ri * rj / g.radsum;
+        g.meff = (flags(i) & kFrozen) ? mj : ((flags(j) & kFrozen) ? mi : mi * mj / (mi + mj));
         for (int c = 0; c < 3; ++c) {
-          force(i, c) = fi[c];
-          torque(i, c) = ti[c];
+          g.vr[c] = v(i, c) - v(j, c);
+          g.wsum[c] = ri * omega(i, c) + rj * omega(j, c);
         }
+        double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
+        const ContactForce cf = hertz_history(contact, dt, update, g, s);
+        touch(k) = 1;
+        for (int c = 0; c < 3; ++c) {
+          shear(k, c) = s[c];
+          pair_force(k, c) = cf.f[c];
+          pair_n_x_ft(k, c) = cf.n_x_ft[c];
+        }
+        const double ratio = cf.overlap / (ri < rj ? ri : rj);
+        if (ratio > max_overlap) max_overlap = ratio;
       },
       Kokkos::Max<double>(max_overlap_out));
 }
 
-// Partner-side gather, gravity, walls, freeze; then the second half kick when
-// step.integrate. Stores the largest wall overlap / radius in overlap in wall_overlap.
+// Per particle: the sum of its contacts in partner-id order, gravity, walls,
+// freeze; then the second half kick when step.integrate. Stores the largest wall overlap / radius in overlap in wall_overlap.
 template <class ExecSpace, class MemorySpace>
 void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                    const WallSet& walls, const StepParams& step,
@@ -93,8 +84,10 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
   auto wall_shear = p.wall_shear;
-  auto t_offsets = list.t_offsets, t_pair = list.t_pair;
+  auto g_offsets = list.gather_offsets;
+  auto gather = list.gather;
   auto pair_force = list.pair_force, pair_n_x_ft = list.pair_n_x_ft;
+  auto touch = list.touch;
   const StepParams st = step;
   const WallSet ws = walls;
   Kokkos::parallel_reduce(
@@ -105,12 +98,15 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           return;
         }
         const double ri = radius(i), mi = mass(i);
-        double f[3] = {force(i, 0), force(i, 1), force(i, 2)};
-        double t[3] = {torque(i, 0), torque(i, 1), torque(i, 2)};
-        for (int q = t_offsets(i); q < t_offsets(i + 1); ++q) {
-          const int k = t_pair(q);
+        double f[3] = {0.0, 0.0, 0.0};
+        double t[3] = {0.0, 0.0, 0.0};
+        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
+          const std::uint32_t code = static_cast<std::uint32_t>(gather(q) & 0xffffffffu);
+          const int k = static_cast<int>(code >> 1);
+          if (!touch(k)) continue;
+          const double sign = (code & 1u) ? -1.0 : 1.0;
           for (int c = 0; c < 3; ++c) {
-            f[c] -= pair_force(k, c);
+            f[c] += sign * pair_force(k, c);
             t[c] -= ri * pair_n_x_ft(k, c);
           }
         }
@@ -119,7 +115,9 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           const WallParams& wall = ws.wall[w];
           const double dist = wall_offset(wall, x(i, wall.axis));
           if (dist * dist > ri * ri) {  // LAMMPS 20220106: contact if rsq <= R^2
-            for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = 0.0;
+            // History resets out of contact; write only when there is one to reset.
+            if (wall_shear(i, 3 * w) != 0.0 || wall_shear(i, 3 * w + 1) != 0.0 || wall_shear(i, 3 * w + 2) != 0.0)
+              for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = 0.0;
             continue;
           }
           ContactGeometry g;
@@ -141,7 +139,7 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
             f[c] += cf.f[c];
             t[c] -= ri * cf.n_x_ft[c];
           }
-          const double ratio = (ri - compat::fabs(dist)) / ri;
+          const double ratio = cf.overlap / ri;
           if (ratio > max_overlap) max_overlap = ratio;
         }
         for (int c = 0; c < 3; ++c) {

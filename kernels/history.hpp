@@ -58,13 +58,16 @@ void save_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpac
   }
 }
 
-// Sets each pair's shear from `map` (zero for pairs not in it).
+// Sets each pair's shear from `map` (zero for pairs not in it), and marks pairs
+// with a stored shear as touching so that a pair which separated during the
+// rebuild step still gets its shear reset.
 template <class ExecSpace, class MemorySpace>
 void restore_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                      const HistoryMap<ExecSpace, MemorySpace>& map) {
   auto id = p.id;
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
+  auto touch = list.touch;
   auto m = map;
   Kokkos::parallel_for(
       "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
@@ -75,8 +78,10 @@ void restore_history(const ParticleViews<MemorySpace>& p, const PairList<MemoryS
             const double sign = id(i) < id(j) ? 1.0 : -1.0;
             const Shear3 value = m.value_at(slot);
             for (int c = 0; c < 3; ++c) shear(k, c) = sign * value.s[c];
+            touch(k) = 1;
           } else {
             for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
+            touch(k) = 0;
           }
         }
       });

@@ -105,13 +105,13 @@ int exclusive_scan_in_place(const char* label, View values, int n) {
 }
 
 // Insertion sort of each CSR row (rows are short: a few entries).
-template <class ExecSpace, class View>
-void sort_rows(const char* label, View offsets, View entries, int rows) {
+template <class ExecSpace, class OffsetView, class EntryView>
+void sort_rows(const char* label, OffsetView offsets, EntryView entries, int rows) {
   Kokkos::parallel_for(
       label, Kokkos::RangePolicy<ExecSpace>(0, rows), KOKKOS_LAMBDA(const int r) {
         const int b = offsets(r), e = offsets(r + 1);
         for (int a = b + 1; a < e; ++a) {
-          const int v = entries(a);
+          const auto v = entries(a);
           int k = a - 1;
           while (k >= b && entries(k) > v) {
             entries(k + 1) = entries(k);
@@ -179,6 +179,11 @@ void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<Memor
   dst.count = n_new;
 }
 
+// Gather-list entry: sorts by partner id; decodes to the pair and the side.
+KOKKOS_INLINE_FUNCTION std::uint64_t gather_entry(int partner_id, int pair, int side) {
+  return (static_cast<std::uint64_t>(partner_id) << 32) | static_cast<std::uint64_t>(2 * pair + side);
+}
+
 // Visits the candidate partners j > i of particle i in a fixed order (a functor,
 // not a generic lambda, so it stays valid device code for every backend).
 template <class MemorySpace>
@@ -220,25 +225,27 @@ struct PairStencil {
 };
 
 // Builds the half list of sorted particles `p` (cells as in bins.offset):
-// pairs with r^2 <= (Ri + Rj + skin)^2, frozen-frozen pairs excluded; then its
-// transpose. Grows the pair storage when needed (only on list builds).
+// pairs with r^2 <= (Ri + Rj + skin)^2, frozen-frozen pairs excluded; then the
+// per-particle gather list sorted by partner id. Grows the pair storage when
+// needed (only on list builds).
 template <class ExecSpace, class MemorySpace>
 void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
                      const BinStorage<MemorySpace>& bins, double skin, PairList<MemorySpace>& list) {
   using int_view = Kokkos::View<int*, MemorySpace>;
   using vec3_view = typename PairList<MemorySpace>::vec3_view;
   const int n = p.count;
+  auto alloc = [](const char* label) { return Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string(label)); };
   if (static_cast<int>(list.offsets.extent(0)) < n + 1) {
-    list.offsets = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_offsets"), n + 1);
-    list.t_offsets = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_offsets"), n + 1);
-    list.t_cursor = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_cursor"), n + 1);
+    list.offsets = int_view(alloc("kdem::pair_offsets"), n + 1);
+    list.gather_offsets = int_view(alloc("kdem::gather_offsets"), n + 1);
+    list.gather_cursor = int_view(alloc("kdem::gather_cursor"), n + 1);
   }
   auto x = p.x;
   auto radius = p.radius;
   auto flags = p.flags;
+  auto id = p.id;
   auto bin_offset = bins.offset;
   auto offsets = list.offsets;
-
   const PairStencil<MemorySpace> for_each_partner{x, radius, flags, bin_offset, grid, skin};
 
   Kokkos::parallel_for(
@@ -250,38 +257,49 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   const int pairs = exclusive_scan_in_place<ExecSpace>("kdem::pair_scan", offsets, n);
   if (list.pair_capacity() < pairs) {
     const int cap = pairs + pairs / 2 + 64;
-    list.partner = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_partner"), cap);
-    list.shear = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_shear"), cap);
-    list.pair_force = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_force"), cap);
-    list.pair_n_x_ft = vec3_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_n_x_ft"), cap);
-    list.t_pair = int_view(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::pair_t_pair"), cap);
+    list.owner = int_view(alloc("kdem::pair_owner"), cap);
+    list.partner = int_view(alloc("kdem::pair_partner"), cap);
+    list.shear = vec3_view(alloc("kdem::pair_shear"), cap);
+    list.pair_force = vec3_view(alloc("kdem::pair_force"), cap);
+    list.pair_n_x_ft = vec3_view(alloc("kdem::pair_n_x_ft"), cap);
+    list.touch = Kokkos::View<std::uint8_t*, MemorySpace>(alloc("kdem::pair_touch"), cap);
+    list.gather = Kokkos::View<std::uint64_t*, MemorySpace>(alloc("kdem::gather"), 2 * cap);
   }
   list.pairs = pairs;
+  auto owner = list.owner;
   auto partner = list.partner;
   Kokkos::parallel_for(
       "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
         int slot = offsets(i);
-        for_each_partner(i, [&](int j) { partner(slot++) = j; });
+        for_each_partner(i, [&](int j) {
+          owner(slot) = i;
+          partner(slot++) = j;
+        });
       });
 
-  // Transpose: for each particle, the pairs in which it is the partner j.
-  auto t_offsets = list.t_offsets;
-  auto t_pair = list.t_pair;
-  Kokkos::deep_copy(Kokkos::subview(t_offsets, Kokkos::make_pair(0, n + 1)), 0);
+  // Gather list: own row entries first, partner entries through a cursor, then
+  // each particle's entries sorted by partner id.
+  auto g_offsets = list.gather_offsets;
+  auto g_cursor = list.gather_cursor;
+  auto gather = list.gather;
   Kokkos::parallel_for(
-      "kdem::pair_t_count", Kokkos::RangePolicy<ExecSpace>(0, pairs),
-      KOKKOS_LAMBDA(const int k) { Kokkos::atomic_add(&t_offsets(partner(k)), 1); });
-  exclusive_scan_in_place<ExecSpace>("kdem::pair_t_scan", t_offsets, n);
-  // Fill through a cursor per particle, then sort each row into pair order.
-  auto cursor = list.t_cursor;
+      "kdem::gather_init", Kokkos::RangePolicy<ExecSpace>(0, n + 1),
+      KOKKOS_LAMBDA(const int i) { g_offsets(i) = i < n ? offsets(i + 1) - offsets(i) : 0; });
   Kokkos::parallel_for(
-      "kdem::pair_t_cursor", Kokkos::RangePolicy<ExecSpace>(0, n),
-      KOKKOS_LAMBDA(const int i) { cursor(i) = t_offsets(i); });
+      "kdem::gather_count", Kokkos::RangePolicy<ExecSpace>(0, pairs),
+      KOKKOS_LAMBDA(const int k) { Kokkos::atomic_add(&g_offsets(partner(k)), 1); });
+  exclusive_scan_in_place<ExecSpace>("kdem::gather_scan", g_offsets, n);
   Kokkos::parallel_for(
-      "kdem::pair_t_fill", Kokkos::RangePolicy<ExecSpace>(0, pairs), KOKKOS_LAMBDA(const int k) {
-        t_pair(Kokkos::atomic_fetch_add(&cursor(partner(k)), 1)) = k;
+      "kdem::gather_own", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        int slot = g_offsets(i);
+        for (int k = offsets(i); k < offsets(i + 1); ++k) gather(slot++) = gather_entry(id(partner(k)), k, 0);
+        g_cursor(i) = slot;
       });
-  sort_rows<ExecSpace>("kdem::pair_t_sort", t_offsets, t_pair, n);
+  Kokkos::parallel_for(
+      "kdem::gather_partner", Kokkos::RangePolicy<ExecSpace>(0, pairs), KOKKOS_LAMBDA(const int k) {
+        gather(Kokkos::atomic_fetch_add(&g_cursor(partner(k)), 1)) = gather_entry(id(owner(k)), k, 1);
+      });
+  sort_rows<ExecSpace>("kdem::gather_sort", g_offsets, gather, n);
 }
 
 }  // namespace kernels

@@ -143,7 +143,7 @@ void Engine::check() {
   Kokkos::deep_copy(po, m.pair_overlap);
   Kokkos::deep_copy(wo, m.wall_overlap);
   const double o = std::max(po, wo);
-  if (o > options_.max_overlap_fraction) fail_overlap(step_, o);
+  if (o > options_.max_overlap_fraction) fail_overlap(step_, o, false);
   const HostParticles s = snapshot();
   for (std::size_t i = 0; i < s.size(); ++i)
     for (int c = 0; c < 3; ++c)
@@ -156,7 +156,7 @@ void Engine::step() {
   auto& m = *impl_;
   const kernels::StepStatus status = kernels::initial_integrate<ExecSpace>(
       m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
-  if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap);
+  if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap, true);
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
   const double trigger = 0.5 * options_.skin;
@@ -248,42 +248,57 @@ void Engine::fail_non_finite(std::int64_t step) const {
   throw SimulationError(os.str());
 }
 
-void Engine::fail_overlap(std::int64_t step, double ratio) const {
-  const HostParticles s = snapshot();
-  // Find the worst pair on the host (only on this failure path).
+void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const {
+  HostParticles s = snapshot();
+  // The overlap was measured by the last force pass; when the first half-step has
+  // already moved the particles, step them back (x - dt v) to find the culprits.
+  const auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->p.flags);
+  if (positions_advanced)
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (!(flags(i) & kFrozen))
+        for (int c = 0; c < 3; ++c) s.x[i][c] -= options_.dt * s.v[i][c];
   double worst = -1.0;
-  std::int64_t a = -1, b = -1;
+  std::string culprit;
+  const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
+  const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
+  for (int i = 0; i < impl_->p.count; ++i) {
+    for (int k = list_offsets(i); k < list_offsets(i + 1); ++k) {
+      const int j = list_partner(k);
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
+      const double q = (s.radius[i] + s.radius[j] - std::sqrt(d2)) / std::min(s.radius[i], s.radius[j]);
+      if (q > worst) {
+        worst = q;
+        culprit = "particles id " + std::to_string(s.id[i]) + " and " + std::to_string(s.id[j]);
+      }
+    }
+    for (int w = 0; w < options_.walls.count; ++w) {
+      const WallParams& wall = options_.walls.wall[w];
+      const double dist = kernels::wall_offset(wall, s.x[i][wall.axis]);
+      if (dist == 0.0 || std::fabs(dist) > s.radius[i]) continue;
+      const double q = (s.radius[i] - std::fabs(dist)) / s.radius[i];
+      if (q > worst) {
+        worst = q;
+        culprit = "particle id " + std::to_string(s.id[i]) + " against wall " + std::to_string(w) + " (" +
+                  "xyz"[wall.axis] + " plane)";
+      }
+    }
+  }
   double vmax = 0.0, rmin = 1e300, mmin = 1e300;
   for (std::size_t i = 0; i < s.size(); ++i) {
     vmax = std::max(vmax, std::sqrt(s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2]));
     rmin = std::min(rmin, s.radius[i]);
     mmin = std::min(mmin, s.mass[i]);
   }
-  const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
-  const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
-  for (int i = 0; i < impl_->p.count; ++i)
-    for (int k = list_offsets(i); k < list_offsets(i + 1); ++k) {
-      const int j = list_partner(k);
-      double d2 = 0;
-      for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
-      const double r = std::sqrt(d2);
-      const double q = (s.radius[i] + s.radius[j] - r) / std::min(s.radius[i], s.radius[j]);
-      if (q > worst) {
-        worst = q;
-        a = s.id[i];
-        b = s.id[j];
-      }
-    }
   std::ostringstream os;
   os << "step " << step << ": overlap of " << ratio << " of the radius exceeds safety.max_overlap_fraction = "
      << options_.max_overlap_fraction;
-  if (a >= 0 && worst >= 0.999 * ratio) os << " (particles id " << a << " and " << b << ")";
-  else os << " (a particle against a wall)";
-  const double speed = std::max(vmax, 1e-3);
-  const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, 2 * speed);
+  if (!culprit.empty()) os << " (" << culprit << ")";
+  const double speed = std::max(2 * vmax, 1e-3);
+  const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
   os << ". Likely cause: dt = " << options_.dt << " is too large for kn = " << options_.contact.kn
-     << " at impact speeds up to " << 2 * speed << " (Hertz contact time ~" << tc
-     << "; dt <= " << tc / 50 << " resolves it), or kn is too soft for the load.";
+     << " at impact speeds up to " << speed << " (Hertz contact time ~" << tc << "; dt <= " << tc / 50
+     << " resolves it), or kn is too soft for the load.";
   throw SimulationError(os.str());
 }
 

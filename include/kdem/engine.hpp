@@ -76,7 +76,7 @@ class Engine {
   void rebuild(bool remove_outlet);
   void compute_forces(bool update_history, bool integrate);
   [[noreturn]] void fail_non_finite(std::int64_t step) const;
-  [[noreturn]] void fail_overlap(std::int64_t step, double ratio) const;
+  [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const;
 };
 
 }  // namespace kdem

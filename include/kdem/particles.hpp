@@ -46,21 +46,32 @@ struct ParticleViews {
 };
 
 // Half neighbour list (j > i in the current particle order) in CSR form, with the
-// per-pair shear history and the per-pair force terms that make the force sum
-// deterministic: row owners sum their row in order, partners gather theirs through
-// the transposed list in ascending pair order.
+// per-pair shear history and force terms, plus a per-particle "gather" list.
+//
+// Determinism: each contact is evaluated once (the pair kernel), and every
+// particle then sums the terms of its contacts in ascending order of the partner's
+// global id. Swapping the roles of i and j negates every term exactly in IEEE
+// arithmetic, so a particle's force depends only on the physical state: not on the
+// thread count, the list build schedule, the spatial sort, or which other particles
+// share the views (ensembles).
 template <class MemorySpace>
 struct PairList {
   using int_view = Kokkos::View<int*, MemorySpace>;
   using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutLeft, MemorySpace>;
-  int_view offsets;    // n + 1
-  int_view partner;    // pair -> j
-  vec3_view shear;     // pair -> stored tangential displacement (orientation i->j)
-  vec3_view pair_force;  // pair -> force on i (j receives the opposite)
-  vec3_view pair_n_x_ft; // pair -> n x F_t (torques: -R_i and -R_j times this)
-  int_view t_offsets;  // n + 1: pairs in which the particle is the partner j
-  int_view t_pair;
-  int_view t_cursor;   // scratch for filling the transpose
+  int_view offsets;       // n + 1: row ranges
+  int_view owner;         // pair -> i (row owner)
+  int_view partner;       // pair -> j
+  vec3_view shear;        // pair -> stored tangential displacement (orientation i->j)
+  vec3_view pair_force;   // pair -> force on i (j receives the opposite)
+  vec3_view pair_n_x_ft;  // pair -> n x F_t (torques: -R_i and -R_j times this)
+  // pair -> 1 while in contact; the pair terms above are valid only then, and a
+  // pair with touch 0 has zero shear.
+  Kokkos::View<std::uint8_t*, MemorySpace> touch;
+  // Per particle: its pairs (as i or j) sorted by partner id. Entry encoding:
+  // (partner id << 32) | (2 * pair + side), side 1 when the particle is j.
+  int_view gather_offsets;  // n + 1
+  Kokkos::View<std::uint64_t*, MemorySpace> gather;
+  int_view gather_cursor;   // scratch for filling
   int pairs = 0;
 
   int pair_capacity() const { return static_cast<int>(partner.extent(0)); }

@@ -1,0 +1,212 @@
+// Bad input is an error that names the key or file, with a non-zero exit; a run
+// that goes wrong stops with a reason and keeps what it wrote.
+#include "kdem/io.hpp"
+#include "kdem/scene.hpp"
+#include "test_util.hpp"
+
+#include <gtest/gtest.h>
+
+namespace {
+
+using kdem_test::fs::path;
+
+const char* kScene = R"(
+[run]
+dt = 1e-4
+steps = 10
+[particles]
+data = "scene.data"
+[contact]
+kn = 2.0e5
+gamma_n = 50.0
+mu = 0.5
+[gravity]
+g = [0.0, -1.0, 0.0]
+[[walls]]
+plane = "y"
+lo = 0.0
+[output]
+dir = "out"
+dump = "traj.dump"
+dump_every = 5
+)";
+
+void write_two_spheres(const path& file) {
+  kdem::HostParticles p;
+  p.push(1, 1, 1.0, 1.9098593171027443, {0.0, 0.6, 0.0});
+  p.push(2, 1, 1.0, 1.9098593171027443, {1.5, 0.6, 0.0});
+  p.box_lo = {-5, -5, -5};
+  p.box_hi = {5, 5, 5};
+  kdem::write_lammps_data(file.string(), p);
+}
+
+struct Case {
+  const char* name;
+  std::string set;       // --set arguments (may be empty)
+  std::string expected;  // text the error message must contain
+};
+
+class BadInput : public ::testing::Test {
+ protected:
+  path dir;
+  void SetUp() override {
+    dir = kdem_test::scratch_dir();
+    kdem_test::write_text(dir / "scene.toml", kScene);
+    write_two_spheres(dir / "scene.data");
+  }
+  void expect_input_error(const std::string& args, const std::string& expected) {
+    const auto r = kdem_test::run_kdem(dir, "run scene.toml " + args);
+    EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.output;
+    EXPECT_NE(r.output.find(expected), std::string::npos) << "expected '" << expected << "' in:\n" << r.output;
+  }
+};
+
+TEST_F(BadInput, ValidSceneRuns) {
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_TRUE(kdem_test::fs::exists(dir / "out" / "summary.json"));
+}
+
+TEST_F(BadInput, OverrideErrorsNameTheKey) {
+  const Case cases[] = {
+      {"unknown key", "--set contact.kk=3", "contact.kk"},
+      {"unknown section", "--set foo.bar=1", "[foo]"},
+      {"dt zero", "--set run.dt=0", "run.dt"},
+      {"dt negative", "--set run.dt=-1e-4", "run.dt"},
+      {"dt not a number", "--set run.dt=fast", "run.dt"},
+      {"negative steps", "--set run.steps=-3", "run.steps"},
+      {"steps not integer", "--set run.steps=2.5", "run.steps"},
+      {"no key", "--set steps=3", "section.key"},
+      {"no value", "--set run.steps", "KEY=VALUE"},
+      {"negative mu", "--set contact.mu=-0.1", "contact.mu"},
+      {"zero kn", "--set contact.kn=0", "contact.kn"},
+      {"bad gravity", "--set gravity.g=[0,1]", "gravity.g"},
+      {"bad plane", "--set walls.0.plane=w", "walls[0].plane"},
+      {"wall index out of range", "--set walls.3.mu=0.1", "walls"},
+      {"wall bounds reversed", "--set walls.0.hi=-1", "walls[0].lo"},
+      {"dump path", "--set output.dump=a/b.dump", "output.dump"},
+      {"missing data", "--set particles.data=nothere.data", "nothere.data"},
+      {"bad skin", "--set neighbor.skin=0", "neighbor.skin"},
+      {"bad overlap limit", "--set safety.max_overlap_fraction=2", "safety.max_overlap_fraction"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    expect_input_error(c.set, c.expected);
+  }
+}
+
+TEST_F(BadInput, WallWithoutBound) {
+  std::string text = kScene;
+  text.replace(text.find("lo = 0.0"), 8, "mu = 0.1");
+  kdem_test::write_text(dir / "scene.toml", text);
+  expect_input_error("", "walls[0].lo");
+}
+
+TEST_F(BadInput, MissingSceneFile) {
+  const auto r = kdem_test::run_kdem(dir, "run nothere.toml");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.output.find("nothere.toml"), std::string::npos) << r.output;
+}
+
+TEST_F(BadInput, TomlSyntaxErrorHasLine) {
+  kdem_test::write_text(dir / "scene.toml", "[run]\ndt = = 3\n");
+  expect_input_error("", "scene.toml:2");
+}
+
+TEST_F(BadInput, DataFileErrorsHaveLine) {
+  const char* header = "t\n\n2 atoms\n1 atom types\n\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # sphere\n\n";
+  const Case cases[] = {
+      {"short row", "1 1 1.0 1.0 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "scene.data:12"},
+      {"count mismatch", "1 1 1.0 1.0 0.5 0.5 0.5\n", "header says 2"},
+      {"zero diameter", "1 1 0.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "diameter"},
+      {"duplicate id", "1 1 1.0 1.0 0.5 0.5 0.5\n1 1 1.0 1.0 0.5 0.5 0.5\n", "duplicate atom id 1"},
+      {"unknown velocity id", "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 2.5 0.5 0.5\n\nVelocities\n\n7 0 0 0 0 0 0\n",
+       "unknown atom id 7"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    kdem_test::write_text(dir / "scene.data", std::string(header) + c.set);
+    expect_input_error("", c.expected);
+  }
+}
+
+TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
+  // Two spheres approaching at speed 50 with dt far too large for kn: the overlap
+  // guard must stop the run, naming the step, the particles and dt.
+  kdem::HostParticles p;
+  p.push(1, 1, 1.0, 1.9098593171027443, {0.0, 2.0, 0.0});
+  p.push(2, 1, 1.0, 1.9098593171027443, {3.0, 2.0, 0.0});
+  p.v[0] = {25.0, 0, 0};
+  p.v[1] = {-25.0, 0, 0};
+  p.box_lo = {-5, -5, -5};
+  p.box_hi = {5, 5, 5};
+  kdem::write_lammps_data((dir / "scene.data").string(), p);
+  const auto r = kdem_test::run_kdem(
+      dir, "run scene.toml --set run.dt=1e-2 --set run.steps=2000 --set output.dump_every=1 --set gravity.g=[0,0,0]");
+  EXPECT_EQ(r.exit_code, 3) << r.output;
+  EXPECT_NE(r.output.find("step "), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("id 1 and 2"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("dt"), std::string::npos) << r.output;
+  const auto frames = kdem_test::read_dump(dir / "out" / "traj.dump");
+  ASSERT_GE(frames.size(), 2u);
+  for (const auto& f : frames) EXPECT_EQ(f.atoms.size(), 2u);  // every frame complete
+  const std::string summary = kdem_test::read_text(dir / "out" / "summary.json");
+  EXPECT_NE(summary.find("\"status\": \"failed\""), std::string::npos) << summary;
+  // The same scene at a resolving dt runs through.
+  const auto ok = kdem_test::run_kdem(
+      dir, "run scene.toml --set run.dt=1e-5 --set run.steps=20000 --set output.dump_every=1000 "
+           "--set gravity.g=[0,0,0] --set output.dir=out_ok");
+  EXPECT_EQ(ok.exit_code, 0) << ok.output;
+}
+
+// The parser on its own: every accepted key lands where it should.
+TEST(SceneParser, ReadsEveryKeyAndDefaults) {
+  const path dir = kdem_test::scratch_dir();
+  write_two_spheres(dir / "scene.data");
+  kdem_test::write_text(dir / "scene.toml", std::string(kScene) + "\n[outlet]\nbelow_y = -5.0\n");
+  const kdem::Scene s = kdem::load_scene((dir / "scene.toml").string(),
+                                         {"contact.kn=1e6", "walls.0.mu=0.25", "run.steps=77"});
+  EXPECT_EQ(s.run.steps, 77);
+  EXPECT_DOUBLE_EQ(s.contact.kn, 1e6);
+  EXPECT_DOUBLE_EQ(s.contact.kt, 2.0 / 7.0 * 1e6);  // kt follows kn when not given
+  ASSERT_EQ(s.walls.size(), 1u);
+  EXPECT_EQ(s.walls[0].axis, 1);
+  EXPECT_TRUE(s.walls[0].has_lo);
+  EXPECT_FALSE(s.walls[0].has_hi);
+  EXPECT_DOUBLE_EQ(s.walls[0].contact.mu, 0.25);
+  EXPECT_DOUBLE_EQ(s.walls[0].contact.kn, 1e6);  // wall inherits [contact]
+  EXPECT_DOUBLE_EQ(s.walls[0].contact.gamma_n, 50.0);
+  EXPECT_TRUE(s.outlet.enabled);
+  EXPECT_DOUBLE_EQ(s.outlet.below_y, -5.0);
+  EXPECT_DOUBLE_EQ(s.gravity[1], -1.0);
+  EXPECT_EQ(s.particles.data, (dir / "scene.data").lexically_normal().string());
+}
+
+TEST(DataFile, RoundTripKeepsEveryValue) {
+  const path dir = kdem_test::scratch_dir();
+  kdem::HostParticles p;
+  p.push(5, 2, 0.7, 3.1, {0.1, -0.2, 1.0 / 3.0});
+  p.push(9, 1, 1.3, 1.0, {2.0, 2.5, 0.25});
+  p.v[1] = {1e-17, -3.5, 2.0 / 7.0};
+  p.omega[0] = {0.5, -0.25, 1e10};
+  p.box_lo = {-1, -2, -3};
+  p.box_hi = {4, 5, 6};
+  kdem::write_lammps_data((dir / "p.data").string(), p);
+  const kdem::HostParticles q = kdem::read_lammps_data((dir / "p.data").string());
+  ASSERT_EQ(q.size(), 2u);
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(q.id[i], p.id[i]);
+    EXPECT_EQ(q.type[i], p.type[i]);
+    EXPECT_DOUBLE_EQ(q.radius[i], p.radius[i]);
+    EXPECT_NEAR(q.mass[i], p.mass[i], 1e-15 * p.mass[i]);
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_EQ(q.x[i][c], p.x[i][c]);
+      EXPECT_EQ(q.v[i][c], p.v[i][c]);
+      EXPECT_EQ(q.omega[i][c], p.omega[i][c]);
+    }
+  }
+  EXPECT_EQ(q.box_lo, p.box_lo);
+  EXPECT_EQ(q.box_hi, p.box_hi);
+}
+
+}  // namespace

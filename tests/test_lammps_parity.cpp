@@ -1,0 +1,524 @@
+// LAMMPS parity: small scenes written three ways (a LAMMPS data file, a kdem
+// scene and the equivalent LAMMPS input), run through both codes, and compared
+// frame by frame. kdem follows LAMMPS' gran/hertz/history, fix wall/gran
+// hertz/history, fix nve/sphere, fix freeze and fix evaporate step for step, so the
+// trajectories must agree to round-off (relative 1e-8 with a scale of 1, so values
+// near zero compare absolutely).
+//
+// Each scene also asserts a few physical facts about kdem's own result (momentum
+// conservation, dissipation, rolling, removal through the outlet...), so a scene
+// that stopped exercising what it is named after would fail instead of passing
+// trivially.
+#include "test_util.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <optional>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace {
+
+using namespace kdem_test;
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kParityTolerance = 1e-8;
+
+std::string num(double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.17g", v);
+  return buf;
+}
+
+struct Atom {
+  int id = 0;
+  int type = 1;  // 1 mobile, 2 frozen
+  double diameter = 1.0;
+  double density = 1.0;
+  std::array<double, 3> x{0, 0, 0}, v{0, 0, 0}, w{0, 0, 0};
+  double mass() const { return density * kPi * diameter * diameter * diameter / 6.0; }
+};
+
+struct Wall {
+  char plane = 'x';
+  std::optional<double> lo, hi;
+  double mu = 0.5;
+  // Per-wall overrides of the [contact] values (unset: inherit).
+  std::optional<double> kn, kt, gamma_n, gamma_t;
+};
+
+struct Spec {
+  std::vector<Atom> atoms;
+  std::array<double, 3> box_lo{-10, -10, -10}, box_hi{10, 10, 10};
+  double dt = 1e-4;
+  long steps = 1000;
+  long dump_every = 100;
+  double kn = 2.0e5;
+  std::optional<double> kt;  // unset: LAMMPS NULL / kdem default (2/7 kn)
+  double gamma_n = 50.0;
+  double gamma_t = 0.0;
+  double mu = 0.5;
+  std::array<double, 3> g{0, 0, 0};
+  std::vector<Wall> walls;
+  bool frozen_base = false;  // type 2 is frozen
+  std::optional<double> outlet_below_y;
+  double skin = 0.2;
+  long rebuild_every = 0;
+};
+
+std::string data_file(const Spec& s) {
+  std::ostringstream os;
+  int ntypes = 1;
+  for (const Atom& a : s.atoms) ntypes = std::max(ntypes, a.type);
+  os << "kdem parity scene\n\n" << s.atoms.size() << " atoms\n" << ntypes << " atom types\n\n";
+  const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
+  for (int d = 0; d < 3; ++d) os << num(s.box_lo[d]) << " " << num(s.box_hi[d]) << " " << names[d] << "\n";
+  os << "\nAtoms # sphere\n\n";
+  for (const Atom& a : s.atoms)
+    os << a.id << " " << a.type << " " << num(a.diameter) << " " << num(a.density) << " " << num(a.x[0]) << " "
+       << num(a.x[1]) << " " << num(a.x[2]) << "\n";
+  os << "\nVelocities\n\n";
+  for (const Atom& a : s.atoms)
+    os << a.id << " " << num(a.v[0]) << " " << num(a.v[1]) << " " << num(a.v[2]) << " " << num(a.w[0]) << " "
+       << num(a.w[1]) << " " << num(a.w[2]) << "\n";
+  return os.str();
+}
+
+std::string kdem_scene(const Spec& s) {
+  std::ostringstream os;
+  os << "[run]\ndt = " << num(s.dt) << "\nsteps = " << s.steps << "\nseed = 1\n\n";
+  os << "[particles]\ndata = \"scene.data\"\n";
+  if (s.frozen_base) os << "frozen_types = [2]\n";
+  os << "\n[contact]\nkn = " << num(s.kn) << "\n";
+  if (s.kt) os << "kt = " << num(*s.kt) << "\n";
+  os << "gamma_n = " << num(s.gamma_n) << "\ngamma_t = " << num(s.gamma_t) << "\nmu = " << num(s.mu) << "\n\n";
+  os << "[gravity]\ng = [" << num(s.g[0]) << ", " << num(s.g[1]) << ", " << num(s.g[2]) << "]\n\n";
+  for (const Wall& w : s.walls) {
+    os << "[[walls]]\nplane = \"" << w.plane << "\"\n";
+    if (w.lo) os << "lo = " << num(*w.lo) << "\n";
+    if (w.hi) os << "hi = " << num(*w.hi) << "\n";
+    os << "mu = " << num(w.mu) << "\n";
+    if (w.kn) os << "kn = " << num(*w.kn) << "\n";
+    if (w.kt) os << "kt = " << num(*w.kt) << "\n";
+    if (w.gamma_n) os << "gamma_n = " << num(*w.gamma_n) << "\n";
+    if (w.gamma_t) os << "gamma_t = " << num(*w.gamma_t) << "\n";
+    os << "\n";
+  }
+  if (s.outlet_below_y) os << "[outlet]\nbelow_y = " << num(*s.outlet_below_y) << "\n\n";
+  os << "[neighbor]\nskin = " << num(s.skin) << "\nrebuild_every = " << s.rebuild_every << "\n\n";
+  os << "[output]\ndir = \"out\"\ndump = \"traj.dump\"\ndump_every = " << s.dump_every << "\n";
+  return os.str();
+}
+
+// The gran/hertz/history coefficients "kn kt gamma_n gamma_t mu dampflag" as LAMMPS
+// reads them (kt NULL: LAMMPS' own 2/7 kn default).
+std::string lammps_coeffs(double kn, const std::optional<double>& kt, double gamma_n, double gamma_t, double mu) {
+  return num(kn) + " " + (kt ? num(*kt) : std::string("NULL")) + " " + num(gamma_n) + " " + num(gamma_t) + " " +
+         num(mu) + " " + (gamma_t > 0 ? "1" : "0");
+}
+
+std::string lammps_input(const Spec& s) {
+  std::ostringstream os;
+  os << "units lj\natom_style sphere\nboundary f f f\nnewton off\ncomm_modify vel yes\n"
+     << "read_data scene.data\n"
+     << "group mobile type 1\n";
+  if (s.frozen_base) os << "group base type 2\n";
+  os << "neighbor " << num(s.skin) << " bin\n"
+     << "neigh_modify delay 0 every 1 check yes" << (s.frozen_base ? " exclude group base base" : "") << "\n"
+     << "pair_style gran/hertz/history " << lammps_coeffs(s.kn, s.kt, s.gamma_n, s.gamma_t, s.mu) << "\n"
+     << "pair_coeff * *\n"
+     << "timestep " << num(s.dt) << "\n";
+  if (s.frozen_base) os << "fix freeze base freeze\n";
+  os << "fix integ mobile nve/sphere\n";
+  const double gmag = std::sqrt(s.g[0] * s.g[0] + s.g[1] * s.g[1] + s.g[2] * s.g[2]);
+  if (gmag > 0)
+    os << "fix grav mobile gravity " << num(gmag) << " vector " << num(s.g[0]) << " " << num(s.g[1]) << " "
+       << num(s.g[2]) << "\n";
+  int k = 0;
+  for (const Wall& w : s.walls) {
+    const double kn = w.kn.value_or(s.kn);
+    // kdem's wall kt: the wall's own, else [contact].kt when given, else 2/7 of the
+    // wall's kn (LAMMPS NULL).
+    std::optional<double> kt = w.kt ? w.kt : s.kt;
+    os << "fix wall" << k++ << " mobile wall/gran hertz/history "
+       << lammps_coeffs(kn, kt, w.gamma_n.value_or(s.gamma_n), w.gamma_t.value_or(s.gamma_t), w.mu) << " "
+       << w.plane << "plane " << (w.lo ? num(*w.lo) : "NULL") << " " << (w.hi ? num(*w.hi) : "NULL") << "\n";
+  }
+  if (s.outlet_below_y) {
+    os << "region outlet block INF INF INF " << num(*s.outlet_below_y) << " INF INF units box\n"
+       << "fix evap mobile evaporate 1 100000 outlet 1234\n"
+       << "thermo_modify lost ignore\n";
+  }
+  os << "thermo " << s.steps << "\n"
+     << "dump d all custom " << s.dump_every << " lmp.dump id type x y z vx vy vz omegax omegay omegaz\n"
+     << "dump_modify d sort id format float %.17g\n"
+     << "run " << s.steps << "\n";
+  return os.str();
+}
+
+struct Runs {
+  std::vector<Frame> kdem, lammps;
+  fs::path dir;
+};
+
+// Writes the scene into dir/kdem and dir/lammps and runs both codes.
+void run_both(const Spec& s, Runs& out) {
+  out.dir = scratch_dir();
+  const fs::path kd = out.dir / "kdem", ld = out.dir / "lammps";
+  fs::create_directories(kd);
+  fs::create_directories(ld);
+  write_text(kd / "scene.data", data_file(s));
+  write_text(kd / "scene.toml", kdem_scene(s));
+  write_text(ld / "scene.data", data_file(s));
+  write_text(ld / "in.scene", lammps_input(s));
+  const CommandResult k = run_kdem(kd, "run scene.toml");
+  ASSERT_EQ(k.exit_code, 0) << "kdem failed in " << kd << ":\n" << k.output;
+  const CommandResult l = run_lammps(ld, "in.scene");
+  ASSERT_EQ(l.exit_code, 0) << "LAMMPS failed in " << ld << ":\n" << l.output;
+  out.kdem = read_dump(kd / "out" / "traj.dump");
+  out.lammps = read_dump(ld / "lmp.dump");
+}
+
+// Every frame: same step, same atoms (ids and types), values within tolerance.
+void expect_parity(const Spec& s, const Runs& r, double tol = kParityTolerance) {
+  const std::size_t expected_frames = static_cast<std::size_t>(s.steps / s.dump_every) + 1;
+  ASSERT_EQ(r.lammps.size(), expected_frames) << "LAMMPS dump in " << r.dir << " is incomplete";
+  ASSERT_EQ(r.kdem.size(), expected_frames) << "kdem dump in " << r.dir << " is incomplete";
+  double worst = 0.0;
+  for (std::size_t f = 0; f < expected_frames; ++f) {
+    const Frame& a = r.kdem[f];
+    const Frame& b = r.lammps[f];
+    ASSERT_EQ(a.step, b.step) << "frame " << f;
+    ASSERT_EQ(a.atoms.size(), b.atoms.size())
+        << "step " << a.step << ": kdem has " << a.atoms.size() << " atoms, LAMMPS " << b.atoms.size();
+    for (const auto& [id, type] : b.type) {
+      auto it = a.type.find(id);
+      ASSERT_TRUE(it != a.type.end()) << "step " << a.step << ": atom " << id << " missing from kdem's dump";
+      ASSERT_EQ(it->second, type) << "step " << a.step << ": atom " << id;
+    }
+    const double d = max_relative_difference(a, b, 1.0);
+    ASSERT_GE(d, 0.0) << "step " << a.step << ": atom sets differ";
+    EXPECT_LE(d, tol) << "step " << a.step << ": kdem and LAMMPS differ by " << d << " (relative)";
+    worst = std::max(worst, d);
+  }
+  std::printf("[ parity   ] %zu frames, %zu..%zu atoms, worst relative difference %.3g\n", expected_frames,
+              r.kdem.back().atoms.size(), r.kdem.front().atoms.size(), worst);
+  ::testing::Test::RecordProperty("worst_relative_difference", num(worst));
+}
+
+// Random non-overlapping mobile spheres in a box region (deterministic: fixed seed).
+// Rejects any candidate closer than the sum of radii + gap to a sphere already
+// placed (including the ones in `atoms` before the call).
+void add_random_spheres(std::vector<Atom>& atoms, int count, std::array<double, 3> lo, std::array<double, 3> hi,
+                        double dmin, double dmax, unsigned seed, double gap = 0.02) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  int placed = 0;
+  for (long attempt = 0; placed < count; ++attempt) {
+    ASSERT_LT(attempt, 1000000L) << "could not place " << count << " spheres without overlap";
+    Atom a;
+    a.id = static_cast<int>(atoms.size()) + 1;
+    a.type = 1;
+    a.diameter = dmin + (dmax - dmin) * u(rng);
+    const double r = 0.5 * a.diameter;
+    for (int d = 0; d < 3; ++d) a.x[d] = lo[d] + r + (hi[d] - lo[d] - 2 * r) * u(rng);
+    bool ok = true;
+    for (const Atom& b : atoms) {
+      double d2 = 0;
+      for (int d = 0; d < 3; ++d) d2 += (a.x[d] - b.x[d]) * (a.x[d] - b.x[d]);
+      const double sep = r + 0.5 * b.diameter + gap;
+      if (d2 < sep * sep) {
+        ok = false;
+        break;
+      }
+    }
+    if (!ok) continue;
+    atoms.push_back(a);
+    ++placed;
+  }
+}
+
+// A flat plate of frozen type-2 spheres (diameter 1) centred at height y, on the
+// unit grid x = x0 + 0.5 + i, z = z0 + 0.5 + k; `skip_x(x)` leaves openings.
+template <class Skip>
+void add_frozen_plate(std::vector<Atom>& atoms, double y, int nx, int nz, Skip skip_x) {
+  for (int k = 0; k < nz; ++k)
+    for (int i = 0; i < nx; ++i) {
+      const double x = 0.5 + i;
+      if (skip_x(x)) continue;
+      Atom a;
+      a.id = static_cast<int>(atoms.size()) + 1;
+      a.type = 2;
+      a.diameter = 1.0;
+      a.x = {x, y, 0.5 + k};
+      atoms.push_back(a);
+    }
+}
+
+std::array<double, 3> momentum(const Frame& f, const std::vector<Atom>& atoms) {
+  std::array<double, 3> p{0, 0, 0};
+  for (const Atom& a : atoms) {
+    const auto& s = f.atoms.at(a.id);
+    for (int c = 0; c < 3; ++c) p[c] += a.mass() * s[3 + c];
+  }
+  return p;
+}
+
+double kinetic_energy(const Frame& f, const std::vector<Atom>& atoms) {
+  double e = 0;
+  for (const Atom& a : atoms) {
+    if (!f.atoms.count(a.id)) continue;
+    const auto& s = f.atoms.at(a.id);
+    const double m = a.mass(), inertia = 0.1 * m * a.diameter * a.diameter;
+    for (int c = 0; c < 3; ++c) e += 0.5 * m * s[3 + c] * s[3 + c] + 0.5 * inertia * s[6 + c] * s[6 + c];
+  }
+  return e;
+}
+
+class LammpsParity : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_TRUE(have_lammps())
+        << "LAMMPS is required for the parity tests but `lmp` was not found when the build was configured "
+           "(KDEM_LMP='" KDEM_LMP "'). Install the Debian package `lammps` (scripts/setup.sh does) and "
+           "re-run cmake.";
+  }
+};
+
+// (a) Head-on and oblique collisions of spinning spheres, no gravity, no walls.
+TEST_F(LammpsParity, CollisionsWithFrictionAndSpin) {
+  Spec s;
+  s.steps = 4000;
+  s.dump_every = 200;
+  s.mu = 0.5;
+  s.gamma_n = 50.0;  // kt unset: both codes' 2/7 kn default
+  auto add = [&](double d, double rho, std::array<double, 3> x, std::array<double, 3> v, std::array<double, 3> w) {
+    Atom a;
+    a.id = static_cast<int>(s.atoms.size()) + 1;
+    a.diameter = d;
+    a.density = rho;
+    a.x = x;
+    a.v = v;
+    a.w = w;
+    s.atoms.push_back(a);
+  };
+  // Head-on, opposite spins (sliding friction at the contact).
+  add(1.0, 1.0, {0.0, 0.0, 0.0}, {1.0, 0.0, 0.0}, {0.0, 0.0, 5.0});
+  add(1.0, 1.0, {1.2, 0.0, 0.0}, {-1.0, 0.0, 0.0}, {0.0, 0.0, -3.0});
+  // Oblique, off-plane velocity and spin.
+  add(1.0, 1.0, {0.0, 3.0, 0.0}, {1.5, 0.0, 0.2}, {1.0, 0.0, -2.0});
+  add(1.0, 1.0, {1.3, 3.45, 0.1}, {-0.5, 0.0, 0.0}, {0.0, 2.0, 0.0});
+  // Unequal sizes and densities, glancing.
+  add(1.4, 2.0, {0.0, 6.0, 0.0}, {1.0, 0.1, 0.0}, {0.0, 0.0, 0.0});
+  add(0.7, 1.0, {1.3, 6.3, 0.2}, {-1.5, 0.0, 0.0}, {3.0, 3.0, 3.0});
+  // A three-body chain: 9 strikes 7, which strikes the spinning 8.
+  add(1.0, 1.0, {0.0, 9.0, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.0});
+  add(1.0, 1.0, {1.1, 9.05, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 10.0});
+  add(0.9, 1.5, {-1.3, 8.9, 0.05}, {2.0, 0.0, 0.0}, {0.0, -4.0, 0.0});
+  s.box_lo = {-10, -5, -10};
+  s.box_hi = {10, 15, 10};
+
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+
+  // Physics of kdem's own result: momentum conserved (no external force), energy
+  // dissipated, collisions reversed the head-on pair, friction changed the spins.
+  const Frame& first = r.kdem.front();
+  const Frame& last = r.kdem.back();
+  const auto p0 = momentum(first, s.atoms), p1 = momentum(last, s.atoms);
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(p1[c], p0[c], 1e-12) << "momentum component " << c;
+  EXPECT_LT(kinetic_energy(last, s.atoms), kinetic_energy(first, s.atoms));
+  EXPECT_LT(last.atoms.at(1)[3], 0.0) << "sphere 1 should bounce back from the head-on collision";
+  EXPECT_GT(last.atoms.at(2)[3], 0.0) << "sphere 2 should bounce back from the head-on collision";
+  EXPECT_GT(std::abs(last.atoms.at(1)[8] - 5.0), 0.1) << "friction should change sphere 1's spin";
+  EXPECT_GT(std::abs(last.atoms.at(1)[4]), 1e-3) << "spin-induced friction should deflect sphere 1 in y";
+  EXPECT_GT(std::abs(last.atoms.at(8)[3]), 0.1) << "the chain collision should reach sphere 8";
+}
+
+// (b) ~200 spheres falling into a box with frictional x and z walls onto a frozen
+// base (type 2), mu = 0.86 between particles.
+TEST_F(LammpsParity, PileFallingOntoFrozenBase) {
+  Spec s;
+  s.steps = 20000;
+  s.dump_every = 2000;
+  s.mu = 0.86;
+  s.gamma_n = 50.0;
+  s.kt = 2.0 / 7.0 * s.kn;
+  s.g = {0.0, -9.81, 0.0};
+  s.frozen_base = true;
+  add_frozen_plate(s.atoms, 0.0, 10, 4, [](double) { return false; });
+  const int n_frozen = static_cast<int>(s.atoms.size());
+  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 200, {0.0, 0.6, 0.0}, {10.0, 14.0, 4.0}, 0.8, 1.0, 20240601u));
+  s.walls.push_back(Wall{'x', 0.0, 10.0, 0.3});
+  s.walls.push_back(Wall{'z', 0.0, 4.0, 0.6});
+  s.box_lo = {-1, -2, -1};
+  s.box_hi = {11, 16, 5};
+
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+
+  // The pile formed: every mobile sphere ended above the base and inside the walls,
+  // the frozen spheres never moved, and the pile is much lower than it started.
+  const Frame& last = r.kdem.back();
+  double top0 = 0, top1 = 0;
+  for (const Atom& a : s.atoms) {
+    const auto& st = last.atoms.at(a.id);
+    if (a.type == 2) {
+      for (int c = 0; c < 3; ++c) EXPECT_EQ(st[c], a.x[c]) << "frozen atom " << a.id << " moved";
+      for (int c = 3; c < 9; ++c) EXPECT_EQ(st[c], 0.0) << "frozen atom " << a.id << " has velocity";
+      continue;
+    }
+    top0 = std::max(top0, a.x[1]);
+    top1 = std::max(top1, st[1]);
+    EXPECT_GT(st[1], 0.5) << "atom " << a.id << " fell through the base";
+    EXPECT_GE(st[0], 0.0);
+    EXPECT_LE(st[0], 10.0);
+    EXPECT_GE(st[2], 0.0);
+    EXPECT_LE(st[2], 4.0);
+  }
+  EXPECT_LT(top1, 0.7 * top0) << "the spheres did not settle into a pile";
+  EXPECT_GT(n_frozen, 0);
+}
+
+// (c) Walls only: spheres sliding and rolling on a frictional y-plane (no upper
+// bound: LAMMPS NULL), with initial spin; one rolls into an x-plane.
+TEST_F(LammpsParity, WallSlidingAndRolling) {
+  Spec s;
+  s.steps = 8000;
+  s.dump_every = 400;
+  s.mu = 0.5;
+  s.g = {0.0, -1.0, 0.0};
+  auto add = [&](std::array<double, 3> x, std::array<double, 3> v, std::array<double, 3> w) {
+    Atom a;
+    a.id = static_cast<int>(s.atoms.size()) + 1;
+    a.x = x;
+    a.v = v;
+    a.w = w;
+    s.atoms.push_back(a);
+  };
+  const double y0 = 0.4999;  // just touching the floor
+  add({0.0, y0, 0.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 0.0});       // 1: pure slide -> rolls at 5/7 v
+  add({0.0, y0, 3.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 3.0});       // 2: backspin
+  add({0.0, y0, 6.0}, {0.2, 0.0, 0.1}, {-2.0, 0.0, -4.0});     // 3: topspin, oblique
+  add({0.0, y0, 9.0}, {0.0, 0.0, 0.0}, {0.0, 5.0, 0.0});       // 4: spins about the normal
+  add({3.0, y0, 12.0}, {0.6, 0.0, 0.0}, {0.0, 0.0, -1.2});     // 5: rolls into the x wall
+  add({0.0, 0.6, 15.0}, {0.3, -0.2, 0.0}, {1.0, 0.0, 1.0});    // 6: lands while spinning
+  s.walls.push_back(Wall{'y', 0.0, std::nullopt, 0.4});
+  s.walls.push_back(Wall{'x', std::nullopt, 3.7, 0.2});
+  s.box_lo = {-5, -1, -5};
+  s.box_hi = {10, 5, 20};
+
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+
+  const Frame& last = r.kdem.back();
+  const double radius = 0.5;
+  // Sphere 1: friction turns sliding into rolling, v -> 5/7 v0, slip ~ 0.
+  const auto& s1 = last.atoms.at(1);
+  EXPECT_NEAR(s1[3], 5.0 / 7.0 * 0.5, 0.02 * 0.5) << "sliding sphere should roll at 5/7 of its speed";
+  EXPECT_LT(std::abs(s1[3] + radius * s1[8]), 0.02 * 0.5) << "sliding sphere should end up rolling without slip";
+  // Sphere 2: backspin slows it more than a plain slide.
+  EXPECT_LT(last.atoms.at(2)[3], s1[3]);
+  // Sphere 4: a spin about the wall normal meets no frictional torque in this model.
+  EXPECT_NEAR(last.atoms.at(4)[7], 5.0, 1e-9);
+  // Sphere 5 reached the x wall and bounced back.
+  EXPECT_LT(last.atoms.at(5)[3], 0.0) << "sphere 5 should rebound from the x wall";
+  // Nothing sank into the floor.
+  for (const auto& [id, st] : last.atoms) EXPECT_GT(st[1], 0.49) << "atom " << id;
+}
+
+// (d) An outlet: spheres fall through an opening in a frozen base and are deleted
+// below y = -2 (LAMMPS: fix evaporate every step on the mobile group).
+TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
+  Spec s;
+  s.steps = 12000;
+  s.dump_every = 500;
+  s.mu = 0.5;
+  s.kt = 2.0 / 7.0 * s.kn;
+  s.g = {0.0, -9.81, 0.0};
+  s.frozen_base = true;
+  s.outlet_below_y = -2.0;
+  add_frozen_plate(s.atoms, 0.0, 10, 3, [](double x) { return x > 4.0 && x < 6.0; });
+  const int n_frozen = static_cast<int>(s.atoms.size());
+  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 60, {0.0, 0.6, 0.0}, {10.0, 6.0, 3.0}, 0.7, 0.9, 777u));
+  s.walls.push_back(Wall{'x', 0.0, 10.0, 0.3});
+  s.walls.push_back(Wall{'z', 0.0, 3.0, 0.3});
+  s.box_lo = {-1, -6, -1};
+  s.box_hi = {11, 8, 4};
+
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  // Atom counts per frame first (a removal mismatch names its frame).
+  ASSERT_EQ(r.kdem.size(), r.lammps.size());
+  for (std::size_t f = 0; f < r.kdem.size(); ++f)
+    EXPECT_EQ(r.kdem[f].atoms.size(), r.lammps[f].atoms.size()) << "atom count at step " << r.kdem[f].step;
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+
+  const std::size_t n0 = r.kdem.front().atoms.size(), n1 = r.kdem.back().atoms.size();
+  EXPECT_EQ(n0, s.atoms.size());
+  EXPECT_LT(n1, n0) << "no sphere left through the outlet";
+  EXPECT_GT(n1, static_cast<std::size_t>(n_frozen) + 10) << "spheres resting on the plate should stay";
+  for (const Frame& f : r.kdem)
+    for (const auto& [id, st] : f.atoms) EXPECT_GE(st[1], -2.0) << "atom " << id << " kept below the outlet";
+  // Counts never grow, and summary.json agrees with the dump.
+  for (std::size_t f = 1; f < r.kdem.size(); ++f) EXPECT_LE(r.kdem[f].atoms.size(), r.kdem[f - 1].atoms.size());
+  const std::string summary = read_text(r.dir / "kdem" / "out" / "summary.json");
+  EXPECT_NE(summary.find("\"particles_removed\": " + std::to_string(n0 - n1)), std::string::npos) << summary;
+}
+
+// (e) Tangential damping (gamma_t > 0, LAMMPS dampflag 1) with a non-default kt,
+// pair and wall contacts; one wall has its own kt and gamma_t.
+TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
+  Spec s;
+  s.steps = 6000;
+  s.dump_every = 300;
+  s.mu = 0.4;
+  s.kt = 1.2e5;
+  s.gamma_n = 80.0;
+  s.gamma_t = 40.0;
+  s.g = {0.0, -2.0, 0.0};
+  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 24, {0.0, 0.0, 0.0}, {4.0, 4.0, 3.0}, 0.8, 1.0, 4242u));
+  std::mt19937 rng(99);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (Atom& a : s.atoms) {
+    for (int c = 0; c < 3; ++c) {
+      a.v[c] = 0.8 * u(rng);
+      a.w[c] = 4.0 * u(rng);
+    }
+  }
+  s.walls.push_back(Wall{'y', 0.0, std::nullopt, 0.5});
+  Wall side{'x', 0.0, 4.0, 0.3};
+  side.kt = 3.0e4;
+  side.gamma_t = 10.0;
+  s.walls.push_back(side);
+  s.walls.push_back(Wall{'z', 0.0, 3.0, 0.6});
+  s.box_lo = {-1, -1, -1};
+  s.box_hi = {5, 6, 4};
+
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+
+  // The scene is sensitive to the tangential terms: without gamma_t, or with the
+  // default kt, kdem's trajectory changes well beyond the parity tolerance.
+  for (const std::string& change : {std::string("contact.gamma_t=0 --set walls.1.gamma_t=0"),
+                                    std::string("contact.kt=57142.857142857145")}) {
+    const CommandResult k = run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change);
+    ASSERT_EQ(k.exit_code, 0) << k.output;
+    const auto alt = read_dump(r.dir / "kdem" / "alt" / "traj.dump");
+    ASSERT_EQ(alt.size(), r.kdem.size());
+    EXPECT_GT(max_relative_difference(alt.back(), r.kdem.back(), 1.0), 1e-4)
+        << "changing " << change << " did not change the result: the scene does not exercise it";
+  }
+}
+
+}  // namespace

@@ -1,5 +1,0 @@
-#include "kdem/scene.hpp"
-
-#include <gtest/gtest.h>
-
-TEST(Scene, Placeholder) { SUCCEED(); }
