@@ -32,21 +32,35 @@ if(KDEM_SANITIZE)
   target_link_options(kdem_warnings INTERFACE -fsanitize=${KDEM_SANITIZE})
 endif()
 
+# The default scene is embedded in the binary from its scene file.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/scenes/hopper-default.toml KDEM_DEFAULT_SCENE)
+configure_file(src/default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS scenes/hopper-default.toml)
+
 add_library(kdem_core STATIC
+  ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
+  src/analysis.cpp
   src/engine.cpp
+  src/h5.cpp
+  src/hopper.cpp
   src/io.cpp
   src/progress.cpp
   src/run.cpp
-  src/scene.cpp)
+  src/scene.cpp
+  src/snapshot.cpp)
 target_include_directories(kdem_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include
   ${CMAKE_CURRENT_SOURCE_DIR})
 target_include_directories(kdem_core SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
 target_compile_definitions(kdem_core PUBLIC KDEM_VERSION="${PROJECT_VERSION}")
-target_link_libraries(kdem_core PUBLIC Kokkos::kokkos PRIVATE nlohmann_json::nlohmann_json kdem_warnings)
+target_include_directories(kdem_core SYSTEM PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+target_compile_definitions(kdem_core PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
+target_link_libraries(kdem_core PUBLIC Kokkos::kokkos ${HDF5_C_LIBRARIES}
+  PRIVATE nlohmann_json::nlohmann_json Eigen3::Eigen kdem_warnings)
 
 add_executable(kdem apps/kdem.cpp)
 target_link_libraries(kdem PRIVATE kdem_core CLI11::CLI11 kdem_warnings)
+target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py")
 
 if(KDEM_BUILD_TESTS)
   enable_testing()

@@ -32,6 +32,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
 DENSITY = 6.0 / math.pi  # d = 1 -> m = 1
+PREPARE_VERSION = 1  # bump when the placement/settling procedure changes (invalidates the cache)
 
 # ----------------------------------------------------------------------------
 # scene geometry
@@ -79,21 +80,32 @@ def base_positions(p):
 
 
 def lattice_positions(p, n, seed):
-    """n mobile spheres on a jittered square lattice (spacing 1.05) above the floor:
-    no two overlap (spacing - 2 * jitter > d) and none touches a wall."""
+    """n mobile spheres on a jittered triangular lattice (nearest-neighbour spacing
+    1.05, rows 1.05*sqrt(3)/2 apart, odd rows shifted by half a spacing) above the
+    floor: no two overlap (spacing - 2 * jitter > d) and none touches a wall. A
+    triangular lattice is close to the settled packing, so the pile does not
+    collapse (as a square lattice does) and settles quickly."""
     rng = random.Random(seed)
     s, jit, d = p["lattice_spacing"], p["lattice_jitter"], p["diameter"]
     margin = 0.5 * d + jit + 0.03
     ncol = int(math.floor((p["width"] - 2 * margin) / s)) + 1
     x0 = 0.5 * p["width"] - 0.5 * (ncol - 1) * s
     y0 = p["floor_y"] + 0.5 * d + jit + 0.03
+    pitch = s * math.sqrt(3.0) / 2.0
     out = []
-    for k in range(n):
-        row, col = divmod(k, ncol)
-        x = x0 + col * s + rng.uniform(-jit, jit)
-        y = y0 + row * s + rng.uniform(-jit, jit)
-        z = 0.5 * p["depth"] + rng.uniform(-p["z_jitter"], p["z_jitter"])
-        out.append((x, y, z))
+    row = 0
+    while len(out) < n:
+        odd = row % 2 == 1
+        shift = 0.5 * s if odd else 0.0
+        cols = ncol if x0 + shift + (ncol - 1) * s <= p["width"] - margin else ncol - 1
+        for col in range(cols):
+            if len(out) == n:
+                break
+            x = x0 + shift + col * s + rng.uniform(-jit, jit)
+            y = y0 + row * pitch + rng.uniform(-jit, jit)
+            z = 0.5 * p["depth"] + rng.uniform(-p["z_jitter"], p["z_jitter"])
+            out.append((x, y, z))
+        row += 1
     return out
 
 
@@ -203,8 +215,12 @@ def kdem_scene(p, data, outdir, steps, thermo_every, floor, outlet, final_data):
 KDEM_LINE = re.compile(r"\[run\] step (\d+)/(\d+) t=\S+ N=(\d+) KE=(\S+)")
 
 
+KDEM_ENV = {}  # extra environment of the kdem runs (--omp-wait-policy)
+
+
 def run_kdem(kdem, scene_path, threads, log_path, timeout=None):
     env = dict(os.environ)
+    env.update(KDEM_ENV)
     env["OMP_NUM_THREADS"] = str(threads)
     env.setdefault("OMP_PROC_BIND", "false")
     with open(log_path, "w") as log:
@@ -228,7 +244,7 @@ def log(msg):
 
 
 def prepare(args, p):
-    key = dict(p, particles=args.particles, seed=args.seed, settle_ke=args.settle_ke,
+    key = dict(p, prepare_version=PREPARE_VERSION, particles=args.particles, seed=args.seed, settle_ke=args.settle_ke,
                settle_chunk=args.settle_chunk, settle_max=args.settle_max, warmup_steps=args.warmup_steps)
     digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
     prep = os.path.join(args.work, "prep-N%d-%s" % (args.particles, digest))
@@ -277,9 +293,18 @@ def prepare(args, p):
         settle_log.append({"chunk": c, "steps_total": steps, "ke": ke, "ke_per_particle": ke_per, "wall_s": wall})
         log("settle chunk %d: %d steps (t = %.1f), KE/particle = %.3g (target %.3g), %.0f s"
             % (c, steps, steps * p["dt"], ke_per, args.settle_ke, wall))
-        if c + 1 >= args.settle_min_chunks and ke_per < args.settle_ke:
-            done = True
-            break
+        prev = settle_log[-2]["ke_per_particle"] if len(settle_log) > 1 else float("inf")
+        if c + 1 >= args.settle_min_chunks:
+            if ke_per < args.settle_ke:
+                done = True
+                break
+            # With gamma_t = 0 the tangential contact springs are undamped, so the KE of a
+            # static pile does not decay to zero: it levels off near 1e-3 per sphere (the
+            # same in LAMMPS). Accept a plateau within 10x of the target.
+            if ke_per < 10 * args.settle_ke and ke_per > 0.7 * prev:
+                log("KE has levelled off (undamped tangential vibration, gamma_t = 0): settled")
+                done = True
+                break
     if not done:
         log("WARNING: KE/particle %.3g still above %.3g after %d settling steps; using that state"
             % (ke_per, args.settle_ke, steps))
@@ -388,6 +413,8 @@ def parse_lammps_log(text, steps):
                 except ValueError:
                     pass
     out["thermo"] = rows
+    grid = re.search(r"(\d+ by \d+ by \d+) MPI processor grid", text)
+    out["proc_grid"] = grid.group(1) if grid else None
     nb = re.search(r"Neighbor list builds = (\d+)", text)
     out["list_builds"] = int(nb.group(1)) if nb else None
     db = re.search(r"Dangerous builds = (\d+)", text)
@@ -470,7 +497,7 @@ def bench_lammps(args, p, start, ranks, rep, initial_count):
         "mean_particles": mean_n, "initial_particles": initial_count, "final_particles": L["final_atoms"],
         "removed": initial_count - L["final_atoms"],
         "particle_steps_per_second": mean_n * L["steps"] / secs if secs > 0 else 0.0,
-        "list_builds": L["list_builds"], "dangerous_builds": L["dangerous_builds"],
+        "list_builds": L["list_builds"], "dangerous_builds": L["dangerous_builds"], "proc_grid": L["proc_grid"],
         "breakdown": L["breakdown"],
         "final_ke": L["thermo"][-1][2] if L["thermo"] and L["thermo"][-1][0] == L["steps"] else None,
         "ke_series": [(st, ke) for st, _, ke in L["thermo"]], "dir": d,
@@ -479,6 +506,8 @@ def bench_lammps(args, p, start, ranks, rep, initial_count):
 
 def machine_info(args):
     info = {"nproc": os.cpu_count(), "loadavg_start": os.getloadavg(),
+            "env": {k: os.environ[k] for k in ("OMP_WAIT_POLICY", "OMP_PROC_BIND", "OMP_PLACES", "GOMP_SPINCOUNT")
+                    if k in os.environ},
             "date": datetime.datetime.now().isoformat(timespec="seconds")}
     try:
         info["kdem_version"] = subprocess.run([args.kdem, "version"], capture_output=True, text=True,
@@ -508,6 +537,9 @@ def main():
     ap.add_argument("--lmp", default="lmp", help="LAMMPS binary")
     ap.add_argument("--mpirun", default="mpirun")
     ap.add_argument("--mpirun-args", default="--allow-run-as-root", help="extra mpirun arguments")
+    ap.add_argument("--omp-wait-policy", default="", choices=["", "active", "passive"],
+                    help="OMP_WAIT_POLICY of the kdem runs (default: inherited/unset). passive helps "
+                         "2-thread runs a lot on a loaded machine, and costs a little on an idle one")
     ap.add_argument("--only", default="kdem1,kdem2,lmp1,lmp2",
                     help="comma list of configurations: kdem1,kdem2,lmp1,lmp2")
     ap.add_argument("--json", default=None, help="results file (default WORK/results-N<particles>.json)")
@@ -516,16 +548,21 @@ def main():
     ap.add_argument("--mu-wall", type=float, default=0.3, help="friction of the front/back planes")
     ap.add_argument("--mu-side", type=float, default=0.3, help="friction of the side walls x=0, x=48")
     ap.add_argument("--outlet-y", type=float, default=-5.0, help="remove mobile spheres below this y")
-    ap.add_argument("--warmup-steps", type=int, default=0,
-                    help="kdem drain steps run during preparation before the timed runs start (cached); "
-                         "0 = start from the settled pile. The first spheres reach y=-5 after ~35000 steps")
-    ap.add_argument("--evaporate-every", type=int, default=1,
-                    help="LAMMPS fix evaporate interval N (LAMMPS rebuilds its neighbour list every N steps)")
+    ap.add_argument("--warmup-steps", type=int, default=40000,
+                    help="drain steps run in kdem during preparation (cached) before the timed runs, so "
+                         "that they measure a flowing hopper whose outlet removes spheres: the first "
+                         "spheres need ~35000 steps to fall from the floor to y=-5 (default 40000; 0 = "
+                         "time the drain from the settled pile itself)")
+    ap.add_argument("--evaporate-every", type=int, default=100,
+                    help="LAMMPS fix evaporate interval N (default 100). fix evaporate forces a neighbour "
+                         "list rebuild every N steps, so N=1 makes LAMMPS rebuild at every step")
     ap.add_argument("--lmp-balance", action="store_true", help="add 'balance' before the LAMMPS run")
     ap.add_argument("--thermo-kdem", type=int, default=1000, help="kdem run.thermo_every in the timed runs")
     ap.add_argument("--thermo-lammps", type=int, default=100, help="LAMMPS thermo interval (atom counts)")
-    ap.add_argument("--settle-ke", type=float, default=1e-5, help="settled when KE per mobile sphere < this")
-    ap.add_argument("--settle-chunk", type=int, default=10000, help="settling steps per kdem run")
+    ap.add_argument("--settle-ke", type=float, default=1e-3,
+                    help="settled when KE per mobile sphere (units m g d) < this, or when it levels off "
+                         "below 10x this (default 1e-3)")
+    ap.add_argument("--settle-chunk", type=int, default=20000, help="settling steps per kdem run")
     ap.add_argument("--settle-min-chunks", type=int, default=2)
     ap.add_argument("--settle-max", type=int, default=400000, help="give up settling after this many steps")
     ap.add_argument("--prep-threads", type=int, default=2, help="OMP_NUM_THREADS for the preparation runs")
@@ -544,6 +581,8 @@ def main():
         if c not in CONFIGS:
             sys.exit("--only: unknown configuration %r (known: %s)" % (c, ", ".join(CONFIGS)))
     os.makedirs(args.work, exist_ok=True)
+    if args.omp_wait_policy:
+        KDEM_ENV["OMP_WAIT_POLICY"] = args.omp_wait_policy
     p = scene_params(args)
     info = machine_info(args)
     log("machine: %s cores, load average %.2f %.2f %.2f" % ((info["nproc"],) + tuple(info["loadavg_start"])))
@@ -554,6 +593,10 @@ def main():
     _, atoms0, _ = read_data(start)
     n0 = len(atoms0)
 
+    if args.evaporate_every < 10 and any(c.startswith("lmp") for c in configs):
+        log("NOTE: fix evaporate every %d steps forces LAMMPS to rebuild its neighbour list every %d "
+            "step(s); that, not the pair computation, then dominates the LAMMPS time"
+            % (args.evaporate_every, args.evaporate_every))
     results = []
     for rep in range(args.repeat):
         for c in configs:
@@ -637,6 +680,7 @@ def main():
         "prepare": meta,
         "start_data": start,
         "machine": info,
+        "kdem_env": dict(KDEM_ENV),
         "runs": [{k: v for k, v in r.items() if k != "ke_series"} for r in results],
         "ke_series": {"%s-r%d" % (r["code"] + str(r["workers"]), r["repeat"]): r["ke_series"] for r in results},
         "best": {c: {k: v for k, v in b.items() if k != "ke_series"} for c, b in best.items()},

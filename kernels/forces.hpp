@@ -133,7 +133,9 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
             g.wsum[c] = ri * omega(i, c);
           }
           double s[3] = {wall_shear(i, 3 * w), wall_shear(i, 3 * w + 1), wall_shear(i, 3 * w + 2)};
-          const ContactForce cf = hertz_history(wall.contact, st.dt, st.update_history, g, s);
+          ContactParams law = wall.contact;
+          if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
+          const ContactForce cf = hertz_history(law, st.dt, st.update_history, g, s);
           for (int c = 0; c < 3; ++c) {
             wall_shear(i, 3 * w + c) = s[c];
             f[c] += cf.f[c];

@@ -1,5 +1,6 @@
 #include "kdem/engine.hpp"
 
+#include "kernels/diagnostics.hpp"
 #include "kernels/forces.hpp"
 #include "kernels/history.hpp"
 #include "kernels/integrate.hpp"
@@ -19,6 +20,7 @@ struct Engine::Impl {
   kernels::HistoryMap<ExecSpace, MemSpace> history;
   Kokkos::View<double, MemSpace> pair_overlap{"kdem::pair_overlap"};
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
+  Kokkos::View<double*, MemSpace> sum_blocks;
   double cell_width = 1.0;
 };
 
@@ -90,10 +92,12 @@ Engine::~Engine() = default;
 
 int Engine::particle_count() const { return impl_->p.count; }
 
-void Engine::rebuild(bool remove_outlet) {
+void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   auto& m = *impl_;
-  if (m.list.pairs > 0) kernels::save_history<ExecSpace>(m.p, m.list, m.history);
-  else m.history.clear();
+  if (!history_in_map) {
+    if (m.list.pairs > 0) kernels::save_history<ExecSpace>(m.p, m.list, m.history);
+    else m.history.clear();
+  }
   if (remove_outlet) {
     m.bins.reserve(1, m.p.count);
     const int before = m.p.count;
@@ -167,6 +171,116 @@ void Engine::step() {
   compute_forces(/*update_history=*/true, /*integrate=*/true);
 }
 
+const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
+
+void Engine::set_walls(const WallSet& walls) {
+  if (walls.count > options_.walls.count)
+    throw std::logic_error("Engine::set_walls: the wall count may not grow during a run");
+  options_.walls = walls;
+}
+
+void Engine::set_outlet(bool enabled, double below_y) {
+  options_.outlet = enabled;
+  options_.outlet_below_y = below_y;
+}
+
+EngineState Engine::save_state() const {
+  const auto& p = impl_->p;
+  const auto& list = impl_->list;
+  EngineState st;
+  st.step = step_;
+  st.particles = snapshot();
+  const int n = p.count;
+  auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
+  auto torque = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.torque);
+  auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
+  auto wall_shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.wall_shear);
+  st.force.resize(n);
+  st.torque.resize(n);
+  st.flags.resize(n);
+  st.wall_columns = static_cast<int>(p.wall_shear.extent(1));
+  st.wall_shear.resize(static_cast<std::size_t>(n) * st.wall_columns);
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      st.force[i][c] = force(i, c);
+      st.torque[i][c] = torque(i, c);
+    }
+    st.flags[i] = flags(i);
+    for (int c = 0; c < st.wall_columns; ++c) st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c] = wall_shear(i, c);
+  }
+  if (list.pairs > 0) {
+    auto owner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.owner);
+    auto partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.partner);
+    auto shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.shear);
+    auto touch = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.touch);
+    for (int k = 0; k < list.pairs; ++k) {
+      if (!touch(k) || (shear(k, 0) == 0.0 && shear(k, 1) == 0.0 && shear(k, 2) == 0.0)) continue;
+      std::int64_t a = st.particles.id[owner(k)], b = st.particles.id[partner(k)];
+      double sign = 1.0;
+      if (a > b) {
+        std::swap(a, b);
+        sign = -1.0;
+      }
+      st.pair_a.push_back(a);
+      st.pair_b.push_back(b);
+      st.pair_shear.push_back({sign * shear(k, 0), sign * shear(k, 1), sign * shear(k, 2)});
+    }
+  }
+  return st;
+}
+
+void Engine::restore_state(const EngineState& st) {
+  auto& m = *impl_;
+  auto& p = m.p;
+  const int n = static_cast<int>(st.particles.size());
+  if (n != p.count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
+    throw std::runtime_error("checkpoint does not match the engine (particle count or walls differ)");
+  auto force = Kokkos::create_mirror_view(p.force);
+  auto torque = Kokkos::create_mirror_view(p.torque);
+  auto flags = Kokkos::create_mirror_view(p.flags);
+  auto wall_shear = Kokkos::create_mirror_view(p.wall_shear);
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      force(i, c) = st.force[i][c];
+      torque(i, c) = st.torque[i][c];
+    }
+    flags(i) = st.flags[i];
+    for (int c = 0; c < st.wall_columns; ++c) wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
+  }
+  Kokkos::deep_copy(p.force, force);
+  Kokkos::deep_copy(p.torque, torque);
+  Kokkos::deep_copy(p.flags, flags);
+  Kokkos::deep_copy(p.wall_shear, wall_shear);
+  // Pair history into the map, then a list build that reads it back.
+  const int np = static_cast<int>(st.pair_a.size());
+  Kokkos::View<std::uint64_t*, MemSpace> keys("kdem::restore_keys", np);
+  Kokkos::View<double* [3], Kokkos::LayoutLeft, MemSpace> values("kdem::restore_values", np);
+  auto hk = Kokkos::create_mirror_view(keys);
+  auto hv = Kokkos::create_mirror_view(values);
+  for (int k = 0; k < np; ++k) {
+    hk(k) = kernels::pair_key(static_cast<int>(st.pair_a[k]), static_cast<int>(st.pair_b[k]));
+    for (int c = 0; c < 3; ++c) hv(k, c) = st.pair_shear[k][c];
+  }
+  Kokkos::deep_copy(keys, hk);
+  Kokkos::deep_copy(values, hv);
+  if (m.history.capacity() < static_cast<std::uint32_t>(2 * np + 1024)) m.history.rehash(2 * np + 1024);
+  for (;;) {
+    m.history.clear();
+    auto map = m.history;
+    Kokkos::parallel_for(
+        "kdem::history_load", Kokkos::RangePolicy<ExecSpace>(0, np), KOKKOS_LAMBDA(const int k) {
+          kernels::Shear3 s;
+          for (int c = 0; c < 3; ++c) s.s[c] = values(k, c);
+          map.insert(keys(k), s);
+        });
+    if (!m.history.failed_insert()) break;
+    m.history.rehash(2 * m.history.capacity() + 1024);
+  }
+  step_ = st.step;
+  rebuild(false, /*history_in_map=*/true);
+  setup_done_ = true;
+}
+
 HostParticles Engine::snapshot() const {
   const auto& p = impl_->p;
   auto x = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.x);
@@ -206,18 +320,18 @@ double Engine::kinetic_energy() const {
   auto v = p.v, w = p.omega;
   auto mass = p.mass, radius = p.radius;
   auto flags = p.flags;
-  double ke = 0.0;
-  Kokkos::parallel_reduce(
-      "kdem::kinetic_energy", Kokkos::RangePolicy<ExecSpace>(0, p.count),
-      KOKKOS_LAMBDA(const int i, double& sum) {
-        if (flags(i) & kFrozen) return;
+  // A deterministic sum: settling stops on this value, so it must not depend on
+  // the thread count.
+  return kernels::deterministic_sum<ExecSpace>(
+      "kdem::kinetic_energy", p.count,
+      KOKKOS_LAMBDA(const int i) {
+        if (flags(i) & kFrozen) return 0.0;
         const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
         double e = 0.0;
         for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-        sum += 0.5 * e;
+        return 0.5 * e;
       },
-      ke);
-  return ke;
+      impl_->sum_blocks);
 }
 
 namespace {

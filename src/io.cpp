@@ -1,6 +1,7 @@
 #include "kdem/io.hpp"
 
 #include "kdem/scene.hpp"
+#include "kdem/snapshot.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -201,27 +202,7 @@ void DumpWriter::close() {
 
 void DumpWriter::write_frame(std::int64_t step, const HostParticles& p) {
   if (!file_) return;
-  std::vector<std::size_t> order(p.size());
-  std::iota(order.begin(), order.end(), 0);
-  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
-  std::string buf;
-  buf.reserve(64 + p.size() * 220);
-  char tmp[512];
-  std::snprintf(tmp, sizeof tmp, "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
-                static_cast<long long>(step), p.size());
-  buf += tmp;
-  for (int d = 0; d < 3; ++d) {
-    std::snprintf(tmp, sizeof tmp, "%.17g %.17g\n", p.box_lo[d], p.box_hi[d]);
-    buf += tmp;
-  }
-  buf += "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz\n";
-  for (std::size_t k : order) {
-    std::snprintf(tmp, sizeof tmp,
-                  "%lld %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
-                  static_cast<long long>(p.id[k]), p.type[k], p.x[k][0], p.x[k][1], p.x[k][2],
-                  p.v[k][0], p.v[k][1], p.v[k][2], p.omega[k][0], p.omega[k][1], p.omega[k][2]);
-    buf += tmp;
-  }
+  const std::string buf = format_dump_frame(step, p);
   if (std::fwrite(buf.data(), 1, buf.size(), file_) != buf.size() || std::fflush(file_) != 0)
     throw std::runtime_error("writing dump '" + path_ + "' failed (disk full?)");
 }

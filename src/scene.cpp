@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 #include <sstream>
@@ -43,6 +44,13 @@ class TableReader {
       if (std::floor(v) == v && std::fabs(v) < 9e15) return static_cast<std::int64_t>(v);
     }
     fail(key, "must be an integer");
+  }
+
+  bool boolean(const std::string& key, bool fallback) {
+    if (!has(key)) return fallback;
+    const toml::node& node = *table_->get(key);
+    if (auto v = node.value<bool>()) return *v;
+    fail(key, "must be true or false");
   }
 
   std::string string(const std::string& key, const std::string& fallback) {
@@ -170,12 +178,21 @@ void check_contact(const ContactParams& c, const std::string& where, const std::
 }  // namespace
 
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
+  if (!fs::exists(path)) throw InputError("scene file '" + path + "' does not exist");
+  std::ifstream in(path, std::ios::binary);
+  std::stringstream text;
+  text << in.rdbuf();
+  if (!in.good() && !in.eof()) throw InputError("scene file '" + path + "' cannot be read");
+  return load_scene_text(text.str(), path, overrides);
+}
+
+Scene load_scene_text(const std::string& text, const std::string& path, const std::vector<std::string>& overrides) {
   Scene scene;
   scene.source = path;
-  if (!fs::exists(path)) throw InputError("scene file '" + path + "' does not exist");
+  scene.text = text;
   toml::table root;
   try {
-    root = toml::parse_file(path);
+    root = toml::parse(text, path);
   } catch (const toml::parse_error& e) {
     std::ostringstream os;
     os << path << ":" << e.source().begin.line << ":" << e.source().begin.column
@@ -185,9 +202,10 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
   for (const auto& o : overrides) apply_override(root, o, path);
 
   const fs::path base_dir = fs::absolute(fs::path(path)).parent_path();
-  const std::set<std::string> sections = {"run",    "particles", "contact", "gravity",
-                                          "walls",  "outlet",    "output",  "neighbor",
-                                          "safety"};
+  scene.overrides = overrides;
+  const std::set<std::string> sections = {"run",    "particles", "contact", "gravity",  "walls",
+                                          "outlet", "output",    "neighbor", "safety", "hopper",
+                                          "physical"};
   for (const auto& [k, v] : root) {
     const std::string key(k.str());
     if (!sections.count(key)) {
@@ -217,9 +235,76 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     if (scene.run.steps < 0) r.fail("steps", "must be >= 0");
     if (scene.run.thermo_every <= 0) r.fail("thermo_every", "must be > 0");
   }
-  {  // [particles]
+  if (root.contains("hopper")) {
+    TableReader r(section("hopper"), "hopper", path);
+    HopperConfig h;
+    h.width = r.number("width", h.width);
+    h.height = r.number("height", h.height);
+    h.depth = r.number("depth", h.depth);
+    h.opening = r.number("opening", h.opening);
+    h.fill = r.integer("fill", h.fill);
+    h.diameter = r.number("diameter", h.diameter);
+    h.density = r.number("density", h.density);
+    h.mu_wall = r.number("mu_wall", h.mu_wall);
+    h.mu_side = r.number("mu_side", h.mu_side);
+    h.band_height = r.number("band_height", h.band_height);
+    h.band_mu = r.number("band_mu", h.band_mu);
+    h.base_spacing = r.number("base_spacing", h.base_spacing);
+    h.settle_ke = r.number("settle_ke", h.settle_ke);
+    h.settle_max_time = r.number("settle_max_time", h.settle_max_time);
+    h.settle_check_every = r.integer("settle_check_every", h.settle_check_every);
+    h.outlet_drop = r.number("outlet_drop", h.outlet_drop);
+    h.clog_time = r.number("clog_time", h.clog_time);
+    h.drain_max_time = r.number("drain_max_time", h.drain_max_time);
+    h.sample_every = r.integer("sample_every", h.sample_every);
+    h.packing_every = r.integer("packing_every", h.packing_every);
+    h.field_every = r.integer("field_every", h.field_every);
+    h.field_cell = r.number("field_cell", h.field_cell);
+    h.field_height = r.number("field_height", h.field_height);
+    h.exit_bin = r.number("exit_bin", h.exit_bin);
+    h.steady_from = r.number("steady_from", h.steady_from);
+    h.steady_to = r.number("steady_to", h.steady_to);
+    r.finish();
+    auto positive = [&](const char* key, double v) {
+      if (!(v > 0) || !std::isfinite(v)) r.fail(key, "must be a positive number");
+    };
+    positive("width", h.width);
+    positive("height", h.height);
+    positive("diameter", h.diameter);
+    positive("density", h.density);
+    positive("base_spacing", h.base_spacing);
+    positive("settle_ke", h.settle_ke);
+    positive("settle_max_time", h.settle_max_time);
+    positive("clog_time", h.clog_time);
+    positive("drain_max_time", h.drain_max_time);
+    positive("field_cell", h.field_cell);
+    positive("field_height", h.field_height);
+    positive("exit_bin", h.exit_bin);
+    positive("outlet_drop", h.outlet_drop);
+    if (!(h.depth >= h.diameter)) r.fail("depth", "must be at least one diameter");
+    if (!(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
+      r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
+    if (h.fill < 1) r.fail("fill", "must be >= 1");
+    if (h.height < 4 * h.diameter) r.fail("height", "must be at least 4 diameters");
+    if (h.mu_wall < 0) r.fail("mu_wall", "must be >= 0");
+    if (h.mu_side < 0) r.fail("mu_side", "must be >= 0");
+    if (h.band_height < 0) r.fail("band_height", "must be >= 0");
+    if (h.band_mu < 0) r.fail("band_mu", "must be >= 0");
+    for (auto [key, v] : {std::pair<const char*, std::int64_t>{"settle_check_every", h.settle_check_every},
+                          {"sample_every", h.sample_every}, {"packing_every", h.packing_every},
+                          {"field_every", h.field_every}})
+      if (v < 1) r.fail(key, "must be >= 1");
+    if (!(h.steady_from <= 1 && h.steady_to >= 0 && h.steady_to < h.steady_from))
+      r.fail("steady_from", "and steady_to must satisfy 0 <= steady_to < steady_from <= 1");
+    scene.hopper = h;
+    if (root.contains("particles"))
+      throw InputError(path + ": a [hopper] scene builds its own particles; remove [particles]");
+    if (root.contains("walls") || root.contains("outlet"))
+      throw InputError(path + ": a [hopper] scene builds its own walls and outlet; remove [[walls]] / [outlet]");
+  }
+  if (!scene.hopper) {  // [particles]
     TableReader r(section("particles"), "particles", path);
-    if (!r.has("data")) r.fail("data", "is required: a LAMMPS data file (atom_style sphere)");
+    if (!r.has("data")) r.fail("data", "is required: a LAMMPS data file (atom_style sphere), or a [hopper] section");
     fs::path data = r.string("data", "");
     if (data.is_relative()) data = base_dir / data;
     scene.particles.data = data.lexically_normal().string();
@@ -240,6 +325,7 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     r.finish();
     check_contact(scene.contact, "contact", path);
   }
+  if (scene.hopper) scene.gravity = {0.0, -1.0, 0.0};  // the study's g = 1 along -y
   {  // [gravity]
     TableReader r(section("gravity"), "gravity", path);
     if (r.has("g")) {
@@ -284,6 +370,16 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     scene.outlet.below_y = r.number("below_y", 0.0);
     r.finish();
   }
+  {  // [physical]
+    TableReader r(section("physical"), "physical", path);
+    scene.physical.diameter_m = r.number("diameter_m", scene.physical.diameter_m);
+    scene.physical.density_g_cm3 = r.number("density_g_cm3", scene.physical.density_g_cm3);
+    scene.physical.g_m_s2 = r.number("g_m_s2", scene.physical.g_m_s2);
+    r.finish();
+    if (!(scene.physical.diameter_m > 0)) r.fail("diameter_m", "must be > 0");
+    if (!(scene.physical.density_g_cm3 > 0)) r.fail("density_g_cm3", "must be > 0");
+    if (!(scene.physical.g_m_s2 > 0)) r.fail("g_m_s2", "must be > 0");
+  }
   {  // [neighbor]
     TableReader r(section("neighbor"), "neighbor", path);
     scene.neighbor.skin = r.number("skin", scene.neighbor.skin);
@@ -306,7 +402,10 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
     scene.output.dump = r.string("dump", "");
     scene.output.dump_every = r.integer("dump_every", scene.output.dump_every);
     scene.output.final_data = r.string("final_data", "");
+    scene.output.checkpoint_every = r.integer("checkpoint_every", 0);
+    scene.output.snapshots_h5 = r.boolean("snapshots_h5", false);
     r.finish();
+    if (scene.output.checkpoint_every < 0) r.fail("checkpoint_every", "must be >= 0");
     if (scene.output.final_data.find('/') != std::string::npos)
       r.fail("final_data", "is a file name inside output.dir, not a path");
     if (scene.output.dir.empty()) r.fail("dir", "must not be empty");

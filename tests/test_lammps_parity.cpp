@@ -51,6 +51,8 @@ struct Wall {
   double mu = 0.5;
   // Per-wall overrides of the [contact] values (unset: inherit).
   std::optional<double> kn, kt, gamma_n, gamma_t;
+  Wall(char plane_, std::optional<double> lo_, std::optional<double> hi_, double mu_)
+      : plane(plane_), lo(lo_), hi(hi_), mu(mu_) {}
 };
 
 struct Spec {
@@ -177,7 +179,9 @@ void run_both(const Spec& s, Runs& out) {
   write_text(kd / "scene.toml", kdem_scene(s));
   write_text(ld / "scene.data", data_file(s));
   write_text(ld / "in.scene", lammps_input(s));
-  const CommandResult k = run_kdem(kd, "run scene.toml");
+  // One thread: the parity does not depend on it (test_determinism checks that 1
+  // and 2 threads give identical bytes), and a busy 2-core machine runs it faster.
+  const CommandResult k = run_kdem(kd, "run scene.toml", 1);
   ASSERT_EQ(k.exit_code, 0) << "kdem failed in " << kd << ":\n" << k.output;
   const CommandResult l = run_lammps(ld, "in.scene");
   ASSERT_EQ(l.exit_code, 0) << "LAMMPS failed in " << ld << ":\n" << l.output;
@@ -207,8 +211,8 @@ void expect_parity(const Spec& s, const Runs& r, double tol = kParityTolerance) 
     EXPECT_LE(d, tol) << "step " << a.step << ": kdem and LAMMPS differ by " << d << " (relative)";
     worst = std::max(worst, d);
   }
-  std::printf("[ parity   ] %zu frames, %zu..%zu atoms, worst relative difference %.3g\n", expected_frames,
-              r.kdem.back().atoms.size(), r.kdem.front().atoms.size(), worst);
+  std::printf("[ parity   ] %zu frames, %zu atoms at the start, %zu at the end, worst relative difference %.3g\n",
+              expected_frames, r.kdem.front().atoms.size(), r.kdem.back().atoms.size(), worst);
   ::testing::Test::RecordProperty("worst_relative_difference", num(worst));
 }
 
@@ -245,7 +249,7 @@ void add_random_spheres(std::vector<Atom>& atoms, int count, std::array<double, 
 }
 
 // A flat plate of frozen type-2 spheres (diameter 1) centred at height y, on the
-// unit grid x = x0 + 0.5 + i, z = z0 + 0.5 + k; `skip_x(x)` leaves openings.
+// unit grid x = 0.5 + i, z = 0.5 + k; `skip_x(x)` leaves openings.
 template <class Skip>
 void add_frozen_plate(std::vector<Atom>& atoms, double y, int nx, int nz, Skip skip_x) {
   for (int k = 0; k < nz; ++k)
@@ -343,32 +347,75 @@ TEST_F(LammpsParity, CollisionsWithFrictionAndSpin) {
 }
 
 // (b) ~200 spheres falling into a box with frictional x and z walls onto a frozen
-// base (type 2), mu = 0.86 between particles.
+// base (type 2), mu = 0.86 between particles. The spheres start in loose layers
+// (jittered positions and diameters, every gap open) and collapse into the
+// hollows of the layers below. Strong normal damping makes the pile settle within
+// the run: granular dynamics amplify round-off differences exponentially (kdem and
+// LAMMPS sum each particle's contact forces in different orders), and a bouncy
+// pile (gamma_n = 50, spheres dropped from random heights) reaches O(1)
+// differences after ~15000 steps even though every individual contact agrees to
+// the last bits.
 TEST_F(LammpsParity, PileFallingOntoFrozenBase) {
   Spec s;
   s.steps = 20000;
   s.dump_every = 2000;
   s.mu = 0.86;
-  s.gamma_n = 50.0;
+  s.gamma_n = 10000.0;
   s.kt = 2.0 / 7.0 * s.kn;
   s.g = {0.0, -9.81, 0.0};
   s.frozen_base = true;
   add_frozen_plate(s.atoms, 0.0, 10, 4, [](double) { return false; });
   const int n_frozen = static_cast<int>(s.atoms.size());
-  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 200, {0.0, 0.6, 0.0}, {10.0, 14.0, 4.0}, 0.8, 1.0, 20240601u));
-  s.walls.push_back(Wall{'x', 0.0, 10.0, 0.3});
-  s.walls.push_back(Wall{'z', 0.0, 4.0, 0.6});
+  // Layers alternate between the hollows of the base grid (9 x 3) and the base grid
+  // itself (10 x 4), 0.75 apart (touching spheres would sit ~0.68 apart).
+  std::mt19937 rng(20240601u);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const int n_mobile = 200;
+  for (int layer = 1; static_cast<int>(s.atoms.size()) < n_frozen + n_mobile; ++layer) {
+    const bool hollow = layer % 2 == 1;
+    const int nx = hollow ? 9 : 10, nz = hollow ? 3 : 4;
+    const double off = hollow ? 1.0 : 0.5;
+    for (int k = 0; k < nz && static_cast<int>(s.atoms.size()) < n_frozen + n_mobile; ++k)
+      for (int i = 0; i < nx && static_cast<int>(s.atoms.size()) < n_frozen + n_mobile; ++i) {
+        Atom a;
+        a.id = static_cast<int>(s.atoms.size()) + 1;
+        bool placed = false;
+        for (int attempt = 0; attempt < 100 && !placed; ++attempt) {
+          a.diameter = 0.9 + 0.1 * u(rng);
+          const double r = 0.5 * a.diameter;
+          a.x = {off + i + 0.04 * (u(rng) - 0.5), 0.75 * layer + 0.04 * (u(rng) - 0.5), off + k + 0.04 * (u(rng) - 0.5)};
+          a.x[0] = std::clamp(a.x[0], r + 0.01, 10.0 - r - 0.01);
+          a.x[2] = std::clamp(a.x[2], r + 0.01, 4.0 - r - 0.01);
+          placed = true;
+          for (const Atom& b : s.atoms) {
+            double d2 = 0;
+            for (int c = 0; c < 3; ++c) d2 += (a.x[c] - b.x[c]) * (a.x[c] - b.x[c]);
+            const double sep = r + 0.5 * b.diameter + 0.01;
+            if (d2 < sep * sep) placed = false;
+          }
+        }
+        ASSERT_TRUE(placed) << "no overlap-free position for sphere " << a.id;
+        s.atoms.push_back(a);
+      }
+  }
+  s.walls.push_back(Wall('x', 0.0, 10.0, 0.3));
+  s.walls.push_back(Wall('z', 0.0, 4.0, 0.6));
   s.box_lo = {-1, -2, -1};
-  s.box_hi = {11, 16, 5};
+  s.box_hi = {11, 12, 5};
 
   Runs r;
   ASSERT_NO_FATAL_FAILURE(run_both(s, r));
   ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
 
-  // The pile formed: every mobile sphere ended above the base and inside the walls,
-  // the frozen spheres never moved, and the pile is much lower than it started.
+  // The pile formed and came to rest: the spheres fell and collided (kinetic energy
+  // peaked mid-run, then decayed), every mobile sphere ended above the base and
+  // inside the walls, and the frozen spheres never moved.
+  double peak_ke = 0;
+  for (const Frame& f : r.kdem) peak_ke = std::max(peak_ke, kinetic_energy(f, s.atoms));
   const Frame& last = r.kdem.back();
-  double top0 = 0, top1 = 0;
+  EXPECT_GT(peak_ke, 1.0) << "the spheres barely moved";
+  EXPECT_LT(kinetic_energy(last, s.atoms), 0.01 * peak_ke) << "the pile did not settle";
+  double top0 = 0, top1 = 0, max_disp = 0;
   for (const Atom& a : s.atoms) {
     const auto& st = last.atoms.at(a.id);
     if (a.type == 2) {
@@ -378,18 +425,22 @@ TEST_F(LammpsParity, PileFallingOntoFrozenBase) {
     }
     top0 = std::max(top0, a.x[1]);
     top1 = std::max(top1, st[1]);
+    double d2 = 0;
+    for (int c = 0; c < 3; ++c) d2 += (st[c] - a.x[c]) * (st[c] - a.x[c]);
+    max_disp = std::max(max_disp, std::sqrt(d2));
     EXPECT_GT(st[1], 0.5) << "atom " << a.id << " fell through the base";
     EXPECT_GE(st[0], 0.0);
     EXPECT_LE(st[0], 10.0);
     EXPECT_GE(st[2], 0.0);
     EXPECT_LE(st[2], 4.0);
   }
-  EXPECT_LT(top1, 0.7 * top0) << "the spheres did not settle into a pile";
-  EXPECT_GT(n_frozen, 0);
+  EXPECT_LT(top1, top0 - 0.3) << "the pile did not compact";
+  EXPECT_GT(max_disp, 0.5) << "no sphere moved far: the pile did not collapse";
 }
 
 // (c) Walls only: spheres sliding and rolling on a frictional y-plane (no upper
-// bound: LAMMPS NULL), with initial spin; one rolls into an x-plane.
+// bound: LAMMPS NULL) with its own kn, with initial spin; one rolls into an x-plane
+// that has only an upper bound.
 TEST_F(LammpsParity, WallSlidingAndRolling) {
   Spec s;
   s.steps = 8000;
@@ -411,8 +462,12 @@ TEST_F(LammpsParity, WallSlidingAndRolling) {
   add({0.0, y0, 9.0}, {0.0, 0.0, 0.0}, {0.0, 5.0, 0.0});       // 4: spins about the normal
   add({3.0, y0, 12.0}, {0.6, 0.0, 0.0}, {0.0, 0.0, -1.2});     // 5: rolls into the x wall
   add({0.0, 0.6, 15.0}, {0.3, -0.2, 0.0}, {1.0, 0.0, 1.0});    // 6: lands while spinning
-  s.walls.push_back(Wall{'y', 0.0, std::nullopt, 0.4});
-  s.walls.push_back(Wall{'x', std::nullopt, 3.7, 0.2});
+  // The floor has its own kn and no kt: both codes then take 2/7 of the floor's kn
+  // (kdem: kt follows the wall's kn unless [contact] sets kt; LAMMPS: NULL).
+  Wall floor('y', 0.0, std::nullopt, 0.4);
+  floor.kn = 3.0e5;
+  s.walls.push_back(floor);
+  s.walls.push_back(Wall('x', std::nullopt, 3.7, 0.2));
   s.box_lo = {-5, -1, -5};
   s.box_hi = {10, 5, 20};
 
@@ -444,14 +499,18 @@ TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
   s.dump_every = 500;
   s.mu = 0.5;
   s.kt = 2.0 / 7.0 * s.kn;
+  s.gamma_n = 10000.0;  // dissipative, so round-off differences stay small (see the pile)
   s.g = {0.0, -9.81, 0.0};
   s.frozen_base = true;
   s.outlet_below_y = -2.0;
-  add_frozen_plate(s.atoms, 0.0, 10, 3, [](double x) { return x > 4.0 && x < 6.0; });
+  // A 4-wide opening in the middle of the plate (x in 3..7).
+  add_frozen_plate(s.atoms, 0.0, 10, 3, [](double x) { return x > 3.0 && x < 7.0; });
   const int n_frozen = static_cast<int>(s.atoms.size());
-  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 60, {0.0, 0.6, 0.0}, {10.0, 6.0, 3.0}, 0.7, 0.9, 777u));
-  s.walls.push_back(Wall{'x', 0.0, 10.0, 0.3});
-  s.walls.push_back(Wall{'z', 0.0, 3.0, 0.3});
+  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 60, {1.0, 0.6, 0.0}, {9.0, 6.0, 3.0}, 0.7, 0.9, 777u));
+  for (Atom& a : s.atoms)
+    if (a.type == 1) a.v = {0.0, -1.0, 0.0};
+  s.walls.push_back(Wall('x', 0.0, 10.0, 0.3));
+  s.walls.push_back(Wall('z', 0.0, 3.0, 0.3));
   s.box_lo = {-1, -6, -1};
   s.box_hi = {11, 8, 4};
 
@@ -466,6 +525,7 @@ TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
   const std::size_t n0 = r.kdem.front().atoms.size(), n1 = r.kdem.back().atoms.size();
   EXPECT_EQ(n0, s.atoms.size());
   EXPECT_LT(n1, n0) << "no sphere left through the outlet";
+  EXPECT_LT(n1, n0 - 10) << "too few spheres left through the outlet";
   EXPECT_GT(n1, static_cast<std::size_t>(n_frozen) + 10) << "spheres resting on the plate should stay";
   for (const Frame& f : r.kdem)
     for (const auto& [id, st] : f.atoms) EXPECT_GE(st[1], -2.0) << "atom " << id << " kept below the outlet";
@@ -495,12 +555,12 @@ TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
       a.w[c] = 4.0 * u(rng);
     }
   }
-  s.walls.push_back(Wall{'y', 0.0, std::nullopt, 0.5});
-  Wall side{'x', 0.0, 4.0, 0.3};
+  s.walls.push_back(Wall('y', 0.0, std::nullopt, 0.5));
+  Wall side('x', 0.0, 4.0, 0.3);
   side.kt = 3.0e4;
   side.gamma_t = 10.0;
   s.walls.push_back(side);
-  s.walls.push_back(Wall{'z', 0.0, 3.0, 0.6});
+  s.walls.push_back(Wall('z', 0.0, 3.0, 0.6));
   s.box_lo = {-1, -1, -1};
   s.box_hi = {5, 6, 4};
 
@@ -512,7 +572,7 @@ TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
   // default kt, kdem's trajectory changes well beyond the parity tolerance.
   for (const std::string& change : {std::string("contact.gamma_t=0 --set walls.1.gamma_t=0"),
                                     std::string("contact.kt=57142.857142857145")}) {
-    const CommandResult k = run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change);
+    const CommandResult k = run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change, 1);
     ASSERT_EQ(k.exit_code, 0) << k.output;
     const auto alt = read_dump(r.dir / "kdem" / "alt" / "traj.dump");
     ASSERT_EQ(alt.size(), r.kdem.size());

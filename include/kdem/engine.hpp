@@ -41,6 +41,20 @@ struct EngineStats {
 
 EngineOptions engine_options(const Scene& scene);
 
+// Everything needed to continue a run bit-identically: particle state in engine
+// order (with forces, used by the next half kick), wall and pair shear history.
+struct EngineState {
+  std::int64_t step = 0;
+  HostParticles particles;
+  std::vector<std::array<double, 3>> force, torque;
+  std::vector<std::uint32_t> flags;
+  int wall_columns = 0;
+  std::vector<double> wall_shear;  // particle-major: [i * wall_columns + c]
+  // Touching pairs: global ids (a < b) and shear oriented from a to b.
+  std::vector<std::int64_t> pair_a, pair_b;
+  std::vector<std::array<double, 3>> pair_shear;
+};
+
 class Engine {
  public:
   Engine(const EngineOptions& options, const HostParticles& particles, const std::vector<int>& frozen_types);
@@ -55,6 +69,14 @@ class Engine {
   void step();
   // Checks the state left by the last force evaluation (overlap, non-finite).
   void check();
+  // Snapshot of the whole state / continue from one (instead of setup()).
+  EngineState save_state() const;
+  void restore_state(const EngineState& state);
+  // Scene changes between phases (e.g. removing a temporary floor). The wall
+  // count may shrink, never grow; a wall keeps its history column.
+  void set_walls(const WallSet& walls);
+  void set_outlet(bool enabled, double below_y);
+  const ParticleViews<MemSpace>& device_particles() const;
 
   std::int64_t current_step() const { return step_; }
   int particle_count() const;
@@ -73,7 +95,7 @@ class Engine {
   bool setup_done_ = false;
   HostParticles template_;  // box and host layout for snapshots
 
-  void rebuild(bool remove_outlet);
+  void rebuild(bool remove_outlet, bool history_in_map = false);
   void compute_forces(bool update_history, bool integrate);
   [[noreturn]] void fail_non_finite(std::int64_t step) const;
   [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const;

@@ -52,6 +52,46 @@ struct OutputConfig {
   std::string dump;  // empty: no dump
   std::int64_t dump_every = 1000;
   std::string final_data;  // empty: none; else a LAMMPS data file of the end state
+  std::int64_t checkpoint_every = 0;  // steps between checkpoints (0: only on signals)
+  bool snapshots_h5 = false;          // also write HDF5+XDMF particle snapshots at dump_every
+};
+
+// A quasi-2D hopper built, filled, settled and drained by kdem itself
+// (docs/hopper.md). Lengths in sphere diameters, y vertical, z the thin depth.
+struct HopperConfig {
+  double width = 48.0;
+  double height = 460.0;
+  double depth = 1.2;
+  double opening = 14.0;
+  std::int64_t fill = 45000;      // spheres inserted before overlap deletion
+  double diameter = 1.0;
+  double density = 1.9098593171027443;  // 6/pi: mass 1 for d = 1
+  double mu_wall = 0.3;           // front/back planes z = 0, depth
+  double mu_side = 0.3;           // side planes x = 0, width
+  double band_height = 0.0;       // friction band above the base on front/back walls (0: none)
+  double band_mu = 0.3;
+  double base_spacing = 0.25;     // centre spacing of the frozen base spheres
+  double settle_ke = 1e-12;       // mean kinetic energy per sphere that ends settling
+  double settle_max_time = 1000.0;  // cap on settling (tau); reported if reached
+  std::int64_t settle_check_every = 1000;
+  double outlet_drop = 1.0;       // spheres below y = -outlet_drop leave
+  double clog_time = 20.0;        // no sphere left for this long (tau): clogged
+  double drain_max_time = 1e6;    // cap on draining (tau)
+  std::int64_t sample_every = 1000;     // N(t) interval (steps)
+  std::int64_t packing_every = 10000;   // packing-fraction samples (steps)
+  std::int64_t field_every = 100;       // velocity / exit samples (steps)
+  double field_cell = 1.0;        // coarse-graining cell side (0.25 or 1)
+  double field_height = 60.0;     // the lower hopper: 0 <= y < field_height
+  double exit_bin = 0.25;
+  double steady_from = 0.85;      // steady window: fill fraction from ... (see docs)
+  double steady_to = 0.25;        // ... down to
+};
+
+// SI conversion for reports in g/s (steel spheres of 2.5 mm by default).
+struct PhysicalConfig {
+  double diameter_m = 2.5e-3;
+  double density_g_cm3 = 7.8;
+  double g_m_s2 = 9.81;
 };
 
 struct Scene {
@@ -65,10 +105,19 @@ struct Scene {
   NeighborConfig neighbor;
   SafetyConfig safety;
   OutputConfig output;
+  std::optional<HopperConfig> hopper;  // set: a hopper scene (no particles.data)
+  PhysicalConfig physical;
+  std::vector<std::string> overrides;  // the --set arguments, for checkpoints
+  std::string text;                    // the scene file's text, for checkpoints
 };
 
 // Parses SCENE.toml, applying `section.key=value` overrides first. Throws
 // InputError naming the offending key or file.
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides);
+// The same from text; `source` names it in messages and anchors relative paths.
+Scene load_scene_text(const std::string& text, const std::string& source, const std::vector<std::string>& overrides);
+
+// The scene `kdem run` runs without arguments: a reduced hopper (docs/hopper.md).
+extern const char* const kDefaultSceneToml;
 
 }  // namespace kdem

@@ -32,6 +32,11 @@ struct WallParams {
   double lo = 0.0;
   double hi = 0.0;
   ContactParams contact;
+  // Optional friction band (the laboratory's hybrid linings): particles whose
+  // centre is below band_below_y meet the wall with mu = band_mu.
+  bool has_band = false;
+  double band_below_y = 0.0;
+  double band_mu = 0.0;
 };
 
 // Most walls a scene may have; wall parameters live in a fixed-size array so

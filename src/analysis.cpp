@@ -1,0 +1,84 @@
+#include "kdem/analysis.hpp"
+
+#include <Eigen/Dense>
+
+#include <cmath>
+
+namespace kdem {
+
+LineFit fit_line(const std::vector<double>& x, const std::vector<double>& y) {
+  LineFit f;
+  const int n = static_cast<int>(std::min(x.size(), y.size()));
+  f.points = n;
+  if (n < 2) return f;
+  Eigen::MatrixXd a(n, 2);
+  Eigen::VectorXd b(n);
+  double xm = 0;
+  for (int i = 0; i < n; ++i) xm += x[i];
+  xm /= n;
+  // Centre x for conditioning; the intercept is shifted back below.
+  for (int i = 0; i < n; ++i) {
+    a(i, 0) = 1.0;
+    a(i, 1) = x[i] - xm;
+    b(i) = y[i];
+  }
+  const Eigen::Vector2d c = a.colPivHouseholderQr().solve(b);
+  f.slope = c(1);
+  f.intercept = c(0) - c(1) * xm;
+  if (n > 2) {
+    const double rss = (a * c - b).squaredNorm();
+    const double s2 = rss / (n - 2);
+    double sxx = 0;
+    for (int i = 0; i < n; ++i) sxx += (x[i] - xm) * (x[i] - xm);
+    f.slope_err = sxx > 0 ? std::sqrt(s2 / sxx) : 0.0;
+    f.intercept_err = std::sqrt(s2 * (1.0 / n + (sxx > 0 ? xm * xm / sxx : 0.0)));
+  }
+  return f;
+}
+
+FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from,
+                      double to) {
+  FlowFit out;
+  std::vector<double> ts, ns;
+  for (std::size_t i = 0; i < t.size() && i < n.size(); ++i) {
+    const double frac = n0 > 0 ? n[i] / n0 : 0.0;
+    if (frac <= from && frac >= to) {
+      ts.push_back(t[i]);
+      ns.push_back(n[i]);
+    }
+  }
+  const LineFit f = fit_line(ts, ns);
+  out.points = f.points;
+  if (f.points >= 2) {
+    out.rate = -f.slope;
+    out.rate_err = f.slope_err;
+    out.t_begin = ts.front();
+    out.t_end = ts.back();
+  }
+  return out;
+}
+
+std::vector<double> central_derivative(const std::vector<double>& t, const std::vector<double>& n) {
+  const std::size_t m = std::min(t.size(), n.size());
+  std::vector<double> d(m, 0.0);
+  if (m < 2) return d;
+  for (std::size_t i = 0; i < m; ++i) {
+    const std::size_t lo = i == 0 ? 0 : i - 1;
+    const std::size_t hi = i + 1 < m ? i + 1 : m - 1;
+    d[i] = (n[hi] - n[lo]) / (t[hi] - t[lo]);
+  }
+  return d;
+}
+
+double sphere_mass_g(const PhysicalConfig& phys) {
+  const double d_cm = phys.diameter_m * 100.0;
+  return phys.density_g_cm3 * M_PI * d_cm * d_cm * d_cm / 6.0;
+}
+
+double tau_seconds(const PhysicalConfig& phys) { return std::sqrt(phys.diameter_m / phys.g_m_s2); }
+
+double rate_g_per_s(double particles_per_tau, const PhysicalConfig& phys) {
+  return particles_per_tau * sphere_mass_g(phys) / tau_seconds(phys);
+}
+
+}  // namespace kdem

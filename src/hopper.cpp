@@ -1,0 +1,783 @@
+// The hopper study protocol around the engine: build and fill, settle on a
+// temporary floor, drain through the opening, measure on the device, analyse,
+// write run.h5 / summary.json, checkpoint and resume.
+#include "kdem/hopper.hpp"
+
+#include "kdem/analysis.hpp"
+#include "kdem/engine.hpp"
+#include "kdem/h5.hpp"
+#include "kdem/progress.hpp"
+#include "kdem/run.hpp"
+#include "kdem/snapshot.hpp"
+#include "kernels/diagnostics.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <random>
+#include <sstream>
+#include <unistd.h>
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+
+namespace {
+
+volatile std::sig_atomic_t g_stop_signal = 0;
+void on_stop_signal(int sig) { g_stop_signal = sig; }
+
+// Uniform double in [0, 1) from the raw 64-bit output of mt19937_64, whose
+// sequence the C++ standard fixes, so fills are the same on every platform.
+double uniform01(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+
+constexpr int kMobileType = 1;
+constexpr int kBaseType = 2;
+
+}  // namespace
+
+HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed) {
+  HopperBuild b;
+  const double d = h.diameter, r = 0.5 * d;
+  const double xc = 0.5 * h.width;
+  HostParticles& p = b.particles;
+  // The box (for dumps and LAMMPS data files) encloses every sphere with a margin:
+  // LAMMPS rejects atoms on its upper bounds.
+  p.box_lo = {-d, -h.outlet_drop - 2 * d, -d};
+  p.box_hi = {h.width + d, h.height + d, h.depth + d};
+  std::int64_t next_id = 1;
+  // Base: frozen spheres centred at y = 0, z = depth / 2, spaced base_spacing
+  // outwards from the opening; the spheres flanking the opening are centred at
+  // xc +- (a/2 + r), so the clear gap between them is exactly a.
+  std::vector<double> xs;
+  for (double off = 0.5 * h.opening + r; xc + off <= h.width + 1e-12; off += h.base_spacing) {
+    xs.push_back(xc - off);
+    xs.push_back(xc + off);
+  }
+  std::sort(xs.begin(), xs.end());
+  for (double x : xs) p.push(next_id++, kBaseType, d, h.density, {x, 0.0, 0.5 * h.depth});
+  b.base_count = static_cast<int>(xs.size());
+
+  // Fill: `fill` uniform random centres in the box above the temporary floor;
+  // a sphere is kept only if it overlaps no sphere kept before it (sequential
+  // deletion in insertion order).
+  std::mt19937_64 rng(seed);
+  const double x_lo = r, x_hi = h.width - r;
+  const double y_lo = r + r, y_hi = h.height - r;  // resting on the floor at y = r
+  const double z_lo = r, z_hi = h.depth - r;
+  const int ncx = std::max(1, static_cast<int>(h.width / d)), ncy = std::max(1, static_cast<int>(h.height / d));
+  std::vector<std::vector<int>> cells(static_cast<std::size_t>(ncx) * ncy);
+  std::vector<std::array<double, 3>> kept;
+  auto cell_of = [&](double x, double y, int& cx, int& cy) {
+    cx = std::min(ncx - 1, std::max(0, static_cast<int>(x / d)));
+    cy = std::min(ncy - 1, std::max(0, static_cast<int>(y / d)));
+  };
+  for (std::int64_t k = 0; k < h.fill; ++k) {
+    const std::array<double, 3> c = {x_lo + (x_hi - x_lo) * uniform01(rng), y_lo + (y_hi - y_lo) * uniform01(rng),
+                                     z_lo + (z_hi - z_lo) * uniform01(rng)};
+    int cx, cy;
+    cell_of(c[0], c[1], cx, cy);
+    bool overlaps = false;
+    for (int dy = -1; dy <= 1 && !overlaps; ++dy)
+      for (int dx = -1; dx <= 1 && !overlaps; ++dx) {
+        const int x = cx + dx, y = cy + dy;
+        if (x < 0 || y < 0 || x >= ncx || y >= ncy) continue;
+        for (int j : cells[static_cast<std::size_t>(y) * ncx + x]) {
+          const auto& q = kept[j];
+          const double dd = (c[0] - q[0]) * (c[0] - q[0]) + (c[1] - q[1]) * (c[1] - q[1]) + (c[2] - q[2]) * (c[2] - q[2]);
+          if (dd < d * d) {
+            overlaps = true;
+            break;
+          }
+        }
+      }
+    if (overlaps) continue;
+    cells[static_cast<std::size_t>(cy) * ncx + cx].push_back(static_cast<int>(kept.size()));
+    kept.push_back(c);
+  }
+  for (const auto& c : kept) p.push(next_id++, kMobileType, d, h.density, c);
+  b.inserted = static_cast<int>(h.fill);
+  return b;
+}
+
+namespace {
+
+enum class Phase : int { Settle = 0, Drain = 1, Done = 2 };
+
+// Everything about the run's progress beyond the engine state; checkpointed.
+struct HopperProgress {
+  Phase phase = Phase::Settle;
+  std::int64_t base_count = 0;
+  std::int64_t inserted = 0;
+  std::int64_t settle_steps = 0;
+  bool settle_reached = false;
+  double settle_ke = 0.0;
+  std::int64_t drain_start = 0;
+  std::int64_t n0 = 0;
+  std::int64_t last_removal = 0;
+  std::int64_t last_count = 0;
+  std::string end_reason;
+  std::vector<double> settle_t, settle_ke_series;  // mean KE per sphere while settling
+  std::vector<double> t, n;               // N(t)
+  std::vector<double> pack_t, pack_phi;   // packing fraction samples
+  std::int64_t flow_samples = 0;          // samples in the accumulators
+  std::int64_t dump_bytes = 0;            // LAMMPS dump size at the checkpoint
+};
+
+WallSet hopper_walls(const HopperConfig& h, const ContactParams& contact, bool with_floor) {
+  WallSet ws;
+  WallParams side;
+  side.axis = 0;
+  side.has_lo = side.has_hi = true;
+  side.lo = 0.0;
+  side.hi = h.width;
+  side.contact = contact;
+  side.contact.mu = h.mu_side;
+  ws.wall[ws.count++] = side;
+  WallParams face;
+  face.axis = 2;
+  face.has_lo = face.has_hi = true;
+  face.lo = 0.0;
+  face.hi = h.depth;
+  face.contact = contact;
+  face.contact.mu = h.mu_wall;
+  if (h.band_height > 0) {
+    face.has_band = true;
+    face.band_below_y = h.band_height;
+    face.band_mu = h.band_mu;
+  }
+  ws.wall[ws.count++] = face;
+  if (with_floor) {  // the temporary plane on top of the base: y = r
+    WallParams floor;
+    floor.axis = 1;
+    floor.has_lo = true;
+    floor.lo = 0.5 * h.diameter;
+    floor.contact = contact;
+    ws.wall[ws.count++] = floor;
+  }
+  return ws;
+}
+
+kernels::HopperProbe make_probe(const HopperConfig& h, double g) {
+  kernels::HopperProbe p;
+  p.xc = 0.5 * h.width;
+  p.half_open = 0.5 * h.opening;
+  p.box_lo_y = -0.5 * h.diameter;
+  p.box_hi_y = 0.5 * h.diameter;
+  p.exit_bin = h.exit_bin;
+  p.exit_bins = std::max(1, static_cast<int>(std::ceil(h.opening / h.exit_bin - 1e-9)));
+  p.cell = h.field_cell;
+  p.field_nx = std::max(1, static_cast<int>(std::ceil(h.width / h.field_cell - 1e-9)));
+  p.field_ny = std::max(1, static_cast<int>(std::ceil(h.field_height / h.field_cell - 1e-9)));
+  p.centre_ny = std::max(1, static_cast<int>(std::ceil(h.field_height - 1e-9)));
+  p.g = g;
+  return p;
+}
+
+using Acc = kernels::FlowAccumulators<MemSpace>;
+
+std::vector<std::int64_t> to_host(const Acc::acc_view& v) {
+  auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
+  std::vector<std::int64_t> out(v.extent(0));
+  for (std::size_t i = 0; i < out.size(); ++i) out[i] = h(i);
+  return out;
+}
+
+void from_host(const Acc::acc_view& v, const std::vector<std::int64_t>& data) {
+  if (data.size() != v.extent(0)) throw InputError("checkpoint accumulator size does not match the scene");
+  auto h = Kokkos::create_mirror_view(v);
+  for (std::size_t i = 0; i < data.size(); ++i) h(i) = data[i];
+  Kokkos::deep_copy(v, h);
+}
+
+void write_vec3(h5::File& f, const std::string& path, const std::vector<std::array<double, 3>>& v) {
+  std::vector<double> flat;
+  flat.reserve(v.size() * 3);
+  for (const auto& a : v) flat.insert(flat.end(), a.begin(), a.end());
+  f.write(path, flat, 3);
+}
+
+std::vector<std::array<double, 3>> read_vec3(const h5::File& f, const std::string& path) {
+  const auto flat = f.read_double(path);
+  std::vector<std::array<double, 3>> v(flat.size() / 3);
+  for (std::size_t i = 0; i < v.size(); ++i) v[i] = {flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]};
+  return v;
+}
+
+std::vector<std::int64_t> to_i64(const std::vector<int>& v) { return std::vector<std::int64_t>(v.begin(), v.end()); }
+
+// --- checkpoints -------------------------------------------------------------
+
+const char* kAccNames[] = {"exit_count", "exit_h", "field_count", "field_vx", "field_vy", "centre_count", "centre_vy"};
+
+std::vector<Acc::acc_view> acc_list(const Acc& a) {
+  return {a.exit_count, a.exit_h, a.field_count, a.field_vx, a.field_vy, a.centre_count, a.centre_vy};
+}
+
+void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
+                      const Acc& acc) {
+  const fs::path final_path = out / "checkpoint.h5";
+  const fs::path tmp = out / "checkpoint.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper checkpoint"));
+    f.attr("/", "scene", scene.source);
+    f.attr("/", "scene_text", scene.text);
+    std::string overrides;
+    for (const auto& o : scene.overrides) overrides += o + "\n";
+    f.attr("/", "overrides", overrides);
+    const EngineState st = engine.save_state();
+    f.attr("/", "step", st.step);
+    f.group("/progress");
+    f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
+    f.attr("/progress", "base_count", hp.base_count);
+    f.attr("/progress", "inserted", hp.inserted);
+    f.attr("/progress", "settle_steps", hp.settle_steps);
+    f.attr("/progress", "settle_reached", static_cast<std::int64_t>(hp.settle_reached));
+    f.attr("/progress", "settle_ke", hp.settle_ke);
+    f.attr("/progress", "drain_start", hp.drain_start);
+    f.attr("/progress", "n0", hp.n0);
+    f.attr("/progress", "last_removal", hp.last_removal);
+    f.attr("/progress", "last_count", hp.last_count);
+    f.attr("/progress", "flow_samples", hp.flow_samples);
+    f.attr("/progress", "dump_bytes", hp.dump_bytes);
+    f.write("/progress/settle_t", hp.settle_t);
+    f.write("/progress/settle_ke", hp.settle_ke_series);
+    f.write("/progress/t", hp.t);
+    f.write("/progress/n", hp.n);
+    f.write("/progress/pack_t", hp.pack_t);
+    f.write("/progress/pack_phi", hp.pack_phi);
+    const auto views = acc_list(acc);
+    for (std::size_t k = 0; k < views.size(); ++k) f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
+    const HostParticles& p = st.particles;
+    f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
+    f.write("/state/type", to_i64(p.type));
+    f.write("/state/radius", p.radius);
+    f.write("/state/mass", p.mass);
+    write_vec3(f, "/state/x", p.x);
+    write_vec3(f, "/state/v", p.v);
+    write_vec3(f, "/state/omega", p.omega);
+    write_vec3(f, "/state/force", st.force);
+    write_vec3(f, "/state/torque", st.torque);
+    f.write("/state/flags", std::vector<std::int64_t>(st.flags.begin(), st.flags.end()));
+    f.write("/state/wall_shear", st.wall_shear, static_cast<std::size_t>(st.wall_columns));
+    f.attr("/state", "wall_columns", static_cast<std::int64_t>(st.wall_columns));
+    f.write("/state/pair_a", st.pair_a);
+    f.write("/state/pair_b", st.pair_b);
+    write_vec3(f, "/state/pair_shear", st.pair_shear);
+  }
+  fs::rename(tmp, final_path);
+}
+
+EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vector<std::vector<std::int64_t>>& acc) {
+  h5::File f(file.string(), h5::File::Mode::Read);
+  EngineState st;
+  st.step = f.attr_int("/", "step");
+  hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
+  hp.base_count = f.attr_int("/progress", "base_count");
+  hp.inserted = f.attr_int("/progress", "inserted");
+  hp.settle_steps = f.attr_int("/progress", "settle_steps");
+  hp.settle_reached = f.attr_int("/progress", "settle_reached") != 0;
+  hp.settle_ke = f.attr_double("/progress", "settle_ke");
+  hp.drain_start = f.attr_int("/progress", "drain_start");
+  hp.n0 = f.attr_int("/progress", "n0");
+  hp.last_removal = f.attr_int("/progress", "last_removal");
+  hp.last_count = f.attr_int("/progress", "last_count");
+  hp.flow_samples = f.attr_int("/progress", "flow_samples");
+  hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
+  hp.settle_t = f.read_double("/progress/settle_t");
+  hp.settle_ke_series = f.read_double("/progress/settle_ke");
+  hp.t = f.read_double("/progress/t");
+  hp.n = f.read_double("/progress/n");
+  hp.pack_t = f.read_double("/progress/pack_t");
+  hp.pack_phi = f.read_double("/progress/pack_phi");
+  acc.clear();
+  for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
+  HostParticles& p = st.particles;
+  p.id = f.read_int("/state/id");
+  const auto type = f.read_int("/state/type");
+  p.type.assign(type.begin(), type.end());
+  p.radius = f.read_double("/state/radius");
+  p.mass = f.read_double("/state/mass");
+  p.x = read_vec3(f, "/state/x");
+  p.v = read_vec3(f, "/state/v");
+  p.omega = read_vec3(f, "/state/omega");
+  st.force = read_vec3(f, "/state/force");
+  st.torque = read_vec3(f, "/state/torque");
+  const auto flags = f.read_int("/state/flags");
+  st.flags.assign(flags.begin(), flags.end());
+  st.wall_columns = static_cast<int>(f.attr_int("/state", "wall_columns"));
+  st.wall_shear = f.read_double("/state/wall_shear");
+  st.pair_a = f.read_int("/state/pair_a");
+  st.pair_b = f.read_int("/state/pair_b");
+  st.pair_shear = read_vec3(f, "/state/pair_shear");
+  return st;
+}
+
+// --- results -------------------------------------------------------------------
+
+struct FieldResult {
+  std::vector<double> vx, vy, speed, count;  // ny x nx, row-major
+  std::vector<double> curve_x, curve10, curve50;
+  double bulk_speed = 0;
+};
+
+double fixed_mean(std::int64_t sum, std::int64_t count) {
+  return count > 0 ? static_cast<double>(sum) / kernels::kFixedScale / static_cast<double>(count)
+                   : std::numeric_limits<double>::quiet_NaN();
+}
+
+FieldResult analyse_field(const kernels::HopperProbe& pr, const std::vector<std::int64_t>& cnt,
+                          const std::vector<std::int64_t>& sx, const std::vector<std::int64_t>& sy) {
+  FieldResult r;
+  const int nx = pr.field_nx, ny = pr.field_ny;
+  const std::size_t cells = static_cast<std::size_t>(nx) * ny;
+  r.vx.assign(cells, NAN);
+  r.vy.assign(cells, NAN);
+  r.speed.assign(cells, NAN);
+  r.count.assign(cells, 0);
+  for (std::size_t c = 0; c < cells; ++c) {
+    r.count[c] = static_cast<double>(cnt[c]);
+    if (cnt[c] == 0) continue;
+    r.vx[c] = fixed_mean(sx[c], cnt[c]);
+    r.vy[c] = fixed_mean(sy[c], cnt[c]);
+    r.speed[c] = std::hypot(r.vx[c], r.vy[c]);
+  }
+  // Bulk speed: mean over occupied cells in the top 40% of the field region.
+  double sum = 0;
+  int used = 0;
+  for (int y = static_cast<int>(0.6 * ny); y < ny; ++y)
+    for (int x = 0; x < nx; ++x) {
+      const std::size_t c = static_cast<std::size_t>(y) * nx + x;
+      if (cnt[c] > 0) {
+        sum += r.speed[c];
+        ++used;
+      }
+    }
+  r.bulk_speed = used > 0 ? sum / used : NAN;
+  // Per column, scanning down from the top: first cell faster than (1+f) bulk.
+  for (int x = 0; x < nx; ++x) {
+    r.curve_x.push_back((x + 0.5) * pr.cell);
+    double y10 = NAN, y50 = NAN;
+    for (int y = ny - 1; y >= 0; --y) {
+      const double s = r.speed[static_cast<std::size_t>(y) * nx + x];
+      if (!(s == s)) continue;
+      if (!(y10 == y10) && s > 1.1 * r.bulk_speed) y10 = (y + 0.5) * pr.cell;
+      if (!(y50 == y50) && s > 1.5 * r.bulk_speed) y50 = (y + 0.5) * pr.cell;
+    }
+    r.curve10.push_back(y10);
+    r.curve50.push_back(y50);
+  }
+  return r;
+}
+
+void write_results(const fs::path& out, const Scene& scene, const RuntimeInfo& info, const Engine& engine,
+                   const HopperProgress& hp, const kernels::HopperProbe& pr,
+                   const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds, double particle_steps) {
+  const HopperConfig& h = *scene.hopper;
+  const double dt = scene.run.dt;
+  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
+  const std::vector<double> dndt = central_derivative(hp.t, hp.n);
+  std::vector<double> frac(hp.n.size());
+  for (std::size_t i = 0; i < frac.size(); ++i) frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
+  double phi_mean = NAN, phi_std = NAN;
+  if (!hp.pack_phi.empty()) {
+    phi_mean = 0;
+    for (double v : hp.pack_phi) phi_mean += v;
+    phi_mean /= hp.pack_phi.size();
+    double var = 0;
+    for (double v : hp.pack_phi) var += (v - phi_mean) * (v - phi_mean);
+    phi_std = hp.pack_phi.size() > 1 ? std::sqrt(var / (hp.pack_phi.size() - 1)) : 0.0;
+  }
+  // Exit profile: x relative to the opening centre, h = v^2 / 2g.
+  std::vector<double> exit_x, exit_h, exit_n;
+  for (int b = 0; b < pr.exit_bins; ++b) {
+    exit_x.push_back(-pr.half_open + (b + 0.5) * pr.exit_bin);
+    exit_h.push_back(fixed_mean(acc[1][b], acc[0][b]));
+    exit_n.push_back(static_cast<double>(acc[0][b]));
+  }
+  const FieldResult field = analyse_field(pr, acc[2], acc[3], acc[4]);
+  std::vector<double> cy, cvy, cay, cn;
+  for (int y = 0; y < pr.centre_ny; ++y) {
+    cy.push_back(y + 0.5);
+    cvy.push_back(fixed_mean(acc[6][y], acc[5][y]));
+    cn.push_back(static_cast<double>(acc[5][y]));
+  }
+  for (int y = 0; y < pr.centre_ny; ++y) {  // a_y = v_y dv_y/dy, central differences in 1x1 cells
+    const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
+    cay.push_back(hi > lo ? cvy[y] * (cvy[hi] - cvy[lo]) / (cy[hi] - cy[lo]) : NAN);
+  }
+  const std::int64_t mobile_left = engine.particle_count() - hp.base_count;
+  const bool clogged = hp.end_reason == "clogged";
+  const double settle_time = hp.settle_steps * dt;
+
+  // run.h5: written to a temporary name, then renamed.
+  const fs::path tmp = out / "run.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kdem_version", info.kdem_version);
+    f.attr("/", "backend", info.backend);
+    f.attr("/", "kokkos_version", info.kokkos_version);
+    f.attr("/", "threads", static_cast<std::int64_t>(info.threads));
+    f.attr("/", "scene", scene.source);
+    f.attr("/", "units", std::string("reduced: length d (sphere diameter), mass m, time tau = sqrt(d/g)"));
+    f.attr("/", "end_reason", hp.end_reason);
+    f.group("/parameters");
+    const std::pair<const char*, double> params[] = {
+        {"width", h.width}, {"height", h.height}, {"depth", h.depth}, {"opening", h.opening},
+        {"diameter", h.diameter}, {"density", h.density}, {"mu_wall", h.mu_wall}, {"mu_side", h.mu_side},
+        {"band_height", h.band_height}, {"band_mu", h.band_mu}, {"base_spacing", h.base_spacing},
+        {"settle_ke", h.settle_ke}, {"settle_max_time", h.settle_max_time}, {"outlet_drop", h.outlet_drop},
+        {"clog_time", h.clog_time}, {"drain_max_time", h.drain_max_time}, {"field_cell", h.field_cell},
+        {"field_height", h.field_height}, {"exit_bin", h.exit_bin}, {"steady_from", h.steady_from},
+        {"steady_to", h.steady_to}, {"dt", dt}, {"skin", scene.neighbor.skin}, {"kn", scene.contact.kn},
+        {"kt", scene.contact.kt}, {"gamma_n", scene.contact.gamma_n}, {"gamma_t", scene.contact.gamma_t},
+        {"mu", scene.contact.mu}, {"gravity_y", scene.gravity[1]}, {"physical_diameter_m", scene.physical.diameter_m},
+        {"physical_density_g_cm3", scene.physical.density_g_cm3}, {"physical_g_m_s2", scene.physical.g_m_s2}};
+    for (const auto& [k, v] : params) f.attr("/parameters", k, v);
+    f.attr("/parameters", "fill", h.fill);
+    f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
+    f.attr("/parameters", "sample_every", h.sample_every);
+    f.attr("/parameters", "packing_every", h.packing_every);
+    f.attr("/parameters", "field_every", h.field_every);
+    f.group("/timeseries");
+    f.attr("/timeseries", "description", std::string("N(t): mobile spheres in the system; t from the start of the drain"));
+    f.write("/timeseries/t", hp.t);
+    f.write("/timeseries/N", hp.n);
+    f.write("/timeseries/fill_fraction", frac);
+    f.write("/timeseries/dNdt", dndt);
+    f.group("/flow");
+    f.attr("/flow", "rate", fit.rate);
+    f.attr("/flow", "rate_err", fit.rate_err);
+    f.attr("/flow", "rate_g_per_s", rate_g_per_s(fit.rate, scene.physical));
+    f.attr("/flow", "rate_err_g_per_s", rate_g_per_s(fit.rate_err, scene.physical));
+    f.attr("/flow", "t_begin", fit.t_begin);
+    f.attr("/flow", "t_end", fit.t_end);
+    f.attr("/flow", "points", static_cast<std::int64_t>(fit.points));
+    f.attr("/flow", "units", std::string("particles/tau"));
+    f.group("/packing");
+    f.write("/packing/t", hp.pack_t);
+    f.write("/packing/phi", hp.pack_phi);
+    f.attr("/packing", "mean", phi_mean);
+    f.attr("/packing", "std", phi_std);
+    f.group("/exit");
+    f.write("/exit/x", exit_x);
+    f.write("/exit/h", exit_h);
+    f.write("/exit/count", exit_n);
+    f.attr("/exit", "description", std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
+    f.group("/field");
+    f.attr("/field", "cell", pr.cell);
+    f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
+    f.attr("/field", "ny", static_cast<std::int64_t>(pr.field_ny));
+    f.attr("/field", "bulk_speed", field.bulk_speed);
+    f.attr("/field", "samples", hp.flow_samples);
+    f.write("/field/vx", field.vx, pr.field_nx);
+    f.write("/field/vy", field.vy, pr.field_nx);
+    f.write("/field/speed", field.speed, pr.field_nx);
+    f.write("/field/count", field.count, pr.field_nx);
+    f.write("/field/curve_x", field.curve_x);
+    f.write("/field/curve10_y", field.curve10);
+    f.write("/field/curve50_y", field.curve50);
+    f.group("/centreline");
+    f.write("/centreline/y", cy);
+    f.write("/centreline/vy", cvy);
+    f.write("/centreline/ay", cay);
+    f.write("/centreline/count", cn);
+    f.group("/settle");
+    f.attr("/settle", "time", settle_time);
+    f.attr("/settle", "reached", static_cast<std::int64_t>(hp.settle_reached));
+    f.attr("/settle", "ke_per_particle", hp.settle_ke);
+    f.write("/settle/t", hp.settle_t);
+    f.write("/settle/ke_per_particle", hp.settle_ke_series);
+    const HostParticles s = engine.snapshot();
+    std::vector<std::size_t> order(s.size());
+    for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
+    std::vector<std::int64_t> id, type;
+    std::vector<double> radius, x, v, w;
+    for (std::size_t k : order) {
+      id.push_back(s.id[k]);
+      type.push_back(s.type[k]);
+      radius.push_back(s.radius[k]);
+      x.insert(x.end(), s.x[k].begin(), s.x[k].end());
+      v.insert(v.end(), s.v[k].begin(), s.v[k].end());
+      w.insert(w.end(), s.omega[k].begin(), s.omega[k].end());
+    }
+    f.group("/final_state");
+    f.write("/final_state/id", id);
+    f.write("/final_state/type", type);
+    f.write("/final_state/radius", radius);
+    f.write("/final_state/x", x, 3);
+    f.write("/final_state/v", v, 3);
+    f.write("/final_state/omega", w, 3);
+  }
+  fs::rename(tmp, out / "run.h5");
+
+  nlohmann::json j;
+  j["kdem_version"] = info.kdem_version;
+  j["backend"] = info.backend;
+  j["kokkos_version"] = info.kokkos_version;
+  j["threads"] = info.threads;
+  j["scene"] = scene.source;
+  j["kind"] = "hopper";
+  j["seed"] = scene.run.seed;
+  j["dt"] = dt;
+  j["opening"] = h.opening;
+  j["mu_wall"] = h.mu_wall;
+  j["steps"] = engine.current_step();
+  j["particles"] = engine.particle_count();
+  j["particles_inserted"] = hp.inserted;
+  j["particles_initial"] = hp.n0;
+  j["particles_left"] = mobile_left;
+  j["settle_time"] = settle_time;
+  j["settle_reached"] = hp.settle_reached;
+  j["settle_ke_per_particle"] = hp.settle_ke;
+  j["flow_rate"] = fit.rate;
+  j["flow_rate_err"] = fit.rate_err;
+  j["flow_rate_g_per_s"] = rate_g_per_s(fit.rate, scene.physical);
+  j["flow_rate_err_g_per_s"] = rate_g_per_s(fit.rate_err, scene.physical);
+  j["flow_fit_points"] = fit.points;
+  j["flow_fit_window"] = {fit.t_begin, fit.t_end};
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  j["packing_fraction_outlet"] = num(phi_mean);
+  j["packing_fraction_outlet_std"] = num(phi_std);
+  j["packing_samples"] = hp.pack_phi.size();
+  j["clogged"] = clogged;
+  j["end_reason"] = hp.end_reason;
+  j["drain_time"] = hp.t.empty() ? 0.0 : hp.t.back();
+  j["wall_seconds"] = wall_seconds;
+  j["particle_steps_per_second"] = wall_seconds > 0 ? particle_steps / wall_seconds : 0.0;
+  j["list_builds"] = engine.stats().list_builds;
+  write_file_atomic((out / "summary.json").string(), j.dump(2) + "\n");
+}
+
+}  // namespace
+
+Scene scene_from_checkpoint(const std::string& out_dir) {
+  const fs::path file = fs::path(out_dir) / "checkpoint.h5";
+  if (!fs::exists(file))
+    throw InputError("--resume " + out_dir + ": no checkpoint.h5 there (a finished run removes it; a run killed "
+                     "before its first checkpoint left none: start it again)");
+  h5::File f(file.string(), h5::File::Mode::Read);
+  std::vector<std::string> overrides;
+  std::stringstream ss(f.attr_string("/", "overrides"));
+  for (std::string line; std::getline(ss, line);)
+    if (!line.empty()) overrides.push_back(line);
+  overrides.push_back("output.dir=\"" + out_dir + "\"");
+  return load_scene_text(f.attr_string("/", "scene_text"), f.attr_string("/", "scene"), overrides);
+}
+
+int run_hopper(const Scene& scene_in, bool resume) {
+  Scene scene = scene_in;
+  const HopperConfig& h = *scene.hopper;
+  const RuntimeInfo info = runtime_info();
+  std::fprintf(stderr, "kdem %s | backend %s | Kokkos %s | %d thread(s) | hopper a=%g mu_W=%g seed=%llu\n",
+               info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
+               h.opening, h.mu_wall, static_cast<unsigned long long>(scene.run.seed));
+  const fs::path out = scene.output.dir;
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) throw InputError("output.dir '" + out.string() + "' cannot be created: " + ec.message());
+  const double dt = scene.run.dt;
+  const double g = std::sqrt(scene.gravity[0] * scene.gravity[0] + scene.gravity[1] * scene.gravity[1] +
+                             scene.gravity[2] * scene.gravity[2]);
+  if (!(g > 0)) throw InputError(scene.source + ": a hopper needs gravity ([gravity] g must be non-zero)");
+  const std::int64_t checkpoint_every = scene.output.checkpoint_every;
+
+  HopperProgress hp;
+  std::unique_ptr<Engine> engine;
+  EngineOptions opt = engine_options(scene);
+  const kernels::HopperProbe probe = make_probe(h, g);
+  Acc acc;
+  acc.allocate(probe);
+  if (resume) {
+    std::vector<std::vector<std::int64_t>> acc_host;
+    const EngineState st = read_checkpoint(out / "checkpoint.h5", hp, acc_host);
+    opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);  // engine keeps the settle wall columns
+    engine = std::make_unique<Engine>(opt, st.particles, std::vector<int>{kBaseType});
+    engine->restore_state(st);
+    const auto views = acc_list(acc);
+    for (std::size_t k = 0; k < views.size(); ++k) from_host(views[k], acc_host[k]);
+    std::fprintf(stderr, "kdem: resuming at step %lld (%s)\n", static_cast<long long>(st.step),
+                 hp.phase == Phase::Settle ? "settle" : "drain");
+  } else {
+    const HopperBuild b = build_hopper(h, scene.run.seed);
+    hp.base_count = b.base_count;
+    hp.inserted = b.inserted;
+    std::fprintf(stderr, "[fill] %d spheres inserted, %zu kept after overlap deletion, %d base spheres\n", b.inserted,
+                 b.particles.size() - b.base_count, b.base_count);
+    // The filled hopper as a LAMMPS data file: the same scene can be run in LAMMPS.
+    write_lammps_data((out / "initial.data").string(), b.particles);
+    opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);
+    opt.outlet = false;
+    engine = std::make_unique<Engine>(opt, b.particles, std::vector<int>{kBaseType});
+    engine->setup();
+    fs::remove(out / "checkpoint.h5");
+  }
+  if (hp.phase == Phase::Drain) {
+    engine->set_walls(hopper_walls(h, scene.contact, false));
+    engine->set_outlet(true, -h.outlet_drop);
+  }
+
+  // Optional snapshots for OVITO (LAMMPS dump) and ParaView (HDF5 + XDMF).
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> dump(nullptr, std::fclose);
+  const fs::path dump_path = scene.output.dump.empty() ? fs::path() : out / scene.output.dump;
+  if (!dump_path.empty()) {
+    if (resume && fs::exists(dump_path)) fs::resize_file(dump_path, static_cast<std::uintmax_t>(hp.dump_bytes));
+    dump.reset(std::fopen(dump_path.c_str(), resume ? "ab" : "wb"));
+    if (!dump) throw InputError("cannot open dump file '" + dump_path.string() + "'");
+  }
+  SnapshotSeries snapshots(out, scene.output.snapshots_h5);
+  if (resume) snapshots.resume(engine->current_step());
+  auto write_snapshot = [&](std::int64_t step) {
+    if (!dump && !scene.output.snapshots_h5) return;
+    const HostParticles s = engine->snapshot();
+    if (dump) append_dump_frame(dump.get(), step, s);
+    snapshots.write(step, step * dt, s);
+  };
+
+  g_stop_signal = 0;
+  auto old_int = std::signal(SIGINT, on_stop_signal);
+  auto old_term = std::signal(SIGTERM, on_stop_signal);
+  struct RestoreSignals {
+    void (*i)(int);
+    void (*t)(int);
+    ~RestoreSignals() {
+      std::signal(SIGINT, i);
+      std::signal(SIGTERM, t);
+    }
+  } restore_signals{old_int, old_term};
+
+  auto checkpoint = [&]() {
+    hp.dump_bytes = dump ? static_cast<std::int64_t>(std::ftell(dump.get())) : 0;
+    if (dump) std::fflush(dump.get());
+    write_checkpoint(out, scene, *engine, hp, acc);
+  };
+
+  const auto start = std::chrono::steady_clock::now();
+  double particle_steps = 0;
+  Progress progress("settle", 0, scene.run.thermo_every);
+  if (hp.phase == Phase::Drain) progress.set_phase("drain");
+  if (!resume && engine->current_step() == 0) write_snapshot(0);
+  const std::int64_t settle_cap = static_cast<std::int64_t>(std::ceil(h.settle_max_time / dt));
+  const std::int64_t clog_steps = static_cast<std::int64_t>(std::ceil(h.clog_time / dt));
+  const std::int64_t drain_cap = static_cast<std::int64_t>(std::ceil(h.drain_max_time / dt));
+
+  auto start_drain = [&](std::int64_t step) {
+    hp.phase = Phase::Drain;
+    hp.drain_start = step;
+    engine->set_walls(hopper_walls(h, scene.contact, false));
+    engine->set_outlet(true, -h.outlet_drop);
+    hp.n0 = engine->particle_count() - hp.base_count;
+    hp.last_count = hp.n0;
+    hp.last_removal = step;
+    hp.t.push_back(0.0);
+    hp.n.push_back(static_cast<double>(hp.n0));
+    progress.set_phase("drain");
+    std::fprintf(stderr, "%s[settle] %s after %.4g tau: mean KE per sphere %.3g (threshold %.3g); draining %lld spheres\n",
+                 isatty(fileno(stderr)) ? "\n" : "", hp.settle_reached ? "settled" : "NOT settled (time cap reached)",
+                 hp.settle_steps * dt, hp.settle_ke, h.settle_ke, static_cast<long long>(hp.n0));
+  };
+
+  while (hp.phase != Phase::Done) {
+    particle_steps += engine->particle_count();
+    engine->step();
+    const std::int64_t step = engine->current_step();
+    if (hp.phase == Phase::Settle) {
+      hp.settle_steps = step;
+      if (step % h.settle_check_every == 0 || step >= settle_cap) {
+        const std::int64_t mobile = engine->particle_count() - hp.base_count;
+        hp.settle_ke = mobile > 0 ? engine->kinetic_energy() / mobile : 0.0;
+        hp.settle_t.push_back(step * dt);
+        hp.settle_ke_series.push_back(hp.settle_ke);
+        if (hp.settle_ke < h.settle_ke) {
+          hp.settle_reached = true;
+          start_drain(step);
+        } else if (step >= settle_cap) {
+          hp.settle_reached = false;
+          start_drain(step);
+        }
+      }
+    } else {
+      const std::int64_t mobile = engine->particle_count() - hp.base_count;
+      const std::int64_t ds = step - hp.drain_start;
+      if (mobile < hp.last_count) {
+        hp.last_count = mobile;
+        hp.last_removal = step;
+      }
+      if (ds % h.sample_every == 0) {
+        hp.t.push_back(ds * dt);
+        hp.n.push_back(static_cast<double>(mobile));
+      }
+      const double frac = hp.n0 > 0 ? static_cast<double>(mobile) / hp.n0 : 0.0;
+      if (frac <= h.steady_from && frac >= h.steady_to) {
+        if (ds % h.field_every == 0) {
+          kernels::accumulate_flow<ExecSpace>(engine->device_particles(), probe, acc);
+          hp.flow_samples += 1;
+        }
+        if (ds % h.packing_every == 0) {
+          const long long vol = kernels::opening_volume_fixed<ExecSpace>(engine->device_particles(), probe);
+          hp.pack_t.push_back(ds * dt);
+          hp.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / (h.opening * h.diameter * h.depth));
+        }
+      }
+      std::string reason;
+      if (mobile == 0) reason = "empty";
+      else if (step - hp.last_removal >= clog_steps) reason = "clogged";
+      else if (ds >= drain_cap) reason = "drain_max_time";
+      if (!reason.empty()) {
+        if (ds % h.sample_every != 0) {  // close the series at the end
+          hp.t.push_back(ds * dt);
+          hp.n.push_back(static_cast<double>(mobile));
+        }
+        hp.end_reason = reason;
+        hp.phase = Phase::Done;
+      }
+    }
+    if (scene.output.dump_every > 0 && step % scene.output.dump_every == 0) write_snapshot(step);
+    if (progress.wants_update(step)) {
+      double eta = -1;
+      if (hp.phase == Phase::Drain && hp.t.size() > 2) {
+        const double rate = (hp.n.front() - hp.n.back()) / std::max(hp.t.back(), dt);
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const double sim_left = rate > 0 ? hp.n.back() / rate : -1;
+        if (sim_left >= 0) eta = elapsed / static_cast<double>(step) * (sim_left / dt);
+      }
+      progress.update(step, step * dt, engine->particle_count() - static_cast<int>(hp.base_count),
+                      step % scene.run.thermo_every == 0 ? engine->kinetic_energy() : 0.0, eta);
+    }
+    if (g_stop_signal != 0) {
+      progress.finish();
+      checkpoint();
+      std::fprintf(stderr, "kdem: stopped by signal %d at step %lld; checkpoint written. Continue with: kdem run --resume %s\n",
+                   static_cast<int>(g_stop_signal), static_cast<long long>(step), out.c_str());
+      return 130;
+    }
+    if (checkpoint_every > 0 && step % checkpoint_every == 0 && hp.phase != Phase::Done) checkpoint();
+  }
+  progress.finish();
+  engine->check();
+  dump.reset();
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::vector<std::vector<std::int64_t>> acc_host;
+  for (const auto& v : acc_list(acc)) acc_host.push_back(to_host(v));
+  write_results(out, scene, info, *engine, hp, probe, acc_host, wall, particle_steps);
+  fs::remove(out / "checkpoint.h5");
+  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
+  std::fprintf(stderr,
+               "kdem: hopper %s after %.4g tau of drain: W = %.4g +- %.2g spheres/tau (%.4g g/s), %lld left; %.1f s -> %s\n",
+               hp.end_reason.c_str(), hp.t.empty() ? 0.0 : hp.t.back(), fit.rate, fit.rate_err,
+               rate_g_per_s(fit.rate, scene.physical), static_cast<long long>(engine->particle_count() - hp.base_count),
+               wall, out.c_str());
+  return 0;
+}
+
+}  // namespace kdem

@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""kdem plot OUT: PNG figures of a hopper run (OUT/run.h5) into OUT/plots/.
+
+Figures: fill percentage with the flow-rate fit, dN/dt, exit profile h(x),
+velocity field with the 10% / 50% over-bulk-speed curves, centre-line
+acceleration, packing fraction at the opening.
+"""
+import os
+import sys
+
+import h5py
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def main(out):
+    path = os.path.join(out, "run.h5")
+    if not os.path.exists(path):
+        sys.exit(f"kdem plot: no run.h5 in {out}")
+    plots = os.path.join(out, "plots")
+    os.makedirs(plots, exist_ok=True)
+    with h5py.File(path, "r") as f:
+        par = dict(f["parameters"].attrs)
+        a = par["opening"]
+        title = f"a = {a:g}, mu_W = {par['mu_wall']:g}, seed {int(par['seed'])}"
+        t = f["timeseries/t"][:]
+        n = f["timeseries/N"][:]
+        frac = f["timeseries/fill_fraction"][:]
+        dndt = f["timeseries/dNdt"][:]
+        flow = dict(f["flow"].attrs)
+        written = []
+
+        def save(fig, name):
+            p = os.path.join(plots, name)
+            fig.savefig(p, dpi=120, bbox_inches="tight")
+            plt.close(fig)
+            written.append(p)
+
+        fig, ax = plt.subplots()
+        ax.plot(t, 100 * frac, label="N(t)/N(0)")
+        if flow["points"] >= 2 and n.size:
+            tt = np.linspace(flow["t_begin"], flow["t_end"], 50)
+            # the fit line: N = N(t_b) - W (t - t_b); anchor on the data mean in the window
+            sel = (t >= flow["t_begin"]) & (t <= flow["t_end"])
+            n_mean, t_mean = n[sel].mean(), t[sel].mean()
+            ax.plot(tt, 100 * (n_mean - flow["rate"] * (tt - t_mean)) / n[0], "r--",
+                    label=f"fit W = {flow['rate']:.4g} ± {flow['rate_err']:.2g} /tau ({flow['rate_g_per_s']:.3g} g/s)")
+        ax.set_xlabel("t / tau")
+        ax.set_ylabel("fill percentage")
+        ax.set_title(title)
+        ax.legend()
+        save(fig, "fill.png")
+
+        fig, ax = plt.subplots()
+        ax.plot(t, dndt)
+        ax.set_xlabel("t / tau")
+        ax.set_ylabel("dN/dt (spheres / tau)")
+        ax.set_title(title)
+        save(fig, "dndt.png")
+
+        fig, ax = plt.subplots()
+        x = f["exit/x"][:]
+        h = f["exit/h"][:]
+        ax.plot(x, h, "o-", ms=3)
+        ax.set_xlabel("x - x_c (d)")
+        ax.set_ylabel("h = v^2 / 2g (d)")
+        ax.set_title("exit profile, " + title)
+        save(fig, "exit_profile.png")
+
+        cell = f["field"].attrs["cell"]
+        speed = f["field/speed"][:]
+        ny, nx = speed.shape
+        fig, ax = plt.subplots(figsize=(8, 8 * ny / max(nx, 1) * 0.6 + 1))
+        im = ax.imshow(speed, origin="lower", extent=[0, nx * cell, 0, ny * cell], aspect="equal", cmap="viridis")
+        cx = f["field/curve_x"][:]
+        ax.plot(cx, f["field/curve10_y"][:], "w-", label="speed > 1.1 bulk")
+        ax.plot(cx, f["field/curve50_y"][:], "r-", label="speed > 1.5 bulk")
+        fig.colorbar(im, ax=ax, label="|<v>| (d / tau)")
+        ax.set_xlabel("x (d)")
+        ax.set_ylabel("y (d)")
+        ax.legend(loc="upper right")
+        ax.set_title("velocity field, " + title)
+        save(fig, "velocity_field.png")
+
+        fig, ax = plt.subplots()
+        ax.plot(f["centreline/y"][:], f["centreline/ay"][:], "o-", ms=3)
+        ax.axhline(-1.0, color="gray", ls=":", label="-g")
+        ax.set_xlabel("y (d)")
+        ax.set_ylabel("a_y = v_y dv_y/dy (g)")
+        ax.set_title("centre-line acceleration, " + title)
+        ax.legend()
+        save(fig, "centreline_acceleration.png")
+
+        fig, ax = plt.subplots()
+        pt = f["packing/t"][:]
+        phi = f["packing/phi"][:]
+        ax.plot(pt, phi, "o-", ms=3)
+        pk = dict(f["packing"].attrs)
+        ax.axhline(pk["mean"], color="r", ls="--", label=f"mean {pk['mean']:.3f} ± {pk['std']:.3f}")
+        ax.set_xlabel("t / tau")
+        ax.set_ylabel("packing fraction at the opening")
+        ax.set_title(title)
+        ax.legend()
+        save(fig, "packing_fraction.png")
+    for p in written:
+        print(p)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit("usage: kdem plot OUT")
+    main(sys.argv[1])
