@@ -24,6 +24,28 @@ struct ContactForce {
   double n_x_ft[3]; // n x F_t: torque on i is -Ri times this, on j -Rj times this
 };
 
+// The Coulomb limit |Ft| <= mu |Fn| with LAMMPS' rescale of the stored shear.
+// Compared squared so that sticking contacts need no sqrt.
+KOKKOS_INLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2, double fn_abs,
+                                          const double vtr[3], double s[3], double fs[3]) {
+  const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
+  const double fn = c.mu * fn_abs;
+  if (fs2 > fn * fn) {
+    if (shr2 != 0.0) {
+      const double scale = fn / compat::sqrt(fs2);
+      // LAMMPS divides by kt here; with no tangential damping the term is zero, and
+      // kdem keeps it zero (not 0/0) when kt = 0.
+      const double lag = c.gamma_t > 0.0 ? damp_t / c.kt : 0.0;
+      for (int k = 0; k < 3; ++k) {
+        s[k] = scale * (s[k] + lag * vtr[k]) - lag * vtr[k];
+        fs[k] *= scale;
+      }
+    } else {
+      fs[0] = fs[1] = fs[2] = 0.0;
+    }
+  }
+}
+
 // Evaluates the contact and updates the stored shear `s` (orientation i relative
 // to its partner) exactly as LAMMPS does: increment, projection onto the tangent
 // plane, Coulomb rescale. `update_history` is false during run set-up.
@@ -65,23 +87,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
   double fs[3];
   for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
 
-  // Coulomb limit, compared squared so that sticking contacts need no sqrt.
-  const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
-  const double fn = c.mu * compat::fabs(ccel * r);
-  if (fs2 > fn * fn) {
-    if (shr2 != 0.0) {
-      const double scale = fn / compat::sqrt(fs2);
-      // LAMMPS divides by kt here; with no tangential damping the term is zero, and
-      // kdem keeps it zero (not 0/0) when kt = 0.
-      const double lag = c.gamma_t > 0.0 ? damp_t / c.kt : 0.0;
-      for (int k = 0; k < 3; ++k) {
-        s[k] = scale * (s[k] + lag * vtr[k]) - lag * vtr[k];
-        fs[k] *= scale;
-      }
-    } else {
-      fs[0] = fs[1] = fs[2] = 0.0;
-    }
-  }
+  coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
 
   ContactForce out;
   out.overlap = overlap;
@@ -89,6 +95,55 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
   out.n_x_ft[0] = rinv * (d[1] * fs[2] - d[2] * fs[1]);
   out.n_x_ft[1] = rinv * (d[2] * fs[0] - d[0] * fs[2]);
   out.n_x_ft[2] = rinv * (d[0] * fs[1] - d[1] * fs[0]);
+  return out;
+}
+
+// The same law against a plane normal to axis `a` (separation dist along it),
+// with the zero components of the separation left out: every operation that
+// remains is the one hertz_history performs, so the result is the same to the bit
+// (up to the sign of zeros), at about half the cost. Walls touch nearly every
+// sphere of a quasi-2D hopper at every step.
+KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt, bool update_history,
+                                                        int a, double dist, double radius, double mass,
+                                                        const double v[3], const double wsum[3], double s[3]) {
+  const int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
+  const int cc = b == 2 ? 0 : b + 1;
+  const double rsq = dist * dist;
+  const double r = compat::sqrt(rsq);
+  const double rinv = 1.0 / r;
+  const double rsqinv = 1.0 / rsq;
+  const double vnnr = v[a] * dist;
+  double vt[3];
+  vt[a] = v[a] - dist * vnnr * rsqinv;
+  vt[b] = v[b];
+  vt[cc] = v[cc];
+  double wr[3];
+  for (int k = 0; k < 3; ++k) wr[k] = wsum[k] * rinv;
+  const double damp = mass * c.gamma_n * vnnr * rsqinv;
+  const double overlap = radius - r;
+  const double polyhertz = compat::sqrt(overlap * radius);
+  const double ccel = (c.kn * overlap * rinv - damp) * polyhertz;
+  double vtr[3];  // vt + d x wr with d = dist e_a
+  vtr[a] = vt[a];
+  vtr[b] = vt[b] - dist * wr[cc];
+  vtr[cc] = vt[cc] + dist * wr[b];
+  if (update_history)
+    for (int k = 0; k < 3; ++k) s[k] += vtr[k] * dt;
+  const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
+  const double rsht = s[a] * dist * rsqinv;
+  if (update_history) s[a] -= rsht * dist;
+  const double damp_t = mass * c.gamma_t;
+  double fs[3];
+  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
+  coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
+  ContactForce out;
+  out.overlap = overlap;
+  out.f[a] = dist * ccel + fs[a];
+  out.f[b] = fs[b];
+  out.f[cc] = fs[cc];
+  out.n_x_ft[a] = 0.0;
+  out.n_x_ft[b] = -(rinv * (dist * fs[cc]));
+  out.n_x_ft[cc] = rinv * (dist * fs[b]);
   return out;
 }
 

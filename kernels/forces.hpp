@@ -29,7 +29,9 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
   auto owner = list.owner, partner = list.partner;
-  auto shear = list.shear, pair_force = list.pair_force, pair_n_x_ft = list.pair_n_x_ft;
+  auto shear = list.shear;
+  auto terms = list.contact_terms;
+  auto slot_owner = list.slot_owner, slot_partner = list.slot_partner;
   auto touch = list.touch;
   const double dt = step.dt;
   const bool update = step.update_history;
@@ -45,11 +47,13 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
         const double ri = radius(i), rj = radius(j);
         g.radsum = ri + rj;
         if (g.rsq >= g.radsum * g.radsum) {
-          // Out of contact: the shear resets. Pair terms are only written (and read
-          // by the gather) while touching, so most listed pairs cost one byte.
+          // Out of contact: the shear and the pair's terms reset. Only a pair that
+          // was touching writes, so most listed pairs cost one byte.
           if (touch(k)) {
             touch(k) = 0;
+            const int so = slot_owner(k), sp = slot_partner(k);
             for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
+            for (int c = 0; c < 6; ++c) terms(so, c) = terms(sp, c) = 0.0;
           }
           return;
         }
@@ -63,10 +67,12 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
         double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
         const ContactForce cf = hertz_history(contact, dt, update, g, s);
         touch(k) = 1;
+        for (int c = 0; c < 3; ++c) shear(k, c) = s[c];
+        const int so = slot_owner(k), sp = slot_partner(k);
         for (int c = 0; c < 3; ++c) {
-          shear(k, c) = s[c];
-          pair_force(k, c) = cf.f[c];
-          pair_n_x_ft(k, c) = cf.n_x_ft[c];
+          terms(so, c) = cf.f[c];
+          terms(sp, c) = -cf.f[c];
+          terms(so, 3 + c) = terms(sp, 3 + c) = cf.n_x_ft[c];
         }
         const double ratio = cf.overlap / (ri < rj ? ri : rj);
         if (ratio > max_overlap) max_overlap = ratio;
@@ -85,9 +91,7 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto flags = p.flags;
   auto wall_shear = p.wall_shear;
   auto g_offsets = list.gather_offsets;
-  auto gather = list.gather;
-  auto pair_force = list.pair_force, pair_n_x_ft = list.pair_n_x_ft;
-  auto touch = list.touch;
+  auto terms = list.contact_terms;
   const StepParams st = step;
   const WallSet ws = walls;
   Kokkos::parallel_reduce(
@@ -100,16 +104,11 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
         const double ri = radius(i), mi = mass(i);
         double f[3] = {0.0, 0.0, 0.0};
         double t[3] = {0.0, 0.0, 0.0};
-        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
-          const std::uint32_t code = static_cast<std::uint32_t>(gather(q) & 0xffffffffu);
-          const int k = static_cast<int>(code >> 1);
-          if (!touch(k)) continue;
-          const double sign = (code & 1u) ? -1.0 : 1.0;
+        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q)
           for (int c = 0; c < 3; ++c) {
-            f[c] += sign * pair_force(k, c);
-            t[c] -= ri * pair_n_x_ft(k, c);
+            f[c] += terms(q, c);
+            t[c] -= ri * terms(q, 3 + c);
           }
-        }
         for (int c = 0; c < 3; ++c) f[c] += mi * st.gravity[c];
         for (int w = 0; w < ws.count; ++w) {
           const WallParams& wall = ws.wall[w];
@@ -120,22 +119,14 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
               for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = 0.0;
             continue;
           }
-          ContactGeometry g;
-          g.d[0] = g.d[1] = g.d[2] = 0.0;
-          g.d[wall.axis] = dist;
-          g.rsq = dist * dist;
-          if (g.rsq == 0.0) continue;  // centre on the plane: normal undefined (LAMMPS divides by 0)
-          g.radsum = ri;
-          g.reff = ri;
-          g.meff = mi;
-          for (int c = 0; c < 3; ++c) {
-            g.vr[c] = v(i, c);
-            g.wsum[c] = ri * omega(i, c);
-          }
+          if (dist == 0.0) continue;  // centre on the plane: normal undefined (LAMMPS divides by 0)
+          const double vi[3] = {v(i, 0), v(i, 1), v(i, 2)};
+          const double wsum[3] = {ri * omega(i, 0), ri * omega(i, 1), ri * omega(i, 2)};
           double s[3] = {wall_shear(i, 3 * w), wall_shear(i, 3 * w + 1), wall_shear(i, 3 * w + 2)};
           ContactParams law = wall.contact;
           if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
-          const ContactForce cf = hertz_history(law, st.dt, st.update_history, g, s);
+          const ContactForce cf =
+              hertz_history_plane(law, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, wsum, s);
           for (int c = 0; c < 3; ++c) {
             wall_shear(i, 3 * w + c) = s[c];
             f[c] += cf.f[c];

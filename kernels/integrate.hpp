@@ -34,17 +34,17 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, boo
         const double dtfm = 0.5 * dt / mi;
         const double dtirot = 0.5 * dt / (0.4 * mi * ri * ri);
         double d2 = 0.0;
-        bool finite = true;
         for (int c = 0; c < 3; ++c) {
           v(i, c) += dtfm * force(i, c);
           x(i, c) += dt * v(i, c);
           omega(i, c) += dtirot * torque(i, c);
           const double dd = x(i, c) - x_at_build(i, c);
           d2 += dd * dd;
-          finite = finite && compat::isfinite(x(i, c)) && compat::isfinite(v(i, c)) &&
-                   compat::isfinite(omega(i, c));
         }
-        if (!finite) {
+        // A NaN/Inf in a force or velocity reaches the position within two steps,
+        // and so this displacement; the spin is added for free-flying spheres.
+        const double w2 = omega(i, 0) * omega(i, 0) + omega(i, 1) * omega(i, 1) + omega(i, 2) * omega(i, 2);
+        if (!compat::isfinite(d2 + w2)) {
           s.non_finite += 1;
           return;
         }

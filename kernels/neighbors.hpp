@@ -260,8 +260,9 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
     list.owner = int_view(alloc("kdem::pair_owner"), cap);
     list.partner = int_view(alloc("kdem::pair_partner"), cap);
     list.shear = vec3_view(alloc("kdem::pair_shear"), cap);
-    list.pair_force = vec3_view(alloc("kdem::pair_force"), cap);
-    list.pair_n_x_ft = vec3_view(alloc("kdem::pair_n_x_ft"), cap);
+    list.contact_terms = typename PairList<MemorySpace>::terms_view(alloc("kdem::contact_terms"), 2 * cap);
+    list.slot_owner = int_view(alloc("kdem::slot_owner"), cap);
+    list.slot_partner = int_view(alloc("kdem::slot_partner"), cap);
     list.touch = Kokkos::View<std::uint8_t*, MemorySpace>(alloc("kdem::pair_touch"), cap);
     list.gather = Kokkos::View<std::uint64_t*, MemorySpace>(alloc("kdem::gather"), 2 * cap);
   }
@@ -300,6 +301,17 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
         gather(Kokkos::atomic_fetch_add(&g_cursor(partner(k)), 1)) = gather_entry(id(owner(k)), k, 1);
       });
   sort_rows<ExecSpace>("kdem::gather_sort", g_offsets, gather, n);
+  auto slot_owner = list.slot_owner, slot_partner = list.slot_partner;
+  auto terms = list.contact_terms;
+  Kokkos::parallel_for(
+      "kdem::gather_slots", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
+          const std::uint32_t code = static_cast<std::uint32_t>(gather(q) & 0xffffffffu);
+          if (code & 1u) slot_partner(code >> 1) = q;
+          else slot_owner(code >> 1) = q;
+          for (int c = 0; c < 6; ++c) terms(q, c) = 0.0;
+        }
+      });
 }
 
 }  // namespace kernels

@@ -132,6 +132,19 @@ struct HopperProgress {
   std::int64_t dump_bytes = 0;            // LAMMPS dump size at the checkpoint
 };
 
+// Mobile spheres resting in or just above the opening (|x - xc| < a/2, y < 2d):
+// when the outflow has stopped, these are an arch (a clog); without them the
+// hopper has drained down to its stagnant zones.
+int spheres_over_opening(const Engine& engine, const HopperConfig& h) {
+  const HostParticles s = engine.snapshot();
+  int count = 0;
+  for (std::size_t i = 0; i < s.size(); ++i)
+    if (s.type[i] == kMobileType && std::fabs(s.x[i][0] - 0.5 * h.width) < 0.5 * h.opening &&
+        s.x[i][1] < 2 * h.diameter)
+      ++count;
+  return count;
+}
+
 WallSet hopper_walls(const HopperConfig& h, const ContactParams& contact, bool with_floor) {
   WallSet ws;
   WallParams side;
@@ -731,7 +744,8 @@ int run_hopper(const Scene& scene_in, bool resume) {
       }
       std::string reason;
       if (mobile == 0) reason = "empty";
-      else if (step - hp.last_removal >= clog_steps) reason = "clogged";
+      else if (frac < h.drain_stop_fraction) reason = "stop_fraction";
+      else if (step - hp.last_removal >= clog_steps) reason = spheres_over_opening(*engine, h) > 0 ? "clogged" : "stalled";
       else if (ds >= drain_cap) reason = "drain_max_time";
       if (!reason.empty()) {
         if (ds % h.sample_every != 0) {  // close the series at the end

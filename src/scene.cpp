@@ -256,6 +256,7 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
     h.outlet_drop = r.number("outlet_drop", h.outlet_drop);
     h.clog_time = r.number("clog_time", h.clog_time);
     h.drain_max_time = r.number("drain_max_time", h.drain_max_time);
+    h.drain_stop_fraction = r.number("drain_stop_fraction", h.drain_stop_fraction);
     h.sample_every = r.integer("sample_every", h.sample_every);
     h.packing_every = r.integer("packing_every", h.packing_every);
     h.field_every = r.integer("field_every", h.field_every);
@@ -285,6 +286,7 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
     if (!(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
       r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
     if (h.fill < 1) r.fail("fill", "must be >= 1");
+    if (!(h.drain_stop_fraction >= 0 && h.drain_stop_fraction < 1)) r.fail("drain_stop_fraction", "must be in [0, 1)");
     if (h.height < 4 * h.diameter) r.fail("height", "must be at least 4 diameters");
     if (h.mu_wall < 0) r.fail("mu_wall", "must be >= 0");
     if (h.mu_side < 0) r.fail("mu_side", "must be >= 0");

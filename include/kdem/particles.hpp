@@ -15,7 +15,8 @@ struct ParticleViews {
   using real_view = Kokkos::View<double*, MemorySpace>;
   using int_view = Kokkos::View<int*, MemorySpace>;
   using flag_view = Kokkos::View<std::uint32_t*, MemorySpace>;
-  using history_view = Kokkos::View<double**, Kokkos::LayoutLeft, MemorySpace>;
+  // Wall history is read particle by particle (all walls at once): LayoutRight.
+  using history_view = Kokkos::View<double**, Kokkos::LayoutRight, MemorySpace>;
 
   vec3_view x, v, omega, force, torque, x_at_build;
   real_view radius, mass;
@@ -57,18 +58,26 @@ struct ParticleViews {
 template <class MemorySpace>
 struct PairList {
   using int_view = Kokkos::View<int*, MemorySpace>;
-  using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutLeft, MemorySpace>;
+  // Pair data is read one pair at a time (not streamed across pairs), so each
+  // pair's values sit together (LayoutRight): one cache line instead of six.
+  using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutRight, MemorySpace>;
+  using terms_view = Kokkos::View<double* [6], Kokkos::LayoutRight, MemorySpace>;
   int_view offsets;       // n + 1: row ranges
   int_view owner;         // pair -> i (row owner)
   int_view partner;       // pair -> j
   vec3_view shear;        // pair -> stored tangential displacement (orientation i->j)
-  vec3_view pair_force;   // pair -> force on i (j receives the opposite)
-  vec3_view pair_n_x_ft;  // pair -> n x F_t (torques: -R_i and -R_j times this)
+  // Contact terms in gather order: slot -> force on the slot's particle (0..2)
+  // and n x F_t (3..5; its torque is -R times this). A pair writes its two slots
+  // (slot_owner for i, slot_partner for j, with the force negated exactly), so
+  // each particle then reads its own contiguous range, in partner-id order.
+  terms_view contact_terms;
+  int_view slot_owner, slot_partner;
   // pair -> 1 while in contact; the pair terms above are valid only then, and a
   // pair with touch 0 has zero shear.
   Kokkos::View<std::uint8_t*, MemorySpace> touch;
-  // Per particle: its pairs (as i or j) sorted by partner id. Entry encoding:
-  // (partner id << 32) | (2 * pair + side), side 1 when the particle is j.
+  // Per particle: its pairs (as i or j) sorted by partner id; built with the list.
+  // Entry encoding: (partner id << 32) | (2 * pair + side), side 1 when the
+  // particle is j.
   int_view gather_offsets;  // n + 1
   Kokkos::View<std::uint64_t*, MemorySpace> gather;
   int_view gather_cursor;   // scratch for filling

@@ -77,6 +77,7 @@ struct HopperConfig {
   double outlet_drop = 1.0;       // spheres below y = -outlet_drop leave
   double clog_time = 20.0;        // no sphere left for this long (tau): clogged
   double drain_max_time = 1e6;    // cap on draining (tau)
+  double drain_stop_fraction = 0.0;  // stop once N/N0 falls below this (0: drain fully)
   std::int64_t sample_every = 1000;     // N(t) interval (steps)
   std::int64_t packing_every = 10000;   // packing-fraction samples (steps)
   std::int64_t field_every = 100;       // velocity / exit samples (steps)

@@ -1,0 +1,1396 @@
+// The hopper protocol (docs/hopper.md): fill, settle, drain, measure, write,
+// checkpoint/resume, thread-count independence and input errors.
+//
+// Every run here is a tiny quasi-2D hopper (14 x 16 x 1.2, 400 insertions, about 90
+// spheres kept, opening 5): it settles and drains in seconds on 2 loaded cores. No
+// expected value is copied from an earlier kdem run: each check is a contract of
+// docs/hopper.md, an independent recomputation from the run's own outputs, or a
+// physical bound.
+#include "kdem/analysis.hpp"
+#include "kdem/h5.hpp"
+#include "kdem/hopper.hpp"
+#include "kdem/io.hpp"
+#include "kdem/scene.hpp"
+#include "test_util.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#if __has_include(<hdf5.h>)
+#include <hdf5.h>
+#else
+#include <hdf5/serial/hdf5.h>  // Debian's libhdf5-dev (serial)
+#endif
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <functional>
+#include <limits>
+#include <map>
+#include <random>
+#include <set>
+#include <string>
+#include <thread>
+#include <vector>
+
+extern char** environ;
+
+namespace {
+
+namespace fs = std::filesystem;
+using kdem_test::CommandResult;
+using kdem_test::read_text;
+using kdem_test::write_text;
+using nlohmann::json;
+
+// The tiny hopper. By default settling ends on its time cap (the threshold is out
+// of reach) after 4 tau and the drain is cut at 10 tau: enough to enter the steady
+// window (N/N0 <= 0.85) and fill every accumulator. Tests change keys with --set.
+const char* kTinyScene = R"(# tiny quasi-2D hopper for the tests
+[run]
+dt = 1e-4
+seed = 7
+thermo_every = 1000000
+
+[hopper]
+width = 14.0
+height = 16.0
+depth = 1.2
+opening = 5.0
+fill = 400
+mu_wall = 0.3
+mu_side = 0.3
+settle_ke = 1e-9
+settle_max_time = 4.0
+clog_time = 5.0
+drain_max_time = 10.0
+sample_every = 500
+packing_every = 1000
+field_every = 50
+field_cell = 1.0
+field_height = 12.0
+
+[contact]
+kn = 2.0e5
+gamma_n = 50.0
+gamma_t = 0.0
+mu = 0.86
+
+[output]
+dir = "out"
+)";
+
+constexpr double kWidth = 14.0, kHeight = 16.0, kDepth = 1.2, kOpening = 5.0, kDt = 1e-4;
+constexpr double kFieldCell = 1.0, kFieldHeight = 12.0, kExitBin = 0.25;  // exit_bin: the default
+constexpr std::int64_t kFill = 400, kSampleEvery = 500, kSettleCheckEvery = 1000;  // check: the default
+
+fs::path tiny_dir() {
+  const fs::path dir = kdem_test::scratch_dir();
+  write_text(dir / "scene.toml", kTinyScene);
+  return dir;
+}
+
+// `kdem ARGS` in dir, with passive OpenMP waiting (the cores are shared) and a
+// hard time limit so that a hang fails the test instead of blocking the suite
+// (exit 137 then). One thread by default: these hoppers hold ~130 spheres, so two
+// threads mostly wait on each other, and on 2 loaded cores a 2-thread run is up to
+// 20x slower. Thread-count independence has its own test (HopperThreads).
+CommandResult kdem_cmd(const fs::path& dir, const std::string& args, int threads = 1, int limit_s = 300) {
+  return kdem_test::run_command("OMP_WAIT_POLICY=passive OMP_NUM_THREADS=" + std::to_string(threads) +
+                                    " timeout -s KILL " + std::to_string(limit_s) + " '" KDEM_BINARY "' " + args,
+                                dir);
+}
+
+json read_json(const fs::path& path) {
+  const std::string text = read_text(path);
+  if (text.empty()) return json();
+  return json::parse(text);
+}
+
+kdem::HopperConfig tiny_config() {
+  kdem::HopperConfig h;
+  h.width = kWidth;
+  h.height = kHeight;
+  h.depth = kDepth;
+  h.opening = kOpening;
+  h.fill = kFill;
+  return h;
+}
+
+// --- reading HDF5 files whole (C API: shapes, every dataset, every attribute) ---
+
+struct Dataset {
+  std::vector<hsize_t> dims;
+  bool integer = false;
+  std::vector<std::uint64_t> bits;  // the raw 64-bit patterns (doubles or int64)
+};
+
+std::uint64_t bits_of(double v) {
+  std::uint64_t b;
+  std::memcpy(&b, &v, sizeof b);
+  return b;
+}
+
+std::vector<hsize_t> dataset_dims(const fs::path& file, const std::string& path) {
+  std::vector<hsize_t> dims;
+  const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return dims;
+  const hid_t d = H5Dopen2(f, path.c_str(), H5P_DEFAULT);
+  if (d >= 0) {
+    const hid_t s = H5Dget_space(d);
+    const int rank = H5Sget_simple_extent_ndims(s);
+    dims.resize(static_cast<std::size_t>(std::max(rank, 0)));
+    if (rank > 0) H5Sget_simple_extent_dims(s, dims.data(), nullptr);
+    H5Sclose(s);
+    H5Dclose(d);
+  }
+  H5Fclose(f);
+  return dims;
+}
+
+herr_t collect_attr_name(hid_t, const char* name, const H5A_info_t*, void* data) {
+  static_cast<std::vector<std::string>*>(data)->push_back(name);
+  return 0;
+}
+
+// Attributes of one object as "d:<bits>", "i:<value>" or "s:<text>".
+void read_attributes(hid_t obj, const std::string& obj_path, std::map<std::string, std::string>& out) {
+  std::vector<std::string> names;
+  H5Aiterate2(obj, H5_INDEX_NAME, H5_ITER_INC, nullptr, collect_attr_name, &names);
+  for (const auto& name : names) {
+    const hid_t a = H5Aopen(obj, name.c_str(), H5P_DEFAULT);
+    const hid_t t = H5Aget_type(a);
+    std::string value;
+    switch (H5Tget_class(t)) {
+      case H5T_FLOAT: {
+        double v = 0;
+        H5Aread(a, H5T_NATIVE_DOUBLE, &v);
+        value = "d:" + std::to_string(bits_of(v)) + " (" + std::to_string(v) + ")";
+        break;
+      }
+      case H5T_INTEGER: {
+        std::int64_t v = 0;
+        H5Aread(a, H5T_NATIVE_INT64, &v);
+        value = "i:" + std::to_string(v);
+        break;
+      }
+      case H5T_STRING: {
+        std::string buf(H5Tget_size(t), '\0');
+        H5Aread(a, t, buf.data());
+        value = "s:" + std::string(buf.c_str());
+        break;
+      }
+      default:
+        value = "?";
+    }
+    H5Tclose(t);
+    H5Aclose(a);
+    out[obj_path + ":" + name] = value;
+  }
+}
+
+struct H5Contents {
+  bool ok = false;
+  std::map<std::string, Dataset> datasets;
+  std::map<std::string, std::string> attributes;  // "object:name" -> value
+};
+
+void walk_group(hid_t file, const std::string& group, H5Contents& c) {
+  const hid_t g = H5Gopen2(file, group.c_str(), H5P_DEFAULT);
+  if (g < 0) return;
+  read_attributes(g, group, c.attributes);
+  H5G_info_t info;
+  H5Gget_info(g, &info);
+  for (hsize_t i = 0; i < info.nlinks; ++i) {
+    const ssize_t len = H5Lget_name_by_idx(g, ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
+    if (len < 0) continue;
+    std::string name(static_cast<std::size_t>(len), '\0');
+    H5Lget_name_by_idx(g, ".", H5_INDEX_NAME, H5_ITER_INC, i, name.data(), static_cast<std::size_t>(len) + 1,
+                       H5P_DEFAULT);
+    const std::string full = (group == "/" ? "/" : group + "/") + name;
+    const hid_t o = H5Oopen(file, full.c_str(), H5P_DEFAULT);
+    const H5I_type_t kind = H5Iget_type(o);
+    if (kind == H5I_GROUP) {
+      H5Oclose(o);
+      walk_group(file, full, c);
+    } else if (kind == H5I_DATASET) {
+      Dataset d;
+      const hid_t t = H5Dget_type(o);
+      d.integer = H5Tget_class(t) == H5T_INTEGER;
+      H5Tclose(t);
+      const hid_t s = H5Dget_space(o);
+      const int rank = H5Sget_simple_extent_ndims(s);
+      d.dims.resize(static_cast<std::size_t>(std::max(rank, 0)));
+      if (rank > 0) H5Sget_simple_extent_dims(s, d.dims.data(), nullptr);
+      const hssize_t n = H5Sget_simple_extent_npoints(s);
+      H5Sclose(s);
+      d.bits.resize(static_cast<std::size_t>(n));
+      if (n > 0)
+        H5Dread(o, d.integer ? H5T_NATIVE_INT64 : H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, d.bits.data());
+      read_attributes(o, full, c.attributes);
+      H5Oclose(o);
+      c.datasets[full] = std::move(d);
+    } else {
+      H5Oclose(o);
+    }
+  }
+  H5Gclose(g);
+}
+
+H5Contents read_h5(const fs::path& file) {
+  H5Contents c;
+  H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  const hid_t f = H5Fopen(file.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  if (f < 0) return c;
+  c.ok = true;
+  walk_group(f, "/", c);
+  H5Fclose(f);
+  return c;
+}
+
+// The datasets that docs/hopper.md promises in run.h5 (a subset of those compared).
+const char* kRunDatasets[] = {
+    "/timeseries/t",    "/timeseries/N",      "/timeseries/fill_fraction", "/timeseries/dNdt", "/packing/t",
+    "/packing/phi",     "/exit/x",            "/exit/h",                   "/exit/count",      "/field/vx",
+    "/field/vy",        "/field/speed",       "/field/count",              "/field/curve_x",   "/field/curve10_y",
+    "/field/curve50_y", "/centreline/y",      "/centreline/vy",            "/centreline/ay",   "/centreline/count",
+    "/final_state/id",  "/final_state/type",  "/final_state/radius",       "/final_state/x",   "/final_state/v",
+    "/final_state/omega"};
+
+// Every dataset element (bit pattern, so NaN == NaN and nothing else is fuzzy) and
+// every attribute of two run.h5 files are equal, apart from `skip_attrs`.
+void expect_same_run_h5(const fs::path& a, const fs::path& b, const std::set<std::string>& skip_attrs,
+                        const std::string& what) {
+  const H5Contents ca = read_h5(a), cb = read_h5(b);
+  ASSERT_TRUE(ca.ok) << a;
+  ASSERT_TRUE(cb.ok) << b;
+  for (const char* name : kRunDatasets) EXPECT_TRUE(ca.datasets.count(name)) << what << ": " << name << " missing in " << a;
+  std::set<std::string> names_a, names_b;
+  for (const auto& [k, v] : ca.datasets) names_a.insert(k);
+  for (const auto& [k, v] : cb.datasets) names_b.insert(k);
+  EXPECT_EQ(names_a, names_b) << what << ": different dataset sets";
+  for (const auto& [name, da] : ca.datasets) {
+    auto it = cb.datasets.find(name);
+    if (it == cb.datasets.end()) continue;
+    const Dataset& db = it->second;
+    EXPECT_EQ(da.dims, db.dims) << what << ": " << name;
+    EXPECT_EQ(da.integer, db.integer) << what << ": " << name;
+    if (da.bits.size() != db.bits.size()) continue;
+    std::size_t differ = 0, first = 0;
+    for (std::size_t i = 0; i < da.bits.size(); ++i)
+      if (da.bits[i] != db.bits[i] && differ++ == 0) first = i;
+    double va = 0, vb = 0;
+    if (differ) {
+      std::memcpy(&va, &da.bits[first], 8);
+      std::memcpy(&vb, &db.bits[first], 8);
+    }
+    EXPECT_EQ(differ, 0u) << what << ": " << name << " differs in " << differ << " of " << da.bits.size()
+                          << " elements; first at " << first << ": " << va << " vs " << vb;
+  }
+  for (const auto& [key, va] : ca.attributes) {
+    if (skip_attrs.count(key)) continue;
+    auto it = cb.attributes.find(key);
+    ASSERT_NE(it, cb.attributes.end()) << what << ": attribute " << key << " missing in " << b;
+    EXPECT_EQ(va, it->second) << what << ": attribute " << key;
+  }
+  EXPECT_EQ(ca.attributes.size(), cb.attributes.size()) << what;
+}
+
+// summary.json fields equal, apart from `skip`.
+void expect_same_summary(const fs::path& a, const fs::path& b, const std::set<std::string>& skip,
+                         const std::string& what) {
+  const json ja = read_json(a), jb = read_json(b);
+  ASSERT_TRUE(ja.is_object()) << a;
+  ASSERT_TRUE(jb.is_object()) << b;
+  std::set<std::string> keys;
+  for (const auto& [k, v] : ja.items()) keys.insert(k);
+  for (const auto& [k, v] : jb.items()) keys.insert(k);
+  for (const auto& k : keys) {
+    if (skip.count(k)) continue;
+    EXPECT_TRUE(ja.contains(k) && jb.contains(k)) << what << ": summary key " << k << " only in one file";
+    if (ja.contains(k) && jb.contains(k)) { EXPECT_EQ(ja[k], jb[k]) << what << ": summary." << k; }
+  }
+}
+
+// --- a kdem child process that the test can signal --------------------------------
+
+pid_t spawn_kdem(const fs::path& dir, const std::vector<std::string>& args, int threads, const fs::path& log) {
+  std::vector<std::string> env;
+  for (char** e = environ; *e; ++e) {
+    const std::string s(*e);
+    if (s.rfind("OMP_NUM_THREADS=", 0) == 0 || s.rfind("OMP_WAIT_POLICY=", 0) == 0) continue;
+    env.push_back(s);
+  }
+  env.push_back("OMP_NUM_THREADS=" + std::to_string(threads));
+  env.push_back("OMP_WAIT_POLICY=passive");
+  std::vector<std::string> argv_s = {KDEM_BINARY};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> envp, argv;
+  for (auto& s : env) envp.push_back(s.data());
+  envp.push_back(nullptr);
+  for (auto& s : argv_s) argv.push_back(s.data());
+  argv.push_back(nullptr);
+  const std::string dir_s = dir.string(), log_s = log.string();
+  const pid_t pid = fork();
+  if (pid == 0) {  // only async-signal-safe calls until exec
+    if (chdir(dir_s.c_str()) != 0) _exit(126);
+    const int fd = open(log_s.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int nul = open("/dev/null", O_RDONLY);
+    if (fd < 0 || nul < 0) _exit(126);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    dup2(nul, 0);
+    execve(argv[0], argv.data(), envp.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+// Polls `ready` every 2 ms while the child runs. True: ready while the child was
+// still running. False: the child exited first (its wait status in `status`) or
+// `limit_s` passed (the child is then killed).
+bool wait_until(pid_t pid, const std::function<bool()>& ready, double limit_s, int& status) {
+  const auto t0 = std::chrono::steady_clock::now();
+  for (;;) {
+    if (ready()) return true;
+    if (waitpid(pid, &status, WNOHANG) == pid) return false;
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > limit_s) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      status = -1;
+      return false;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+}
+
+// Waits for the child to end (killing it after limit_s); its wait status, -1 on timeout.
+int wait_exit(pid_t pid, double limit_s) {
+  int status = 0;
+  wait_until(pid, [] { return false; }, limit_s, status);
+  return status;
+}
+
+// Reads the progress of a checkpoint; false if it cannot be opened.
+struct CheckpointInfo {
+  std::int64_t step = -1, phase = -1, flow_samples = -1, particles = -1;
+};
+bool read_checkpoint_info(const fs::path& file, CheckpointInfo& info) {
+  if (!fs::exists(file)) return false;
+  try {
+    kdem::h5::File f(file.string(), kdem::h5::File::Mode::Read);
+    info.step = f.attr_int("/", "step");
+    info.phase = f.attr_int("/progress", "phase");
+    info.flow_samples = f.attr_int("/progress", "flow_samples");
+    info.particles = static_cast<std::int64_t>(f.read_int("/state/id").size());
+    return true;
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+// Mobile spheres of run.h5's /final_state over the opening (|x - width/2| < a/2,
+// y < 2d: where docs/hopper.md looks for an arch), and how many of them are at
+// rest (speed below 0.1 d/tau; a creeping pile moves at ~0.01, a sphere falling
+// out at ~1).
+struct OverOpening {
+  int any = 0, resting = 0;
+  std::string listing;
+};
+OverOpening spheres_over_opening(const fs::path& run_h5, double width, double opening) {
+  kdem::h5::File f(run_h5.string(), kdem::h5::File::Mode::Read);
+  const auto type = f.read_int("/final_state/type");
+  const auto x = f.read_double("/final_state/x"), v = f.read_double("/final_state/v");
+  OverOpening o;
+  for (std::size_t i = 0; i < type.size(); ++i) {
+    if (type[i] != 1) continue;
+    if (!(std::abs(x[3 * i] - 0.5 * width) < 0.5 * opening && x[3 * i + 1] < 2.0)) continue;
+    const double speed = std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]);
+    ++o.any;
+    o.resting += speed < 0.1;
+    o.listing += "  x=(" + std::to_string(x[3 * i]) + ", " + std::to_string(x[3 * i + 1]) + ") |v|=" +
+                 std::to_string(speed) + "\n";
+  }
+  return o;
+}
+
+// ================================================================================
+// 1. Fill
+// ================================================================================
+
+void expect_valid_fill(const kdem::HopperConfig& h, const kdem::HopperBuild& b) {
+  const kdem::HostParticles& p = b.particles;
+  const double d = h.diameter, r = 0.5 * d, xc = 0.5 * h.width;
+  ASSERT_GT(b.base_count, 0);
+  ASSERT_GT(p.size(), static_cast<std::size_t>(b.base_count));
+  EXPECT_EQ(b.inserted, h.fill);
+  // Ids unique; the base (type 2) first, then the fill (type 1).
+  std::set<std::int64_t> ids(p.id.begin(), p.id.end());
+  EXPECT_EQ(ids.size(), p.size());
+  std::vector<double> base_x;
+  std::vector<std::size_t> mobile;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    EXPECT_DOUBLE_EQ(p.radius[i], r) << i;
+    if (static_cast<int>(i) < b.base_count) {
+      ASSERT_EQ(p.type[i], 2) << "base sphere " << i;
+      EXPECT_EQ(p.x[i][1], 0.0) << "base sphere " << i << " is not at y = 0";
+      EXPECT_DOUBLE_EQ(p.x[i][2], 0.5 * h.depth) << "base sphere " << i;
+      base_x.push_back(p.x[i][0]);
+    } else {
+      ASSERT_EQ(p.type[i], 1) << "fill sphere " << i;
+      mobile.push_back(i);
+    }
+  }
+  // The base: the two spheres flanking the opening leave a clear gap of exactly
+  // `opening`; nothing of the base lies inside it; spacing base_spacing outwards to
+  // the side walls.
+  std::sort(base_x.begin(), base_x.end());
+  double left = -1e300, right = 1e300;
+  for (double x : base_x) {
+    if (x < xc) left = std::max(left, x);
+    else right = std::min(right, x);
+  }
+  EXPECT_NEAR((right - r) - (left + r), h.opening, 1e-12) << "clear gap of the opening";
+  EXPECT_NEAR(xc - left, right - xc, 1e-12) << "opening not centred";
+  for (double x : base_x) EXPECT_FALSE(std::abs(x - xc) < 0.5 * h.opening + r - 1e-9) << "base sphere in the gap at x=" << x;
+  for (std::size_t k = 1; k < base_x.size(); ++k) {
+    if (base_x[k - 1] == left) continue;  // the opening
+    EXPECT_NEAR(base_x[k] - base_x[k - 1], h.base_spacing, 1e-9) << "base spacing at x=" << base_x[k];
+  }
+  EXPECT_LE(base_x.front(), h.base_spacing + 1e-9) << "the base does not reach the side wall x = 0";
+  EXPECT_GE(base_x.back(), h.width - h.base_spacing - 1e-9) << "the base does not reach the side wall x = width";
+  // Fill spheres: inside the walls, above the temporary floor, no overlap at all
+  // (tolerance 0) with each other or with the base.
+  for (std::size_t i : mobile) {
+    const auto& c = p.x[i];
+    EXPECT_TRUE(c[0] >= r && c[0] <= h.width - r) << "x=" << c[0];
+    EXPECT_TRUE(c[1] >= 2 * r && c[1] <= h.height - r) << "y=" << c[1];
+    EXPECT_TRUE(c[2] >= r && c[2] <= h.depth - r) << "z=" << c[2];
+  }
+  std::size_t overlaps = 0;
+  for (std::size_t a = 0; a < p.size(); ++a)
+    for (std::size_t bb = std::max<std::size_t>(a + 1, b.base_count); bb < p.size(); ++bb) {
+      double dd = 0;
+      for (int k = 0; k < 3; ++k) dd += (p.x[a][k] - p.x[bb][k]) * (p.x[a][k] - p.x[bb][k]);
+      if (dd < d * d && overlaps++ < 5)
+        ADD_FAILURE() << "spheres " << p.id[a] << " and " << p.id[bb] << " overlap: distance " << std::sqrt(dd);
+    }
+  EXPECT_EQ(overlaps, 0u);
+}
+
+TEST(HopperFill, GeometryAndNoOverlap) {
+  for (double opening : {4.0, 5.0, 6.0, 5.3}) {
+    kdem::HopperConfig h = tiny_config();
+    h.opening = opening;
+    SCOPED_TRACE("opening " + std::to_string(opening));
+    expect_valid_fill(h, kdem::build_hopper(h, 7));
+  }
+  kdem::HopperConfig h = tiny_config();
+  h.width = 16.0;
+  h.height = 20.0;
+  h.fill = 600;
+  h.base_spacing = 0.5;
+  SCOPED_TRACE("16 x 20, base spacing 0.5");
+  expect_valid_fill(h, kdem::build_hopper(h, 3));
+}
+
+TEST(HopperFill, ReproducibleFromTheSeed) {
+  const kdem::HopperConfig h = tiny_config();
+  const auto a = kdem::build_hopper(h, 11), b = kdem::build_hopper(h, 11), c = kdem::build_hopper(h, 12);
+  ASSERT_EQ(a.particles.size(), b.particles.size());
+  EXPECT_EQ(a.particles.x, b.particles.x) << "same seed, different fill";
+  EXPECT_EQ(a.particles.id, b.particles.id);
+  EXPECT_EQ(a.base_count, c.base_count) << "the base does not depend on the seed";
+  // Another seed: another fill (same base).
+  std::size_t same = 0;
+  const std::size_t n = std::min(a.particles.size(), c.particles.size());
+  for (std::size_t i = a.base_count; i < n; ++i) same += a.particles.x[i] == c.particles.x[i];
+  EXPECT_EQ(same, 0u) << "seeds 11 and 12 gave " << same << " identical fill positions";
+  for (int i = 0; i < a.base_count; ++i) EXPECT_EQ(a.particles.x[i], c.particles.x[i]);
+}
+
+// The study's numbers: 45,000 insertions in 48 x 460 x 1.2. Sequential overlap
+// deletion is random sequential addition with a fixed number of attempts. The
+// centres live in a nearly 2-D region (47 x 459 d^2, only 0.2 d of z play): with an
+// excluded area of about pi d^2 per kept sphere, the low-density estimate
+// (A/pi)(1 - exp(-k pi/A)) gives ~6,900, and the 2-D RSA jamming coverage 0.547 caps
+// it at ~15,000; overlapping exclusion zones put the real count in between, near
+// 10^4 (the study: "about 10^4"; docs: ~10,400). 9,000..12,000 is that, +-15%.
+TEST(HopperFill, StudySizeKeepsAboutTenThousand) {
+  kdem::HopperConfig h;
+  h.width = 48.0;
+  h.height = 460.0;
+  h.depth = 1.2;
+  h.opening = 14.0;
+  h.fill = 45000;
+  for (std::uint64_t seed : {1u, 2u}) {
+    const auto b = kdem::build_hopper(h, seed);
+    const long kept = static_cast<long>(b.particles.size()) - b.base_count;
+    EXPECT_GE(kept, 9000) << "seed " << seed;
+    EXPECT_LE(kept, 12000) << "seed " << seed;
+    EXPECT_EQ(b.inserted, 45000);
+    // No overlaps here either (cell-sorted check: O(N)).
+    const auto& p = b.particles;
+    std::map<std::pair<int, int>, std::vector<std::size_t>> cells;
+    for (std::size_t i = b.base_count; i < p.size(); ++i)
+      cells[{static_cast<int>(std::floor(p.x[i][0])), static_cast<int>(std::floor(p.x[i][1]))}].push_back(i);
+    std::size_t overlaps = 0;
+    for (const auto& [key, list] : cells)
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy) {
+          auto it = cells.find({key.first + dx, key.second + dy});
+          if (it == cells.end()) continue;
+          for (std::size_t i : list)
+            for (std::size_t j : it->second) {
+              if (j <= i) continue;
+              double dd = 0;
+              for (int k = 0; k < 3; ++k) dd += (p.x[i][k] - p.x[j][k]) * (p.x[i][k] - p.x[j][k]);
+              overlaps += dd < 1.0;
+            }
+        }
+    EXPECT_EQ(overlaps, 0u) << "seed " << seed;
+  }
+}
+
+// ================================================================================
+// 2. Settling
+// ================================================================================
+
+// The highest fill sphere's free-fall time to its resting height (centre at y = 1
+// on the floor y = r): no pile is at rest before it.
+double top_fall_time(const fs::path& initial_data) {
+  const kdem::HostParticles p = kdem::read_lammps_data(initial_data.string());
+  double top = 0;
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (p.type[i] == 1) top = std::max(top, p.x[i][1]);
+  return std::sqrt(2.0 * std::max(0.0, top - 1.0));  // g = 1
+}
+
+// Checks shared by both settle outcomes: summary and /settle agree, the KE series
+// is the one settling stopped on.
+void expect_settle_records(const fs::path& out, double threshold) {
+  const json s = read_json(out / "summary.json");
+  kdem::h5::File f((out / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto t = f.read_double("/settle/t");
+  const auto ke = f.read_double("/settle/ke_per_particle");
+  ASSERT_FALSE(ke.empty());
+  ASSERT_EQ(t.size(), ke.size());
+  EXPECT_EQ(f.attr_double("/settle", "time"), s["settle_time"].get<double>());
+  EXPECT_EQ(f.attr_int("/settle", "reached") != 0, s["settle_reached"].get<bool>());
+  EXPECT_EQ(f.attr_double("/settle", "ke_per_particle"), s["settle_ke_per_particle"].get<double>());
+  EXPECT_EQ(ke.back(), s["settle_ke_per_particle"].get<double>()) << "the reported KE is not the last check";
+  EXPECT_NEAR(t.back(), s["settle_time"].get<double>(), 1e-9);
+  // Settling stops at the first check below the threshold: none before it.
+  for (std::size_t i = 0; i + 1 < ke.size(); ++i) EXPECT_GE(ke[i], threshold) << "check " << i << " at t=" << t[i];
+  for (std::size_t i = 1; i < t.size(); ++i) EXPECT_LE(t[i] - t[i - 1], kSettleCheckEvery * kDt + 1e-9);
+  EXPECT_EQ(s["particles_inserted"].get<long>(), kFill);
+  // The drain starts with every kept sphere (none can leave while the floor is in).
+  const kdem::HostParticles init = kdem::read_lammps_data((out / "initial.data").string());
+  long kept = 0;
+  for (int type : init.type) kept += type == 1;
+  EXPECT_EQ(s["particles_initial"].get<long>(), kept);
+}
+
+TEST(HopperSettle, ReachableThresholdIsReachedAtRest) {
+  const fs::path dir = tiny_dir();
+  const double threshold = 1e-3;  // the pile gets there in ~15 tau (plateau ~1e-4)
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                           "--set hopper.drain_max_time=0.2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  EXPECT_TRUE(s["settle_reached"].get<bool>()) << r.output;
+  const double ke = s["settle_ke_per_particle"].get<double>();
+  EXPECT_LT(ke, threshold);
+  EXPECT_GT(ke, 0.0) << "a pile that just stopped still creeps";
+  EXPECT_LT(s["settle_time"].get<double>(), 60.0);
+  EXPECT_GE(s["settle_time"].get<double>(), top_fall_time(dir / "out" / "initial.data"))
+      << "settled before the top sphere could have landed";
+  EXPECT_NE(r.output.find("settled after"), std::string::npos) << r.output;
+  expect_settle_records(dir / "out", threshold);
+}
+
+TEST(HopperSettle, UnreachableThresholdStopsAtTheCap) {
+  const fs::path dir = tiny_dir();
+  const double cap = 2.05;  // not a multiple of the check interval (0.1 tau)
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-9 --set hopper.settle_max_time=2.05 "
+                           "--set hopper.drain_max_time=0.2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  EXPECT_FALSE(s["settle_reached"].get<bool>());
+  EXPECT_NEAR(s["settle_time"].get<double>(), cap, kSettleCheckEvery * kDt + 1e-9);
+  EXPECT_GE(s["settle_ke_per_particle"].get<double>(), 1e-9);
+  EXPECT_NE(r.output.find("NOT settled"), std::string::npos) << "the log must say so:\n" << r.output;
+  EXPECT_GT(s["drain_time"].get<double>(), 0.0) << "the drain starts anyway";
+  expect_settle_records(dir / "out", 1e-9);
+}
+
+// The fill starts at rest, so its mean KE is tiny for the first checks: at the
+// first check (0.1 tau) every falling sphere has KE g^2 t^2 / 2 = 0.005. A threshold
+// above that must not end settling while the fill is still in free fall; the pile
+// cannot be at rest before its highest sphere has had time to land.
+TEST(HopperSettle, DoesNotStopWhileTheFillIsStillFalling) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-2 --set hopper.settle_max_time=60 "
+                           "--set hopper.drain_max_time=0.2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  const double fall = top_fall_time(dir / "out" / "initial.data");
+  EXPECT_GE(s["settle_time"].get<double>(), fall)
+      << "settling ended after " << s["settle_time"] << " tau with mean KE " << s["settle_ke_per_particle"]
+      << ", but the top sphere needs " << fall << " tau to fall onto the pile";
+}
+
+// ================================================================================
+// 3. Flow-rate fit
+// ================================================================================
+
+// Synthetic N(t): flat-then-accelerating start (N/N0 from 1 to 0.875), a steady
+// line of slope -W down to N/N0 = 0.2, then an exponential tail; Gaussian noise.
+struct Synthetic {
+  std::vector<double> t, n;
+};
+constexpr double kN0 = 2000, kW = 12.5, kT1 = 40.0;
+double synthetic_clean(double t) {
+  const double n1 = kN0 - 0.5 * kW * kT1;  // 1750 at t1, slope -W there
+  const double n_end = 0.2 * kN0;          // 400
+  const double t2 = kT1 + (n1 - n_end) / kW;
+  if (t < kT1) return kN0 - 0.5 * kW * t * t / kT1;
+  if (t < t2) return n1 - kW * (t - kT1);
+  return n_end * std::exp(-kW * (t - t2) / n_end);
+}
+Synthetic synthetic(std::mt19937_64& rng, double sigma) {
+  std::normal_distribution<double> noise(0.0, sigma);
+  Synthetic s;
+  for (int i = 0; i <= 2400; ++i) {
+    const double t = 0.1 * i;
+    s.t.push_back(t);
+    s.n.push_back(synthetic_clean(t) + (sigma > 0 ? noise(rng) : 0.0));
+  }
+  return s;
+}
+
+TEST(HopperFlowFit, RecoversAKnownRateInTheSteadyWindow) {
+  std::mt19937_64 rng(2024);
+  // Noise-free: exact slope, and the window is the documented one.
+  const Synthetic clean = synthetic(rng, 0.0);
+  const kdem::FlowFit exact = kdem::fit_flow_rate(clean.t, clean.n, kN0, 0.85, 0.25);
+  EXPECT_NEAR(exact.rate, kW, 1e-9);
+  EXPECT_LT(exact.rate_err, 1e-9);
+  // N = 0.85 N0 = 1700 at t = 44; N = 0.25 N0 = 500 at t = 140 (both on the line).
+  EXPECT_NEAR(exact.t_begin, 44.0, 0.1 + 1e-9);
+  EXPECT_NEAR(exact.t_end, 140.0, 0.1 + 1e-9);
+  int expected_points = 0;
+  for (double v : clean.n) expected_points += v / kN0 <= 0.85 && v / kN0 >= 0.25;
+  EXPECT_EQ(exact.points, expected_points);
+  // The start and the tail are far from the line: a fit over everything is biased,
+  // so the window is what makes the result right.
+  const kdem::FlowFit all = kdem::fit_flow_rate(clean.t, clean.n, kN0, 1.0, 0.0);
+  EXPECT_GT(std::abs(all.rate - kW), 0.2 * kW) << "the synthetic curve's non-linear parts are too weak";
+
+  // With noise: |W - W_true| < 3 sigma_err, and the reported error is the scatter of
+  // the estimate over many realisations.
+  const double sigma = 3.0;
+  const int realisations = 500;
+  std::vector<double> rates, errs;
+  int outside3 = 0;
+  for (int k = 0; k < realisations; ++k) {
+    const Synthetic s = synthetic(rng, sigma);
+    const kdem::FlowFit f = kdem::fit_flow_rate(s.t, s.n, kN0, 0.85, 0.25);
+    ASSERT_GT(f.points, 900);
+    ASSERT_GT(f.rate_err, 0.0);
+    if (k == 0) { EXPECT_LT(std::abs(f.rate - kW), 3 * f.rate_err) << f.rate << " +- " << f.rate_err; }
+    outside3 += std::abs(f.rate - kW) > 3 * f.rate_err;
+    rates.push_back(f.rate);
+    errs.push_back(f.rate_err);
+    EXPECT_NEAR(f.t_begin, 44.0, 2.0);
+    EXPECT_NEAR(f.t_end, 140.0, 2.0);
+  }
+  double mean = 0, mean_err = 0;
+  for (int k = 0; k < realisations; ++k) {
+    mean += rates[k] / realisations;
+    mean_err += errs[k] / realisations;
+  }
+  double var = 0;
+  for (double r : rates) var += (r - mean) * (r - mean) / (realisations - 1);
+  const double scatter = std::sqrt(var);
+  // Expected error: sigma / sqrt(Sxx) for ~960 points over 96 tau.
+  EXPECT_NEAR(mean_err / scatter, 1.0, 0.2) << "reported " << mean_err << ", empirical scatter " << scatter;
+  // The window is chosen on the noisy N itself, so points near its edges are kept
+  // or dropped with their noise: a small selection bias (about a quarter of an
+  // error bar here), far below the reported error.
+  EXPECT_LT(std::abs(mean - kW), 0.5 * scatter) << "biased estimate: mean " << mean;
+  EXPECT_LE(outside3, realisations / 50) << "too many estimates beyond 3 reported errors (expect 0.3%)";
+}
+
+TEST(HopperFlowFit, CentralDerivativeOfALine) {
+  std::vector<double> t, n;
+  for (int i = 0; i < 20; ++i) {
+    t.push_back(0.5 * i + (i % 3) * 0.01);  // uneven spacing
+    n.push_back(100.0 - 3.0 * t.back());
+  }
+  const auto d = kdem::central_derivative(t, n);
+  ASSERT_EQ(d.size(), t.size());
+  for (double v : d) EXPECT_NEAR(v, -3.0, 1e-9);
+}
+
+// ================================================================================
+// 4. Units
+// ================================================================================
+
+TEST(HopperUnits, SteelSpheresInGramsPerSecond) {
+  kdem::PhysicalConfig steel;  // the defaults are the study's: steel, 2.5 mm, 7.8 g/cm^3, g = 9.81
+  EXPECT_EQ(steel.diameter_m, 2.5e-3);
+  EXPECT_EQ(steel.density_g_cm3, 7.8);
+  EXPECT_EQ(steel.g_m_s2, 9.81);
+  // Independently in SI: V = pi d^3 / 6 m^3, rho = 7800 kg/m^3, grams = 1000 kg.
+  const double d = 2.5e-3, rho_si = 7800.0, g = 9.81;
+  const double mass_g = 1000.0 * rho_si * (M_PI / 6.0) * d * d * d;
+  const double tau_s = std::sqrt(d / g);
+  EXPECT_NEAR(kdem::sphere_mass_g(steel), mass_g, 1e-12 * mass_g);
+  EXPECT_NEAR(kdem::tau_seconds(steel), tau_s, 1e-12 * tau_s);
+  // By hand: m = 7.8 * 0.52360 * 0.015625 = 0.063814 g, tau = sqrt(2.5484e-4) = 0.015964 s.
+  EXPECT_NEAR(kdem::sphere_mass_g(steel), 0.063814, 1e-6);
+  EXPECT_NEAR(kdem::tau_seconds(steel), 0.015964, 1e-6);
+  EXPECT_NEAR(kdem::rate_g_per_s(1.0, steel), 3.9974, 1e-4);
+  for (double w : {0.0, 1.0, 17.3, 250.0})
+    EXPECT_NEAR(kdem::rate_g_per_s(w, steel), w * mass_g / tau_s, 1e-12 * (1 + w * mass_g / tau_s)) << w;
+  // Scaling: m ~ rho d^3, tau ~ sqrt(d/g): rate ~ rho d^2.5 g^0.5.
+  kdem::PhysicalConfig other = steel;
+  other.diameter_m = 5e-3;
+  other.density_g_cm3 = 2.5;
+  other.g_m_s2 = 1.62;
+  const double expect = kdem::rate_g_per_s(1.0, steel) * (2.5 / 7.8) * std::pow(2.0, 2.5) * std::sqrt(1.62 / 9.81);
+  EXPECT_NEAR(kdem::rate_g_per_s(1.0, other), expect, 1e-12 * expect);
+}
+
+// ================================================================================
+// 5. HDF5
+// ================================================================================
+
+TEST(HopperH5, RoundTripIsExact) {
+  const fs::path dir = kdem_test::scratch_dir();
+  const fs::path file = dir / "t.h5";
+  const double nan = std::numeric_limits<double>::quiet_NaN(), inf = std::numeric_limits<double>::infinity();
+  const std::vector<double> doubles = {0.0, -0.0, 1.0 / 3.0, -2.5e-310, 1e308, nan, inf, -inf, M_PI};
+  const std::vector<std::int64_t> ints = {0, -1, 42, std::numeric_limits<std::int64_t>::max(),
+                                          std::numeric_limits<std::int64_t>::min()};
+  std::vector<double> matrix;  // 4 x 3
+  for (int i = 0; i < 12; ++i) matrix.push_back(std::sqrt(2.0) * i - 5.0);
+  std::vector<std::int64_t> imatrix = {1, 2, 3, 4, 5, 6};  // 3 x 2
+  {
+    kdem::h5::File f(file.string(), kdem::h5::File::Mode::Create);
+    f.group("/a/b/c");
+    f.write("/a/b/doubles", doubles);
+    f.write("/a/ints", ints);
+    f.write("/m/matrix", matrix, 3);
+    f.write("/m/imatrix", imatrix, 2);
+    f.write("/empty", std::vector<double>{});
+    f.write("/over", std::vector<double>{1, 2, 3});
+    f.write("/over", std::vector<double>{9});  // overwrite
+    f.attr("/", "name", std::string("kdem test"));
+    f.attr("/", "empty_string", std::string());
+    f.attr("/a/b/c", "x", 1.0 / 7.0);
+    f.attr("/a/b/c", "x", -1.0 / 7.0);  // overwrite
+    f.attr("/a/b/c", "n", static_cast<std::int64_t>(-123456789012345));
+    f.attr("/a/b/doubles", "units", std::string("tau"));
+  }
+  kdem::h5::File f(file.string(), kdem::h5::File::Mode::Read);
+  EXPECT_TRUE(f.exists("/a/b/c"));
+  EXPECT_TRUE(f.exists("/m/matrix"));
+  EXPECT_FALSE(f.exists("/nope"));
+  const auto d = f.read_double("/a/b/doubles");
+  ASSERT_EQ(d.size(), doubles.size());
+  for (std::size_t i = 0; i < d.size(); ++i) EXPECT_EQ(bits_of(d[i]), bits_of(doubles[i])) << i;
+  EXPECT_EQ(f.read_int("/a/ints"), ints);
+  const auto m = f.read_double("/m/matrix");
+  EXPECT_EQ(m, matrix);
+  EXPECT_EQ(f.read_int("/m/imatrix"), imatrix);
+  EXPECT_TRUE(f.read_double("/empty").empty());
+  EXPECT_EQ(f.read_double("/over"), std::vector<double>{9});
+  EXPECT_EQ(f.attr_string("/", "name"), "kdem test");
+  EXPECT_EQ(f.attr_string("/", "empty_string"), "");
+  EXPECT_EQ(bits_of(f.attr_double("/a/b/c", "x")), bits_of(-1.0 / 7.0));
+  EXPECT_EQ(f.attr_int("/a/b/c", "n"), -123456789012345);
+  EXPECT_EQ(f.attr_string("/a/b/doubles", "units"), "tau");
+  EXPECT_THROW(f.read_double("/missing"), std::exception);
+  EXPECT_THROW(f.attr_double("/", "missing"), std::exception);
+  // Shapes: row-major rows x cols; vectors are 1-D.
+  EXPECT_EQ(dataset_dims(file, "/m/matrix"), (std::vector<hsize_t>{4, 3}));
+  EXPECT_EQ(dataset_dims(file, "/m/imatrix"), (std::vector<hsize_t>{3, 2}));
+  EXPECT_EQ(dataset_dims(file, "/a/b/doubles"), (std::vector<hsize_t>{doubles.size()}));
+  const H5Contents c = read_h5(file);
+  EXPECT_FALSE(c.datasets.at("/m/matrix").integer);
+  EXPECT_TRUE(c.datasets.at("/m/imatrix").integer);
+  // Reading a file that is not HDF5 fails cleanly.
+  write_text(dir / "not.h5", "plain text");
+  EXPECT_THROW(kdem::h5::File((dir / "not.h5").string(), kdem::h5::File::Mode::Read), std::exception);
+}
+
+TEST(HopperH5, RunFileAgreesWithSummary) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.mu_wall=0.45 --set run.seed=9");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path out = dir / "out";
+  const json s = read_json(out / "summary.json");
+  ASSERT_TRUE(s.is_object());
+  kdem::h5::File f((out / "run.h5").string(), kdem::h5::File::Mode::Read);
+  EXPECT_EQ(f.attr_double("/flow", "rate"), s["flow_rate"].get<double>());
+  EXPECT_EQ(f.attr_double("/flow", "rate_err"), s["flow_rate_err"].get<double>());
+  EXPECT_EQ(f.attr_double("/flow", "rate_g_per_s"), s["flow_rate_g_per_s"].get<double>());
+  EXPECT_EQ(f.attr_double("/flow", "rate_err_g_per_s"), s["flow_rate_err_g_per_s"].get<double>());
+  EXPECT_EQ(f.attr_int("/flow", "points"), s["flow_fit_points"].get<std::int64_t>());
+  EXPECT_EQ(f.attr_double("/flow", "t_begin"), s["flow_fit_window"][0].get<double>());
+  EXPECT_EQ(f.attr_double("/flow", "t_end"), s["flow_fit_window"][1].get<double>());
+  EXPECT_EQ(f.attr_string("/", "end_reason"), s["end_reason"].get<std::string>());
+  EXPECT_EQ(f.attr_double("/packing", "mean"), s["packing_fraction_outlet"].get<double>());
+  EXPECT_EQ(f.attr_int("/", "threads"), s["threads"].get<std::int64_t>());
+  EXPECT_EQ(f.attr_string("/", "backend"), s["backend"].get<std::string>());
+  // The overrides are what ran.
+  EXPECT_EQ(f.attr_double("/parameters", "mu_wall"), 0.45);
+  EXPECT_EQ(s["mu_wall"].get<double>(), 0.45);
+  EXPECT_EQ(f.attr_int("/parameters", "seed"), 9);
+  EXPECT_EQ(f.attr_double("/parameters", "opening"), kOpening);
+  EXPECT_EQ(f.attr_int("/parameters", "fill"), kFill);
+  // N(t): from particles_initial, never increasing, ending at particles_left.
+  const auto t = f.read_double("/timeseries/t");
+  const auto n = f.read_double("/timeseries/N");
+  ASSERT_GE(n.size(), 3u);
+  ASSERT_EQ(t.size(), n.size());
+  EXPECT_EQ(t.front(), 0.0);
+  EXPECT_EQ(n.front(), s["particles_initial"].get<double>());
+  for (std::size_t i = 1; i < n.size(); ++i) {
+    EXPECT_LE(n[i], n[i - 1]) << "N grew at t=" << t[i];
+    EXPECT_GT(t[i], t[i - 1]);
+  }
+  EXPECT_EQ(n.back(), s["particles_left"].get<double>());
+  EXPECT_NEAR(t.back(), s["drain_time"].get<double>(), 1e-12);
+  EXPECT_LT(n.back(), n.front()) << "nothing drained";
+  // /final_state: particles_left mobile spheres (type 1) plus the untouched base.
+  const auto type = f.read_int("/final_state/type");
+  const auto id = f.read_int("/final_state/id");
+  const auto x = f.read_double("/final_state/x");
+  const auto v = f.read_double("/final_state/v");
+  ASSERT_EQ(x.size(), 3 * type.size());
+  ASSERT_EQ(v.size(), 3 * type.size());
+  EXPECT_EQ(dataset_dims(out / "run.h5", "/final_state/x"), (std::vector<hsize_t>{type.size(), 3}));
+  EXPECT_TRUE(std::is_sorted(id.begin(), id.end()));
+  std::int64_t mobile = 0;
+  const kdem::HopperBuild built = kdem::build_hopper(tiny_config(), 9);
+  std::int64_t base = 0;
+  for (std::size_t i = 0; i < type.size(); ++i) {
+    if (type[i] == 1) {
+      ++mobile;
+      EXPECT_GE(x[3 * i + 1], -1.0) << "a sphere below the outlet line was not removed";
+    } else {
+      ASSERT_EQ(type[i], 2);
+      ++base;
+      // Frozen: where the build put it, at rest.
+      ASSERT_LT(static_cast<std::size_t>(id[i] - 1), built.particles.size());
+      const auto& x0 = built.particles.x[id[i] - 1];
+      for (int k = 0; k < 3; ++k) {
+        EXPECT_EQ(x[3 * i + k], x0[k]) << "base sphere " << id[i] << " moved";
+        EXPECT_EQ(v[3 * i + k], 0.0) << "base sphere " << id[i] << " moves";
+      }
+    }
+  }
+  EXPECT_EQ(mobile, s["particles_left"].get<std::int64_t>());
+  EXPECT_EQ(base, built.base_count);
+  EXPECT_EQ(s["particles"].get<std::int64_t>(), mobile + base);
+  EXPECT_EQ(s["particles_initial"].get<std::int64_t>(),
+            static_cast<std::int64_t>(built.particles.size()) - built.base_count)
+      << "the run's fill is not build_hopper(seed)";
+}
+
+// ================================================================================
+// 6. Resume
+// ================================================================================
+
+TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
+  const fs::path dir = tiny_dir();
+  // A: uninterrupted.
+  const auto a = kdem_cmd(dir, "run scene.toml --set output.dir=\\\"A\\\"");
+  ASSERT_EQ(a.exit_code, 0) << a.output;
+  ASSERT_FALSE(fs::exists(dir / "A" / "checkpoint.h5")) << "a finished run removes its checkpoint";
+
+  // B: periodic checkpoints; SIGKILL once a checkpoint from inside the steady
+  // window (drain, accumulators in use) is on disk; resume.
+  {
+    const pid_t pid = spawn_kdem(dir, {"run", "scene.toml", "--set", "output.dir=\"B\"", "--set",
+                                       "output.checkpoint_every=500"},
+                                 1, dir / "B.log");
+    ASSERT_GT(pid, 0);
+    int status = 0;
+    CheckpointInfo info;
+    const bool ready = wait_until(
+        pid, [&] { return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.flow_samples > 0; }, 240,
+        status);
+    if (!ready) FAIL() << "run B ended (status " << status << ") before a checkpoint in the steady window:\n"
+                       << read_text(dir / "B.log");
+    EXPECT_EQ(info.phase, 1) << "accumulating outside the drain";
+    kill(pid, SIGKILL);
+    const int st = wait_exit(pid, 60);
+    ASSERT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL) << "status " << st;
+    // What SIGKILL left is a complete, readable checkpoint.
+    CheckpointInfo left;
+    ASSERT_TRUE(read_checkpoint_info(dir / "B" / "checkpoint.h5", left)) << "the checkpoint after SIGKILL is not valid HDF5";
+    EXPECT_TRUE(read_h5(dir / "B" / "checkpoint.h5").ok);
+    EXPECT_GE(left.step, info.step);
+    EXPECT_EQ(left.step % 500, 0) << "periodic checkpoints are at multiples of checkpoint_every";
+    EXPECT_GT(left.particles, 0);
+    EXPECT_FALSE(fs::exists(dir / "B" / "run.h5")) << "the killed run did not finish";
+    const auto rb = kdem_cmd(dir, "run --resume B");
+    ASSERT_EQ(rb.exit_code, 0) << rb.output;
+    EXPECT_NE(rb.output.find("resuming at step " + std::to_string(left.step)), std::string::npos) << rb.output;
+    EXPECT_FALSE(fs::exists(dir / "B" / "checkpoint.h5")) << "a finished run removes its checkpoint";
+  }
+
+  // C: no periodic checkpoints, 2 threads (the signal may land on a worker thread);
+  // SIGINT while settling -> exit 130 with a checkpoint; resumed on 1 thread.
+  {
+    const pid_t pid = spawn_kdem(dir, {"run", "scene.toml", "--set", "output.dir=\"C\""}, 2, dir / "C.log");
+    ASSERT_GT(pid, 0);
+    int status = 0;
+    const bool ready = wait_until(
+        pid, [&] { return read_text(dir / "C.log").find("[fill]") != std::string::npos; }, 120, status);
+    if (!ready) FAIL() << "run C ended (status " << status << ") before it started settling:\n" << read_text(dir / "C.log");
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    kill(pid, SIGINT);
+    const int st = wait_exit(pid, 120);
+    ASSERT_TRUE(WIFEXITED(st)) << "status " << st << "\n" << read_text(dir / "C.log");
+    ASSERT_EQ(WEXITSTATUS(st), 130) << read_text(dir / "C.log");
+    CheckpointInfo info;
+    ASSERT_TRUE(read_checkpoint_info(dir / "C" / "checkpoint.h5", info)) << "SIGINT left no valid checkpoint";
+    EXPECT_NE(read_text(dir / "C.log").find("--resume"), std::string::npos) << "the log should say how to go on";
+    const auto rc = kdem_cmd(dir, "run --resume C");
+    ASSERT_EQ(rc.exit_code, 0) << rc.output;
+    EXPECT_FALSE(fs::exists(dir / "C" / "checkpoint.h5"));
+  }
+
+  // Everything but the timings is identical. list_builds (a per-process counter of
+  // neighbour-list builds) has its own test below.
+  const std::set<std::string> skip_summary = {"wall_seconds", "particle_steps_per_second", "list_builds"};
+  expect_same_run_h5(dir / "A" / "run.h5", dir / "B" / "run.h5", {}, "A vs B (SIGKILL + resume)");
+  expect_same_run_h5(dir / "A" / "run.h5", dir / "C" / "run.h5", {}, "A vs C (SIGINT + resume)");
+  expect_same_summary(dir / "A" / "summary.json", dir / "B" / "summary.json", skip_summary, "A vs B");
+  expect_same_summary(dir / "A" / "summary.json", dir / "C" / "summary.json", skip_summary, "A vs C");
+  // The runs measured something: a resume that lost the accumulators would still
+  // compare equal if they were empty.
+  const json s = read_json(dir / "A" / "summary.json");
+  EXPECT_GT(s["flow_fit_points"].get<int>(), 10);
+  kdem::h5::File f((dir / "A" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  EXPECT_GT(f.attr_int("/field", "samples"), 0);
+}
+
+// summary.json of a resumed run is that of the uninterrupted run, list_builds too
+// (docs/hopper.md: the resumed run "ends bit-identical").
+TEST(HopperResume, SummaryListBuildsSurvivesResume) {
+  const fs::path dir = tiny_dir();
+  const std::string keys = "--set hopper.settle_max_time=1 --set hopper.drain_max_time=1";
+  const auto a = kdem_cmd(dir, "run scene.toml " + keys + " --set output.dir=\\\"A\\\"");
+  ASSERT_EQ(a.exit_code, 0) << a.output;
+  const pid_t pid = spawn_kdem(dir,
+                               {"run", "scene.toml", "--set", "hopper.settle_max_time=1", "--set",
+                                "hopper.drain_max_time=1", "--set", "output.dir=\"B\"", "--set",
+                                "output.checkpoint_every=2000"},
+                               1, dir / "B.log");
+  int status = 0;
+  CheckpointInfo info;
+  const bool ready = wait_until(
+      pid, [&] { return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.step >= 6000; }, 120, status);
+  if (!ready) FAIL() << "run B ended (status " << status << ") before its checkpoint:\n" << read_text(dir / "B.log");
+  kill(pid, SIGKILL);
+  wait_exit(pid, 60);
+  const auto b = kdem_cmd(dir, "run --resume B");
+  ASSERT_EQ(b.exit_code, 0) << b.output;
+  const json ja = read_json(dir / "A" / "summary.json"), jb = read_json(dir / "B" / "summary.json");
+  EXPECT_EQ(ja["steps"], jb["steps"]);
+  EXPECT_EQ(ja["list_builds"], jb["list_builds"]) << "a resumed run reports a different neighbour-list build count";
+}
+
+// ================================================================================
+// 7. Clog
+// ================================================================================
+
+TEST(HopperClog, NarrowOpeningClogsWithinTheClogTime) {
+  const fs::path dir = tiny_dir();
+  const double clog_time = 5.0;
+  // 1.8 diameters: an arch spans it almost at once. drain_max_time is left at its
+  // default (1e6 tau): only the clog rule can end this run.
+  const auto r = kdem_cmd(dir,
+                      "run scene.toml --set hopper.opening=1.8 --set hopper.clog_time=5 "
+                      "--set hopper.settle_max_time=3 --set hopper.drain_max_time=1e6",
+                      1, 240);
+  ASSERT_NE(r.exit_code, 137) << "the run hung (killed after 240 s)";
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  EXPECT_TRUE(s["clogged"].get<bool>());
+  EXPECT_EQ(s["end_reason"].get<std::string>(), "clogged");
+  const long n0 = s["particles_initial"].get<long>(), left = s["particles_left"].get<long>();
+  EXPECT_GT(left, 0);
+  EXPECT_GT(left, n0 / 2) << "a 1.8 d opening should stop the flow early";
+  // The run ends clog_time after the last sphere left: between the last two N
+  // samples around that removal (+- a step either way).
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto t = f.read_double("/timeseries/t");
+  const auto n = f.read_double("/timeseries/N");
+  ASSERT_FALSE(n.empty());
+  EXPECT_EQ(n.back(), static_cast<double>(left));
+  std::size_t k = 0;
+  while (n[k] != n.back()) ++k;  // first sample with the final count
+  const double drain = s["drain_time"].get<double>();
+  const double after = drain - clog_time;  // = time of the last removal
+  if (k == 0) {
+    EXPECT_NEAR(after, 0.0, 2 * kDt) << "nothing left, so the clog is declared at clog_time";
+  } else {
+    EXPECT_GT(after, t[k - 1] - 2 * kDt) << "ended less than clog_time after the last removal";
+    EXPECT_LE(after, t[k] + 2 * kDt) << "ended later than clog_time after the last removal";
+  }
+  EXPECT_GE(drain, clog_time - 2 * kDt);
+  EXPECT_NEAR(f.attr_double("/parameters", "clog_time"), clog_time, 0.0);
+  EXPECT_EQ(f.attr_string("/", "end_reason"), "clogged");
+  // No sample in the steady window: no fit, no packing samples (null, not NaN text).
+  if (s["flow_fit_points"].get<int>() < 2) { EXPECT_EQ(s["flow_rate"].get<double>(), 0.0); }
+  if (s["packing_samples"].get<int>() == 0) { EXPECT_TRUE(s["packing_fraction_outlet"].is_null()); }
+  // The clog is an arch: spheres at rest over the opening.
+  const OverOpening o = spheres_over_opening(dir / "out" / "run.h5", kWidth, 1.8);
+  EXPECT_GE(o.resting, 2) << "no arch at rest over the opening:\n" << o.listing;
+}
+
+// drain_stop_fraction ends the drain at the first step with N/N0 below it.
+TEST(HopperClog, StopFractionEndsTheDrain) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.drain_stop_fraction=0.6 --set hopper.drain_max_time=1e6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  EXPECT_EQ(s["end_reason"].get<std::string>(), "stop_fraction");
+  EXPECT_FALSE(s["clogged"].get<bool>());
+  const double n0 = s["particles_initial"].get<double>(), left = s["particles_left"].get<double>();
+  EXPECT_LT(left / n0, 0.6);
+  EXPECT_GE((left + 3) / n0, 0.6) << "stopped well after N/N0 crossed 0.6";
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto n = f.read_double("/timeseries/N");
+  ASSERT_GE(n.size(), 2u);
+  EXPECT_EQ(n.back(), left);
+  for (std::size_t i = 0; i + 1 < n.size(); ++i) EXPECT_GE(n[i] / n0, 0.6) << "sample " << i << " already below";
+}
+
+// ================================================================================
+// 8. End to end
+// ================================================================================
+
+TEST(HopperEndToEnd, DrainsAndMeasures) {
+  const fs::path dir = tiny_dir();
+  // A settled pile (1e-3 per sphere) drains through a 5 d opening until only the
+  // dead zones on the flat base are left (no removal for clog_time) or it empties.
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                           "--set hopper.drain_max_time=1e6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path out = dir / "out";
+  const json s = read_json(out / "summary.json");
+  ASSERT_TRUE(s.is_object());
+  const std::string reason = s["end_reason"].get<std::string>();
+  EXPECT_TRUE(reason == "empty" || reason == "clogged" || reason == "stalled") << reason;
+  EXPECT_EQ(s["clogged"].get<bool>(), reason == "clogged");
+  const double n0 = s["particles_initial"].get<double>();
+  EXPECT_LT(s["particles_left"].get<double>(), 0.25 * n0) << "a 5 d opening should drain most of the pile";
+
+  kdem::h5::File f((out / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto t = f.read_double("/timeseries/t"), n = f.read_double("/timeseries/N");
+  const auto frac = f.read_double("/timeseries/fill_fraction"), dndt = f.read_double("/timeseries/dNdt");
+  ASSERT_EQ(t.size(), n.size());
+  ASSERT_EQ(frac.size(), n.size());
+  ASSERT_EQ(dndt.size(), n.size());
+  for (std::size_t i = 0; i < n.size(); ++i) EXPECT_DOUBLE_EQ(frac[i], n[i] / n0);
+  for (std::size_t i = 0; i + 1 < t.size(); ++i)
+    if (i + 2 < t.size()) { EXPECT_NEAR(t[i + 1] - t[i], kSampleEvery * kDt, 1e-9) << "sample spacing at " << i; }
+  // dN/dt: central differences of N(t), one-sided at the ends.
+  const auto my_dndt = kdem::central_derivative(t, n);
+  for (std::size_t i = 1; i + 1 < n.size(); ++i)
+    EXPECT_NEAR(dndt[i], (n[i + 1] - n[i - 1]) / (t[i + 1] - t[i - 1]), 1e-9) << i;
+  EXPECT_EQ(dndt, my_dndt);
+
+  // Flow rate: positive, with an error smaller than itself; the OLS line through
+  // the samples with N/N0 in [0.25, 0.85], recomputed here.
+  const double w = s["flow_rate"].get<double>(), w_err = s["flow_rate_err"].get<double>();
+  EXPECT_GT(w, 0.0);
+  EXPECT_GE(w_err, 0.0);
+  EXPECT_LT(w_err, 0.2 * w);
+  std::vector<double> wt, wn;
+  for (std::size_t i = 0; i < n.size(); ++i)
+    if (n[i] / n0 <= 0.85 && n[i] / n0 >= 0.25) {
+      wt.push_back(t[i]);
+      wn.push_back(n[i]);
+    }
+  ASSERT_GE(wt.size(), 10u);
+  EXPECT_EQ(s["flow_fit_points"].get<std::size_t>(), wt.size());
+  EXPECT_EQ(s["flow_fit_window"][0].get<double>(), wt.front());
+  EXPECT_EQ(s["flow_fit_window"][1].get<double>(), wt.back());
+  double tm = 0, nm = 0;
+  for (std::size_t i = 0; i < wt.size(); ++i) {
+    tm += wt[i] / wt.size();
+    nm += wn[i] / wt.size();
+  }
+  double sxx = 0, sxy = 0;
+  for (std::size_t i = 0; i < wt.size(); ++i) {
+    sxx += (wt[i] - tm) * (wt[i] - tm);
+    sxy += (wt[i] - tm) * (wn[i] - nm);
+  }
+  const double slope = sxy / sxx;
+  double rss = 0;
+  for (std::size_t i = 0; i < wt.size(); ++i) rss += std::pow(wn[i] - nm - slope * (wt[i] - tm), 2);
+  EXPECT_NEAR(w, -slope, 1e-9 * w);
+  EXPECT_NEAR(w_err, std::sqrt(rss / (wt.size() - 2) / sxx), 1e-6 * w_err);
+  // The line is the flow: the chord across the window agrees to 25%.
+  const double chord = (wn.front() - wn.back()) / (wt.back() - wt.front());
+  EXPECT_NEAR(chord / w, 1.0, 0.25) << "chord " << chord << " vs fit " << w;
+  // Order of magnitude (2-D Beverloo): W = C rho_2D sqrt(g) (a - k d)^1.5 with a dense
+  // monolayer rho_2D ~ 1 / d^2, k ~ 1 and C of order 1.
+  const double beverloo = std::pow(kOpening - 1.0, 1.5);
+  EXPECT_GT(w / beverloo, 0.2);
+  EXPECT_LT(w / beverloo, 2.0);
+  // In g/s with the default steel spheres.
+  const kdem::PhysicalConfig steel;
+  EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>(), kdem::rate_g_per_s(w, steel), 1e-12 * kdem::rate_g_per_s(w, steel));
+  EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(), kdem::rate_g_per_s(w_err, steel), 1e-12 * (1 + w_err));
+  EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>() / w, 0.063814 / 0.015964, 1e-3 * 4.0);
+
+  // Packing fraction at the opening: in (0, 1), and below what a monolayer can
+  // hold on average (hexagonal disks in a 1.2 d slab: 0.504; z play adds ~4%).
+  const auto phi = f.read_double("/packing/phi"), pt = f.read_double("/packing/t");
+  ASSERT_EQ(phi.size(), pt.size());
+  ASSERT_GE(phi.size(), 3u);
+  EXPECT_EQ(s["packing_samples"].get<std::size_t>(), phi.size());
+  double pm = 0;
+  for (double v : phi) {
+    EXPECT_GE(v, 0.0);
+    EXPECT_LT(v, 1.0);
+    pm += v / phi.size();
+  }
+  double pv = 0;
+  for (double v : phi) pv += (v - pm) * (v - pm) / (phi.size() - 1);
+  const double pack = s["packing_fraction_outlet"].get<double>();
+  EXPECT_GT(pack, 0.0);
+  EXPECT_LT(pack, 0.55);
+  EXPECT_NEAR(pack, pm, 1e-12);
+  EXPECT_NEAR(s["packing_fraction_outlet_std"].get<double>(), std::sqrt(pv), 1e-12);
+  for (double v : pt) {
+    EXPECT_GE(v, wt.front() - kSampleEvery * kDt - 1e-9) << "packing sample before the steady window";
+    EXPECT_LE(v, wt.back() + kSampleEvery * kDt + 1e-9) << "packing sample after the steady window";
+  }
+
+  // Exit profile: ceil(a / exit_bin) bins across the opening, centred on it; h >= 0
+  // where there were spheres, NaN where none; faster in the middle than at the
+  // edges (the orifice velocity profile), and no more than free fall from the top.
+  const fs::path h5 = out / "run.h5";
+  const std::size_t bins = static_cast<std::size_t>(std::ceil(kOpening / kExitBin - 1e-9));
+  EXPECT_EQ(dataset_dims(h5, "/exit/x"), (std::vector<hsize_t>{bins}));
+  EXPECT_EQ(dataset_dims(h5, "/exit/h"), (std::vector<hsize_t>{bins}));
+  EXPECT_EQ(dataset_dims(h5, "/exit/count"), (std::vector<hsize_t>{bins}));
+  const auto ex = f.read_double("/exit/x"), eh = f.read_double("/exit/h"), ec = f.read_double("/exit/count");
+  double mid_h = 0, mid_c = 0, edge_h = 0, edge_c = 0;
+  for (std::size_t b = 0; b < bins; ++b) {
+    EXPECT_NEAR(ex[b], -0.5 * kOpening + (b + 0.5) * kExitBin, 1e-12);
+    if (ec[b] == 0) {
+      EXPECT_TRUE(std::isnan(eh[b])) << b;
+      continue;
+    }
+    EXPECT_GE(eh[b], 0.0) << b;
+    EXPECT_LT(eh[b], kHeight) << b;
+    (std::abs(ex[b]) < 0.25 * kOpening ? mid_h : edge_h) += eh[b] * ec[b];
+    (std::abs(ex[b]) < 0.25 * kOpening ? mid_c : edge_c) += ec[b];
+  }
+  ASSERT_GT(mid_c, 0.0);
+  ASSERT_GT(edge_c, 0.0);
+  EXPECT_GT(mid_h / mid_c, edge_h / edge_c) << "exit profile not peaked in the middle";
+  EXPECT_NEAR(ex[bins / 2 - 1], -ex[bins / 2], 1e-12);
+
+  // Velocity field: ny x nx cells; speed = |(vx, vy)| where occupied, NaN where not;
+  // the flow goes down.
+  const std::size_t nx = static_cast<std::size_t>(std::ceil(kWidth / kFieldCell - 1e-9));
+  const std::size_t ny = static_cast<std::size_t>(std::ceil(kFieldHeight / kFieldCell - 1e-9));
+  for (const char* name : {"/field/vx", "/field/vy", "/field/speed", "/field/count"})
+    EXPECT_EQ(dataset_dims(h5, name), (std::vector<hsize_t>{ny, nx})) << name;
+  for (const char* name : {"/field/curve_x", "/field/curve10_y", "/field/curve50_y"})
+    EXPECT_EQ(dataset_dims(h5, name), (std::vector<hsize_t>{nx})) << name;
+  EXPECT_EQ(f.attr_int("/field", "nx"), static_cast<std::int64_t>(nx));
+  EXPECT_EQ(f.attr_int("/field", "ny"), static_cast<std::int64_t>(ny));
+  const auto vx = f.read_double("/field/vx"), vy = f.read_double("/field/vy");
+  const auto sp = f.read_double("/field/speed"), fc = f.read_double("/field/count");
+  double vy_sum = 0, c_sum = 0;
+  for (std::size_t c = 0; c < nx * ny; ++c) {
+    if (fc[c] == 0) {
+      EXPECT_TRUE(std::isnan(sp[c])) << c;
+      continue;
+    }
+    EXPECT_NEAR(sp[c], std::hypot(vx[c], vy[c]), 1e-12 * (1 + sp[c])) << c;
+    vy_sum += vy[c] * fc[c];
+    c_sum += fc[c];
+  }
+  EXPECT_GT(c_sum, 0.0);
+  EXPECT_LT(vy_sum / c_sum, 0.0) << "the mean flow is not downwards";
+  // Curves lie inside the field region, on cell centres, 50% not above 10%.
+  const auto c10 = f.read_double("/field/curve10_y"), c50 = f.read_double("/field/curve50_y");
+  for (std::size_t x = 0; x < nx; ++x) {
+    if (!std::isnan(c10[x])) {
+      EXPECT_GT(c10[x], 0.0);
+      EXPECT_LT(c10[x], kFieldHeight);
+    }
+    if (!std::isnan(c50[x]) && !std::isnan(c10[x])) { EXPECT_LE(c50[x], c10[x]) << x; }
+    if (!std::isnan(c50[x])) { EXPECT_FALSE(std::isnan(c10[x])) << "a 50% point but no 10% point at column " << x; }
+  }
+
+  // Centre line: ceil(field_height) 1 x 1 cells; spheres accelerate downwards into
+  // the opening; a_y = v_y dv_y/dy by central differences.
+  const std::size_t cn = static_cast<std::size_t>(std::ceil(kFieldHeight - 1e-9));
+  for (const char* name : {"/centreline/y", "/centreline/vy", "/centreline/ay", "/centreline/count"})
+    EXPECT_EQ(dataset_dims(h5, name), (std::vector<hsize_t>{cn})) << name;
+  const auto cy = f.read_double("/centreline/y"), cvy = f.read_double("/centreline/vy");
+  const auto cay = f.read_double("/centreline/ay"), ccount = f.read_double("/centreline/count");
+  ASSERT_GT(ccount[0], 0.0);
+  ASSERT_GT(ccount[1], 0.0);
+  EXPECT_LT(cvy[0], 0.0);
+  EXPECT_LT(cvy[0], cvy[1]) << "no faster at the opening than one diameter above";
+  EXPECT_LT(cay[0], 0.0) << "no downward acceleration into the opening";
+  for (std::size_t y = 0; y < cn; ++y) {
+    EXPECT_DOUBLE_EQ(cy[y], y + 0.5);
+    const std::size_t lo = y == 0 ? 0 : y - 1, hi = std::min(cn - 1, y + 1);
+    const double expect = cvy[y] * (cvy[hi] - cvy[lo]) / (cy[hi] - cy[lo]);
+    if (std::isnan(expect)) EXPECT_TRUE(std::isnan(cay[y])) << y;
+    else EXPECT_NEAR(cay[y], expect, 1e-12 * (1 + std::abs(expect))) << y;
+  }
+}
+
+// end_reason against the final state it was decided on (docs/hopper.md): "clogged"
+// means an arch, spheres resting over the opening; "stalled" means none there (the
+// flat base's stagnant zones are all that is left); "empty" means none at all.
+// Same run as DrainsAndMeasures: a 5 d opening that drains to its dead zones.
+TEST(HopperEndToEnd, EndReasonMatchesTheFinalState) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                               "--set hopper.drain_max_time=1e6");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  const std::string reason = s["end_reason"].get<std::string>();
+  const OverOpening o = spheres_over_opening(dir / "out" / "run.h5", kWidth, kOpening);
+  if (reason == "clogged") {
+    EXPECT_GE(o.resting, 1) << "reported clogged, but no sphere rests over the opening (" << o.any
+                            << " moving through it):\n" << o.listing;
+  } else if (reason == "stalled") {
+    EXPECT_EQ(o.any, 0) << o.listing;
+  } else {
+    EXPECT_EQ(reason, "empty");
+    EXPECT_EQ(s["particles_left"].get<int>(), 0);
+  }
+}
+
+TEST(HopperEndToEnd, PlotWritesTheSixFigures) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto p = kdem_cmd(dir, "plot out");
+  EXPECT_EQ(p.exit_code, 0) << p.output;
+  for (const char* name : {"fill.png", "dndt.png", "exit_profile.png", "velocity_field.png",
+                           "centreline_acceleration.png", "packing_fraction.png"}) {
+    const fs::path png = dir / "out" / "plots" / name;
+    ASSERT_TRUE(fs::exists(png)) << name << "\n" << p.output;
+    const std::string head = read_text(png).substr(0, 8);
+    EXPECT_EQ(head, std::string("\x89PNG\r\n\x1a\n", 8)) << name << " is not a PNG";
+    EXPECT_GT(fs::file_size(png), 1000u) << name;
+  }
+}
+
+// ================================================================================
+// 9. Thread count
+// ================================================================================
+
+TEST(HopperThreads, OneAndTwoThreadsBitIdentical) {
+  const fs::path dir = tiny_dir();
+  // Shorter than the default (2-thread runs are slow on loaded cores), still well
+  // into the steady window.
+  const std::string keys = "run scene.toml --set hopper.settle_max_time=2 --set hopper.drain_max_time=7 ";
+  const auto one = kdem_cmd(dir, keys + "--set output.dir=\\\"T1\\\"", 1);
+  ASSERT_EQ(one.exit_code, 0) << one.output;
+  const auto two = kdem_cmd(dir, keys + "--set output.dir=\\\"T2\\\"", 2);
+  ASSERT_EQ(two.exit_code, 0) << two.output;
+  const json j1 = read_json(dir / "T1" / "summary.json"), j2 = read_json(dir / "T2" / "summary.json");
+  ASSERT_EQ(j1["threads"].get<int>(), 1) << "OMP_NUM_THREADS=1 was not honoured";
+  ASSERT_EQ(j2["threads"].get<int>(), 2) << "OMP_NUM_THREADS=2 was not honoured";
+  expect_same_run_h5(dir / "T1" / "run.h5", dir / "T2" / "run.h5", {"/:threads"}, "1 vs 2 threads");
+  expect_same_summary(dir / "T1" / "summary.json", dir / "T2" / "summary.json",
+                      {"wall_seconds", "particle_steps_per_second", "threads"}, "1 vs 2 threads");
+  EXPECT_GT(j1["flow_fit_points"].get<int>(), 10) << "the comparison covered no measurement";
+}
+
+// ================================================================================
+// 10. Bad input
+// ================================================================================
+
+class HopperBadInput : public ::testing::Test {
+ protected:
+  fs::path dir;
+  void SetUp() override { dir = tiny_dir(); }
+  void expect_input_error(const std::string& args, const std::string& expected) {
+    const auto r = kdem_cmd(dir, args, 1, 60);
+    EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.output;
+    EXPECT_NE(r.output.find(expected), std::string::npos) << args << ": expected '" << expected << "' in:\n"
+                                                          << r.output;
+    EXPECT_FALSE(fs::exists(dir / "out" / "summary.json")) << args;
+  }
+};
+
+TEST_F(HopperBadInput, HopperKeysAreChecked) {
+  const std::pair<std::string, std::string> cases[] = {
+      {"--set hopper.opening=14.0", "hopper.opening"},  // = width
+      {"--set hopper.opening=20", "hopper.opening"},    // > width
+      {"--set hopper.opening=12.5", "hopper.opening"},  // leaves < 1 d of base per side
+      {"--set hopper.opening=0", "hopper.opening"},
+      {"--set hopper.mu_wall=-0.1", "hopper.mu_wall"},
+      {"--set hopper.mu_side=-1", "hopper.mu_side"},
+      {"--set hopper.fill=0", "hopper.fill"},
+      {"--set hopper.depth=0.5", "hopper.depth"},
+      {"--set hopper.width=-3", "hopper.width"},
+      {"--set hopper.settle_ke=0", "hopper.settle_ke"},
+      {"--set hopper.settle_max_time=-1", "hopper.settle_max_time"},
+      {"--set hopper.clog_time=0", "hopper.clog_time"},
+      {"--set hopper.sample_every=0", "hopper.sample_every"},
+      {"--set hopper.steady_to=0.9", "steady_to"},
+      {"--set hopper.widht=3", "hopper.widht"},
+      {"--set hopper.fill=2.5", "hopper.fill"},
+      {"--set hopper.drain_stop_fraction=1", "hopper.drain_stop_fraction"},
+      {"--set hopper.drain_stop_fraction=-0.1", "hopper.drain_stop_fraction"},
+  };
+  for (const auto& [set, key] : cases) expect_input_error("run scene.toml " + set, key);
+}
+
+TEST_F(HopperBadInput, HopperSceneSections) {
+  write_text(dir / "p.data", "");
+  write_text(dir / "with_particles.toml", std::string(kTinyScene) + "\n[particles]\ndata = \"p.data\"\n");
+  expect_input_error("run with_particles.toml", "[particles]");
+  write_text(dir / "with_walls.toml", std::string(kTinyScene) + "\n[[walls]]\nplane = \"y\"\nlo = 0.0\n");
+  expect_input_error("run with_walls.toml", "[[walls]]");
+}
+
+TEST_F(HopperBadInput, ResumeNeedsACheckpoint) {
+  fs::create_directories(dir / "empty");
+  expect_input_error("run --resume empty", "checkpoint.h5");
+  expect_input_error("run --resume does_not_exist", "does_not_exist");
+  expect_input_error("run scene.toml --resume empty", "--resume");
+  expect_input_error("plot empty", "run.h5");
+  // A checkpoint that is not HDF5: an error naming the file, and no run.
+  fs::create_directories(dir / "broken");
+  write_text(dir / "broken" / "checkpoint.h5", "not an HDF5 file");
+  const auto r = kdem_cmd(dir, "run --resume broken", 1, 60);
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("checkpoint.h5"), std::string::npos) << r.output;
+  EXPECT_FALSE(fs::exists(dir / "broken" / "run.h5"));
+}
+
+}  // namespace
