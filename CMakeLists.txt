@@ -77,7 +77,14 @@ target_link_libraries(kdem_core PUBLIC Kokkos::kokkos ${HDF5_C_LIBRARIES}
 
 add_executable(kdem apps/kdem.cpp)
 target_link_libraries(kdem PRIVATE kdem_core CLI11::CLI11 kdem_warnings)
-target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py")
+# `kdem plot` needs a Python with h5py and matplotlib: Debian's (scripts/setup.sh
+# installs them there), not whichever python3 comes first on PATH.
+find_program(KDEM_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT KDEM_PYTHON)
+  find_program(KDEM_PYTHON python3)
+endif()
+target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py"
+                                        KDEM_PYTHON="${KDEM_PYTHON}")
 
 if(KDEM_BUILD_TESTS)
   enable_testing()

@@ -20,6 +20,9 @@
 #ifndef KDEM_PLOT_SCRIPT
 #define KDEM_PLOT_SCRIPT ""
 #endif
+#ifndef KDEM_PYTHON
+#define KDEM_PYTHON "python3"
+#endif
 
 namespace {
 
@@ -36,7 +39,9 @@ int run_plot(const std::string& out_dir) {
   // The plotting script lives beside the binary when installed, else in the source tree.
   fs::path script = fs::path(KDEM_PLOT_SCRIPT);
   if (!fs::exists(script)) throw kdem::InputError("plot script not found at " + script.string());
-  const std::string cmd = "python3 " + shell_quote(script.string()) + " " + shell_quote(out_dir);
+  const char* python = std::getenv("KDEM_PYTHON");  // override the interpreter found at build time
+  const std::string cmd = shell_quote(python && *python ? python : KDEM_PYTHON) + " " +
+                          shell_quote(script.string()) + " " + shell_quote(out_dir);
   const int status = std::system(cmd.c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
 }

@@ -391,7 +391,7 @@ def lammps_input(p, data, mu_wall, seed):
         "next k",
         "jump SELF drain",
         "label drained",
-        'print "DRAIN_END step $(step) mobile ${nm}"',
+        'print "DRAIN_END step $(step) mobile ${nm} evaporated $(f_evap)"',
     ]) + "\n"
 
 
@@ -423,9 +423,13 @@ def run_lammps(args, p, data, mu_wall, seed, d):
     n = np.array([rows[k][0] for k in drain])
     n0 = int(n[0])
     res = analyse_series(t, n, n0, p)
-    end = re.search(r"DRAIN_END step (\d+) mobile (\d+)", text)
+    end = re.search(r"DRAIN_END step (\d+)\S* mobile (\d+)\S* evaporated (\d+)", text)
     nleft = int(end.group(2))
     steps_total = int(end.group(1))
+    evaporated = int(end.group(3))
+    if n0 - nleft != evaporated:  # thermo_modify lost ignore would hide atoms lost otherwise
+        log("WARNING: LAMMPS lost atoms other than through the outlet: N0 %d, left %d, evaporated %d (%s)"
+            % (n0, nleft, evaporated, logp))
     if nleft == 0:
         reason = "empty"
     elif nleft < p["stop_fraction"] * n0:
@@ -445,6 +449,7 @@ def run_lammps(args, p, data, mu_wall, seed, d):
         "t": [float(x) for x in t],
         "N": [float(x) for x in n],
         "end_reason": reason,
+        "evaporated": evaporated,
         "settle_ke_per_particle": (ke[1] + ke[2]) / ke[0] if ke and ke[0] > 0 else None,
         "drain_start": state,
         "wall_s": wall,
@@ -565,7 +570,7 @@ def print_tables(p, results, comps):
           "settle %g tau, window N/N0 in [%g, %g]" % (p["width"], p["opening"], p["height"], p["fill"],
                                                      p["settle_time"], p["steady_to"], p["steady_from"]))
     print()
-    hdr = "%-5s %-5s %5s | %-7s %8s %7s %4s %6s %12s | %-7s %8s %7s %4s %6s %12s | %9s %9s"
+    hdr = "%-5s %-5s %5s | %-7s %8s %7s %4s %6s %13s | %-7s %8s %7s %4s %6s %13s | %9s %9s"
     print(hdr % ("mu_W", "seed", "N0", "code", "W", "fit_err", "pts", "t50", "end", "code", "W", "fit_err", "pts",
                  "t50", "end", "KE0 k", "KE0 l"))
     for mu in sorted(results):
@@ -608,7 +613,7 @@ def parse_list(text, conv):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", default="3",
-                    help="number of seeds (1..N) or a comma-separated list of seeds, e.g. 4,5 (default 3)")
+                    help="number of seeds N (seeds 1..N) or a comma-separated list, e.g. 4,5 or 7, for seed 7 alone (default 3)")
     ap.add_argument("--mu-wall", default="0.3,0.9", help="front/back wall frictions (default 0.3,0.9)")
     ap.add_argument("--width", type=float, default=24.0)
     ap.add_argument("--opening", type=float, default=8.0)

@@ -189,6 +189,8 @@ EngineState Engine::save_state() const {
   const auto& list = impl_->list;
   EngineState st;
   st.step = step_;
+  st.list_builds = stats_.list_builds;
+  st.particles_removed = stats_.particles_removed;
   st.particles = snapshot();
   const int n = p.count;
   auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
@@ -278,6 +280,9 @@ void Engine::restore_state(const EngineState& st) {
   }
   step_ = st.step;
   rebuild(false, /*history_in_map=*/true);
+  // The rebuild above is the restore's own; the statistics continue the run's.
+  stats_.list_builds = st.list_builds;
+  stats_.particles_removed = st.particles_removed;
   setup_done_ = true;
 }
 

@@ -22,6 +22,7 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <random>
 #include <sstream>
 #include <unistd.h>
@@ -132,16 +133,20 @@ struct HopperProgress {
   std::int64_t dump_bytes = 0;            // LAMMPS dump size at the checkpoint
 };
 
-// Mobile spheres resting in or just above the opening (|x - xc| < a/2, y < 2d):
-// when the outflow has stopped, these are an arch (a clog); without them the
-// hopper has drained down to its stagnant zones.
-int spheres_over_opening(const Engine& engine, const HopperConfig& h) {
+// Mobile spheres resting in or just above the opening (|x - xc| < a/2,
+// -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped, these
+// are an arch (a clog); without them the hopper has drained down to its stagnant
+// zones. A sphere falling through the opening is not resting.
+int spheres_over_opening(const Engine& engine, const HopperConfig& h, double g) {
   const HostParticles s = engine.snapshot();
+  const double slow = 0.1 * std::sqrt(g * h.diameter);
   int count = 0;
-  for (std::size_t i = 0; i < s.size(); ++i)
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const double speed2 = s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2];
     if (s.type[i] == kMobileType && std::fabs(s.x[i][0] - 0.5 * h.width) < 0.5 * h.opening &&
-        s.x[i][1] < 2 * h.diameter)
+        s.x[i][1] >= -0.5 * h.diameter && s.x[i][1] < 2 * h.diameter && speed2 < slow * slow)
       ++count;
+  }
   return count;
 }
 
@@ -249,6 +254,8 @@ void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& eng
     f.attr("/", "overrides", overrides);
     const EngineState st = engine.save_state();
     f.attr("/", "step", st.step);
+    f.attr("/", "list_builds", engine.stats().list_builds);
+    f.attr("/", "particles_removed", engine.stats().particles_removed);
     f.group("/progress");
     f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
     f.attr("/progress", "base_count", hp.base_count);
@@ -294,6 +301,8 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vecto
   h5::File f(file.string(), h5::File::Mode::Read);
   EngineState st;
   st.step = f.attr_int("/", "step");
+  st.list_builds = f.attr_int("/", "list_builds");
+  st.particles_removed = f.attr_int("/", "particles_removed");
   hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
   hp.base_count = f.attr_int("/progress", "base_count");
   hp.inserted = f.attr_int("/progress", "inserted");
@@ -348,7 +357,7 @@ double fixed_mean(std::int64_t sum, std::int64_t count) {
                    : std::numeric_limits<double>::quiet_NaN();
 }
 
-FieldResult analyse_field(const kernels::HopperProbe& pr, const std::vector<std::int64_t>& cnt,
+FieldResult analyse_field(const kernels::HopperProbe& pr, double opening, const std::vector<std::int64_t>& cnt,
                           const std::vector<std::int64_t>& sx, const std::vector<std::int64_t>& sy) {
   FieldResult r;
   const int nx = pr.field_nx, ny = pr.field_ny;
@@ -364,13 +373,20 @@ FieldResult analyse_field(const kernels::HopperProbe& pr, const std::vector<std:
     r.vy[c] = fixed_mean(sy[c], cnt[c]);
     r.speed[c] = std::hypot(r.vx[c], r.vy[c]);
   }
-  // Bulk speed: mean over occupied cells in the top 40% of the field region.
+  // Bulk speed: mean cell speed in the band 1.5 a <= y < 2.5 a above the opening
+  // (clipped to the field), over cells holding at least 10% of the band's largest
+  // sample count, so that the sparse free surface does not count.
+  const int y0 = std::min(ny - 1, static_cast<int>(1.5 * opening / pr.cell));
+  const int y1 = std::max(y0 + 1, std::min(ny, static_cast<int>(std::ceil(2.5 * opening / pr.cell))));
+  std::int64_t band_max = 0;
+  for (int y = y0; y < y1; ++y)
+    for (int x = 0; x < nx; ++x) band_max = std::max(band_max, cnt[static_cast<std::size_t>(y) * nx + x]);
   double sum = 0;
   int used = 0;
-  for (int y = static_cast<int>(0.6 * ny); y < ny; ++y)
+  for (int y = y0; y < y1; ++y)
     for (int x = 0; x < nx; ++x) {
       const std::size_t c = static_cast<std::size_t>(y) * nx + x;
-      if (cnt[c] > 0) {
+      if (cnt[c] > 0 && 10 * cnt[c] >= band_max) {
         sum += r.speed[c];
         ++used;
       }
@@ -417,7 +433,7 @@ void write_results(const fs::path& out, const Scene& scene, const RuntimeInfo& i
     exit_h.push_back(fixed_mean(acc[1][b], acc[0][b]));
     exit_n.push_back(static_cast<double>(acc[0][b]));
   }
-  const FieldResult field = analyse_field(pr, acc[2], acc[3], acc[4]);
+  const FieldResult field = analyse_field(pr, h.opening, acc[2], acc[3], acc[4]);
   std::vector<double> cy, cvy, cay, cn;
   for (int y = 0; y < pr.centre_ny; ++y) {
     cy.push_back(y + 0.5);
@@ -579,7 +595,14 @@ Scene scene_from_checkpoint(const std::string& out_dir) {
   if (!fs::exists(file))
     throw InputError("--resume " + out_dir + ": no checkpoint.h5 there (a finished run removes it; a run killed "
                      "before its first checkpoint left none: start it again)");
-  h5::File f(file.string(), h5::File::Mode::Read);
+  std::unique_ptr<h5::File> fp;
+  try {
+    fp = std::make_unique<h5::File>(file.string(), h5::File::Mode::Read);
+  } catch (const std::runtime_error& e) {
+    throw InputError(file.string() + " is not a readable kdem checkpoint (" + e.what() +
+                     "); start the run again without --resume");
+  }
+  h5::File& f = *fp;
   std::vector<std::string> overrides;
   std::stringstream ss(f.attr_string("/", "overrides"));
   for (std::string line; std::getline(ss, line);)
@@ -613,7 +636,13 @@ int run_hopper(const Scene& scene_in, bool resume) {
   acc.allocate(probe);
   if (resume) {
     std::vector<std::vector<std::int64_t>> acc_host;
-    const EngineState st = read_checkpoint(out / "checkpoint.h5", hp, acc_host);
+    EngineState st;
+    try {
+      st = read_checkpoint(out / "checkpoint.h5", hp, acc_host);
+    } catch (const std::runtime_error& e) {
+      throw InputError((out / "checkpoint.h5").string() + " is not a readable kdem checkpoint (" + e.what() +
+                       "); start the run again without --resume");
+    }
     opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);  // engine keeps the settle wall columns
     engine = std::make_unique<Engine>(opt, st.particles, std::vector<int>{kBaseType});
     engine->restore_state(st);
@@ -681,6 +710,10 @@ int run_hopper(const Scene& scene_in, bool resume) {
   if (hp.phase == Phase::Drain) progress.set_phase("drain");
   if (!resume && engine->current_step() == 0) write_snapshot(0);
   const std::int64_t settle_cap = static_cast<std::int64_t>(std::ceil(h.settle_max_time / dt));
+  // The fill starts at rest, so its kinetic energy is small at first: settling
+  // cannot end before a sphere from the top of the box could have reached the floor.
+  const std::int64_t fall_steps =
+      static_cast<std::int64_t>(std::ceil(std::sqrt(2.0 * std::max(0.0, h.height - 1.5 * h.diameter) / g) / dt));
   const std::int64_t clog_steps = static_cast<std::int64_t>(std::ceil(h.clog_time / dt));
   const std::int64_t drain_cap = static_cast<std::int64_t>(std::ceil(h.drain_max_time / dt));
 
@@ -711,7 +744,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
         hp.settle_ke = mobile > 0 ? engine->kinetic_energy() / mobile : 0.0;
         hp.settle_t.push_back(step * dt);
         hp.settle_ke_series.push_back(hp.settle_ke);
-        if (hp.settle_ke < h.settle_ke) {
+        if (hp.settle_ke < h.settle_ke && step >= fall_steps) {
           hp.settle_reached = true;
           start_drain(step);
         } else if (step >= settle_cap) {
@@ -745,7 +778,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
       std::string reason;
       if (mobile == 0) reason = "empty";
       else if (frac < h.drain_stop_fraction) reason = "stop_fraction";
-      else if (step - hp.last_removal >= clog_steps) reason = spheres_over_opening(*engine, h) > 0 ? "clogged" : "stalled";
+      else if (step - hp.last_removal >= clog_steps) reason = spheres_over_opening(*engine, h, g) > 0 ? "clogged" : "stalled";
       else if (ds >= drain_cap) reason = "drain_max_time";
       if (!reason.empty()) {
         if (ds % h.sample_every != 0) {  // close the series at the end

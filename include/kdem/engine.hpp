@@ -45,6 +45,8 @@ EngineOptions engine_options(const Scene& scene);
 // order (with forces, used by the next half kick), wall and pair shear history.
 struct EngineState {
   std::int64_t step = 0;
+  std::int64_t list_builds = 0;        // statistics, continued on restore
+  std::int64_t particles_removed = 0;
   HostParticles particles;
   std::vector<std::array<double, 3>> force, torque;
   std::vector<std::uint32_t> flags;
