@@ -64,7 +64,8 @@ add_library(kdem_core STATIC
   src/progress.cpp
   src/run.cpp
   src/scene.cpp
-  src/snapshot.cpp)
+  src/snapshot.cpp
+  src/stability.cpp)
 target_include_directories(kdem_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include
   ${CMAKE_CURRENT_SOURCE_DIR})

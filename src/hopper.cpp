@@ -9,6 +9,7 @@
 #include "kdem/progress.hpp"
 #include "kdem/run.hpp"
 #include "kdem/snapshot.hpp"
+#include "kdem/stability.hpp"
 #include "kernels/diagnostics.hpp"
 
 #include <nlohmann/json.hpp>
@@ -408,7 +409,8 @@ FieldResult analyse_field(const kernels::HopperProbe& pr, double opening, const 
   return r;
 }
 
-void write_results(const fs::path& out, const Scene& scene, const RuntimeInfo& info, const Engine& engine,
+void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est, const RuntimeInfo& info,
+                   const Engine& engine,
                    const HopperProgress& hp, const kernels::HopperProbe& pr,
                    const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds, double particle_steps) {
   const HopperConfig& h = *scene.hopper;
@@ -559,6 +561,8 @@ void write_results(const fs::path& out, const Scene& scene, const RuntimeInfo& i
   j["kind"] = "hopper";
   j["seed"] = scene.run.seed;
   j["dt"] = dt;
+  j["contact_time"] = est.contact_time;
+  j["stable_dt"] = est.stable_dt;
   j["opening"] = h.opening;
   j["mu_wall"] = h.mu_wall;
   j["steps"] = engine.current_step();
@@ -622,10 +626,18 @@ int run_hopper(const Scene& scene_in, bool resume) {
   std::error_code ec;
   fs::create_directories(out, ec);
   if (ec) throw InputError("output.dir '" + out.string() + "' cannot be created: " + ec.message());
-  const double dt = scene.run.dt;
   const double g = std::sqrt(scene.gravity[0] * scene.gravity[0] + scene.gravity[1] * scene.gravity[1] +
                              scene.gravity[2] * scene.gravity[2]);
   if (!(g > 0)) throw InputError(scene.source + ": a hopper needs gravity ([gravity] g must be non-zero)");
+  // Timestep check: spheres falling through the box height hit at up to sqrt(2 g H).
+  const double sphere_mass = h.density * M_PI * h.diameter * h.diameter * h.diameter / 6.0;
+  const TimestepEstimate est = estimate_timestep(
+      scene.contact, 0.5 * sphere_mass, 0.25 * h.diameter,
+      scene.run.max_speed > 0 ? scene.run.max_speed : std::sqrt(2.0 * g * h.height), scene.run.dt_fraction);
+  apply_timestep_policy(scene, est);
+  const double dt = scene.run.dt;
+  std::fprintf(stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n", dt,
+               est.contact_time, est.impact_speed, est.contact_time / dt, est.stable_dt);
   const std::int64_t checkpoint_every = scene.output.checkpoint_every;
 
   HopperProgress hp;
@@ -792,6 +804,10 @@ int run_hopper(const Scene& scene_in, bool resume) {
     if (scene.output.dump_every > 0 && step % scene.output.dump_every == 0) write_snapshot(step);
     if (progress.wants_update(step)) {
       double eta = -1;
+      if (hp.phase == Phase::Settle) {  // an upper bound: the time to the settling cap
+        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step)) * static_cast<double>(settle_cap - step);
+      }
       if (hp.phase == Phase::Drain && hp.t.size() > 2) {
         const double rate = (hp.n.front() - hp.n.back()) / std::max(hp.t.back(), dt);
         const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
@@ -816,7 +832,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::vector<std::vector<std::int64_t>> acc_host;
   for (const auto& v : acc_list(acc)) acc_host.push_back(to_host(v));
-  write_results(out, scene, info, *engine, hp, probe, acc_host, wall, particle_steps);
+  write_results(out, scene, est, info, *engine, hp, probe, acc_host, wall, particle_steps);
   fs::remove(out / "checkpoint.h5");
   const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
   std::fprintf(stderr,

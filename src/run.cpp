@@ -4,6 +4,7 @@
 #include "kdem/engine.hpp"
 #include "kdem/io.hpp"
 #include "kdem/progress.hpp"
+#include "kdem/stability.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -38,18 +39,24 @@ nlohmann::json base_summary(const Scene& scene, const RuntimeInfo& info) {
   j["threads"] = info.threads;
   j["scene"] = scene.source;
   j["dt"] = scene.run.dt;
+  j["kind"] = "particles";
   j["seed"] = scene.run.seed;
   return j;
 }
 
 }  // namespace
 
-void run_scene(const Scene& scene) {
+void run_scene(const Scene& scene_in) {
+  Scene scene = scene_in;
   const RuntimeInfo info = runtime_info();
   std::fprintf(stderr, "kdem %s | backend %s | Kokkos %s | %d thread(s)\n", info.kdem_version.c_str(),
                info.backend.c_str(), info.kokkos_version.c_str(), info.threads);
 
   const HostParticles particles = read_lammps_data(scene.particles.data);
+  const TimestepEstimate est = scene_timestep(scene, particles);
+  apply_timestep_policy(scene, est);
+  std::fprintf(stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
+               scene.run.dt, est.contact_time, est.impact_speed, est.contact_time / scene.run.dt, est.stable_dt);
   std::error_code ec;
   fs::create_directories(scene.output.dir, ec);
   if (ec) throw InputError("output.dir '" + scene.output.dir + "' cannot be created: " + ec.message());
@@ -61,6 +68,10 @@ void run_scene(const Scene& scene) {
 
   nlohmann::json summary = base_summary(scene, info);
   summary["particles_initial"] = particles.size();
+  summary["dt"] = scene.run.dt;
+  summary["contact_time"] = est.contact_time;
+  summary["stable_dt"] = est.stable_dt;
+  summary["impact_speed"] = est.impact_speed;
   const auto start = std::chrono::steady_clock::now();
   double particle_steps = 0.0;
   std::string failure;

@@ -223,7 +223,17 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
 
   {  // [run]
     TableReader r(section("run"), "run", path);
-    scene.run.dt = r.number("dt", scene.run.dt);
+    if (r.has("dt") && root["run"]["dt"].is_string()) {
+      if (r.string("dt", "") != "auto") r.fail("dt", "must be a number or \"auto\"");
+      scene.run.dt_auto = true;
+    } else {
+      scene.run.dt = r.number("dt", scene.run.dt);
+    }
+    scene.run.dt_fraction = r.number("dt_fraction", scene.run.dt_fraction);
+    scene.run.max_speed = r.number("max_speed", 0.0);
+    scene.run.force_dt = r.boolean("force_dt", false);
+    scene.run.time = r.number("time", 0.0);
+    if (r.has("time") && r.has("steps")) r.fail("time", "and run.steps are alternatives: give one");
     scene.run.steps = r.integer("steps", 0);
     const std::int64_t seed = r.integer("seed", 1);
     if (seed < 0) r.fail("seed", "must be >= 0");
@@ -233,6 +243,9 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
     if (!(scene.run.dt > 0) || !std::isfinite(scene.run.dt))
       r.fail("dt", "must be > 0 (got " + std::to_string(scene.run.dt) + ")");
     if (scene.run.steps < 0) r.fail("steps", "must be >= 0");
+    if (!(scene.run.dt_fraction > 0 && scene.run.dt_fraction <= 0.2)) r.fail("dt_fraction", "must be in (0, 0.2]");
+    if (!(scene.run.max_speed >= 0) || !std::isfinite(scene.run.max_speed)) r.fail("max_speed", "must be >= 0");
+    if (!(scene.run.time >= 0) || !std::isfinite(scene.run.time)) r.fail("time", "must be >= 0");
     if (scene.run.thermo_every <= 0) r.fail("thermo_every", "must be > 0");
   }
   if (root.contains("hopper")) {

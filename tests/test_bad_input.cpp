@@ -6,6 +6,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 namespace {
 
 using kdem_test::fs::path;
@@ -142,7 +144,8 @@ TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
   p.box_hi = {5, 5, 5};
   kdem::write_lammps_data((dir / "scene.data").string(), p);
   const auto r = kdem_test::run_kdem(
-      dir, "run scene.toml --set run.dt=1e-2 --set run.steps=2000 --set output.dump_every=1 --set gravity.g=[0,0,0]");
+      dir, "run scene.toml --set run.dt=1e-2 --set run.force_dt=true --set run.steps=2000 --set output.dump_every=1 "
+           "--set gravity.g=[0,0,0]");
   EXPECT_EQ(r.exit_code, 3) << r.output;
   EXPECT_NE(r.output.find("step "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("id 1 and 2"), std::string::npos) << r.output;
@@ -207,6 +210,87 @@ TEST(DataFile, RoundTripKeepsEveryValue) {
   }
   EXPECT_EQ(q.box_lo, p.box_lo);
   EXPECT_EQ(q.box_hi, p.box_hi);
+}
+
+}  // namespace
+
+namespace {
+
+// Two spheres approaching at 50 (relative): Hertz peak overlap and contact time
+// computed here from the textbook formula, independently of kdem.
+struct HertzReference {
+  double tc, dmax, stable;
+};
+HertzReference hertz_reference(double kn, double gamma_n, double v) {
+  const double meff = 0.5, reff = 0.25, k = kn * std::sqrt(reff);
+  const double dmax = std::pow(5.0 * meff * v * v / (4.0 * k), 0.4);
+  // t_c = 2 sqrt(pi) Gamma(7/5) / Gamma(9/10) * dmax / v
+  const double tc = 2.0 * std::sqrt(M_PI) * std::tgamma(1.4) / std::tgamma(0.9) * dmax / v;
+  const double omega = std::sqrt(1.5 * k * std::sqrt(dmax) / meff);
+  return {tc, dmax, std::min(2.0 / omega, 2.0 / (gamma_n * std::sqrt(dmax * reff)))};
+}
+
+class Timestep : public ::testing::Test {
+ protected:
+  path dir;
+  void SetUp() override {
+    dir = kdem_test::scratch_dir();
+    kdem_test::write_text(dir / "scene.toml", kScene);
+    kdem::HostParticles p;
+    p.push(1, 1, 1.0, 1.9098593171027443, {0.0, 2.0, 0.0});
+    p.push(2, 1, 1.0, 1.9098593171027443, {3.0, 2.0, 0.0});
+    p.v[0] = {25.0, 0, 0};
+    p.v[1] = {-25.0, 0, 0};
+    p.box_lo = {-5, -5, -5};
+    p.box_hi = {5, 5, 5};
+    kdem::write_lammps_data((dir / "scene.data").string(), p);
+  }
+  double summary_number(const std::string& key) {
+    const std::string s = kdem_test::read_text(dir / "out" / "summary.json");
+    const auto at = s.find("\"" + key + "\": ");
+    EXPECT_NE(at, std::string::npos) << key;
+    return at == std::string::npos ? NAN : std::stod(s.substr(at + key.size() + 4));
+  }
+};
+
+TEST_F(Timestep, TooLargeDtIsRefusedWithTheLimit) {
+  const HertzReference ref = hertz_reference(2e5, 50.0, 50.0);
+  ASSERT_LT(ref.stable, 1e-2);
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.dt=1e-2 --set gravity.g=[0,0,0]");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("run.dt"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("stable limit"), std::string::npos) << r.output;
+  EXPECT_FALSE(kdem_test::fs::exists(dir / "out" / "summary.json"));  // refused before running
+}
+
+TEST_F(Timestep, AutoDtIsAFiftiethOfTheHertzContactTime) {
+  const HertzReference ref = hertz_reference(2e5, 50.0, 50.0);
+  std::string text = kScene;
+  text.erase(text.find("steps = 10\n"), 11);
+  kdem_test::write_text(dir / "scene.toml", text);
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.dt='\"auto\"' --set run.time=0.05 "
+                                          "--set gravity.g=[0,0,0]");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const double dt = summary_number("dt");
+  EXPECT_NEAR(summary_number("contact_time"), ref.tc, 1e-6 * ref.tc);
+  EXPECT_NEAR(dt, ref.tc / 50.0, 1e-6 * ref.tc);
+  EXPECT_NEAR(summary_number("stable_dt"), ref.stable, 1e-6 * ref.stable);
+  // run.time sets the step count; the collision (speed 50, gap 2) is over by then
+  // and, resolved at t_c/50, the spheres rebound apart.
+  EXPECT_EQ(static_cast<long>(summary_number("steps")), static_cast<long>(std::ceil(0.05 / dt - 1e-9)));
+  const auto frames = kdem_test::read_dump(dir / "out" / "traj.dump");
+  ASSERT_FALSE(frames.empty());
+  EXPECT_LT(frames.back().atoms.at(1)[3], 0.0);  // sphere 1 moves back to -x
+  EXPECT_GT(frames.back().atoms.at(2)[3], 0.0);
+}
+
+TEST_F(Timestep, TimeAndStepsAreAlternatives) {
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.time=1.0");  // kScene gives steps too
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("run.time"), std::string::npos) << r.output;
+  const auto bad = kdem_test::run_kdem(dir, "run scene.toml --set run.dt='\"fast\"'");
+  EXPECT_EQ(bad.exit_code, 2) << bad.output;
+  EXPECT_NE(bad.output.find("run.dt"), std::string::npos) << bad.output;
 }
 
 }  // namespace
