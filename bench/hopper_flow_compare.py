@@ -36,6 +36,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 VERSION = 1  # bump when the protocol of either side changes (invalidates cached runs)
+LAMMPS_PROTOCOL = 2  # bump when only the LAMMPS side changes (reruns LAMMPS, keeps cached kdem runs)
 
 
 def log(msg):
@@ -393,8 +394,14 @@ def lammps_input(p, data, mu_wall, seed, skin=None, traj_every=0, settle_only=Fa
         "variable prevn equal ${n0}",
         "variable idle equal 0",
         "variable k loop %d" % n_chunks,
+        # The first chunk sets up the changed fixes; the others continue with 'pre no':
+        # a set-up would recompute the forces with the full-step velocities (and
+        # rescale sliding contacts' history to that Coulomb limit), which perturbs the
+        # trajectory at every chunk (~1e-7 in x), unlike one continuous run.
+        "variable pre string yes",
         "label drain",
-        "run %d post no" % chunk,
+        "run %d pre ${pre} post no" % chunk,
+        "variable pre string no",
         "variable nnow equal ${nm}",
         'if "${nnow} == 0" then "jump SELF drained"',
         'if "${nnow} < ${nstop}" then "jump SELF drained"',
@@ -458,6 +465,7 @@ def run_lammps(args, p, data, mu_wall, seed, d):
     state = pile_state(read_dump_frame(os.path.join(d, "drain_start.dump"), s))
     res.update({
         "code": "lammps",
+        "protocol": LAMMPS_PROTOCOL,
         "command": cmd,
         "N0": n0,
         "t": [float(x) for x in t],
@@ -487,9 +495,11 @@ def one_case(args, p, scene, mu_wall, seed):
     for code in ("kdem", "lammps"):
         path = os.path.join(d, code + ".json")
         if os.path.exists(path) and not args.force and not (code == "lammps" and out.get("kdem_rerun")):
-            out[code] = json.load(open(path))
-            log("mu_W %g seed %d %s: cached (%s)" % (mu_wall, seed, code, path))
-            continue
+            cached = json.load(open(path))
+            if code == "kdem" or cached.get("protocol") == LAMMPS_PROTOCOL:
+                out[code] = cached
+                log("mu_W %g seed %d %s: cached (%s)" % (mu_wall, seed, code, path))
+                continue
         log("mu_W %g seed %d %s: running in %s ..." % (mu_wall, seed, code, os.path.join(d, code)))
         if code == "kdem":
             r = run_kdem(args, p, scene, mu_wall, seed, os.path.join(d, "kdem"))

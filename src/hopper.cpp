@@ -834,12 +834,28 @@ int run_hopper(const Scene& scene_in, bool resume) {
   for (const auto& v : acc_list(acc)) acc_host.push_back(to_host(v));
   write_results(out, scene, est, info, *engine, hp, probe, acc_host, wall, particle_steps);
   fs::remove(out / "checkpoint.h5");
+  // The run's summary, as in summary.json.
   const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
-  std::fprintf(stderr,
-               "kdem: hopper %s after %.4g tau of drain: W = %.4g +- %.2g spheres/tau (%.4g g/s), %lld left; %.1f s -> %s\n",
-               hp.end_reason.c_str(), hp.t.empty() ? 0.0 : hp.t.back(), fit.rate, fit.rate_err,
-               rate_g_per_s(fit.rate, scene.physical), static_cast<long long>(engine->particle_count() - hp.base_count),
-               wall, out.c_str());
+  double phi = 0, phi_sd = 0;
+  for (double v : hp.pack_phi) phi += v;
+  if (!hp.pack_phi.empty()) phi /= hp.pack_phi.size();
+  for (double v : hp.pack_phi) phi_sd += (v - phi) * (v - phi);
+  if (hp.pack_phi.size() > 1) phi_sd = std::sqrt(phi_sd / (hp.pack_phi.size() - 1));
+  std::printf("hopper a = %g, mu_W = %g, seed %llu (%s)\n", h.opening, h.mu_wall,
+              static_cast<unsigned long long>(scene.run.seed), scene.source.c_str());
+  std::printf("  spheres        %lld after overlap deletion of %lld inserted\n", static_cast<long long>(hp.n0),
+              static_cast<long long>(hp.inserted));
+  std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)\n", hp.settle_steps * dt, hp.settle_ke,
+              hp.settle_reached ? "threshold reached" : "NOT reached: time cap");
+  std::printf("  flow rate      W = %.4g +- %.2g spheres/tau = %.4g +- %.2g g/s (fit over t = %.4g..%.4g, %d points)\n",
+              fit.rate, fit.rate_err, rate_g_per_s(fit.rate, scene.physical),
+              rate_g_per_s(fit.rate_err, scene.physical), fit.t_begin, fit.t_end, fit.points);
+  std::printf("  packing        %.4g +- %.2g at the opening (%zu samples)\n", phi, phi_sd, hp.pack_phi.size());
+  std::printf("  end            %s after %.4g tau of drain, %lld spheres left\n", hp.end_reason.c_str(),
+              hp.t.empty() ? 0.0 : hp.t.back(), static_cast<long long>(engine->particle_count() - hp.base_count));
+  std::printf("  run            %.1f s, %.3g particle-steps/s, %d thread(s) %s\n", wall,
+              wall > 0 ? particle_steps / wall : 0.0, info.threads, info.backend.c_str());
+  std::printf("  outputs        %s/summary.json, %s/run.h5 (kdem plot %s)\n", out.c_str(), out.c_str(), out.c_str());
   return 0;
 }
 
