@@ -1370,3 +1370,38 @@ TEST_F(HopperBadInput, ResumeNeedsACheckpoint) {
 }
 
 }  // namespace
+
+// ================================================================================
+// Snapshots: OVITO (LAMMPS dump) and ParaView (HDF5 + XDMF)
+// ================================================================================
+
+TEST(HopperSnapshots, DumpAndXdmfDescribeTheSameFrames) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set output.dump='\"traj.dump\"' --set output.dump_every=20000 "
+                               "--set output.snapshots_h5=true");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto frames = kdem_test::read_dump(dir / "out" / "traj.dump");
+  ASSERT_GE(frames.size(), 3u);
+  const std::string xdmf = read_text(dir / "out" / "snapshots.xdmf");
+  std::size_t grids = 0;
+  for (std::size_t at = xdmf.find("GridType=\"Uniform\""); at != std::string::npos;
+       at = xdmf.find("GridType=\"Uniform\"", at + 1))
+    ++grids;
+  EXPECT_EQ(grids, frames.size()) << "one XDMF grid per dump frame";
+  for (const auto& f : frames) {
+    char name[64];
+    std::snprintf(name, sizeof name, "snapshots/step_%012lld.h5", static_cast<long long>(f.step));
+    EXPECT_NE(xdmf.find(name), std::string::npos) << name << " is not indexed";
+    kdem::h5::File h((dir / "out" / name).string(), kdem::h5::File::Mode::Read);
+    EXPECT_EQ(h.attr_int("/", "step"), f.step);
+    const auto id = h.read_int("/id");
+    const auto x = h.read_double("/position");
+    ASSERT_EQ(id.size(), f.atoms.size());
+    ASSERT_EQ(x.size(), 3 * id.size());
+    for (std::size_t i = 0; i < id.size(); ++i) {  // the same positions as the dump frame
+      const auto& row = f.atoms.at(id[i]);
+      for (int c = 0; c < 3; ++c) EXPECT_EQ(x[3 * i + c], row[c]);
+    }
+    EXPECT_NE(xdmf.find("NumberOfElements=\"" + std::to_string(id.size()) + "\""), std::string::npos);
+  }
+}
