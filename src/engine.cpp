@@ -21,6 +21,8 @@ struct Engine::Impl {
   Kokkos::View<double, MemSpace> pair_overlap{"kdem::pair_overlap"};
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
   Kokkos::View<double*, MemSpace> sum_blocks;
+  Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
+  int id_slots = 0;                          // max id + 1
   double cell_width = 1.0;
 };
 
@@ -83,6 +85,9 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   Kokkos::deep_copy(p.torque, 0.0);
   Kokkos::deep_copy(p.wall_shear, 0.0);
   impl_->cell_width = 2.0 * rmax + options.skin;
+  std::int64_t max_id = 0;
+  for (std::int64_t pid : hp.id) max_id = std::max(max_id, pid);
+  impl_->id_slots = static_cast<int>(max_id + 1);
   impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
   Kokkos::deep_copy(impl_->pair_overlap, 0.0);
   Kokkos::deep_copy(impl_->wall_overlap, 0.0);
@@ -325,18 +330,38 @@ double Engine::kinetic_energy() const {
   auto v = p.v, w = p.omega;
   auto mass = p.mass, radius = p.radius;
   auto flags = p.flags;
-  // A deterministic sum: settling stops on this value, so it must not depend on
-  // the thread count.
-  return kernels::deterministic_sum<ExecSpace>(
-      "kdem::kinetic_energy", p.count,
-      KOKKOS_LAMBDA(const int i) {
-        if (flags(i) & kFrozen) return 0.0;
+  auto id = p.id;
+  // Settling stops on this value, so it must not depend on the thread count nor
+  // on the particles' memory order (which follows list rebuilds, and so differs
+  // after a resume): the energies are placed by global id and summed in id order.
+  const int slots = impl_->id_slots;
+  if (static_cast<long>(slots) > 16L * p.capacity() + (1L << 20)) {
+    // Very sparse ids: sum in memory order (still independent of the thread count).
+    return kernels::deterministic_sum<ExecSpace>(
+        "kdem::kinetic_energy", p.count,
+        KOKKOS_LAMBDA(const int i) {
+          if (flags(i) & kFrozen) return 0.0;
+          const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
+          double e = 0.0;
+          for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
+          return 0.5 * e;
+        },
+        impl_->sum_blocks);
+  }
+  if (static_cast<int>(impl_->ke_by_id.extent(0)) < slots)
+    impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", slots);
+  auto by_id = impl_->ke_by_id;
+  Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(0, slots)), 0.0);
+  Kokkos::parallel_for(
+      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+        if (flags(i) & kFrozen) return;
         const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
         double e = 0.0;
         for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-        return 0.5 * e;
-      },
-      impl_->sum_blocks);
+        by_id(id(i)) = 0.5 * e;
+      });
+  return kernels::deterministic_sum<ExecSpace>(
+      "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(k); }, impl_->sum_blocks);
 }
 
 namespace {
