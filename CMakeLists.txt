@@ -37,6 +37,13 @@ target_compile_options(kdem_warnings INTERFACE -Wall -Wextra -Wshadow -Wno-unkno
 # portable builds (and the exact i<->j antisymmetry of contact terms holds by
 # construction).
 target_compile_options(kdem_warnings INTERFACE -ffp-contract=off)
+# GCC's straight-line (SLP) vectoriser packs pairs of the contact law's scalar
+# components into 2-wide vectors, paying shuffles and store-forwarding stalls; the
+# kernels run ~5% faster without it (measured on the bench hopper, same results to
+# the bit: SLP does not change the arithmetic). Loop vectorisation stays on.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)
+  target_compile_options(kdem_warnings INTERFACE -fno-tree-slp-vectorize)
+endif()
 if(KDEM_NATIVE AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag(-march=native KDEM_HAS_MARCH_NATIVE)

@@ -9,19 +9,19 @@ namespace kdem {
 namespace kernels {
 
 struct ContactGeometry {
-  double d[3];      // separation vector, from partner (or wall) to particle i
-  double rsq;       // |d|^2, strictly positive and below radsum^2
-  double radsum;    // Ri + Rj (pair) or R (wall)
-  double reff;      // Ri Rj / (Ri + Rj) (pair) or R (wall)
-  double meff;      // effective mass (mobile mass against frozen or wall)
-  double vr[3];     // vi - vj (pair) or v (wall at rest)
-  double wsum[3];   // Ri wi + Rj wj (pair) or R w (wall)
+  double d[3];     // separation vector, from partner (or wall) to particle i
+  double rsq;      // |d|^2, strictly positive and below radsum^2
+  double radsum;   // Ri + Rj (pair) or R (wall)
+  double reff;     // Ri Rj / (Ri + Rj) (pair) or R (wall)
+  double meff;     // effective mass (mobile mass against frozen or wall)
+  double vr[3];    // vi - vj (pair) or v (wall at rest)
+  double wsum[3];  // Ri wi + Rj wj (pair) or R w (wall)
 };
 
 struct ContactForce {
-  double overlap;   // radsum - r
-  double f[3];      // force on i (the partner receives -f)
-  double n_x_ft[3]; // n x F_t: torque on i is -Ri times this, on j -Rj times this
+  double overlap;    // radsum - r
+  double f[3];       // force on i (the partner receives -f)
+  double n_x_ft[3];  // n x F_t: torque on i is -Ri times this, on j -Rj times this
 };
 
 // The Coulomb limit |Ft| <= mu |Fn| with LAMMPS' rescale of the stored shear.
@@ -49,9 +49,8 @@ KOKKOS_INLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t,
 // Evaluates the contact and updates the stored shear `s` (orientation i relative
 // to its partner) exactly as LAMMPS does: increment, projection onto the tangent
 // plane, Coulomb rescale. `update_history` is false during run set-up.
-KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt,
-                                                  bool update_history, const ContactGeometry& g,
-                                                  double s[3]) {
+KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
+                                                  const ContactGeometry& g, double s[3]) {
   const double r = compat::sqrt(g.rsq);
   const double rinv = 1.0 / r;
   const double rsqinv = 1.0 / g.rsq;
@@ -102,12 +101,15 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
 // with the zero components of the separation left out: every operation that
 // remains is the one hertz_history performs, so the result is the same to the bit
 // (up to the sign of zeros), at about half the cost. Walls touch nearly every
-// sphere of a quasi-2D hopper at every step.
-KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt, bool update_history,
-                                                        int a, double dist, double radius, double mass,
-                                                        const double v[3], const double wsum[3], double s[3]) {
-  const int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
-  const int cc = b == 2 ? 0 : b + 1;
+// sphere of a quasi-2D hopper at every step. The axis is a template parameter so
+// that every index is a constant and the small arrays stay in registers.
+template <int a>
+KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
+                                                        bool update_history, double dist, double radius,
+                                                        double mass, const double v[3], const double wsum[3],
+                                                        double s[3]) {
+  constexpr int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
+  constexpr int cc = b == 2 ? 0 : b + 1;
   const double rsq = dist * dist;
   const double r = compat::sqrt(rsq);
   const double rinv = 1.0 / r;
@@ -145,6 +147,21 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, 
   out.n_x_ft[b] = -(rinv * (dist * fs[cc]));
   out.n_x_ft[cc] = rinv * (dist * fs[b]);
   return out;
+}
+
+// Runtime-axis entry point: one switch, then the constant-axis kernel above.
+KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
+                                                        bool update_history, int axis, double dist,
+                                                        double radius, double mass, const double v[3],
+                                                        const double wsum[3], double s[3]) {
+  switch (axis) {
+    case 0:
+      return hertz_history_plane<0>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+    case 1:
+      return hertz_history_plane<1>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+    default:
+      return hertz_history_plane<2>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+  }
 }
 
 // Signed distance vector component from the nearer plane of a lo/hi pair to the

@@ -4,10 +4,10 @@
 // the number of threads.
 #pragma once
 
+#include <Kokkos_Core.hpp>
+
 #include "kdem/particles.hpp"
 #include "kernels/contact_law.hpp"
-
-#include <Kokkos_Core.hpp>
 
 namespace kdem {
 namespace kernels {
@@ -31,7 +31,6 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
   auto owner = list.owner, partner = list.partner;
   auto shear = list.shear;
   auto terms = list.contact_terms;
-  auto slot_owner = list.slot_owner, slot_partner = list.slot_partner;
   auto touch = list.touch;
   const double dt = step.dt;
   const bool update = step.update_history;
@@ -47,13 +46,11 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
         const double ri = radius(i), rj = radius(j);
         g.radsum = ri + rj;
         if (g.rsq >= g.radsum * g.radsum) {
-          // Out of contact: the shear and the pair's terms reset. Only a pair that
-          // was touching writes, so most listed pairs cost one byte.
+          // Out of contact: the shear resets and the gather skips the pair. Only
+          // a pair that was touching writes, so most listed pairs cost one byte.
           if (touch(k)) {
             touch(k) = 0;
-            const int so = slot_owner(k), sp = slot_partner(k);
             for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
-            for (int c = 0; c < 6; ++c) terms(so, c) = terms(sp, c) = 0.0;
           }
           return;
         }
@@ -68,11 +65,9 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
         const ContactForce cf = hertz_history(contact, dt, update, g, s);
         touch(k) = 1;
         for (int c = 0; c < 3; ++c) shear(k, c) = s[c];
-        const int so = slot_owner(k), sp = slot_partner(k);
         for (int c = 0; c < 3; ++c) {
-          terms(so, c) = cf.f[c];
-          terms(sp, c) = -cf.f[c];
-          terms(so, 3 + c) = terms(sp, 3 + c) = cf.n_x_ft[c];
+          terms(k, c) = cf.f[c];
+          terms(k, 3 + c) = cf.n_x_ft[c];
         }
         const double ratio = cf.overlap / (ri < rj ? ri : rj);
         if (ratio > max_overlap) max_overlap = ratio;
@@ -81,7 +76,8 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
 }
 
 // Per particle: the sum of its contacts in partner-id order, gravity, walls,
-// freeze; then the second half kick when step.integrate. Stores the largest wall overlap / radius in overlap in wall_overlap.
+// freeze; then the second half kick when step.integrate. Stores the largest wall overlap / radius in overlap
+// in wall_overlap.
 template <class ExecSpace, class MemorySpace>
 void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                    const WallSet& walls, const StepParams& step,
@@ -91,6 +87,8 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto flags = p.flags;
   auto wall_shear = p.wall_shear;
   auto g_offsets = list.gather_offsets;
+  auto g_code = list.gather_code;
+  auto touch = list.touch;
   auto terms = list.contact_terms;
   const StepParams st = step;
   const WallSet ws = walls;
@@ -102,20 +100,36 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           return;
         }
         const double ri = radius(i), mi = mass(i);
-        double f[3] = {0.0, 0.0, 0.0};
-        double t[3] = {0.0, 0.0, 0.0};
-        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q)
-          for (int c = 0; c < 3; ++c) {
-            f[c] += terms(q, c);
-            t[c] -= ri * terms(q, 3 + c);
+        // Named scalars, not arrays: an accumulator array spilled to the stack and
+        // then read back as one vector stalls on store forwarding (seen in perf).
+        double fx = 0.0, fy = 0.0, fz = 0.0, tx = 0.0, ty = 0.0, tz = 0.0;
+        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
+          const int code = g_code(q), k = code >> 1;
+          if (!touch(k)) continue;
+          // j's force is the exact negation of i's: f - a == f + (-a) in IEEE.
+          if (code & 1) {
+            fx -= terms(k, 0);
+            fy -= terms(k, 1);
+            fz -= terms(k, 2);
+          } else {
+            fx += terms(k, 0);
+            fy += terms(k, 1);
+            fz += terms(k, 2);
           }
-        for (int c = 0; c < 3; ++c) f[c] += mi * st.gravity[c];
+          tx -= ri * terms(k, 3);
+          ty -= ri * terms(k, 4);
+          tz -= ri * terms(k, 5);
+        }
+        fx += mi * st.gravity[0];
+        fy += mi * st.gravity[1];
+        fz += mi * st.gravity[2];
         for (int w = 0; w < ws.count; ++w) {
           const WallParams& wall = ws.wall[w];
           const double dist = wall_offset(wall, x(i, wall.axis));
           if (dist * dist > ri * ri) {  // LAMMPS 20220106: contact if rsq <= R^2
             // History resets out of contact; write only when there is one to reset.
-            if (wall_shear(i, 3 * w) != 0.0 || wall_shear(i, 3 * w + 1) != 0.0 || wall_shear(i, 3 * w + 2) != 0.0)
+            if (wall_shear(i, 3 * w) != 0.0 || wall_shear(i, 3 * w + 1) != 0.0 ||
+                wall_shear(i, 3 * w + 2) != 0.0)
               for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = 0.0;
             continue;
           }
@@ -127,25 +141,31 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
           const ContactForce cf =
               hertz_history_plane(law, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, wsum, s);
-          for (int c = 0; c < 3; ++c) {
-            wall_shear(i, 3 * w + c) = s[c];
-            f[c] += cf.f[c];
-            t[c] -= ri * cf.n_x_ft[c];
-          }
+          for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = s[c];
+          fx += cf.f[0];
+          fy += cf.f[1];
+          fz += cf.f[2];
+          tx -= ri * cf.n_x_ft[0];
+          ty -= ri * cf.n_x_ft[1];
+          tz -= ri * cf.n_x_ft[2];
           const double ratio = cf.overlap / ri;
           if (ratio > max_overlap) max_overlap = ratio;
         }
-        for (int c = 0; c < 3; ++c) {
-          force(i, c) = f[c];
-          torque(i, c) = t[c];
-        }
+        force(i, 0) = fx;
+        force(i, 1) = fy;
+        force(i, 2) = fz;
+        torque(i, 0) = tx;
+        torque(i, 1) = ty;
+        torque(i, 2) = tz;
         if (st.integrate) {
           const double dtfm = 0.5 * st.dt / mi;
           const double dtirot = 0.5 * st.dt / (0.4 * mi * ri * ri);
-          for (int c = 0; c < 3; ++c) {
-            v(i, c) += dtfm * f[c];
-            omega(i, c) += dtirot * t[c];
-          }
+          v(i, 0) += dtfm * fx;
+          v(i, 1) += dtfm * fy;
+          v(i, 2) += dtfm * fz;
+          omega(i, 0) += dtirot * tx;
+          omega(i, 1) += dtirot * ty;
+          omega(i, 2) += dtirot * tz;
         }
       },
       Kokkos::Max<double>(max_overlap_out));

@@ -7,12 +7,12 @@
 // the particle state, never on thread scheduling.
 #pragma once
 
-#include "kdem/particles.hpp"
-#include "kernels/reducers.hpp"
-
 #include <Kokkos_Core.hpp>
 #include <algorithm>
 #include <cmath>
+
+#include "kdem/particles.hpp"
+#include "kernels/reducers.hpp"
 
 namespace kdem {
 namespace kernels {
@@ -80,11 +80,14 @@ struct BinStorage {
   void reserve(int bins, int particles) {
     if (static_cast<int>(count.extent(0)) < bins) {
       count = Kokkos::View<int*, MemorySpace>("kdem::bin_count", bins);
-      cursor = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_cursor"), bins);
-      offset = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_offset"), bins + 1);
+      cursor = Kokkos::View<int*, MemorySpace>(
+          Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_cursor"), bins);
+      offset = Kokkos::View<int*, MemorySpace>(
+          Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::bin_offset"), bins + 1);
     }
     if (static_cast<int>(order.extent(0)) < particles)
-      order = Kokkos::View<int*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::sort_order"), particles);
+      order = Kokkos::View<int*, MemorySpace>(
+          Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::sort_order"), particles);
   }
 };
 
@@ -133,9 +136,8 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
   auto count = bins.count, offset = bins.offset, cursor = bins.cursor, order = bins.order;
   Kokkos::deep_copy(Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
   Kokkos::parallel_for(
-      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
-        Kokkos::atomic_add(&count(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1);
-      });
+      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n),
+      KOKKOS_LAMBDA(const int i) { Kokkos::atomic_add(&count(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1); });
   Kokkos::parallel_for(
       "kdem::bin_copy_count", Kokkos::RangePolicy<ExecSpace>(0, nbins),
       KOKKOS_LAMBDA(const int b) { offset(b) = count(b); });
@@ -153,8 +155,8 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
 
 // dst[k] = src[order[k]] for every per-particle field, k < n_new.
 template <class ExecSpace, class MemorySpace, class OrderView>
-void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<MemorySpace>& dst,
-                      OrderView order, int n_new) {
+void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<MemorySpace>& dst, OrderView order,
+                      int n_new) {
   const int hist_cols = static_cast<int>(src.wall_shear.extent(1));
   auto s = src;
   auto d = dst;
@@ -234,7 +236,9 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   using int_view = Kokkos::View<int*, MemorySpace>;
   using vec3_view = typename PairList<MemorySpace>::vec3_view;
   const int n = p.count;
-  auto alloc = [](const char* label) { return Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string(label)); };
+  auto alloc = [](const char* label) {
+    return Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string(label));
+  };
   if (static_cast<int>(list.offsets.extent(0)) < n + 1) {
     list.offsets = int_view(alloc("kdem::pair_offsets"), n + 1);
     list.gather_offsets = int_view(alloc("kdem::gather_offsets"), n + 1);
@@ -260,11 +264,10 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
     list.owner = int_view(alloc("kdem::pair_owner"), cap);
     list.partner = int_view(alloc("kdem::pair_partner"), cap);
     list.shear = vec3_view(alloc("kdem::pair_shear"), cap);
-    list.contact_terms = typename PairList<MemorySpace>::terms_view(alloc("kdem::contact_terms"), 2 * cap);
-    list.slot_owner = int_view(alloc("kdem::slot_owner"), cap);
-    list.slot_partner = int_view(alloc("kdem::slot_partner"), cap);
+    list.contact_terms = typename PairList<MemorySpace>::terms_view(alloc("kdem::contact_terms"), cap);
     list.touch = Kokkos::View<std::uint8_t*, MemorySpace>(alloc("kdem::pair_touch"), cap);
     list.gather = Kokkos::View<std::uint64_t*, MemorySpace>(alloc("kdem::gather"), 2 * cap);
+    list.gather_code = int_view(alloc("kdem::gather_code"), 2 * cap);
   }
   list.pairs = pairs;
   auto owner = list.owner;
@@ -301,17 +304,10 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
         gather(Kokkos::atomic_fetch_add(&g_cursor(partner(k)), 1)) = gather_entry(id(owner(k)), k, 1);
       });
   sort_rows<ExecSpace>("kdem::gather_sort", g_offsets, gather, n);
-  auto slot_owner = list.slot_owner, slot_partner = list.slot_partner;
-  auto terms = list.contact_terms;
+  auto code = list.gather_code;
   Kokkos::parallel_for(
-      "kdem::gather_slots", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
-        for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
-          const std::uint32_t code = static_cast<std::uint32_t>(gather(q) & 0xffffffffu);
-          if (code & 1u) slot_partner(code >> 1) = q;
-          else slot_owner(code >> 1) = q;
-          for (int c = 0; c < 6; ++c) terms(q, c) = 0.0;
-        }
-      });
+      "kdem::gather_codes", Kokkos::RangePolicy<ExecSpace>(0, 2 * pairs),
+      KOKKOS_LAMBDA(const int q) { code(q) = static_cast<int>(gather(q) & 0xffffffffu); });
 }
 
 }  // namespace kernels

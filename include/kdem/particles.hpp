@@ -1,10 +1,10 @@
 // Particle state as structure-of-arrays Kokkos views, and the neighbour-list storage.
 #pragma once
 
-#include "kdem/types.hpp"
-
 #include <Kokkos_Core.hpp>
 #include <string>
+
+#include "kdem/types.hpp"
 
 namespace kdem {
 
@@ -62,25 +62,24 @@ struct PairList {
   // pair's values sit together (LayoutRight): one cache line instead of six.
   using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutRight, MemorySpace>;
   using terms_view = Kokkos::View<double* [6], Kokkos::LayoutRight, MemorySpace>;
-  int_view offsets;       // n + 1: row ranges
-  int_view owner;         // pair -> i (row owner)
-  int_view partner;       // pair -> j
-  vec3_view shear;        // pair -> stored tangential displacement (orientation i->j)
-  // Contact terms in gather order: slot -> force on the slot's particle (0..2)
-  // and n x F_t (3..5; its torque is -R times this). A pair writes its two slots
-  // (slot_owner for i, slot_partner for j, with the force negated exactly), so
-  // each particle then reads its own contiguous range, in partner-id order.
+  int_view offsets;  // n + 1: row ranges
+  int_view owner;    // pair -> i (row owner)
+  int_view partner;  // pair -> j
+  vec3_view shear;   // pair -> stored tangential displacement (orientation i->j)
+  // Contact terms per pair: the force on i (0..2; j gets its exact negation) and
+  // n x F_t (3..5; each side's torque is -R times this). Written once per pair,
+  // in pair order; valid only while touch(k) is 1.
   terms_view contact_terms;
-  int_view slot_owner, slot_partner;
   // pair -> 1 while in contact; the pair terms above are valid only then, and a
   // pair with touch 0 has zero shear.
   Kokkos::View<std::uint8_t*, MemorySpace> touch;
   // Per particle: its pairs (as i or j) sorted by partner id; built with the list.
-  // Entry encoding: (partner id << 32) | (2 * pair + side), side 1 when the
-  // particle is j.
+  // Sort key: (partner id << 32) | (2 * pair + side), side 1 when the particle is
+  // j; gather_code keeps the low half (2 * pair + side) for the force pass.
   int_view gather_offsets;  // n + 1
   Kokkos::View<std::uint64_t*, MemorySpace> gather;
-  int_view gather_cursor;   // scratch for filling
+  int_view gather_code;
+  int_view gather_cursor;  // scratch for filling
   int pairs = 0;
 
   int pair_capacity() const { return static_cast<int>(partner.extent(0)); }
