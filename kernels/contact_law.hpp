@@ -49,24 +49,50 @@ KOKKOS_INLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t,
 // Evaluates the contact and updates the stored shear `s` (orientation i relative
 // to its partner) exactly as LAMMPS does: increment, projection onto the tangent
 // plane, Coulomb rescale. `update_history` is false during run set-up.
+// The normal part of the law (shared by the frictional and frictionless pair
+// variants, so both compute the normal force with the same operations).
+struct PairNormal {
+  double r, rinv, rsqinv, vnnr, overlap, polyhertz, ccel;
+};
+
+KOKKOS_INLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c, const ContactGeometry& g) {
+  PairNormal n;
+  n.r = compat::sqrt(g.rsq);
+  n.rinv = 1.0 / n.r;
+  n.rsqinv = 1.0 / g.rsq;
+  n.vnnr = g.vr[0] * g.d[0] + g.vr[1] * g.d[1] + g.vr[2] * g.d[2];
+  // Normal force, stiffness and damping both scaled by sqrt(delta Reff).
+  const double damp = g.meff * c.gamma_n * n.vnnr * n.rsqinv;
+  n.overlap = g.radsum - n.r;
+  n.polyhertz = compat::sqrt(n.overlap * g.reff);
+  n.ccel = (c.kn * n.overlap * n.rinv - damp) * n.polyhertz;
+  return n;
+}
+
+// Frictionless contact (mu = 0 everywhere): LAMMPS' tangential force is then
+// exactly zero (the Coulomb limit rescales it to 0), so only the normal part is
+// evaluated and no history is kept. The force equals hertz_history's with mu = 0.
+KOKKOS_INLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c, const ContactGeometry& g) {
+  const PairNormal n = hertz_pair_normal(c, g);
+  ContactForce out;
+  out.overlap = n.overlap;
+  for (int k = 0; k < 3; ++k) {
+    out.f[k] = g.d[k] * n.ccel;
+    out.n_x_ft[k] = 0.0;
+  }
+  return out;
+}
+
 KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
                                                   const ContactGeometry& g, double s[3]) {
-  const double r = compat::sqrt(g.rsq);
-  const double rinv = 1.0 / r;
-  const double rsqinv = 1.0 / g.rsq;
+  const PairNormal n = hertz_pair_normal(c, g);
+  const double r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
+  const double overlap = n.overlap, polyhertz = n.polyhertz, ccel = n.ccel;
   const double* d = g.d;
-
-  const double vnnr = g.vr[0] * d[0] + g.vr[1] * d[1] + g.vr[2] * d[2];
   double vt[3];
   for (int k = 0; k < 3; ++k) vt[k] = g.vr[k] - d[k] * vnnr * rsqinv;
   double wr[3];
   for (int k = 0; k < 3; ++k) wr[k] = g.wsum[k] * rinv;
-
-  // Normal force, stiffness and damping both scaled by sqrt(delta Reff).
-  const double damp = g.meff * c.gamma_n * vnnr * rsqinv;
-  const double overlap = g.radsum - r;
-  const double polyhertz = compat::sqrt(overlap * g.reff);
-  const double ccel = (c.kn * overlap * rinv - damp) * polyhertz;
 
   // Relative tangential velocity at the contact point.
   double vtr[3];
@@ -103,7 +129,9 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
 // (up to the sign of zeros), at about half the cost. Walls touch nearly every
 // sphere of a quasi-2D hopper at every step. The axis is a template parameter so
 // that every index is a constant and the small arrays stay in registers.
-template <int a>
+// Friction = false is a frictionless wall (mu = 0, band included): the tangential
+// force is exactly zero, so neither the spin nor the history `s` is used.
+template <int a, bool Friction>
 KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
                                                         bool update_history, double dist, double radius,
                                                         double mass, const double v[3], const double wsum[3],
@@ -125,6 +153,14 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, 
   const double overlap = radius - r;
   const double polyhertz = compat::sqrt(overlap * radius);
   const double ccel = (c.kn * overlap * rinv - damp) * polyhertz;
+  ContactForce out;
+  out.overlap = overlap;
+  if (!Friction) {
+    out.f[a] = dist * ccel;
+    out.f[b] = out.f[cc] = 0.0;
+    out.n_x_ft[0] = out.n_x_ft[1] = out.n_x_ft[2] = 0.0;
+    return out;
+  }
   double vtr[3];  // vt + d x wr with d = dist e_a
   vtr[a] = vt[a];
   vtr[b] = vt[b] - dist * wr[cc];
@@ -138,8 +174,6 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, 
   double fs[3];
   for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
   coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
-  ContactForce out;
-  out.overlap = overlap;
   out.f[a] = dist * ccel + fs[a];
   out.f[b] = fs[b];
   out.f[cc] = fs[cc];
@@ -150,17 +184,17 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, 
 }
 
 // Runtime-axis entry point: one switch, then the constant-axis kernel above.
-KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
-                                                        bool update_history, int axis, double dist,
-                                                        double radius, double mass, const double v[3],
-                                                        const double wsum[3], double s[3]) {
+template <bool Friction>
+KOKKOS_INLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double dt, bool update_history,
+                                                int axis, double dist, double radius, double mass,
+                                                const double v[3], const double wsum[3], double s[3]) {
   switch (axis) {
     case 0:
-      return hertz_history_plane<0>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return hertz_history_plane<0, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
     case 1:
-      return hertz_history_plane<1>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return hertz_history_plane<1, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
     default:
-      return hertz_history_plane<2>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return hertz_history_plane<2, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
   }
 }
 

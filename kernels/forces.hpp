@@ -12,6 +12,21 @@
 namespace kdem {
 namespace kernels {
 
+// Compile-time variants of the force and integration kernels, derived from the
+// scene once (Engine::compute_forces is the one place that picks them):
+//   PairFriction: tangential pair forces, with their shear history;
+//   Rotation: any torque at all (pair or wall friction), so spins evolve.
+// Without them the kernels neither store, read nor update what cannot change.
+template <bool PairFriction, bool Rotation>
+struct ForceVariant {
+  static_assert(Rotation || !PairFriction, "pair friction makes torques");
+  static constexpr bool pair_friction = PairFriction;
+  static constexpr bool rotation = Rotation;
+};
+using AllFeatures = ForceVariant<true, true>;
+using FrictionlessPairs = ForceVariant<false, true>;  // walls may still be frictional
+using NoFriction = ForceVariant<false, false>;
+
 struct StepParams {
   double dt;
   bool update_history;  // false during run set-up (LAMMPS: shearupdate = 0)
@@ -21,7 +36,7 @@ struct StepParams {
 
 // Pair forces: one work item per listed pair; stores the pair's terms for the
 // gather and the largest overlap / smaller radius in max_overlap_out.
-template <class ExecSpace, class MemorySpace>
+template <class ExecSpace, class Variant, class MemorySpace>
 void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                  const ContactParams& contact, const StepParams& step,
                  Kokkos::View<double, MemorySpace> max_overlap_out) {
@@ -30,7 +45,7 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
   auto flags = p.flags;
   auto owner = list.owner, partner = list.partner;
   auto shear = list.shear;
-  auto terms = list.contact_terms;
+  auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   auto touch = list.touch;
   const double dt = step.dt;
   const bool update = step.update_history;
@@ -50,25 +65,29 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
           // a pair that was touching writes, so most listed pairs cost one byte.
           if (touch(k)) {
             touch(k) = 0;
-            for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
+            if (Variant::pair_friction)
+              for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
           }
           return;
         }
         const double mi = mass(i), mj = mass(j);
         g.reff = ri * rj / g.radsum;
         g.meff = (flags(i) & kFrozen) ? mj : ((flags(j) & kFrozen) ? mi : mi * mj / (mi + mj));
-        for (int c = 0; c < 3; ++c) {
-          g.vr[c] = v(i, c) - v(j, c);
-          g.wsum[c] = ri * omega(i, c) + rj * omega(j, c);
+        for (int c = 0; c < 3; ++c) g.vr[c] = v(i, c) - v(j, c);
+        ContactForce cf;
+        if (Variant::pair_friction) {
+          for (int c = 0; c < 3; ++c) g.wsum[c] = ri * omega(i, c) + rj * omega(j, c);
+          double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
+          cf = hertz_history(contact, dt, update, g, s);
+          for (int c = 0; c < 3; ++c) {
+            shear(k, c) = s[c];
+            torque_terms(k, c) = cf.n_x_ft[c];
+          }
+        } else {
+          cf = hertz_frictionless(contact, g);
         }
-        double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
-        const ContactForce cf = hertz_history(contact, dt, update, g, s);
         touch(k) = 1;
-        for (int c = 0; c < 3; ++c) shear(k, c) = s[c];
-        for (int c = 0; c < 3; ++c) {
-          terms(k, c) = cf.f[c];
-          terms(k, 3 + c) = cf.n_x_ft[c];
-        }
+        for (int c = 0; c < 3; ++c) force_terms(k, c) = cf.f[c];
         const double ratio = cf.overlap / (ri < rj ? ri : rj);
         if (ratio > max_overlap) max_overlap = ratio;
       },
@@ -76,9 +95,10 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
 }
 
 // Per particle: the sum of its contacts in partner-id order, gravity, walls,
-// freeze; then the second half kick when step.integrate. Stores the largest wall overlap / radius in overlap
-// in wall_overlap.
-template <class ExecSpace, class MemorySpace>
+// freeze; then the second half kick when step.integrate. Stores the largest wall
+// overlap / radius in max_overlap_out. A wall with history_column < 0 is
+// frictionless (its own compile-time variant of the law).
+template <class ExecSpace, class Variant, class MemorySpace>
 void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
                    const WallSet& walls, const StepParams& step,
                    Kokkos::View<double, MemorySpace> max_overlap_out) {
@@ -89,14 +109,16 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto g_offsets = list.gather_offsets;
   auto g_code = list.gather_code;
   auto touch = list.touch;
-  auto terms = list.contact_terms;
+  auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   const StepParams st = step;
   const WallSet ws = walls;
   Kokkos::parallel_reduce(
       "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(0, p.count),
       KOKKOS_LAMBDA(const int i, double& max_overlap) {
         if (flags(i) & kFrozen) {  // LAMMPS fix freeze: no force, no torque, no motion
-          for (int c = 0; c < 3; ++c) force(i, c) = torque(i, c) = 0.0;
+          for (int c = 0; c < 3; ++c) force(i, c) = 0.0;
+          if (Variant::rotation)
+            for (int c = 0; c < 3; ++c) torque(i, c) = 0.0;
           return;
         }
         const double ri = radius(i), mi = mass(i);
@@ -108,17 +130,19 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           if (!touch(k)) continue;
           // j's force is the exact negation of i's: f - a == f + (-a) in IEEE.
           if (code & 1) {
-            fx -= terms(k, 0);
-            fy -= terms(k, 1);
-            fz -= terms(k, 2);
+            fx -= force_terms(k, 0);
+            fy -= force_terms(k, 1);
+            fz -= force_terms(k, 2);
           } else {
-            fx += terms(k, 0);
-            fy += terms(k, 1);
-            fz += terms(k, 2);
+            fx += force_terms(k, 0);
+            fy += force_terms(k, 1);
+            fz += force_terms(k, 2);
           }
-          tx -= ri * terms(k, 3);
-          ty -= ri * terms(k, 4);
-          tz -= ri * terms(k, 5);
+          if (Variant::pair_friction) {
+            tx -= ri * torque_terms(k, 0);
+            ty -= ri * torque_terms(k, 1);
+            tz -= ri * torque_terms(k, 2);
+          }
         }
         fx += mi * st.gravity[0];
         fy += mi * st.gravity[1];
@@ -126,46 +150,57 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
         for (int w = 0; w < ws.count; ++w) {
           const WallParams& wall = ws.wall[w];
           const double dist = wall_offset(wall, x(i, wall.axis));
+          const int col = wall.history_column;
+          const bool frictional = Variant::rotation && col >= 0;
           if (dist * dist > ri * ri) {  // LAMMPS 20220106: contact if rsq <= R^2
             // History resets out of contact; write only when there is one to reset.
-            if (wall_shear(i, 3 * w) != 0.0 || wall_shear(i, 3 * w + 1) != 0.0 ||
-                wall_shear(i, 3 * w + 2) != 0.0)
-              for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = 0.0;
+            if (frictional &&
+                (wall_shear(i, col) != 0.0 || wall_shear(i, col + 1) != 0.0 || wall_shear(i, col + 2) != 0.0))
+              for (int c = 0; c < 3; ++c) wall_shear(i, col + c) = 0.0;
             continue;
           }
           if (dist == 0.0) continue;  // centre on the plane: normal undefined (LAMMPS divides by 0)
           const double vi[3] = {v(i, 0), v(i, 1), v(i, 2)};
-          const double wsum[3] = {ri * omega(i, 0), ri * omega(i, 1), ri * omega(i, 2)};
-          double s[3] = {wall_shear(i, 3 * w), wall_shear(i, 3 * w + 1), wall_shear(i, 3 * w + 2)};
-          ContactParams law = wall.contact;
-          if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
-          const ContactForce cf =
-              hertz_history_plane(law, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, wsum, s);
-          for (int c = 0; c < 3; ++c) wall_shear(i, 3 * w + c) = s[c];
+          ContactForce cf;
+          if (frictional) {
+            const double wsum[3] = {ri * omega(i, 0), ri * omega(i, 1), ri * omega(i, 2)};
+            double s[3] = {wall_shear(i, col), wall_shear(i, col + 1), wall_shear(i, col + 2)};
+            ContactParams law = wall.contact;
+            if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
+            cf = hertz_plane<true>(law, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, wsum, s);
+            for (int c = 0; c < 3; ++c) wall_shear(i, col + c) = s[c];
+            tx -= ri * cf.n_x_ft[0];
+            ty -= ri * cf.n_x_ft[1];
+            tz -= ri * cf.n_x_ft[2];
+          } else {
+            cf = hertz_plane<false>(wall.contact, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, vi,
+                                    nullptr);
+          }
           fx += cf.f[0];
           fy += cf.f[1];
           fz += cf.f[2];
-          tx -= ri * cf.n_x_ft[0];
-          ty -= ri * cf.n_x_ft[1];
-          tz -= ri * cf.n_x_ft[2];
           const double ratio = cf.overlap / ri;
           if (ratio > max_overlap) max_overlap = ratio;
         }
         force(i, 0) = fx;
         force(i, 1) = fy;
         force(i, 2) = fz;
-        torque(i, 0) = tx;
-        torque(i, 1) = ty;
-        torque(i, 2) = tz;
+        if (Variant::rotation) {
+          torque(i, 0) = tx;
+          torque(i, 1) = ty;
+          torque(i, 2) = tz;
+        }
         if (st.integrate) {
           const double dtfm = 0.5 * st.dt / mi;
-          const double dtirot = 0.5 * st.dt / (0.4 * mi * ri * ri);
           v(i, 0) += dtfm * fx;
           v(i, 1) += dtfm * fy;
           v(i, 2) += dtfm * fz;
-          omega(i, 0) += dtirot * tx;
-          omega(i, 1) += dtirot * ty;
-          omega(i, 2) += dtirot * tz;
+          if (Variant::rotation) {
+            const double dtirot = 0.5 * st.dt / (0.4 * mi * ri * ri);
+            omega(i, 0) += dtirot * tx;
+            omega(i, 1) += dtirot * ty;
+            omega(i, 2) += dtirot * tz;
+          }
         }
       },
       Kokkos::Max<double>(max_overlap_out));

@@ -2,10 +2,10 @@
 // is fused into kernels::finish_forces.
 #pragma once
 
+#include <Kokkos_Core.hpp>
+
 #include "kdem/particles.hpp"
 #include "kernels/reducers.hpp"
-
-#include <Kokkos_Core.hpp>
 
 namespace kdem {
 namespace kernels {
@@ -13,9 +13,10 @@ namespace kernels {
 // First half of the LAMMPS nve/sphere step (v, x, omega) fused with the status the
 // host needs once per step: displacement since the list build, particles below the
 // outlet, non-finite values, and the overlap left by the previous force pass.
-template <class ExecSpace, class MemorySpace>
-StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, bool outlet,
-                             double outlet_y, Kokkos::View<double, MemorySpace> pair_overlap,
+// Rotation = false: no torque can arise, so spins stay as they are.
+template <class ExecSpace, bool Rotation, class MemorySpace>
+StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, bool outlet, double outlet_y,
+                             Kokkos::View<double, MemorySpace> pair_overlap,
                              Kokkos::View<double, MemorySpace> wall_overlap) {
   auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
   auto x_at_build = p.x_at_build;
@@ -32,14 +33,16 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, boo
         if (flags(i) & kFrozen) return;
         const double mi = mass(i), ri = radius(i);
         const double dtfm = 0.5 * dt / mi;
-        const double dtirot = 0.5 * dt / (0.4 * mi * ri * ri);
         double d2 = 0.0;
         for (int c = 0; c < 3; ++c) {
           v(i, c) += dtfm * force(i, c);
           x(i, c) += dt * v(i, c);
-          omega(i, c) += dtirot * torque(i, c);
           const double dd = x(i, c) - x_at_build(i, c);
           d2 += dd * dd;
+        }
+        if (Rotation) {
+          const double dtirot = 0.5 * dt / (0.4 * mi * ri * ri);
+          for (int c = 0; c < 3; ++c) omega(i, c) += dtirot * torque(i, c);
         }
         // A NaN/Inf in a force or velocity reaches the position within two steps,
         // and so this displacement; the spin is added for free-flying spheres.

@@ -157,7 +157,8 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
 template <class ExecSpace, class MemorySpace, class OrderView>
 void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<MemorySpace>& dst, OrderView order,
                       int n_new) {
-  const int hist_cols = static_cast<int>(src.wall_shear.extent(1));
+  const int hist_cols = src.wall_shear.extent(0) > 0 ? static_cast<int>(src.wall_shear.extent(1)) : 0;
+  const bool has_torque = src.torque.extent(0) > 0;
   auto s = src;
   auto d = dst;
   Kokkos::parallel_for(
@@ -168,9 +169,10 @@ void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<Memor
           d.v(k, c) = s.v(o, c);
           d.omega(k, c) = s.omega(o, c);
           d.force(k, c) = s.force(o, c);
-          d.torque(k, c) = s.torque(o, c);
           d.x_at_build(k, c) = s.x_at_build(o, c);
         }
+        if (has_torque)
+          for (int c = 0; c < 3; ++c) d.torque(k, c) = s.torque(o, c);
         d.radius(k) = s.radius(o);
         d.mass(k) = s.mass(o);
         d.id(k) = s.id(o);
@@ -232,7 +234,8 @@ struct PairStencil {
 // needed (only on list builds).
 template <class ExecSpace, class MemorySpace>
 void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
-                     const BinStorage<MemorySpace>& bins, double skin, PairList<MemorySpace>& list) {
+                     const BinStorage<MemorySpace>& bins, double skin, bool pair_friction,
+                     PairList<MemorySpace>& list) {
   using int_view = Kokkos::View<int*, MemorySpace>;
   using vec3_view = typename PairList<MemorySpace>::vec3_view;
   const int n = p.count;
@@ -263,8 +266,11 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
     const int cap = pairs + pairs / 2 + 64;
     list.owner = int_view(alloc("kdem::pair_owner"), cap);
     list.partner = int_view(alloc("kdem::pair_partner"), cap);
-    list.shear = vec3_view(alloc("kdem::pair_shear"), cap);
-    list.contact_terms = typename PairList<MemorySpace>::terms_view(alloc("kdem::contact_terms"), cap);
+    // Frictionless pairs keep no shear and make no torque: those views stay empty.
+    const int friction_cap = pair_friction ? cap : 0;
+    list.shear = vec3_view(alloc("kdem::pair_shear"), friction_cap);
+    list.force_terms = vec3_view(alloc("kdem::pair_force_terms"), cap);
+    list.torque_terms = vec3_view(alloc("kdem::pair_torque_terms"), friction_cap);
     list.touch = Kokkos::View<std::uint8_t*, MemorySpace>(alloc("kdem::pair_touch"), cap);
     list.gather = Kokkos::View<std::uint64_t*, MemorySpace>(alloc("kdem::gather"), 2 * cap);
     list.gather_code = int_view(alloc("kdem::gather_code"), 2 * cap);
@@ -272,11 +278,13 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   list.pairs = pairs;
   auto owner = list.owner;
   auto partner = list.partner;
+  auto touch = list.touch;
   Kokkos::parallel_for(
       "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
         int slot = offsets(i);
         for_each_partner(i, [&](int j) {
           owner(slot) = i;
+          touch(slot) = 0;  // history restore marks the pairs that were touching
           partner(slot++) = j;
         });
       });

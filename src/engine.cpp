@@ -1,14 +1,14 @@
 #include "kdem/engine.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
 #include "kernels/diagnostics.hpp"
 #include "kernels/forces.hpp"
 #include "kernels/history.hpp"
 #include "kernels/integrate.hpp"
 #include "kernels/neighbors.hpp"
-
-#include <algorithm>
-#include <cmath>
-#include <sstream>
 
 namespace kdem {
 
@@ -26,6 +26,28 @@ struct Engine::Impl {
   double cell_width = 1.0;
 };
 
+namespace {
+
+// Scene -> kernel variants. Without specialisation every feature is on (the
+// general kernels), which must give the same results: tests compare the two.
+EngineFeatures derive_features(const EngineOptions& o, bool any_frozen) {
+  EngineFeatures f;
+  f.specialized = o.specialize_kernels;
+  f.pair_friction = !f.specialized || o.contact.mu > 0.0;
+  f.walls = o.walls.count;
+  for (int w = 0; w < o.walls.count; ++w) {
+    const bool frictional = !f.specialized || wall_is_frictional(o.walls.wall[w]);
+    f.wall_friction.push_back(frictional);
+    f.frictional_walls += frictional ? 1 : 0;
+  }
+  f.rotation = f.pair_friction || f.frictional_walls > 0;
+  f.frozen = any_frozen;
+  f.outlet = o.outlet;
+  return f;
+}
+
+}  // namespace
+
 EngineOptions engine_options(const Scene& scene) {
   EngineOptions o;
   o.dt = scene.run.dt;
@@ -38,6 +60,7 @@ EngineOptions engine_options(const Scene& scene) {
   o.outlet = scene.outlet.enabled;
   o.outlet_below_y = scene.outlet.below_y;
   o.max_overlap_fraction = scene.safety.max_overlap_fraction;
+  o.specialize_kernels = scene.run.specialize_kernels;
   return o;
 }
 
@@ -47,8 +70,18 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   template_.box_lo = hp.box_lo;
   template_.box_hi = hp.box_hi;
   auto& p = impl_->p;
-  p.allocate(n, options.walls.count, "kdem::particles::");
-  impl_->scratch.allocate(n, options.walls.count, "kdem::particles_scratch::");
+  bool any_frozen = false;
+  for (int i = 0; i < n; ++i)
+    any_frozen =
+        any_frozen || std::find(frozen_types.begin(), frozen_types.end(), hp.type[i]) != frozen_types.end();
+  features_ = derive_features(options_, any_frozen);
+  int wall_columns = 0;
+  for (int w = 0; w < options_.walls.count; ++w) {
+    options_.walls.wall[w].history_column = features_.wall_friction[w] ? wall_columns : -1;
+    wall_columns += features_.wall_friction[w] ? 3 : 0;
+  }
+  p.allocate(n, wall_columns, features_.rotation, "kdem::particles::");
+  impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::");
   p.count = n;
   auto x = Kokkos::create_mirror_view(p.x);
   auto v = Kokkos::create_mirror_view(p.v);
@@ -88,7 +121,8 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   std::int64_t max_id = 0;
   for (std::int64_t pid : hp.id) max_id = std::max(max_id, pid);
   impl_->id_slots = static_cast<int>(max_id + 1);
-  impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
+  if (features_.pair_friction)
+    impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
   Kokkos::deep_copy(impl_->pair_overlap, 0.0);
   Kokkos::deep_copy(impl_->wall_overlap, 0.0);
 }
@@ -99,9 +133,12 @@ int Engine::particle_count() const { return impl_->p.count; }
 
 void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   auto& m = *impl_;
-  if (!history_in_map) {
-    if (m.list.pairs > 0) kernels::save_history<ExecSpace>(m.p, m.list, m.history);
-    else m.history.clear();
+  const bool friction = features_.pair_friction;
+  if (!history_in_map && friction) {
+    if (m.list.pairs > 0)
+      kernels::save_history<ExecSpace>(m.p, m.list, m.history);
+    else
+      m.history.clear();
   }
   if (remove_outlet) {
     m.bins.reserve(1, m.p.count);
@@ -122,8 +159,8 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
       "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, m.p.count), KOKKOS_LAMBDA(const int i) {
         for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
       });
-  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, options_.skin, m.list);
-  kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
+  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, options_.skin, friction, m.list);
+  if (friction) kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
   stats_.list_builds += 1;
   stats_.pairs = m.list.pairs;
 }
@@ -135,8 +172,18 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   sp.update_history = update_history;
   sp.integrate = integrate;
   for (int d = 0; d < 3; ++d) sp.gravity[d] = options_.gravity[d];
-  kernels::pair_forces<ExecSpace>(m.p, m.list, options_.contact, sp, m.pair_overlap);
-  kernels::finish_forces<ExecSpace>(m.p, m.list, options_.walls, sp, m.wall_overlap);
+  // The one place where the scene's features pick the kernel variants.
+  auto run = [&](auto variant) {
+    using Variant = decltype(variant);
+    kernels::pair_forces<ExecSpace, Variant>(m.p, m.list, options_.contact, sp, m.pair_overlap);
+    kernels::finish_forces<ExecSpace, Variant>(m.p, m.list, options_.walls, sp, m.wall_overlap);
+  };
+  if (features_.pair_friction)
+    run(kernels::AllFeatures{});
+  else if (features_.rotation)
+    run(kernels::FrictionlessPairs{});
+  else
+    run(kernels::NoFriction{});
 }
 
 void Engine::setup() {
@@ -163,13 +210,18 @@ void Engine::check() {
 void Engine::step() {
   if (!setup_done_) setup();
   auto& m = *impl_;
-  const kernels::StepStatus status = kernels::initial_integrate<ExecSpace>(
-      m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
+  const kernels::StepStatus status =
+      features_.rotation
+          ? kernels::initial_integrate<ExecSpace, true>(
+                m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap)
+          : kernels::initial_integrate<ExecSpace, false>(
+                m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
   if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap, true);
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
   const double trigger = 0.5 * options_.skin;
-  if (status.below_outlet > 0) rebuild(true);
+  if (status.below_outlet > 0)
+    rebuild(true);
   else if (status.max_disp2 > trigger * trigger ||
            (options_.rebuild_every > 0 && step_ % options_.rebuild_every == 0))
     rebuild(false);
@@ -181,7 +233,14 @@ const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->
 void Engine::set_walls(const WallSet& walls) {
   if (walls.count > options_.walls.count)
     throw std::logic_error("Engine::set_walls: the wall count may not grow during a run");
-  options_.walls = walls;
+  WallSet next = walls;
+  for (int w = 0; w < next.count; ++w) {
+    // A wall keeps its history column; one without history cannot gain friction.
+    next.wall[w].history_column = options_.walls.wall[w].history_column;
+    if (next.wall[w].history_column < 0 && features_.specialized && wall_is_frictional(next.wall[w]))
+      throw std::logic_error("Engine::set_walls: wall " + std::to_string(w) + " was frictionless at set-up");
+  }
+  options_.walls = next;
 }
 
 void Engine::set_outlet(bool enabled, double below_y) {
@@ -210,12 +269,13 @@ EngineState Engine::save_state() const {
   for (int i = 0; i < n; ++i) {
     for (int c = 0; c < 3; ++c) {
       st.force[i][c] = force(i, c);
-      st.torque[i][c] = torque(i, c);
+      st.torque[i][c] = features_.rotation ? torque(i, c) : 0.0;
     }
     st.flags[i] = flags(i);
-    for (int c = 0; c < st.wall_columns; ++c) st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c] = wall_shear(i, c);
+    for (int c = 0; c < st.wall_columns; ++c)
+      st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c] = wall_shear(i, c);
   }
-  if (list.pairs > 0) {
+  if (list.pairs > 0 && features_.pair_friction) {
     auto owner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.owner);
     auto partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.partner);
     auto shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.shear);
@@ -249,16 +309,31 @@ void Engine::restore_state(const EngineState& st) {
   for (int i = 0; i < n; ++i) {
     for (int c = 0; c < 3; ++c) {
       force(i, c) = st.force[i][c];
-      torque(i, c) = st.torque[i][c];
+      if (features_.rotation) torque(i, c) = st.torque[i][c];
     }
     flags(i) = st.flags[i];
-    for (int c = 0; c < st.wall_columns; ++c) wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
+    for (int c = 0; c < st.wall_columns; ++c)
+      wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
   }
   Kokkos::deep_copy(p.force, force);
   Kokkos::deep_copy(p.torque, torque);
   Kokkos::deep_copy(p.flags, flags);
   Kokkos::deep_copy(p.wall_shear, wall_shear);
   // Pair history into the map, then a list build that reads it back.
+  const int np = static_cast<int>(st.pair_a.size());
+  if (!features_.pair_friction && np > 0)
+    throw std::runtime_error("checkpoint has pair shear history but the scene's pairs are frictionless");
+  if (features_.pair_friction) load_history_map(st);
+  step_ = st.step;
+  rebuild(false, /*history_in_map=*/true);
+  // The rebuild above is the restore's own; the statistics continue the run's.
+  stats_.list_builds = st.list_builds;
+  stats_.particles_removed = st.particles_removed;
+  setup_done_ = true;
+}
+
+void Engine::load_history_map(const EngineState& st) {
+  auto& m = *impl_;
   const int np = static_cast<int>(st.pair_a.size());
   Kokkos::View<std::uint64_t*, MemSpace> keys("kdem::restore_keys", np);
   Kokkos::View<double* [3], Kokkos::LayoutLeft, MemSpace> values("kdem::restore_values", np);
@@ -283,12 +358,53 @@ void Engine::restore_state(const EngineState& st) {
     if (!m.history.failed_insert()) break;
     m.history.rehash(2 * m.history.capacity() + 1024);
   }
-  step_ = st.step;
-  rebuild(false, /*history_in_map=*/true);
-  // The rebuild above is the restore's own; the statistics continue the run's.
-  stats_.list_builds = st.list_builds;
-  stats_.particles_removed = st.particles_removed;
-  setup_done_ = true;
+}
+
+namespace {
+template <class View>
+std::size_t view_bytes(const View& v) {
+  return v.span() * sizeof(typename View::value_type);
+}
+
+template <class Particles>
+std::size_t particle_bytes(const Particles& p) {
+  return view_bytes(p.x) + view_bytes(p.v) + view_bytes(p.omega) + view_bytes(p.force) +
+         view_bytes(p.torque) + view_bytes(p.x_at_build) + view_bytes(p.radius) + view_bytes(p.mass) +
+         view_bytes(p.id) + view_bytes(p.type) + view_bytes(p.flags) + view_bytes(p.wall_shear);
+}
+}  // namespace
+
+EngineFeatures Engine::features() const {
+  EngineFeatures f = features_;
+  f.outlet = options_.outlet;
+  f.walls = options_.walls.count;
+  f.wall_friction.clear();
+  f.frictional_walls = 0;
+  for (int w = 0; w < options_.walls.count; ++w) {
+    const bool frictional = options_.walls.wall[w].history_column >= 0;
+    f.wall_friction.push_back(frictional);
+    f.frictional_walls += frictional ? 1 : 0;
+  }
+  return f;
+}
+
+std::size_t Engine::memory_bytes() const {
+  const auto& m = *impl_;
+  const auto& l = m.list;
+  std::size_t bytes = particle_bytes(m.p) + particle_bytes(m.scratch);
+  bytes += view_bytes(l.offsets) + view_bytes(l.owner) + view_bytes(l.partner) + view_bytes(l.shear) +
+           view_bytes(l.force_terms) + view_bytes(l.torque_terms) + view_bytes(l.touch) +
+           view_bytes(l.gather_offsets) + view_bytes(l.gather) + view_bytes(l.gather_code) +
+           view_bytes(l.gather_cursor);
+  bytes += view_bytes(m.bins.count) + view_bytes(m.bins.offset) + view_bytes(m.bins.cursor) +
+           view_bytes(m.bins.order);
+  bytes += view_bytes(m.sum_blocks) + view_bytes(m.ke_by_id);
+  // UnorderedMap: keys, values, a next index and the hash head per slot, plus
+  // its occupancy bitset (about one bit per slot).
+  if (features_.pair_friction)
+    bytes += static_cast<std::size_t>(m.history.capacity()) *
+             (sizeof(std::uint64_t) + sizeof(kernels::Shear3) + 2 * sizeof(std::uint32_t));
+  return bytes;
 }
 
 HostParticles Engine::snapshot() const {
@@ -435,8 +551,8 @@ void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanc
     mmin = std::min(mmin, s.mass[i]);
   }
   std::ostringstream os;
-  os << "step " << step << ": overlap of " << ratio << " of the radius exceeds safety.max_overlap_fraction = "
-     << options_.max_overlap_fraction;
+  os << "step " << step << ": overlap of " << ratio
+     << " of the radius exceeds safety.max_overlap_fraction = " << options_.max_overlap_fraction;
   if (!culprit.empty()) os << " (" << culprit << ")";
   const double speed = std::max(2 * vmax, 1e-3);
   const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);

@@ -589,6 +589,16 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   j["wall_seconds"] = wall_seconds;
   j["particle_steps_per_second"] = wall_seconds > 0 ? particle_steps / wall_seconds : 0.0;
   j["list_builds"] = engine.stats().list_builds;
+  std::vector<std::string> diagnostics = {"flow_rate"};
+  if (h.packing_every > 0) diagnostics.push_back("packing_fraction");
+  if (h.field_every > 0) {
+    diagnostics.push_back("exit_profile");
+    diagnostics.push_back("velocity_field");
+    diagnostics.push_back("centreline_acceleration");
+  }
+  if (!scene.output.dump.empty()) diagnostics.push_back("dump");
+  j["features"] = features_json(engine, diagnostics);
+  add_memory_report(j, engine, static_cast<int>(hp.n0 + hp.base_count));
   write_file_atomic((out / "summary.json").string(), j.dump(2) + "\n");
 }
 
@@ -777,11 +787,11 @@ int run_hopper(const Scene& scene_in, bool resume) {
       }
       const double frac = hp.n0 > 0 ? static_cast<double>(mobile) / hp.n0 : 0.0;
       if (frac <= h.steady_from && frac >= h.steady_to) {
-        if (ds % h.field_every == 0) {
+        if (h.field_every > 0 && ds % h.field_every == 0) {
           kernels::accumulate_flow<ExecSpace>(engine->device_particles(), probe, acc);
           hp.flow_samples += 1;
         }
-        if (ds % h.packing_every == 0) {
+        if (h.packing_every > 0 && ds % h.packing_every == 0) {
           const long long vol = kernels::opening_volume_fixed<ExecSpace>(engine->device_particles(), probe);
           hp.pack_t.push_back(ds * dt);
           hp.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / (h.opening * h.diameter * h.depth));

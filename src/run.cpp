@@ -1,16 +1,15 @@
 #include "kdem/run.hpp"
 
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/io.hpp"
 #include "kdem/progress.hpp"
 #include "kdem/stability.hpp"
-
-#include <nlohmann/json.hpp>
-
-#include <chrono>
-#include <cstdio>
-#include <filesystem>
 
 #ifndef KDEM_VERSION
 #define KDEM_VERSION "0.0.0"
@@ -27,6 +26,30 @@ RuntimeInfo runtime_info() {
   info.kokkos_version = compat::kokkos_version_string();
   info.threads = compat::concurrency<ExecSpace>();
   return info;
+}
+
+nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics) {
+  const EngineFeatures f = engine.features();
+  const char* variant = f.pair_friction ? "pair+wall friction, rotation"
+                        : f.rotation    ? "frictionless pairs, frictional walls, rotation"
+                                        : "frictionless, no rotation";
+  return nlohmann::json{{"specialized_kernels", f.specialized},
+                        {"kernel_variant", variant},
+                        {"pair_friction", f.pair_friction},
+                        {"pair_history", f.pair_friction},
+                        {"rotation", f.rotation},
+                        {"wall_friction", f.wall_friction},
+                        {"wall_history_walls", f.frictional_walls},
+                        {"frozen_particles", f.frozen},
+                        {"outlet", f.outlet},
+                        {"diagnostics", diagnostics}};
+}
+
+void add_memory_report(nlohmann::json& summary, const Engine& engine, int particles_at_setup) {
+  const std::size_t bytes = engine.memory_bytes();
+  summary["memory_bytes"] = bytes;
+  summary["memory_bytes_per_particle"] =
+      particles_at_setup > 0 ? static_cast<double>(bytes) / particles_at_setup : 0.0;
 }
 
 namespace {
@@ -55,15 +78,17 @@ void run_scene(const Scene& scene_in) {
   const HostParticles particles = read_lammps_data(scene.particles.data);
   const TimestepEstimate est = scene_timestep(scene, particles);
   apply_timestep_policy(scene, est);
-  std::fprintf(stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
-               scene.run.dt, est.contact_time, est.impact_speed, est.contact_time / scene.run.dt, est.stable_dt);
+  std::fprintf(
+      stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
+      scene.run.dt, est.contact_time, est.impact_speed, est.contact_time / scene.run.dt, est.stable_dt);
   std::error_code ec;
   fs::create_directories(scene.output.dir, ec);
   if (ec) throw InputError("output.dir '" + scene.output.dir + "' cannot be created: " + ec.message());
 
   Engine engine(engine_options(scene), particles, scene.particles.frozen_types);
   DumpWriter dump;
-  const std::string dump_path = scene.output.dump.empty() ? "" : (fs::path(scene.output.dir) / scene.output.dump).string();
+  const std::string dump_path =
+      scene.output.dump.empty() ? "" : (fs::path(scene.output.dir) / scene.output.dump).string();
   if (!dump_path.empty()) dump.open(dump_path);
 
   nlohmann::json summary = base_summary(scene, info);
@@ -84,8 +109,9 @@ void run_scene(const Scene& scene_in) {
       engine.step();
       if (dump.is_open() && s % scene.output.dump_every == 0) dump.write_frame(s, engine.snapshot());
       if (progress.wants_update(s))
-        progress.update(s, s * scene.run.dt, engine.particle_count(),
-                        scene.run.thermo_every > 0 && s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
+        progress.update(
+            s, s * scene.run.dt, engine.particle_count(),
+            scene.run.thermo_every > 0 && s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
     }
     progress.finish();
     engine.check();
@@ -104,6 +130,11 @@ void run_scene(const Scene& scene_in) {
   summary["list_builds"] = engine.stats().list_builds;
   summary["wall_seconds"] = wall;
   summary["particle_steps_per_second"] = wall > 0 ? particle_steps / wall : 0.0;
+  std::vector<std::string> diagnostics;
+  if (scene.run.thermo_every > 0) diagnostics.push_back("kinetic_energy");
+  if (!dump_path.empty()) diagnostics.push_back("dump");
+  summary["features"] = features_json(engine, diagnostics);
+  add_memory_report(summary, engine, static_cast<int>(particles.size()));
   summary["status"] = failure.empty() ? "ok" : "failed";
   if (!failure.empty()) summary["error"] = failure;
   write_file_atomic((fs::path(scene.output.dir) / "summary.json").string(), summary.dump(2) + "\n");

@@ -232,6 +232,7 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
     scene.run.dt_fraction = r.number("dt_fraction", scene.run.dt_fraction);
     scene.run.max_speed = r.number("max_speed", 0.0);
     scene.run.force_dt = r.boolean("force_dt", false);
+    scene.run.specialize_kernels = r.boolean("specialize_kernels", true);
     scene.run.time = r.number("time", 0.0);
     if (r.has("time") && r.has("steps")) r.fail("time", "and run.steps are alternatives: give one");
     scene.run.steps = r.integer("steps", 0);
@@ -306,9 +307,12 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
     if (h.band_height < 0) r.fail("band_height", "must be >= 0");
     if (h.band_mu < 0) r.fail("band_mu", "must be >= 0");
     for (auto [key, v] : {std::pair<const char*, std::int64_t>{"settle_check_every", h.settle_check_every},
-                          {"sample_every", h.sample_every}, {"packing_every", h.packing_every},
-                          {"field_every", h.field_every}})
+                          {"sample_every", h.sample_every}})
       if (v < 1) r.fail(key, "must be >= 1");
+    // 0 switches a diagnostic off (it is then neither computed nor written).
+    for (auto [key, v] : {std::pair<const char*, std::int64_t>{"packing_every", h.packing_every},
+                          {"field_every", h.field_every}})
+      if (v < 0) r.fail(key, "must be >= 0 (0: off)");
     if (!(h.steady_from <= 1 && h.steady_to >= 0 && h.steady_to < h.steady_from))
       r.fail("steady_from", "and steady_to must satisfy 0 <= steady_to < steady_from <= 1");
     scene.hopper = h;

@@ -975,8 +975,10 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
   }
 
   // Everything but the timings is identical. list_builds (a per-process counter of
-  // neighbour-list builds) has its own test below.
-  const std::set<std::string> skip_summary = {"wall_seconds", "particle_steps_per_second", "list_builds"};
+  // neighbour-list builds) has its own test below; memory_bytes(_per_particle)
+  // follow the list capacities, which grow on demand within one process.
+  const std::set<std::string> skip_summary = {"wall_seconds", "particle_steps_per_second", "list_builds",
+                                              "memory_bytes", "memory_bytes_per_particle"};
   expect_same_run_h5(dir / "A" / "run.h5", dir / "B" / "run.h5", {}, "A vs B (SIGKILL + resume)");
   expect_same_run_h5(dir / "A" / "run.h5", dir / "C" / "run.h5", {}, "A vs C (SIGINT + resume)");
   expect_same_summary(dir / "A" / "summary.json", dir / "B" / "summary.json", skip_summary, "A vs B");

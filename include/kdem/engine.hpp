@@ -2,15 +2,16 @@
 // of LAMMPS' Verlet loop with fix nve/sphere.
 #pragma once
 
-#include "kdem/io.hpp"
-#include "kdem/particles.hpp"
-#include "kdem/scene.hpp"
-#include "kdem/types.hpp"
-
 #include <cstdint>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <vector>
+
+#include "kdem/io.hpp"
+#include "kdem/particles.hpp"
+#include "kdem/scene.hpp"
+#include "kdem/types.hpp"
 
 namespace kdem {
 
@@ -31,6 +32,22 @@ struct EngineOptions {
   bool outlet = false;
   double outlet_below_y = 0.0;
   double max_overlap_fraction = 0.5;
+  // Run kernels specialised to the scene's features (false: the general kernels,
+  // every feature on; the results are the same, only slower and larger).
+  bool specialize_kernels = true;
+};
+
+// What a run needs, derived from the scene at set-up; it selects the compile-time
+// kernel variants and which state is stored at all.
+struct EngineFeatures {
+  bool specialized = true;
+  bool pair_friction = true;  // tangential pair forces and their shear history
+  bool rotation = true;       // some torque can arise, so spins are integrated
+  int walls = 0;
+  int frictional_walls = 0;
+  std::vector<bool> wall_friction;  // per wall: tangential force and history
+  bool frozen = false;              // frozen particles present
+  bool outlet = false;
 };
 
 struct EngineStats {
@@ -45,7 +62,7 @@ EngineOptions engine_options(const Scene& scene);
 // order (with forces, used by the next half kick), wall and pair shear history.
 struct EngineState {
   std::int64_t step = 0;
-  std::int64_t list_builds = 0;        // statistics, continued on restore
+  std::int64_t list_builds = 0;  // statistics, continued on restore
   std::int64_t particles_removed = 0;
   HostParticles particles;
   std::vector<std::array<double, 3>> force, torque;
@@ -83,6 +100,12 @@ class Engine {
   std::int64_t current_step() const { return step_; }
   int particle_count() const;
   const EngineStats& stats() const { return stats_; }
+  // The feature set now: the variants chosen at set-up, with the current walls and
+  // outlet (a hopper removes its floor and opens its outlet between phases).
+  EngineFeatures features() const;
+  // Bytes held by the engine's device views (particles, scratch, lists, bins,
+  // history map), at their current capacities.
+  std::size_t memory_bytes() const;
   const EngineOptions& options() const { return options_; }
   // Copies the state to the host (for dumps and analysis).
   HostParticles snapshot() const;
@@ -93,12 +116,14 @@ class Engine {
   std::unique_ptr<Impl> impl_;
   EngineOptions options_;
   EngineStats stats_;
+  EngineFeatures features_;
   std::int64_t step_ = 0;
   bool setup_done_ = false;
   HostParticles template_;  // box and host layout for snapshots
 
   void rebuild(bool remove_outlet, bool history_in_map = false);
   void compute_forces(bool update_history, bool integrate);
+  void load_history_map(const EngineState& state);
   [[noreturn]] void fail_non_finite(std::int64_t step) const;
   [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const;
 };

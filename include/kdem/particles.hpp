@@ -18,16 +18,17 @@ struct ParticleViews {
   // Wall history is read particle by particle (all walls at once): LayoutRight.
   using history_view = Kokkos::View<double**, Kokkos::LayoutRight, MemorySpace>;
 
-  vec3_view x, v, omega, force, torque, x_at_build;
+  vec3_view x, v, omega, force, torque, x_at_build;  // torque: empty when no torque can arise
   real_view radius, mass;
   int_view id, type;
   flag_view flags;
-  history_view wall_shear;  // (particle, 3 * wall + component)
+  history_view wall_shear;  // (particle, wall.history_column + component)
   int count = 0;            // particles in use; views hold `capacity()`
 
   int capacity() const { return static_cast<int>(x.extent(0)); }
 
-  void allocate(int n, int n_walls, const std::string& prefix) {
+  // wall_columns: 3 per wall that keeps history; rotation: whether torques exist.
+  void allocate(int n, int wall_columns, bool rotation, const std::string& prefix) {
     auto alloc = [&](const char* name) {
       return Kokkos::view_alloc(Kokkos::WithoutInitializing, prefix + name);
     };
@@ -35,14 +36,14 @@ struct ParticleViews {
     v = vec3_view(alloc("v"), n);
     omega = vec3_view(alloc("omega"), n);
     force = vec3_view(alloc("force"), n);
-    torque = vec3_view(alloc("torque"), n);
+    torque = vec3_view(alloc("torque"), rotation ? n : 0);
     x_at_build = vec3_view(alloc("x_at_build"), n);
     radius = real_view(alloc("radius"), n);
     mass = real_view(alloc("mass"), n);
     id = int_view(alloc("id"), n);
     type = int_view(alloc("type"), n);
     flags = flag_view(alloc("flags"), n);
-    wall_shear = history_view(alloc("wall_shear"), n, 3 * (n_walls > 0 ? n_walls : 1));
+    wall_shear = history_view(alloc("wall_shear"), wall_columns > 0 ? n : 0, wall_columns);
   }
 };
 
@@ -61,15 +62,14 @@ struct PairList {
   // Pair data is read one pair at a time (not streamed across pairs), so each
   // pair's values sit together (LayoutRight): one cache line instead of six.
   using vec3_view = Kokkos::View<double* [3], Kokkos::LayoutRight, MemorySpace>;
-  using terms_view = Kokkos::View<double* [6], Kokkos::LayoutRight, MemorySpace>;
   int_view offsets;  // n + 1: row ranges
   int_view owner;    // pair -> i (row owner)
   int_view partner;  // pair -> j
   vec3_view shear;   // pair -> stored tangential displacement (orientation i->j)
-  // Contact terms per pair: the force on i (0..2; j gets its exact negation) and
-  // n x F_t (3..5; each side's torque is -R times this). Written once per pair,
-  // in pair order; valid only while touch(k) is 1.
-  terms_view contact_terms;
+  // Contact terms per pair, written once per pair in pair order and valid only
+  // while touch(k) is 1: the force on i (j gets its exact negation), and n x F_t
+  // (each side's torque is -R times this; not allocated for frictionless pairs).
+  vec3_view force_terms, torque_terms;
   // pair -> 1 while in contact; the pair terms above are valid only then, and a
   // pair with touch 0 has zero shear.
   Kokkos::View<std::uint8_t*, MemorySpace> touch;

@@ -24,6 +24,7 @@ struct RunConfig {
   double dt_fraction = 0.02;   // 1/50 of the Hertz contact time (the study's choice)
   double max_speed = 0.0;      // expected largest impact speed; 0: estimated
   bool force_dt = false;       // run a dt above the stable limit anyway
+  bool specialize_kernels = true;  // kernels specialised to the scene (false: general ones)
   double time = 0.0;           // simulated duration (tau); > 0 sets steps = ceil(time / dt)
   std::int64_t steps = 0;
   std::uint64_t seed = 1;

@@ -2,7 +2,6 @@
 #pragma once
 
 #include <Kokkos_Core.hpp>
-
 #include <cstdint>
 
 namespace kdem {
@@ -37,7 +36,15 @@ struct WallParams {
   bool has_band = false;
   double band_below_y = 0.0;
   double band_mu = 0.0;
+  // First of this wall's three columns in the per-particle wall history; -1 for
+  // a frictionless wall, which keeps no history (set by the engine).
+  int history_column = -1;
 };
+
+// Whether a wall can exert a tangential force (so needs history and spin).
+inline bool wall_is_frictional(const WallParams& w) {
+  return w.contact.mu > 0.0 || (w.has_band && w.band_mu > 0.0);
+}
 
 // Most walls a scene may have; wall parameters live in a fixed-size array so
 // kernels capture them by value (no device allocation, no host pointer).
