@@ -27,7 +27,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
 
 # GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
-set_source_files_properties(src/analysis.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(src/analysis.cpp src/accuracy.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
 
@@ -60,15 +60,22 @@ endif()
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/scenes/hopper-default.toml KDEM_DEFAULT_SCENE)
 configure_file(src/default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS scenes/hopper-default.toml)
+# ... and so is the default of `kdem accuracy`.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/scenes/accuracy-default.toml KDEM_DEFAULT_ACCURACY)
+configure_file(src/default_accuracy.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_accuracy.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS scenes/accuracy-default.toml)
 
 add_library(kdem_core STATIC
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/default_accuracy.cpp
+  src/accuracy.cpp
   src/analysis.cpp
   src/engine.cpp
   src/h5.cpp
   src/hopper.cpp
   src/io.cpp
   src/progress.cpp
+  src/reference.cpp
   src/run.cpp
   src/scene.cpp
   src/snapshot.cpp
@@ -92,6 +99,7 @@ if(NOT KDEM_PYTHON)
   find_program(KDEM_PYTHON python3)
 endif()
 target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py"
+                                        KDEM_ACCURACY_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_accuracy_plot.py"
                                         KDEM_PYTHON="${KDEM_PYTHON}")
 
 if(KDEM_BUILD_TESTS)

@@ -2,7 +2,9 @@
 //   kdem run [SCENE.toml] [--set section.key=value ...]   (no scene: the default hopper)
 //   kdem run --resume OUT                                  (continue from OUT/checkpoint.h5)
 //   kdem plot OUT                                          (PNG figures of a hopper run)
+//   kdem accuracy [FILE.toml] [--set section.key=value ...] (work-precision report)
 //   kdem version
+#include "kdem/accuracy.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
@@ -20,6 +22,9 @@
 #ifndef KDEM_PLOT_SCRIPT
 #define KDEM_PLOT_SCRIPT ""
 #endif
+#ifndef KDEM_ACCURACY_PLOT_SCRIPT
+#define KDEM_ACCURACY_PLOT_SCRIPT ""
+#endif
 #ifndef KDEM_PYTHON
 #define KDEM_PYTHON "python3"
 #endif
@@ -32,18 +37,45 @@ std::string shell_quote(const std::string& s) {
   return out + "'";
 }
 
-int run_plot(const std::string& out_dir) {
+// Runs one of the plotting scripts on an output folder with the Python found at
+// build time (or $KDEM_PYTHON); returns the script's exit status.
+int run_python_script(const char* script_path, const std::string& out_dir) {
   namespace fs = std::filesystem;
-  if (!fs::exists(fs::path(out_dir) / "run.h5"))
-    throw kdem::InputError("kdem plot " + out_dir + ": no run.h5 there (run a hopper scene first)");
   // The plotting script lives beside the binary when installed, else in the source tree.
-  fs::path script = fs::path(KDEM_PLOT_SCRIPT);
+  fs::path script = fs::path(script_path);
   if (!fs::exists(script)) throw kdem::InputError("plot script not found at " + script.string());
   const char* python = std::getenv("KDEM_PYTHON");  // override the interpreter found at build time
   const std::string cmd = shell_quote(python && *python ? python : KDEM_PYTHON) + " " +
                           shell_quote(script.string()) + " " + shell_quote(out_dir);
   const int status = std::system(cmd.c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
+}
+
+int run_plot(const std::string& out_dir) {
+  namespace fs = std::filesystem;
+  if (!fs::exists(fs::path(out_dir) / "run.h5"))
+    throw kdem::InputError("kdem plot " + out_dir + ": no run.h5 there (run a hopper scene first)");
+  return run_python_script(KDEM_PLOT_SCRIPT, out_dir);
+}
+
+// The report's tables first, then the figure: without Python or matplotlib the
+// CSV, markdown and JSON are kept and the exit status says the PNG is missing.
+int run_accuracy(const std::string& file, const std::vector<std::string>& overrides) {
+  const kdem::AccuracyConfig config = kdem::load_accuracy(file, overrides);
+  const kdem::AccuracyReport report = kdem::compute_accuracy(config);
+  kdem::write_accuracy_report(config, report);
+  const std::string& out = config.scene.output.dir;
+  std::fprintf(stderr, "kdem accuracy: %zu rows -> %s/accuracy.csv, %s/accuracy.md, %s/summary.json\n",
+               report.rows.size(), out.c_str(), out.c_str(), out.c_str());
+  if (run_python_script(KDEM_ACCURACY_PLOT_SCRIPT, out) != 0) {
+    std::fprintf(stderr,
+                 "kdem accuracy: %s/accuracy.png NOT written: the plot needs Python 3 with matplotlib "
+                 "(interpreter %s; set KDEM_PYTHON to another); the CSV, markdown and JSON are complete\n",
+                 out.c_str(), std::getenv("KDEM_PYTHON") ? std::getenv("KDEM_PYTHON") : KDEM_PYTHON);
+    return 1;
+  }
+  std::fprintf(stderr, "kdem accuracy: %s/accuracy.png\n", out.c_str());
+  return 0;
 }
 
 }  // namespace
@@ -63,6 +95,12 @@ int main(int argc, char** argv) {
   run->add_option("--resume", resume_dir, "continue the run whose checkpoint is in this output folder");
   auto* plot = app.add_subcommand("plot", "write PNG figures of a hopper run's run.h5");
   plot->add_option("out", plot_dir, "the run's output folder")->required();
+  std::string accuracy_path;
+  std::vector<std::string> accuracy_overrides;
+  auto* accuracy = app.add_subcommand(
+      "accuracy", "work-precision report: error and run time against dt (no file: the default study)");
+  accuracy->add_option("file", accuracy_path, "accuracy file (TOML with an [accuracy] section)");
+  accuracy->add_option("--set", accuracy_overrides, "override a key: section.key=value (repeatable)");
   auto* version = app.add_subcommand("version", "print version, backend and threads");
   try {
     app.parse(argc, argv);
@@ -77,6 +115,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*plot) return run_plot(plot_dir);
+    if (*accuracy) return run_accuracy(accuracy_path, accuracy_overrides);
     if (*run) {
       if (!resume_dir.empty()) {
         if (!scene_path.empty() || !overrides.empty())

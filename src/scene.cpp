@@ -2,6 +2,8 @@
 // key checks, so a typo is an error that names the key instead of a silent default.
 #include "kdem/scene.hpp"
 
+#include "src/scene_toml.hpp"
+
 #include <toml++/toml.h>
 
 #include <cmath>
@@ -14,89 +16,8 @@
 namespace fs = std::filesystem;
 
 namespace kdem {
+using detail::TableReader;
 namespace {
-
-// Reads the keys of one table and remembers which were used, so that unknown keys
-// can be reported with the list of known ones.
-class TableReader {
- public:
-  TableReader(const toml::table* table, std::string where, std::string file)
-      : table_(table), where_(std::move(where)), file_(std::move(file)) {}
-
-  bool has(const std::string& key) {
-    known_.insert(key);
-    return table_ && table_->contains(key);
-  }
-
-  double number(const std::string& key, double fallback) {
-    if (!has(key)) return fallback;
-    const toml::node& node = *table_->get(key);
-    if (auto v = node.value<double>()) return *v;
-    fail(key, "must be a number");
-  }
-
-  std::int64_t integer(const std::string& key, std::int64_t fallback) {
-    if (!has(key)) return fallback;
-    const toml::node& node = *table_->get(key);
-    if (node.is_integer()) return *node.value<std::int64_t>();
-    if (node.is_floating_point()) {
-      const double v = *node.value<double>();
-      if (std::floor(v) == v && std::fabs(v) < 9e15) return static_cast<std::int64_t>(v);
-    }
-    fail(key, "must be an integer");
-  }
-
-  bool boolean(const std::string& key, bool fallback) {
-    if (!has(key)) return fallback;
-    const toml::node& node = *table_->get(key);
-    if (auto v = node.value<bool>()) return *v;
-    fail(key, "must be true or false");
-  }
-
-  std::string string(const std::string& key, const std::string& fallback) {
-    if (!has(key)) return fallback;
-    const toml::node& node = *table_->get(key);
-    if (auto v = node.value<std::string>()) return *v;
-    fail(key, "must be a string");
-  }
-
-  std::vector<double> numbers(const std::string& key) {
-    std::vector<double> out;
-    if (!has(key)) return out;
-    const toml::array* arr = table_->get(key)->as_array();
-    if (!arr) fail(key, "must be an array of numbers");
-    for (const auto& el : *arr) {
-      auto v = el.value<double>();
-      if (!v) fail(key, "must be an array of numbers");
-      out.push_back(*v);
-    }
-    return out;
-  }
-
-  [[noreturn]] void fail(const std::string& key, const std::string& what) const {
-    throw InputError(file_ + ": " + where_ + "." + key + " " + what);
-  }
-
-  // Throws on any key that no accessor asked for.
-  void finish() const {
-    if (!table_) return;
-    for (const auto& [k, v] : *table_) {
-      const std::string key(k.str());
-      if (!known_.count(key)) {
-        std::string list;
-        for (const auto& n : known_) list += (list.empty() ? "" : ", ") + n;
-        throw InputError(file_ + ": unknown key '" + where_ + "." + key + "' (known keys of [" +
-                         where_ + "]: " + list + ")");
-      }
-    }
-  }
-
- private:
-  const toml::table* table_;
-  std::string where_;
-  std::string file_;
-  std::set<std::string> known_;
-};
 
 // Parses an override value as TOML ("3", "1e-4", "[0, -1, 0]", "\"x\"", "true");
 // anything that is not a valid TOML value is taken as a bare string.
@@ -187,9 +108,11 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
 }
 
 Scene load_scene_text(const std::string& text, const std::string& path, const std::vector<std::string>& overrides) {
-  Scene scene;
-  scene.source = path;
-  scene.text = text;
+  return detail::scene_from_table(detail::parse_scene_table(text, path, overrides), path, text, overrides);
+}
+
+toml::table detail::parse_scene_table(const std::string& text, const std::string& path,
+                                      const std::vector<std::string>& overrides) {
   toml::table root;
   try {
     root = toml::parse(text, path);
@@ -199,8 +122,19 @@ Scene load_scene_text(const std::string& text, const std::string& path, const st
        << ": TOML syntax error: " << e.description();
     throw InputError(os.str());
   }
-  for (const auto& o : overrides) apply_override(root, o, path);
+  apply_overrides(root, overrides, path);
+  return root;
+}
 
+void detail::apply_overrides(toml::table& root, const std::vector<std::string>& overrides, const std::string& path) {
+  for (const auto& o : overrides) apply_override(root, o, path);
+}
+
+Scene detail::scene_from_table(const toml::table& root, const std::string& path, const std::string& text,
+                               const std::vector<std::string>& overrides) {
+  Scene scene;
+  scene.source = path;
+  scene.text = text;
   const fs::path base_dir = fs::absolute(fs::path(path)).parent_path();
   scene.overrides = overrides;
   const std::set<std::string> sections = {"run",    "particles", "contact", "gravity",  "walls",

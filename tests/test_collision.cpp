@@ -25,146 +25,40 @@
 #include <cstdio>
 #include <vector>
 
-#include "kdem/engine.hpp"
-#include "kdem/io.hpp"
+#include "kdem/accuracy.hpp"
+#include "kdem/reference.hpp"
 
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// ---------------------------------------------------------------------------
-// Reference: fixed-step RK4 on (delta, delta') with event location by
-// bisection on the length of the last step.
-// ---------------------------------------------------------------------------
-struct Law1D {
-  double kn, gamma_n, meff, reff;
-  // delta'' for a state; delta <= 0 is free flight (no force), which is exactly
-  // the motion after separation, so a step that crosses delta = 0 stays valid.
-  double accel(double delta, double rate) const {
-    if (delta <= 0.0) return 0.0;
-    return -std::sqrt(delta * reff) * (kn * delta / meff + gamma_n * rate);
-  }
-};
-
-struct State1D {
-  double delta, rate;
-};
-
-State1D rk4_step(const Law1D& law, State1D y, double h) {
-  auto f = [&](const State1D& s) { return State1D{s.rate, law.accel(s.delta, s.rate)}; };
-  const State1D k1 = f(y);
-  const State1D k2 = f({y.delta + 0.5 * h * k1.delta, y.rate + 0.5 * h * k1.rate});
-  const State1D k3 = f({y.delta + 0.5 * h * k2.delta, y.rate + 0.5 * h * k2.rate});
-  const State1D k4 = f({y.delta + h * k3.delta, y.rate + h * k3.rate});
-  return {y.delta + h / 6.0 * (k1.delta + 2 * k2.delta + 2 * k3.delta + k4.delta),
-          y.rate + h / 6.0 * (k1.rate + 2 * k2.rate + 2 * k3.rate + k4.rate)};
-}
-
-// Finds the step length in (0, h] at which g(rk4_step(y, length)) changes sign
-// (g > 0 at 0, g <= 0 at h).
-template <class G>
-double bisect_step(const Law1D& law, State1D y, double h, G g) {
-  double lo = 0.0, hi = h;
-  for (int it = 0; it < 80; ++it) {
-    const double mid = 0.5 * (lo + hi);
-    if (g(rk4_step(law, y, mid)) > 0.0)
-      lo = mid;
-    else
-      hi = mid;
-  }
-  return 0.5 * (lo + hi);
-}
-
-struct Reference {
-  double restitution;  // -delta'(end) / v
-  double duration;     // time from delta = 0 to delta = 0
-  double peak;         // largest overlap
-};
+// The reference (fixed-step RK4 on (delta, delta') with event location) and the
+// engine run live in the library: kdem/reference.hpp and kdem/accuracy.hpp.
+using Law1D = kdem::reference::NormalLaw;
+using Reference = kdem::reference::Collision;
 
 Reference reference_collision(const Law1D& law, double v, int steps_per_hertz_time) {
-  const double k = law.kn * std::sqrt(law.reff);
-  const double dmax_hertz = std::pow(5.0 * law.meff * v * v / (4.0 * k), 0.4);
-  const double h = 2.9432 * dmax_hertz / v / steps_per_hertz_time;
-  State1D y{0.0, v};
-  double t = 0.0;
-  Reference out{0, 0, 0};
-  bool peaked = false;
-  for (long n = 0; n < 100L * steps_per_hertz_time; ++n) {
-    const State1D next = rk4_step(law, y, h);
-    if (!peaked && next.rate <= 0.0) {
-      const double hp = bisect_step(law, y, h, [](const State1D& s) { return s.rate; });
-      out.peak = rk4_step(law, y, hp).delta;
-      peaked = true;
-    }
-    if (peaked && next.delta <= 0.0) {
-      const double he = bisect_step(law, y, h, [](const State1D& s) { return s.delta; });
-      const State1D end = rk4_step(law, y, he);
-      out.duration = t + he;
-      out.restitution = -end.rate / v;
-      return out;
-    }
-    y = next;
-    t += h;
-  }
-  ADD_FAILURE() << "reference integration did not end";
-  return out;
+  return kdem::reference::binary_collision(law, v, steps_per_hertz_time);
 }
 
-// ---------------------------------------------------------------------------
-// kdem: the same collision with the engine.
-// ---------------------------------------------------------------------------
+// kdem: the same collision with the engine (duration: the number of steps after
+// which the pair overlaps, times dt; peak: the largest overlap at step positions).
 struct KdemResult {
   double restitution;
-  double duration;  // (number of steps after which the pair overlaps) * dt
-  double peak;      // largest overlap seen at the step positions
+  double duration;
+  double peak;
   double mass1, mass2;
 };
 
 KdemResult kdem_collision(double v, double gamma_n, double dt) {
-  const double density = 6.0 / kPi;  // m = 1 for d = 1
-  // Initial gap: contact starts 0.37 of a step after the start, so the onset is
-  // not aligned with a step.
-  const double gap = 0.37 * v * dt;
-  kdem::HostParticles p;
-  p.push(1, 1, 1.0, density, {-0.5 - 0.5 * gap, 0.0, 0.0});
-  p.push(2, 1, 1.0, density, {0.5 + 0.5 * gap, 0.0, 0.0});
-  p.v[0] = {0.5 * v, 0.0, 0.0};
-  p.v[1] = {-0.5 * v, 0.0, 0.0};
-  p.box_lo = {-5, -5, -5};
-  p.box_hi = {5, 5, 5};
-
-  kdem::EngineOptions o;
-  o.dt = dt;
-  o.skin = 0.2;
-  o.contact.kn = 2.0e5;
-  o.contact.kt = 2.0e5 * 2.0 / 7.0;
-  o.contact.gamma_n = gamma_n;
-  o.contact.gamma_t = 0.0;
-  o.contact.mu = 0.0;
-  kdem::Engine e(o, p, {});
-  e.setup();
-
-  KdemResult out{0, 0, 0, p.mass[0], p.mass[1]};
-  long overlapping = 0, after = 0;
-  bool touched = false;
-  for (long n = 0; n < 1000000 && after < 3; ++n) {
-    e.step();
-    const kdem::HostParticles s = e.snapshot();
-    const int a = s.id[0] == 1 ? 0 : 1, b = 1 - a;
-    double r2 = 0.0;
-    for (int c = 0; c < 3; ++c) r2 += (s.x[a][c] - s.x[b][c]) * (s.x[a][c] - s.x[b][c]);
-    const double radsum = s.radius[a] + s.radius[b];
-    if (r2 < radsum * radsum) {  // the engine's contact test
-      touched = true;
-      ++overlapping;
-      out.peak = std::max(out.peak, radsum - std::sqrt(r2));
-    } else if (touched) {
-      ++after;  // two steps after separation the velocities no longer change
-    }
-    out.restitution = (s.v[b][0] - s.v[a][0]) / v;
-  }
-  out.duration = overlapping * dt;
-  return out;
+  kdem::ContactParams c;
+  c.kn = 2.0e5;
+  c.kt = 2.0e5 * 2.0 / 7.0;
+  c.gamma_n = gamma_n;
+  c.gamma_t = 0.0;
+  c.mu = 0.0;
+  const kdem::EngineCollision k = kdem::engine_collision(c, v, dt);
+  return KdemResult{k.restitution, k.duration_steps, k.peak_sampled, k.mass1, k.mass2};
 }
 
 Law1D law_for(double gamma_n, const KdemResult* k = nullptr) {
@@ -176,7 +70,7 @@ Law1D law_for(double gamma_n, const KdemResult* k = nullptr) {
 const double kHertzConstant = 2.0 * std::sqrt(kPi) * std::tgamma(1.4) / std::tgamma(0.9);  // 2.9432752
 
 double hertz_peak(const Law1D& law, double v) {
-  return std::pow(5.0 * law.meff * v * v / (4.0 * law.kn * std::sqrt(law.reff)), 0.4);
+  return kdem::reference::hertz_peak_overlap(law.kn, law.meff, law.reff, v);
 }
 
 // Tolerances for kdem at time step dt against the exact law (derivation):
@@ -220,6 +114,7 @@ TEST(Collision, ReferenceIsConverged) {
 TEST(Collision, ReferenceMatchesHertzTheory) {
   const Law1D law = law_for(0.0);
   EXPECT_NEAR(kHertzConstant / 2.9432, 1.0, 1e-4);
+  EXPECT_NEAR(kdem::reference::kHertzTimeConstant / kHertzConstant, 1.0, 1e-7);  // the library's t_c constant
   for (double v : {0.1, 1.0, 10.0}) {
     const Reference r = reference_collision(law, v, 200000);
     const double dmax = hertz_peak(law, v);

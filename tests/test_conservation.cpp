@@ -22,6 +22,7 @@
 #include <random>
 #include <vector>
 
+#include "kdem/accuracy.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/io.hpp"
 
@@ -257,27 +258,8 @@ kdem::HostParticles gas(unsigned seed) {
 }
 
 double total_energy(const kdem::HostParticles& s, double kn) {
-  double e = 0.0;
-  const int n = static_cast<int>(s.size());
-  for (int i = 0; i < n; ++i) {
-    const double m = s.mass[i], R = s.radius[i], inertia = 0.4 * m * R * R;
-    for (int c = 0; c < 3; ++c)
-      e += 0.5 * m * s.v[i][c] * s.v[i][c] + 0.5 * inertia * s.omega[i][c] * s.omega[i][c];
-    for (int c = 0; c < 3; ++c) {
-      // Only the nearer plane of each pair acts (as the engine's wall_offset).
-      const double dist = std::min(s.x[i][c], kBox - s.x[i][c]);
-      if (dist < R) e += 0.4 * kn * std::sqrt(R) * std::pow(R - dist, 2.5);
-    }
-    for (int j = i + 1; j < n; ++j) {
-      double r2 = 0.0;
-      for (int c = 0; c < 3; ++c) r2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
-      const double radsum = R + s.radius[j];
-      if (r2 >= radsum * radsum) continue;
-      const double delta = radsum - std::sqrt(r2);
-      e += 0.4 * kn * std::sqrt(R * s.radius[j] / radsum) * std::pow(delta, 2.5);
-    }
-  }
-  return e;
+  const double lo[3] = {0.0, 0.0, 0.0}, hi[3] = {kBox, kBox, kBox};
+  return kdem::elastic_energy(s, kn, lo, hi);
 }
 
 struct EnergyRun {

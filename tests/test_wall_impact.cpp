@@ -28,190 +28,47 @@
 #include <cstdio>
 #include <string>
 
-#include "kdem/engine.hpp"
-#include "kdem/io.hpp"
+#include "kdem/accuracy.hpp"
+#include "kdem/reference.hpp"
 
 namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kKn = 2.0e5, kKt = 2.0e5 * 2.0 / 7.0, kGammaN = 50.0;
 
-struct Impact {
-  double vn;  // normal rebound speed (+y)
-  double vx;  // tangential velocity after the impact
-  double wz;  // spin after the impact
-  double duration;
-  // Reference only: Int max(-Fn, 0) dt / m (attractive part of the normal force)
-  // and Int_{stick} |Fn| dt / m (time in which |F_t| < mu |Fn|).
-  double attractive = 0.0, stick = 0.0;
-};
-
-// ---------------------------------------------------------------------------
-// Reference: fixed-step RK4 on y = (delta, delta', v_x, w_z, s) with the spring in
-// one of two modes, and event location (bisection on the step length) for the
-// stick -> slip and slip -> stick switches, the sign change of Fn (|Fn| has a kink)
-// and the end of the contact.
-// ---------------------------------------------------------------------------
-struct Wall2D {
-  double m, R, mu;
-  double inertia() const { return 0.4 * m * R * R; }
-};
-
-constexpr int kDim = 7;
-using Vec = std::array<double, kDim>;
-enum { kDelta = 0, kRate = 1, kVx = 2, kWz = 3, kS = 4, kAttractive = 5, kStick = 6 };
-
-struct Mode {
-  bool slip = false;
-  double sigma = 0.0;  // direction of s while slipping
-};
+// The reference (fixed-step RK4 on (delta, delta', v_x, w_z, s) with the spring in
+// stick or slip mode, and event location for the mode switches, the sign change of
+// Fn and the end of the contact) and the engine run live in the library:
+// kdem/reference.hpp and kdem/accuracy.hpp.
+using Impact = kdem::reference::WallImpact;
 
 struct WallReference {
-  Wall2D w;
-  // Fn / P (signed; negative when the damping makes the force attractive).
-  double fn_over_p(const Vec& y) const { return kKn * y[kDelta] + w.m * kGammaN * y[kRate]; }
-  double p(const Vec& y) const { return std::sqrt(std::max(y[kDelta], 0.0) * w.R); }
-  double accel_n(const Vec& y) const {
-    return y[kDelta] > 0.0 ? -p(y) * (kKn * y[kDelta] / w.m + kGammaN * y[kRate]) : 0.0;
-  }
-  double smax(const Vec& y) const { return w.mu * std::abs(fn_over_p(y)) / kKt; }
-  double smax_rate(const Vec& y) const {
-    const double d = kKn * y[kRate] + w.m * kGammaN * accel_n(y);
-    return w.mu * (fn_over_p(y) >= 0.0 ? d : -d) / kKt;
-  }
-  double slip_velocity(const Vec& y) const { return y[kVx] + w.R * y[kWz]; }
-  double tangential_force(const Vec& y, const Mode& mode) const {
-    if (y[kDelta] <= 0.0) return 0.0;
-    if (mode.slip) return -mode.sigma * w.mu * p(y) * std::abs(fn_over_p(y));
-    return -p(y) * kKt * y[kS];
-  }
-  Vec rhs(const Vec& y, const Mode& mode) const {
-    const double ft = tangential_force(y, mode);
-    Vec f{};
-    f[kDelta] = y[kRate];
-    f[kRate] = accel_n(y);
-    f[kVx] = ft / w.m;
-    f[kWz] = w.R * ft / w.inertia();
-    f[kS] = mode.slip ? 0.0 : slip_velocity(y);  // also at delta = 0: the first stage
-    const double fn = y[kDelta] > 0.0 ? p(y) * fn_over_p(y) : 0.0;
-    f[kAttractive] = std::max(-fn, 0.0) / w.m;
-    f[kStick] = mode.slip ? 0.0 : std::abs(fn) / w.m;
-    return f;
-  }
-  Vec rk4(const Vec& y, double h, const Mode& mode) const {
-    auto axpy = [](const Vec& a, double s, const Vec& b) {
-      Vec r;
-      for (int i = 0; i < kDim; ++i) r[i] = a[i] + s * b[i];
-      return r;
-    };
-    const Vec k1 = rhs(y, mode);
-    const Vec k2 = rhs(axpy(y, 0.5 * h, k1), mode);
-    const Vec k3 = rhs(axpy(y, 0.5 * h, k2), mode);
-    const Vec k4 = rhs(axpy(y, h, k3), mode);
-    Vec out;
-    for (int i = 0; i < kDim; ++i) out[i] = y[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
-    if (mode.slip) out[kS] = mode.sigma * smax(out);
-    return out;
-  }
-  // Which event (if any) happened between y0 and y1 in `mode`.
-  enum Event { kNone, kEnd, kToSlip, kToStick, kFnSign };
-  Event event(const Vec& y0, const Vec& y1, const Mode& mode) const {
-    if (y1[kDelta] <= 0.0) return kEnd;
-    if ((fn_over_p(y0) >= 0.0) != (fn_over_p(y1) >= 0.0)) return kFnSign;
-    if (!mode.slip && std::abs(y1[kS]) >= smax(y1)) return kToSlip;
-    if (mode.slip && mode.sigma * slip_velocity(y1) < smax_rate(y1)) return kToStick;
-    return kNone;
-  }
-
+  kdem::reference::WallLaw law;
   Impact run(double vn, double vx, double wz, int steps) const {
-    const double k = kKn * std::sqrt(w.R);
-    const double tc = 2.9432752 * std::pow(5.0 * w.m * vn * vn / (4.0 * k), 0.4) / vn;
-    const double h = tc / steps;
-    Vec y{0.0, vn, vx, wz, 0.0, 0.0, 0.0};
-    Mode mode;
-    double t = 0.0;
-    for (long n = 0; n < 100L * steps; ++n) {
-      Vec y1 = rk4(y, h, mode);
-      Event ev = event(y, y1, mode);
-      double hs = h;
-      if (ev != kNone) {
-        double lo = 0.0, hi = h;
-        for (int it = 0; it < 70; ++it) {
-          const double mid = 0.5 * (lo + hi);
-          if (event(y, rk4(y, mid, mode), mode) == kNone)
-            lo = mid;
-          else
-            hi = mid;
-        }
-        hs = hi;
-        y1 = rk4(y, hs, mode);
-        ev = event(y, y1, mode);
-      }
-      t += hs;
-      y = y1;
-      if (ev == kEnd) return Impact{-y[kRate], y[kVx], y[kWz], t, y[kAttractive], y[kStick]};
-      if (ev == kToSlip) {
-        mode.slip = true;
-        mode.sigma = y[kS] >= 0.0 ? 1.0 : -1.0;
-        y[kS] = mode.sigma * smax(y);
-      } else if (ev == kToStick) {
-        mode.slip = false;
-      }
-    }
-    ADD_FAILURE() << "reference integration did not end";
-    return Impact{0, 0, 0, 0};
+    return kdem::reference::wall_impact(law, vn, vx, wz, steps);
   }
 };
 
-// ---------------------------------------------------------------------------
-// kdem: one sphere, one y wall at 0.
-// ---------------------------------------------------------------------------
+// kdem: one sphere, one y wall at 0 (duration: steps in contact times dt).
 struct KdemImpact {
   Impact out;
   double mass, radius;
 };
 
 KdemImpact kdem_impact(double vn, double vx, double wz, double mu, double dt) {
-  kdem::HostParticles p;
-  const double gap = 0.37 * vn * dt;  // contact starts inside the first step
-  p.push(1, 1, 1.0, 6.0 / kPi, {0.0, 0.5 + gap, 0.0});
-  p.v[0] = {vx, -vn, 0.0};
-  p.omega[0] = {0.0, 0.0, wz};
-  p.box_lo = {-5, -5, -5};
-  p.box_hi = {5, 5, 5};
-  kdem::EngineOptions o;
-  o.dt = dt;
-  o.contact.kn = kKn;
-  o.contact.kt = kKt;
-  o.contact.gamma_n = kGammaN;
-  o.contact.gamma_t = 0.0;
-  o.contact.mu = mu;
-  o.walls.count = 1;
-  o.walls.wall[0].axis = 1;
-  o.walls.wall[0].has_lo = true;
-  o.walls.wall[0].lo = 0.0;
-  o.walls.wall[0].contact = o.contact;
-  kdem::Engine e(o, p, {});
-  e.setup();
-  KdemImpact r{{0, 0, 0, 0}, p.mass[0], p.radius[0]};
-  long inside = 0, after = 0;
-  for (long n = 0; n < 1000000 && after < 3; ++n) {
-    e.step();
-    const kdem::HostParticles s = e.snapshot();
-    if (s.x[0][1] <= s.radius[0])
-      ++inside;  // the engine's wall contact test
-    else if (inside > 0)
-      ++after;
-    r.out = Impact{s.v[0][1], s.v[0][0], s.omega[0][2], inside * dt};
-    EXPECT_EQ(s.v[0][2], 0.0);  // the motion stays in the x-y plane
-    EXPECT_EQ(s.omega[0][0], 0.0);
-    EXPECT_EQ(s.omega[0][1], 0.0);
-  }
-  return r;
+  kdem::ContactParams c;
+  c.kn = kKn;
+  c.kt = kKt;
+  c.gamma_n = kGammaN;
+  c.gamma_t = 0.0;
+  c.mu = mu;
+  const kdem::EngineWallImpact k = kdem::engine_wall_impact(c, vn, vx, wz, dt);
+  EXPECT_EQ(k.out_of_plane, 0.0);  // the motion stays in the x-y plane
+  return KdemImpact{Impact{k.vn, k.vx, k.wz, k.duration_steps}, k.mass, k.radius};
 }
 
 WallReference reference_for(double mu, const KdemImpact* k = nullptr) {
-  return WallReference{Wall2D{k ? k->mass : 1.0, k ? k->radius : 0.5, mu}};
+  return WallReference{{k ? k->mass : 1.0, k ? k->radius : 0.5, kKn, kKt, kGammaN, mu}};
 }
 
 // Angular momentum about the contact point, I w_z - m R v_x, is exactly constant
