@@ -39,13 +39,14 @@ inline BinGrid make_grid(const Box& box, double min_width, long max_bins) {
   BinGrid g;
   double width = min_width;
   for (int attempt = 0; attempt < 200; ++attempt) {
-    long total = 1;
+    double total = 1;  // in double, and each count capped before the cast: far-flung
+                       // particles must not overflow int or long
     for (int d = 0; d < 3; ++d) {
       const double extent = std::max(box.hi[d] - box.lo[d], 0.0);
-      g.n[d] = std::max(1, static_cast<int>(std::floor(extent / width)));
+      g.n[d] = std::max(1, static_cast<int>(std::min(std::floor(extent / width), 1e9)));
       total *= g.n[d];
     }
-    if (total <= max_bins) break;
+    if (total <= static_cast<double>(max_bins)) break;
     width *= 1.25;
   }
   for (int d = 0; d < 3; ++d) {

@@ -24,6 +24,9 @@ struct Engine::Impl {
   Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
   int id_slots = 0;                          // max id + 1
   double cell_width = 1.0;
+  // Bounds for the resolution guard (Engine::resolution): omega^2 <= stiffness *
+  // sqrt(q) and damping rate <= damping * sqrt(q) for any contact at overlap q.
+  double stiffness = 0.0, damping = 0.0;
 };
 
 EngineOptions engine_options(const Scene& scene) {
@@ -58,7 +61,7 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   auto id = Kokkos::create_mirror_view(p.id);
   auto type = Kokkos::create_mirror_view(p.type);
   auto flags = Kokkos::create_mirror_view(p.flags);
-  double rmax = 0.0;
+  double rmax = 0.0, r_over_m = 0.0, rmax_mobile = 0.0;
   for (int i = 0; i < n; ++i) {
     for (int c = 0; c < 3; ++c) {
       x(i, c) = hp.x[i][c];
@@ -72,7 +75,23 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
     const bool frozen = std::find(frozen_types.begin(), frozen_types.end(), hp.type[i]) != frozen_types.end();
     flags(i) = frozen ? kFrozen : 0u;
     rmax = std::max(rmax, hp.radius[i]);
+    if (!frozen) {
+      r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
+      rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
+    }
   }
+  // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
+  // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
+  // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
+  // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
+  // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
+  double kn = options.contact.kn, gamma_n = options.contact.gamma_n;
+  for (int k = 0; k < options.walls.count; ++k) {
+    kn = std::max(kn, options.walls.wall[k].contact.kn);
+    gamma_n = std::max(gamma_n, options.walls.wall[k].contact.gamma_n);
+  }
+  impl_->stiffness = 3.0 * kn * r_over_m;
+  impl_->damping = gamma_n * rmax_mobile;
   Kokkos::deep_copy(p.x, x);
   Kokkos::deep_copy(p.v, v);
   Kokkos::deep_copy(p.omega, w);
@@ -153,6 +172,7 @@ void Engine::check() {
   Kokkos::deep_copy(wo, m.wall_overlap);
   const double o = std::max(po, wo);
   if (o > options_.max_overlap_fraction) fail_overlap(step_, o, false);
+  if (resolution(o) > 1.0) fail_overlap(step_, o, false, resolution(o));
   const HostParticles s = snapshot();
   for (std::size_t i = 0; i < s.size(); ++i)
     for (int c = 0; c < 3; ++c)
@@ -166,6 +186,8 @@ void Engine::step() {
   const kernels::StepStatus status = kernels::initial_integrate<ExecSpace>(
       m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
   if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap, true);
+  if (resolution(status.max_overlap) > 1.0)
+    fail_overlap(step_, status.max_overlap, true, resolution(status.max_overlap));
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
   const double trigger = 0.5 * options_.skin;
@@ -392,7 +414,19 @@ void Engine::fail_non_finite(std::int64_t step) const {
   throw SimulationError(os.str());
 }
 
-void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const {
+// Velocity Verlet is stable for a contact only while omega dt < 2 (its linearised
+// stiffness) and rate dt < 2 (its explicit damping), the limits estimate_timestep
+// applies at the expected speed; here they are checked at the overlap reached.
+// An under-resolved contact overshoots without ever overlapping much (it kicks
+// the spheres apart far faster than they came), so the overlap limit alone misses it.
+double Engine::resolution(double ratio) const {
+  if (!(ratio > 0.0)) return 0.0;
+  const double q = std::sqrt(ratio);
+  const double omega = std::sqrt(impl_->stiffness * q), rate = impl_->damping * q;
+  return 0.5 * options_.dt * std::max(omega, rate);
+}
+
+void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanced, double resolution) const {
   HostParticles s = snapshot();
   // The overlap was measured by the last force pass; when the first half-step has
   // already moved the particles, step them back (x - dt v) to find the culprits.
@@ -435,8 +469,13 @@ void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanc
     mmin = std::min(mmin, s.mass[i]);
   }
   std::ostringstream os;
-  os << "step " << step << ": overlap of " << ratio << " of the radius exceeds safety.max_overlap_fraction = "
-     << options_.max_overlap_fraction;
+  if (resolution > 1.0)
+    os << "step " << step << ": contact under-resolved: at an overlap of " << ratio
+       << " of the radius its Hertz stiffness needs dt < " << options_.dt / resolution
+       << " (explicit-integration limit), dt = " << options_.dt;
+  else
+    os << "step " << step << ": overlap of " << ratio
+       << " of the radius exceeds safety.max_overlap_fraction = " << options_.max_overlap_fraction;
   if (!culprit.empty()) os << " (" << culprit << ")";
   const double speed = std::max(2 * vmax, 1e-3);
   const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);

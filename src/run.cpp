@@ -82,7 +82,10 @@ void run_scene(const Scene& scene_in) {
     for (std::int64_t s = 1; s <= scene.run.steps; ++s) {
       particle_steps += engine.particle_count();
       engine.step();
-      if (dump.is_open() && s % scene.output.dump_every == 0) dump.write_frame(s, engine.snapshot());
+      if (dump.is_open() && s % scene.output.dump_every == 0) {
+        engine.check();  // no frame from a state that the next step would reject
+        dump.write_frame(s, engine.snapshot());
+      }
       if (progress.wants_update(s))
         progress.update(s, s * scene.run.dt, engine.particle_count(),
                         scene.run.thermo_every > 0 && s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);

@@ -100,7 +100,13 @@ class Engine {
   void rebuild(bool remove_outlet, bool history_in_map = false);
   void compute_forces(bool update_history, bool integrate);
   [[noreturn]] void fail_non_finite(std::int64_t step) const;
-  [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced) const;
+  // `resolution` > 1: the contact's stiffness at this overlap breaks the explicit
+  // stability limit (see resolution()); the message then says so.
+  [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced,
+                                 double resolution = 0.0) const;
+  // dt / (explicit-integration limit) for the stiffest contact that an overlap of
+  // `ratio` of the smaller radius can be (an upper bound; > 1 is unstable).
+  double resolution(double ratio) const;
 };
 
 }  // namespace kdem
