@@ -258,7 +258,7 @@ TEST(Stiffness, DtAboveTheStableLimitIsRefused) {
 }
 
 // (c) Forced: the unit pair at speed 1 with dt = 4 x the stable limit. Unchecked,
-// the first contact step would kick the spheres apart tens of times faster than
+// the first contact step would kick the spheres apart several times faster than
 // they came (energy from nothing) with an overlap far below the overlap limit; the
 // resolution guard stops the run at that step, before the kick is seen: every
 // state the engine accepted (step + check, as kdem run does before each dump) has
