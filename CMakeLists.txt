@@ -79,7 +79,11 @@ add_library(kdem_core STATIC
   src/run.cpp
   src/scene.cpp
   src/snapshot.cpp
-  src/stability.cpp)
+  src/stability.cpp
+  src/study.cpp)
+# kdem study draws its figures with this script (python3 + matplotlib + h5py).
+set_source_files_properties(src/study.cpp PROPERTIES COMPILE_DEFINITIONS
+  "KDEM_STUDY_PLOT_SCRIPT=\"${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_study_plot.py\"")
 target_include_directories(kdem_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include
   ${CMAKE_CURRENT_SOURCE_DIR})
@@ -98,6 +102,7 @@ find_program(KDEM_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT KDEM_PYTHON)
   find_program(KDEM_PYTHON python3)
 endif()
+set_property(SOURCE src/study.cpp APPEND PROPERTY COMPILE_DEFINITIONS "KDEM_PYTHON=\"${KDEM_PYTHON}\"")
 target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py"
                                         KDEM_ACCURACY_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_accuracy_plot.py"
                                         KDEM_PYTHON="${KDEM_PYTHON}")

@@ -9,6 +9,7 @@
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
+#include "kdem/study.hpp"
 
 #include <CLI/CLI.hpp>
 #include <Kokkos_Core.hpp>
@@ -101,6 +102,12 @@ int main(int argc, char** argv) {
       "accuracy", "work-precision report: error and run time against dt (no file: the default study)");
   accuracy->add_option("file", accuracy_path, "accuracy file (TOML with an [accuracy] section)");
   accuracy->add_option("--set", accuracy_overrides, "override a key: section.key=value (repeatable)");
+  std::string study_path;
+  std::vector<std::string> study_overrides;
+  auto* study = app.add_subcommand("study", "run a sweep of hoppers (resumable) and fit the study's laws");
+  study->add_option("file", study_path, "study file (TOML: [study], [scene], [sweep], [output])")->required();
+  study->add_option("--set", study_overrides,
+                    "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
   auto* version = app.add_subcommand("version", "print version, backend and threads");
   try {
     app.parse(argc, argv);
@@ -115,6 +122,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*plot) return run_plot(plot_dir);
+    if (*study) return kdem::run_study(kdem::load_study(study_path, study_overrides));
     if (*accuracy) return run_accuracy(accuracy_path, accuracy_overrides);
     if (*run) {
       if (!resume_dir.empty()) {

@@ -1,0 +1,55 @@
+// `kdem study`: a base hopper scene plus sweep axes, expanded to replicas, run
+// (resumably), and analysed into the study's tables and figures (docs/study.md).
+#pragma once
+
+#include "kdem/scene.hpp"
+
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace kdem {
+
+// One sweep axis: a scene key (section.key) and its values as TOML literals.
+struct StudyAxis {
+  std::string key;
+  std::vector<std::string> values;
+};
+
+struct StudyReplica {
+  int index = 0;
+  std::string name;                                      // folder name under OUT/replicas
+  std::vector<std::pair<std::string, std::string>> settings;  // axis key -> TOML literal
+  std::vector<std::string> overrides;                    // every override that makes its scene
+  Scene scene;                                           // output.dir = OUT/replicas/<name>
+};
+
+struct Study {
+  std::string source;                // the study file ("<...>" for embedded text)
+  std::string name;
+  std::string base_path;             // base scene file ("" = the embedded default hopper)
+  std::vector<std::string> base_overrides;  // [scene] table and --set keys of the scene
+  std::vector<StudyAxis> axes;       // in key order
+  std::string out_dir;
+  std::vector<StudyReplica> replicas;
+};
+
+// Parses a study file with `--set` overrides: keys study.*, sweep.*, scene.* and
+// output.* address the study file; any other section.key is a base-scene key for
+// every replica (as scene.section.key). Every replica's scene is parsed and checked
+// up front, so a bad key or value fails before anything runs (InputError).
+Study load_study(const std::string& path, const std::vector<std::string>& overrides);
+Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
+                      const std::vector<std::string>& overrides);
+
+// Runs the replicas that are not finished (a finished one has OUT/replicas/<name>/
+// replica.json with status "done" for the same overrides; an interrupted one
+// continues from its checkpoint), then analyses everything into OUT. Returns the
+// process exit code: 0, or 130 when interrupted (finished replicas are kept).
+int run_study(const Study& study);
+
+// The analysis alone, from the replicas' outputs (OUT/study.h5, exponents.csv,
+// fits.md, study.json, PNGs).
+void analyse_study(const Study& study);
+
+}  // namespace kdem

@@ -1,0 +1,827 @@
+// `kdem study`: sweep expansion, resumable replica runs, and the study's analysis.
+#include "kdem/study.hpp"
+
+#include "kdem/fits.hpp"
+#include "kdem/h5.hpp"
+#include "kdem/hopper.hpp"
+#include "kdem/io.hpp"
+#include "kdem/run.hpp"
+#include "src/scene_toml.hpp"
+
+#include <nlohmann/json.hpp>
+#include <toml++/toml.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+
+#ifndef KDEM_STUDY_PLOT_SCRIPT
+#define KDEM_STUDY_PLOT_SCRIPT ""
+#endif
+#ifndef KDEM_PYTHON
+#define KDEM_PYTHON "python3"
+#endif
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+namespace {
+
+constexpr const char* kSeedKey = "run.seed";
+constexpr const char* kOpeningKey = "hopper.opening";
+
+// A TOML value as text that parses back to the same value (floats keep all 17
+// digits and stay floats).
+std::string toml_literal(const toml::node& node, const std::string& where, const std::string& file) {
+  if (auto v = node.as_integer()) return std::to_string(v->get());
+  if (auto v = node.as_floating_point()) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.17g", v->get());
+    std::string s = buf;
+    if (s.find_first_of(".eEni") == std::string::npos) s += ".0";
+    return s;
+  }
+  if (auto v = node.as_boolean()) return v->get() ? "true" : "false";
+  if (auto v = node.as_string()) {
+    std::string out = "\"";
+    for (char c : v->get()) {
+      if (c == '"' || c == '\\') out += '\\';
+      out += c;
+    }
+    return out + "\"";
+  }
+  throw InputError(file + ": " + where + " must be a number, string or boolean (or an array of them for a sweep)");
+}
+
+// [scene.section] key = value  ->  "section.key=value"
+void flatten_scene(const toml::table& table, const std::string& prefix, const std::string& file,
+                   std::vector<std::string>& out) {
+  for (const auto& [k, v] : table) {
+    const std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const auto* t = v.as_table()) {
+      flatten_scene(*t, key, file, out);
+    } else if (const auto* a = v.as_array()) {
+      std::string s = "[";
+      for (std::size_t i = 0; i < a->size(); ++i)
+        s += (i ? ", " : "") + toml_literal(*a->get(i), "scene." + key, file);
+      out.push_back(key + "=" + s + "]");
+    } else {
+      out.push_back(key + "=" + toml_literal(v, "scene." + key, file));
+    }
+  }
+}
+
+// [sweep.section] key = [values]  ->  axis "section.key"
+void collect_axes(const toml::table& table, const std::string& prefix, const std::string& file,
+                  std::vector<StudyAxis>& out) {
+  for (const auto& [k, v] : table) {
+    const std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const auto* t = v.as_table()) {
+      collect_axes(*t, key, file, out);
+      continue;
+    }
+    if (prefix.empty())
+      throw InputError(file + ": sweep." + key + " must be inside a section, e.g. [sweep.hopper] opening = [...]");
+    StudyAxis axis;
+    axis.key = key;
+    if (const auto* a = v.as_array()) {
+      for (const auto& el : *a) axis.values.push_back(toml_literal(el, "sweep." + key, file));
+    } else {
+      axis.values.push_back(toml_literal(v, "sweep." + key, file));
+    }
+    if (axis.values.empty()) throw InputError(file + ": sweep." + key + " has no values");
+    std::set<std::string> seen(axis.values.begin(), axis.values.end());
+    if (seen.size() != axis.values.size()) throw InputError(file + ": sweep." + key + " repeats a value");
+    out.push_back(axis);
+  }
+}
+
+std::string short_name(const std::string& key) { return key.substr(key.rfind('.') + 1); }
+
+std::string folder_safe(std::string s) {
+  for (char& c : s)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '-' || c == '_')) c = '_';
+  return s;
+}
+
+std::string unquote(const std::string& literal) {
+  if (literal.size() >= 2 && literal.front() == '"') return literal.substr(1, literal.size() - 2);
+  return literal;
+}
+
+}  // namespace
+
+Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
+                      const std::vector<std::string>& overrides) {
+  std::vector<std::string> study_overrides, scene_sets;
+  for (const std::string& o : overrides) {
+    const std::string section = o.substr(0, o.find_first_of(".="));
+    if (section == "study" || section == "sweep" || section == "scene" || section == "output")
+      study_overrides.push_back(o);
+    else
+      scene_sets.push_back(o);  // a base-scene key for every replica
+  }
+  toml::table root = detail::parse_scene_table(text, source, study_overrides);
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    if (key != "study" && key != "sweep" && key != "scene" && key != "output")
+      throw InputError(source + ": unknown section [" + key + "] (known: study, scene, sweep, output)");
+  }
+  Study st;
+  st.source = source;
+  detail::TableReader sr(root["study"].as_table(), "study", source);
+  st.name = sr.string("name", fs::path(source).stem().string());
+  const std::string base = sr.string("base", "");
+  const std::int64_t seeds = sr.integer("seeds", 0);
+  if (seeds < 0) sr.fail("seeds", "must be >= 0 (0: the base scene's run.seed, or a [sweep.run] seed axis)");
+  sr.finish();
+  if (!base.empty()) {
+    fs::path p(base);
+    if (p.is_relative()) p = fs::path(dir) / p;
+    if (!fs::exists(p)) throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
+    st.base_path = p.string();
+  }
+  if (const auto* scene = root["scene"].as_table()) flatten_scene(*scene, "", source, st.base_overrides);
+  st.base_overrides.insert(st.base_overrides.end(), scene_sets.begin(), scene_sets.end());
+  if (const auto* sweep = root["sweep"].as_table()) collect_axes(*sweep, "", source, st.axes);
+  const bool has_seed_axis =
+      std::any_of(st.axes.begin(), st.axes.end(), [](const StudyAxis& a) { return a.key == kSeedKey; });
+  if (seeds > 0) {
+    if (has_seed_axis) sr.fail("seeds", "and a [sweep.run] seed axis are alternatives: give one");
+    StudyAxis axis{kSeedKey, {}};
+    for (std::int64_t s = 1; s <= seeds; ++s) axis.values.push_back(std::to_string(s));
+    st.axes.push_back(axis);
+  }
+  std::sort(st.axes.begin(), st.axes.end(), [](const StudyAxis& a, const StudyAxis& b) { return a.key < b.key; });
+  for (const std::string& o : st.base_overrides) {
+    const std::string key = o.substr(0, o.find('='));
+    for (const auto& a : st.axes)
+      if (a.key == key)
+        throw InputError(source + ": " + key + " is a sweep axis; set its values with --set sweep." + key +
+                         "=[...] instead of a base-scene value");
+    if (key == "output.dir" || key.rfind("output.", 0) == 0)
+      throw InputError(source + ": " + key + " is set per replica by the study; set the study's output.dir instead");
+  }
+  detail::TableReader outr(root["output"].as_table(), "output", source);
+  st.out_dir = outr.string("dir", "study-out");
+  outr.finish();
+  if (st.out_dir.empty()) outr.fail("dir", "must not be empty");
+
+  // Cartesian product, the last axis fastest.
+  std::size_t total = 1;
+  for (const auto& a : st.axes) total *= a.values.size();
+  if (total > 100000) throw InputError(source + ": the sweep expands to " + std::to_string(total) + " replicas (limit 100000)");
+  for (std::size_t r = 0; r < total; ++r) {
+    StudyReplica rep;
+    rep.index = static_cast<int>(r);
+    std::size_t rest = r;
+    std::vector<std::size_t> pick(st.axes.size());
+    for (std::size_t k = st.axes.size(); k-- > 0;) {
+      pick[k] = rest % st.axes[k].values.size();
+      rest /= st.axes[k].values.size();
+    }
+    char idx[16];
+    std::snprintf(idx, sizeof idx, "r%04zu", r);
+    rep.name = idx;
+    rep.overrides = st.base_overrides;
+    for (std::size_t k = 0; k < st.axes.size(); ++k) {
+      const std::string& value = st.axes[k].values[pick[k]];
+      rep.settings.emplace_back(st.axes[k].key, value);
+      rep.overrides.push_back(st.axes[k].key + "=" + value);
+      rep.name += "_" + short_name(st.axes[k].key) + folder_safe(unquote(value));
+    }
+    rep.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "replicas" / rep.name).string() + "\"");
+    try {
+      rep.scene = st.base_path.empty() ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
+                                       : load_scene(st.base_path, rep.overrides);
+    } catch (const InputError& e) {
+      throw InputError(source + ": replica " + rep.name + ": " + e.what());
+    }
+    if (!rep.scene.hopper)
+      throw InputError(source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
+    st.replicas.push_back(std::move(rep));
+  }
+  return st;
+}
+
+Study load_study(const std::string& path, const std::vector<std::string>& overrides) {
+  std::ifstream in(path);
+  if (!in) throw InputError("study file '" + path + "' cannot be read");
+  std::stringstream text;
+  text << in.rdbuf();
+  return load_study_text(text.str(), path, fs::path(path).parent_path().string(), overrides);
+}
+
+namespace {
+
+nlohmann::json replica_record(const StudyReplica& rep, const std::string& status, const std::string& error) {
+  nlohmann::json j;
+  j["name"] = rep.name;
+  j["index"] = rep.index;
+  j["status"] = status;
+  nlohmann::json settings = nlohmann::json::object();
+  for (const auto& [k, v] : rep.settings) settings[k] = v;
+  j["settings"] = settings;
+  j["overrides"] = rep.overrides;
+  if (!error.empty()) j["error"] = error;
+  return j;
+}
+
+// "done" when replica.json says so for exactly these overrides.
+bool replica_finished(const StudyReplica& rep) {
+  const fs::path file = fs::path(rep.scene.output.dir) / "replica.json";
+  if (!fs::exists(file)) return false;
+  try {
+    std::ifstream in(file);
+    const nlohmann::json j = nlohmann::json::parse(in);
+    return j.at("status") == "done" && j.at("overrides") == nlohmann::json(rep.overrides) &&
+           fs::exists(fs::path(rep.scene.output.dir) / "summary.json") &&
+           fs::exists(fs::path(rep.scene.output.dir) / "run.h5");
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+}  // namespace
+
+int run_study(const Study& st) {
+  std::error_code ec;
+  fs::create_directories(fs::path(st.out_dir) / "replicas", ec);
+  if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
+  int done = 0, failed = 0;
+  std::vector<const StudyReplica*> todo;
+  for (const auto& rep : st.replicas) {
+    if (replica_finished(rep)) ++done;
+    else todo.push_back(&rep);
+  }
+  std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
+               st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
+  const auto start = std::chrono::steady_clock::now();
+  int k = 0;
+  for (const StudyReplica* rep : todo) {
+    ++k;
+    std::string what;
+    for (const auto& [key, v] : rep->settings) what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
+    std::fprintf(stderr, "[study] replica %d/%zu %s (%s)\n", k, todo.size(), rep->name.c_str(), what.c_str());
+    const fs::path dir = rep->scene.output.dir;
+    const bool resume = fs::exists(dir / "checkpoint.h5");
+    int code = 0;
+    std::string error;
+    try {
+      code = resume ? run_hopper(scene_from_checkpoint(dir.string()), true) : run_hopper(rep->scene, false);
+    } catch (const InputError&) {
+      throw;
+    } catch (const std::exception& e) {  // a replica that failed does not stop the study
+      error = e.what();
+    }
+    if (code == 130) {
+      std::fprintf(stderr, "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
+      return 130;
+    }
+    if (!error.empty()) {
+      ++failed;
+      std::fprintf(stderr, "[study] replica %s failed: %s\n", rep->name.c_str(), error.c_str());
+    }
+    fs::create_directories(dir, ec);
+    write_file_atomic((dir / "replica.json").string(),
+                      replica_record(*rep, error.empty() ? "done" : "failed", error).dump(2) + "\n");
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%d failed); analysing\n", todo.size(), wall, failed);
+  analyse_study(st);
+  return 0;
+}
+
+// ---------------------------------------------------------------------------
+// Analysis
+// ---------------------------------------------------------------------------
+namespace {
+
+struct ReplicaResult {
+  const StudyReplica* rep = nullptr;
+  bool ok = false;
+  std::string status;
+  double w = 0, w_err = 0, phi = NAN, phi_std = NAN, wall_seconds = 0, particle_steps_per_second = 0;
+  double particle_steps = 0;
+  std::string end_reason;
+  bool clogged = false;
+  std::vector<double> exit_x, exit_h, exit_n;
+  std::vector<double> field_speed, field_count;
+  std::int64_t field_nx = 0, field_ny = 0;
+  double field_cell = 0;
+  std::vector<double> centre_y, centre_ay, centre_n;
+};
+
+ReplicaResult read_replica(const StudyReplica& rep) {
+  ReplicaResult r;
+  r.rep = &rep;
+  const fs::path dir = rep.scene.output.dir;
+  try {
+    std::ifstream rin(dir / "replica.json");
+    r.status = rin ? nlohmann::json::parse(rin).value("status", "missing") : "missing";
+  } catch (const std::exception&) {
+    r.status = "unreadable";
+  }
+  if (r.status != "done") return r;
+  std::ifstream in(dir / "summary.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  auto num = [&](const char* key) {
+    return j.contains(key) && j[key].is_number() ? j[key].get<double>() : std::numeric_limits<double>::quiet_NaN();
+  };
+  r.w = num("flow_rate");
+  r.w_err = num("flow_rate_err");
+  r.phi = num("packing_fraction_outlet");
+  r.phi_std = num("packing_fraction_outlet_std");
+  r.wall_seconds = num("wall_seconds");
+  r.particle_steps_per_second = num("particle_steps_per_second");
+  r.particle_steps = r.wall_seconds * r.particle_steps_per_second;
+  r.end_reason = j.value("end_reason", "");
+  r.clogged = j.value("clogged", false);
+  h5::File f((dir / "run.h5").string(), h5::File::Mode::Read);
+  r.exit_x = f.read_double("/exit/x");
+  r.exit_h = f.read_double("/exit/h");
+  r.exit_n = f.read_double("/exit/count");
+  r.field_speed = f.read_double("/field/speed");
+  r.field_count = f.read_double("/field/count");
+  r.field_nx = f.attr_int("/field", "nx");
+  r.field_ny = f.attr_int("/field", "ny");
+  r.field_cell = f.attr_double("/field", "cell");
+  r.centre_y = f.read_double("/centreline/y");
+  r.centre_ay = f.read_double("/centreline/ay");
+  r.centre_n = f.read_double("/centreline/count");
+  r.ok = std::isfinite(r.w);
+  return r;
+}
+
+// A sweep point: all axes but the seed. A series: all axes but the seed and the opening.
+std::string key_without(const StudyReplica& rep, const std::set<std::string>& drop) {
+  std::string k;
+  for (const auto& [a, v] : rep.settings)
+    if (!drop.count(a)) k += a + "=" + v + ";";
+  return k;
+}
+
+struct Point {
+  std::vector<const ReplicaResult*> runs;  // finished replicas of this point
+  double opening = 0, mu_wall = 0;
+  MeanSem w, phi;
+  std::vector<double> exit_x, exit_h, exit_h_err;  // count-weighted mean over seeds
+  std::vector<double> field_speed;
+  std::int64_t field_nx = 0, field_ny = 0;
+  double field_cell = 0;
+  std::vector<double> centre_y, centre_ay;
+};
+
+void average_point(Point& p) {
+  std::vector<double> ws, phis;
+  for (const auto* r : p.runs) {
+    ws.push_back(r->w);
+    if (std::isfinite(r->phi)) phis.push_back(r->phi);
+  }
+  p.w = mean_sem(ws);
+  if (!phis.empty()) p.phi = mean_sem(phis);
+  const ReplicaResult& first = *p.runs.front();
+  // Exit profile: per bin, the count-weighted mean of h and the standard error of
+  // the per-seed bin means (0 with one seed).
+  p.exit_x = first.exit_x;
+  p.exit_h.assign(p.exit_x.size(), 0.0);
+  p.exit_h_err.assign(p.exit_x.size(), 0.0);
+  for (std::size_t b = 0; b < p.exit_x.size(); ++b) {
+    double sum = 0, n = 0;
+    std::vector<double> per_seed;
+    for (const auto* r : p.runs) {
+      if (r->exit_h.size() != p.exit_x.size()) continue;
+      sum += r->exit_h[b] * r->exit_n[b];
+      n += r->exit_n[b];
+      if (r->exit_n[b] > 0) per_seed.push_back(r->exit_h[b]);
+    }
+    p.exit_h[b] = n > 0 ? sum / n : NAN;
+    p.exit_h_err[b] = per_seed.size() > 1 ? mean_sem(per_seed).sem : 0.0;
+  }
+  p.field_nx = first.field_nx;
+  p.field_ny = first.field_ny;
+  p.field_cell = first.field_cell;
+  p.field_speed.assign(first.field_speed.size(), 0.0);
+  for (std::size_t c = 0; c < p.field_speed.size(); ++c) {
+    double sum = 0, n = 0;
+    for (const auto* r : p.runs)
+      if (r->field_speed.size() == p.field_speed.size()) {
+        sum += r->field_speed[c] * r->field_count[c];
+        n += r->field_count[c];
+      }
+    p.field_speed[c] = n > 0 ? sum / n : NAN;
+  }
+  p.centre_y = first.centre_y;
+  p.centre_ay.assign(p.centre_y.size(), 0.0);
+  for (std::size_t c = 0; c < p.centre_y.size(); ++c) {
+    double sum = 0, n = 0;
+    for (const auto* r : p.runs)
+      if (r->centre_ay.size() == p.centre_y.size() && std::isfinite(r->centre_ay[c])) {
+        sum += r->centre_ay[c] * r->centre_n[c];
+        n += r->centre_n[c];
+      }
+    p.centre_ay[c] = n > 0 ? sum / n : NAN;
+  }
+}
+
+struct Series {
+  std::string label;                                          // e.g. "mu_wall=0.3"
+  std::vector<std::pair<std::string, std::string>> settings;  // the series' axes
+  std::vector<Point*> points;                                 // sorted by opening
+  double mu_wall = 0, diameter = 1;
+  int n_seeds = 0;
+  FitResult power, beverloo, packing;
+  ProfileCollapse collapse_x, collapse_xh;
+  std::string power_note, beverloo_note, packing_note, collapse_note;
+};
+
+// Errors usable as weights: all positive, else none (an unweighted fit).
+std::vector<double> weights_or_none(const std::vector<double>& err) {
+  for (double e : err)
+    if (!(e > 0) || !std::isfinite(e)) return {};
+  return err;
+}
+
+template <class Fit>
+void try_fit(Fit fit, FitResult& out, std::string& note) {
+  try {
+    out = fit();
+    if (!out.converged) note = "not converged: " + out.message;
+    else if (!out.message.empty()) note = out.message;
+  } catch (const std::exception& e) {
+    note = std::string("not fitted: ") + e.what();
+  }
+}
+
+std::string fmt(double v, int digits = 4) {
+  if (!std::isfinite(v)) return "-";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+  return buf;
+}
+
+std::string fit_cell(const FitResult& f, const std::string& name) {
+  for (std::size_t i = 0; i < f.names.size(); ++i)
+    if (f.names[i] == name) return fmt(f.params[i]) + " ± " + fmt(f.errors[i], 2);
+  return "-";
+}
+
+void write_fit_attrs(h5::File& f, const std::string& group, const FitResult& fit, const std::string& note) {
+  f.group(group);
+  for (std::size_t i = 0; i < fit.names.size(); ++i) {
+    f.attr(group, fit.names[i], fit.params[i]);
+    f.attr(group, fit.names[i] + "_err", fit.errors[i]);
+  }
+  f.attr(group, "chi2", fit.chi2);
+  f.attr(group, "dof", static_cast<std::int64_t>(fit.dof));
+  f.attr(group, "points", static_cast<std::int64_t>(fit.points));
+  f.attr(group, "converged", static_cast<std::int64_t>(fit.converged));
+  f.attr(group, "note", note);
+}
+
+}  // namespace
+
+void analyse_study(const Study& st) {
+  const fs::path out = st.out_dir;
+  std::vector<ReplicaResult> results;
+  results.reserve(st.replicas.size());
+  for (const auto& rep : st.replicas) results.push_back(read_replica(rep));
+
+  // Points and series, in replica order.
+  std::map<std::string, Point> points;
+  std::vector<std::string> point_order;
+  for (const auto& r : results) {
+    if (!r.ok) continue;
+    const std::string key = key_without(*r.rep, {kSeedKey});
+    if (!points.count(key)) point_order.push_back(key);
+    Point& p = points[key];
+    p.runs.push_back(&r);
+    p.opening = r.rep->scene.hopper->opening;
+    p.mu_wall = r.rep->scene.hopper->mu_wall;
+  }
+  for (auto& [k, p] : points) average_point(p);
+  std::map<std::string, Series> series;
+  std::vector<std::string> series_order;
+  for (const std::string& pk : point_order) {
+    Point& p = points[pk];
+    const StudyReplica& rep = *p.runs.front()->rep;
+    const std::string key = key_without(rep, {kSeedKey, kOpeningKey});
+    if (!series.count(key)) {
+      series_order.push_back(key);
+      Series& s = series[key];
+      for (const auto& kv : rep.settings)
+        if (kv.first != kSeedKey && kv.first != kOpeningKey) s.settings.push_back(kv);
+      for (const auto& [a, v] : s.settings) s.label += (s.label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
+      if (s.label.empty()) s.label = "all";
+      s.mu_wall = rep.scene.hopper->mu_wall;
+      s.diameter = rep.scene.hopper->diameter;
+    }
+    series[key].points.push_back(&p);
+  }
+  for (auto& [k, s] : series) {
+    std::sort(s.points.begin(), s.points.end(), [](const Point* a, const Point* b) { return a->opening < b->opening; });
+    s.n_seeds = 0;
+    std::vector<double> a, amd, w, werr, phi, phierr;
+    for (const Point* p : s.points) {
+      s.n_seeds = s.n_seeds == 0 ? p->w.n : std::min(s.n_seeds, p->w.n);
+      a.push_back(p->opening);
+      amd.push_back(p->opening - s.diameter);
+      w.push_back(p->w.mean);
+      werr.push_back(p->w.sem);
+      if (p->phi.n > 0) {
+        phi.push_back(p->phi.mean);
+        phierr.push_back(p->phi.sem);
+      }
+    }
+    try_fit([&] { return fit_power_law(amd, w, weights_or_none(werr)); }, s.power, s.power_note);
+    try_fit([&] { return fit_beverloo(a, w, weights_or_none(werr), s.diameter); }, s.beverloo, s.beverloo_note);
+    if (phi.size() == a.size())
+      try_fit([&] { return fit_packing(a, phi, weights_or_none(phierr)); }, s.packing, s.packing_note);
+    else
+      s.packing_note = "not fitted: packing fraction missing for some openings";
+    std::vector<double> openings;
+    std::vector<std::vector<double>> xs, hs, herrs;
+    for (const Point* p : s.points) {
+      std::vector<double> x, h, he;
+      for (std::size_t b = 0; b < p->exit_x.size(); ++b)
+        if (std::isfinite(p->exit_h[b])) {
+          x.push_back(p->exit_x[b]);
+          h.push_back(p->exit_h[b]);
+          he.push_back(p->exit_h_err[b]);
+        }
+      if (x.empty()) continue;
+      openings.push_back(p->opening);
+      xs.push_back(x);
+      hs.push_back(h);
+      herrs.push_back(he);
+    }
+    // Bins with one seed have no error: collapse unweighted unless every bin has one.
+    bool all_err = true;
+    for (const auto& he : herrs)
+      for (double e : he) all_err = all_err && e > 0;
+    if (!all_err)
+      for (auto& he : herrs) he.clear();
+    try {
+      if (openings.size() < 1) throw std::invalid_argument("no exit profiles");
+      s.collapse_x = collapse_exit_profiles(openings, xs, hs, herrs, false);
+      s.collapse_xh = collapse_exit_profiles(openings, xs, hs, herrs, true);
+    } catch (const std::exception& e) {
+      s.collapse_note = std::string("not fitted: ") + e.what();
+    }
+  }
+
+  // exponents.csv
+  {
+    std::ostringstream csv;
+    csv << "mu_wall,gamma,gamma_err,n_openings,n_seeds";
+    std::vector<std::string> extra;
+    if (!series_order.empty())
+      for (const auto& [a, v] : series[series_order.front()].settings)
+        if (a != "hopper.mu_wall") extra.push_back(a);
+    for (const auto& e : extra) csv << "," << e;
+    csv << "\n";
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      const bool ok = !s.power.params.empty();
+      char buf[256];
+      std::snprintf(buf, sizeof buf, "%.17g,%.17g,%.17g,%d,%d", s.mu_wall, ok ? s.power.param("gamma") : NAN,
+                    ok ? s.power.error("gamma") : NAN, ok ? s.power.points : 0, s.n_seeds);
+      csv << buf;
+      for (const auto& e : extra)
+        for (const auto& [a, v] : s.settings)
+          if (a == e) csv << "," << unquote(v);
+      csv << "\n";
+    }
+    write_file_atomic((out / "exponents.csv").string(), csv.str());
+  }
+
+  // fits.md
+  {
+    std::ostringstream md;
+    md << "# Study " << st.name << "\n\n";
+    int ok = 0, bad = 0;
+    for (const auto& r : results) (r.ok ? ok : bad) += 1;
+    md << st.replicas.size() << " replicas (" << ok << " analysed";
+    if (bad) md << ", " << bad << " not finished or failed";
+    md << "); axes:";
+    for (const auto& a : st.axes) md << " " << a.key << " (" << a.values.size() << ")";
+    md << ".\n\n## Flow rate per sweep point (mean ± standard error over seeds)\n\n";
+    md << "| point | a | seeds | W (spheres/tau) | packing fraction |\n|---|---|---|---|---|\n";
+    for (const std::string& pk : point_order) {
+      const Point& p = points[pk];
+      std::string label;
+      for (const auto& [a, v] : p.runs.front()->rep->settings)
+        if (a != kSeedKey) label += (label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
+      md << "| " << label << " | " << fmt(p.opening) << " | " << p.w.n << " | " << fmt(p.w.mean) << " ± "
+         << fmt(p.w.sem, 2) << " | " << (p.phi.n ? fmt(p.phi.mean) + " ± " + fmt(p.phi.sem, 2) : "-") << " |\n";
+    }
+    md << "\n## Power law W = C (a - d)^gamma\n\n| series | gamma | C | openings | seeds | reduced chi2 | note |\n"
+          "|---|---|---|---|---|---|---|\n";
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      md << "| " << s.label << " | " << fit_cell(s.power, "gamma") << " | " << fit_cell(s.power, "C") << " | "
+         << s.power.points << " | " << s.n_seeds << " | " << fmt(s.power.reduced_chi2(), 3) << " | " << s.power_note
+         << " |\n";
+    }
+    md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note |\n|---|---|---|---|---|\n";
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k") << " | "
+         << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
+    }
+    md << "\n## Packing fraction phi = B (1 - C exp(-a/L))\n\n| series | B | C | L | reduced chi2 | note |\n"
+          "|---|---|---|---|---|---|\n";
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      md << "| " << s.label << " | " << fit_cell(s.packing, "B") << " | " << fit_cell(s.packing, "C") << " | "
+         << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note << " |\n";
+    }
+    md << "\n## Exit profiles collapsed (X = x/a; H = h or h/a)\n\n"
+          "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse quality | note |\n"
+          "|---|---|---|---|---|---|\n";
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
+        md << "| " << s.label << " | " << (c->scale_h ? "x/a, h/a" : "x/a") << " | ";
+        for (std::size_t i = 0; i < c->parabola.params.size(); ++i)
+          md << (i ? ", " : "") << fmt(c->parabola.params[i]);
+        md << " | ";
+        for (std::size_t i = 0; i < c->exponential.params.size(); ++i)
+          md << (i ? ", " : "") << fmt(c->exponential.params[i]);
+        md << " | " << fmt(c->quality, 3) << " | " << s.collapse_note << " |\n";
+      }
+    }
+    write_file_atomic((out / "fits.md").string(), md.str());
+  }
+
+  // study.h5 (written to a temporary name, then renamed).
+  const fs::path tmp = out / "study.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "name", st.name);
+    f.attr("/", "source", st.source);
+    f.attr("/", "axes", [&] {
+      std::string s;
+      for (const auto& a : st.axes) s += (s.empty() ? "" : ",") + a.key;
+      return s;
+    }());
+    f.group("/replicas");
+    std::vector<double> ropen, rmu, rseed, rw, rwerr, rphi, rok;
+    for (const auto& r : results) {
+      ropen.push_back(r.rep->scene.hopper->opening);
+      rmu.push_back(r.rep->scene.hopper->mu_wall);
+      rseed.push_back(static_cast<double>(r.rep->scene.run.seed));
+      rw.push_back(r.ok ? r.w : NAN);
+      rwerr.push_back(r.ok ? r.w_err : NAN);
+      rphi.push_back(r.ok ? r.phi : NAN);
+      rok.push_back(r.ok ? 1.0 : 0.0);
+    }
+    f.write("/replicas/opening", ropen);
+    f.write("/replicas/mu_wall", rmu);
+    f.write("/replicas/seed", rseed);
+    f.write("/replicas/flow_rate", rw);
+    f.write("/replicas/flow_rate_err", rwerr);
+    f.write("/replicas/packing_fraction", rphi);
+    f.write("/replicas/analysed", rok);
+    for (std::size_t k = 0; k < st.axes.size(); ++k) {
+      std::vector<double> v;
+      bool numeric = true;
+      for (const auto& rep : st.replicas) {
+        const std::string& lit = rep.settings[k].second;
+        char* end = nullptr;
+        const double d = std::strtod(lit.c_str(), &end);
+        numeric = numeric && end && *end == '\0';
+        v.push_back(d);
+      }
+      if (numeric) f.write("/replicas/axis_" + folder_safe(st.axes[k].key), v);
+    }
+    f.group("/series");
+    f.attr("/series", "count", static_cast<std::int64_t>(series_order.size()));
+    for (std::size_t si = 0; si < series_order.size(); ++si) {
+      const Series& s = series[series_order[si]];
+      const std::string g = "/series/" + std::to_string(si);
+      f.group(g);
+      f.attr(g, "label", s.label);
+      f.attr(g, "mu_wall", s.mu_wall);
+      f.attr(g, "diameter", s.diameter);
+      f.attr(g, "n_seeds", static_cast<std::int64_t>(s.n_seeds));
+      std::vector<double> a, w, werr, phi, phierr, n;
+      for (const Point* p : s.points) {
+        a.push_back(p->opening);
+        w.push_back(p->w.mean);
+        werr.push_back(p->w.sem);
+        phi.push_back(p->phi.n ? p->phi.mean : NAN);
+        phierr.push_back(p->phi.n ? p->phi.sem : NAN);
+        n.push_back(p->w.n);
+      }
+      f.write(g + "/opening", a);
+      f.write(g + "/flow_rate", w);
+      f.write(g + "/flow_rate_sem", werr);
+      f.write(g + "/packing_fraction", phi);
+      f.write(g + "/packing_fraction_sem", phierr);
+      f.write(g + "/seeds", n);
+      write_fit_attrs(f, g + "/power_law", s.power, s.power_note);
+      write_fit_attrs(f, g + "/beverloo", s.beverloo, s.beverloo_note);
+      write_fit_attrs(f, g + "/packing_fit", s.packing, s.packing_note);
+      for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
+        const std::string cg = g + (c->scale_h ? "/collapse_xh" : "/collapse_x");
+        f.group(cg);
+        f.write(cg + "/X", c->X);
+        f.write(cg + "/H", c->H);
+        std::vector<double> oi(c->opening_index.begin(), c->opening_index.end());
+        f.write(cg + "/opening_index", oi);
+        f.attr(cg, "quality", c->quality);
+        write_fit_attrs(f, cg + "/parabola", c->parabola, s.collapse_note);
+        write_fit_attrs(f, cg + "/exponential", c->exponential, s.collapse_note);
+      }
+      for (std::size_t pi = 0; pi < s.points.size(); ++pi) {
+        const Point& p = *s.points[pi];
+        const std::string pg = g + "/points/" + std::to_string(pi);
+        f.group(pg);
+        f.attr(pg, "opening", p.opening);
+        f.write(pg + "/exit_x", p.exit_x);
+        f.write(pg + "/exit_h", p.exit_h);
+        f.write(pg + "/exit_h_sem", p.exit_h_err);
+        if (p.field_nx > 0) f.write(pg + "/field_speed", p.field_speed, static_cast<std::size_t>(p.field_nx));
+        f.attr(pg, "field_cell", p.field_cell);
+        f.write(pg + "/centre_y", p.centre_y);
+        f.write(pg + "/centre_ay", p.centre_ay);
+      }
+    }
+  }
+  fs::rename(tmp, out / "study.h5");
+
+  // study.json: the same numbers for scripts.
+  {
+    nlohmann::json j;
+    const RuntimeInfo info = runtime_info();
+    j["name"] = st.name;
+    j["replicas"] = st.replicas.size();
+    double wall = 0, steps = 0;
+    int ok = 0;
+    nlohmann::json failed = nlohmann::json::array();
+    for (const auto& r : results) {
+      if (r.ok) {
+        ++ok;
+        wall += r.wall_seconds;
+        steps += r.particle_steps;
+      } else {
+        failed.push_back({{"name", r.rep->name}, {"status", r.status}});
+      }
+    }
+    j["replicas_analysed"] = ok;
+    j["replicas_not_analysed"] = failed;
+    j["replica_wall_seconds"] = wall;
+    j["particle_steps_per_second"] = wall > 0 ? steps / wall : 0.0;
+    j["execution"] = "sequential: one replica after another in this process";
+    j["backend"] = info.backend;
+    j["threads"] = info.threads;
+    nlohmann::json ser = nlohmann::json::array();
+    for (const std::string& sk : series_order) {
+      const Series& s = series[sk];
+      nlohmann::json e;
+      e["label"] = s.label;
+      e["mu_wall"] = s.mu_wall;
+      e["n_seeds"] = s.n_seeds;
+      auto fit_json = [](const FitResult& f, const std::string& note) {
+        nlohmann::json o;
+        for (std::size_t i = 0; i < f.names.size(); ++i) {
+          o[f.names[i]] = f.params[i];
+          o[f.names[i] + "_err"] = f.errors[i];
+        }
+        o["points"] = f.points;
+        o["converged"] = f.converged;
+        o["note"] = note;
+        return o;
+      };
+      e["power_law"] = fit_json(s.power, s.power_note);
+      e["beverloo"] = fit_json(s.beverloo, s.beverloo_note);
+      e["packing"] = fit_json(s.packing, s.packing_note);
+      ser.push_back(e);
+    }
+    j["series"] = ser;
+    write_file_atomic((out / "study.json").string(), j.dump(2) + "\n");
+  }
+
+  // Figures (python3 + matplotlib + h5py); the tables stay if they are missing.
+  const fs::path script = KDEM_STUDY_PLOT_SCRIPT;
+  if (fs::exists(script)) {
+    const char* python = std::getenv("KDEM_PYTHON");
+    const std::string cmd = std::string("'") + (python && *python ? python : KDEM_PYTHON) + "' '" + script.string() +
+                            "' '" + out.string() + "'";
+    const int status = std::system(cmd.c_str());
+    if (status != 0)
+      std::fprintf(stderr, "[study] figures not written (%s failed); the tables are in %s\n", cmd.c_str(),
+                   out.c_str());
+  }
+  std::fprintf(stderr, "[study] wrote %s/{exponents.csv, fits.md, study.h5, study.json}\n", out.c_str());
+}
+
+}  // namespace kdem

@@ -1,0 +1,208 @@
+// kdem study: sweep expansion, key routing and errors; an end-to-end tiny study
+// whose replicas equal single `kdem run`s of the same scenes; resume without
+// redoing finished replicas; the analysis outputs.
+#include "test_util.hpp"
+
+#include "kdem/h5.hpp"
+#include "kdem/scene.hpp"
+#include "kdem/study.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <set>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace {
+
+using namespace kdem_test;
+using json = nlohmann::json;
+
+// A tiny hopper (as in test_hopper.cpp): settles for <= 3 tau, drains <= 6 tau.
+const char* kBase = R"([run]
+dt = 1e-4
+seed = 7
+thermo_every = 1000000
+[hopper]
+width = 14.0
+height = 16.0
+depth = 1.2
+opening = 5.0
+fill = 400
+mu_wall = 0.3
+mu_side = 0.3
+settle_ke = 1e-9
+settle_max_time = 3.0
+clog_time = 4.0
+drain_max_time = 6.0
+sample_every = 500
+packing_every = 1000
+field_every = 100
+field_cell = 1.0
+field_height = 12.0
+[contact]
+kn = 2.0e5
+gamma_n = 50.0
+gamma_t = 0.0
+mu = 0.86
+[output]
+dir = "out"
+)";
+
+const char* kStudy = R"([study]
+name = "tiny"
+base = "base.toml"
+seeds = 1
+[scene.hopper]
+fill = 380
+[sweep.hopper]
+opening = [4.0, 5.0, 6.5]
+mu_wall = [0.0, 0.9]
+[output]
+dir = "S"
+)";
+
+fs::path study_dir() {
+  const fs::path dir = scratch_dir();
+  write_text(dir / "base.toml", kBase);
+  write_text(dir / "study.toml", kStudy);
+  return dir;
+}
+
+std::vector<std::string> lines_of(const fs::path& file) {
+  std::ifstream in(file);
+  std::vector<std::string> out;
+  for (std::string l; std::getline(in, l);) out.push_back(l);
+  return out;
+}
+
+TEST(StudyParse, ExpandsTheCartesianProductWithNamedReplicas) {
+  const fs::path dir = study_dir();
+  const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {"output.dir=X", "hopper.height=18.0"});
+  ASSERT_EQ(st.replicas.size(), 6u);  // 3 openings x 2 mu_wall x 1 seed
+  ASSERT_EQ(st.axes.size(), 3u);
+  EXPECT_EQ(st.axes[0].key, "hopper.mu_wall");
+  EXPECT_EQ(st.axes[1].key, "hopper.opening");
+  EXPECT_EQ(st.axes[2].key, "run.seed");
+  EXPECT_EQ(st.out_dir, "X");
+  std::set<std::string> names;
+  for (const auto& r : st.replicas) {
+    names.insert(r.name);
+    EXPECT_EQ(r.scene.hopper->fill, 380);       // [scene] applies to all
+    EXPECT_EQ(r.scene.hopper->height, 18.0);    // so does a plain --set scene key
+    EXPECT_EQ(r.scene.run.seed, 1u);
+    EXPECT_EQ(fs::path(r.scene.output.dir).parent_path(), fs::path("X") / "replicas");
+  }
+  EXPECT_EQ(names.size(), 6u);
+  // Last axis fastest: r0001 differs from r0000 in the opening only.
+  EXPECT_EQ(st.replicas[0].scene.hopper->mu_wall, 0.0);
+  EXPECT_EQ(st.replicas[0].scene.hopper->opening, 4.0);
+  EXPECT_EQ(st.replicas[1].scene.hopper->opening, 5.0);
+  EXPECT_EQ(st.replicas[3].scene.hopper->mu_wall, 0.9);
+  EXPECT_EQ(st.replicas[0].name, "r0000_mu_wall0.0_opening4.0_seed1");
+  // A sweep axis replaced from the command line.
+  const kdem::Study st2 = kdem::load_study((dir / "study.toml").string(), {"sweep.hopper.opening=[7.0]"});
+  EXPECT_EQ(st2.replicas.size(), 2u);
+  EXPECT_EQ(st2.replicas[0].scene.hopper->opening, 7.0);
+}
+
+TEST(StudyParse, BadInputNamesTheKey) {
+  const fs::path dir = study_dir();
+  const std::string file = (dir / "study.toml").string();
+  auto message = [&](const std::vector<std::string>& sets) {
+    try {
+      kdem::load_study(file, sets);
+    } catch (const kdem::InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message({"study.sedes=3"}).find("study.sedes"), std::string::npos);
+  EXPECT_NE(message({"sweep.hopper.openin=[4.0]"}).find("openin"), std::string::npos);
+  EXPECT_NE(message({"sweep.hopper.opening=[]"}).find("sweep.hopper.opening"), std::string::npos);
+  EXPECT_NE(message({"sweep.hopper.opening=[4.0, 4.0]"}).find("repeats"), std::string::npos);
+  EXPECT_NE(message({"hopper.opening=9.0"}).find("sweep axis"), std::string::npos);
+  EXPECT_NE(message({"sweep.hopper.opening=[-1.0]"}).find("opening"), std::string::npos);
+  EXPECT_NE(message({"study.base=missing.toml"}).find("missing.toml"), std::string::npos);
+  EXPECT_NE(message({"study.seeds=2", "sweep.run.seed=[1,2]"}).find("alternatives"), std::string::npos);
+  EXPECT_NE(message({"output.dump=x.dump"}).find("output.dump"), std::string::npos);
+  // Through the binary: exit code 2 and the key in the message.
+  const CommandResult r = run_kdem(dir, "study study.toml --set hopper.fil=3");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("fil"), std::string::npos) << r.output;
+  write_text(dir / "particles.toml", "[run]\nsteps = 1\n[particles]\ndata = \"x.data\"\n");
+  write_text(dir / "bad.toml", "[study]\nbase = \"particles.toml\"\n");
+  std::ofstream(dir / "x.data") << "x\n\n0 atoms\n1 atom types\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n";
+  const CommandResult r2 = run_kdem(dir, "study bad.toml");
+  EXPECT_EQ(r2.exit_code, 2) << r2.output;
+  EXPECT_NE(r2.output.find("[hopper]"), std::string::npos) << r2.output;
+}
+
+TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
+  const fs::path dir = study_dir();
+  const CommandResult r = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const fs::path out = dir / "S";
+  for (const char* f : {"exponents.csv", "fits.md", "study.h5", "study.json"})
+    EXPECT_TRUE(fs::exists(out / f)) << f;
+  for (const char* f : {"flow_rate.png", "packing.png", "exit_profiles.png", "exit_collapse.png",
+                        "velocity_fields.png", "centreline.png"})
+    EXPECT_TRUE(fs::exists(out / f)) << f << "\n" << r.output;
+
+  // exponents.csv: the header and one row per wall friction, 3 openings, 1 seed.
+  const auto csv = lines_of(out / "exponents.csv");
+  ASSERT_EQ(csv.size(), 3u);
+  EXPECT_EQ(csv[0], "mu_wall,gamma,gamma_err,n_openings,n_seeds");
+  for (int k = 1; k <= 2; ++k) {
+    std::stringstream ss(csv[k]);
+    std::vector<std::string> cells;
+    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    ASSERT_EQ(cells.size(), 5u) << csv[k];
+    EXPECT_DOUBLE_EQ(std::stod(cells[0]), k == 1 ? 0.0 : 0.9);
+    const double gamma = std::stod(cells[1]), err = std::stod(cells[2]);
+    EXPECT_TRUE(std::isfinite(gamma)) << csv[k];
+    EXPECT_GT(gamma, 0.0) << "W must grow with the opening: " << csv[k];
+    EXPECT_GE(err, 0.0);
+    EXPECT_EQ(cells[3], "3");
+    EXPECT_EQ(cells[4], "1");
+  }
+
+  // A replica is a single `kdem run` of its scene: run one alone and compare.
+  const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {});
+  const auto& rep = st.replicas[4];  // mu_wall 0.9, opening 5
+  std::string sets;
+  for (const auto& o : rep.overrides)
+    if (o.rfind("output.dir=", 0) != 0) sets += " --set '" + o + "'";
+  const CommandResult single = run_kdem(dir, "run base.toml --set output.dir=single" + sets);
+  ASSERT_EQ(single.exit_code, 0) << single.output;
+  kdem::h5::File a((dir / rep.scene.output.dir / "run.h5").string(), kdem::h5::File::Mode::Read);
+  kdem::h5::File b((dir / "single" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  for (const char* ds : {"/timeseries/N", "/exit/h", "/field/speed", "/final_state/x"})
+    EXPECT_EQ(a.read_double(ds), b.read_double(ds)) << ds;
+  const json sa = json::parse(read_text(dir / rep.scene.output.dir / "summary.json"));
+  const json sb = json::parse(read_text(dir / "single" / "summary.json"));
+  EXPECT_EQ(sa["flow_rate"], sb["flow_rate"]);
+
+  // study.h5 holds the per-replica results that the summaries hold.
+  kdem::h5::File sh((out / "study.h5").string(), kdem::h5::File::Mode::Read);
+  const auto w = sh.read_double("/replicas/flow_rate");
+  ASSERT_EQ(w.size(), 6u);
+  EXPECT_EQ(w[4], sa["flow_rate"].get<double>());
+  EXPECT_EQ(sh.attr_int("/series", "count"), 2);
+
+  // Resume: a finished study reruns nothing; a replica whose record is gone is
+  // rerun alone and gives the same result.
+  ASSERT_TRUE(fs::remove(dir / st.replicas[2].scene.output.dir / "replica.json"));
+  const std::string before = read_text(out / "exponents.csv");
+  const CommandResult again = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_NE(again.output.find("5 already finished, 1 to run"), std::string::npos) << again.output;
+  EXPECT_EQ(read_text(out / "exponents.csv"), before);
+  const CommandResult third = run_kdem(dir, "study study.toml");
+  EXPECT_NE(third.output.find("6 already finished, 0 to run"), std::string::npos) << third.output;
+}
+
+}  // namespace
