@@ -27,7 +27,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
 
 # GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
-set_source_files_properties(src/analysis.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(src/analysis.cpp src/fits.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
 
@@ -64,6 +64,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS scenes/hopper-def
 add_library(kdem_core STATIC
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
   src/analysis.cpp
+  src/fits.cpp
   src/engine.cpp
   src/h5.cpp
   src/hopper.cpp
