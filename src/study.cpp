@@ -397,7 +397,7 @@ void average_point(Point& p) {
     double sum = 0, n = 0;
     std::vector<double> per_seed;
     for (const auto* r : p.runs) {
-      if (r->exit_h.size() != p.exit_x.size()) continue;
+      if (r->exit_h.size() != p.exit_x.size() || !(r->exit_n[b] > 0)) continue;  // empty bins hold NaN
       sum += r->exit_h[b] * r->exit_n[b];
       n += r->exit_n[b];
       if (r->exit_n[b] > 0) per_seed.push_back(r->exit_h[b]);
@@ -412,7 +412,7 @@ void average_point(Point& p) {
   for (std::size_t c = 0; c < p.field_speed.size(); ++c) {
     double sum = 0, n = 0;
     for (const auto* r : p.runs)
-      if (r->field_speed.size() == p.field_speed.size()) {
+      if (r->field_speed.size() == p.field_speed.size() && r->field_count[c] > 0) {
         sum += r->field_speed[c] * r->field_count[c];
         n += r->field_count[c];
       }
@@ -423,7 +423,7 @@ void average_point(Point& p) {
   for (std::size_t c = 0; c < p.centre_y.size(); ++c) {
     double sum = 0, n = 0;
     for (const auto* r : p.runs)
-      if (r->centre_ay.size() == p.centre_y.size() && std::isfinite(r->centre_ay[c])) {
+      if (r->centre_ay.size() == p.centre_y.size() && r->centre_n[c] > 0 && std::isfinite(r->centre_ay[c])) {
         sum += r->centre_ay[c] * r->centre_n[c];
         n += r->centre_n[c];
       }

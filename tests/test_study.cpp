@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <fstream>
 #include <set>
 #include <string>
@@ -180,8 +181,12 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   ASSERT_EQ(single.exit_code, 0) << single.output;
   kdem::h5::File a((dir / rep.scene.output.dir / "run.h5").string(), kdem::h5::File::Mode::Read);
   kdem::h5::File b((dir / "single" / "run.h5").string(), kdem::h5::File::Mode::Read);
-  for (const char* ds : {"/timeseries/N", "/exit/h", "/field/speed", "/final_state/x"})
-    EXPECT_EQ(a.read_double(ds), b.read_double(ds)) << ds;
+  // Bit for bit (empty bins hold NaN, which == would call different).
+  for (const char* ds : {"/timeseries/N", "/exit/h", "/field/speed", "/final_state/x"}) {
+    const auto va = a.read_double(ds), vb = b.read_double(ds);
+    ASSERT_EQ(va.size(), vb.size()) << ds;
+    EXPECT_EQ(std::memcmp(va.data(), vb.data(), va.size() * sizeof(double)), 0) << ds;
+  }
   const json sa = json::parse(read_text(dir / rep.scene.output.dir / "summary.json"));
   const json sb = json::parse(read_text(dir / "single" / "summary.json"));
   EXPECT_EQ(sa["flow_rate"], sb["flow_rate"]);
