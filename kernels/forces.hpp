@@ -8,6 +8,7 @@
 
 #include "kdem/particles.hpp"
 #include "kernels/contact_law.hpp"
+#include "kernels/replicas.hpp"
 
 namespace kdem {
 namespace kernels {
@@ -27,19 +28,20 @@ using AllFeatures = ForceVariant<true, true>;
 using FrictionlessPairs = ForceVariant<false, true>;  // walls may still be frictional
 using NoFriction = ForceVariant<false, false>;
 
+// Batch-wide step parameters (gravity, walls and the contact law are per replica:
+// kernels/replicas.hpp).
 struct StepParams {
   double dt;
   bool update_history;  // false during run set-up (LAMMPS: shearupdate = 0)
   bool integrate;       // finish the step (second half kick) after the forces
-  double gravity[3];
 };
 
 // Pair forces: one work item per listed pair; stores the pair's terms for the
-// gather and the largest overlap / smaller radius in max_overlap_out.
-template <class ExecSpace, class Variant, class MemorySpace>
-void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
-                 const ContactParams& contact, const StepParams& step,
-                 Kokkos::View<double, MemorySpace> max_overlap_out) {
+// gather and the largest overlap / smaller radius in max_overlap_out (and per
+// replica through scene.record_overlap). Both partners are in one replica.
+template <class ExecSpace, class Variant, class Scene, class MemorySpace>
+void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list, const Scene& scene,
+                 const StepParams& step, Kokkos::View<double, MemorySpace> max_overlap_out) {
   auto x = p.x, v = p.v, omega = p.omega;
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
@@ -53,6 +55,7 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
       "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(0, list.pairs),
       KOKKOS_LAMBDA(const int k, double& max_overlap) {
         const int i = owner(k), j = partner(k);
+        const ContactParams& contact = scene(i).contact;
         ContactGeometry g;
         g.d[0] = x(i, 0) - x(j, 0);
         g.d[1] = x(i, 1) - x(j, 1);
@@ -90,6 +93,7 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
         for (int c = 0; c < 3; ++c) force_terms(k, c) = cf.f[c];
         const double ratio = cf.overlap / (ri < rj ? ri : rj);
         if (ratio > max_overlap) max_overlap = ratio;
+        scene.record_overlap(i, ratio);
       },
       Kokkos::Max<double>(max_overlap_out));
 }
@@ -98,10 +102,9 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
 // freeze; then the second half kick when step.integrate. Stores the largest wall
 // overlap / radius in max_overlap_out. A wall with history_column < 0 is
 // frictionless (its own compile-time variant of the law).
-template <class ExecSpace, class Variant, class MemorySpace>
-void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
-                   const WallSet& walls, const StepParams& step,
-                   Kokkos::View<double, MemorySpace> max_overlap_out) {
+template <class ExecSpace, class Variant, class Scene, class MemorySpace>
+void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list, const Scene& scene,
+                   const StepParams& step, Kokkos::View<double, MemorySpace> max_overlap_out) {
   auto v = p.v, x = p.x, omega = p.omega, force = p.force, torque = p.torque;
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
@@ -111,7 +114,6 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto touch = list.touch;
   auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   const StepParams st = step;
-  const WallSet ws = walls;
   Kokkos::parallel_reduce(
       "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(0, p.count),
       KOKKOS_LAMBDA(const int i, double& max_overlap) {
@@ -144,9 +146,11 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
             tz -= ri * torque_terms(k, 2);
           }
         }
-        fx += mi * st.gravity[0];
-        fy += mi * st.gravity[1];
-        fz += mi * st.gravity[2];
+        const ReplicaParams& rp = scene(i);
+        const WallSet& ws = rp.walls;
+        fx += mi * rp.gravity[0];
+        fy += mi * rp.gravity[1];
+        fz += mi * rp.gravity[2];
         for (int w = 0; w < ws.count; ++w) {
           const WallParams& wall = ws.wall[w];
           const double dist = wall_offset(wall, x(i, wall.axis));
@@ -181,6 +185,7 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
           fz += cf.f[2];
           const double ratio = cf.overlap / ri;
           if (ratio > max_overlap) max_overlap = ratio;
+          scene.record_overlap(i, ratio);
         }
         force(i, 0) = fx;
         force(i, 1) = fy;

@@ -6,6 +6,7 @@
 
 #include "kdem/particles.hpp"
 #include "kernels/reducers.hpp"
+#include "kernels/replicas.hpp"
 
 namespace kdem {
 namespace kernels {
@@ -14,8 +15,10 @@ namespace kernels {
 // host needs once per step: displacement since the list build, particles below the
 // outlet, non-finite values, and the overlap left by the previous force pass.
 // Rotation = false: no torque can arise, so spins stay as they are.
-template <class ExecSpace, bool Rotation, class MemorySpace>
-StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, bool outlet, double outlet_y,
+// The outlet is the particle's replica's (Scene: kernels/replicas.hpp); the status
+// is batch-wide.
+template <class ExecSpace, bool Rotation, class Scene, class MemorySpace>
+StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, const Scene& scene,
                              Kokkos::View<double, MemorySpace> pair_overlap,
                              Kokkos::View<double, MemorySpace> wall_overlap) {
   auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
@@ -52,7 +55,8 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, boo
           return;
         }
         if (d2 > s.max_disp2) s.max_disp2 = d2;
-        if (outlet && x(i, 1) < outlet_y) s.below_outlet += 1;
+        const ReplicaParams& rp = scene(i);
+        if (rp.outlet && x(i, 1) < rp.outlet_below_y) s.below_outlet += 1;
       },
       StepStatusReducer(status));
   return status;

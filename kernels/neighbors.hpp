@@ -17,30 +17,39 @@
 namespace kdem {
 namespace kernels {
 
+// One spatial grid for every replica of a batch; keys are replica-major (each
+// replica's cells form one block of keys), so a particle's stencil only meets
+// its own replica and sorting by key groups the replicas in memory.
 struct BinGrid {
   double lo[3];
   double inv_width[3];
   int n[3];
+  int replicas = 1;
 
   KOKKOS_INLINE_FUNCTION int cell_1d(double x, int d) const {
     int c = static_cast<int>((x - lo[d]) * inv_width[d]);
     return c < 0 ? 0 : (c >= n[d] ? n[d] - 1 : c);
   }
-  KOKKOS_INLINE_FUNCTION int key(int cx, int cy, int cz) const { return (cz * n[1] + cy) * n[0] + cx; }
-  KOKKOS_INLINE_FUNCTION int key_of(double x, double y, double z) const {
-    return key(cell_1d(x, 0), cell_1d(y, 1), cell_1d(z, 2));
+  KOKKOS_INLINE_FUNCTION int key(int r, int cx, int cy, int cz) const {
+    return ((r * n[2] + cz) * n[1] + cy) * n[0] + cx;
   }
-  int bins() const { return n[0] * n[1] * n[2]; }
+  KOKKOS_INLINE_FUNCTION int key_of(int r, double x, double y, double z) const {
+    return key(r, cell_1d(x, 0), cell_1d(y, 1), cell_1d(z, 2));
+  }
+  int cells() const { return n[0] * n[1] * n[2]; }  // per replica
+  int bins() const { return cells() * replicas; }
 };
 
-// Cells at least `min_width` wide covering `box`; widened if the count would
-// exceed `max_bins` (a few particles flying far away must not blow up memory).
-inline BinGrid make_grid(const Box& box, double min_width, long max_bins) {
+// Cells at least `min_width` wide covering `box`, one block per replica; widened
+// if the count (over all replicas) would exceed `max_bins` (a few particles flying
+// far away must not blow up memory).
+inline BinGrid make_grid(const Box& box, double min_width, long max_bins, int replicas = 1) {
   BinGrid g;
+  g.replicas = replicas;
   double width = min_width;
   for (int attempt = 0; attempt < 200; ++attempt) {
-    double total = 1;  // in double, and each count capped before the cast: far-flung
-                       // particles must not overflow int or long
+    double total = replicas;  // in double, and each count capped before the cast: far-flung
+                              // particles must not overflow int or long
     for (int d = 0; d < 3; ++d) {
       const double extent = std::max(box.hi[d] - box.lo[d], 0.0);
       g.n[d] = std::max(1, static_cast<int>(std::min(std::floor(extent / width), 1e9)));
@@ -134,11 +143,15 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
   const int nbins = grid.bins();
   bins.reserve(nbins, n);
   auto x = p.x;
+  auto replica = p.replica;
+  const bool batch = replica.extent(0) > 0;
   auto count = bins.count, offset = bins.offset, cursor = bins.cursor, order = bins.order;
   Kokkos::deep_copy(Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
   Kokkos::parallel_for(
-      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n),
-      KOKKOS_LAMBDA(const int i) { Kokkos::atomic_add(&count(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1); });
+      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        const int r = batch ? replica(i) : 0;
+        Kokkos::atomic_add(&count(grid.key_of(r, x(i, 0), x(i, 1), x(i, 2))), 1);
+      });
   Kokkos::parallel_for(
       "kdem::bin_copy_count", Kokkos::RangePolicy<ExecSpace>(0, nbins),
       KOKKOS_LAMBDA(const int b) { offset(b) = count(b); });
@@ -148,7 +161,8 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
       KOKKOS_LAMBDA(const int b) { cursor(b) = offset(b); });
   Kokkos::parallel_for(
       "kdem::bin_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
-        const int slot = Kokkos::atomic_fetch_add(&cursor(grid.key_of(x(i, 0), x(i, 1), x(i, 2))), 1);
+        const int r = batch ? replica(i) : 0;
+        const int slot = Kokkos::atomic_fetch_add(&cursor(grid.key_of(r, x(i, 0), x(i, 1), x(i, 2))), 1);
         order(slot) = i;
       });
   sort_rows<ExecSpace>("kdem::bin_sort_within", offset, order, nbins);
@@ -160,6 +174,7 @@ void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<Memor
                       int n_new) {
   const int hist_cols = src.wall_shear.extent(0) > 0 ? static_cast<int>(src.wall_shear.extent(1)) : 0;
   const bool has_torque = src.torque.extent(0) > 0;
+  const bool batch = src.replica.extent(0) > 0;
   auto s = src;
   auto d = dst;
   Kokkos::parallel_for(
@@ -178,6 +193,7 @@ void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<Memor
         d.mass(k) = s.mass(o);
         d.id(k) = s.id(o);
         d.type(k) = s.type(o);
+        if (batch) d.replica(k) = s.replica(o);
         d.flags(k) = s.flags(o);
         for (int c = 0; c < hist_cols; ++c) d.wall_shear(k, c) = s.wall_shear(o, c);
       });
@@ -196,6 +212,7 @@ struct PairStencil {
   typename ParticleViews<MemorySpace>::vec3_view x;
   typename ParticleViews<MemorySpace>::real_view radius;
   typename ParticleViews<MemorySpace>::flag_view flags;
+  typename ParticleViews<MemorySpace>::int_view replica;  // empty: a single run
   Kokkos::View<int*, MemorySpace> bin_offset;
   BinGrid grid;
   double skin;
@@ -203,7 +220,8 @@ struct PairStencil {
   template <class Visit>
   KOKKOS_INLINE_FUNCTION void operator()(const int i, Visit&& visit) const {
     const int cx = grid.cell_1d(x(i, 0), 0), cy = grid.cell_1d(x(i, 1), 1), cz = grid.cell_1d(x(i, 2), 2);
-    const int own = grid.key(cx, cy, cz);
+    const int r = replica.extent(0) > 0 ? replica(i) : 0;
+    const int own = grid.key(r, cx, cy, cz);
     const bool frozen_i = (flags(i) & kFrozen) != 0;
     for (int dz = -1; dz <= 1; ++dz) {
       const int z = cz + dz;
@@ -214,7 +232,7 @@ struct PairStencil {
         for (int dx = -1; dx <= 1; ++dx) {
           const int xx = cx + dx;
           if (xx < 0 || xx >= grid.n[0]) continue;
-          const int key = grid.key(xx, y, z);
+          const int key = grid.key(r, xx, y, z);
           if (key < own) continue;  // those cells hold only j < i
           for (int j = bin_offset(key); j < bin_offset(key + 1); ++j) {
             if (j <= i) continue;
@@ -254,7 +272,7 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   auto id = p.id;
   auto bin_offset = bins.offset;
   auto offsets = list.offsets;
-  const PairStencil<MemorySpace> for_each_partner{x, radius, flags, bin_offset, grid, skin};
+  const PairStencil<MemorySpace> for_each_partner{x, radius, flags, p.replica, bin_offset, grid, skin};
 
   Kokkos::parallel_for(
       "kdem::pair_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {

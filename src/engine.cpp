@@ -1,6 +1,7 @@
 #include "kdem/engine.hpp"
 
 #include <algorithm>
+#include <climits>
 #include <cmath>
 #include <sstream>
 
@@ -9,6 +10,7 @@
 #include "kernels/history.hpp"
 #include "kernels/integrate.hpp"
 #include "kernels/neighbors.hpp"
+#include "kernels/replicas.hpp"
 
 namespace kdem {
 
@@ -22,11 +24,15 @@ struct Engine::Impl {
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
   Kokkos::View<double*, MemSpace> sum_blocks;
   Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
-  int id_slots = 0;                          // max id + 1
+  int id_slots = 0;                          // max id + 1 (over the batch)
   double cell_width = 1.0;
-  // Bounds for the resolution guard (Engine::resolution): omega^2 <= stiffness *
-  // sqrt(q) and damping rate <= damping * sqrt(q) for any contact at overlap q.
-  double stiffness = 0.0, damping = 0.0;
+  // Batches only: per-replica parameters (and their host copy) and overlaps.
+  Kokkos::View<kernels::ReplicaParams*, MemSpace> params;
+  Kokkos::View<kernels::ReplicaParams*, MemSpace>::HostMirror params_host;
+  Kokkos::View<double*, MemSpace> replica_overlap;
+  Kokkos::View<int*, MemSpace> replica_begin;  // scratch: R + 1 range starts
+
+  kernels::BatchScene<MemSpace> batch_scene() const { return {params, p.replica, replica_overlap}; }
 };
 
 namespace {
@@ -67,24 +73,104 @@ EngineOptions engine_options(const Scene& scene) {
   return o;
 }
 
+// Both constructors read their scenes in place (a single run's particles are not
+// copied into a ReplicaSpec first).
 Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std::vector<int>& frozen_types)
-    : impl_(new Impl), options_(options) {
-  const int n = static_cast<int>(hp.size());
-  template_.box_lo = hp.box_lo;
-  template_.box_hi = hp.box_hi;
-  auto& p = impl_->p;
-  bool any_frozen = false;
-  for (int i = 0; i < n; ++i)
-    any_frozen =
-        any_frozen || std::find(frozen_types.begin(), frozen_types.end(), hp.type[i]) != frozen_types.end();
-  features_ = derive_features(options_, any_frozen);
-  int wall_columns = 0;
-  for (int w = 0; w < options_.walls.count; ++w) {
-    options_.walls.wall[w].history_column = features_.wall_friction[w] ? wall_columns : -1;
-    wall_columns += features_.wall_friction[w] ? 3 : 0;
+    : impl_(new Impl) {
+  init({SceneRef{&options, &hp, &frozen_types}});
+}
+
+Engine::Engine(const std::vector<ReplicaSpec>& replicas) : impl_(new Impl) {
+  std::vector<SceneRef> refs;
+  for (const ReplicaSpec& spec : replicas)
+    refs.push_back({&spec.options, &spec.particles, &spec.frozen_types});
+  init(refs);
+}
+
+namespace {
+bool is_frozen_type(const std::vector<int>& frozen_types, int type) {
+  return std::find(frozen_types.begin(), frozen_types.end(), type) != frozen_types.end();
+}
+}  // namespace
+
+void Engine::init(const std::vector<SceneRef>& specs) {
+  if (specs.empty()) throw std::invalid_argument("Engine: a batch needs at least one replica");
+  const int nrep = static_cast<int>(specs.size());
+  const EngineOptions& first = *specs[0].options;
+  int n = 0, wall_columns = 0;
+  double rmax = 0.0;
+  std::int64_t next_offset = 0;
+  reps_.resize(nrep);
+  features_ = EngineFeatures{};
+  features_.pair_friction = features_.rotation = false;
+  for (int r = 0; r < nrep; ++r) {
+    const SceneRef& spec = specs[r];
+    const HostParticles& hp = *spec.particles;
+    Replica& rep = reps_[r];
+    // One timestep and one neighbour list for the whole batch.
+    if (spec.options->dt != first.dt || spec.options->skin != first.skin)
+      throw std::invalid_argument("Engine: replica " + std::to_string(r) +
+                                  " has another dt or skin than replica 0; a batch shares both");
+    rep.options = *spec.options;
+    rep.box_lo = hp.box_lo;
+    rep.box_hi = hp.box_hi;
+    rep.initial_count = static_cast<int>(hp.size());
+    bool any_frozen = false;
+    for (std::size_t i = 0; i < hp.size(); ++i)
+      any_frozen = any_frozen || is_frozen_type(*spec.frozen_types, hp.type[i]);
+    rep.features = derive_features(rep.options, any_frozen);
+    int columns = 0;
+    for (int w = 0; w < rep.options.walls.count; ++w) {
+      rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? columns : -1;
+      columns += rep.features.wall_friction[w] ? 3 : 0;
+    }
+    // Replicas reuse the same columns: a particle only meets its own walls.
+    wall_columns = std::max(wall_columns, columns);
+    features_.pair_friction = features_.pair_friction || rep.features.pair_friction;
+    features_.rotation = features_.rotation || rep.features.rotation;
+    features_.frozen = features_.frozen || rep.features.frozen;
+    features_.outlet = features_.outlet || rep.features.outlet;
+    features_.specialized = features_.specialized && rep.features.specialized;
+    // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
+    // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
+    // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
+    // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
+    // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
+    double r_over_m = 0.0, rmax_mobile = 0.0;
+    std::int64_t max_id = 0;
+    for (std::size_t i = 0; i < hp.size(); ++i) {
+      rmax = std::max(rmax, hp.radius[i]);
+      max_id = std::max(max_id, hp.id[i]);
+      if (hp.id[i] < 0) throw std::invalid_argument("Engine: particle ids must not be negative");
+      if (!is_frozen_type(*spec.frozen_types, hp.type[i])) {
+        r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
+        rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
+      }
+    }
+    double kn = rep.options.contact.kn, gamma_n = rep.options.contact.gamma_n;
+    for (int k = 0; k < rep.options.walls.count; ++k) {
+      kn = std::max(kn, rep.options.walls.wall[k].contact.kn);
+      gamma_n = std::max(gamma_n, rep.options.walls.wall[k].contact.gamma_n);
+    }
+    rep.stiffness = 3.0 * kn * r_over_m;
+    rep.damping = gamma_n * rmax_mobile;
+    // Ids offset per replica, increasing with r: partners share a replica, so a
+    // particle sums its contacts in the same order as in its single run, and the
+    // history keys stay unique. Device ids are int (pair keys and the gather sort
+    // hold two of them in 64 bits).
+    rep.id_offset = next_offset;
+    rep.id_slots = static_cast<int>(std::min<std::int64_t>(max_id + 1, INT32_MAX));
+    next_offset += max_id + 1;
+    if (next_offset > INT32_MAX)
+      throw std::invalid_argument("Engine: the batch's particle ids (file id + replica offset) exceed 2^31");
+    rep.begin = n;
+    n += rep.initial_count;
+    rep.end = n;
   }
-  p.allocate(n, wall_columns, features_.rotation, "kdem::particles::");
-  impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::");
+  if (nrep == 1) features_ = reps_[0].features;
+  auto& p = impl_->p;
+  p.allocate(n, wall_columns, features_.rotation, "kdem::particles::", batch());
+  impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::", batch());
   p.count = n;
   auto x = Kokkos::create_mirror_view(p.x);
   auto v = Kokkos::create_mirror_view(p.v);
@@ -93,38 +179,25 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   auto mass = Kokkos::create_mirror_view(p.mass);
   auto id = Kokkos::create_mirror_view(p.id);
   auto type = Kokkos::create_mirror_view(p.type);
+  auto replica = Kokkos::create_mirror_view(p.replica);
   auto flags = Kokkos::create_mirror_view(p.flags);
-  double rmax = 0.0, r_over_m = 0.0, rmax_mobile = 0.0;
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      x(i, c) = hp.x[i][c];
-      v(i, c) = hp.v[i][c];
-      w(i, c) = hp.omega[i][c];
-    }
-    radius(i) = hp.radius[i];
-    mass(i) = hp.mass[i];
-    id(i) = static_cast<int>(hp.id[i]);
-    type(i) = hp.type[i];
-    const bool frozen = std::find(frozen_types.begin(), frozen_types.end(), hp.type[i]) != frozen_types.end();
-    flags(i) = frozen ? kFrozen : 0u;
-    rmax = std::max(rmax, hp.radius[i]);
-    if (!frozen) {
-      r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
-      rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
+  for (int r = 0; r < nrep; ++r) {
+    const HostParticles& hp = *specs[r].particles;
+    for (int k = 0; k < reps_[r].initial_count; ++k) {
+      const int i = reps_[r].begin + k;
+      for (int c = 0; c < 3; ++c) {
+        x(i, c) = hp.x[k][c];
+        v(i, c) = hp.v[k][c];
+        w(i, c) = hp.omega[k][c];
+      }
+      radius(i) = hp.radius[k];
+      mass(i) = hp.mass[k];
+      id(i) = static_cast<int>(hp.id[k] + reps_[r].id_offset);
+      type(i) = hp.type[k];
+      if (batch()) replica(i) = r;
+      flags(i) = is_frozen_type(*specs[r].frozen_types, hp.type[k]) ? kFrozen : 0u;
     }
   }
-  // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
-  // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
-  // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
-  // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
-  // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
-  double kn = options.contact.kn, gamma_n = options.contact.gamma_n;
-  for (int k = 0; k < options.walls.count; ++k) {
-    kn = std::max(kn, options.walls.wall[k].contact.kn);
-    gamma_n = std::max(gamma_n, options.walls.wall[k].contact.gamma_n);
-  }
-  impl_->stiffness = 3.0 * kn * r_over_m;
-  impl_->damping = gamma_n * rmax_mobile;
   Kokkos::deep_copy(p.x, x);
   Kokkos::deep_copy(p.v, v);
   Kokkos::deep_copy(p.omega, w);
@@ -132,18 +205,48 @@ Engine::Engine(const EngineOptions& options, const HostParticles& hp, const std:
   Kokkos::deep_copy(p.mass, mass);
   Kokkos::deep_copy(p.id, id);
   Kokkos::deep_copy(p.type, type);
+  Kokkos::deep_copy(p.replica, replica);
   Kokkos::deep_copy(p.flags, flags);
   Kokkos::deep_copy(p.force, 0.0);
   Kokkos::deep_copy(p.torque, 0.0);
   Kokkos::deep_copy(p.wall_shear, 0.0);
-  impl_->cell_width = 2.0 * rmax + options.skin;
-  std::int64_t max_id = 0;
-  for (std::int64_t pid : hp.id) max_id = std::max(max_id, pid);
-  impl_->id_slots = static_cast<int>(max_id + 1);
+  impl_->cell_width = 2.0 * rmax + first.skin;
+  impl_->id_slots = static_cast<int>(next_offset);
   if (features_.pair_friction)
     impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
   Kokkos::deep_copy(impl_->pair_overlap, 0.0);
   Kokkos::deep_copy(impl_->wall_overlap, 0.0);
+  if (batch()) {
+    impl_->params = Kokkos::View<kernels::ReplicaParams*, MemSpace>(
+        Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::replica_params"), nrep);
+    impl_->params_host = Kokkos::create_mirror_view(impl_->params);
+    impl_->replica_overlap = Kokkos::View<double*, MemSpace>("kdem::replica_overlap", nrep);
+    impl_->replica_begin = Kokkos::View<int*, MemSpace>(
+        Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::replica_begin"), nrep + 1);
+    upload_params();
+  }
+}
+
+namespace {
+kernels::ReplicaParams replica_params(const EngineOptions& o, bool retired) {
+  kernels::ReplicaParams rp;
+  rp.contact = o.contact;
+  rp.walls = o.walls;
+  for (int d = 0; d < 3; ++d) rp.gravity[d] = o.gravity[d];
+  rp.outlet = o.outlet ? 1 : 0;
+  rp.outlet_below_y = o.outlet_below_y;
+  rp.retired = retired ? 1 : 0;
+  return rp;
+}
+}  // namespace
+
+// A single run captures its parameters by value in every launch (OneScene); a
+// batch keeps them in a small device view, refreshed whenever one changes.
+void Engine::upload_params() {
+  if (!batch()) return;
+  for (int r = 0; r < replicas(); ++r)
+    impl_->params_host(r) = replica_params(reps_[r].options, reps_[r].retired);
+  Kokkos::deep_copy(impl_->params, impl_->params_host);
 }
 
 Engine::~Engine() = default;
@@ -159,43 +262,90 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
     else
       m.history.clear();
   }
-  if (remove_outlet) {
+  if (remove_outlet || purge_retired_) {
     m.bins.reserve(1, m.p.count);
     const int before = m.p.count;
-    const int kept = kernels::outlet_keep_order<ExecSpace>(m.p, options_.outlet_below_y, m.bins.order);
+    int leaving_retired = 0;  // not counted as removed through an outlet
+    for (const Replica& rep : reps_)
+      if (rep.retired) leaving_retired += rep.end - rep.begin;
+    const int kept = batch()
+                         ? kernels::keep_order<ExecSpace>(m.p, m.batch_scene(), remove_outlet, m.bins.order)
+                         : kernels::keep_order<ExecSpace>(
+                               m.p, kernels::OneScene{replica_params(reps_[0].options, reps_[0].retired)},
+                               remove_outlet, m.bins.order);
     kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, kept);
     std::swap(m.p, m.scratch);
-    stats_.particles_removed += before - kept;
+    stats_.particles_removed += before - kept - leaving_retired;
+    purge_retired_ = false;
   }
   const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.p);
+  // The bin budget is the batch's (replica blocks share it), so a batch's bins
+  // scale with its particles, not with particles x replicas.
   const long max_bins = std::max<long>(8L * m.p.count, 1L << 16);
-  const kernels::BinGrid grid = kernels::make_grid(box, m.cell_width, max_bins);
+  const kernels::BinGrid grid = kernels::make_grid(box, m.cell_width, max_bins, replicas());
   kernels::bin_sort_order<ExecSpace>(m.p, grid, m.bins);
   kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, m.p.count);
   std::swap(m.p, m.scratch);
+  update_ranges(grid.cells());
   auto x = m.p.x, x_at_build = m.p.x_at_build;
   Kokkos::parallel_for(
       "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, m.p.count), KOKKOS_LAMBDA(const int i) {
         for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
       });
-  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, options_.skin, friction, m.list);
+  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
   if (friction) kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
   stats_.list_builds += 1;
   stats_.pairs = m.list.pairs;
 }
 
+// After the sort by replica-major cell key each replica's particles are one
+// index range, bounded by the bin offsets at the replica blocks.
+void Engine::update_ranges(int cells) {
+  auto& m = *impl_;
+  const int nrep = replicas();
+  std::vector<int> count(nrep);
+  for (int r = 0; r < nrep; ++r) count[r] = reps_[r].end - reps_[r].begin;
+  if (!batch()) {
+    reps_[0].begin = 0;
+    reps_[0].end = m.p.count;
+  } else {
+    auto offset = m.bins.offset;
+    auto begin = m.replica_begin;
+    Kokkos::parallel_for(
+        "kdem::replica_ranges", Kokkos::RangePolicy<ExecSpace>(0, nrep + 1),
+        KOKKOS_LAMBDA(const int r) { begin(r) = offset(r * cells); });
+    auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), begin);
+    for (int r = 0; r < nrep; ++r) {
+      reps_[r].begin = host(r);
+      reps_[r].end = host(r + 1);
+    }
+  }
+  for (int r = 0; r < nrep; ++r)
+    if (!reps_[r].retired) reps_[r].removed += count[r] - (reps_[r].end - reps_[r].begin);
+}
+
 void Engine::compute_forces(bool update_history, bool integrate) {
   auto& m = *impl_;
   kernels::StepParams sp;
-  sp.dt = options_.dt;
+  sp.dt = reps_[0].options.dt;
   sp.update_history = update_history;
   sp.integrate = integrate;
-  for (int d = 0; d < 3; ++d) sp.gravity[d] = options_.gravity[d];
-  // The one place where the scene's features pick the kernel variants.
-  auto run = [&](auto variant) {
+  auto forces = [&](auto variant, const auto& scene) {
     using Variant = decltype(variant);
-    kernels::pair_forces<ExecSpace, Variant>(m.p, m.list, options_.contact, sp, m.pair_overlap);
-    kernels::finish_forces<ExecSpace, Variant>(m.p, m.list, options_.walls, sp, m.wall_overlap);
+    kernels::pair_forces<ExecSpace, Variant>(m.p, m.list, scene, sp, m.pair_overlap);
+    kernels::finish_forces<ExecSpace, Variant>(m.p, m.list, scene, sp, m.wall_overlap);
+  };
+  // The one place where the features pick the kernel variants (for a batch, the
+  // union of its replicas': the specialised kernels equal the general ones to
+  // the bit, so a replica's result does not depend on its batch mates) and the
+  // way the kernels read the scene parameters.
+  auto run = [&](auto variant) {
+    if (batch()) {
+      Kokkos::deep_copy(m.replica_overlap, 0.0);
+      forces(variant, m.batch_scene());
+    } else {
+      forces(variant, kernels::OneScene{replica_params(reps_[0].options, false)});
+    }
   };
   if (features_.pair_friction)
     run(kernels::AllFeatures{});
@@ -212,14 +362,35 @@ void Engine::setup() {
   check();
 }
 
+void Engine::check_overlap(double batch_max, bool positions_advanced) {
+  if (!batch()) {
+    const double o = batch_max;
+    if (o > reps_[0].options.max_overlap_fraction) fail_overlap(0, step_, o, positions_advanced);
+    if (resolution(0, o) > 1.0) fail_overlap(0, step_, o, positions_advanced, resolution(0, o));
+    return;
+  }
+  // Nothing to look at unless the batch's largest overlap would fail some
+  // replica's limits (the usual case: no copy of the per-replica values).
+  bool suspect = false;
+  for (int r = 0; r < replicas(); ++r)
+    suspect = suspect || (!reps_[r].retired && (batch_max > reps_[r].options.max_overlap_fraction ||
+                                                resolution(r, batch_max) > 1.0));
+  if (!suspect) return;
+  auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->replica_overlap);
+  for (int r = 0; r < replicas(); ++r) {
+    if (reps_[r].retired) continue;
+    const double o = host(r);
+    if (o > reps_[r].options.max_overlap_fraction) fail_overlap(r, step_, o, positions_advanced);
+    if (resolution(r, o) > 1.0) fail_overlap(r, step_, o, positions_advanced, resolution(r, o));
+  }
+}
+
 void Engine::check() {
   auto& m = *impl_;
   double po = 0, wo = 0;
   Kokkos::deep_copy(po, m.pair_overlap);
   Kokkos::deep_copy(wo, m.wall_overlap);
-  const double o = std::max(po, wo);
-  if (o > options_.max_overlap_fraction) fail_overlap(step_, o, false);
-  if (resolution(o) > 1.0) fail_overlap(step_, o, false, resolution(o));
+  check_overlap(std::max(po, wo), false);
   const HostParticles s = snapshot();
   for (std::size_t i = 0; i < s.size(); ++i)
     for (int c = 0; c < 3; ++c)
@@ -230,47 +401,84 @@ void Engine::check() {
 void Engine::step() {
   if (!setup_done_) setup();
   auto& m = *impl_;
+  const double dt = reps_[0].options.dt;
+  auto integrate = [&](const auto& scene) {
+    return features_.rotation
+               ? kernels::initial_integrate<ExecSpace, true>(m.p, dt, scene, m.pair_overlap, m.wall_overlap)
+               : kernels::initial_integrate<ExecSpace, false>(m.p, dt, scene, m.pair_overlap, m.wall_overlap);
+  };
   const kernels::StepStatus status =
-      features_.rotation
-          ? kernels::initial_integrate<ExecSpace, true>(
-                m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap)
-          : kernels::initial_integrate<ExecSpace, false>(
-                m.p, options_.dt, options_.outlet, options_.outlet_below_y, m.pair_overlap, m.wall_overlap);
-  if (status.max_overlap > options_.max_overlap_fraction) fail_overlap(step_, status.max_overlap, true);
-  if (resolution(status.max_overlap) > 1.0)
-    fail_overlap(step_, status.max_overlap, true, resolution(status.max_overlap));
+      batch() ? integrate(m.batch_scene())
+              : integrate(kernels::OneScene{replica_params(reps_[0].options, false)});
+  check_overlap(status.max_overlap, true);
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
-  const double trigger = 0.5 * options_.skin;
+  // Batch-wide: one replica's trigger rebuilds every replica's list, which
+  // changes no trajectory (results do not depend on the rebuild schedule).
+  const double trigger = 0.5 * reps_[0].options.skin;
+  bool scheduled = false;
+  for (const Replica& rep : reps_)
+    scheduled = scheduled || (rep.options.rebuild_every > 0 && step_ % rep.options.rebuild_every == 0);
   if (status.below_outlet > 0)
     rebuild(true);
-  else if (status.max_disp2 > trigger * trigger ||
-           (options_.rebuild_every > 0 && step_ % options_.rebuild_every == 0))
+  else if (status.max_disp2 > trigger * trigger || scheduled)
     rebuild(false);
   compute_forces(/*update_history=*/true, /*integrate=*/true);
 }
 
 const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
 
-void Engine::set_walls(const WallSet& walls) {
-  if (walls.count > options_.walls.count)
-    throw std::logic_error("Engine::set_walls: the wall count may not grow during a run");
+void Engine::set_walls(const WallSet& walls) { set_walls(0, walls); }
+
+void Engine::set_outlet(bool enabled, double below_y) { set_outlet(0, enabled, below_y); }
+
+void Engine::set_walls(int r, const WallSet& walls) {
+  Replica& rep = reps_.at(r);
+  const std::string who =
+      batch() ? "Engine::set_walls (replica " + std::to_string(r) + ")" : "Engine::set_walls";
+  if (walls.count > rep.options.walls.count)
+    throw std::logic_error(who + ": the wall count may not grow during a run");
   WallSet next = walls;
   for (int w = 0; w < next.count; ++w) {
     // A wall keeps its history column; one without history cannot gain friction.
-    next.wall[w].history_column = options_.walls.wall[w].history_column;
-    if (next.wall[w].history_column < 0 && features_.specialized && wall_is_frictional(next.wall[w]))
-      throw std::logic_error("Engine::set_walls: wall " + std::to_string(w) + " was frictionless at set-up");
+    next.wall[w].history_column = rep.options.walls.wall[w].history_column;
+    if (next.wall[w].history_column < 0 && rep.features.specialized && wall_is_frictional(next.wall[w]))
+      throw std::logic_error(who + ": wall " + std::to_string(w) + " was frictionless at set-up");
   }
-  options_.walls = next;
+  rep.options.walls = next;
+  upload_params();
 }
 
-void Engine::set_outlet(bool enabled, double below_y) {
-  options_.outlet = enabled;
-  options_.outlet_below_y = below_y;
+void Engine::set_outlet(int r, bool enabled, double below_y) {
+  Replica& rep = reps_.at(r);
+  rep.options.outlet = enabled;
+  rep.options.outlet_below_y = below_y;
+  upload_params();
 }
+
+void Engine::retire(int r) {
+  Replica& rep = reps_.at(r);
+  if (rep.retired) return;
+  rep.retired = true;
+  purge_retired_ = true;
+  upload_params();
+  // A list build between steps changes no trajectory (as on a restore); before
+  // set-up, set-up's own build removes them.
+  if (setup_done_) rebuild(false);
+}
+
+bool Engine::retired(int r) const { return reps_.at(r).retired; }
+
+int Engine::particle_count(int r) const { return reps_.at(r).end - reps_.at(r).begin; }
+
+std::int64_t Engine::particles_removed(int r) const { return reps_.at(r).removed; }
+
+const EngineOptions& Engine::options(int r) const { return reps_.at(r).options; }
+
+std::int64_t Engine::id_offset(int r) const { return reps_.at(r).id_offset; }
 
 EngineState Engine::save_state() const {
+  if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
   const auto& p = impl_->p;
   const auto& list = impl_->list;
   EngineState st;
@@ -319,6 +527,7 @@ EngineState Engine::save_state() const {
 }
 
 void Engine::restore_state(const EngineState& st) {
+  if (batch()) throw std::logic_error("Engine::restore_state: checkpoints of a batch are not supported");
   auto& m = *impl_;
   auto& p = m.p;
   const int n = static_cast<int>(st.particles.size());
@@ -351,6 +560,7 @@ void Engine::restore_state(const EngineState& st) {
   // The rebuild above is the restore's own; the statistics continue the run's.
   stats_.list_builds = st.list_builds;
   stats_.particles_removed = st.particles_removed;
+  reps_[0].removed = st.particles_removed;
   setup_done_ = true;
 }
 
@@ -392,18 +602,22 @@ template <class Particles>
 std::size_t particle_bytes(const Particles& p) {
   return view_bytes(p.x) + view_bytes(p.v) + view_bytes(p.omega) + view_bytes(p.force) +
          view_bytes(p.torque) + view_bytes(p.x_at_build) + view_bytes(p.radius) + view_bytes(p.mass) +
-         view_bytes(p.id) + view_bytes(p.type) + view_bytes(p.flags) + view_bytes(p.wall_shear);
+         view_bytes(p.id) + view_bytes(p.type) + view_bytes(p.replica) + view_bytes(p.flags) +
+         view_bytes(p.wall_shear);
 }
 }  // namespace
 
-EngineFeatures Engine::features() const {
-  EngineFeatures f = features_;
-  f.outlet = options_.outlet;
-  f.walls = options_.walls.count;
+EngineFeatures Engine::features() const { return features(0); }
+
+EngineFeatures Engine::features(int r) const {
+  const Replica& rep = reps_.at(r);
+  EngineFeatures f = rep.features;
+  f.outlet = rep.options.outlet;
+  f.walls = rep.options.walls.count;
   f.wall_friction.clear();
   f.frictional_walls = 0;
-  for (int w = 0; w < options_.walls.count; ++w) {
-    const bool frictional = options_.walls.wall[w].history_column >= 0;
+  for (int w = 0; w < rep.options.walls.count; ++w) {
+    const bool frictional = rep.options.walls.wall[w].history_column >= 0;
     f.wall_friction.push_back(frictional);
     f.frictional_walls += frictional ? 1 : 0;
   }
@@ -421,6 +635,7 @@ std::size_t Engine::memory_bytes() const {
   bytes += view_bytes(m.bins.count) + view_bytes(m.bins.offset) + view_bytes(m.bins.cursor) +
            view_bytes(m.bins.order);
   bytes += view_bytes(m.sum_blocks) + view_bytes(m.ke_by_id);
+  bytes += view_bytes(m.params) + view_bytes(m.replica_overlap) + view_bytes(m.replica_begin);
   // UnorderedMap: keys, values, a next index and the hash head per slot, plus
   // its occupancy bitset (about one bit per slot).
   if (features_.pair_friction)
@@ -429,19 +644,37 @@ std::size_t Engine::memory_bytes() const {
   return bytes;
 }
 
-HostParticles Engine::snapshot() const {
+HostParticles Engine::snapshot() const { return snapshot_range(0, impl_->p.count, 0, reps_[0]); }
+
+HostParticles Engine::snapshot(int r) const {
+  const Replica& rep = reps_.at(r);
+  return snapshot_range(rep.begin, rep.end, rep.id_offset, rep);
+}
+
+namespace {
+// Host copy of rows [begin, end) of a device view (contiguous per component).
+template <class View>
+auto host_rows(const View& v, int begin, int end) {
+  return Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(),
+                                             Kokkos::subview(v, Kokkos::make_pair(begin, end)));
+}
+template <class View>
+auto host_rows(const View& v, int begin, int end, int c) {
+  return Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(),
+                                             Kokkos::subview(v, Kokkos::make_pair(begin, end), c));
+}
+}  // namespace
+
+HostParticles Engine::snapshot_range(int begin, int end, std::int64_t id_offset, const Replica& box) const {
   const auto& p = impl_->p;
-  auto x = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.x);
-  auto v = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.v);
-  auto w = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.omega);
-  auto radius = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.radius);
-  auto mass = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.mass);
-  auto id = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.id);
-  auto type = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.type);
+  auto radius = host_rows(p.radius, begin, end);
+  auto mass = host_rows(p.mass, begin, end);
+  auto id = host_rows(p.id, begin, end);
+  auto type = host_rows(p.type, begin, end);
   HostParticles out;
-  out.box_lo = template_.box_lo;
-  out.box_hi = template_.box_hi;
-  const int n = p.count;
+  out.box_lo = box.box_lo;
+  out.box_hi = box.box_hi;
+  const int n = end - begin;
   out.id.resize(n);
   out.type.resize(n);
   out.radius.resize(n);
@@ -450,20 +683,38 @@ HostParticles Engine::snapshot() const {
   out.v.resize(n);
   out.omega.resize(n);
   for (int i = 0; i < n; ++i) {
-    out.id[i] = id(i);
+    out.id[i] = id(i) - id_offset;
     out.type[i] = type(i);
     out.radius[i] = radius(i);
     out.mass[i] = mass(i);
-    for (int c = 0; c < 3; ++c) {
-      out.x[i][c] = x(i, c);
-      out.v[i][c] = v(i, c);
-      out.omega[i][c] = w(i, c);
+  }
+  for (int c = 0; c < 3; ++c) {
+    auto x = host_rows(p.x, begin, end, c);
+    auto v = host_rows(p.v, begin, end, c);
+    auto w = host_rows(p.omega, begin, end, c);
+    for (int i = 0; i < n; ++i) {
+      out.x[i][c] = x(i);
+      out.v[i][c] = v(i);
+      out.omega[i][c] = w(i);
     }
   }
   return out;
 }
 
 double Engine::kinetic_energy() const {
+  return kinetic_energy_range(0, impl_->p.count, 0, impl_->id_slots, impl_->p.capacity());
+}
+
+double Engine::kinetic_energy(int r) const {
+  const Replica& rep = reps_.at(r);
+  return kinetic_energy_range(rep.begin, rep.end, rep.id_offset, rep.id_slots, rep.initial_count);
+}
+
+// Particles [begin, end) whose ids lie in [id_offset, id_offset + slots). A
+// replica's call repeats its single run's sum exactly: the same slots, in the same
+// blocks of the same order.
+double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, int slots,
+                                    int capacity) const {
   const auto& p = impl_->p;
   auto v = p.v, w = p.omega;
   auto mass = p.mass, radius = p.radius;
@@ -472,12 +723,12 @@ double Engine::kinetic_energy() const {
   // Settling stops on this value, so it must not depend on the thread count nor
   // on the particles' memory order (which follows list rebuilds, and so differs
   // after a resume): the energies are placed by global id and summed in id order.
-  const int slots = impl_->id_slots;
-  if (static_cast<long>(slots) > 16L * p.capacity() + (1L << 20)) {
+  if (static_cast<long>(slots) > 16L * capacity + (1L << 20)) {
     // Very sparse ids: sum in memory order (still independent of the thread count).
     return kernels::deterministic_sum<ExecSpace>(
-        "kdem::kinetic_energy", p.count,
-        KOKKOS_LAMBDA(const int i) {
+        "kdem::kinetic_energy", end - begin,
+        KOKKOS_LAMBDA(const int k) {
+          const int i = begin + k;
           if (flags(i) & kFrozen) return 0.0;
           const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
           double e = 0.0;
@@ -486,12 +737,13 @@ double Engine::kinetic_energy() const {
         },
         impl_->sum_blocks);
   }
-  if (static_cast<int>(impl_->ke_by_id.extent(0)) < slots)
-    impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", slots);
+  if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
+    impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
   auto by_id = impl_->ke_by_id;
-  Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(0, slots)), 0.0);
+  const int first = static_cast<int>(id_offset);
+  Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(first, first + slots)), 0.0);
   Kokkos::parallel_for(
-      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
         const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
         double e = 0.0;
@@ -499,7 +751,8 @@ double Engine::kinetic_energy() const {
         by_id(id(i)) = 0.5 * e;
       });
   return kernels::deterministic_sum<ExecSpace>(
-      "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(k); }, impl_->sum_blocks);
+      "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(first + k); },
+      impl_->sum_blocks);
 }
 
 namespace {
@@ -513,19 +766,29 @@ double hertz_contact_time(double kn, double reff, double meff, double speed) {
 }  // namespace
 
 void Engine::fail_non_finite(std::int64_t step) const {
-  const HostParticles s = snapshot();
   std::ostringstream os;
   os << "step " << step << ": ";
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    bool bad = false;
-    for (int c = 0; c < 3; ++c)
-      bad = bad || !std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]);
-    if (bad) {
-      os << "particle id " << s.id[i] << " has a non-finite position, velocity or spin. ";
+  int culprit_replica = 0;
+  for (int r = 0; r < replicas(); ++r) {
+    const HostParticles s = snapshot(r);
+    bool found = false;
+    for (std::size_t i = 0; i < s.size() && !found; ++i) {
+      bool bad = false;
+      for (int c = 0; c < 3; ++c)
+        bad = bad || !std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]);
+      if (bad) {
+        if (batch()) os << "replica " << r << ": ";
+        os << "particle id " << s.id[i] << " has a non-finite position, velocity or spin. ";
+        found = true;
+      }
+    }
+    if (found) {
+      culprit_replica = r;
       break;
     }
   }
-  os << "Likely cause: dt = " << options_.dt << " is too large for kn = " << options_.contact.kn
+  const EngineOptions& o = reps_[culprit_replica].options;
+  os << "Likely cause: dt = " << o.dt << " is too large for kn = " << o.contact.kn
      << " (the contact is under-resolved); reduce run.dt.";
   throw SimulationError(os.str());
 }
@@ -535,29 +798,36 @@ void Engine::fail_non_finite(std::int64_t step) const {
 // applies at the expected speed; here they are checked at the overlap reached.
 // An under-resolved contact overshoots without ever overlapping much (it kicks
 // the spheres apart far faster than they came), so the overlap limit alone misses it.
-double Engine::resolution(double ratio) const {
+double Engine::resolution(int r, double ratio) const {
   if (!(ratio > 0.0)) return 0.0;
+  const Replica& rep = reps_[r];
   const double q = std::sqrt(ratio);
-  const double omega = std::sqrt(impl_->stiffness * q), rate = impl_->damping * q;
-  return 0.5 * options_.dt * std::max(omega, rate);
+  const double omega = std::sqrt(rep.stiffness * q), rate = rep.damping * q;
+  return 0.5 * rep.options.dt * std::max(omega, rate);
 }
 
-void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanced, double resolution) const {
-  HostParticles s = snapshot();
+void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions_advanced,
+                          double resolution) const {
+  const Replica& rep = reps_[r];
+  const EngineOptions& options = rep.options;
+  // Replica r's particles (local index k is engine index begin + k; its pairs
+  // and walls are all its own).
+  HostParticles s = snapshot(r);
+  const int begin = rep.begin;
   // The overlap was measured by the last force pass; when the first half-step has
   // already moved the particles, step them back (x - dt v) to find the culprits.
-  const auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->p.flags);
+  const auto flags = host_rows(impl_->p.flags, rep.begin, rep.end);
   if (positions_advanced)
     for (std::size_t i = 0; i < s.size(); ++i)
       if (!(flags(i) & kFrozen))
-        for (int c = 0; c < 3; ++c) s.x[i][c] -= options_.dt * s.v[i][c];
+        for (int c = 0; c < 3; ++c) s.x[i][c] -= options.dt * s.v[i][c];
   double worst = -1.0;
   std::string culprit;
   const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
   const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
-  for (int i = 0; i < impl_->p.count; ++i) {
-    for (int k = list_offsets(i); k < list_offsets(i + 1); ++k) {
-      const int j = list_partner(k);
+  for (int i = 0; i < static_cast<int>(s.size()); ++i) {
+    for (int k = list_offsets(begin + i); k < list_offsets(begin + i + 1); ++k) {
+      const int j = list_partner(k) - begin;
       double d2 = 0;
       for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
       const double q = (s.radius[i] + s.radius[j] - std::sqrt(d2)) / std::min(s.radius[i], s.radius[j]);
@@ -566,8 +836,8 @@ void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanc
         culprit = "particles id " + std::to_string(s.id[i]) + " and " + std::to_string(s.id[j]);
       }
     }
-    for (int w = 0; w < options_.walls.count; ++w) {
-      const WallParams& wall = options_.walls.wall[w];
+    for (int w = 0; w < options.walls.count; ++w) {
+      const WallParams& wall = options.walls.wall[w];
       const double dist = kernels::wall_offset(wall, s.x[i][wall.axis]);
       if (dist == 0.0 || std::fabs(dist) > s.radius[i]) continue;
       const double q = (s.radius[i] - std::fabs(dist)) / s.radius[i];
@@ -585,17 +855,19 @@ void Engine::fail_overlap(std::int64_t step, double ratio, bool positions_advanc
     mmin = std::min(mmin, s.mass[i]);
   }
   std::ostringstream os;
+  os << "step " << step << ": ";
+  if (batch()) os << "replica " << r << ": ";
   if (resolution > 1.0)
-    os << "step " << step << ": contact under-resolved: at an overlap of " << ratio
-       << " of the radius its Hertz stiffness needs dt < " << options_.dt / resolution
-       << " (explicit-integration limit), dt = " << options_.dt;
+    os << "contact under-resolved: at an overlap of " << ratio
+       << " of the radius its Hertz stiffness needs dt < " << options.dt / resolution
+       << " (explicit-integration limit), dt = " << options.dt;
   else
-    os << "step " << step << ": overlap of " << ratio
-       << " of the radius exceeds safety.max_overlap_fraction = " << options_.max_overlap_fraction;
+    os << "overlap of " << ratio
+       << " of the radius exceeds safety.max_overlap_fraction = " << options.max_overlap_fraction;
   if (!culprit.empty()) os << " (" << culprit << ")";
   const double speed = std::max(2 * vmax, 1e-3);
-  const double tc = hertz_contact_time(options_.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
-  os << ". Likely cause: dt = " << options_.dt << " is too large for kn = " << options_.contact.kn
+  const double tc = hertz_contact_time(options.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
+  os << ". Likely cause: dt = " << options.dt << " is too large for kn = " << options.contact.kn
      << " at impact speeds up to " << speed << " (Hertz contact time ~" << tc << "; dt <= " << tc / 50
      << " resolves it), or kn is too soft for the load.";
   throw SimulationError(os.str());

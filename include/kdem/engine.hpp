@@ -2,6 +2,7 @@
 // of LAMMPS' Verlet loop with fix nve/sphere.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <stdexcept>
@@ -74,9 +75,24 @@ struct EngineState {
   std::vector<std::array<double, 3>> pair_shear;
 };
 
+// One member of a batch: a scene of its own, as a single Engine would take it.
+struct ReplicaSpec {
+  EngineOptions options;
+  HostParticles particles;
+  std::vector<int> frozen_types;
+};
+
+// A single run, or a batch of independent replicas in one set of views
+// (docs/ensembles.md): each replica's trajectory is bit-identical to a single
+// Engine's on the same scene. The API without a replica index is the single
+// run's; on a batch it addresses replica 0 (options, features, set_walls,
+// set_outlet) or the whole batch (particle_count, snapshot, kinetic_energy).
 class Engine {
  public:
   Engine(const EngineOptions& options, const HostParticles& particles, const std::vector<int>& frozen_types);
+  // A batch: every replica must have the same dt and skin (a batch advances with
+  // one timestep and one neighbour list); everything else may differ.
+  explicit Engine(const std::vector<ReplicaSpec>& replicas);
   ~Engine();
   Engine(const Engine&) = delete;
   Engine& operator=(const Engine&) = delete;
@@ -89,6 +105,7 @@ class Engine {
   // Checks the state left by the last force evaluation (overlap, non-finite).
   void check();
   // Snapshot of the whole state / continue from one (instead of setup()).
+  // Single runs only (a batch throws std::logic_error).
   EngineState save_state() const;
   void restore_state(const EngineState& state);
   // Scene changes between phases (e.g. removing a temporary floor). The wall
@@ -96,6 +113,25 @@ class Engine {
   void set_walls(const WallSet& walls);
   void set_outlet(bool enabled, double below_y);
   const ParticleViews<MemSpace>& device_particles() const;
+
+  // --- Batches: replica r's own scene and results ---------------------------
+  int replicas() const { return static_cast<int>(reps_.size()); }
+  void set_walls(int replica, const WallSet& walls);
+  void set_outlet(int replica, bool enabled, double below_y);
+  // Removes the replica's particles now (the others continue unaffected); its
+  // results then read as empty. Irreversible.
+  void retire(int replica);
+  bool retired(int replica) const;
+  int particle_count(int replica) const;
+  // Mobile particles removed through the replica's outlet.
+  std::int64_t particles_removed(int replica) const;
+  // With the replica's own ids and box; bit-identical to a single run's values.
+  HostParticles snapshot(int replica) const;
+  double kinetic_energy(int replica) const;
+  EngineFeatures features(int replica) const;
+  const EngineOptions& options(int replica) const;
+  // Device id = file id + id_offset(replica) (ids are unique across the batch).
+  std::int64_t id_offset(int replica) const;
 
   std::int64_t current_step() const { return step_; }
   int particle_count() const;
@@ -106,32 +142,60 @@ class Engine {
   // Bytes held by the engine's device views (particles, scratch, lists, bins,
   // history map), at their current capacities.
   std::size_t memory_bytes() const;
-  const EngineOptions& options() const { return options_; }
+  const EngineOptions& options() const { return reps_[0].options; }
   // Copies the state to the host (for dumps and analysis).
   HostParticles snapshot() const;
   double kinetic_energy() const;  // translational + rotational, mobile particles
 
  private:
+  // Host-side bookkeeping of one replica (a single run has one).
+  struct Replica {
+    EngineOptions options;    // walls with their history columns
+    EngineFeatures features;  // its own, as its single run derives them
+    std::array<double, 3> box_lo{0, 0, 0}, box_hi{0, 0, 0};
+    std::int64_t id_offset = 0;
+    int id_slots = 0;       // max file id + 1
+    int initial_count = 0;  // particles at set-up
+    // Bounds for the resolution guard (see resolution()).
+    double stiffness = 0.0, damping = 0.0;
+    int begin = 0, end = 0;  // its particles' index range (contiguous after every list build)
+    std::int64_t removed = 0;
+    bool retired = false;
+  };
   struct Impl;
   std::unique_ptr<Impl> impl_;
-  EngineOptions options_;
+  std::vector<Replica> reps_;
   EngineStats stats_;
-  EngineFeatures features_;
+  EngineFeatures features_;  // the union over replicas: picks the kernel variant
   std::int64_t step_ = 0;
   bool setup_done_ = false;
-  HostParticles template_;  // box and host layout for snapshots
+  bool purge_retired_ = false;  // a retired replica still has particles in the views
 
+  struct SceneRef {
+    const EngineOptions* options;
+    const HostParticles* particles;
+    const std::vector<int>* frozen_types;
+  };
+  void init(const std::vector<SceneRef>& scenes);
+  bool batch() const { return reps_.size() > 1; }
+  void upload_params();
   void rebuild(bool remove_outlet, bool history_in_map = false);
+  void update_ranges(int cells_per_replica);
   void compute_forces(bool update_history, bool integrate);
   void load_history_map(const EngineState& state);
+  // Overlap and resolution guards: `batch_max` is the largest overlap over the
+  // batch; each replica is checked against its own limits.
+  void check_overlap(double batch_max, bool positions_advanced);
+  HostParticles snapshot_range(int begin, int end, std::int64_t id_offset, const Replica& box) const;
+  double kinetic_energy_range(int begin, int end, std::int64_t id_offset, int slots, int capacity) const;
   [[noreturn]] void fail_non_finite(std::int64_t step) const;
   // `resolution` > 1: the contact's stiffness at this overlap breaks the explicit
   // stability limit (see resolution()); the message then says so.
-  [[noreturn]] void fail_overlap(std::int64_t step, double ratio, bool positions_advanced,
+  [[noreturn]] void fail_overlap(int replica, std::int64_t step, double ratio, bool positions_advanced,
                                  double resolution = 0.0) const;
   // dt / (explicit-integration limit) for the stiffest contact that an overlap of
-  // `ratio` of the smaller radius can be (an upper bound; > 1 is unstable).
-  double resolution(double ratio) const;
+  // `ratio` of the smaller radius can be in replica r (an upper bound; > 1 is unstable).
+  double resolution(int replica, double ratio) const;
 };
 
 }  // namespace kdem

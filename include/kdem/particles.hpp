@@ -21,14 +21,16 @@ struct ParticleViews {
   vec3_view x, v, omega, force, torque, x_at_build;  // torque: empty when no torque can arise
   real_view radius, mass;
   int_view id, type;
+  int_view replica;  // batch member of each particle; empty in a single run
   flag_view flags;
   history_view wall_shear;  // (particle, wall.history_column + component)
   int count = 0;            // particles in use; views hold `capacity()`
 
   int capacity() const { return static_cast<int>(x.extent(0)); }
 
-  // wall_columns: 3 per wall that keeps history; rotation: whether torques exist.
-  void allocate(int n, int wall_columns, bool rotation, const std::string& prefix) {
+  // wall_columns: 3 per wall that keeps history; rotation: whether torques exist;
+  // batch: several replicas share the views (a single run stores no replica index).
+  void allocate(int n, int wall_columns, bool rotation, const std::string& prefix, bool batch = false) {
     auto alloc = [&](const char* name) {
       return Kokkos::view_alloc(Kokkos::WithoutInitializing, prefix + name);
     };
@@ -42,6 +44,7 @@ struct ParticleViews {
     mass = real_view(alloc("mass"), n);
     id = int_view(alloc("id"), n);
     type = int_view(alloc("type"), n);
+    replica = int_view(alloc("replica"), batch ? n : 0);
     flags = flag_view(alloc("flags"), n);
     wall_shear = history_view(alloc("wall_shear"), wall_columns > 0 ? n : 0, wall_columns);
   }

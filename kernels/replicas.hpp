@@ -1,0 +1,54 @@
+// Per-replica scene parameters, and the two ways the kernels read them.
+//
+// A batch runs several independent scenes ("replicas") in one set of views. The
+// kernels are templated on a Scene accessor, picked once in Engine: OneScene (a
+// single run) captures the one parameter set by value, exactly as the kernels did
+// before batches existed, so the single-replica path neither reads a replica
+// index nor touches extra memory; BatchScene looks the parameters up by the
+// particle's replica.
+#pragma once
+
+#include <Kokkos_Core.hpp>
+
+#include "kdem/types.hpp"
+
+namespace kdem {
+namespace kernels {
+
+// What may differ between the replicas of a batch, as the kernels need it.
+struct ReplicaParams {
+  ContactParams contact;
+  WallSet walls;
+  double gravity[3];
+  int outlet;  // 1: particles below outlet_below_y leave at the next list build
+  double outlet_below_y;
+  int retired;  // 1: every particle of the replica leaves at the next list build
+};
+
+struct OneScene {
+  ReplicaParams params;
+  KOKKOS_INLINE_FUNCTION const ReplicaParams& operator()(int) const { return params; }
+  // A single run reads its overlap from the kernels' own max reductions.
+  KOKKOS_INLINE_FUNCTION void record_overlap(int, double) const {}
+};
+
+template <class MemorySpace>
+struct BatchScene {
+  Kokkos::View<const ReplicaParams*, MemorySpace> params;
+  Kokkos::View<const int*, MemorySpace> replica;  // per particle
+  // Per replica: largest overlap / radius of this force pass (pairs and walls),
+  // so each replica's safety limits are checked against its own contacts.
+  Kokkos::View<double*, MemorySpace> overlap;
+
+  KOKKOS_INLINE_FUNCTION const ReplicaParams& operator()(int i) const { return params(replica(i)); }
+  KOKKOS_INLINE_FUNCTION void record_overlap(int i, double ratio) const {
+    double* slot = &overlap(replica(i));
+    // The plain read skips the atomic for nearly every contact (a replica's
+    // maximum is set by a few of them), so contention stays low on a GPU; a
+    // stale read only costs an atomic that turns out unnecessary.
+    if (ratio > *slot) Kokkos::atomic_fetch_max(slot, ratio);
+  }
+};
+
+}  // namespace kernels
+}  // namespace kdem

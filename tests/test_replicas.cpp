@@ -1,0 +1,337 @@
+// Replicas: several scenes in one engine (one set of views, one launch per kernel
+// per step). The contract tested here: each replica's trajectory, kinetic energy,
+// particle count and outlet removals equal, to the bit, a single Engine's on the
+// same scene, whatever its batch mates are, on 1 and 2 threads:
+//  - different scenes (particle counts, friction, walls, gravity, outlet) in one
+//    batch, including two identical replicas occupying the same coordinates;
+//  - per-replica wall and outlet changes mid-run;
+//  - retiring one replica mid-run leaves the others unaffected;
+//  - a failing replica is named in the error; a batch rejects mixed dt.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <numeric>
+#include <string>
+#include <vector>
+
+#include "kdem/compat.hpp"
+#include "kdem/engine.hpp"
+#include "test_scenes.hpp"
+#include "test_util.hpp"
+
+namespace {
+
+using namespace kdem_test;
+
+// A scene change applied before step `step` (0-based): new walls or outlet.
+struct Change {
+  int step;
+  bool walls;  // false: outlet
+  kdem::WallSet wall_set;
+  bool outlet = false;
+  double below_y = 0.0;
+};
+
+struct Scenario {
+  kdem::EngineOptions options;
+  kdem::HostParticles particles;
+  std::vector<int> frozen{2};
+  std::vector<Change> changes;
+};
+
+// Spheres of box_of_spheres(seed, n) with pair friction mu, kn, gravity (gx, gy)
+// and walls (x, then z, then a floor plane), each given by its mu (< 0: absent).
+Scenario scenario(unsigned seed, std::size_t n, double mu, double kn, double gx, double gy,
+                  std::vector<double> wall_mu) {
+  Scenario s;
+  s.options.dt = 1e-4;
+  s.options.contact.mu = mu;
+  s.options.contact.kn = kn;
+  s.options.gravity[0] = gx;
+  s.options.gravity[1] = gy;
+  kdem::WallParams walls[3] = {wall(0, 0.0, 12.0, 0.0), wall(2, 0.0, 3.0, 0.0), wall(1, 1.0, 0.0, 0.0)};
+  walls[2].has_hi = false;  // the floor has no ceiling
+  for (std::size_t w = 0; w < wall_mu.size(); ++w) {
+    kdem::WallParams& to = s.options.walls.wall[s.options.walls.count++];
+    to = walls[w];
+    to.contact.mu = wall_mu[w];
+  }
+  s.particles = box_of_spheres(seed, n);
+  return s;
+}
+
+// Frictional pairs and walls; an outlet opens at step 2000.
+Scenario frictional() {
+  Scenario s = scenario(7, 336, 0.5, 2.0e5, 0.0, -5.0, {0.3, 0.3});
+  s.options.contact.gamma_t = 20.0;
+  Change open{2000, false, {}, true, 1.5};
+  s.changes = {open};
+  return s;
+}
+
+// Frictionless pairs, one frictional wall and a floor plane at y = 1 that is
+// removed at step 1000 (set_walls shrinks the wall count) as the outlet opens.
+Scenario draining() {
+  Scenario s = scenario(11, 250, 0.0, 3.0e5, 0.0, -9.81, {0.5, 0.0, 0.0});
+  Change no_floor{1000, true, s.options.walls};
+  no_floor.wall_set.count = 2;
+  Change open{1000, false, {}, true, 1.6};
+  s.changes = {no_floor, open};
+  return s;
+}
+
+// No friction at all (a single run has no rotation; in a batch it runs in the
+// union variant), another contact law, sideways gravity; its wall goes at 1500.
+Scenario frictionless() {
+  Scenario s = scenario(13, 300, 0.0, 1.0e5, 0.5, -3.0, {0.0});
+  s.options.contact.gamma_n = 30.0;
+  Change no_walls{1500, true, {}};
+  no_walls.wall_set.count = 0;
+  s.changes = {no_walls};
+  return s;
+}
+
+template <class Apply>
+void apply_changes(const Scenario& s, int step, Apply&& apply) {
+  for (const Change& c : s.changes)
+    if (c.step == step) apply(c);
+}
+
+struct Result {
+  kdem::HostParticles state;  // sorted by id
+  std::vector<double> kinetic;
+  std::int64_t removed = 0;
+  int count = 0;
+};
+
+kdem::HostParticles sorted_by_id(const kdem::HostParticles& p) {
+  std::vector<std::size_t> order(p.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
+  kdem::HostParticles out;
+  out.box_lo = p.box_lo;
+  out.box_hi = p.box_hi;
+  for (std::size_t k : order) {
+    out.id.push_back(p.id[k]);
+    out.type.push_back(p.type[k]);
+    out.radius.push_back(p.radius[k]);
+    out.mass.push_back(p.mass[k]);
+    out.x.push_back(p.x[k]);
+    out.v.push_back(p.v[k]);
+    out.omega.push_back(p.omega[k]);
+  }
+  return out;
+}
+
+constexpr int kKineticEvery = 250;
+
+Result run_single(const Scenario& s, int steps) {
+  kdem::Engine e(s.options, s.particles, s.frozen);
+  Result r;
+  for (int k = 0; k < steps; ++k) {
+    apply_changes(s, k, [&](const Change& c) {
+      if (c.walls)
+        e.set_walls(c.wall_set);
+      else
+        e.set_outlet(c.outlet, c.below_y);
+    });
+    e.step();
+    if ((k + 1) % kKineticEvery == 0) r.kinetic.push_back(e.kinetic_energy());
+  }
+  r.state = sorted_by_id(e.snapshot());
+  r.removed = e.stats().particles_removed;
+  r.count = e.particle_count();
+  return r;
+}
+
+// All scenarios in one engine; `retire` >= 0 retires that replica before step
+// `retire_step`.
+std::vector<Result> run_batch(const std::vector<Scenario>& scenarios, int steps, int retire = -1,
+                              int retire_step = -1, kdem::EngineStats* stats = nullptr) {
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : scenarios) specs.push_back({s.options, s.particles, s.frozen});
+  kdem::Engine e(specs);
+  const int n = static_cast<int>(scenarios.size());
+  std::vector<Result> out(n);
+  for (int k = 0; k < steps; ++k) {
+    if (k == retire_step) e.retire(retire);
+    for (int r = 0; r < n; ++r)
+      apply_changes(scenarios[r], k, [&](const Change& c) {
+        if (c.walls)
+          e.set_walls(r, c.wall_set);
+        else
+          e.set_outlet(r, c.outlet, c.below_y);
+      });
+    e.step();
+    if ((k + 1) % kKineticEvery == 0)
+      for (int r = 0; r < n; ++r) out[r].kinetic.push_back(e.kinetic_energy(r));
+  }
+  for (int r = 0; r < n; ++r) {
+    out[r].state = sorted_by_id(e.snapshot(r));
+    out[r].removed = e.particles_removed(r);
+    out[r].count = e.particle_count(r);
+  }
+  if (stats) *stats = e.stats();
+  return out;
+}
+
+// Bit-identical (== also equates +0 and -0: the union kernel variant may add an
+// exactly-zero torque to a frictionless replica's zero spin).
+void expect_same(const Result& batch, const Result& single, const std::string& what) {
+  SCOPED_TRACE(what);
+  EXPECT_EQ(batch.count, single.count);
+  EXPECT_EQ(batch.removed, single.removed);
+  ASSERT_EQ(batch.state.size(), single.state.size());
+  int mismatches = 0;
+  std::int64_t first = -1;
+  for (std::size_t i = 0; i < batch.state.size(); ++i) {
+    ASSERT_EQ(batch.state.id[i], single.state.id[i]);
+    int m = 0;
+    for (int c = 0; c < 3; ++c) {
+      m += batch.state.x[i][c] != single.state.x[i][c];
+      m += batch.state.v[i][c] != single.state.v[i][c];
+      m += batch.state.omega[i][c] != single.state.omega[i][c];
+    }
+    if (m > 0 && first < 0) first = batch.state.id[i];
+    mismatches += m;
+  }
+  EXPECT_EQ(mismatches, 0) << "first differing particle id " << first;
+  ASSERT_EQ(batch.kinetic.size(), single.kinetic.size());
+  for (std::size_t k = 0; k < batch.kinetic.size(); ++k)
+    EXPECT_EQ(batch.kinetic[k], single.kinetic[k]) << "kinetic energy after step " << (k + 1) * kKineticEvery;
+}
+
+// Every value of every replica, in hexadecimal floating point (exact).
+std::string serialize(const std::vector<Result>& results) {
+  std::string s;
+  char buf[128];
+  for (std::size_t r = 0; r < results.size(); ++r) {
+    s += "replica " + std::to_string(r) + " removed " + std::to_string(results[r].removed) + "\n";
+    const auto& p = results[r].state;
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      s += std::to_string(p.id[i]);
+      for (int c = 0; c < 3; ++c) {
+        std::snprintf(buf, sizeof buf, " %a %a %a", p.x[i][c], p.v[i][c], p.omega[i][c]);
+        s += buf;
+      }
+      s += "\n";
+    }
+    for (double e : results[r].kinetic) {
+      std::snprintf(buf, sizeof buf, "%a\n", e);
+      s += buf;
+    }
+  }
+  return s;
+}
+
+constexpr int kSteps = 3000;
+
+// Replica 3 is replica 0 again, at the same coordinates: the two interpenetrate
+// completely, and must not feel each other. The other scenes fill the same box.
+std::vector<Scenario> study() { return {frictional(), draining(), frictionless(), frictional()}; }
+
+TEST(Replicas, EachReplicaEqualsItsSingleRun) {
+  const std::vector<Scenario> scenarios = study();
+  kdem::EngineStats stats;
+  const std::vector<Result> batch = run_batch(scenarios, kSteps, -1, -1, &stats);
+  for (std::size_t r = 0; r < scenarios.size(); ++r) {
+    const Result single = run_single(scenarios[r], kSteps);
+    expect_same(batch[r], single, "replica " + std::to_string(r));
+  }
+  // The scenes did what they are meant to: the outlets removed spheres, and the
+  // batch rebuilt its list more often than any single run.
+  EXPECT_GT(batch[0].removed, 0);
+  EXPECT_GT(batch[1].removed, 5);
+  EXPECT_EQ(batch[2].removed, 0);
+  EXPECT_EQ(stats.particles_removed, batch[0].removed + batch[1].removed + batch[3].removed);
+  // Friction made a difference (the comparisons are not vacuous).
+  EXPECT_NE(batch[0].kinetic.back(), batch[2].kinetic.back());
+  // The child process of OneThreadGivesTheSameBatch: hand the batch back.
+  if (const char* out = std::getenv("KDEM_REPLICA_STATE_OUT")) write_text(out, serialize(batch));
+}
+
+// The same test on one thread, in a child process (Kokkos' thread count is fixed
+// for a process); its batch must equal this process's, value for value.
+TEST(Replicas, OneThreadGivesTheSameBatch) {
+  if (std::getenv("KDEM_REPLICA_STATE_OUT")) GTEST_SKIP() << "child process";
+  const fs::path dir = scratch_dir();
+  const fs::path out = dir / "one_thread.txt";
+  const CommandResult child = run_command(
+      "OMP_NUM_THREADS=1 OMP_WAIT_POLICY=passive KDEM_REPLICA_STATE_OUT='" + out.string() + "' /proc/" +
+          std::to_string(getpid()) + "/exe --gtest_filter=Replicas.EachReplicaEqualsItsSingleRun",
+      dir);
+  ASSERT_EQ(child.exit_code, 0) << child.output;
+  const std::vector<Result> here = run_batch(study(), kSteps);
+  const std::string one = read_text(out);
+  ASSERT_FALSE(one.empty());
+  EXPECT_TRUE(one == serialize(here)) << "the 1-thread batch differs from the " +
+                                             std::to_string(kdem::compat::concurrency<kdem::ExecSpace>()) +
+                                             "-thread batch";
+}
+
+TEST(Replicas, RetiringOneLeavesTheOthersBitIdentical) {
+  const std::vector<Scenario> scenarios = {frictional(), draining(), frictionless()};
+  const int steps = 2500;
+  const std::vector<Result> batch = run_batch(scenarios, steps, /*retire=*/1, /*retire_step=*/700);
+  expect_same(batch[0], run_single(scenarios[0], steps), "replica 0");
+  expect_same(batch[2], run_single(scenarios[2], steps), "replica 2");
+  EXPECT_EQ(batch[1].count, 0);
+  EXPECT_EQ(batch[1].state.size(), 0u);
+  EXPECT_EQ(batch[1].kinetic.back(), 0.0);
+}
+
+TEST(Replicas, RetiringBeforeTheFirstStepAndRetiredQueries) {
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : {frictionless(), frictional()})
+    specs.push_back({s.options, s.particles, s.frozen});
+  kdem::Engine e(specs);
+  EXPECT_EQ(e.replicas(), 2);
+  EXPECT_EQ(e.particle_count(0), static_cast<int>(specs[0].particles.size()));
+  e.retire(0);
+  EXPECT_TRUE(e.retired(0));
+  EXPECT_FALSE(e.retired(1));
+  for (int k = 0; k < 200; ++k) e.step();
+  EXPECT_EQ(e.particle_count(0), 0);
+  EXPECT_EQ(e.particle_count(1), e.particle_count());
+  EXPECT_EQ(e.particles_removed(1), 0);
+  EXPECT_EQ(e.stats().particles_removed, 0);  // retiring is not an outlet removal
+  kdem::Engine single(specs[1].options, specs[1].particles, specs[1].frozen_types);
+  for (int k = 0; k < 200; ++k) single.step();
+  EXPECT_EQ(e.kinetic_energy(1), single.kinetic_energy());
+  // Ids: replica 1's are offset on the device and translated back in snapshots.
+  EXPECT_GT(e.id_offset(1), 0);
+  const kdem::HostParticles s = sorted_by_id(e.snapshot(1));
+  EXPECT_EQ(s.id.front(), 1);
+}
+
+TEST(Replicas, AFailingReplicaIsNamed) {
+  Scenario bad = frictionless();
+  // Two spheres 0.3 apart (overlap 0.7 of the radius, the limit is 0.5).
+  bad.particles.x[40] = bad.particles.x[41];
+  bad.particles.x[40][1] += 0.3;
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : {frictional(), draining(), bad})
+    specs.push_back({s.options, s.particles, s.frozen});
+  kdem::Engine e(specs);
+  try {
+    e.step();
+    FAIL() << "no error";
+  } catch (const kdem::SimulationError& err) {
+    const std::string what = err.what();
+    EXPECT_NE(what.find("replica 2:"), std::string::npos) << what;
+    EXPECT_NE(what.find("particles id"), std::string::npos) << what;
+  }
+}
+
+TEST(Replicas, ABatchSharesItsTimestep) {
+  Scenario other = frictionless();
+  other.options.dt = 2e-4;
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : {frictional(), other}) specs.push_back({s.options, s.particles, s.frozen});
+  EXPECT_THROW(kdem::Engine e(specs), std::invalid_argument);
+}
+
+}  // namespace
