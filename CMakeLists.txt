@@ -27,7 +27,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
 
 # GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
-set_source_files_properties(src/analysis.cpp src/accuracy.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(src/analysis.cpp src/accuracy.cpp src/stress.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
 
@@ -79,7 +79,8 @@ add_library(kdem_core STATIC
   src/run.cpp
   src/scene.cpp
   src/snapshot.cpp
-  src/stability.cpp)
+  src/stability.cpp
+  src/stress.cpp)
 target_include_directories(kdem_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include
   ${CMAKE_CURRENT_SOURCE_DIR})

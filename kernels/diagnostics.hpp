@@ -138,5 +138,133 @@ long long opening_volume_fixed(const ParticleViews<MemorySpace>& p, const Hopper
   return total;
 }
 
+// --- coarse-grained stress in horizontal slabs (docs/hopper.md, "Stress") ------
+
+// Slabs y in [y0 + k h, y0 + (k + 1) h), k < slabs, spanning the whole width and
+// depth (volume = h * area).
+struct StressProbe {
+  double y0;
+  double h;
+  int slabs;
+  double area;  // width * depth
+};
+
+// Components of each slab's tensor, row-major sigma_ab (a: force or velocity
+// component, b: branch or velocity component).
+constexpr int kStressComponents = 9;
+// Per-sample slab sums of pass 1: mass, then momentum x, y, z.
+constexpr int kSlabMoments = 4;
+
+template <class MemorySpace>
+struct StressAccumulators {
+  using acc_view = Kokkos::View<long long*, MemorySpace>;
+  // Sums over samples, fixed point: stresses (already divided by the slab volume)
+  // and the mass of the mobile spheres whose centre is in the slab.
+  acc_view contact, kinetic, mass;
+  // One sample's pass-1 moments (slab * kSlabMoments + c); scratch, reset per sample.
+  acc_view moments;
+  void allocate(const StressProbe& p) {
+    contact = acc_view("kdem::stress_contact", static_cast<std::size_t>(p.slabs) * kStressComponents);
+    kinetic = acc_view("kdem::stress_kinetic", static_cast<std::size_t>(p.slabs) * kStressComponents);
+    mass = acc_view("kdem::stress_mass", p.slabs);
+    moments = acc_view("kdem::stress_moments", static_cast<std::size_t>(p.slabs) * kSlabMoments);
+  }
+};
+
+// Slab of height y (may be out of range: < 0 or >= slabs).
+KOKKOS_INLINE_FUNCTION int slab_of(const StressProbe& pr, double y) {
+  const double u = (y - pr.y0) / pr.h;
+  return u < 0 ? -1 : (u >= pr.slabs ? pr.slabs : static_cast<int>(u));
+}
+
+// Slab of a sphere's centre for the kinetic part: -1 for frozen spheres and out of range.
+KOKKOS_INLINE_FUNCTION int mobile_slab(const StressProbe& pr, std::uint32_t flags, double y) {
+  const int s = slab_of(pr, y);
+  return ((flags & kFrozen) || s >= pr.slabs) ? -1 : s;
+}
+
+// Adds one sample of the slab stresses, compressive positive:
+//   contact: (1/V) sum over touching pairs of f_a r_b w, f the force on i, r = x_i - x_j,
+//            w the fraction of the branch's vertical extent inside the slab;
+//   kinetic: (1/V) sum over mobile spheres with centre in the slab of m v'_a v'_b,
+//            v' = v - (the slab's mass-weighted mean velocity in this sample).
+// Both f r and the bounds of the branch are symmetric in i <-> j (IEEE negation is
+// exact), so a contribution does not depend on which particle owns the pair; all
+// sums are integer atomics, so the result is the same for any thread count and
+// any particle order (a resumed run sorts its particles differently).
+// Leaves this sample's per-slab mass and momentum in acc.moments.
+template <class ExecSpace, class MemorySpace>
+void accumulate_stress(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
+                       const StressProbe& probe, const StressAccumulators<MemorySpace>& acc) {
+  auto x = p.x, v = p.v;
+  auto mass = p.mass;
+  auto flags = p.flags;
+  auto owner = list.owner, partner = list.partner;
+  auto force_terms = list.force_terms;
+  auto touch = list.touch;
+  const StressAccumulators<MemorySpace> a = acc;
+  const StressProbe pr = probe;
+  const double inv_volume = 1.0 / (pr.h * pr.area);
+  Kokkos::deep_copy(a.moments, 0LL);
+  // Contacts: the branch is split between the slabs it crosses in proportion to its
+  // vertical extent inside each, so that a thin slab sees the force carried across
+  // it (with the midpoint rule a 1 d slab would hold 0, 1 or 2 contacts per sphere).
+  Kokkos::parallel_for(
+      "kdem::stress_contacts", Kokkos::RangePolicy<ExecSpace>(0, list.pairs), KOKKOS_LAMBDA(const int k) {
+        if (!touch(k)) return;
+        const int i = owner(k), j = partner(k);
+        const double r[3] = {x(i, 0) - x(j, 0), x(i, 1) - x(j, 1), x(i, 2) - x(j, 2)};
+        const double f[3] = {force_terms(k, 0), force_terms(k, 1), force_terms(k, 2)};
+        const double ylo = x(i, 1) < x(j, 1) ? x(i, 1) : x(j, 1);
+        const double yhi = x(i, 1) < x(j, 1) ? x(j, 1) : x(i, 1);
+        const double extent = yhi - ylo;
+        int k0 = slab_of(pr, ylo), k1 = slab_of(pr, yhi);
+        if (k1 < 0 || k0 >= pr.slabs) return;
+        if (k0 < 0) k0 = 0;
+        if (k1 >= pr.slabs) k1 = pr.slabs - 1;
+        for (int s = k0; s <= k1; ++s) {
+          double w = 1.0;  // a horizontal branch lies in one slab
+          if (extent > 0) {
+            const double lo = pr.y0 + s * pr.h, hi = lo + pr.h;
+            const double seg = (yhi < hi ? yhi : hi) - (ylo > lo ? ylo : lo);
+            w = seg / extent;
+          }
+          if (!(w > 0)) continue;
+          const double scale = w * inv_volume;
+          for (int c = 0; c < 3; ++c)
+            for (int b = 0; b < 3; ++b)
+              Kokkos::atomic_add(&a.contact(s * kStressComponents + 3 * c + b),
+                                 to_fixed(f[c] * r[b] * scale));
+        }
+      });
+  // Pass 1: each slab's mass and momentum in this sample (mobile spheres, by centre).
+  Kokkos::parallel_for(
+      "kdem::stress_moments", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+        const int s = mobile_slab(pr, flags(i), x(i, 1));
+        if (s < 0) return;
+        const double m = mass(i);
+        Kokkos::atomic_add(&a.moments(s * kSlabMoments), to_fixed(m));
+        for (int c = 0; c < 3; ++c)
+          Kokkos::atomic_add(&a.moments(s * kSlabMoments + 1 + c), to_fixed(m * v(i, c)));
+      });
+  // Pass 2: velocity fluctuations about the slab's mean (the mean from the integer
+  // sums of pass 1, so it too is independent of the thread count).
+  Kokkos::parallel_for(
+      "kdem::stress_kinetic", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+        const int s = mobile_slab(pr, flags(i), x(i, 1));
+        if (s < 0) return;
+        const double m = mass(i);
+        const double ms = static_cast<double>(a.moments(s * kSlabMoments));
+        double dv[3];
+        for (int c = 0; c < 3; ++c)
+          dv[c] = v(i, c) - static_cast<double>(a.moments(s * kSlabMoments + 1 + c)) / ms;
+        Kokkos::atomic_add(&a.mass(s), to_fixed(m));
+        for (int c = 0; c < 3; ++c)
+          for (int b = 0; b < 3; ++b)
+            Kokkos::atomic_add(&a.kinetic(s * kStressComponents + 3 * c + b),
+                               to_fixed(m * dv[c] * dv[b] * inv_volume));
+      });
+}
+
 }  // namespace kernels
 }  // namespace kdem

@@ -252,6 +252,8 @@ void Engine::step() {
 
 const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
 
+const PairList<MemSpace>& Engine::device_pairs() const { return impl_->list; }
+
 void Engine::set_walls(const WallSet& walls) {
   if (walls.count > options_.walls.count)
     throw std::logic_error("Engine::set_walls: the wall count may not grow during a run");

@@ -10,6 +10,7 @@
 #include "kdem/run.hpp"
 #include "kdem/snapshot.hpp"
 #include "kdem/stability.hpp"
+#include "kdem/stress.hpp"
 #include "kernels/diagnostics.hpp"
 
 #include <nlohmann/json.hpp>
@@ -131,6 +132,8 @@ struct HopperProgress {
   std::vector<double> t, n;               // N(t)
   std::vector<double> pack_t, pack_phi;   // packing fraction samples
   std::int64_t flow_samples = 0;          // samples in the accumulators
+  std::int64_t stress_samples = 0;        // samples in the stress accumulators
+  std::vector<double> stress_surface;     // free-surface height of each stress sample
   std::int64_t dump_bytes = 0;            // LAMMPS dump size at the checkpoint
 };
 
@@ -201,7 +204,17 @@ kernels::HopperProbe make_probe(const HopperConfig& h, double g) {
   return p;
 }
 
+kernels::StressProbe make_stress_probe(const HopperConfig& h) {
+  kernels::StressProbe p;
+  p.y0 = 0.0;  // the base
+  p.h = h.stress_slab;
+  p.slabs = std::max(1, static_cast<int>(std::ceil(h.height / h.stress_slab - 1e-9)));
+  p.area = h.width * h.depth;
+  return p;
+}
+
 using Acc = kernels::FlowAccumulators<MemSpace>;
+using StressAcc = kernels::StressAccumulators<MemSpace>;
 
 std::vector<std::int64_t> to_host(const Acc::acc_view& v) {
   auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
@@ -235,14 +248,18 @@ std::vector<std::int64_t> to_i64(const std::vector<int>& v) { return std::vector
 
 // --- checkpoints -------------------------------------------------------------
 
-const char* kAccNames[] = {"exit_count", "exit_h", "field_count", "field_vx", "field_vy", "centre_count", "centre_vy"};
+const char* kAccNames[] = {"exit_count",   "exit_h",    "field_count",    "field_vx",       "field_vy",
+                           "centre_count", "centre_vy", "stress_contact", "stress_kinetic", "stress_mass"};
+// Positions of the stress sums in acc_list (and in the host copies of it).
+enum : std::size_t { kAccStressContact = 7, kAccStressKinetic = 8, kAccStressMass = 9 };
 
-std::vector<Acc::acc_view> acc_list(const Acc& a) {
-  return {a.exit_count, a.exit_h, a.field_count, a.field_vx, a.field_vy, a.centre_count, a.centre_vy};
+std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
+  return {a.exit_count,   a.exit_h,    a.field_count, a.field_vx, a.field_vy,
+          a.centre_count, a.centre_vy, s.contact,     s.kinetic,  s.mass};
 }
 
 void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
-                      const Acc& acc) {
+                      const Acc& acc, const StressAcc& stress) {
   const fs::path final_path = out / "checkpoint.h5";
   const fs::path tmp = out / "checkpoint.h5.tmp";
   {
@@ -269,6 +286,8 @@ void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& eng
     f.attr("/progress", "last_removal", hp.last_removal);
     f.attr("/progress", "last_count", hp.last_count);
     f.attr("/progress", "flow_samples", hp.flow_samples);
+    f.attr("/progress", "stress_samples", hp.stress_samples);
+    f.write("/progress/stress_surface", hp.stress_surface);
     f.attr("/progress", "dump_bytes", hp.dump_bytes);
     f.write("/progress/settle_t", hp.settle_t);
     f.write("/progress/settle_ke", hp.settle_ke_series);
@@ -276,7 +295,7 @@ void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& eng
     f.write("/progress/n", hp.n);
     f.write("/progress/pack_t", hp.pack_t);
     f.write("/progress/pack_phi", hp.pack_phi);
-    const auto views = acc_list(acc);
+    const auto views = acc_list(acc, stress);
     for (std::size_t k = 0; k < views.size(); ++k) f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
     const HostParticles& p = st.particles;
     f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
@@ -315,6 +334,8 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vecto
   hp.last_removal = f.attr_int("/progress", "last_removal");
   hp.last_count = f.attr_int("/progress", "last_count");
   hp.flow_samples = f.attr_int("/progress", "flow_samples");
+  hp.stress_samples = f.attr_int("/progress", "stress_samples");
+  hp.stress_surface = f.read_double("/progress/stress_surface");
   hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
   hp.settle_t = f.read_double("/progress/settle_t");
   hp.settle_ke_series = f.read_double("/progress/settle_ke");
@@ -409,10 +430,85 @@ FieldResult analyse_field(const kernels::HopperProbe& pr, double opening, const 
   return r;
 }
 
-void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est, const RuntimeInfo& info,
-                   const Engine& engine,
-                   const HopperProgress& hp, const kernels::HopperProbe& pr,
-                   const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds, double particle_steps) {
+// The free surface of the sample just taken, from its per-slab masses.
+double sample_surface(const kernels::StressProbe& pr, const StressAcc& a) {
+  const std::vector<std::int64_t> moments = to_host(a.moments);
+  std::vector<double> mass(static_cast<std::size_t>(pr.slabs));
+  for (int k = 0; k < pr.slabs; ++k)
+    mass[k] = static_cast<double>(moments[static_cast<std::size_t>(k) * kernels::kSlabMoments]);
+  return surface_height(mass, pr.y0, pr.h);
+}
+
+struct StressProfile {
+  std::vector<double> y, contact, kinetic, phi;  // contact, kinetic: slabs x 9, row-major
+  std::vector<double> total_yy;
+  double surface_mean = NAN, fit_y_min = 0;
+  JanssenFit fit;
+};
+
+StressProfile analyse_stress(const HopperConfig& h, const kernels::StressProbe& pr, const HopperProgress& hp,
+                             const std::vector<std::vector<std::int64_t>>& acc) {
+  StressProfile r;
+  const double samples = static_cast<double>(hp.stress_samples);
+  auto mean = [&](std::int64_t sum) {
+    return hp.stress_samples > 0 ? static_cast<double>(sum) / kernels::kFixedScale / samples
+                                 : std::numeric_limits<double>::quiet_NaN();
+  };
+  const double volume = pr.h * pr.area;
+  for (int k = 0; k < pr.slabs; ++k) {
+    r.y.push_back(pr.y0 + (k + 0.5) * pr.h);
+    for (int c = 0; c < kernels::kStressComponents; ++c) {
+      const std::size_t i = static_cast<std::size_t>(k) * kernels::kStressComponents + c;
+      r.contact.push_back(mean(acc[kAccStressContact][i]));
+      r.kinetic.push_back(mean(acc[kAccStressKinetic][i]));
+    }
+    r.phi.push_back(mean(acc[kAccStressMass][k]) / h.density / volume);  // sphere volume = m / density
+    const std::size_t yy = static_cast<std::size_t>(k) * kernels::kStressComponents + 4;
+    r.total_yy.push_back(r.contact[yy] + r.kinetic[yy]);
+  }
+  if (!hp.stress_surface.empty()) {
+    r.surface_mean = 0;
+    for (double v : hp.stress_surface) r.surface_mean += v;
+    r.surface_mean /= static_cast<double>(hp.stress_surface.size());
+  }
+  // Below about one opening width above the base the converging flow unloads the
+  // pile: no Janssen column there.
+  r.fit_y_min = h.opening;
+  r.fit = fit_janssen_profile(r.y, r.total_yy, hp.stress_surface, r.fit_y_min);
+  return r;
+}
+
+void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgress& hp,
+                  const StressProfile& s) {
+  f.group("/stress");
+  f.attr("/stress", "description",
+         std::string("slab-averaged stress, compressive positive: contact (1/V) sum f_a r_b w over touching "
+                     "pairs, kinetic (1/V) sum m v'_a v'_b about the slab mean velocity; units m g / d^2"));
+  f.attr("/stress", "components", std::string("xx,xy,xz,yx,yy,yz,zx,zy,zz"));
+  f.attr("/stress", "slab", pr.h);
+  f.attr("/stress", "y0", pr.y0);
+  f.attr("/stress", "samples", hp.stress_samples);
+  f.attr("/stress", "surface_mean", s.surface_mean);
+  f.attr("/stress", "janssen_S", s.fit.S);
+  f.attr("/stress", "janssen_S_err", s.fit.S_err);
+  f.attr("/stress", "janssen_lambda", s.fit.lambda);
+  f.attr("/stress", "janssen_lambda_err", s.fit.lambda_err);
+  f.attr("/stress", "janssen_points", static_cast<std::int64_t>(s.fit.points));
+  f.attr("/stress", "janssen_converged", static_cast<std::int64_t>(s.fit.ok));
+  f.attr("/stress", "janssen_y_min", s.fit_y_min);
+  f.attr("/stress", "janssen_rms", s.fit.rms);
+  f.write("/stress/y", s.y);
+  f.write("/stress/contact", s.contact, kernels::kStressComponents);
+  f.write("/stress/kinetic", s.kinetic, kernels::kStressComponents);
+  f.write("/stress/phi", s.phi);
+  f.write("/stress/surface_y", hp.stress_surface);
+}
+
+void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
+                   const RuntimeInfo& info, const Engine& engine, const HopperProgress& hp,
+                   const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
+                   const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds,
+                   double particle_steps) {
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
   const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
@@ -446,6 +542,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
     cay.push_back(hi > lo ? cvy[y] * (cvy[hi] - cvy[lo]) / (cy[hi] - cy[lo]) : NAN);
   }
+  const bool stress_on = h.stress_every > 0;
+  const StressProfile stress = stress_on ? analyse_stress(h, spr, hp, acc) : StressProfile{};
   const std::int64_t mobile_left = engine.particle_count() - hp.base_count;
   const bool clogged = hp.end_reason == "clogged";
   const double settle_time = hp.settle_steps * dt;
@@ -479,6 +577,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/parameters", "sample_every", h.sample_every);
     f.attr("/parameters", "packing_every", h.packing_every);
     f.attr("/parameters", "field_every", h.field_every);
+    f.attr("/parameters", "stress_every", h.stress_every);
+    f.attr("/parameters", "stress_slab", h.stress_slab);
     f.group("/timeseries");
     f.attr("/timeseries", "description", std::string("N(t): mobile spheres in the system; t from the start of the drain"));
     f.write("/timeseries/t", hp.t);
@@ -522,6 +622,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.write("/centreline/vy", cvy);
     f.write("/centreline/ay", cay);
     f.write("/centreline/count", cn);
+    if (stress_on) write_stress(f, spr, hp, stress);
     f.group("/settle");
     f.attr("/settle", "time", settle_time);
     f.attr("/settle", "reached", static_cast<std::int64_t>(hp.settle_reached));
@@ -585,6 +686,15 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   j["packing_samples"] = hp.pack_phi.size();
   j["clogged"] = clogged;
   j["end_reason"] = hp.end_reason;
+  if (stress_on) {
+    j["stress_samples"] = hp.stress_samples;
+    j["janssen_S"] = num(stress.fit.S);
+    j["janssen_S_err"] = num(stress.fit.S_err);
+    j["janssen_lambda"] = num(stress.fit.lambda);
+    j["janssen_lambda_err"] = num(stress.fit.lambda_err);
+    j["janssen_fit_points"] = stress.fit.points;
+    j["janssen_converged"] = stress.fit.ok;
+  }
   j["drain_time"] = hp.t.empty() ? 0.0 : hp.t.back();
   j["wall_seconds"] = wall_seconds;
   j["particle_steps_per_second"] = wall_seconds > 0 ? particle_steps / wall_seconds : 0.0;
@@ -596,6 +706,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     diagnostics.push_back("velocity_field");
     diagnostics.push_back("centreline_acceleration");
   }
+  if (stress_on) diagnostics.push_back("stress");
   if (!scene.output.dump.empty()) diagnostics.push_back("dump");
   j["features"] = features_json(engine, diagnostics);
   add_memory_report(j, engine, static_cast<int>(hp.n0 + hp.base_count));
@@ -656,6 +767,9 @@ int run_hopper(const Scene& scene_in, bool resume) {
   const kernels::HopperProbe probe = make_probe(h, g);
   Acc acc;
   acc.allocate(probe);
+  const kernels::StressProbe stress_probe = make_stress_probe(h);
+  StressAcc stress_acc;
+  stress_acc.allocate(stress_probe);
   if (resume) {
     std::vector<std::vector<std::int64_t>> acc_host;
     EngineState st;
@@ -668,7 +782,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
     opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);  // engine keeps the settle wall columns
     engine = std::make_unique<Engine>(opt, st.particles, std::vector<int>{kBaseType});
     engine->restore_state(st);
-    const auto views = acc_list(acc);
+    const auto views = acc_list(acc, stress_acc);
     for (std::size_t k = 0; k < views.size(); ++k) from_host(views[k], acc_host[k]);
     std::fprintf(stderr, "kdem: resuming at step %lld (%s)\n", static_cast<long long>(st.step),
                  hp.phase == Phase::Settle ? "settle" : "drain");
@@ -723,7 +837,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
   auto checkpoint = [&]() {
     hp.dump_bytes = dump ? static_cast<std::int64_t>(std::ftell(dump.get())) : 0;
     if (dump) std::fflush(dump.get());
-    write_checkpoint(out, scene, *engine, hp, acc);
+    write_checkpoint(out, scene, *engine, hp, acc, stress_acc);
   };
 
   const auto start = std::chrono::steady_clock::now();
@@ -796,6 +910,12 @@ int run_hopper(const Scene& scene_in, bool resume) {
           hp.pack_t.push_back(ds * dt);
           hp.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / (h.opening * h.diameter * h.depth));
         }
+        if (h.stress_every > 0 && ds % h.stress_every == 0) {
+          kernels::accumulate_stress<ExecSpace>(engine->device_particles(), engine->device_pairs(),
+                                                stress_probe, stress_acc);
+          hp.stress_surface.push_back(sample_surface(stress_probe, stress_acc));
+          hp.stress_samples += 1;
+        }
       }
       std::string reason;
       if (mobile == 0) reason = "empty";
@@ -841,8 +961,8 @@ int run_hopper(const Scene& scene_in, bool resume) {
   dump.reset();
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::vector<std::vector<std::int64_t>> acc_host;
-  for (const auto& v : acc_list(acc)) acc_host.push_back(to_host(v));
-  write_results(out, scene, est, info, *engine, hp, probe, acc_host, wall, particle_steps);
+  for (const auto& v : acc_list(acc, stress_acc)) acc_host.push_back(to_host(v));
+  write_results(out, scene, est, info, *engine, hp, probe, stress_probe, acc_host, wall, particle_steps);
   fs::remove(out / "checkpoint.h5");
   // The run's summary, as in summary.json.
   const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);

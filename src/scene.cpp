@@ -213,6 +213,8 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     h.exit_bin = r.number("exit_bin", h.exit_bin);
     h.steady_from = r.number("steady_from", h.steady_from);
     h.steady_to = r.number("steady_to", h.steady_to);
+    h.stress_every = r.integer("stress_every", h.stress_every);
+    h.stress_slab = r.number("stress_slab", h.stress_slab);
     r.finish();
     auto positive = [&](const char* key, double v) {
       if (!(v > 0) || !std::isfinite(v)) r.fail(key, "must be a positive number");
@@ -230,6 +232,9 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     positive("field_height", h.field_height);
     positive("exit_bin", h.exit_bin);
     positive("outlet_drop", h.outlet_drop);
+    positive("stress_slab", h.stress_slab);
+    if (h.stress_slab > h.height)
+      r.fail("stress_slab", "must not exceed the height (the slabs span 0 <= y < height)");
     if (!(h.depth >= h.diameter)) r.fail("depth", "must be at least one diameter");
     if (!(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
       r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
@@ -245,7 +250,8 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
       if (v < 1) r.fail(key, "must be >= 1");
     // 0 switches a diagnostic off (it is then neither computed nor written).
     for (auto [key, v] : {std::pair<const char*, std::int64_t>{"packing_every", h.packing_every},
-                          {"field_every", h.field_every}})
+                          {"field_every", h.field_every},
+                          {"stress_every", h.stress_every}})
       if (v < 0) r.fail(key, "must be >= 0 (0: off)");
     if (!(h.steady_from <= 1 && h.steady_to >= 0 && h.steady_to < h.steady_from))
       r.fail("steady_from", "and steady_to must satisfy 0 <= steady_to < steady_from <= 1");

@@ -12,6 +12,7 @@
 #include "kdem/io.hpp"
 #include "kdem/scene.hpp"
 #include "test_util.hpp"
+#include "tiny_hopper.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -54,39 +55,7 @@ using nlohmann::json;
 // The tiny hopper. By default settling ends on its time cap (the threshold is out
 // of reach) after 4 tau and the drain is cut at 10 tau: enough to enter the steady
 // window (N/N0 <= 0.85) and fill every accumulator. Tests change keys with --set.
-const char* kTinyScene = R"(# tiny quasi-2D hopper for the tests
-[run]
-dt = 1e-4
-seed = 7
-thermo_every = 1000000
-
-[hopper]
-width = 14.0
-height = 16.0
-depth = 1.2
-opening = 5.0
-fill = 400
-mu_wall = 0.3
-mu_side = 0.3
-settle_ke = 1e-9
-settle_max_time = 4.0
-clog_time = 5.0
-drain_max_time = 10.0
-sample_every = 500
-packing_every = 1000
-field_every = 50
-field_cell = 1.0
-field_height = 12.0
-
-[contact]
-kn = 2.0e5
-gamma_n = 50.0
-gamma_t = 0.0
-mu = 0.86
-
-[output]
-dir = "out"
-)";
+const char* const kTinyScene = kdem_test::kTinyHopperScene;
 
 constexpr double kWidth = 14.0, kHeight = 16.0, kDepth = 1.2, kOpening = 5.0, kDt = 1e-4;
 constexpr double kFieldCell = 1.0, kFieldHeight = 12.0, kExitBin = 0.25;  // exit_bin: the default

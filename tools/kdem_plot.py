@@ -3,7 +3,8 @@
 
 Figures: fill percentage with the flow-rate fit, dN/dt, exit profile h(x),
 velocity field with the 10% / 50% over-bulk-speed curves, centre-line
-acceleration, packing fraction at the opening.
+acceleration, packing fraction at the opening; and, when the run measured it
+(/stress in run.h5), the slab stress sigma_yy against height with the Janssen fit.
 """
 import os
 import sys
@@ -14,6 +15,36 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+
+def plot_stress(st, title, save):
+    """sigma_yy (contact, kinetic, total) against height, with the Janssen fit
+    averaged over the sampled free surfaces as in docs/hopper.md."""
+    y = st["y"][:]
+    yy = 4  # row-major xx,xy,xz,yx,yy,...
+    contact = st["contact"][:][:, yy]
+    kinetic = st["kinetic"][:][:, yy]
+    at = dict(st.attrs)
+    fig, ax = plt.subplots()
+    ax.plot(contact, y, "o-", ms=3, label="contact")
+    ax.plot(kinetic, y, "s-", ms=3, label="kinetic")
+    ax.plot(contact + kinetic, y, "k-", label="total")
+    surf = st["surface_y"][:]
+    S, lam = at["janssen_S"], at["janssen_lambda"]
+    if surf.size and np.isfinite(S) and np.isfinite(lam) and lam > 0:
+        yf = y[y >= at["janssen_y_min"]]
+        depth = surf[None, :] - yf[:, None]
+        model = np.where(depth > 0, S * (1 - np.exp(-np.clip(depth, 0, None) / lam)), 0.0).mean(axis=1)
+        state = "" if at["janssen_converged"] else " (not converged)"
+        ax.plot(model, yf, "r--", label=f"Janssen S = {S:.3g} ± {at['janssen_S_err']:.2g}, "
+                f"λ = {lam:.3g} ± {at['janssen_lambda_err']:.2g} d{state}")
+    if np.isfinite(at["surface_mean"]):
+        ax.axhline(at["surface_mean"], color="gray", ls=":", label="mean free surface")
+    ax.set_xlabel("sigma_yy (m g / d^2, compressive positive)")
+    ax.set_ylabel("y (d)")
+    ax.set_title(f"slab stress ({int(at['samples'])} samples), " + title)
+    ax.legend(fontsize="small")
+    save(fig, "stress.png")
 
 
 def main(out):
@@ -105,6 +136,9 @@ def main(out):
         ax.set_title(title)
         ax.legend()
         save(fig, "packing_fraction.png")
+
+        if "stress" in f:
+            plot_stress(f["stress"], title, save)
     for p in written:
         print(p)
 

@@ -96,6 +96,9 @@ class Engine {
   void set_walls(const WallSet& walls);
   void set_outlet(bool enabled, double below_y);
   const ParticleViews<MemSpace>& device_particles() const;
+  // The neighbour list; after step() its force terms are those of the current
+  // positions (valid where touch is 1), for measurements such as the stress.
+  const PairList<MemSpace>& device_pairs() const;
 
   std::int64_t current_step() const { return step_; }
   int particle_count() const;

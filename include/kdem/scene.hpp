@@ -92,6 +92,8 @@ struct HopperConfig {
   double exit_bin = 0.25;
   double steady_from = 0.85;      // steady window: fill fraction from ... (see docs)
   double steady_to = 0.25;        // ... down to
+  std::int64_t stress_every = 1000;  // slab-stress samples (steps; 0: off)
+  double stress_slab = 1.0;          // slab height of the stress profile
 };
 
 // SI conversion for reports in g/s (steel spheres of 2.5 mm by default).
