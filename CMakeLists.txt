@@ -27,7 +27,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
 
 # GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
-set_source_files_properties(src/analysis.cpp src/accuracy.cpp src/fits.cpp src/study.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+set_source_files_properties(src/analysis.cpp src/accuracy.cpp src/fits.cpp src/stress.cpp src/study.cpp PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
 
@@ -81,6 +81,7 @@ add_library(kdem_core STATIC
   src/scene.cpp
   src/snapshot.cpp
   src/stability.cpp
+  src/stress.cpp
   src/study.cpp)
 # kdem study draws its figures with this script (python3 + matplotlib + h5py).
 set_source_files_properties(src/study.cpp PROPERTIES COMPILE_DEFINITIONS

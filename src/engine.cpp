@@ -428,6 +428,8 @@ void Engine::step() {
 
 const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
 
+const PairList<MemSpace>& Engine::device_pairs() const { return impl_->list; }
+
 void Engine::set_walls(const WallSet& walls) { set_walls(0, walls); }
 
 void Engine::set_outlet(bool enabled, double below_y) { set_outlet(0, enabled, below_y); }

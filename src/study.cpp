@@ -42,8 +42,13 @@ constexpr const char* kOpeningKey = "hopper.opening";
 std::string toml_literal(const toml::node& node, const std::string& where, const std::string& file) {
   if (auto v = node.as_integer()) return std::to_string(v->get());
   if (auto v = node.as_floating_point()) {
+    // The shortest of 15..17 digits that reads back as the same double (0.9, not
+    // 0.90000000000000002), so names and tables stay readable.
     char buf[64];
-    std::snprintf(buf, sizeof buf, "%.17g", v->get());
+    for (int digits = 15; digits <= 17; ++digits) {
+      std::snprintf(buf, sizeof buf, "%.*g", digits, v->get());
+      if (std::strtod(buf, nullptr) == v->get()) break;
+    }
     std::string s = buf;
     if (s.find_first_of(".eEni") == std::string::npos) s += ".0";
     return s;

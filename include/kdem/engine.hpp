@@ -113,6 +113,9 @@ class Engine {
   void set_walls(const WallSet& walls);
   void set_outlet(bool enabled, double below_y);
   const ParticleViews<MemSpace>& device_particles() const;
+  // The neighbour list; after step() its force terms are those of the current
+  // positions (valid where touch is 1), for measurements such as the stress.
+  const PairList<MemSpace>& device_pairs() const;
 
   // --- Batches: replica r's own scene and results ---------------------------
   int replicas() const { return static_cast<int>(reps_.size()); }
