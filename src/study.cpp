@@ -37,19 +37,23 @@ namespace {
 constexpr const char* kSeedKey = "run.seed";
 constexpr const char* kOpeningKey = "hopper.opening";
 
+// The shortest of 15..17 significant digits that reads back as the same double
+// (0.9, not 0.90000000000000002), so names and tables stay readable.
+std::string shortest_double(double v) {
+  char buf[64];
+  for (int digits = 15; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
+  return buf;
+}
+
 // A TOML value as text that parses back to the same value (floats keep all 17
 // digits and stay floats).
 std::string toml_literal(const toml::node& node, const std::string& where, const std::string& file) {
   if (auto v = node.as_integer()) return std::to_string(v->get());
   if (auto v = node.as_floating_point()) {
-    // The shortest of 15..17 digits that reads back as the same double (0.9, not
-    // 0.90000000000000002), so names and tables stay readable.
-    char buf[64];
-    for (int digits = 15; digits <= 17; ++digits) {
-      std::snprintf(buf, sizeof buf, "%.*g", digits, v->get());
-      if (std::strtod(buf, nullptr) == v->get()) break;
-    }
-    std::string s = buf;
+    std::string s = shortest_double(v->get());
     if (s.find_first_of(".eEni") == std::string::npos) s += ".0";
     return s;
   }
@@ -322,6 +326,9 @@ struct ReplicaResult {
   std::int64_t field_nx = 0, field_ny = 0;
   double field_cell = 0;
   std::vector<double> centre_y, centre_ay, centre_n;
+  // Slab stress (when the run measured it): y and sigma_yy contact + kinetic.
+  std::vector<double> stress_y, stress_yy;
+  double janssen_S = NAN, janssen_lambda = NAN;
 };
 
 ReplicaResult read_replica(const StudyReplica& rep) {
@@ -361,6 +368,17 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   r.centre_y = f.read_double("/centreline/y");
   r.centre_ay = f.read_double("/centreline/ay");
   r.centre_n = f.read_double("/centreline/count");
+  if (f.exists("/stress/y") && f.attr_int("/stress", "samples") > 0) {
+    r.stress_y = f.read_double("/stress/y");
+    const auto contact = f.read_double("/stress/contact"), kinetic = f.read_double("/stress/kinetic");
+    const std::size_t cols = contact.size() / std::max<std::size_t>(1, r.stress_y.size());
+    for (std::size_t k = 0; k < r.stress_y.size() && cols == 9; ++k)
+      r.stress_yy.push_back(contact[k * cols + 4] + kinetic[k * cols + 4]);  // yy of xx,xy,xz,yx,yy,...
+    if (f.attr_int("/stress", "janssen_converged")) {
+      r.janssen_S = f.attr_double("/stress", "janssen_S");
+      r.janssen_lambda = f.attr_double("/stress", "janssen_lambda");
+    }
+  }
   r.ok = std::isfinite(r.w);
   return r;
 }
@@ -382,6 +400,8 @@ struct Point {
   std::int64_t field_nx = 0, field_ny = 0;
   double field_cell = 0;
   std::vector<double> centre_y, centre_ay;
+  std::vector<double> stress_y, stress_yy;  // seed mean of sigma_yy per slab
+  MeanSem janssen_S, janssen_lambda;        // over the seeds whose fit converged
 };
 
 void average_point(Point& p) {
@@ -433,6 +453,27 @@ void average_point(Point& p) {
         n += r->centre_n[c];
       }
     p.centre_ay[c] = n > 0 ? sum / n : NAN;
+  }
+  p.stress_y = first.stress_y;
+  std::vector<double> js, jl;
+  if (!p.stress_y.empty()) {
+    p.stress_yy.assign(p.stress_y.size(), 0.0);
+    int used = 0;
+    for (const auto* r : p.runs) {
+      if (r->stress_yy.size() != p.stress_y.size()) continue;
+      for (std::size_t k = 0; k < p.stress_y.size(); ++k) p.stress_yy[k] += r->stress_yy[k];
+      ++used;
+    }
+    for (double& v : p.stress_yy) v = used > 0 ? v / used : NAN;
+  }
+  for (const auto* r : p.runs)
+    if (std::isfinite(r->janssen_S)) {
+      js.push_back(r->janssen_S);
+      jl.push_back(r->janssen_lambda);
+    }
+  if (!js.empty()) {
+    p.janssen_S = mean_sem(js);
+    p.janssen_lambda = mean_sem(jl);
   }
 }
 
@@ -567,8 +608,12 @@ void analyse_study(const Study& st) {
       hs.push_back(h);
       herrs.push_back(he);
     }
-    // Bins with one seed have no error: collapse unweighted unless every bin has one.
-    bool all_err = true;
+    // Per-bin errors from a handful of seeds are themselves so uncertain that a
+    // near-zero one takes over a weighted fit: weight only with at least
+    // kMinSeedsForBinWeights seeds at every opening and an error in every bin;
+    // otherwise fit unweighted (the quality is then the residual variance).
+    constexpr int kMinSeedsForBinWeights = 5;
+    bool all_err = s.n_seeds >= kMinSeedsForBinWeights;
     for (const auto& he : herrs)
       for (double e : he) all_err = all_err && e > 0;
     if (!all_err)
@@ -596,9 +641,9 @@ void analyse_study(const Study& st) {
       const Series& s = series[sk];
       const bool ok = !s.power.params.empty();
       char buf[256];
-      std::snprintf(buf, sizeof buf, "%.17g,%.17g,%.17g,%d,%d", s.mu_wall, ok ? s.power.param("gamma") : NAN,
+      std::snprintf(buf, sizeof buf, ",%.17g,%.17g,%d,%d", ok ? s.power.param("gamma") : NAN,
                     ok ? s.power.error("gamma") : NAN, ok ? s.power.points : 0, s.n_seeds);
-      csv << buf;
+      csv << shortest_double(s.mu_wall) << buf;
       for (const auto& e : extra)
         for (const auto& [a, v] : s.settings)
           if (a == e) csv << "," << unquote(v);
@@ -647,6 +692,19 @@ void analyse_study(const Study& st) {
       const Series& s = series[sk];
       md << "| " << s.label << " | " << fit_cell(s.packing, "B") << " | " << fit_cell(s.packing, "C") << " | "
          << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note << " |\n";
+    }
+    md << "\n## Stress during flow: Janssen fit sigma_yy = S (1 - exp(-depth/lambda)) per run, mean over seeds\n\n"
+          "| point | a | S | lambda (d) | seeds fitted |\n|---|---|---|---|---|\n";
+    for (const std::string& pk : point_order) {
+      const Point& p = points[pk];
+      if (p.stress_y.empty()) continue;
+      std::string label;
+      for (const auto& [a, v] : p.runs.front()->rep->settings)
+        if (a != kSeedKey) label += (label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
+      md << "| " << label << " | " << fmt(p.opening) << " | "
+         << (p.janssen_S.n ? fmt(p.janssen_S.mean) + " ± " + fmt(p.janssen_S.sem, 2) : "-") << " | "
+         << (p.janssen_lambda.n ? fmt(p.janssen_lambda.mean) + " ± " + fmt(p.janssen_lambda.sem, 2) : "-")
+         << " | " << p.janssen_S.n << " |\n";
     }
     md << "\n## Exit profiles collapsed (X = x/a; H = h or h/a)\n\n"
           "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse quality | note |\n"
@@ -758,6 +816,14 @@ void analyse_study(const Study& st) {
         f.attr(pg, "field_cell", p.field_cell);
         f.write(pg + "/centre_y", p.centre_y);
         f.write(pg + "/centre_ay", p.centre_ay);
+        if (!p.stress_y.empty()) {
+          f.write(pg + "/stress_y", p.stress_y);
+          f.write(pg + "/stress_yy", p.stress_yy);
+          f.attr(pg, "janssen_S", p.janssen_S.n ? p.janssen_S.mean : NAN);
+          f.attr(pg, "janssen_S_sem", p.janssen_S.n ? p.janssen_S.sem : NAN);
+          f.attr(pg, "janssen_lambda", p.janssen_lambda.n ? p.janssen_lambda.mean : NAN);
+          f.attr(pg, "janssen_lambda_sem", p.janssen_lambda.n ? p.janssen_lambda.sem : NAN);
+        }
       }
     }
   }

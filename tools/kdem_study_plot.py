@@ -12,6 +12,7 @@ reads OUT/study.h5 and writes, like the study's figures:
                        parabola and A (1 - B exp(-C (|X| - 1))) fits
   velocity_fields.png  time- and seed-averaged speed maps of the first series' openings
   centreline.png       a_y = v_y dv_y/dy along the centre line against y
+  stress.png           sigma_yy during the drain against height (when the runs measured it)
 Needs python3-matplotlib, python3-h5py and python3-numpy (Debian packages).
 """
 import os
@@ -25,6 +26,11 @@ try:
     import numpy as np
 except ImportError as e:  # pragma: no cover
     sys.exit("kdem_study_plot.py needs python3-matplotlib, python3-h5py and python3-numpy: %s" % e)
+
+
+def text(value):
+    """HDF5 string attributes come back as bytes from some h5py versions."""
+    return value.decode() if isinstance(value, bytes) else str(value)
 
 
 def fit_params(group):
@@ -44,6 +50,24 @@ def save(fig, out, name):
     plt.close(fig)
 
 
+def per_opening_panels(series, xkey, ykey, xlabel, ylabel, out, name):
+    """One panel per series, one line per opening (exit profiles, centre line)."""
+    n = len(series)
+    fig, axes = plt.subplots(1, max(n, 1), figsize=(4 * max(n, 1), 3.5), squeeze=False)
+    for i, s in enumerate(series):
+        ax = axes[0][i]
+        pts = s["points"]
+        for k in sorted(pts.keys(), key=int):
+            p = pts[k]
+            if xkey in p:
+                ax.plot(p[xkey][:], p[ykey][:], "-", label="a = %g" % p.attrs["opening"])
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(text(s.attrs["label"]), fontsize=9)
+        ax.legend(fontsize=6)
+    save(fig, out, name)
+
+
 def main(out):
     with h5py.File(os.path.join(out, "study.h5"), "r") as f:
         n = int(f["/series"].attrs["count"])
@@ -57,7 +81,7 @@ def main(out):
             a = s["opening"][:]
             w = s["flow_rate"][:]
             werr = s["flow_rate_sem"][:]
-            ax.errorbar(a - d, w, yerr=werr, fmt="o", color=c, label=s.attrs["label"])
+            ax.errorbar(a - d, w, yerr=werr, fmt="o", color=c, label=text(s.attrs["label"]))
             xs = np.linspace(max((a - d).min() * 0.9, 1e-3), (a - d).max() * 1.1, 100)
             if converged(s["power_law"]):
                 p = fit_params(s["power_law"])
@@ -81,7 +105,7 @@ def main(out):
             c = colors[i % len(colors)]
             a = s["opening"][:]
             ax.errorbar(a, s["packing_fraction"][:], yerr=s["packing_fraction_sem"][:], fmt="o", color=c,
-                        label=s.attrs["label"])
+                        label=text(s.attrs["label"]))
             if converged(s["packing_fit"]):
                 p = fit_params(s["packing_fit"])
                 xs = np.linspace(a.min(), a.max(), 100)
@@ -91,18 +115,8 @@ def main(out):
         ax.legend(fontsize=7)
         save(fig, out, "packing.png")
 
-        fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.5), squeeze=False)
-        for i, s in enumerate(series):
-            ax = axes[0][i]
-            pts = s["points"]
-            for k in sorted(pts.keys(), key=int):
-                p = pts[k]
-                ax.plot(p["exit_x"][:], p["exit_h"][:], "-", label="a = %g" % p.attrs["opening"])
-            ax.set_xlabel("x from the opening centre")
-            ax.set_ylabel("h = v^2 / 2g")
-            ax.set_title(s.attrs["label"], fontsize=9)
-            ax.legend(fontsize=6)
-        save(fig, out, "exit_profiles.png")
+        per_opening_panels(series, "exit_x", "exit_h", "x from the opening centre", "h = v^2 / 2g", out,
+                           "exit_profiles.png")
 
         fig, axes = plt.subplots(n, 2, figsize=(9, 3.2 * n), squeeze=False)
         for i, s in enumerate(series):
@@ -126,7 +140,7 @@ def main(out):
                     ax.legend(fontsize=6)
                 ax.set_xlabel("x / a")
                 ax.set_ylabel("h / a" if j else "h")
-                ax.set_title("%s, quality %.3g" % (s.attrs["label"], float(g.attrs["quality"])), fontsize=8)
+                ax.set_title("%s, quality %.3g" % (text(s.attrs["label"]), float(g.attrs["quality"])), fontsize=8)
         save(fig, out, "exit_collapse.png")
 
         if n:
@@ -144,22 +158,13 @@ def main(out):
                 ax.set_title("a = %g" % p.attrs["opening"], fontsize=8)
                 ax.set_xlabel("x")
             axes[0][0].set_ylabel("y")
-            fig.suptitle("speed, %s" % series[0].attrs["label"], fontsize=9)
+            fig.suptitle("speed, %s" % text(series[0].attrs["label"]), fontsize=9)
             save(fig, out, "velocity_fields.png")
 
-        fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.5), squeeze=False)
-        for i, s in enumerate(series):
-            ax = axes[0][i]
-            pts = s["points"]
-            for k in sorted(pts.keys(), key=int):
-                p = pts[k]
-                ax.plot(p["centre_y"][:], p["centre_ay"][:], "-", label="a = %g" % p.attrs["opening"])
-            ax.set_xlabel("y")
-            ax.set_ylabel("a_y on the centre line")
-            ax.set_title(s.attrs["label"], fontsize=9)
-            ax.legend(fontsize=6)
-        save(fig, out, "centreline.png")
-
+        per_opening_panels(series, "centre_y", "centre_ay", "y", "a_y on the centre line", out, "centreline.png")
+        if any("stress_y" in s["points"][k] for s in series for k in s["points"].keys()):
+            per_opening_panels(series, "stress_y", "stress_yy", "y (slab centre)",
+                               "sigma_yy (contact + kinetic), compressive > 0", out, "stress.png")
 
 if __name__ == "__main__":
     if len(sys.argv) != 2:
