@@ -72,16 +72,17 @@ struct FlowAccumulators {
   }
 };
 
-// Adds one sample of the exit profile, the velocity field and the centre line.
+// Adds one sample of the exit profile, the velocity field and the centre line,
+// over particles [begin, end) (one replica's range in a batch).
 template <class ExecSpace, class MemorySpace>
-void accumulate_flow(const ParticleViews<MemorySpace>& p, const HopperProbe& probe,
+void accumulate_flow(const ParticleViews<MemorySpace>& p, int begin, int end, const HopperProbe& probe,
                      const FlowAccumulators<MemorySpace>& acc) {
   auto x = p.x, v = p.v;
   auto flags = p.flags;
   const FlowAccumulators<MemorySpace> a = acc;
   const HopperProbe pr = probe;
   Kokkos::parallel_for(
-      "kdem::accumulate_flow", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::accumulate_flow", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
         const double px = x(i, 0), py = x(i, 1);
         const double vx = v(i, 0), vy = v(i, 1), vz = v(i, 2);
@@ -112,16 +113,18 @@ void accumulate_flow(const ParticleViews<MemorySpace>& p, const HopperProbe& pro
 }
 
 // Volume of mobile spheres inside the opening box (centre within the box's
-// width; the part of each sphere inside the box's height exactly), fixed point.
+// width; the part of each sphere inside the box's height exactly), fixed point,
+// over particles [begin, end).
 template <class ExecSpace, class MemorySpace>
-long long opening_volume_fixed(const ParticleViews<MemorySpace>& p, const HopperProbe& probe) {
+long long opening_volume_fixed(const ParticleViews<MemorySpace>& p, int begin, int end,
+                               const HopperProbe& probe) {
   auto x = p.x;
   auto radius = p.radius;
   auto flags = p.flags;
   const HopperProbe pr = probe;
   long long total = 0;
   Kokkos::parallel_reduce(
-      "kdem::opening_volume", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      "kdem::opening_volume", Kokkos::RangePolicy<ExecSpace>(begin, end),
       KOKKOS_LAMBDA(const int i, long long& sum) {
         if (flags(i) & kFrozen) return;
         const double dx = x(i, 0) - pr.xc;
@@ -192,10 +195,12 @@ KOKKOS_INLINE_FUNCTION int mobile_slab(const StressProbe& pr, std::uint32_t flag
 // exact), so a contribution does not depend on which particle owns the pair; all
 // sums are integer atomics, so the result is the same for any thread count and
 // any particle order (a resumed run sorts its particles differently).
-// Leaves this sample's per-slab mass and momentum in acc.moments.
+// Leaves this sample's per-slab mass and momentum in acc.moments. Only particles
+// [begin, end) and the pairs they own count (pairs never cross replicas).
 template <class ExecSpace, class MemorySpace>
-void accumulate_stress(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
-                       const StressProbe& probe, const StressAccumulators<MemorySpace>& acc) {
+void accumulate_stress(const ParticleViews<MemorySpace>& p, int begin, int end,
+                       const PairList<MemorySpace>& list, const StressProbe& probe,
+                       const StressAccumulators<MemorySpace>& acc) {
   auto x = p.x, v = p.v;
   auto mass = p.mass;
   auto flags = p.flags;
@@ -213,6 +218,7 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, const PairList<Memor
       "kdem::stress_contacts", Kokkos::RangePolicy<ExecSpace>(0, list.pairs), KOKKOS_LAMBDA(const int k) {
         if (!touch(k)) return;
         const int i = owner(k), j = partner(k);
+        if (i < begin || i >= end) return;
         const double r[3] = {x(i, 0) - x(j, 0), x(i, 1) - x(j, 1), x(i, 2) - x(j, 2)};
         const double f[3] = {force_terms(k, 0), force_terms(k, 1), force_terms(k, 2)};
         const double ylo = x(i, 1) < x(j, 1) ? x(i, 1) : x(j, 1);
@@ -239,7 +245,7 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, const PairList<Memor
       });
   // Pass 1: each slab's mass and momentum in this sample (mobile spheres, by centre).
   Kokkos::parallel_for(
-      "kdem::stress_moments", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::stress_moments", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
         const int s = mobile_slab(pr, flags(i), x(i, 1));
         if (s < 0) return;
         const double m = mass(i);
@@ -250,7 +256,7 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, const PairList<Memor
   // Pass 2: velocity fluctuations about the slab's mean (the mean from the integer
   // sums of pass 1, so it too is independent of the thread count).
   Kokkos::parallel_for(
-      "kdem::stress_kinetic", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::stress_kinetic", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
         const int s = mobile_slab(pr, flags(i), x(i, 1));
         if (s < 0) return;
         const double m = mass(i);

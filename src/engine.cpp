@@ -479,6 +479,14 @@ const EngineOptions& Engine::options(int r) const { return reps_.at(r).options; 
 
 std::int64_t Engine::id_offset(int r) const { return reps_.at(r).id_offset; }
 
+std::pair<int, int> Engine::replica_range(int r) const {
+  // A single run's bookkeeping range is only refreshed at list builds; its
+  // particles are always all rows.
+  if (!batch()) return {0, impl_->p.count};
+  const Replica& rep = reps_.at(r);
+  return {rep.begin, rep.end};
+}
+
 EngineState Engine::save_state() const {
   if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
   const auto& p = impl_->p;

@@ -141,8 +141,7 @@ struct HopperProgress {
 // -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped, these
 // are an arch (a clog); without them the hopper has drained down to its stagnant
 // zones. A sphere falling through the opening is not resting.
-int spheres_over_opening(const Engine& engine, const HopperConfig& h, double g) {
-  const HostParticles s = engine.snapshot();
+int spheres_over_opening(const HostParticles& s, const HopperConfig& h, double g) {
   const double slow = 0.1 * std::sqrt(g * h.diameter);
   int count = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
@@ -152,6 +151,18 @@ int spheres_over_opening(const Engine& engine, const HopperConfig& h, double g) 
       ++count;
   }
   return count;
+}
+
+// Replica r's view of an engine. On a single run the unindexed calls are used:
+// they are the reference that a batch member's indexed calls equal to the bit.
+int replica_particles(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.particle_count() : e.particle_count(r);
+}
+HostParticles replica_snapshot(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.snapshot() : e.snapshot(r);
+}
+double replica_kinetic_energy(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.kinetic_energy() : e.kinetic_energy(r);
 }
 
 WallSet hopper_walls(const HopperConfig& h, const ContactParams& contact, bool with_floor) {
@@ -505,7 +516,7 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
 }
 
 void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
-                   const RuntimeInfo& info, const Engine& engine, const HopperProgress& hp,
+                   const RuntimeInfo& info, const Engine& engine, int replica, const HopperProgress& hp,
                    const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
                    const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds,
                    double particle_steps) {
@@ -544,7 +555,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   }
   const bool stress_on = h.stress_every > 0;
   const StressProfile stress = stress_on ? analyse_stress(h, spr, hp, acc) : StressProfile{};
-  const std::int64_t mobile_left = engine.particle_count() - hp.base_count;
+  const int particles_now = replica_particles(engine, replica);
+  const std::int64_t mobile_left = particles_now - hp.base_count;
   const bool clogged = hp.end_reason == "clogged";
   const double settle_time = hp.settle_steps * dt;
 
@@ -629,7 +641,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/settle", "ke_per_particle", hp.settle_ke);
     f.write("/settle/t", hp.settle_t);
     f.write("/settle/ke_per_particle", hp.settle_ke_series);
-    const HostParticles s = engine.snapshot();
+    const HostParticles s = replica_snapshot(engine, replica);
     std::vector<std::size_t> order(s.size());
     for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
     std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
@@ -667,7 +679,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   j["opening"] = h.opening;
   j["mu_wall"] = h.mu_wall;
   j["steps"] = engine.current_step();
-  j["particles"] = engine.particle_count();
+  j["particles"] = particles_now;
   j["particles_inserted"] = hp.inserted;
   j["particles_initial"] = hp.n0;
   j["particles_left"] = mobile_left;
@@ -708,10 +720,326 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   }
   if (stress_on) diagnostics.push_back("stress");
   if (!scene.output.dump.empty()) diagnostics.push_back("dump");
-  j["features"] = features_json(engine, diagnostics);
+  j["features"] = features_json(engine, diagnostics, replica);
   add_memory_report(j, engine, static_cast<int>(hp.n0 + hp.base_count));
   write_file_atomic((out / "summary.json").string(), j.dump(2) + "\n");
 }
+
+// Installs the SIGINT/SIGTERM handlers that set g_stop_signal for its lifetime.
+struct StopSignals {
+  void (*old_int)(int);
+  void (*old_term)(int);
+  StopSignals() {
+    g_stop_signal = 0;
+    old_int = std::signal(SIGINT, on_stop_signal);
+    old_term = std::signal(SIGTERM, on_stop_signal);
+  }
+  ~StopSignals() {
+    std::signal(SIGINT, old_int);
+    std::signal(SIGTERM, old_term);
+  }
+  StopSignals(const StopSignals&) = delete;
+  StopSignals& operator=(const StopSignals&) = delete;
+};
+
+// One hopper's protocol on one replica of an engine: fill, settle -> drain ->
+// done with its own thresholds, walls and outlet, its measurements on its own
+// particle range, its outputs. The single run (a batch of one, run_hopper) and
+// every member of a batch (run_hopper_batch) go through this one code path, so
+// a batch member's results are its single run's.
+class HopperReplica {
+ public:
+  HopperReplica(const Scene& scene_in, const RuntimeInfo& info) : scene_(scene_in), info_(info) {
+    const HopperConfig& h = *scene_.hopper;
+    std::fprintf(stderr, "kdem %s | backend %s | Kokkos %s | %d thread(s) | hopper a=%g mu_W=%g seed=%llu\n",
+                 info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
+                 h.opening, h.mu_wall, static_cast<unsigned long long>(scene_.run.seed));
+    out_ = scene_.output.dir;
+    std::error_code ec;
+    fs::create_directories(out_, ec);
+    if (ec) throw InputError("output.dir '" + out_.string() + "' cannot be created: " + ec.message());
+    est_ = hopper_timestep_estimate(scene_, g_);
+    apply_timestep_policy(scene_, est_);
+    dt_ = scene_.run.dt;
+    std::fprintf(stderr,
+                 "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
+                 dt_, est_.contact_time, est_.impact_speed, est_.contact_time / dt_, est_.stable_dt);
+    probe_ = make_probe(h, g_);
+    acc_.allocate(probe_);
+    stress_probe_ = make_stress_probe(h);
+    stress_acc_.allocate(stress_probe_);
+    settle_cap_ = static_cast<std::int64_t>(std::ceil(h.settle_max_time / dt_));
+    // The fill starts at rest, so its kinetic energy is small at first: settling
+    // cannot end before a sphere from the top of the box could have reached the floor.
+    fall_steps_ = static_cast<std::int64_t>(
+        std::ceil(std::sqrt(2.0 * std::max(0.0, h.height - 1.5 * h.diameter) / g_) / dt_));
+    clog_steps_ = static_cast<std::int64_t>(std::ceil(h.clog_time / dt_));
+    drain_cap_ = static_cast<std::int64_t>(std::ceil(h.drain_max_time / dt_));
+  }
+  HopperReplica(const HopperReplica&) = delete;
+  HopperReplica& operator=(const HopperReplica&) = delete;
+
+  // |gravity| and the timestep estimate of a hopper scene (spheres falling
+  // through the box height hit at up to sqrt(2 g H)).
+  static TimestepEstimate hopper_timestep_estimate(const Scene& scene, double& g) {
+    const HopperConfig& h = *scene.hopper;
+    g = std::sqrt(scene.gravity[0] * scene.gravity[0] + scene.gravity[1] * scene.gravity[1] +
+                  scene.gravity[2] * scene.gravity[2]);
+    if (!(g > 0)) throw InputError(scene.source + ": a hopper needs gravity ([gravity] g must be non-zero)");
+    const double sphere_mass = h.density * M_PI * h.diameter * h.diameter * h.diameter / 6.0;
+    return estimate_timestep(scene.contact, 0.5 * sphere_mass, 0.25 * h.diameter,
+                             scene.run.max_speed > 0 ? scene.run.max_speed : std::sqrt(2.0 * g * h.height),
+                             scene.run.dt_fraction);
+  }
+
+  const Scene& scene() const { return scene_; }
+  const HopperProgress& progress() const { return hp_; }
+  double dt() const { return dt_; }
+  std::int64_t settle_cap() const { return settle_cap_; }
+  bool done() const { return hp_.phase == Phase::Done; }
+
+  // A fresh run: the filled hopper (also written as OUT/initial.data) as the
+  // engine's scene for the settle phase.
+  ReplicaSpec fill() {
+    const HopperConfig& h = *scene_.hopper;
+    const HopperBuild b = build_hopper(h, scene_.run.seed);
+    hp_.base_count = b.base_count;
+    hp_.inserted = b.inserted;
+    std::fprintf(stderr, "[fill] %d spheres inserted, %zu kept after overlap deletion, %d base spheres\n",
+                 b.inserted, b.particles.size() - b.base_count, b.base_count);
+    // The filled hopper as a LAMMPS data file: the same scene can be run in LAMMPS.
+    write_lammps_data((out_ / "initial.data").string(), b.particles);
+    fs::remove(out_ / "checkpoint.h5");
+    return {settle_options(), b.particles, std::vector<int>{kBaseType}};
+  }
+
+  // A resumed run: progress and accumulators from OUT/checkpoint.h5, and the
+  // engine state to restore (into an engine made with settle_options()).
+  EngineState read_resume() {
+    std::vector<std::vector<std::int64_t>> acc_host;
+    EngineState st;
+    try {
+      st = read_checkpoint(out_ / "checkpoint.h5", hp_, acc_host);
+    } catch (const std::runtime_error& e) {
+      throw InputError((out_ / "checkpoint.h5").string() + " is not a readable kdem checkpoint (" + e.what() +
+                       "); start the run again without --resume");
+    }
+    const auto views = acc_list(acc_, stress_acc_);
+    for (std::size_t k = 0; k < views.size(); ++k) from_host(views[k], acc_host[k]);
+    resumed_ = true;
+    return st;
+  }
+
+  // The settle phase's scene; a resumed engine keeps the settle wall columns too.
+  EngineOptions settle_options() const {
+    EngineOptions opt = engine_options(scene_);
+    opt.walls = hopper_walls(*scene_.hopper, scene_.contact, /*with_floor=*/true);
+    opt.outlet = false;
+    return opt;
+  }
+
+  // Binds the replica to replica r of a set-up (or restored) engine and opens
+  // its snapshot outputs; `progress` (may be null) is the single run's line.
+  void attach(Engine& engine, int r, Progress* progress) {
+    engine_ = &engine;
+    r_ = r;
+    progress_ = progress;
+    if (hp_.phase == Phase::Drain) open_outlet();
+    const fs::path dump_path = scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump;
+    if (!dump_path.empty()) {
+      if (resumed_ && fs::exists(dump_path))
+        fs::resize_file(dump_path, static_cast<std::uintmax_t>(hp_.dump_bytes));
+      dump_.reset(std::fopen(dump_path.c_str(), resumed_ ? "ab" : "wb"));
+      if (!dump_) throw InputError("cannot open dump file '" + dump_path.string() + "'");
+    }
+    snapshots_ = std::make_unique<SnapshotSeries>(out_, scene_.output.snapshots_h5);
+    if (resumed_) snapshots_->resume(engine.current_step());
+    if (!resumed_ && engine.current_step() == 0) write_snapshot(0);
+  }
+
+  int particles() const { return replica_particles(*engine_, r_); }
+
+  // Before each engine step: the particle-steps this replica is about to take.
+  void before_step() { particle_steps_ += particles(); }
+
+  // After each engine step: the protocol's step (phase changes, samples, end).
+  void after_step() {
+    const HopperConfig& h = *scene_.hopper;
+    const std::int64_t step = engine_->current_step();
+    if (hp_.phase == Phase::Settle) {
+      hp_.settle_steps = step;
+      if (step % h.settle_check_every == 0 || step >= settle_cap_) {
+        const std::int64_t mobile = particles() - hp_.base_count;
+        hp_.settle_ke = mobile > 0 ? replica_kinetic_energy(*engine_, r_) / mobile : 0.0;
+        hp_.settle_t.push_back(step * dt_);
+        hp_.settle_ke_series.push_back(hp_.settle_ke);
+        if (hp_.settle_ke < h.settle_ke && step >= fall_steps_) {
+          hp_.settle_reached = true;
+          start_drain(step);
+        } else if (step >= settle_cap_) {
+          hp_.settle_reached = false;
+          start_drain(step);
+        }
+      }
+    } else {
+      drain_step(step);
+    }
+    if (scene_.output.dump_every > 0 && step % scene_.output.dump_every == 0) write_snapshot(step);
+  }
+
+  void checkpoint() {
+    hp_.dump_bytes = dump_ ? static_cast<std::int64_t>(std::ftell(dump_.get())) : 0;
+    if (dump_) std::fflush(dump_.get());
+    write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_);
+  }
+
+  // The finished run's outputs (run.h5, summary.json; the checkpoint removed)
+  // and its summary on stdout. `wall` is the seconds its engine has run.
+  void finish(double wall) {
+    const HopperConfig& h = *scene_.hopper;
+    dump_.reset();
+    std::vector<std::vector<std::int64_t>> acc_host;
+    for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
+    write_results(out_, scene_, est_, info_, *engine_, r_, hp_, probe_, stress_probe_, acc_host, wall,
+                  particle_steps_);
+    fs::remove(out_ / "checkpoint.h5");
+    // The run's summary, as in summary.json.
+    const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to);
+    double phi = 0, phi_sd = 0;
+    for (double v : hp_.pack_phi) phi += v;
+    if (!hp_.pack_phi.empty()) phi /= hp_.pack_phi.size();
+    for (double v : hp_.pack_phi) phi_sd += (v - phi) * (v - phi);
+    if (hp_.pack_phi.size() > 1) phi_sd = std::sqrt(phi_sd / (hp_.pack_phi.size() - 1));
+    std::printf("hopper a = %g, mu_W = %g, seed %llu (%s)\n", h.opening, h.mu_wall,
+                static_cast<unsigned long long>(scene_.run.seed), scene_.source.c_str());
+    std::printf("  spheres        %lld after overlap deletion of %lld inserted\n",
+                static_cast<long long>(hp_.n0), static_cast<long long>(hp_.inserted));
+    std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)\n", hp_.settle_steps * dt_,
+                hp_.settle_ke, hp_.settle_reached ? "threshold reached" : "NOT reached: time cap");
+    std::printf(
+        "  flow rate      W = %.4g +- %.2g spheres/tau = %.4g +- %.2g g/s (fit over t = %.4g..%.4g, %d "
+        "points)\n",
+        fit.rate, fit.rate_err, rate_g_per_s(fit.rate, scene_.physical),
+        rate_g_per_s(fit.rate_err, scene_.physical), fit.t_begin, fit.t_end, fit.points);
+    std::printf("  packing        %.4g +- %.2g at the opening (%zu samples)\n", phi, phi_sd,
+                hp_.pack_phi.size());
+    std::printf("  end            %s after %.4g tau of drain, %lld spheres left\n", hp_.end_reason.c_str(),
+                hp_.t.empty() ? 0.0 : hp_.t.back(), static_cast<long long>(particles() - hp_.base_count));
+    std::printf("  run            %.1f s, %.3g particle-steps/s, %d thread(s) %s\n", wall,
+                wall > 0 ? particle_steps_ / wall : 0.0, info_.threads, info_.backend.c_str());
+    std::printf("  outputs        %s/summary.json, %s/run.h5 (kdem plot %s)\n", out_.c_str(), out_.c_str(),
+                out_.c_str());
+  }
+
+ private:
+  Scene scene_;
+  RuntimeInfo info_;
+  fs::path out_;
+  double g_ = 0, dt_ = 0;
+  TimestepEstimate est_;
+  HopperProgress hp_;
+  kernels::HopperProbe probe_;
+  Acc acc_;
+  kernels::StressProbe stress_probe_;
+  StressAcc stress_acc_;
+  std::int64_t settle_cap_ = 0, fall_steps_ = 0, clog_steps_ = 0, drain_cap_ = 0;
+  bool resumed_ = false;
+  Engine* engine_ = nullptr;
+  int r_ = 0;
+  Progress* progress_ = nullptr;
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> dump_{nullptr, std::fclose};
+  std::unique_ptr<SnapshotSeries> snapshots_;
+  double particle_steps_ = 0;
+
+  void write_snapshot(std::int64_t step) {
+    if (!dump_ && !scene_.output.snapshots_h5) return;
+    const HostParticles s = replica_snapshot(*engine_, r_);
+    if (dump_) append_dump_frame(dump_.get(), step, s);
+    snapshots_->write(step, step * dt_, s);
+  }
+
+  void open_outlet() {
+    const HopperConfig& h = *scene_.hopper;
+    if (engine_->replicas() == 1) {
+      engine_->set_walls(hopper_walls(h, scene_.contact, false));
+      engine_->set_outlet(true, -h.outlet_drop);
+    } else {
+      engine_->set_walls(r_, hopper_walls(h, scene_.contact, false));
+      engine_->set_outlet(r_, true, -h.outlet_drop);
+    }
+  }
+
+  void start_drain(std::int64_t step) {
+    const HopperConfig& h = *scene_.hopper;
+    hp_.phase = Phase::Drain;
+    hp_.drain_start = step;
+    open_outlet();
+    hp_.n0 = particles() - hp_.base_count;
+    hp_.last_count = hp_.n0;
+    hp_.last_removal = step;
+    hp_.t.push_back(0.0);
+    hp_.n.push_back(static_cast<double>(hp_.n0));
+    if (progress_) progress_->set_phase("drain");
+    std::fprintf(
+        stderr,
+        "%s[settle] %s: %s after %.4g tau: mean KE per sphere %.3g (threshold %.3g); draining %lld spheres\n",
+        progress_ && isatty(fileno(stderr)) ? "\n" : "", out_.c_str(),
+        hp_.settle_reached ? "settled" : "NOT settled (time cap reached)", hp_.settle_steps * dt_,
+        hp_.settle_ke, h.settle_ke, static_cast<long long>(hp_.n0));
+  }
+
+  void drain_step(std::int64_t step) {
+    const HopperConfig& h = *scene_.hopper;
+    const std::int64_t mobile = particles() - hp_.base_count;
+    const std::int64_t ds = step - hp_.drain_start;
+    if (mobile < hp_.last_count) {
+      hp_.last_count = mobile;
+      hp_.last_removal = step;
+    }
+    if (ds % h.sample_every == 0) {
+      hp_.t.push_back(ds * dt_);
+      hp_.n.push_back(static_cast<double>(mobile));
+    }
+    const double frac = hp_.n0 > 0 ? static_cast<double>(mobile) / hp_.n0 : 0.0;
+    if (frac <= h.steady_from && frac >= h.steady_to) {
+      const auto [begin, end] = engine_->replica_range(r_);
+      if (h.field_every > 0 && ds % h.field_every == 0) {
+        kernels::accumulate_flow<ExecSpace>(engine_->device_particles(), begin, end, probe_, acc_);
+        hp_.flow_samples += 1;
+      }
+      if (h.packing_every > 0 && ds % h.packing_every == 0) {
+        const long long vol =
+            kernels::opening_volume_fixed<ExecSpace>(engine_->device_particles(), begin, end, probe_);
+        hp_.pack_t.push_back(ds * dt_);
+        hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale /
+                               (h.opening * h.diameter * h.depth));
+      }
+      if (h.stress_every > 0 && ds % h.stress_every == 0) {
+        kernels::accumulate_stress<ExecSpace>(engine_->device_particles(), begin, end,
+                                              engine_->device_pairs(), stress_probe_, stress_acc_);
+        hp_.stress_surface.push_back(sample_surface(stress_probe_, stress_acc_));
+        hp_.stress_samples += 1;
+      }
+    }
+    std::string reason;
+    if (mobile == 0)
+      reason = "empty";
+    else if (frac < h.drain_stop_fraction)
+      reason = "stop_fraction";
+    else if (step - hp_.last_removal >= clog_steps_)
+      reason = spheres_over_opening(replica_snapshot(*engine_, r_), h, g_) > 0 ? "clogged" : "stalled";
+    else if (ds >= drain_cap_)
+      reason = "drain_max_time";
+    if (!reason.empty()) {
+      if (ds % h.sample_every != 0) {  // close the series at the end
+        hp_.t.push_back(ds * dt_);
+        hp_.n.push_back(static_cast<double>(mobile));
+      }
+      hp_.end_reason = reason;
+      hp_.phase = Phase::Done;
+    }
+  }
+};
 
 }  // namespace
 
@@ -737,206 +1065,41 @@ Scene scene_from_checkpoint(const std::string& out_dir) {
 }
 
 int run_hopper(const Scene& scene_in, bool resume) {
-  Scene scene = scene_in;
-  const HopperConfig& h = *scene.hopper;
   const RuntimeInfo info = runtime_info();
-  std::fprintf(stderr, "kdem %s | backend %s | Kokkos %s | %d thread(s) | hopper a=%g mu_W=%g seed=%llu\n",
-               info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
-               h.opening, h.mu_wall, static_cast<unsigned long long>(scene.run.seed));
+  HopperReplica rep(scene_in, info);
+  const Scene& scene = rep.scene();
+  const double dt = rep.dt();
   const fs::path out = scene.output.dir;
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) throw InputError("output.dir '" + out.string() + "' cannot be created: " + ec.message());
-  const double g = std::sqrt(scene.gravity[0] * scene.gravity[0] + scene.gravity[1] * scene.gravity[1] +
-                             scene.gravity[2] * scene.gravity[2]);
-  if (!(g > 0)) throw InputError(scene.source + ": a hopper needs gravity ([gravity] g must be non-zero)");
-  // Timestep check: spheres falling through the box height hit at up to sqrt(2 g H).
-  const double sphere_mass = h.density * M_PI * h.diameter * h.diameter * h.diameter / 6.0;
-  const TimestepEstimate est = estimate_timestep(
-      scene.contact, 0.5 * sphere_mass, 0.25 * h.diameter,
-      scene.run.max_speed > 0 ? scene.run.max_speed : std::sqrt(2.0 * g * h.height), scene.run.dt_fraction);
-  apply_timestep_policy(scene, est);
-  const double dt = scene.run.dt;
-  std::fprintf(stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n", dt,
-               est.contact_time, est.impact_speed, est.contact_time / dt, est.stable_dt);
-  const std::int64_t checkpoint_every = scene.output.checkpoint_every;
-
-  HopperProgress hp;
   std::unique_ptr<Engine> engine;
-  EngineOptions opt = engine_options(scene);
-  const kernels::HopperProbe probe = make_probe(h, g);
-  Acc acc;
-  acc.allocate(probe);
-  const kernels::StressProbe stress_probe = make_stress_probe(h);
-  StressAcc stress_acc;
-  stress_acc.allocate(stress_probe);
   if (resume) {
-    std::vector<std::vector<std::int64_t>> acc_host;
-    EngineState st;
-    try {
-      st = read_checkpoint(out / "checkpoint.h5", hp, acc_host);
-    } catch (const std::runtime_error& e) {
-      throw InputError((out / "checkpoint.h5").string() + " is not a readable kdem checkpoint (" + e.what() +
-                       "); start the run again without --resume");
-    }
-    opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);  // engine keeps the settle wall columns
-    engine = std::make_unique<Engine>(opt, st.particles, std::vector<int>{kBaseType});
+    const EngineState st = rep.read_resume();
+    engine = std::make_unique<Engine>(rep.settle_options(), st.particles, std::vector<int>{kBaseType});
     engine->restore_state(st);
-    const auto views = acc_list(acc, stress_acc);
-    for (std::size_t k = 0; k < views.size(); ++k) from_host(views[k], acc_host[k]);
     std::fprintf(stderr, "kdem: resuming at step %lld (%s)\n", static_cast<long long>(st.step),
-                 hp.phase == Phase::Settle ? "settle" : "drain");
+                 rep.progress().phase == Phase::Settle ? "settle" : "drain");
   } else {
-    const HopperBuild b = build_hopper(h, scene.run.seed);
-    hp.base_count = b.base_count;
-    hp.inserted = b.inserted;
-    std::fprintf(stderr, "[fill] %d spheres inserted, %zu kept after overlap deletion, %d base spheres\n", b.inserted,
-                 b.particles.size() - b.base_count, b.base_count);
-    // The filled hopper as a LAMMPS data file: the same scene can be run in LAMMPS.
-    write_lammps_data((out / "initial.data").string(), b.particles);
-    opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);
-    opt.outlet = false;
-    engine = std::make_unique<Engine>(opt, b.particles, std::vector<int>{kBaseType});
+    const ReplicaSpec spec = rep.fill();
+    engine = std::make_unique<Engine>(spec.options, spec.particles, spec.frozen_types);
     engine->setup();
-    fs::remove(out / "checkpoint.h5");
   }
-  if (hp.phase == Phase::Drain) {
-    engine->set_walls(hopper_walls(h, scene.contact, false));
-    engine->set_outlet(true, -h.outlet_drop);
-  }
-
-  // Optional snapshots for OVITO (LAMMPS dump) and ParaView (HDF5 + XDMF).
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> dump(nullptr, std::fclose);
-  const fs::path dump_path = scene.output.dump.empty() ? fs::path() : out / scene.output.dump;
-  if (!dump_path.empty()) {
-    if (resume && fs::exists(dump_path)) fs::resize_file(dump_path, static_cast<std::uintmax_t>(hp.dump_bytes));
-    dump.reset(std::fopen(dump_path.c_str(), resume ? "ab" : "wb"));
-    if (!dump) throw InputError("cannot open dump file '" + dump_path.string() + "'");
-  }
-  SnapshotSeries snapshots(out, scene.output.snapshots_h5);
-  if (resume) snapshots.resume(engine->current_step());
-  auto write_snapshot = [&](std::int64_t step) {
-    if (!dump && !scene.output.snapshots_h5) return;
-    const HostParticles s = engine->snapshot();
-    if (dump) append_dump_frame(dump.get(), step, s);
-    snapshots.write(step, step * dt, s);
-  };
-
-  g_stop_signal = 0;
-  auto old_int = std::signal(SIGINT, on_stop_signal);
-  auto old_term = std::signal(SIGTERM, on_stop_signal);
-  struct RestoreSignals {
-    void (*i)(int);
-    void (*t)(int);
-    ~RestoreSignals() {
-      std::signal(SIGINT, i);
-      std::signal(SIGTERM, t);
-    }
-  } restore_signals{old_int, old_term};
-
-  auto checkpoint = [&]() {
-    hp.dump_bytes = dump ? static_cast<std::int64_t>(std::ftell(dump.get())) : 0;
-    if (dump) std::fflush(dump.get());
-    write_checkpoint(out, scene, *engine, hp, acc, stress_acc);
-  };
-
-  const auto start = std::chrono::steady_clock::now();
-  double particle_steps = 0;
+  const HopperProgress& hp = rep.progress();
   Progress progress("settle", 0, scene.run.thermo_every);
   if (hp.phase == Phase::Drain) progress.set_phase("drain");
-  if (!resume && engine->current_step() == 0) write_snapshot(0);
-  const std::int64_t settle_cap = static_cast<std::int64_t>(std::ceil(h.settle_max_time / dt));
-  // The fill starts at rest, so its kinetic energy is small at first: settling
-  // cannot end before a sphere from the top of the box could have reached the floor.
-  const std::int64_t fall_steps =
-      static_cast<std::int64_t>(std::ceil(std::sqrt(2.0 * std::max(0.0, h.height - 1.5 * h.diameter) / g) / dt));
-  const std::int64_t clog_steps = static_cast<std::int64_t>(std::ceil(h.clog_time / dt));
-  const std::int64_t drain_cap = static_cast<std::int64_t>(std::ceil(h.drain_max_time / dt));
-
-  auto start_drain = [&](std::int64_t step) {
-    hp.phase = Phase::Drain;
-    hp.drain_start = step;
-    engine->set_walls(hopper_walls(h, scene.contact, false));
-    engine->set_outlet(true, -h.outlet_drop);
-    hp.n0 = engine->particle_count() - hp.base_count;
-    hp.last_count = hp.n0;
-    hp.last_removal = step;
-    hp.t.push_back(0.0);
-    hp.n.push_back(static_cast<double>(hp.n0));
-    progress.set_phase("drain");
-    std::fprintf(stderr, "%s[settle] %s after %.4g tau: mean KE per sphere %.3g (threshold %.3g); draining %lld spheres\n",
-                 isatty(fileno(stderr)) ? "\n" : "", hp.settle_reached ? "settled" : "NOT settled (time cap reached)",
-                 hp.settle_steps * dt, hp.settle_ke, h.settle_ke, static_cast<long long>(hp.n0));
-  };
-
-  while (hp.phase != Phase::Done) {
-    particle_steps += engine->particle_count();
+  rep.attach(*engine, 0, &progress);
+  const StopSignals signals;
+  const std::int64_t checkpoint_every = scene.output.checkpoint_every;
+  const auto start = std::chrono::steady_clock::now();
+  while (!rep.done()) {
+    rep.before_step();
     engine->step();
+    rep.after_step();
     const std::int64_t step = engine->current_step();
-    if (hp.phase == Phase::Settle) {
-      hp.settle_steps = step;
-      if (step % h.settle_check_every == 0 || step >= settle_cap) {
-        const std::int64_t mobile = engine->particle_count() - hp.base_count;
-        hp.settle_ke = mobile > 0 ? engine->kinetic_energy() / mobile : 0.0;
-        hp.settle_t.push_back(step * dt);
-        hp.settle_ke_series.push_back(hp.settle_ke);
-        if (hp.settle_ke < h.settle_ke && step >= fall_steps) {
-          hp.settle_reached = true;
-          start_drain(step);
-        } else if (step >= settle_cap) {
-          hp.settle_reached = false;
-          start_drain(step);
-        }
-      }
-    } else {
-      const std::int64_t mobile = engine->particle_count() - hp.base_count;
-      const std::int64_t ds = step - hp.drain_start;
-      if (mobile < hp.last_count) {
-        hp.last_count = mobile;
-        hp.last_removal = step;
-      }
-      if (ds % h.sample_every == 0) {
-        hp.t.push_back(ds * dt);
-        hp.n.push_back(static_cast<double>(mobile));
-      }
-      const double frac = hp.n0 > 0 ? static_cast<double>(mobile) / hp.n0 : 0.0;
-      if (frac <= h.steady_from && frac >= h.steady_to) {
-        if (h.field_every > 0 && ds % h.field_every == 0) {
-          kernels::accumulate_flow<ExecSpace>(engine->device_particles(), probe, acc);
-          hp.flow_samples += 1;
-        }
-        if (h.packing_every > 0 && ds % h.packing_every == 0) {
-          const long long vol = kernels::opening_volume_fixed<ExecSpace>(engine->device_particles(), probe);
-          hp.pack_t.push_back(ds * dt);
-          hp.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / (h.opening * h.diameter * h.depth));
-        }
-        if (h.stress_every > 0 && ds % h.stress_every == 0) {
-          kernels::accumulate_stress<ExecSpace>(engine->device_particles(), engine->device_pairs(),
-                                                stress_probe, stress_acc);
-          hp.stress_surface.push_back(sample_surface(stress_probe, stress_acc));
-          hp.stress_samples += 1;
-        }
-      }
-      std::string reason;
-      if (mobile == 0) reason = "empty";
-      else if (frac < h.drain_stop_fraction) reason = "stop_fraction";
-      else if (step - hp.last_removal >= clog_steps) reason = spheres_over_opening(*engine, h, g) > 0 ? "clogged" : "stalled";
-      else if (ds >= drain_cap) reason = "drain_max_time";
-      if (!reason.empty()) {
-        if (ds % h.sample_every != 0) {  // close the series at the end
-          hp.t.push_back(ds * dt);
-          hp.n.push_back(static_cast<double>(mobile));
-        }
-        hp.end_reason = reason;
-        hp.phase = Phase::Done;
-      }
-    }
-    if (scene.output.dump_every > 0 && step % scene.output.dump_every == 0) write_snapshot(step);
     if (progress.wants_update(step)) {
       double eta = -1;
       if (hp.phase == Phase::Settle) {  // an upper bound: the time to the settling cap
         const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-        eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step)) * static_cast<double>(settle_cap - step);
+        eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step)) *
+              static_cast<double>(rep.settle_cap() - step);
       }
       if (hp.phase == Phase::Drain && hp.t.size() > 2) {
         const double rate = (hp.n.front() - hp.n.back()) / std::max(hp.t.back(), dt);
@@ -949,43 +1112,101 @@ int run_hopper(const Scene& scene_in, bool resume) {
     }
     if (g_stop_signal != 0) {
       progress.finish();
-      checkpoint();
-      std::fprintf(stderr, "kdem: stopped by signal %d at step %lld; checkpoint written. Continue with: kdem run --resume %s\n",
+      rep.checkpoint();
+      std::fprintf(stderr,
+                   "kdem: stopped by signal %d at step %lld; checkpoint written. Continue with: kdem run "
+                   "--resume %s\n",
                    static_cast<int>(g_stop_signal), static_cast<long long>(step), out.c_str());
       return 130;
     }
-    if (checkpoint_every > 0 && step % checkpoint_every == 0 && hp.phase != Phase::Done) checkpoint();
+    if (checkpoint_every > 0 && step % checkpoint_every == 0 && !rep.done()) rep.checkpoint();
   }
   progress.finish();
   engine->check();
-  dump.reset();
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::vector<std::vector<std::int64_t>> acc_host;
-  for (const auto& v : acc_list(acc, stress_acc)) acc_host.push_back(to_host(v));
-  write_results(out, scene, est, info, *engine, hp, probe, stress_probe, acc_host, wall, particle_steps);
-  fs::remove(out / "checkpoint.h5");
-  // The run's summary, as in summary.json.
-  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
-  double phi = 0, phi_sd = 0;
-  for (double v : hp.pack_phi) phi += v;
-  if (!hp.pack_phi.empty()) phi /= hp.pack_phi.size();
-  for (double v : hp.pack_phi) phi_sd += (v - phi) * (v - phi);
-  if (hp.pack_phi.size() > 1) phi_sd = std::sqrt(phi_sd / (hp.pack_phi.size() - 1));
-  std::printf("hopper a = %g, mu_W = %g, seed %llu (%s)\n", h.opening, h.mu_wall,
-              static_cast<unsigned long long>(scene.run.seed), scene.source.c_str());
-  std::printf("  spheres        %lld after overlap deletion of %lld inserted\n", static_cast<long long>(hp.n0),
-              static_cast<long long>(hp.inserted));
-  std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)\n", hp.settle_steps * dt, hp.settle_ke,
-              hp.settle_reached ? "threshold reached" : "NOT reached: time cap");
-  std::printf("  flow rate      W = %.4g +- %.2g spheres/tau = %.4g +- %.2g g/s (fit over t = %.4g..%.4g, %d points)\n",
-              fit.rate, fit.rate_err, rate_g_per_s(fit.rate, scene.physical),
-              rate_g_per_s(fit.rate_err, scene.physical), fit.t_begin, fit.t_end, fit.points);
-  std::printf("  packing        %.4g +- %.2g at the opening (%zu samples)\n", phi, phi_sd, hp.pack_phi.size());
-  std::printf("  end            %s after %.4g tau of drain, %lld spheres left\n", hp.end_reason.c_str(),
-              hp.t.empty() ? 0.0 : hp.t.back(), static_cast<long long>(engine->particle_count() - hp.base_count));
-  std::printf("  run            %.1f s, %.3g particle-steps/s, %d thread(s) %s\n", wall,
-              wall > 0 ? particle_steps / wall : 0.0, info.threads, info.backend.c_str());
-  std::printf("  outputs        %s/summary.json, %s/run.h5 (kdem plot %s)\n", out.c_str(), out.c_str(), out.c_str());
+  rep.finish(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  return 0;
+}
+
+double hopper_timestep(const Scene& scene_in) {
+  Scene scene = scene_in;
+  double g = 0;
+  apply_timestep_policy(scene, HopperReplica::hopper_timestep_estimate(scene, g));
+  return scene.run.dt;
+}
+
+int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
+                     const std::function<void(std::size_t)>& finished) {
+  if (scenes.empty()) return 0;
+  const RuntimeInfo info = runtime_info();
+  std::vector<std::unique_ptr<HopperReplica>> reps;
+  std::vector<ReplicaSpec> specs;
+  for (const Scene& s : scenes) {
+    reps.push_back(std::make_unique<HopperReplica>(s, info));
+    const HopperReplica& first = *reps.front();
+    // One timestep and one neighbour list for the batch (docs/ensembles.md).
+    if (reps.back()->dt() != first.dt() || s.neighbor.skin != first.scene().neighbor.skin)
+      throw InputError("run_hopper_batch: " + s.output.dir + " has dt " + std::to_string(reps.back()->dt()) +
+                       " and skin " + std::to_string(s.neighbor.skin) + ", the batch's first replica dt " +
+                       std::to_string(first.dt()) + " and skin " +
+                       std::to_string(first.scene().neighbor.skin) +
+                       ": a batch shares both (group the scenes by them)");
+    specs.push_back(reps.back()->fill());
+  }
+  Engine engine(specs);
+  specs.clear();  // the engine holds its own copy
+  engine.setup();
+  for (std::size_t r = 0; r < reps.size(); ++r) reps[r]->attach(engine, static_cast<int>(r), nullptr);
+  const StopSignals signals;
+  const auto start = std::chrono::steady_clock::now();
+  double particle_steps = 0;
+  std::size_t left = reps.size();
+  std::vector<char> running(reps.size(), 1);
+  std::fprintf(stderr, "[batch] %zu replicas, %d particles in one engine\n", reps.size(),
+               engine.particle_count());
+  while (left > 0) {
+    particle_steps += engine.particle_count();
+    for (std::size_t r = 0; r < reps.size(); ++r)
+      if (running[r]) reps[r]->before_step();
+    engine.step();
+    // Every replica measures this step before any leaves: retiring rebuilds the
+    // list, whose force terms are then stale until the next step.
+    bool any_done = false;
+    for (std::size_t r = 0; r < reps.size(); ++r)
+      if (running[r]) {
+        reps[r]->after_step();
+        any_done = any_done || reps[r]->done();
+      }
+    if (any_done) {
+      engine.check();
+      const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      for (std::size_t r = 0; r < reps.size(); ++r)
+        if (running[r] && reps[r]->done()) reps[r]->finish(wall);
+      for (std::size_t r = 0; r < reps.size(); ++r) {
+        if (!running[r] || !reps[r]->done()) continue;
+        // Its particles leave the engine at once (a list build between steps
+        // that no other replica's trajectory notices).
+        engine.retire(static_cast<int>(r));
+        running[r] = 0;
+        --left;
+        if (finished) finished(r);
+      }
+    }
+    if (g_stop_signal != 0 && left > 0) {
+      // No per-replica checkpoints in a batch: the unfinished replicas have
+      // written nothing but initial.data and start again from scratch.
+      std::fprintf(stderr, "kdem: batch stopped by signal %d at step %lld; %zu of %zu replicas finished\n",
+                   static_cast<int>(g_stop_signal), static_cast<long long>(engine.current_step()),
+                   reps.size() - left, reps.size());
+      return 130;
+    }
+  }
+  if (stats) {
+    stats->replicas = static_cast<int>(reps.size());
+    stats->steps = engine.current_step();
+    stats->list_builds = engine.stats().list_builds;
+    stats->particle_steps = particle_steps;
+    stats->wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  }
   return 0;
 }
 

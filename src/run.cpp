@@ -28,8 +28,8 @@ RuntimeInfo runtime_info() {
   return info;
 }
 
-nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics) {
-  const EngineFeatures f = engine.features();
+nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics, int replica) {
+  const EngineFeatures f = engine.features(replica);
   const char* variant = f.pair_friction ? "pair+wall friction, rotation"
                         : f.rotation    ? "frictionless pairs, frictional walls, rotation"
                                         : "frictionless, no rotation";

@@ -146,6 +146,13 @@ Study load_study_text(const std::string& text, const std::string& source, const 
   const std::string base = sr.string("base", "");
   const std::int64_t seeds = sr.integer("seeds", 0);
   if (seeds < 0) sr.fail("seeds", "must be >= 0 (0: the base scene's run.seed, or a [sweep.run] seed axis)");
+  const std::int64_t batch_size = sr.integer("batch_size", 0);
+  if (batch_size < 0 || batch_size > 100000)
+    sr.fail("batch_size",
+            "must be 0 (auto: as many as fit batch_memory_mb), 1 (one after another) or a batch size");
+  st.batch_size = static_cast<int>(batch_size);
+  st.batch_memory_mb = sr.integer("batch_memory_mb", st.batch_memory_mb);
+  if (st.batch_memory_mb <= 0) sr.fail("batch_memory_mb", "must be > 0 (MiB of device memory per batch)");
   sr.finish();
   if (!base.empty()) {
     fs::path p(base);
@@ -254,6 +261,19 @@ bool replica_finished(const StudyReplica& rep) {
   }
 }
 
+// Device bytes per particle assumed when sizing batches: hopper summaries report
+// memory_bytes_per_particle of about 1200 for 200-sphere hoppers (the fixed-size
+// bin arrays weigh in) and less for larger ones; a batch adds two ints per
+// particle. The margin covers list capacity growth during the run.
+constexpr double kBatchBytesPerParticle = 1536.0;
+
+// Particles of a replica at set-up, at most: the fill before overlap deletion
+// plus the base spheres.
+double replica_particles_bound(const Scene& scene) {
+  const HopperConfig& h = *scene.hopper;
+  return static_cast<double>(h.fill) + h.width / h.base_spacing + 2.0;
+}
+
 }  // namespace
 
 int run_study(const Study& st) {
@@ -269,37 +289,147 @@ int run_study(const Study& st) {
   std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
                st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
   const auto start = std::chrono::steady_clock::now();
-  int k = 0;
-  for (const StudyReplica* rep : todo) {
-    ++k;
+  auto record = [&](const StudyReplica& rep, const std::string& error) {
+    if (!error.empty()) {
+      ++failed;
+      std::fprintf(stderr, "[study] replica %s failed: %s\n", rep.name.c_str(), error.c_str());
+    }
+    const fs::path dir = rep.scene.output.dir;
+    std::error_code dir_ec;
+    fs::create_directories(dir, dir_ec);
+    write_file_atomic((dir / "replica.json").string(),
+                      replica_record(rep, error.empty() ? "done" : "failed", error).dump(2) + "\n");
+  };
+  auto describe = [](const StudyReplica& rep) {
     std::string what;
-    for (const auto& [key, v] : rep->settings) what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
-    std::fprintf(stderr, "[study] replica %d/%zu %s (%s)\n", k, todo.size(), rep->name.c_str(), what.c_str());
-    const fs::path dir = rep->scene.output.dir;
+    for (const auto& [key, v] : rep.settings)
+      what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
+    return what;
+  };
+  int sequential = 0;
+  // One replica alone through run_hopper (checkpoints, resume); 130 when interrupted.
+  auto run_alone = [&](const StudyReplica& rep) {
+    ++sequential;
+    std::fprintf(stderr, "[study] replica %s (%s)\n", rep.name.c_str(), describe(rep).c_str());
+    const fs::path dir = rep.scene.output.dir;
     const bool resume = fs::exists(dir / "checkpoint.h5");
     int code = 0;
     std::string error;
     try {
-      code = resume ? run_hopper(scene_from_checkpoint(dir.string()), true) : run_hopper(rep->scene, false);
+      code = resume ? run_hopper(scene_from_checkpoint(dir.string()), true) : run_hopper(rep.scene, false);
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {  // a replica that failed does not stop the study
       error = e.what();
     }
-    if (code == 130) {
-      std::fprintf(stderr, "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
-      return 130;
+    if (code == 130) return 130;
+    record(rep, error);
+    return 0;
+  };
+  auto interrupted = [&]() {
+    std::fprintf(stderr,
+                 "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
+    return 130;
+  };
+
+  // Replicas with a checkpoint (interrupted in a sequential run) continue from it;
+  // the others run in batches that share dt and skin.
+  std::vector<const StudyReplica*> fresh;
+  for (const StudyReplica* rep : todo) {
+    if (st.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
+      fresh.push_back(rep);
+      continue;
     }
-    if (!error.empty()) {
-      ++failed;
-      std::fprintf(stderr, "[study] replica %s failed: %s\n", rep->name.c_str(), error.c_str());
+    if (run_alone(*rep) == 130) return interrupted();
+  }
+  std::vector<std::pair<std::pair<double, double>, std::vector<const StudyReplica*>>> groups;
+  for (const StudyReplica* rep : fresh) {
+    const std::pair<double, double> key{hopper_timestep(rep->scene), rep->scene.neighbor.skin};
+    auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
+    if (it == groups.end())
+      groups.push_back({key, {rep}});
+    else
+      it->second.push_back(rep);
+  }
+  nlohmann::json batches = nlohmann::json::array();
+  double batch_steps = 0, batch_wall = 0;
+  for (const auto& [key, members] : groups) {
+    std::size_t cap = static_cast<std::size_t>(st.batch_size);
+    if (cap == 0) {  // auto: as many as fit the memory budget
+      double worst = 1;
+      for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
+      const double fit =
+          static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
+      cap = static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
     }
-    fs::create_directories(dir, ec);
-    write_file_atomic((dir / "replica.json").string(),
-                      replica_record(*rep, error.empty() ? "done" : "failed", error).dump(2) + "\n");
+    for (std::size_t b0 = 0; b0 < members.size(); b0 += cap) {
+      const std::vector<const StudyReplica*> batch(members.begin() + b0,
+                                                   members.begin() + std::min(members.size(), b0 + cap));
+      if (batch.size() == 1) {  // a batch of one is a single run: keep its checkpoints
+        if (run_alone(*batch.front()) == 130) return interrupted();
+        continue;
+      }
+      std::vector<Scene> scenes;
+      std::string names;
+      for (const StudyReplica* rep : batch) {
+        scenes.push_back(rep->scene);
+        names += (names.empty() ? "" : ", ") + rep->name;
+      }
+      std::fprintf(stderr, "[study] batch of %zu replicas (dt %g): %s\n", batch.size(), key.first,
+                   names.c_str());
+      std::vector<char> finished(batch.size(), 0);
+      BatchStats stats;
+      int code = 0;
+      std::string error;
+      try {
+        code = run_hopper_batch(scenes, &stats, [&](std::size_t k) {
+          finished[k] = 1;
+          record(*batch[k], "");
+        });
+      } catch (const InputError&) {
+        throw;
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+      if (code == 130) return interrupted();
+      nlohmann::json entry;
+      entry["replicas"] = batch.size();
+      entry["dt"] = key.first;
+      if (error.empty()) {
+        entry["steps"] = stats.steps;
+        entry["list_builds"] = stats.list_builds;
+        entry["particle_steps"] = stats.particle_steps;
+        entry["wall_seconds"] = stats.wall_seconds;
+        entry["particle_steps_per_second"] =
+            stats.wall_seconds > 0 ? stats.particle_steps / stats.wall_seconds : 0.0;
+        batch_steps += stats.particle_steps;
+        batch_wall += stats.wall_seconds;
+        std::fprintf(stderr, "[study] batch done: %.3g particle-steps/s over %.1f s\n",
+                     entry["particle_steps_per_second"].get<double>(), stats.wall_seconds);
+      } else {
+        // One replica's simulation error stops the whole engine: the unfinished
+        // ones run again alone, so that only the failing one fails.
+        entry["error"] = error;
+        std::fprintf(stderr, "[study] batch failed (%s); running its unfinished replicas one after another\n",
+                     error.c_str());
+        for (std::size_t k = 0; k < batch.size(); ++k)
+          if (!finished[k] && run_alone(*batch[k]) == 130) return interrupted();
+      }
+      batches.push_back(entry);
+    }
   }
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%d failed); analysing\n", todo.size(), wall, failed);
+  nlohmann::json execution;
+  execution["batch_size"] = st.batch_size;
+  execution["batch_memory_mb"] = st.batch_memory_mb;
+  execution["replicas_run"] = todo.size();
+  execution["replicas_alone"] = sequential;
+  execution["batches"] = batches;
+  execution["batch_particle_steps_per_second"] = batch_wall > 0 ? batch_steps / batch_wall : 0.0;
+  execution["wall_seconds"] = wall;
+  write_file_atomic((fs::path(st.out_dir) / "execution.json").string(), execution.dump(2) + "\n");
+  std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%zu batches, %d alone, %d failed); analysing\n",
+               todo.size(), wall, batches.size(), sequential, failed);
   analyse_study(st);
   return 0;
 }
@@ -785,7 +915,13 @@ void analyse_study(const Study& st) {
     j["replicas_not_analysed"] = failed;
     j["replica_wall_seconds"] = wall;
     j["particle_steps_per_second"] = wall > 0 ? steps / wall : 0.0;
-    j["execution"] = "sequential: one replica after another in this process";
+    // How the replicas of the last `kdem study` run ran (execution.json).
+    try {
+      std::ifstream ein(out / "execution.json");
+      j["execution"] = ein ? nlohmann::json::parse(ein) : nlohmann::json("not recorded (analysis only)");
+    } catch (const std::exception&) {
+      j["execution"] = "unreadable execution.json";
+    }
     j["backend"] = info.backend;
     j["threads"] = info.threads;
     nlohmann::json ser = nlohmann::json::array();

@@ -11,6 +11,7 @@
 #include "kdem/hopper.hpp"
 #include "kdem/io.hpp"
 #include "kdem/scene.hpp"
+#include "kdem/study.hpp"
 #include "test_util.hpp"
 #include "tiny_hopper.hpp"
 
@@ -1376,3 +1377,178 @@ TEST(HopperSnapshots, DumpAndXdmfDescribeTheSameFrames) {
     EXPECT_NE(xdmf.find("NumberOfElements=\"" + std::to_string(id.size()) + "\""), std::string::npos);
   }
 }
+
+// ================================================================================
+// 9. Batches: many hoppers as replicas of one engine (run_hopper_batch, kdem study)
+// ================================================================================
+
+namespace {
+
+// Shorter than the tiny hopper's defaults (the batch tests run many of them); the
+// stress slabs are on so that every per-replica measurement kernel is compared.
+const char* const kBatchStudy = R"([study]
+name = "batch"
+base = "scene.toml"
+seeds = 1
+[scene.hopper]
+fill = 260
+settle_max_time = 1.5
+clog_time = 2.0
+field_every = 100
+stress_every = 500
+[sweep.hopper]
+opening = [4.0, 6.0]
+mu_wall = [0.0, 0.9]
+drain_max_time = [1.0, 3.0]
+[output]
+dir = "S"
+)";
+
+// Summary keys that describe the process rather than the replica's physics.
+const std::set<std::string> kBatchSkipSummary = {"wall_seconds", "particle_steps_per_second", "list_builds",
+                                                 "memory_bytes", "memory_bytes_per_particle"};
+
+std::vector<std::string> batch_replica_names(const fs::path& dir) {
+  std::vector<std::string> names;
+  for (const auto& r : kdem::load_study((dir / "study.toml").string(), {}).replicas) names.push_back(r.name);
+  return names;
+}
+
+void expect_same_replicas(const fs::path& dir, const std::string& a, const std::string& b) {
+  const std::string what = a + " vs " + b;
+  for (const std::string& name : batch_replica_names(dir)) {
+    const fs::path ra = dir / a / "replicas" / name, rb = dir / b / "replicas" / name;
+    expect_same_run_h5(ra / "run.h5", rb / "run.h5", {}, what + " " + name);
+    expect_same_summary(ra / "summary.json", rb / "summary.json", kBatchSkipSummary, what + " " + name);
+  }
+}
+
+TEST(HopperBatch, BatchedStudyEqualsSequentialStudyAndSingleRuns) {
+  const fs::path dir = tiny_dir();
+  write_text(dir / "study.toml", kBatchStudy);
+  const auto seq = kdem_cmd(dir, "study study.toml --set study.batch_size=1 --set output.dir=\\\"SEQ\\\"");
+  ASSERT_EQ(seq.exit_code, 0) << seq.output;
+  const auto bat = kdem_cmd(dir, "study study.toml --set output.dir=\\\"BAT\\\"");
+  ASSERT_EQ(bat.exit_code, 0) << bat.output;
+  const std::vector<std::string> names = batch_replica_names(dir);
+  ASSERT_EQ(names.size(), 8u);
+  expect_same_replicas(dir, "SEQ", "BAT");
+
+  // How they ran: one batch of 4 (auto size) against 4 runs alone.
+  const json eb = read_json(dir / "BAT" / "study.json")["execution"];
+  ASSERT_EQ(eb["batches"].size(), 1u) << eb.dump();
+  EXPECT_EQ(eb["batches"][0]["replicas"], 8);
+  EXPECT_EQ(eb["replicas_alone"], 0);
+  EXPECT_GT(eb["batch_particle_steps_per_second"].get<double>(), 0.0);
+  const json es = read_json(dir / "SEQ" / "study.json")["execution"];
+  EXPECT_EQ(es["batches"].size(), 0u);
+  EXPECT_EQ(es["replicas_alone"], 8);
+
+  // The replicas ended at different steps (different openings and frictions), so
+  // the later ones ran on after the earlier ones had left the engine.
+  std::set<std::int64_t> steps;
+  for (const std::string& name : names)
+    steps.insert(read_json(dir / "BAT" / "replicas" / name / "summary.json")["steps"].get<std::int64_t>());
+  EXPECT_GT(steps.size(), 1u);
+
+  // A batched replica is a single `kdem run` of its scene.
+  const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {"output.dir=BAT"});
+  const auto& rep = st.replicas[7];  // the last to finish
+  std::string sets;
+  for (const auto& o : rep.overrides)
+    if (o.rfind("output.dir=", 0) != 0) sets += " --set '" + o + "'";
+  const auto single = kdem_cmd(dir, "run scene.toml --set output.dir=\\\"single\\\"" + sets);
+  ASSERT_EQ(single.exit_code, 0) << single.output;
+  expect_same_run_h5(dir / "BAT" / "replicas" / rep.name / "run.h5", dir / "single" / "run.h5", {},
+                     "batch vs run");
+  expect_same_summary(dir / "BAT" / "replicas" / rep.name / "summary.json", dir / "single" / "summary.json",
+                      kBatchSkipSummary, "batch vs run");
+
+  // Interrupted once some replicas are done: exit 130, the finished ones keep
+  // their outputs, the rest start again on the next `kdem study` and the results
+  // are those of the uninterrupted study.
+  const pid_t pid =
+      spawn_kdem(dir, {"study", "study.toml", "--set", "output.dir=\"INT\""}, 1, dir / "INT.log");
+  ASSERT_GT(pid, 0);
+  int status = 0;
+  const auto finished = [&] {
+    int n = 0;
+    for (const std::string& name : names) n += fs::exists(dir / "INT" / "replicas" / name / "replica.json");
+    return n;
+  };
+  const bool ready = wait_until(
+      pid, [&] { return finished() > 0; }, 240, status);
+  if (!ready)
+    FAIL() << "the batch ended (status " << status << ") before a replica finished:\n"
+           << read_text(dir / "INT.log");
+  kill(pid, SIGINT);
+  const int ist = wait_exit(pid, 120);
+  ASSERT_TRUE(WIFEXITED(ist)) << "status " << ist << "\n" << read_text(dir / "INT.log");
+  ASSERT_EQ(WEXITSTATUS(ist), 130) << read_text(dir / "INT.log");
+  const int kept = finished();
+  ASSERT_GT(kept, 0);
+  ASSERT_LT(kept, 8) << "the whole batch finished before the signal:\n" << read_text(dir / "INT.log");
+  for (const std::string& name : names)
+    if (!fs::exists(dir / "INT" / "replicas" / name / "replica.json")) {
+      EXPECT_FALSE(fs::exists(dir / "INT" / "replicas" / name / "run.h5")) << name << ": half-written";
+      EXPECT_FALSE(fs::exists(dir / "INT" / "replicas" / name / "checkpoint.h5")) << name;
+    }
+  const auto again = kdem_cmd(dir, "study study.toml --set output.dir=\\\"INT\\\"");
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_NE(
+      again.output.find(std::to_string(kept) + " already finished, " + std::to_string(8 - kept) + " to run"),
+      std::string::npos)
+      << again.output;
+  expect_same_replicas(dir, "SEQ", "INT");
+}
+
+// run_hopper_batch directly: replicas that differ in opening, wall friction, seed
+// and fill count (so in particle count, settling and drain time) each equal
+// run_hopper of the same scene.
+TEST(HopperBatch, MixedReplicasEqualTheirSingleRuns) {
+  const fs::path dir = tiny_dir();
+  const std::vector<std::vector<std::string>> variants = {
+      {"hopper.opening=4.0", "hopper.mu_wall=0.0", "run.seed=3", "hopper.fill=200",
+       "hopper.drain_max_time=2.0"},
+      {"hopper.opening=6.5", "hopper.mu_wall=0.9", "run.seed=7", "hopper.fill=300",
+       "hopper.drain_max_time=3.0"},
+      {"hopper.opening=5.0", "hopper.mu_wall=0.3", "run.seed=11", "hopper.fill=150",
+       "hopper.settle_max_time=1.0", "hopper.drain_max_time=1.5"}};
+  const std::vector<std::string> common = {"hopper.settle_max_time=1.5", "hopper.clog_time=2.0",
+                                           "hopper.stress_every=500"};
+  std::vector<kdem::Scene> batch, single;
+  for (std::size_t k = 0; k < variants.size(); ++k) {
+    std::vector<std::string> o = common;
+    o.insert(o.end(), variants[k].begin(), variants[k].end());
+    o.push_back("output.dir=\"" + (dir / ("B" + std::to_string(k))).string() + "\"");
+    batch.push_back(kdem::load_scene_text(kTinyScene, "<tiny>", o));
+    o.back() = "output.dir=\"" + (dir / ("S" + std::to_string(k))).string() + "\"";
+    single.push_back(kdem::load_scene_text(kTinyScene, "<tiny>", o));
+  }
+  std::vector<std::size_t> order;
+  kdem::BatchStats stats;
+  ASSERT_EQ(kdem::run_hopper_batch(batch, &stats, [&](std::size_t k) { order.push_back(k); }), 0);
+  ASSERT_EQ(order.size(), variants.size());
+  EXPECT_EQ(stats.replicas, 3);
+  EXPECT_GT(stats.particle_steps, 0.0);
+  for (std::size_t k = 0; k < variants.size(); ++k) {
+    ASSERT_EQ(kdem::run_hopper(single[k], false), 0);
+    const std::string what = "replica " + std::to_string(k);
+    expect_same_run_h5(dir / ("B" + std::to_string(k)) / "run.h5", dir / ("S" + std::to_string(k)) / "run.h5",
+                       {}, what);
+    expect_same_summary(dir / ("B" + std::to_string(k)) / "summary.json",
+                        dir / ("S" + std::to_string(k)) / "summary.json", kBatchSkipSummary, what);
+    EXPECT_EQ(read_text(dir / ("B" + std::to_string(k)) / "initial.data"),
+              read_text(dir / ("S" + std::to_string(k)) / "initial.data"));
+  }
+  std::set<std::int64_t> steps;
+  for (std::size_t k = 0; k < variants.size(); ++k)
+    steps.insert(read_json(dir / ("B" + std::to_string(k)) / "summary.json")["steps"].get<std::int64_t>());
+  EXPECT_EQ(steps.size(), variants.size()) << "the replicas should finish at different steps";
+  // Scenes with different timesteps cannot share a batch.
+  std::vector<kdem::Scene> mixed_dt = {batch[0], batch[1]};
+  mixed_dt[1].run.dt = 5e-5;
+  EXPECT_THROW(kdem::run_hopper_batch(mixed_dt), kdem::InputError);
+}
+
+}  // namespace

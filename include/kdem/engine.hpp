@@ -7,6 +7,7 @@
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "kdem/io.hpp"
@@ -135,6 +136,10 @@ class Engine {
   const EngineOptions& options(int replica) const;
   // Device id = file id + id_offset(replica) (ids are unique across the batch).
   std::int64_t id_offset(int replica) const;
+  // Replica r's particles are device_particles() rows [first, second): valid
+  // after every step (the ranges change only at list builds). A single run's
+  // range is all particles. Measurement kernels take it to see one replica only.
+  std::pair<int, int> replica_range(int replica) const;
 
   std::int64_t current_step() const { return step_; }
   int particle_count() const;

@@ -5,7 +5,9 @@
 #include "kdem/scene.hpp"
 
 #include <cstdint>
+#include <functional>
 #include <string>
+#include <vector>
 
 namespace kdem {
 
@@ -23,6 +25,30 @@ HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed);
 // resume is true). Writes OUT/run.h5 and OUT/summary.json.
 // Returns the process exit code (0 done, 130 interrupted with a checkpoint).
 int run_hopper(const Scene& scene, bool resume);
+
+// The timestep a hopper run of this scene uses (after the scene's timestep
+// policy): scenes with equal dt (and neighbour skin) can share a batch.
+double hopper_timestep(const Scene& scene);
+
+struct BatchStats {
+  int replicas = 0;
+  std::int64_t steps = 0;        // engine steps until the last replica finished
+  std::int64_t list_builds = 0;  // the batch's (shared) neighbour list builds
+  double particle_steps = 0;     // sum over steps of the particles in the engine
+  double wall_seconds = 0;
+};
+
+// Runs the hopper scenes together as replicas of one engine (docs/ensembles.md):
+// each fills (OUT/initial.data), settles, drains and ends on its own protocol,
+// and as soon as it is done writes OUT/run.h5 and OUT/summary.json exactly as
+// run_hopper(scene, false) would (datasets bit-identical; the summary's timing,
+// list-build and memory figures are the batch's), then leaves the engine and
+// `finished(k)` is called with its index. All scenes must have the same dt and
+// neighbour skin (InputError otherwise). No checkpoints: returns 130 on
+// SIGINT/SIGTERM with the unfinished replicas' outputs unwritten, 0 when all are
+// done; a SimulationError of any replica stops the whole batch (it propagates).
+int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats = nullptr,
+                     const std::function<void(std::size_t)>& finished = {});
 
 // The scene of the run whose checkpoint is in out_dir (its text, path and
 // overrides are stored in the checkpoint), with output.dir = out_dir.

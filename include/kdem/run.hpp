@@ -22,7 +22,8 @@ RuntimeInfo runtime_info();
 // summary.json's "features" object: the scene's feature set as the engine derived
 // it (which kernel variants ran, what state is stored) and the diagnostics the run
 // computes.
-nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics);
+nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics,
+                             int replica = 0);
 
 // summary.json's memory_bytes (the engine's device views at their capacities at
 // the end of the run) and memory_bytes_per_particle (over the particles at set-up).

@@ -4,6 +4,7 @@
 
 #include "kdem/scene.hpp"
 
+#include <cstdint>
 #include <string>
 #include <utility>
 #include <vector>
@@ -32,6 +33,12 @@ struct Study {
   std::vector<StudyAxis> axes;       // in key order
   std::string out_dir;
   std::vector<StudyReplica> replicas;
+  // How unfinished replicas run (docs/study.md, "Execution"): batch_size 1 one
+  // after another with checkpoints; n > 1 batches of at most n replicas in one
+  // engine; 0 as many as fit batch_memory_mb (estimated). Not part of any
+  // replica's scene, so changing them never reruns a finished replica.
+  int batch_size = 0;
+  std::int64_t batch_memory_mb = 2048;
 };
 
 // Parses a study file with `--set` overrides: keys study.*, sweep.*, scene.* and
@@ -43,8 +50,9 @@ Study load_study_text(const std::string& text, const std::string& source, const 
                       const std::vector<std::string>& overrides);
 
 // Runs the replicas that are not finished (a finished one has OUT/replicas/<name>/
-// replica.json with status "done" for the same overrides; an interrupted one
-// continues from its checkpoint), then analyses everything into OUT. Returns the
+// replica.json with status "done" for the same overrides; one interrupted in a
+// sequential run continues from its checkpoint, one interrupted in a batch starts
+// again), in batches of equal dt, then analyses everything into OUT. Returns the
 // process exit code: 0, or 130 when interrupted (finished replicas are kept).
 int run_study(const Study& study);
 
