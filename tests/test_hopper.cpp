@@ -1502,6 +1502,39 @@ TEST(HopperBatch, BatchedStudyEqualsSequentialStudyAndSingleRuns) {
   expect_same_replicas(dir, "SEQ", "INT");
 }
 
+// One replica's simulation error stops its engine: the batch is recorded as
+// failed and its other replicas complete alone, equal to their single runs.
+TEST(HopperBatch, FailingReplicaDoesNotFailTheOthers) {
+  const fs::path dir = tiny_dir();
+  // kn = 10: the pile's weight presses the soft spheres far beyond the overlap
+  // limit while settling (dt stays the batch's: the soft law is stable).
+  std::string study = kBatchStudy;
+  study.replace(study.find("mu_wall = [0.0, 0.9]\ndrain_max_time = [1.0, 3.0]"),
+                std::string("mu_wall = [0.0, 0.9]\ndrain_max_time = [1.0, 3.0]").size(), "");
+  study += "[sweep.contact]\nkn = [200000.0, 10.0]\n";
+  write_text(dir / "study.toml", study);
+  const auto r = kdem_cmd(dir,
+                          "study study.toml --set sweep.hopper.opening=[6.0] --set hopper.drain_max_time=2.0 "
+                          "--set output.dir=\\\"F\\\"");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json ex = read_json(dir / "F" / "study.json")["execution"];
+  ASSERT_EQ(ex["batches"].size(), 1u) << ex.dump();
+  EXPECT_TRUE(ex["batches"][0].contains("error")) << ex.dump();
+  EXPECT_EQ(ex["replicas_alone"], 2);
+  const kdem::Study st =
+      kdem::load_study((dir / "study.toml").string(),
+                       {"sweep.hopper.opening=[6.0]", "hopper.drain_max_time=2.0", "output.dir=F"});
+  ASSERT_EQ(st.replicas.size(), 2u);
+  int done = 0, failed = 0;
+  for (const auto& rep : st.replicas) {
+    const std::string status = read_json(dir / rep.scene.output.dir / "replica.json")["status"];
+    done += status == "done";
+    failed += status == "failed";
+  }
+  EXPECT_EQ(done, 1);
+  EXPECT_EQ(failed, 1);
+}
+
 // run_hopper_batch directly: replicas that differ in opening, wall friction, seed
 // and fill count (so in particle count, settling and drain time) each equal
 // run_hopper of the same scene.
