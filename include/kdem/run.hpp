@@ -21,7 +21,7 @@ RuntimeInfo runtime_info();
 
 // summary.json's "features" object: the scene's feature set as the engine derived
 // it (which kernel variants ran, what state is stored) and the diagnostics the run
-// computes.
+// computes; of replica `replica` on a batch (its own, as its single run derives them).
 nlohmann::json features_json(const Engine& engine, const std::vector<std::string>& diagnostics,
                              int replica = 0);
 
