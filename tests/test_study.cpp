@@ -2,6 +2,7 @@
 // whose replicas equal single `kdem run`s of the same scenes; resume without
 // redoing finished replicas; the analysis outputs.
 #include "test_util.hpp"
+#include "tiny_hopper.hpp"
 
 #include "kdem/h5.hpp"
 #include "kdem/scene.hpp"
@@ -22,43 +23,16 @@ namespace {
 using namespace kdem_test;
 using json = nlohmann::json;
 
-// A tiny hopper (as in test_hopper.cpp): settles for <= 3 tau, drains <= 6 tau.
-const char* kBase = R"([run]
-dt = 1e-4
-seed = 7
-thermo_every = 1000000
-[hopper]
-width = 14.0
-height = 16.0
-depth = 1.2
-opening = 5.0
-fill = 400
-mu_wall = 0.3
-mu_side = 0.3
-settle_ke = 1e-9
-settle_max_time = 3.0
-clog_time = 4.0
-drain_max_time = 6.0
-sample_every = 500
-packing_every = 1000
-field_every = 100
-field_cell = 1.0
-field_height = 12.0
-[contact]
-kn = 2.0e5
-gamma_n = 50.0
-gamma_t = 0.0
-mu = 0.86
-[output]
-dir = "out"
-)";
-
 const char* kStudy = R"([study]
 name = "tiny"
 base = "base.toml"
 seeds = 1
 [scene.hopper]
 fill = 380
+settle_max_time = 3.0
+clog_time = 4.0
+drain_max_time = 6.0
+field_every = 100
 [sweep.hopper]
 opening = [4.0, 5.0, 6.5]
 mu_wall = [0.0, 0.9]
@@ -68,7 +42,7 @@ dir = "S"
 
 fs::path study_dir() {
   const fs::path dir = scratch_dir();
-  write_text(dir / "base.toml", kBase);
+  write_text(dir / "base.toml", kTinyHopperScene);  // tests/tiny_hopper.hpp
   write_text(dir / "study.toml", kStudy);
   return dir;
 }
