@@ -8,6 +8,10 @@
 namespace kdem {
 namespace kernels {
 
+// Every function here is force-inlined: they run once per contact in the force
+// kernels, and GCC stopped inlining them (and the kernels' bodies) once the
+// compile-time variants multiplied the instantiations, costing ~25% (perf).
+
 struct ContactGeometry {
   double d[3];     // separation vector, from partner (or wall) to particle i
   double rsq;      // |d|^2, strictly positive and below radsum^2
@@ -26,7 +30,7 @@ struct ContactForce {
 
 // The Coulomb limit |Ft| <= mu |Fn| with LAMMPS' rescale of the stored shear.
 // Compared squared so that sticking contacts need no sqrt.
-KOKKOS_INLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2, double fn_abs,
+KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2, double fn_abs,
                                           const double vtr[3], double s[3], double fs[3]) {
   const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
   const double fn = c.mu * fn_abs;
@@ -55,7 +59,7 @@ struct PairNormal {
   double r, rinv, rsqinv, vnnr, overlap, polyhertz, ccel;
 };
 
-KOKKOS_INLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c, const ContactGeometry& g) {
+KOKKOS_FORCEINLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c, const ContactGeometry& g) {
   PairNormal n;
   n.r = compat::sqrt(g.rsq);
   n.rinv = 1.0 / n.r;
@@ -72,7 +76,7 @@ KOKKOS_INLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c, cons
 // Frictionless contact (mu = 0 everywhere): LAMMPS' tangential force is then
 // exactly zero (the Coulomb limit rescales it to 0), so only the normal part is
 // evaluated and no history is kept. The force equals hertz_history's with mu = 0.
-KOKKOS_INLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c, const ContactGeometry& g) {
+KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c, const ContactGeometry& g) {
   const PairNormal n = hertz_pair_normal(c, g);
   ContactForce out;
   out.overlap = n.overlap;
@@ -83,7 +87,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c, c
   return out;
 }
 
-KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
+KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
                                                   const ContactGeometry& g, double s[3]) {
   const PairNormal n = hertz_pair_normal(c, g);
   const double r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
@@ -132,7 +136,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double
 // Friction = false is a frictionless wall (mu = 0, band included): the tangential
 // force is exactly zero, so neither the spin nor the history `s` is used.
 template <int a, bool Friction>
-KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
+KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
                                                         bool update_history, double dist, double radius,
                                                         double mass, const double v[3], const double wsum[3],
                                                         double s[3]) {
@@ -185,7 +189,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, 
 
 // Runtime-axis entry point: one switch, then the constant-axis kernel above.
 template <bool Friction>
-KOKKOS_INLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double dt, bool update_history,
+KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double dt, bool update_history,
                                                 int axis, double dist, double radius, double mass,
                                                 const double v[3], const double wsum[3], double s[3]) {
   switch (axis) {
@@ -200,7 +204,7 @@ KOKKOS_INLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double d
 
 // Signed distance vector component from the nearer plane of a lo/hi pair to the
 // coordinate `c` (LAMMPS: dx = c - lo if (c - lo) < (hi - c), else -(hi - c)).
-KOKKOS_INLINE_FUNCTION double wall_offset(const WallParams& w, double c) {
+KOKKOS_FORCEINLINE_FUNCTION double wall_offset(const WallParams& w, double c) {
   const double big = 1e300;
   const double del_lo = w.has_lo ? c - w.lo : big;
   const double del_hi = w.has_hi ? w.hi - c : big;

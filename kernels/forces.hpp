@@ -53,7 +53,7 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
   const bool update = step.update_history;
   Kokkos::parallel_reduce(
       "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(0, list.pairs),
-      KOKKOS_LAMBDA(const int k, double& max_overlap) {
+      KOKKOS_LAMBDA(const int k, double& max_overlap) KDEM_INLINE_BODY {
         const int i = owner(k), j = partner(k);
         const ContactParams& contact = scene(i).contact;
         ContactGeometry g;
@@ -116,7 +116,7 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   const StepParams st = step;
   Kokkos::parallel_reduce(
       "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(0, p.count),
-      KOKKOS_LAMBDA(const int i, double& max_overlap) {
+      KOKKOS_LAMBDA(const int i, double& max_overlap) KDEM_INLINE_BODY {
         if (flags(i) & kFrozen) {  // LAMMPS fix freeze: no force, no torque, no motion
           for (int c = 0; c < 3; ++c) force(i, c) = 0.0;
           if (Variant::rotation)

@@ -53,3 +53,14 @@ int concurrency() {
 #else
 #define KDEM_VOLATILE_JOIN(Value, Op)
 #endif
+
+// Per-item kernel bodies (KOKKOS_LAMBDA) marked KDEM_INLINE_BODY are inlined into
+// Kokkos' loop on host backends: GCC otherwise calls the hot force kernels' bodies
+// out of line once they grow, losing ~25% of the step (measured with perf).
+// Device compilers inline kernel bodies anyway, so there it expands to nothing.
+#if (defined(__GNUC__) || defined(__clang__)) && !defined(KOKKOS_ENABLE_CUDA) && !defined(KOKKOS_ENABLE_HIP) && \
+    !defined(KOKKOS_ENABLE_SYCL)
+#define KDEM_INLINE_BODY __attribute__((always_inline))
+#else
+#define KDEM_INLINE_BODY
+#endif
