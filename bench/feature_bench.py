@@ -19,6 +19,7 @@ that and exits non-zero otherwise.
 Standard-library Python 3 only. Usage:
   python3 bench/feature_bench.py --kdem build/kdem
   python3 bench/feature_bench.py --kdem build/kdem --particles 4000 --steps 2000 --repeat 3
+  python3 bench/feature_bench.py --kdem build/kdem --data build-bench/hopper/prep-N10000-*/start.data
 """
 import argparse
 import json
@@ -113,12 +114,20 @@ def main():
     ap.add_argument("--width", type=float, default=48.0)
     ap.add_argument("--depth", type=float, default=1.2)
     ap.add_argument("--work", default=None, help="work folder (default: a temporary one)")
+    ap.add_argument("--data", default=None,
+                    help="use this LAMMPS data file (frozen type 2) instead of the generated lattice, e.g. the "
+                         "settled hopper of hopper_bench.py: build-bench/hopper/prep-*/start.data")
     args = ap.parse_args()
 
     work = args.work or tempfile.mkdtemp(prefix="kdem-feature-bench-")
     os.makedirs(work, exist_ok=True)
-    data = os.path.join(work, "scene.data")
-    n = write_scene_data(data, args.particles, args.width, args.depth, 20240601)
+    if args.data:
+        data = os.path.abspath(args.data)
+        with open(data) as f:
+            n = next(int(line.split()[0]) for line in f if line.strip().endswith("atoms"))
+    else:
+        data = os.path.join(work, "scene.data")
+        n = write_scene_data(data, args.particles, args.width, args.depth, 20240601)
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), OMP_PROC_BIND="false")
     best = {}
     memory = {}
@@ -148,8 +157,9 @@ def main():
         identical = identical and a == b
 
     print()
-    print("Dense collapsing pile, %d spheres (%d mobile), %d steps, %d threads, best of %d"
-          % (n, args.particles, args.steps, args.threads, args.repeat))
+    what = ("%s, %d spheres" % (args.data, n)) if args.data else (
+        "Dense collapsing pile, %d spheres (%d mobile)" % (n, args.particles))
+    print("%s, %d steps, %d threads, best of %d" % (what, args.steps, args.threads, args.repeat))
     print("%-14s %16s %16s" % ("kernels", "particle-st/s", "bytes/particle"))
     print("-" * 48)
     for name, _, _, _ in CONFIGS:
