@@ -113,5 +113,21 @@ int keep_order(const ParticleViews<MemorySpace>& p, const Scene& scene, bool out
   return kept;
 }
 
+// Inserts (keys(k), values(k)) for k < n into `map` (cleared first); false when
+// the map ran out of room (the caller rehashes and calls again).
+template <class ExecSpace, class MemorySpace, class ValuesView>
+bool load_history(HistoryMap<ExecSpace, MemorySpace>& map, Kokkos::View<std::uint64_t*, MemorySpace> keys,
+                  ValuesView values, int n) {
+  map.clear();
+  auto m = map;
+  Kokkos::parallel_for(
+      "kdem::history_load", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int k) {
+        Shear3 s;
+        for (int c = 0; c < 3; ++c) s.s[c] = values(k, c);
+        m.insert(keys(k), s);
+      });
+  return !map.failed_insert();
+}
+
 }  // namespace kernels
 }  // namespace kdem

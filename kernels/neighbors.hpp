@@ -337,5 +337,15 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
       KOKKOS_LAMBDA(const int q) { code(q) = static_cast<int>(gather(q) & 0xffffffffu); });
 }
 
+// x_at_build = x: the reference for the skin/2 rebuild trigger.
+template <class ExecSpace, class MemorySpace>
+void mark_build_positions(const ParticleViews<MemorySpace>& p) {
+  auto x = p.x, x_at_build = p.x_at_build;
+  Kokkos::parallel_for(
+      "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+        for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
+      });
+}
+
 }  // namespace kernels
 }  // namespace kdem

@@ -287,11 +287,7 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, m.p.count);
   std::swap(m.p, m.scratch);
   update_ranges(grid.cells());
-  auto x = m.p.x, x_at_build = m.p.x_at_build;
-  Kokkos::parallel_for(
-      "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, m.p.count), KOKKOS_LAMBDA(const int i) {
-        for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
-      });
+  kernels::mark_build_positions<ExecSpace>(m.p);
   kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
   if (friction) kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
   stats_.list_builds += 1;
@@ -309,12 +305,8 @@ void Engine::update_ranges(int cells) {
     reps_[0].begin = 0;
     reps_[0].end = m.p.count;
   } else {
-    auto offset = m.bins.offset;
-    auto begin = m.replica_begin;
-    Kokkos::parallel_for(
-        "kdem::replica_ranges", Kokkos::RangePolicy<ExecSpace>(0, nrep + 1),
-        KOKKOS_LAMBDA(const int r) { begin(r) = offset(r * cells); });
-    auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), begin);
+    kernels::replica_begins<ExecSpace>(m.bins.offset, m.replica_begin, nrep, cells);
+    auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.replica_begin);
     for (int r = 0; r < nrep; ++r) {
       reps_[r].begin = host(r);
       reps_[r].end = host(r + 1);
@@ -588,18 +580,8 @@ void Engine::load_history_map(const EngineState& st) {
   Kokkos::deep_copy(keys, hk);
   Kokkos::deep_copy(values, hv);
   if (m.history.capacity() < static_cast<std::uint32_t>(2 * np + 1024)) m.history.rehash(2 * np + 1024);
-  for (;;) {
-    m.history.clear();
-    auto map = m.history;
-    Kokkos::parallel_for(
-        "kdem::history_load", Kokkos::RangePolicy<ExecSpace>(0, np), KOKKOS_LAMBDA(const int k) {
-          kernels::Shear3 s;
-          for (int c = 0; c < 3; ++c) s.s[c] = values(k, c);
-          map.insert(keys(k), s);
-        });
-    if (!m.history.failed_insert()) break;
+  while (!kernels::load_history<ExecSpace>(m.history, keys, values, np))
     m.history.rehash(2 * m.history.capacity() + 1024);
-  }
 }
 
 namespace {
@@ -725,44 +707,10 @@ double Engine::kinetic_energy(int r) const {
 // blocks of the same order.
 double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, int slots,
                                     int capacity) const {
-  const auto& p = impl_->p;
-  auto v = p.v, w = p.omega;
-  auto mass = p.mass, radius = p.radius;
-  auto flags = p.flags;
-  auto id = p.id;
-  // Settling stops on this value, so it must not depend on the thread count nor
-  // on the particles' memory order (which follows list rebuilds, and so differs
-  // after a resume): the energies are placed by global id and summed in id order.
-  if (static_cast<long>(slots) > 16L * capacity + (1L << 20)) {
-    // Very sparse ids: sum in memory order (still independent of the thread count).
-    return kernels::deterministic_sum<ExecSpace>(
-        "kdem::kinetic_energy", end - begin,
-        KOKKOS_LAMBDA(const int k) {
-          const int i = begin + k;
-          if (flags(i) & kFrozen) return 0.0;
-          const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
-          double e = 0.0;
-          for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-          return 0.5 * e;
-        },
-        impl_->sum_blocks);
-  }
   if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
-  auto by_id = impl_->ke_by_id;
-  const int first = static_cast<int>(id_offset);
-  Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(first, first + slots)), 0.0);
-  Kokkos::parallel_for(
-      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
-        if (flags(i) & kFrozen) return;
-        const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
-        double e = 0.0;
-        for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-        by_id(id(i)) = 0.5 * e;
-      });
-  return kernels::deterministic_sum<ExecSpace>(
-      "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(first + k); },
-      impl_->sum_blocks);
+  return kernels::kinetic_energy_sum<ExecSpace>(impl_->p, begin, end, static_cast<int>(id_offset), slots, capacity,
+                                                impl_->ke_by_id, impl_->sum_blocks);
 }
 
 namespace {
