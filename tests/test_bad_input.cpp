@@ -132,9 +132,8 @@ TEST_F(BadInput, DataFileErrorsHaveLine) {
   }
 }
 
-TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
-  // Two spheres approaching at speed 50 with dt far too large for kn: the overlap
-  // guard must stop the run, naming the step, the particles and dt.
+// Two unit spheres 3 apart on the x axis, approaching head-on at 25 each.
+void write_head_on_pair(const path& dir) {
   kdem::HostParticles p;
   p.push(1, 1, 1.0, 1.9098593171027443, {0.0, 2.0, 0.0});
   p.push(2, 1, 1.0, 1.9098593171027443, {3.0, 2.0, 0.0});
@@ -143,6 +142,12 @@ TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
   p.box_lo = {-5, -5, -5};
   p.box_hi = {5, 5, 5};
   kdem::write_lammps_data((dir / "scene.data").string(), p);
+}
+
+TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
+  // Two spheres approaching at speed 50 with dt far too large for kn: the overlap
+  // guard must stop the run, naming the step, the particles and dt.
+  write_head_on_pair(dir);
   const auto r = kdem_test::run_kdem(
       dir, "run scene.toml --set run.dt=1e-2 --set run.force_dt=true --set run.steps=2000 --set output.dump_every=1 "
            "--set gravity.g=[0,0,0]");
@@ -236,14 +241,7 @@ class Timestep : public ::testing::Test {
   void SetUp() override {
     dir = kdem_test::scratch_dir();
     kdem_test::write_text(dir / "scene.toml", kScene);
-    kdem::HostParticles p;
-    p.push(1, 1, 1.0, 1.9098593171027443, {0.0, 2.0, 0.0});
-    p.push(2, 1, 1.0, 1.9098593171027443, {3.0, 2.0, 0.0});
-    p.v[0] = {25.0, 0, 0};
-    p.v[1] = {-25.0, 0, 0};
-    p.box_lo = {-5, -5, -5};
-    p.box_hi = {5, 5, 5};
-    kdem::write_lammps_data((dir / "scene.data").string(), p);
+    write_head_on_pair(dir);
   }
   double summary_number(const std::string& key) {
     const std::string s = kdem_test::read_text(dir / "out" / "summary.json");
