@@ -75,6 +75,7 @@ add_library(kdem_core STATIC
   src/h5.cpp
   src/hopper.cpp
   src/io.cpp
+  src/plan.cpp
   src/progress.cpp
   src/reference.cpp
   src/run.cpp

@@ -108,6 +108,9 @@ int main(int argc, char** argv) {
   study->add_option("file", study_path, "study file (TOML: [study], [scene], [sweep], [output])")->required();
   study->add_option("--set", study_overrides,
                     "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
+  bool study_plan = false;
+  study->add_flag("--plan", study_plan,
+                  "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
   auto* version = app.add_subcommand("version", "print version, backend and threads");
   try {
     app.parse(argc, argv);
@@ -122,6 +125,7 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*plot) return run_plot(plot_dir);
+    if (*study && study_plan) return kdem::plan_study(kdem::load_study(study_path, study_overrides));
     if (*study) return kdem::run_study(kdem::load_study(study_path, study_overrides));
     if (*accuracy) return run_accuracy(accuracy_path, accuracy_overrides);
     if (*run) {

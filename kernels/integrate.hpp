@@ -62,5 +62,21 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, con
   return status;
 }
 
+// Rows [begin, end): every mobile particle's velocity and spin set to zero (the
+// hopper's settle_quench). Positions, forces and shear history are kept.
+template <class ExecSpace, class MemorySpace>
+void zero_motion(const ParticleViews<MemorySpace>& p, int begin, int end) {
+  auto v = p.v, omega = p.omega;
+  auto flags = p.flags;
+  Kokkos::parallel_for(
+      "kdem::zero_motion", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+        if (flags(i) & kFrozen) return;
+        for (int c = 0; c < 3; ++c) {
+          v(i, c) = 0.0;
+          omega(i, c) = 0.0;
+        }
+      });
+}
+
 }  // namespace kernels
 }  // namespace kdem

@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 
 #include <cmath>
+#include <limits>
 
 namespace kdem {
 
@@ -36,8 +37,34 @@ LineFit fit_line(const std::vector<double>& x, const std::vector<double>& y) {
   return f;
 }
 
+BatchMeans flow_rate_batch_means(const std::vector<double>& t, const std::vector<double>& n, int batches) {
+  BatchMeans out;
+  const int samples = static_cast<int>(std::min(t.size(), n.size()));
+  const int runs = std::min(batches, samples - 1);
+  if (runs < 1) return out;
+  std::vector<double> rate(static_cast<std::size_t>(runs));
+  for (int b = 0; b < runs; ++b) {
+    const std::size_t lo = static_cast<std::size_t>(static_cast<long long>(b) * (samples - 1) / runs);
+    const std::size_t hi = static_cast<std::size_t>(static_cast<long long>(b + 1) * (samples - 1) / runs);
+    rate[b] = (n[lo] - n[hi]) / (t[hi] - t[lo]);
+  }
+  double mean = 0;
+  for (double r : rate) mean += r;
+  mean /= runs;
+  out.rate = mean;
+  out.batches = runs;
+  if (runs < 4) {
+    out.err = std::numeric_limits<double>::quiet_NaN();
+    return out;
+  }
+  double var = 0;
+  for (double r : rate) var += (r - mean) * (r - mean);
+  out.err = std::sqrt(var / (runs - 1) / runs);
+  return out;
+}
+
 FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from,
-                      double to) {
+                      double to, int batches) {
   FlowFit out;
   std::vector<double> ts, ns;
   for (std::size_t i = 0; i < t.size() && i < n.size(); ++i) {
@@ -51,7 +78,10 @@ FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n
   out.points = f.points;
   if (f.points >= 2) {
     out.rate = -f.slope;
-    out.rate_err = f.slope_err;
+    out.rate_err_ols = f.slope_err;
+    const BatchMeans bm = flow_rate_batch_means(ts, ns, batches);
+    out.rate_err = bm.err;
+    out.batches = bm.batches < 4 ? 0 : bm.batches;
     out.t_begin = ts.front();
     out.t_end = ts.back();
   }

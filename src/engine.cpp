@@ -479,6 +479,12 @@ std::pair<int, int> Engine::replica_range(int r) const {
   return {rep.begin, rep.end};
 }
 
+void Engine::quench(int r) {
+  const auto [begin, end] = replica_range(r);
+  kernels::zero_motion<ExecSpace>(impl_->p, begin, end);
+  Kokkos::fence();
+}
+
 EngineState Engine::save_state() const {
   if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
   const auto& p = impl_->p;

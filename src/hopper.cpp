@@ -47,31 +47,28 @@ constexpr int kBaseType = 2;
 
 }  // namespace
 
-HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed) {
-  HopperBuild b;
-  const double d = h.diameter, r = 0.5 * d;
-  const double xc = 0.5 * h.width;
-  HostParticles& p = b.particles;
-  // The box (for dumps and LAMMPS data files) encloses every sphere with a margin:
-  // LAMMPS rejects atoms on its upper bounds.
-  p.box_lo = {-d, -h.outlet_drop - 2 * d, -d};
-  p.box_hi = {h.width + d, h.height + d, h.depth + d};
-  std::int64_t next_id = 1;
-  // Base: frozen spheres centred at y = 0, z = depth / 2, spaced base_spacing
-  // outwards from the opening; the spheres flanking the opening are centred at
-  // xc +- (a/2 + r), so the clear gap between them is exactly a.
+namespace {
+
+// Frozen base spheres (type 2) centred at y = 0, z = depth / 2, spaced
+// base_spacing outwards from the opening; the spheres flanking the opening are
+// centred at xc +- (a/2 + r), so the clear gap between them is exactly a.
+int add_base(HostParticles& p, const HopperConfig& h, std::int64_t next_id) {
+  const double r = 0.5 * h.diameter, xc = 0.5 * h.width;
   std::vector<double> xs;
   for (double off = 0.5 * h.opening + r; xc + off <= h.width + 1e-12; off += h.base_spacing) {
     xs.push_back(xc - off);
     xs.push_back(xc + off);
   }
   std::sort(xs.begin(), xs.end());
-  for (double x : xs) p.push(next_id++, kBaseType, d, h.density, {x, 0.0, 0.5 * h.depth});
-  b.base_count = static_cast<int>(xs.size());
+  for (double x : xs) p.push(next_id++, kBaseType, h.diameter, h.density, {x, 0.0, 0.5 * h.depth});
+  return static_cast<int>(xs.size());
+}
 
-  // Fill: `fill` uniform random centres in the box above the temporary floor;
-  // a sphere is kept only if it overlaps no sphere kept before it (sequential
-  // deletion in insertion order).
+// `fill` uniform random centres in the box above the temporary floor; a sphere is
+// kept only if it overlaps no sphere kept before it (sequential deletion in
+// insertion order).
+void add_fill(HostParticles& p, const HopperConfig& h, std::uint64_t seed, std::int64_t next_id) {
+  const double d = h.diameter, r = 0.5 * d;
   std::mt19937_64 rng(seed);
   const double x_lo = r, x_hi = h.width - r;
   const double y_lo = r + r, y_hi = h.height - r;  // resting on the floor at y = r
@@ -83,37 +80,63 @@ HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed) {
     cx = std::min(ncx - 1, std::max(0, static_cast<int>(x / d)));
     cy = std::min(ncy - 1, std::max(0, static_cast<int>(y / d)));
   };
-  for (std::int64_t k = 0; k < h.fill; ++k) {
-    const std::array<double, 3> c = {x_lo + (x_hi - x_lo) * uniform01(rng), y_lo + (y_hi - y_lo) * uniform01(rng),
-                                     z_lo + (z_hi - z_lo) * uniform01(rng)};
-    int cx, cy;
-    cell_of(c[0], c[1], cx, cy);
-    bool overlaps = false;
-    for (int dy = -1; dy <= 1 && !overlaps; ++dy)
-      for (int dx = -1; dx <= 1 && !overlaps; ++dx) {
+  auto overlaps_kept = [&](const std::array<double, 3>& c, int cx, int cy) {
+    for (int dy = -1; dy <= 1; ++dy)
+      for (int dx = -1; dx <= 1; ++dx) {
         const int x = cx + dx, y = cy + dy;
         if (x < 0 || y < 0 || x >= ncx || y >= ncy) continue;
         for (int j : cells[static_cast<std::size_t>(y) * ncx + x]) {
           const auto& q = kept[j];
           const double dd = (c[0] - q[0]) * (c[0] - q[0]) + (c[1] - q[1]) * (c[1] - q[1]) + (c[2] - q[2]) * (c[2] - q[2]);
-          if (dd < d * d) {
-            overlaps = true;
-            break;
-          }
+          if (dd < d * d) return true;
         }
       }
-    if (overlaps) continue;
+    return false;
+  };
+  for (std::int64_t k = 0; k < h.fill; ++k) {
+    const std::array<double, 3> c = {x_lo + (x_hi - x_lo) * uniform01(rng), y_lo + (y_hi - y_lo) * uniform01(rng),
+                                     z_lo + (z_hi - z_lo) * uniform01(rng)};
+    int cx, cy;
+    cell_of(c[0], c[1], cx, cy);
+    if (overlaps_kept(c, cx, cy)) continue;
     cells[static_cast<std::size_t>(cy) * ncx + cx].push_back(static_cast<int>(kept.size()));
     kept.push_back(c);
   }
   for (const auto& c : kept) p.push(next_id++, kMobileType, d, h.density, c);
+}
+
+// The box (for dumps and LAMMPS data files) encloses every sphere with a margin:
+// LAMMPS rejects atoms on its upper bounds.
+void set_hopper_box(HostParticles& p, const HopperConfig& h) {
+  const double d = h.diameter;
+  p.box_lo = {-d, -h.outlet_drop - 2 * d, -d};
+  p.box_hi = {h.width + d, h.height + d, h.depth + d};
+}
+
+}  // namespace
+
+HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed) {
+  HopperBuild b;
+  set_hopper_box(b.particles, h);
+  b.base_count = add_base(b.particles, h, 1);
+  add_fill(b.particles, h, seed, b.base_count + 1);
+  b.inserted = static_cast<int>(h.fill);
+  return b;
+}
+
+HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed) {
+  HopperBuild b;
+  set_hopper_box(b.particles, h);
+  add_fill(b.particles, h, seed, 1);
   b.inserted = static_cast<int>(h.fill);
   return b;
 }
 
 namespace {
 
-enum class Phase : int { Settle = 0, Drain = 1, Done = 2 };
+// Pile: settled without the base (settle_base = false); the pile is written and
+// either the run ends (settle_only) or the base goes in and the drain starts.
+enum class Phase : int { Settle = 0, Drain = 1, Done = 2, Pile = 3 };
 
 // Everything about the run's progress beyond the engine state; checkpointed.
 struct HopperProgress {
@@ -123,6 +146,9 @@ struct HopperProgress {
   std::int64_t settle_steps = 0;
   bool settle_reached = false;
   double settle_ke = 0.0;
+  std::string settle_reason;               // threshold, plateau or time_cap
+  double settle_min_ke = 0.0;              // lowest mean KE per sphere past the free-fall floor
+  std::int64_t settle_min_step = -1;       // ... and its step (-1: none yet)
   std::int64_t drain_start = 0;
   std::int64_t n0 = 0;
   std::int64_t last_removal = 0;
@@ -269,93 +295,42 @@ std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
           a.centre_count, a.centre_vy, s.contact,     s.kinetic,  s.mass};
 }
 
-void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
-                      const Acc& acc, const StressAcc& stress) {
-  const fs::path final_path = out / "checkpoint.h5";
-  const fs::path tmp = out / "checkpoint.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
-    f.attr("/", "kind", std::string("kdem hopper checkpoint"));
-    f.attr("/", "scene", scene.source);
-    f.attr("/", "scene_text", scene.text);
-    std::string overrides;
-    for (const auto& o : scene.overrides) overrides += o + "\n";
-    f.attr("/", "overrides", overrides);
-    const EngineState st = engine.save_state();
-    f.attr("/", "step", st.step);
-    f.attr("/", "list_builds", engine.stats().list_builds);
-    f.attr("/", "particles_removed", engine.stats().particles_removed);
-    f.group("/progress");
-    f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
-    f.attr("/progress", "base_count", hp.base_count);
-    f.attr("/progress", "inserted", hp.inserted);
-    f.attr("/progress", "settle_steps", hp.settle_steps);
-    f.attr("/progress", "settle_reached", static_cast<std::int64_t>(hp.settle_reached));
-    f.attr("/progress", "settle_ke", hp.settle_ke);
-    f.attr("/progress", "drain_start", hp.drain_start);
-    f.attr("/progress", "n0", hp.n0);
-    f.attr("/progress", "last_removal", hp.last_removal);
-    f.attr("/progress", "last_count", hp.last_count);
-    f.attr("/progress", "flow_samples", hp.flow_samples);
-    f.attr("/progress", "stress_samples", hp.stress_samples);
-    f.write("/progress/stress_surface", hp.stress_surface);
-    f.attr("/progress", "dump_bytes", hp.dump_bytes);
-    f.write("/progress/settle_t", hp.settle_t);
-    f.write("/progress/settle_ke", hp.settle_ke_series);
-    f.write("/progress/t", hp.t);
-    f.write("/progress/n", hp.n);
-    f.write("/progress/pack_t", hp.pack_t);
-    f.write("/progress/pack_phi", hp.pack_phi);
-    const auto views = acc_list(acc, stress);
-    for (std::size_t k = 0; k < views.size(); ++k) f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
-    const HostParticles& p = st.particles;
-    f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
-    f.write("/state/type", to_i64(p.type));
-    f.write("/state/radius", p.radius);
-    f.write("/state/mass", p.mass);
-    write_vec3(f, "/state/x", p.x);
-    write_vec3(f, "/state/v", p.v);
-    write_vec3(f, "/state/omega", p.omega);
-    write_vec3(f, "/state/force", st.force);
-    write_vec3(f, "/state/torque", st.torque);
-    f.write("/state/flags", std::vector<std::int64_t>(st.flags.begin(), st.flags.end()));
-    f.write("/state/wall_shear", st.wall_shear, static_cast<std::size_t>(st.wall_columns));
-    f.attr("/state", "wall_columns", static_cast<std::int64_t>(st.wall_columns));
-    f.write("/state/pair_a", st.pair_a);
-    f.write("/state/pair_b", st.pair_b);
-    write_vec3(f, "/state/pair_shear", st.pair_shear);
-  }
-  fs::rename(tmp, final_path);
+// The scene a state belongs to: its text, path and --set overrides.
+void write_scene_record(h5::File& f, const Scene& scene) {
+  f.attr("/", "scene", scene.source);
+  f.attr("/", "scene_text", scene.text);
+  std::string overrides;
+  for (const auto& o : scene.overrides) overrides += o + "\n";
+  f.attr("/", "overrides", overrides);
 }
 
-EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vector<std::vector<std::int64_t>>& acc) {
-  h5::File f(file.string(), h5::File::Mode::Read);
+void write_engine_state(h5::File& f, const EngineState& st) {
+  f.attr("/", "step", st.step);
+  f.attr("/", "list_builds", st.list_builds);
+  f.attr("/", "particles_removed", st.particles_removed);
+  const HostParticles& p = st.particles;
+  f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
+  f.write("/state/type", to_i64(p.type));
+  f.write("/state/radius", p.radius);
+  f.write("/state/mass", p.mass);
+  write_vec3(f, "/state/x", p.x);
+  write_vec3(f, "/state/v", p.v);
+  write_vec3(f, "/state/omega", p.omega);
+  write_vec3(f, "/state/force", st.force);
+  write_vec3(f, "/state/torque", st.torque);
+  f.write("/state/flags", std::vector<std::int64_t>(st.flags.begin(), st.flags.end()));
+  f.write("/state/wall_shear", st.wall_shear, static_cast<std::size_t>(st.wall_columns));
+  f.attr("/state", "wall_columns", static_cast<std::int64_t>(st.wall_columns));
+  f.write("/state/pair_a", st.pair_a);
+  f.write("/state/pair_b", st.pair_b);
+  write_vec3(f, "/state/pair_shear", st.pair_shear);
+}
+
+EngineState read_engine_state(const h5::File& f) {
   EngineState st;
   st.step = f.attr_int("/", "step");
   st.list_builds = f.attr_int("/", "list_builds");
   st.particles_removed = f.attr_int("/", "particles_removed");
-  hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
-  hp.base_count = f.attr_int("/progress", "base_count");
-  hp.inserted = f.attr_int("/progress", "inserted");
-  hp.settle_steps = f.attr_int("/progress", "settle_steps");
-  hp.settle_reached = f.attr_int("/progress", "settle_reached") != 0;
-  hp.settle_ke = f.attr_double("/progress", "settle_ke");
-  hp.drain_start = f.attr_int("/progress", "drain_start");
-  hp.n0 = f.attr_int("/progress", "n0");
-  hp.last_removal = f.attr_int("/progress", "last_removal");
-  hp.last_count = f.attr_int("/progress", "last_count");
-  hp.flow_samples = f.attr_int("/progress", "flow_samples");
-  hp.stress_samples = f.attr_int("/progress", "stress_samples");
-  hp.stress_surface = f.read_double("/progress/stress_surface");
-  hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
-  hp.settle_t = f.read_double("/progress/settle_t");
-  hp.settle_ke_series = f.read_double("/progress/settle_ke");
-  hp.t = f.read_double("/progress/t");
-  hp.n = f.read_double("/progress/n");
-  hp.pack_t = f.read_double("/progress/pack_t");
-  hp.pack_phi = f.read_double("/progress/pack_phi");
-  acc.clear();
-  for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
   HostParticles& p = st.particles;
   p.id = f.read_int("/state/id");
   const auto type = f.read_int("/state/type");
@@ -374,6 +349,163 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vecto
   st.pair_a = f.read_int("/state/pair_a");
   st.pair_b = f.read_int("/state/pair_b");
   st.pair_shear = read_vec3(f, "/state/pair_shear");
+  return st;
+}
+
+// What the settle phase leaves behind (in checkpoints and piles).
+void write_settle_progress(h5::File& f, const HopperProgress& hp) {
+  f.group("/progress");
+  f.attr("/progress", "inserted", hp.inserted);
+  f.attr("/progress", "settle_steps", hp.settle_steps);
+  f.attr("/progress", "settle_reached", static_cast<std::int64_t>(hp.settle_reached));
+  f.attr("/progress", "settle_ke", hp.settle_ke);
+  f.attr("/progress", "settle_reason", hp.settle_reason.empty() ? std::string("-") : hp.settle_reason);
+  f.attr("/progress", "settle_min_ke", hp.settle_min_ke);
+  f.attr("/progress", "settle_min_step", hp.settle_min_step);
+  f.write("/progress/settle_t", hp.settle_t);
+  f.write("/progress/settle_ke", hp.settle_ke_series);
+}
+
+void read_settle_progress(const h5::File& f, HopperProgress& hp) {
+  hp.inserted = f.attr_int("/progress", "inserted");
+  hp.settle_steps = f.attr_int("/progress", "settle_steps");
+  hp.settle_reached = f.attr_int("/progress", "settle_reached") != 0;
+  hp.settle_ke = f.attr_double("/progress", "settle_ke");
+  hp.settle_reason = f.attr_string("/progress", "settle_reason");
+  if (hp.settle_reason == "-") hp.settle_reason.clear();
+  hp.settle_min_ke = f.attr_double("/progress", "settle_min_ke");
+  hp.settle_min_step = f.attr_int("/progress", "settle_min_step");
+  hp.settle_t = f.read_double("/progress/settle_t");
+  hp.settle_ke_series = f.read_double("/progress/settle_ke");
+}
+
+void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
+                      const Acc& acc, const StressAcc& stress) {
+  const fs::path final_path = out / "checkpoint.h5";
+  const fs::path tmp = out / "checkpoint.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper checkpoint"));
+    write_scene_record(f, scene);
+    write_settle_progress(f, hp);
+    f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
+    f.attr("/progress", "base_count", hp.base_count);
+    f.attr("/progress", "drain_start", hp.drain_start);
+    f.attr("/progress", "n0", hp.n0);
+    f.attr("/progress", "last_removal", hp.last_removal);
+    f.attr("/progress", "last_count", hp.last_count);
+    f.attr("/progress", "flow_samples", hp.flow_samples);
+    f.attr("/progress", "stress_samples", hp.stress_samples);
+    f.write("/progress/stress_surface", hp.stress_surface);
+    f.attr("/progress", "dump_bytes", hp.dump_bytes);
+    f.write("/progress/t", hp.t);
+    f.write("/progress/n", hp.n);
+    f.write("/progress/pack_t", hp.pack_t);
+    f.write("/progress/pack_phi", hp.pack_phi);
+    const auto views = acc_list(acc, stress);
+    for (std::size_t k = 0; k < views.size(); ++k) f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
+    write_engine_state(f, engine.save_state());
+  }
+  fs::rename(tmp, final_path);
+}
+
+EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vector<std::vector<std::int64_t>>& acc) {
+  h5::File f(file.string(), h5::File::Mode::Read);
+  read_settle_progress(f, hp);
+  hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
+  hp.base_count = f.attr_int("/progress", "base_count");
+  hp.drain_start = f.attr_int("/progress", "drain_start");
+  hp.n0 = f.attr_int("/progress", "n0");
+  hp.last_removal = f.attr_int("/progress", "last_removal");
+  hp.last_count = f.attr_int("/progress", "last_count");
+  hp.flow_samples = f.attr_int("/progress", "flow_samples");
+  hp.stress_samples = f.attr_int("/progress", "stress_samples");
+  hp.stress_surface = f.read_double("/progress/stress_surface");
+  hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
+  hp.t = f.read_double("/progress/t");
+  hp.n = f.read_double("/progress/n");
+  hp.pack_t = f.read_double("/progress/pack_t");
+  hp.pack_phi = f.read_double("/progress/pack_phi");
+  acc.clear();
+  for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
+  return read_engine_state(f);
+}
+
+// --- piles (hopper.settle_base = false) ---------------------------------------
+
+// The scene keys a settled pile depends on: it drains only in a scene that agrees
+// on every one (the opening, the drain and the measurements may differ).
+std::vector<std::pair<std::string, double>> pile_keys(const Scene& s) {
+  const HopperConfig& h = *s.hopper;
+  return {{"hopper.width", h.width}, {"hopper.height", h.height}, {"hopper.depth", h.depth},
+          {"hopper.fill", static_cast<double>(h.fill)}, {"hopper.diameter", h.diameter},
+          {"hopper.density", h.density}, {"hopper.mu_wall", h.mu_wall}, {"hopper.mu_side", h.mu_side},
+          {"hopper.band_height", h.band_height}, {"hopper.band_mu", h.band_mu},
+          {"hopper.settle_ke", h.settle_ke}, {"hopper.settle_max_time", h.settle_max_time},
+          {"hopper.settle_check_every", static_cast<double>(h.settle_check_every)},
+          {"hopper.settle_window", h.settle_window}, {"run.seed", static_cast<double>(s.run.seed)},
+          {"run.dt", s.run.dt}, {"contact.kn", s.contact.kn}, {"contact.kt", s.contact.kt},
+          {"contact.gamma_n", s.contact.gamma_n}, {"contact.gamma_t", s.contact.gamma_t},
+          {"contact.mu", s.contact.mu}, {"gravity.x", s.gravity[0]}, {"gravity.y", s.gravity[1]},
+          {"gravity.z", s.gravity[2]}};
+}
+
+// OUT/settled.h5: the settled pile's engine state, its settle record and the
+// keys it depends on; written to a temporary name, then renamed.
+void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& hp, const EngineState& st) {
+  const fs::path tmp = out / "settled.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper pile"));
+    write_scene_record(f, scene);
+    f.group("/pile");
+    for (const auto& [key, v] : pile_keys(scene)) f.attr("/pile", key, v);
+    write_settle_progress(f, hp);
+    write_engine_state(f, st);
+  }
+  fs::rename(tmp, out / "settled.h5");
+}
+
+// The pile of scene.hopper->pile, checked against the scene (InputError naming
+// the first key that differs).
+EngineState read_pile(const Scene& scene, HopperProgress& hp) {
+  const std::string& path = scene.hopper->pile;
+  if (!fs::exists(path))
+    throw InputError(scene.source + ": hopper.pile '" + path + "' does not exist (a run with hopper.settle_base "
+                     "= false writes OUT/settled.h5; paths are relative to the working directory)");
+  try {
+    h5::File f(path, h5::File::Mode::Read);
+    if (f.attr_string("/", "kind") != "kdem hopper pile")
+      throw InputError(scene.source + ": hopper.pile '" + path + "' is not a kdem settled pile");
+    for (const auto& [key, v] : pile_keys(scene)) {
+      const double pile_value = f.attr_double("/pile", key);
+      if (pile_value != v)
+        throw InputError(scene.source + ": hopper.pile '" + path + "' was settled with " + key + " = " +
+                         std::to_string(pile_value) + ", this scene has " + std::to_string(v) +
+                         ": a pile drains only in the scene it settled in (any opening, drain and "
+                         "measurement keys)");
+    }
+    read_settle_progress(f, hp);
+    return read_engine_state(f);
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::runtime_error& e) {
+    throw InputError(scene.source + ": hopper.pile '" + path + "' is not a readable kdem pile (" + e.what() + ")");
+  }
+}
+
+// The drain's starting state: the pile with this scene's base put in below the
+// floor (ids after the pile's, no force and no history yet).
+EngineState pile_with_base(const HopperConfig& h, const EngineState& pile, int& base_count) {
+  EngineState st = pile;
+  std::int64_t next_id = 1;
+  for (std::int64_t id : pile.particles.id) next_id = std::max(next_id, id + 1);
+  base_count = add_base(st.particles, h, next_id);
+  const std::size_t n = st.particles.size();
+  st.force.resize(n, {0.0, 0.0, 0.0});
+  st.torque.resize(n, {0.0, 0.0, 0.0});
+  st.flags.resize(n, kFrozen);
+  st.wall_shear.resize(n * static_cast<std::size_t>(st.wall_columns), 0.0);
   return st;
 }
 
@@ -522,7 +654,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
                    double particle_steps) {
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
-  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to);
+  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
+                                    static_cast<int>(h.flow_rate_batches));
   const std::vector<double> dndt = central_derivative(hp.t, hp.n);
   std::vector<double> frac(hp.n.size());
   for (std::size_t i = 0; i < frac.size(); ++i) frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
@@ -605,6 +738,9 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/flow", "t_begin", fit.t_begin);
     f.attr("/flow", "t_end", fit.t_end);
     f.attr("/flow", "points", static_cast<std::int64_t>(fit.points));
+    f.attr("/flow", "rate_err_ols", fit.rate_err_ols);
+    f.attr("/flow", "batches", static_cast<std::int64_t>(fit.batches));
+    f.attr("/flow", "rel_err_target", h.flow_rate_rel_err);
     f.attr("/flow", "units", std::string("particles/tau"));
     f.group("/packing");
     f.write("/packing/t", hp.pack_t);
@@ -639,6 +775,10 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/settle", "time", settle_time);
     f.attr("/settle", "reached", static_cast<std::int64_t>(hp.settle_reached));
     f.attr("/settle", "ke_per_particle", hp.settle_ke);
+    f.attr("/settle", "reason", hp.settle_reason);
+    f.attr("/settle", "quench", static_cast<std::int64_t>(h.settle_quench));
+    f.attr("/settle", "base", static_cast<std::int64_t>(h.settle_base && h.pile.empty()));
+    f.attr("/settle", "pile", h.pile);
     f.write("/settle/t", hp.settle_t);
     f.write("/settle/ke_per_particle", hp.settle_ke_series);
     const HostParticles s = replica_snapshot(engine, replica);
@@ -686,13 +826,20 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   j["settle_time"] = settle_time;
   j["settle_reached"] = hp.settle_reached;
   j["settle_ke_per_particle"] = hp.settle_ke;
+  j["settle_reason"] = hp.settle_reason;
+  j["settle_quench"] = h.settle_quench;
+  j["pile"] = h.pile.empty() ? nlohmann::json(nullptr) : nlohmann::json(h.pile);
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
   j["flow_rate"] = fit.rate;
-  j["flow_rate_err"] = fit.rate_err;
+  j["flow_rate_err"] = num(fit.rate_err);
+  j["flow_rate_rel_err"] = num(fit.rate > 0 ? fit.rate_err / fit.rate : NAN);
+  j["flow_rate_err_ols"] = fit.rate_err_ols;
+  j["flow_rate_batches"] = fit.batches;
   j["flow_rate_g_per_s"] = rate_g_per_s(fit.rate, scene.physical);
-  j["flow_rate_err_g_per_s"] = rate_g_per_s(fit.rate_err, scene.physical);
+  j["flow_rate_err_g_per_s"] = num(rate_g_per_s(fit.rate_err, scene.physical));
   j["flow_fit_points"] = fit.points;
   j["flow_fit_window"] = {fit.t_begin, fit.t_end};
-  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  j["steady_window_time"] = fit.t_end - fit.t_begin;
   j["packing_fraction_outlet"] = num(phi_mean);
   j["packing_fraction_outlet_std"] = num(phi_std);
   j["packing_samples"] = hp.pack_phi.size();
@@ -773,6 +920,7 @@ class HopperReplica {
     // cannot end before a sphere from the top of the box could have reached the floor.
     fall_steps_ = static_cast<std::int64_t>(
         std::ceil(std::sqrt(2.0 * std::max(0.0, h.height - 1.5 * h.diameter) / g_) / dt_));
+    settle_window_steps_ = static_cast<std::int64_t>(std::ceil(h.settle_window / dt_));
     clog_steps_ = static_cast<std::int64_t>(std::ceil(h.clog_time / dt_));
     drain_cap_ = static_cast<std::int64_t>(std::ceil(h.drain_max_time / dt_));
   }
@@ -802,7 +950,7 @@ class HopperReplica {
   // engine's scene for the settle phase.
   ReplicaSpec fill() {
     const HopperConfig& h = *scene_.hopper;
-    const HopperBuild b = build_hopper(h, scene_.run.seed);
+    const HopperBuild b = h.settle_base ? build_hopper(h, scene_.run.seed) : build_pile(h, scene_.run.seed);
     hp_.base_count = b.base_count;
     hp_.inserted = b.inserted;
     std::fprintf(stderr, "[fill] %d spheres inserted, %zu kept after overlap deletion, %d base spheres\n",
@@ -812,6 +960,42 @@ class HopperReplica {
     fs::remove(out_ / "checkpoint.h5");
     return {settle_options(), b.particles, std::vector<int>{kBaseType}};
   }
+
+  // A drain from hopper.pile: the pile's settle record, and the pile with this
+  // scene's base as the state to restore (into an engine made with
+  // settle_options()); then attach() and start_pile_drain().
+  EngineState pile_start() {
+    const EngineState pile = read_pile(scene_, hp_);
+    int base = 0;
+    EngineState st = pile_with_base(*scene_.hopper, pile, base);
+    hp_.base_count = base;
+    std::fprintf(stderr, "[pile] %s: %zu settled spheres, settle %s after %.4g tau; %d base spheres put in\n",
+                 scene_.hopper->pile.c_str(), pile.particles.size(), hp_.settle_reason.c_str(),
+                 hp_.settle_steps * dt_, base);
+    return st;
+  }
+
+  // Settling without the base has ended (phase Pile): writes OUT/settled.h5 from
+  // the engine's state. With settle_only the run is done; otherwise returns the
+  // pile with the base, to restore into a new engine before start_pile_drain().
+  EngineState settled(const EngineState& pile) {
+    write_pile(out_, scene_, hp_, pile);
+    std::fprintf(stderr, "%s[settle] %s: %s after %.4g tau: mean KE per sphere %.3g; pile written to %s\n",
+                 progress_ && isatty(fileno(stderr)) ? "\n" : "", out_.c_str(), hp_.settle_reason.c_str(),
+                 hp_.settle_steps * dt_, hp_.settle_ke, (out_ / "settled.h5").c_str());
+    if (scene_.hopper->settle_only) {
+      hp_.phase = Phase::Done;
+      hp_.end_reason = "settled";
+      return {};
+    }
+    int base = 0;
+    EngineState st = pile_with_base(*scene_.hopper, pile, base);
+    hp_.base_count = base;
+    return st;
+  }
+
+  bool pile_ready() const { return hp_.phase == Phase::Pile; }
+  void start_pile_drain() { start_drain(engine_->current_step()); }
 
   // A resumed run: progress and accumulators from OUT/checkpoint.h5, and the
   // engine state to restore (into an engine made with settle_options()).
@@ -845,6 +1029,7 @@ class HopperReplica {
     r_ = r;
     progress_ = progress;
     if (hp_.phase == Phase::Drain) open_outlet();
+    if (snapshots_) return;  // a new engine for the drain from the pile: outputs stay open
     const fs::path dump_path = scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump;
     if (!dump_path.empty()) {
       if (resumed_ && fs::exists(dump_path))
@@ -868,20 +1053,8 @@ class HopperReplica {
     const std::int64_t step = engine_->current_step();
     if (hp_.phase == Phase::Settle) {
       hp_.settle_steps = step;
-      if (step % h.settle_check_every == 0 || step >= settle_cap_) {
-        const std::int64_t mobile = particles() - hp_.base_count;
-        hp_.settle_ke = mobile > 0 ? replica_kinetic_energy(*engine_, r_) / mobile : 0.0;
-        hp_.settle_t.push_back(step * dt_);
-        hp_.settle_ke_series.push_back(hp_.settle_ke);
-        if (hp_.settle_ke < h.settle_ke && step >= fall_steps_) {
-          hp_.settle_reached = true;
-          start_drain(step);
-        } else if (step >= settle_cap_) {
-          hp_.settle_reached = false;
-          start_drain(step);
-        }
-      }
-    } else {
+      if (step % h.settle_check_every == 0 || step >= settle_cap_) settle_check(step);
+    } else if (hp_.phase == Phase::Drain) {
       drain_step(step);
     }
     if (scene_.output.dump_every > 0 && step % scene_.output.dump_every == 0) write_snapshot(step);
@@ -898,13 +1071,15 @@ class HopperReplica {
   void finish(double wall) {
     const HopperConfig& h = *scene_.hopper;
     dump_.reset();
+    if (h.settle_only) return finish_pile(wall);
     std::vector<std::vector<std::int64_t>> acc_host;
     for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
     write_results(out_, scene_, est_, info_, *engine_, r_, hp_, probe_, stress_probe_, acc_host, wall,
                   particle_steps_);
     fs::remove(out_ / "checkpoint.h5");
     // The run's summary, as in summary.json.
-    const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to);
+    const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to,
+                                      static_cast<int>(h.flow_rate_batches));
     double phi = 0, phi_sd = 0;
     for (double v : hp_.pack_phi) phi += v;
     if (!hp_.pack_phi.empty()) phi /= hp_.pack_phi.size();
@@ -914,11 +1089,12 @@ class HopperReplica {
                 static_cast<unsigned long long>(scene_.run.seed), scene_.source.c_str());
     std::printf("  spheres        %lld after overlap deletion of %lld inserted\n",
                 static_cast<long long>(hp_.n0), static_cast<long long>(hp_.inserted));
-    std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)\n", hp_.settle_steps * dt_,
-                hp_.settle_ke, hp_.settle_reached ? "threshold reached" : "NOT reached: time cap");
+    std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)%s%s\n", hp_.settle_steps * dt_,
+                hp_.settle_ke, hp_.settle_reason.c_str(), h.pile.empty() ? "" : ", from pile ",
+                h.pile.c_str());
     std::printf(
         "  flow rate      W = %.4g +- %.2g spheres/tau = %.4g +- %.2g g/s (fit over t = %.4g..%.4g, %d "
-        "points)\n",
+        "points; error by batch means)\n",
         fit.rate, fit.rate_err, rate_g_per_s(fit.rate, scene_.physical),
         rate_g_per_s(fit.rate_err, scene_.physical), fit.t_begin, fit.t_end, fit.points);
     std::printf("  packing        %.4g +- %.2g at the opening (%zu samples)\n", phi, phi_sd,
@@ -942,7 +1118,7 @@ class HopperReplica {
   Acc acc_;
   kernels::StressProbe stress_probe_;
   StressAcc stress_acc_;
-  std::int64_t settle_cap_ = 0, fall_steps_ = 0, clog_steps_ = 0, drain_cap_ = 0;
+  std::int64_t settle_cap_ = 0, fall_steps_ = 0, settle_window_steps_ = 0, clog_steps_ = 0, drain_cap_ = 0;
   bool resumed_ = false;
   Engine* engine_ = nullptr;
   int r_ = 0;
@@ -951,11 +1127,70 @@ class HopperReplica {
   std::unique_ptr<SnapshotSeries> snapshots_;
   double particle_steps_ = 0;
 
+  // A settle_only run's summary.json: the pile in OUT/settled.h5 and its cost.
+  void finish_pile(double wall) {
+    nlohmann::json j;
+    j["kdem_version"] = info_.kdem_version;
+    j["backend"] = info_.backend;
+    j["kokkos_version"] = info_.kokkos_version;
+    j["threads"] = info_.threads;
+    j["scene"] = scene_.source;
+    j["kind"] = "hopper_pile";
+    j["seed"] = scene_.run.seed;
+    j["dt"] = dt_;
+    j["steps"] = engine_->current_step();
+    j["particles_inserted"] = hp_.inserted;
+    j["particles"] = particles();
+    j["settle_time"] = hp_.settle_steps * dt_;
+    j["settle_reached"] = hp_.settle_reached;
+    j["settle_reason"] = hp_.settle_reason;
+    j["settle_ke_per_particle"] = hp_.settle_ke;
+    j["pile"] = (out_ / "settled.h5").string();
+    j["wall_seconds"] = wall;
+    j["particle_steps"] = particle_steps_;
+    j["particle_steps_per_second"] = wall > 0 ? particle_steps_ / wall : 0.0;
+    write_file_atomic((out_ / "summary.json").string(), j.dump(2) + "\n");
+    fs::remove(out_ / "checkpoint.h5");
+    std::printf("hopper pile, seed %llu (%s): %d spheres settled (%s) after %.4g tau in %.1f s -> %s\n",
+                static_cast<unsigned long long>(scene_.run.seed), scene_.source.c_str(), particles(),
+                hp_.settle_reason.c_str(), hp_.settle_steps * dt_, wall, (out_ / "settled.h5").c_str());
+  }
+
   void write_snapshot(std::int64_t step) {
     if (!dump_ && !scene_.output.snapshots_h5) return;
     const HostParticles s = replica_snapshot(*engine_, r_);
     if (dump_) append_dump_frame(dump_.get(), step, s);
     snapshots_->write(step, step * dt_, s);
+  }
+
+  // Settling ends at the first check past the free-fall floor with the mean KE
+  // per sphere below settle_ke (threshold), or with no new minimum of it for
+  // settle_window (plateau: the pile creeps at a level this contact law does
+  // not leave), or at settle_max_time (time_cap).
+  void settle_check(std::int64_t step) {
+    const HopperConfig& h = *scene_.hopper;
+    const std::int64_t mobile = particles() - hp_.base_count;
+    hp_.settle_ke = mobile > 0 ? replica_kinetic_energy(*engine_, r_) / mobile : 0.0;
+    hp_.settle_t.push_back(step * dt_);
+    hp_.settle_ke_series.push_back(hp_.settle_ke);
+    const bool past_floor = step >= fall_steps_;
+    if (past_floor && (hp_.settle_min_step < 0 || hp_.settle_ke < hp_.settle_min_ke)) {
+      hp_.settle_min_ke = hp_.settle_ke;
+      hp_.settle_min_step = step;
+    }
+    if (past_floor && hp_.settle_ke < h.settle_ke)
+      hp_.settle_reason = "threshold";
+    else if (past_floor && settle_window_steps_ > 0 && step - hp_.settle_min_step >= settle_window_steps_)
+      hp_.settle_reason = "plateau";
+    else if (step >= settle_cap_)
+      hp_.settle_reason = "time_cap";
+    else
+      return;
+    hp_.settle_reached = hp_.settle_reason != "time_cap";
+    if (h.settle_base)
+      start_drain(step);
+    else
+      hp_.phase = Phase::Pile;
   }
 
   void open_outlet() {
@@ -974,6 +1209,7 @@ class HopperReplica {
     hp_.phase = Phase::Drain;
     hp_.drain_start = step;
     open_outlet();
+    if (h.settle_quench) engine_->quench(r_);
     hp_.n0 = particles() - hp_.base_count;
     hp_.last_count = hp_.n0;
     hp_.last_removal = step;
@@ -982,10 +1218,21 @@ class HopperReplica {
     if (progress_) progress_->set_phase("drain");
     std::fprintf(
         stderr,
-        "%s[settle] %s: %s after %.4g tau: mean KE per sphere %.3g (threshold %.3g); draining %lld spheres\n",
+        "%s[settle] %s: %s after %.4g tau%s: mean KE per sphere %.3g (threshold %.3g)%s; draining %lld spheres\n",
         progress_ && isatty(fileno(stderr)) ? "\n" : "", out_.c_str(),
         hp_.settle_reached ? "settled" : "NOT settled (time cap reached)", hp_.settle_steps * dt_,
-        hp_.settle_ke, h.settle_ke, static_cast<long long>(hp_.n0));
+        hp_.settle_reason == "plateau" ? " (plateau: no new KE minimum for settle_window)" : "", hp_.settle_ke,
+        h.settle_ke, h.settle_quench ? ", quenched" : "", static_cast<long long>(hp_.n0));
+  }
+
+  // The flow rate over the steady window so far has a batch-means relative error
+  // below flow_rate_rel_err, and the window has lasted flow_rate_min_time.
+  bool flow_rate_known() const {
+    const HopperConfig& h = *scene_.hopper;
+    const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to,
+                                      static_cast<int>(h.flow_rate_batches));
+    return fit.batches > 0 && fit.rate > 0 && fit.t_end - fit.t_begin >= h.flow_rate_min_time &&
+           fit.rate_err < h.flow_rate_rel_err * fit.rate;
   }
 
   void drain_step(std::int64_t step) {
@@ -1030,6 +1277,8 @@ class HopperReplica {
       reason = spheres_over_opening(replica_snapshot(*engine_, r_), h, g_) > 0 ? "clogged" : "stalled";
     else if (ds >= drain_cap_)
       reason = "drain_max_time";
+    else if (h.flow_rate_rel_err > 0 && ds % h.sample_every == 0 && flow_rate_known())
+      reason = "flow_rate_known";
     if (!reason.empty()) {
       if (ds % h.sample_every != 0) {  // close the series at the end
         hp_.t.push_back(ds * dt_);
@@ -1077,6 +1326,10 @@ int run_hopper(const Scene& scene_in, bool resume) {
     engine->restore_state(st);
     std::fprintf(stderr, "kdem: resuming at step %lld (%s)\n", static_cast<long long>(st.step),
                  rep.progress().phase == Phase::Settle ? "settle" : "drain");
+  } else if (!scene.hopper->pile.empty()) {
+    const EngineState st = rep.pile_start();
+    engine = std::make_unique<Engine>(rep.settle_options(), st.particles, std::vector<int>{kBaseType});
+    engine->restore_state(st);
   } else {
     const ReplicaSpec spec = rep.fill();
     engine = std::make_unique<Engine>(spec.options, spec.particles, spec.frozen_types);
@@ -1086,6 +1339,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
   Progress progress("settle", 0, scene.run.thermo_every);
   if (hp.phase == Phase::Drain) progress.set_phase("drain");
   rep.attach(*engine, 0, &progress);
+  if (!resume && !scene.hopper->pile.empty()) rep.start_pile_drain();
   const StopSignals signals;
   const std::int64_t checkpoint_every = scene.output.checkpoint_every;
   const auto start = std::chrono::steady_clock::now();
@@ -1093,6 +1347,15 @@ int run_hopper(const Scene& scene_in, bool resume) {
     rep.before_step();
     engine->step();
     rep.after_step();
+    if (rep.pile_ready()) {  // settled without the base: write the pile, put the base in
+      const EngineState st = rep.settled(engine->save_state());
+      if (!rep.done()) {
+        engine = std::make_unique<Engine>(rep.settle_options(), st.particles, std::vector<int>{kBaseType});
+        engine->restore_state(st);
+        rep.attach(*engine, 0, &progress);
+        rep.start_pile_drain();
+      }
+    }
     const std::int64_t step = engine->current_step();
     if (progress.wants_update(step)) {
       double eta = -1;
@@ -1127,6 +1390,38 @@ int run_hopper(const Scene& scene_in, bool resume) {
   return 0;
 }
 
+HopperCalibration calibrate_hopper(const Scene& scene_in, int mobile, int steps) {
+  Scene scene = scene_in;
+  double g = 0;
+  apply_timestep_policy(scene, HopperReplica::hopper_timestep_estimate(scene, g));
+  const HopperConfig& h = *scene.hopper;
+  HostParticles p;
+  set_hopper_box(p, h);
+  const int base = add_base(p, h, 1);
+  const double d = h.diameter, s = 0.9995 * d;
+  const int per_row = std::max(1, static_cast<int>((h.width - d) / s));
+  for (int k = 0; k < mobile; ++k) {
+    const int row = k / per_row, col = k % per_row;
+    const double x = 0.5 * d + col * s + (row % 2 ? 0.5 * s : 0.0);
+    const double y = d + row * s * std::sqrt(0.75);
+    p.push(base + 1 + k, kMobileType, d, h.density, {std::min(x, h.width - 0.5 * d), y, 0.5 * h.depth});
+  }
+  EngineOptions opt = engine_options(scene);
+  opt.walls = hopper_walls(h, scene.contact, /*with_floor=*/true);
+  Engine engine(opt, p, std::vector<int>{kBaseType});
+  engine.setup();
+  for (int k = 0; k < 20; ++k) engine.step();
+  HopperCalibration c;
+  c.particles = engine.particle_count();
+  c.steps = steps;
+  const auto start = std::chrono::steady_clock::now();
+  for (int k = 0; k < steps; ++k) engine.step();
+  engine.check();
+  c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  c.particle_steps_per_second = c.seconds > 0 ? static_cast<double>(c.particles) * steps / c.seconds : 0.0;
+  return c;
+}
+
 double hopper_timestep(const Scene& scene_in) {
   Scene scene = scene_in;
   double g = 0;
@@ -1150,6 +1445,9 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
                        std::to_string(first.dt()) + " and skin " +
                        std::to_string(first.scene().neighbor.skin) +
                        ": a batch shares both (group the scenes by them)");
+    if (!s.hopper->settle_base || !s.hopper->pile.empty())
+      throw InputError("run_hopper_batch: " + s.output.dir + " settles without its base or drains a pile: such "
+                       "runs change engines between phases and run alone (run_hopper)");
     specs.push_back(reps.back()->fill());
   }
   Engine engine(specs);

@@ -201,6 +201,14 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     h.settle_ke = r.number("settle_ke", h.settle_ke);
     h.settle_max_time = r.number("settle_max_time", h.settle_max_time);
     h.settle_check_every = r.integer("settle_check_every", h.settle_check_every);
+    h.settle_window = r.number("settle_window", h.settle_window);
+    h.settle_quench = r.boolean("settle_quench", h.settle_quench);
+    h.settle_base = r.boolean("settle_base", h.settle_base);
+    h.settle_only = r.boolean("settle_only", h.settle_only);
+    h.pile = r.string("pile", h.pile);
+    h.flow_rate_rel_err = r.number("flow_rate_rel_err", h.flow_rate_rel_err);
+    h.flow_rate_min_time = r.number("flow_rate_min_time", h.flow_rate_min_time);
+    h.flow_rate_batches = r.integer("flow_rate_batches", h.flow_rate_batches);
     h.outlet_drop = r.number("outlet_drop", h.outlet_drop);
     h.clog_time = r.number("clog_time", h.clog_time);
     h.drain_max_time = r.number("drain_max_time", h.drain_max_time);
@@ -253,6 +261,17 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
                           {"field_every", h.field_every},
                           {"stress_every", h.stress_every}})
       if (v < 0) r.fail(key, "must be >= 0 (0: off)");
+    if (!(h.settle_window >= 0) || !std::isfinite(h.settle_window))
+      r.fail("settle_window", "must be >= 0 (tau without a new kinetic-energy minimum; 0: off)");
+    if (h.settle_only && h.settle_base)
+      r.fail("settle_only", "needs settle_base = false (a pile that every opening can drain)");
+    if (h.settle_only && !h.pile.empty()) r.fail("settle_only", "and pile are alternatives: a pile is already settled");
+    if (!(h.flow_rate_rel_err >= 0 && h.flow_rate_rel_err < 1))
+      r.fail("flow_rate_rel_err", "must be in [0, 1) (target relative standard error of W; 0: off)");
+    if (!(h.flow_rate_min_time >= 0) || !std::isfinite(h.flow_rate_min_time))
+      r.fail("flow_rate_min_time", "must be >= 0 (tau)");
+    if (h.flow_rate_batches < 4 || h.flow_rate_batches > 1000)
+      r.fail("flow_rate_batches", "must be in [4, 1000] (batches of the batch-means error)");
     if (!(h.steady_from <= 1 && h.steady_to >= 0 && h.steady_to < h.steady_from))
       r.fail("steady_from", "and steady_to must satisfy 0 <= steady_to < steady_from <= 1");
     scene.hopper = h;

@@ -125,6 +125,57 @@ std::string unquote(const std::string& literal) {
   return literal;
 }
 
+Scene study_scene(const Study& st, const std::vector<std::string>& overrides, const std::string& what) {
+  try {
+    return st.base_path.empty() ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", overrides)
+                                : load_scene(st.base_path, overrides);
+  } catch (const InputError& e) {
+    throw InputError(st.source + ": " + what + ": " + e.what());
+  }
+}
+
+// study.share_settle: replicas that differ only in the opening drain one pile,
+// settled once without the base (hopper.settle_base = false, settle_only) in
+// OUT/piles/<name>; each member's scene gets hopper.pile = that settled.h5.
+void share_piles(Study& st) {
+  std::map<std::string, int> by_key;
+  for (StudyReplica& rep : st.replicas) {
+    if (!rep.scene.hopper->pile.empty())
+      throw InputError(st.source + ": replica " + rep.name + " sets hopper.pile, and study.share_settle makes "
+                       "its own piles: set study.share_settle = false to drain a given pile");
+    std::string key, name;
+    std::vector<std::string> overrides;
+    for (const std::string& o : rep.overrides)
+      if (o.rfind(std::string(kOpeningKey) + "=", 0) != 0 && o.rfind("output.dir=", 0) != 0) {
+        overrides.push_back(o);
+        key += o + "\n";
+      }
+    auto [it, fresh] = by_key.emplace(key, static_cast<int>(st.piles.size()));
+    if (fresh) {
+      StudyPile pile;
+      char idx[16];
+      std::snprintf(idx, sizeof idx, "p%04zu", st.piles.size());
+      pile.name = idx;
+      for (const auto& [k, v] : rep.settings)
+        if (k != kOpeningKey) pile.name += "_" + short_name(k) + folder_safe(unquote(v));
+      pile.overrides = overrides;
+      pile.overrides.push_back("hopper.settle_base=false");
+      pile.overrides.push_back("hopper.settle_only=true");
+      pile.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "piles" / pile.name).string() + "\"");
+      pile.scene = study_scene(st, pile.overrides, "pile " + pile.name);
+      st.piles.push_back(std::move(pile));
+    }
+    StudyPile& pile = st.piles[it->second];
+    pile.members.push_back(rep.index);
+    rep.pile = it->second;
+    const std::string dir = rep.overrides.back();  // output.dir stays last
+    rep.overrides.pop_back();
+    rep.overrides.push_back("hopper.pile=\"" + (fs::path(pile.scene.output.dir) / "settled.h5").string() + "\"");
+    rep.overrides.push_back(dir);
+    rep.scene = study_scene(st, rep.overrides, "replica " + rep.name);
+  }
+}
+
 }  // namespace
 
 Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
@@ -156,6 +207,7 @@ Study load_study_text(const std::string& text, const std::string& source, const 
             "must be 0 (auto: as many as fit batch_memory_mb), 1 (one after another) or a batch size");
   st.batch_size = static_cast<int>(batch_size);
   st.batch_memory_mb = sr.integer("batch_memory_mb", st.batch_memory_mb);
+  st.share_settle = sr.boolean("share_settle", st.share_settle);
   if (st.batch_memory_mb <= 0) sr.fail("batch_memory_mb", "must be > 0 (MiB of device memory per batch)");
   sr.finish();
   if (!base.empty()) {
@@ -224,6 +276,7 @@ Study load_study_text(const std::string& text, const std::string& source, const 
       throw InputError(source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
     st.replicas.push_back(std::move(rep));
   }
+  if (st.share_settle) share_piles(st);
   return st;
 }
 
@@ -265,6 +318,84 @@ bool replica_finished(const StudyReplica& rep) {
   }
 }
 
+// A pile is done when pile.json says so for exactly these overrides and
+// settled.h5 is there.
+bool pile_finished(const StudyPile& pile) {
+  const fs::path dir = pile.scene.output.dir;
+  try {
+    std::ifstream in(dir / "pile.json");
+    if (!in) return false;
+    const nlohmann::json j = nlohmann::json::parse(in);
+    return j.at("status") == "done" && j.at("overrides") == nlohmann::json(pile.overrides) &&
+           fs::exists(dir / "settled.h5");
+  } catch (const std::exception&) {
+    return false;
+  }
+}
+
+// Settles the study's unfinished piles one after another (with checkpoints, so an
+// interrupted one continues). Returns 130 when interrupted; a failed pile is
+// recorded in its pile.json and fails its members.
+int settle_piles(const Study& st, std::vector<char>& pile_ok) {
+  pile_ok.assign(st.piles.size(), 0);
+  for (std::size_t k = 0; k < st.piles.size(); ++k) {
+    const StudyPile& pile = st.piles[k];
+    if (pile_finished(pile)) {
+      pile_ok[k] = 1;
+      continue;
+    }
+    const fs::path dir = pile.scene.output.dir;
+    std::fprintf(stderr, "[study] pile %s (%zu replicas drain it)\n", pile.name.c_str(), pile.members.size());
+    std::string error;
+    int code = 0;
+    try {
+      code = fs::exists(dir / "checkpoint.h5") ? run_hopper(scene_from_checkpoint(dir.string()), true)
+                                                : run_hopper(pile.scene, false);
+    } catch (const InputError&) {
+      throw;
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+    if (code == 130) return 130;
+    nlohmann::json j;
+    j["name"] = pile.name;
+    j["status"] = error.empty() ? "done" : "failed";
+    j["overrides"] = pile.overrides;
+    j["members"] = pile.members;
+    if (!error.empty()) {
+      j["error"] = error;
+      std::fprintf(stderr, "[study] pile %s failed: %s\n", pile.name.c_str(), error.c_str());
+    }
+    std::error_code ec;
+    fs::create_directories(dir, ec);
+    write_file_atomic((dir / "pile.json").string(), j.dump(2) + "\n");
+    pile_ok[k] = error.empty() ? 1 : 0;
+  }
+  return 0;
+}
+
+// What the study's replicas and piles cost as run (their summaries'
+// wall_seconds and particle-steps), against the plan's estimate.
+nlohmann::json actual_cost(const Study& st) {
+  double ps = 0, wall = 0;
+  int counted = 0;
+  auto add = [&](const std::string& dir) {
+    try {
+      std::ifstream in(fs::path(dir) / "summary.json");
+      if (!in) return;
+      const nlohmann::json j = nlohmann::json::parse(in);
+      const double w = j.value("wall_seconds", 0.0);
+      ps += w * j.value("particle_steps_per_second", 0.0);
+      wall += w;
+      ++counted;
+    } catch (const std::exception&) {
+    }
+  };
+  for (const StudyPile& p : st.piles) add(p.scene.output.dir);
+  for (const StudyReplica& r : st.replicas) add(r.scene.output.dir);
+  return {{"particle_steps", ps}, {"wall_seconds", wall}, {"runs_counted", counted}};
+}
+
 // Device bytes per particle assumed when sizing batches: hopper summaries report
 // memory_bytes_per_particle of about 1200 for 200-sphere hoppers (the fixed-size
 // bin arrays weigh in) and less for larger ones; a batch adds two ints per
@@ -292,6 +423,12 @@ int run_study(const Study& st) {
   }
   std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
                st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
+  // The cost plan of what is left to run, set against the actual in execution.json.
+  nlohmann::json plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
+  if (!todo.empty())
+    std::fprintf(stderr, "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
+                 plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+                 st.replicas.size());
   const auto start = std::chrono::steady_clock::now();
   auto record = [&](const StudyReplica& rep, const std::string& error) {
     if (!error.empty()) {
@@ -336,11 +473,21 @@ int run_study(const Study& st) {
     return 130;
   };
 
-  // Replicas with a checkpoint (interrupted in a sequential run) continue from it;
-  // the others run in batches that share dt and skin.
+  // Shared piles first; a replica whose pile failed fails too.
+  std::vector<char> pile_ok;
+  bool piles_needed = false;
+  for (const StudyReplica* rep : todo) piles_needed = piles_needed || rep->pile >= 0;
+  if (piles_needed && settle_piles(st, pile_ok) == 130) return interrupted();
+  // Replicas with a checkpoint (interrupted in a sequential run) or a pile to
+  // drain run alone (a batch cannot restore a pile's state); the others run in
+  // batches that share dt and skin.
   std::vector<const StudyReplica*> fresh;
   for (const StudyReplica* rep : todo) {
-    if (st.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
+    if (rep->pile >= 0 && !pile_ok[rep->pile]) {
+      record(*rep, "its pile " + st.piles[rep->pile].name + " failed (see its pile.json)");
+      continue;
+    }
+    if (st.batch_size != 1 && rep->pile < 0 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
       fresh.push_back(rep);
       continue;
     }
@@ -428,6 +575,10 @@ int run_study(const Study& st) {
   execution["batch_memory_mb"] = st.batch_memory_mb;
   execution["replicas_run"] = todo.size();
   execution["replicas_alone"] = sequential;
+  execution["piles"] = st.piles.size();
+  execution["plan"] = plan;
+  execution["actual"] = actual_cost(st);
+  execution["share_settle"] = st.share_settle;
   execution["batches"] = batches;
   execution["batch_particle_steps_per_second"] = batch_wall > 0 ? batch_steps / batch_wall : 0.0;
   execution["wall_seconds"] = wall;

@@ -647,13 +647,17 @@ Synthetic synthetic(std::mt19937_64& rng, double sigma) {
   return s;
 }
 
+// The noise here is independent per sample (a measurement error on N), for which
+// the OLS error is the right one: rate_err_ols is checked. A counted N(t) has no
+// such noise; its fluctuations are those of the flow (correlated increments), for
+// which rate_err, the batch-means error, is checked below.
 TEST(HopperFlowFit, RecoversAKnownRateInTheSteadyWindow) {
   std::mt19937_64 rng(2024);
   // Noise-free: exact slope, and the window is the documented one.
   const Synthetic clean = synthetic(rng, 0.0);
   const kdem::FlowFit exact = kdem::fit_flow_rate(clean.t, clean.n, kN0, 0.85, 0.25);
   EXPECT_NEAR(exact.rate, kW, 1e-9);
-  EXPECT_LT(exact.rate_err, 1e-9);
+  EXPECT_LT(exact.rate_err_ols, 1e-9);
   // N = 0.85 N0 = 1700 at t = 44; N = 0.25 N0 = 500 at t = 140 (both on the line).
   EXPECT_NEAR(exact.t_begin, 44.0, 0.1 + 1e-9);
   EXPECT_NEAR(exact.t_end, 140.0, 0.1 + 1e-9);
@@ -675,11 +679,11 @@ TEST(HopperFlowFit, RecoversAKnownRateInTheSteadyWindow) {
     const Synthetic s = synthetic(rng, sigma);
     const kdem::FlowFit f = kdem::fit_flow_rate(s.t, s.n, kN0, 0.85, 0.25);
     ASSERT_GT(f.points, 900);
-    ASSERT_GT(f.rate_err, 0.0);
-    if (k == 0) { EXPECT_LT(std::abs(f.rate - kW), 3 * f.rate_err) << f.rate << " +- " << f.rate_err; }
-    outside3 += std::abs(f.rate - kW) > 3 * f.rate_err;
+    ASSERT_GT(f.rate_err_ols, 0.0);
+    if (k == 0) { EXPECT_LT(std::abs(f.rate - kW), 3 * f.rate_err_ols) << f.rate << " +- " << f.rate_err_ols; }
+    outside3 += std::abs(f.rate - kW) > 3 * f.rate_err_ols;
     rates.push_back(f.rate);
-    errs.push_back(f.rate_err);
+    errs.push_back(f.rate_err_ols);
     EXPECT_NEAR(f.t_begin, 44.0, 2.0);
     EXPECT_NEAR(f.t_end, 140.0, 2.0);
   }
@@ -1065,7 +1069,7 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
 
   // Flow rate: positive, with an error smaller than itself; the OLS line through
   // the samples with N/N0 in [0.25, 0.85], recomputed here.
-  const double w = s["flow_rate"].get<double>(), w_err = s["flow_rate_err"].get<double>();
+  const double w = s["flow_rate"].get<double>(), w_err = s["flow_rate_err_ols"].get<double>();
   EXPECT_GT(w, 0.0);
   EXPECT_GE(w_err, 0.0);
   EXPECT_LT(w_err, 0.2 * w);
@@ -1094,6 +1098,20 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   for (std::size_t i = 0; i < wt.size(); ++i) rss += std::pow(wn[i] - nm - slope * (wt[i] - tm), 2);
   EXPECT_NEAR(w, -slope, 1e-9 * w);
   EXPECT_NEAR(w_err, std::sqrt(rss / (wt.size() - 2) / sxx), 1e-6 * w_err);
+  // flow_rate_err: batch means over 10 runs of consecutive intervals, recomputed.
+  {
+    const std::size_t m = wt.size() - 1;
+    std::vector<double> rates;
+    for (std::size_t b = 0; b < 10; ++b) {
+      const std::size_t lo = b * m / 10, hi = (b + 1) * m / 10;
+      rates.push_back((wn[lo] - wn[hi]) / (wt[hi] - wt[lo]));
+    }
+    double mean = 0, var = 0;
+    for (double r : rates) mean += r / 10;
+    for (double r : rates) var += (r - mean) * (r - mean) / 9;
+    EXPECT_NEAR(s["flow_rate_err"].get<double>(), std::sqrt(var / 10), 1e-9 * (1 + w));
+    EXPECT_EQ(s["flow_rate_batches"].get<int>(), 10);
+  }
   // The line is the flow: the chord across the window agrees to 25%.
   const double chord = (wn.front() - wn.back()) / (wt.back() - wt.front());
   EXPECT_NEAR(chord / w, 1.0, 0.25) << "chord " << chord << " vs fit " << w;
@@ -1105,7 +1123,8 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   // In g/s with the default steel spheres.
   const kdem::PhysicalConfig steel;
   EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>(), kdem::rate_g_per_s(w, steel), 1e-12 * kdem::rate_g_per_s(w, steel));
-  EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(), kdem::rate_g_per_s(w_err, steel), 1e-12 * (1 + w_err));
+  EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(), kdem::rate_g_per_s(s["flow_rate_err"].get<double>(), steel),
+              1e-12 * (1 + w));
   EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>() / w, 0.063814 / 0.015964, 1e-3 * 4.0);
 
   // Packing fraction at the opening: in (0, 1), and below what a monolayer can
@@ -1390,6 +1409,7 @@ const char* const kBatchStudy = R"([study]
 name = "batch"
 base = "scene.toml"
 seeds = 1
+share_settle = false
 [scene.hopper]
 fill = 260
 settle_max_time = 1.5
@@ -1582,6 +1602,208 @@ TEST(HopperBatch, MixedReplicasEqualTheirSingleRuns) {
   std::vector<kdem::Scene> mixed_dt = {batch[0], batch[1]};
   mixed_dt[1].run.dt = 5e-5;
   EXPECT_THROW(kdem::run_hopper_batch(mixed_dt), kdem::InputError);
+}
+
+
+// ================================================================================
+// 10. Issue 9: settling that ends, piles, a drain that stops when W is known
+// ================================================================================
+
+// The plateau rule: no new minimum of the mean KE per sphere for settle_window,
+// counted from the free-fall floor, ends settling although the threshold is out
+// of reach; the settle record shows exactly that.
+TEST(HopperSettle, PlateauEndsWhenTheKineticEnergyStopsFalling) {
+  const fs::path dir = tiny_dir();
+  const double window = 1.0;
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+                           "--set hopper.settle_max_time=60 --set hopper.drain_max_time=0.2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  EXPECT_EQ(s["settle_reason"].get<std::string>(), "plateau") << r.output;
+  EXPECT_TRUE(s["settle_reached"].get<bool>());
+  const double end = s["settle_time"].get<double>();
+  EXPECT_LT(end, 60.0);
+  const double fall = top_fall_time(dir / "out" / "initial.data");
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto t = f.read_double("/settle/t"), ke = f.read_double("/settle/ke_per_particle");
+  ASSERT_FALSE(t.empty());
+  EXPECT_NEAR(t.back(), end, 1e-9);
+  // The minimum past the floor, recomputed: it lies at least one window before the end,
+  // and no check before the last one was a window past its minimum so far.
+  double best = INFINITY, best_t = -1;
+  for (std::size_t i = 0; i < t.size(); ++i) {
+    if (t[i] + 1e-9 < fall) continue;
+    if (ke[i] < best) {
+      best = ke[i];
+      best_t = t[i];
+    }
+    if (i + 1 < t.size()) EXPECT_LT(t[i] - best_t, window - 1e-9) << "should have ended at t = " << t[i];
+  }
+  EXPECT_GE(end - best_t, window - 1e-9);
+  EXPECT_LT(end - best_t, window + kSettleCheckEvery * kDt + 1e-9);
+  EXPECT_NE(r.output.find("plateau"), std::string::npos) << r.output;
+}
+
+double max_mobile_speed(const fs::path& run_h5) {
+  kdem::h5::File f(run_h5.string(), kdem::h5::File::Mode::Read);
+  const auto type = f.read_int("/final_state/type");
+  const auto v = f.read_double("/final_state/v");
+  double vmax = 0;
+  for (std::size_t i = 0; i < type.size(); ++i)
+    if (type[i] == 1) vmax = std::max(vmax, std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]));
+  return vmax;
+}
+
+// settle_quench: every velocity and spin is zero when the drain starts, so one
+// step later no sphere moves faster than gravity and the contact forces of one
+// step allow; without it the creeping pile keeps its speeds.
+TEST(HopperSettle, QuenchStopsEverySphereBeforeTheDrain) {
+  const fs::path dir = tiny_dir();
+  const std::string args = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+                           "--set hopper.settle_max_time=60 --set hopper.drain_max_time=1e-4 ";
+  const auto q = kdem_cmd(dir, args + "--set hopper.settle_quench=true --set output.dir=\"Q\"");
+  ASSERT_EQ(q.exit_code, 0) << q.output;
+  const auto n = kdem_cmd(dir, args + "--set output.dir=\"N\"");
+  ASSERT_EQ(n.exit_code, 0) << n.output;
+  EXPECT_EQ(read_json(dir / "Q" / "summary.json")["steps"], read_json(dir / "N" / "summary.json")["steps"]);
+  // One step of at most g plus a resting contact's load (a few m g): well below 1e-3.
+  EXPECT_LT(max_mobile_speed(dir / "Q" / "run.h5"), 1e-3);
+  EXPECT_GT(max_mobile_speed(dir / "N" / "run.h5"), 1e-2) << "the unquenched pile should still creep";
+  EXPECT_TRUE(read_json(dir / "Q" / "summary.json")["settle_quench"].get<bool>());
+}
+
+// A pile settled without the base (settle_base = false) is written to
+// OUT/settled.h5; a run started from it (hopper.pile) drains bit for bit as the
+// run that made it, a settle_only run writes the same pile, and another opening
+// drains it too. A scene that differs in a pile key is refused, naming the key.
+TEST(HopperPile, DrainFromAPileEqualsTheRunThatSettledIt) {
+  const fs::path dir = tiny_dir();
+  const std::string settle = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+                             "--set hopper.settle_max_time=30 ";
+  const auto full = kdem_cmd(dir, settle + "--set hopper.settle_base=false --set output.dir=\"A\"");
+  ASSERT_EQ(full.exit_code, 0) << full.output;
+  ASSERT_TRUE(fs::exists(dir / "A" / "settled.h5"));
+  const auto only = kdem_cmd(dir, settle + "--set hopper.settle_base=false --set hopper.settle_only=true "
+                                           "--set output.dir=\"P\"");
+  ASSERT_EQ(only.exit_code, 0) << only.output;
+  EXPECT_EQ(read_json(dir / "P" / "summary.json")["kind"].get<std::string>(), "hopper_pile");
+  EXPECT_FALSE(fs::exists(dir / "P" / "run.h5"));
+  const auto from = kdem_cmd(dir, settle + "--set hopper.pile=\"P/settled.h5\" --set output.dir=\"B\"", 2);
+  ASSERT_EQ(from.exit_code, 0) << from.output;
+  expect_same_run_h5(dir / "A" / "run.h5", dir / "B" / "run.h5", {"/:threads", "/settle:pile"}, "pile drain");
+  const json sa = read_json(dir / "A" / "summary.json"), sb = read_json(dir / "B" / "summary.json");
+  EXPECT_EQ(sa["flow_rate"], sb["flow_rate"]);
+  EXPECT_EQ(sa["settle_time"], sb["settle_time"]);
+  EXPECT_EQ(sb["pile"].get<std::string>(), "P/settled.h5");
+  // The pile has no base: its spheres are the fill, ids 1..kept.
+  kdem::h5::File pf((dir / "P" / "settled.h5").string(), kdem::h5::File::Mode::Read);
+  const auto ids = pf.read_int("/state/id");
+  EXPECT_EQ(static_cast<std::int64_t>(ids.size()), sa["particles_initial"].get<std::int64_t>());
+  EXPECT_EQ(*std::max_element(ids.begin(), ids.end()), static_cast<std::int64_t>(ids.size()));
+  // Another opening drains the same pile.
+  const auto wide = kdem_cmd(dir, settle + "--set hopper.pile=\"P/settled.h5\" --set hopper.opening=7 "
+                                           "--set output.dir=\"C\"");
+  ASSERT_EQ(wide.exit_code, 0) << wide.output;
+  EXPECT_EQ(read_json(dir / "C" / "summary.json")["particles_initial"], sa["particles_initial"]);
+  EXPECT_GT(read_json(dir / "C" / "summary.json")["flow_rate"].get<double>(), sa["flow_rate"].get<double>())
+      << "a wider opening drains faster";
+  // Refusals.
+  const auto other = kdem_cmd(dir, settle + "--set hopper.pile=\"P/settled.h5\" --set hopper.mu_wall=0.6 "
+                                            "--set output.dir=\"D\"");
+  EXPECT_EQ(other.exit_code, 2) << other.output;
+  EXPECT_NE(other.output.find("hopper.mu_wall"), std::string::npos) << other.output;
+  const auto missing = kdem_cmd(dir, settle + "--set hopper.pile=\"nope/settled.h5\" --set output.dir=\"E\"");
+  EXPECT_EQ(missing.exit_code, 2) << missing.output;
+  EXPECT_NE(missing.output.find("does not exist"), std::string::npos) << missing.output;
+  const auto both = kdem_cmd(dir, settle + "--set hopper.settle_only=true --set output.dir=\"F\"");
+  EXPECT_EQ(both.exit_code, 2) << both.output;
+  EXPECT_NE(both.output.find("settle_base"), std::string::npos) << both.output;
+}
+
+// A drain from a pile, killed after a checkpoint in its steady window and
+// resumed, ends bit-identical to the uninterrupted drain.
+TEST(HopperPile, DrainFromAPileResumesBitIdentical) {
+  const fs::path dir = tiny_dir();
+  const std::string settle = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+                             "--set hopper.settle_max_time=30 ";
+  ASSERT_EQ(kdem_cmd(dir, settle + "--set hopper.settle_base=false --set hopper.settle_only=true "
+                                   "--set output.dir=P").exit_code, 0);
+  const std::string drain = settle + "--set hopper.pile=P/settled.h5 ";
+  const auto r = kdem_cmd(dir, drain + "--set output.dir=R");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const pid_t pid = spawn_kdem(dir, {"run", "scene.toml", "--set", "hopper.settle_ke=1e-12", "--set",
+                                     "hopper.settle_window=1", "--set", "hopper.settle_max_time=30", "--set",
+                                     "hopper.pile=P/settled.h5", "--set", "output.dir=K", "--set",
+                                     "output.checkpoint_every=500"},
+                               1, dir / "K.log");
+  ASSERT_GT(pid, 0);
+  int status = 0;
+  CheckpointInfo info;
+  const bool ready = wait_until(
+      pid, [&] { return read_checkpoint_info(dir / "K" / "checkpoint.h5", info) && info.flow_samples > 0; }, 240,
+      status);
+  if (!ready) FAIL() << "run K ended (status " << status << ") first:\n" << read_text(dir / "K.log");
+  kill(pid, SIGKILL);
+  wait_exit(pid, 60);
+  const auto resumed = kdem_cmd(dir, "run --resume K");
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
+  expect_same_run_h5(dir / "R" / "run.h5", dir / "K" / "run.h5", {}, "resumed pile drain");
+  EXPECT_EQ(read_json(dir / "R" / "summary.json")["flow_rate"], read_json(dir / "K" / "summary.json")["flow_rate"]);
+}
+
+// The stop rule: the drain ends once the batch-means relative error of W is
+// below flow_rate_rel_err after at least flow_rate_min_time of steady window.
+TEST(HopperFlowStop, EndsWhenTheFlowRateIsKnown) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                           "--set hopper.drain_max_time=1e6 --set hopper.flow_rate_rel_err=0.2 "
+                           "--set hopper.flow_rate_min_time=2 --set hopper.flow_rate_batches=4");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  ASSERT_EQ(s["end_reason"].get<std::string>(), "flow_rate_known") << r.output;
+  EXPECT_LT(s["flow_rate_rel_err"].get<double>(), 0.2);
+  EXPECT_GE(s["steady_window_time"].get<double>(), 2.0 - 1e-9);
+  EXPECT_EQ(s["flow_rate_batches"].get<int>(), 4);
+  // One sample earlier the rule did not yet hold: recompute it on N(t) less its last sample.
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  auto t = f.read_double("/timeseries/t"), n = f.read_double("/timeseries/N");
+  t.pop_back();
+  n.pop_back();
+  const kdem::FlowFit before = kdem::fit_flow_rate(t, n, s["particles_initial"].get<double>(), 0.85, 0.25, 4);
+  EXPECT_FALSE(before.batches > 0 && before.t_end - before.t_begin >= 2.0 && before.rate_err < 0.2 * before.rate)
+      << "the drain should have stopped one sample earlier";
+}
+
+// The batch-means error on a synthetic outflow with correlated rate fluctuations
+// (AR(1), correlation time 20 samples): over 400 realisations the scatter of the
+// OLS rate matches the mean batch-means error, and the OLS error is far too small.
+TEST(HopperFlowFit, BatchMeansErrorMatchesTheScatterOfCorrelatedFlows) {
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> gauss(0.0, 1.0);
+  const double w = 10.0, dt = 0.1, phi = 0.95, sigma = 4.0;
+  std::vector<double> rates, errs, ols;
+  for (int k = 0; k < 400; ++k) {
+    std::vector<double> t, n;
+    double x = sigma * gauss(rng), count = 5000;
+    for (int i = 0; i <= 3000; ++i) {
+      t.push_back(i * dt);
+      n.push_back(count);
+      x = phi * x + std::sqrt(1 - phi * phi) * sigma * gauss(rng);
+      count -= (w + x) * dt;
+    }
+    const kdem::FlowFit fit = kdem::fit_flow_rate(t, n, 5000, 1.0, 0.0, 10);
+    rates.push_back(fit.rate);
+    errs.push_back(fit.rate_err);
+    ols.push_back(fit.rate_err_ols);
+  }
+  auto mean = [](const std::vector<double>& v) { double m = 0; for (double a : v) m += a / v.size(); return m; };
+  const double m = mean(rates);
+  double var = 0;
+  for (double r : rates) var += (r - m) * (r - m) / (rates.size() - 1);
+  const double scatter = std::sqrt(var);
+  EXPECT_NEAR(m, w, 4 * scatter / std::sqrt(400.0));
+  EXPECT_NEAR(mean(errs) / scatter, 1.0, 0.2) << "batch means " << mean(errs) << ", scatter " << scatter;
+  EXPECT_LT(mean(ols) / scatter, 0.3) << "the OLS error should underestimate correlated flows";
 }
 
 }  // namespace

@@ -184,4 +184,54 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   EXPECT_NE(third.output.find("6 already finished, 0 to run"), std::string::npos) << third.output;
 }
 
+
+// study.share_settle (the default): the replicas that differ only in the opening
+// drain one pile, settled once; share_settle = false gives every replica its own
+// settle. --plan prints the cost before anything runs, and the run records the
+// plan against the actual cost.
+TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
+  const fs::path dir = study_dir();
+  const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {});
+  ASSERT_EQ(st.piles.size(), 2u) << "one pile per wall friction (1 seed)";
+  for (const auto& pile : st.piles) {
+    EXPECT_EQ(pile.members.size(), 3u);
+    EXPECT_FALSE(pile.scene.hopper->settle_base);
+    EXPECT_TRUE(pile.scene.hopper->settle_only);
+    for (int m : pile.members)
+      EXPECT_EQ(st.replicas[m].scene.hopper->pile, (fs::path(pile.scene.output.dir) / "settled.h5").string());
+  }
+  const kdem::Study own = kdem::load_study((dir / "study.toml").string(), {"study.share_settle=false"});
+  EXPECT_TRUE(own.piles.empty());
+  for (const auto& r : own.replicas) EXPECT_TRUE(r.scene.hopper->pile.empty());
+
+  const CommandResult plan = run_kdem(dir, "study study.toml --plan");
+  ASSERT_EQ(plan.exit_code, 0) << plan.output;
+  EXPECT_NE(plan.output.find("6 replicas, 2 shared piles"), std::string::npos) << plan.output;
+  EXPECT_NE(plan.output.find("particle-steps/s"), std::string::npos) << plan.output;
+  const json pj = json::parse(read_text(dir / "S" / "plan.json"));
+  ASSERT_EQ(pj["rows"].size(), 8u);
+  EXPECT_GT(pj["calibration"]["particle_steps_per_second"].get<double>(), 0.0);
+  EXPECT_GT(pj["wall_seconds"].get<double>(), 0.0);
+  EXPECT_FALSE(fs::exists(dir / "S" / "replicas")) << "--plan runs nothing";
+
+  const CommandResult r = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  for (const auto& pile : st.piles) {
+    EXPECT_TRUE(fs::exists(fs::path(dir / pile.scene.output.dir) / "settled.h5")) << pile.name;
+    const json pr = json::parse(read_text(dir / pile.scene.output.dir / "pile.json"));
+    EXPECT_EQ(pr["status"], "done");
+    // Its members started from the same settled state: the same settle record.
+    std::set<double> settle_times;
+    for (int m : pile.members)
+      settle_times.insert(json::parse(read_text(dir / st.replicas[m].scene.output.dir / "summary.json"))["settle_time"]
+                              .get<double>());
+    EXPECT_EQ(settle_times.size(), 1u) << pile.name;
+  }
+  const json ex = json::parse(read_text(dir / "S" / "execution.json"));
+  EXPECT_EQ(ex["piles"], 2);
+  EXPECT_GT(ex["plan"]["particle_steps"].get<double>(), 0.0);
+  EXPECT_GT(ex["actual"]["particle_steps"].get<double>(), 0.0);
+  EXPECT_EQ(ex["actual"]["runs_counted"], 8);
+}
+
 }  // namespace

@@ -21,11 +21,28 @@ LineFit fit_line(const std::vector<double>& x, const std::vector<double>& y);
 // Flow rate from N(t): the line fitted over the samples whose fill fraction
 // N/N0 lies in [to, from] (the steady window). W = -slope (particles per tau).
 struct FlowFit {
-  double rate = 0, rate_err = 0;  // particles / tau
+  double rate = 0;                // particles / tau (OLS slope)
+  double rate_err = 0;            // batch-means standard error (flow_rate_batch_means)
+  double rate_err_ols = 0;        // the OLS slope error (too small: the samples are correlated)
+  int batches = 0;                // batches behind rate_err (0: too few samples, rate_err NaN)
   double t_begin = 0, t_end = 0;  // the window used
   int points = 0;
 };
-FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from, double to);
+FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from, double to,
+                      int batches = 10);
+
+// Batch means for the rate of a falling count N(t) (samples in time order): the
+// samples' intervals are split into `batches` runs of consecutive intervals (as
+// equal as the count allows, fewer when there are fewer intervals), each run's
+// rate is (N_first - N_last) / (t_last - t_first), and the standard error is
+// their sample standard deviation / sqrt(runs). Runs much longer than the flow's
+// correlation time are nearly independent, so unlike the OLS error this one does
+// not assume independent samples. err is NaN with fewer than 4 runs.
+struct BatchMeans {
+  double rate = 0, err = 0;
+  int batches = 0;
+};
+BatchMeans flow_rate_batch_means(const std::vector<double>& t, const std::vector<double>& n, int batches);
 
 // (dN/dt)_i = (N_{i+1} - N_{i-1}) / (t_{i+1} - t_{i-1}); ends one-sided.
 std::vector<double> central_derivative(const std::vector<double>& t, const std::vector<double>& n);

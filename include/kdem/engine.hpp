@@ -140,6 +140,8 @@ class Engine {
   // after every step (the ranges change only at list builds). A single run's
   // range is all particles. Measurement kernels take it to see one replica only.
   std::pair<int, int> replica_range(int replica) const;
+  // Sets the replica's mobile velocities and spins to zero (between steps).
+  void quench(int replica);
 
   std::int64_t current_step() const { return step_; }
   int particle_count() const;

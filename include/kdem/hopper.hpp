@@ -20,6 +20,9 @@ struct HopperBuild {
 // Frozen base with a centred opening of clear width `opening`, and the random
 // fill with sequential overlap deletion (reproducible from seed).
 HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed);
+// The same fill without the base (ids 1..kept, base_count 0): the pile of
+// hopper.settle_base = false, whose base is put in when the drain starts.
+HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed);
 
 // Runs a hopper scene (fresh, or continuing from OUT/checkpoint.h5 when
 // resume is true). Writes OUT/run.h5 and OUT/summary.json.
@@ -49,6 +52,18 @@ struct BatchStats {
 // done; a SimulationError of any replica stops the whole batch (it propagates).
 int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats = nullptr,
                      const std::function<void(std::size_t)>& finished = {});
+
+// Throughput of this build (backend, threads or GPU) on a dense pile of the
+// scene's hopper: `particles` spheres on a triangular lattice (spacing 0.9995 d,
+// slightly touching) above the base with the settle walls, `steps` timed steps
+// after a short warm-up (docs/study.md, "Cost plan").
+struct HopperCalibration {
+  int particles = 0;  // mobile + base
+  std::int64_t steps = 0;
+  double seconds = 0;
+  double particle_steps_per_second = 0;
+};
+HopperCalibration calibrate_hopper(const Scene& scene, int particles, int steps);
 
 // The scene of the run whose checkpoint is in out_dir (its text, path and
 // overrides are stored in the checkpoint), with output.dir = out_dir.

@@ -80,10 +80,25 @@ struct HopperConfig {
   double settle_ke = 1e-12;       // mean kinetic energy per sphere that ends settling
   double settle_max_time = 1000.0;  // cap on settling (tau); reported if reached
   std::int64_t settle_check_every = 1000;
+  // Settling also ends when the mean KE per sphere has made no new minimum for
+  // this long (tau): the pile is as still as this contact law lets it get (0: off).
+  double settle_window = 0.0;
+  bool settle_quench = false;     // zero every velocity and spin when settling ends
+  // false: the base spheres are put in only when the drain starts; the pile
+  // settles on the temporary floor alone, so every opening can drain it
+  // (OUT/settled.h5 is written at the end of settling).
+  bool settle_base = true;
+  bool settle_only = false;       // stop after settling (needs settle_base = false)
+  std::string pile;               // start the drain from this settled.h5 (no fill, no settle)
   double outlet_drop = 1.0;       // spheres below y = -outlet_drop leave
   double clog_time = 20.0;        // no sphere left for this long (tau): clogged
   double drain_max_time = 1e6;    // cap on draining (tau)
   double drain_stop_fraction = 0.0;  // stop once N/N0 falls below this (0: drain fully)
+  // Stop once the flow rate's batch-means relative standard error is below this
+  // and the steady window has lasted flow_rate_min_time (0: off).
+  double flow_rate_rel_err = 0.0;
+  double flow_rate_min_time = 20.0;   // tau
+  std::int64_t flow_rate_batches = 10;  // batch means over this many equal batches
   std::int64_t sample_every = 1000;     // N(t) interval (steps)
   std::int64_t packing_every = 10000;   // packing-fraction samples (steps)
   std::int64_t field_every = 100;       // velocity / exit samples (steps)

@@ -4,6 +4,8 @@
 
 #include "kdem/scene.hpp"
 
+#include <nlohmann/json_fwd.hpp>
+
 #include <cstdint>
 #include <string>
 #include <utility>
@@ -23,6 +25,17 @@ struct StudyReplica {
   std::vector<std::pair<std::string, std::string>> settings;  // axis key -> TOML literal
   std::vector<std::string> overrides;                    // every override that makes its scene
   Scene scene;                                           // output.dir = OUT/replicas/<name>
+  int pile = -1;                                         // its shared pile in Study::piles (-1: none)
+};
+
+// A filled and settled pile that the replicas differing only in the opening
+// share (study.share_settle): settled without the base, written to
+// OUT/piles/<name>/settled.h5, drained by each member with its own base.
+struct StudyPile {
+  std::string name;
+  std::vector<std::string> overrides;  // the members' scene without the opening, settle_only
+  Scene scene;                         // output.dir = OUT/piles/<name>
+  std::vector<int> members;            // replica indices
 };
 
 struct Study {
@@ -33,6 +46,8 @@ struct Study {
   std::vector<StudyAxis> axes;       // in key order
   std::string out_dir;
   std::vector<StudyReplica> replicas;
+  bool share_settle = true;
+  std::vector<StudyPile> piles;  // with share_settle
   // How unfinished replicas run (docs/study.md, "Execution"): batch_size 1 one
   // after another with checkpoints; n > 1 batches of at most n replicas in one
   // engine; 0 as many as fit batch_memory_mb (estimated). Not part of any
@@ -55,6 +70,14 @@ Study load_study_text(const std::string& text, const std::string& source, const 
 // again), in batches of equal dt, then analyses everything into OUT. Returns the
 // process exit code: 0, or 130 when interrupted (finished replicas are kept).
 int run_study(const Study& study);
+
+// The cost plan (docs/study.md, "Cost plan"): replicas, piles, batches and the
+// estimated particle-steps and wall time per replica and in all for this build,
+// from a short calibration run on this machine. Printed, and written as
+// OUT/plan.json; run_study makes it too and study.json sets it against the actual.
+int plan_study(const Study& study);
+// The plan itself (printed as a table when `print`).
+nlohmann::json make_study_plan(const Study& study, bool print);
 
 // The analysis alone, from the replicas' outputs (OUT/study.h5, exponents.csv,
 // fits.md, study.json, PNGs).
