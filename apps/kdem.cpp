@@ -4,21 +4,20 @@
 //   kdem plot OUT                                          (PNG figures of a hopper run)
 //   kdem accuracy [FILE.toml] [--set section.key=value ...] (work-precision report)
 //   kdem version
+#include <CLI/CLI.hpp>
+#include <Kokkos_Core.hpp>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <vector>
+
 #include "kdem/accuracy.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
 #include "kdem/study.hpp"
-
-#include <CLI/CLI.hpp>
-#include <Kokkos_Core.hpp>
-
-#include <cstdio>
-#include <cstdlib>
-#include <filesystem>
-#include <string>
-#include <vector>
 
 #ifndef KDEM_PLOT_SCRIPT
 #define KDEM_PLOT_SCRIPT ""
@@ -106,8 +105,9 @@ int main(int argc, char** argv) {
   std::vector<std::string> study_overrides;
   auto* study = app.add_subcommand("study", "run a sweep of hoppers (resumable) and fit the study's laws");
   study->add_option("file", study_path, "study file (TOML: [study], [scene], [sweep], [output])")->required();
-  study->add_option("--set", study_overrides,
-                    "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
+  study->add_option(
+      "--set", study_overrides,
+      "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
   bool study_plan = false;
   study->add_flag("--plan", study_plan,
                   "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
@@ -120,8 +120,8 @@ int main(int argc, char** argv) {
   try {
     if (*version) {
       const auto info = kdem::runtime_info();
-      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\n", info.kdem_version.c_str(), info.backend.c_str(),
-                  info.kokkos_version.c_str(), info.threads);
+      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\n", info.kdem_version.c_str(),
+                  info.backend.c_str(), info.kokkos_version.c_str(), info.threads);
       return 0;
     }
     if (*plot) return run_plot(plot_dir);
@@ -134,9 +134,10 @@ int main(int argc, char** argv) {
           throw kdem::InputError("--resume takes no scene or --set: the checkpoint holds the scene");
         return kdem::run_hopper(kdem::scene_from_checkpoint(resume_dir), true);
       }
-      const kdem::Scene scene = scene_path.empty()
-                                    ? kdem::load_scene_text(kdem::kDefaultSceneToml, "<default hopper scene>", overrides)
-                                    : kdem::load_scene(scene_path, overrides);
+      const kdem::Scene scene =
+          scene_path.empty()
+              ? kdem::load_scene_text(kdem::kDefaultSceneToml, "<default hopper scene>", overrides)
+              : kdem::load_scene(scene_path, overrides);
       if (scene.hopper) return kdem::run_hopper(scene, false);
       kdem::run_scene(scene);
     }

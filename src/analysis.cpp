@@ -1,7 +1,6 @@
 #include "kdem/analysis.hpp"
 
 #include <Eigen/Dense>
-
 #include <cmath>
 #include <limits>
 
@@ -86,6 +85,51 @@ FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n
     out.t_end = ts.back();
   }
   return out;
+}
+
+SpeedCurves speed_curves(const std::vector<double>& speed, const std::vector<double>& count, int nx, int ny,
+                         double cell, double opening) {
+  SpeedCurves r;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const int y0 = std::min(ny - 1, static_cast<int>(1.5 * opening / cell));
+  const int y1 = std::max(y0 + 1, std::min(ny, static_cast<int>(std::ceil(2.5 * opening / cell))));
+  auto at = [&](int x, int y) { return static_cast<std::size_t>(y) * nx + x; };
+  double densest_row = 0, band_sum = 0, band_max = 0;
+  for (int y = 0; y < ny; ++y) {
+    double row = 0;
+    for (int x = 0; x < nx; ++x) row += count[at(x, y)];
+    densest_row = std::max(densest_row, row / nx);
+    if (y >= y0 && y < y1) band_sum += row;
+  }
+  for (int y = y0; y < y1; ++y)
+    for (int x = 0; x < nx; ++x) band_max = std::max(band_max, count[at(x, y)]);
+  r.band_occupancy = densest_row > 0 ? band_sum / (static_cast<double>(nx) * (y1 - y0)) / densest_row : 0.0;
+  r.band_in_pile = r.band_occupancy >= 0.5;
+  // Bulk speed: mean cell speed in the band over cells holding at least 10% of the
+  // band's largest count, so that sparsely visited cells do not count.
+  double sum = 0;
+  int used = 0;
+  for (int y = y0; y < y1; ++y)
+    for (int x = 0; x < nx; ++x)
+      if (count[at(x, y)] > 0 && 10 * count[at(x, y)] >= band_max) {
+        sum += speed[at(x, y)];
+        ++used;
+      }
+  r.bulk_speed = r.band_in_pile && used > 0 ? sum / used : nan;
+  // Per column, scanning down from the top: first cell faster than (1+f) bulk.
+  for (int x = 0; x < nx; ++x) {
+    r.curve_x.push_back((x + 0.5) * cell);
+    double y10 = nan, y50 = nan;
+    for (int y = ny - 1; y >= 0 && r.band_in_pile; --y) {
+      const double s = speed[at(x, y)];
+      if (!(s == s)) continue;
+      if (!(y10 == y10) && s > 1.1 * r.bulk_speed) y10 = (y + 0.5) * cell;
+      if (!(y50 == y50) && s > 1.5 * r.bulk_speed) y50 = (y + 0.5) * cell;
+    }
+    r.curve10.push_back(y10);
+    r.curve50.push_back(y50);
+  }
+  return r;
 }
 
 std::vector<double> central_derivative(const std::vector<double>& t, const std::vector<double>& n) {

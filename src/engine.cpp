@@ -715,8 +715,8 @@ double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, 
                                     int capacity) const {
   if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
-  return kernels::kinetic_energy_sum<ExecSpace>(impl_->p, begin, end, static_cast<int>(id_offset), slots, capacity,
-                                                impl_->ke_by_id, impl_->sum_blocks);
+  return kernels::kinetic_energy_sum<ExecSpace>(impl_->p, begin, end, static_cast<int>(id_offset), slots,
+                                                capacity, impl_->ke_by_id, impl_->sum_blocks);
 }
 
 namespace {

@@ -3,17 +3,7 @@
 // write run.h5 / summary.json, checkpoint and resume.
 #include "kdem/hopper.hpp"
 
-#include "kdem/analysis.hpp"
-#include "kdem/engine.hpp"
-#include "kdem/h5.hpp"
-#include "kdem/progress.hpp"
-#include "kdem/run.hpp"
-#include "kdem/snapshot.hpp"
-#include "kdem/stability.hpp"
-#include "kdem/stress.hpp"
-#include "kernels/diagnostics.hpp"
-
-#include <nlohmann/json.hpp>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -25,9 +15,19 @@
 #include <functional>
 #include <limits>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
-#include <unistd.h>
+
+#include "kdem/analysis.hpp"
+#include "kdem/engine.hpp"
+#include "kdem/h5.hpp"
+#include "kdem/progress.hpp"
+#include "kdem/run.hpp"
+#include "kdem/snapshot.hpp"
+#include "kdem/stability.hpp"
+#include "kdem/stress.hpp"
+#include "kernels/diagnostics.hpp"
 
 namespace fs = std::filesystem;
 
@@ -73,7 +73,8 @@ void add_fill(HostParticles& p, const HopperConfig& h, std::uint64_t seed, std::
   const double x_lo = r, x_hi = h.width - r;
   const double y_lo = r + r, y_hi = h.height - r;  // resting on the floor at y = r
   const double z_lo = r, z_hi = h.depth - r;
-  const int ncx = std::max(1, static_cast<int>(h.width / d)), ncy = std::max(1, static_cast<int>(h.height / d));
+  const int ncx = std::max(1, static_cast<int>(h.width / d)),
+            ncy = std::max(1, static_cast<int>(h.height / d));
   std::vector<std::vector<int>> cells(static_cast<std::size_t>(ncx) * ncy);
   std::vector<std::array<double, 3>> kept;
   auto cell_of = [&](double x, double y, int& cx, int& cy) {
@@ -87,14 +88,16 @@ void add_fill(HostParticles& p, const HopperConfig& h, std::uint64_t seed, std::
         if (x < 0 || y < 0 || x >= ncx || y >= ncy) continue;
         for (int j : cells[static_cast<std::size_t>(y) * ncx + x]) {
           const auto& q = kept[j];
-          const double dd = (c[0] - q[0]) * (c[0] - q[0]) + (c[1] - q[1]) * (c[1] - q[1]) + (c[2] - q[2]) * (c[2] - q[2]);
+          const double dd =
+              (c[0] - q[0]) * (c[0] - q[0]) + (c[1] - q[1]) * (c[1] - q[1]) + (c[2] - q[2]) * (c[2] - q[2]);
           if (dd < d * d) return true;
         }
       }
     return false;
   };
   for (std::int64_t k = 0; k < h.fill; ++k) {
-    const std::array<double, 3> c = {x_lo + (x_hi - x_lo) * uniform01(rng), y_lo + (y_hi - y_lo) * uniform01(rng),
+    const std::array<double, 3> c = {x_lo + (x_hi - x_lo) * uniform01(rng),
+                                     y_lo + (y_hi - y_lo) * uniform01(rng),
                                      z_lo + (z_hi - z_lo) * uniform01(rng)};
     int cx, cy;
     cell_of(c[0], c[1], cx, cy);
@@ -146,21 +149,21 @@ struct HopperProgress {
   std::int64_t settle_steps = 0;
   bool settle_reached = false;
   double settle_ke = 0.0;
-  std::string settle_reason;               // threshold, plateau or time_cap
-  double settle_min_ke = 0.0;              // lowest mean KE per sphere past the free-fall floor
-  std::int64_t settle_min_step = -1;       // ... and its step (-1: none yet)
+  std::string settle_reason;          // threshold, plateau or time_cap
+  double settle_min_ke = 0.0;         // lowest mean KE per sphere past the free-fall floor
+  std::int64_t settle_min_step = -1;  // ... and its step (-1: none yet)
   std::int64_t drain_start = 0;
   std::int64_t n0 = 0;
   std::int64_t last_removal = 0;
   std::int64_t last_count = 0;
   std::string end_reason;
   std::vector<double> settle_t, settle_ke_series;  // mean KE per sphere while settling
-  std::vector<double> t, n;               // N(t)
-  std::vector<double> pack_t, pack_phi;   // packing fraction samples
-  std::int64_t flow_samples = 0;          // samples in the accumulators
-  std::int64_t stress_samples = 0;        // samples in the stress accumulators
-  std::vector<double> stress_surface;     // free-surface height of each stress sample
-  std::int64_t dump_bytes = 0;            // LAMMPS dump size at the checkpoint
+  std::vector<double> t, n;                        // N(t)
+  std::vector<double> pack_t, pack_phi;            // packing fraction samples
+  std::int64_t flow_samples = 0;                   // samples in the accumulators
+  std::int64_t stress_samples = 0;                 // samples in the stress accumulators
+  std::vector<double> stress_surface;              // free-surface height of each stress sample
+  std::int64_t dump_bytes = 0;                     // LAMMPS dump size at the checkpoint
 };
 
 // Mobile spheres resting in or just above the opening (|x - xc| < a/2,
@@ -281,7 +284,9 @@ std::vector<std::array<double, 3>> read_vec3(const h5::File& f, const std::strin
   return v;
 }
 
-std::vector<std::int64_t> to_i64(const std::vector<int>& v) { return std::vector<std::int64_t>(v.begin(), v.end()); }
+std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
+  return std::vector<std::int64_t>(v.begin(), v.end());
+}
 
 // --- checkpoints -------------------------------------------------------------
 
@@ -403,13 +408,15 @@ void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& eng
     f.write("/progress/pack_t", hp.pack_t);
     f.write("/progress/pack_phi", hp.pack_phi);
     const auto views = acc_list(acc, stress);
-    for (std::size_t k = 0; k < views.size(); ++k) f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
+    for (std::size_t k = 0; k < views.size(); ++k)
+      f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
     write_engine_state(f, engine.save_state());
   }
   fs::rename(tmp, final_path);
 }
 
-EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vector<std::vector<std::int64_t>>& acc) {
+EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
+                            std::vector<std::vector<std::int64_t>>& acc) {
   h5::File f(file.string(), h5::File::Mode::Read);
   read_settle_progress(f, hp);
   hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
@@ -437,16 +444,29 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp, std::vecto
 // on every one (the opening, the drain and the measurements may differ).
 std::vector<std::pair<std::string, double>> pile_keys(const Scene& s) {
   const HopperConfig& h = *s.hopper;
-  return {{"hopper.width", h.width}, {"hopper.height", h.height}, {"hopper.depth", h.depth},
-          {"hopper.fill", static_cast<double>(h.fill)}, {"hopper.diameter", h.diameter},
-          {"hopper.density", h.density}, {"hopper.mu_wall", h.mu_wall}, {"hopper.mu_side", h.mu_side},
-          {"hopper.band_height", h.band_height}, {"hopper.band_mu", h.band_mu},
-          {"hopper.settle_ke", h.settle_ke}, {"hopper.settle_max_time", h.settle_max_time},
+  return {{"hopper.width", h.width},
+          {"hopper.height", h.height},
+          {"hopper.depth", h.depth},
+          {"hopper.fill", static_cast<double>(h.fill)},
+          {"hopper.diameter", h.diameter},
+          {"hopper.density", h.density},
+          {"hopper.mu_wall", h.mu_wall},
+          {"hopper.mu_side", h.mu_side},
+          {"hopper.band_height", h.band_height},
+          {"hopper.band_mu", h.band_mu},
+          {"hopper.settle_ke", h.settle_ke},
+          {"hopper.settle_max_time", h.settle_max_time},
           {"hopper.settle_check_every", static_cast<double>(h.settle_check_every)},
-          {"hopper.settle_window", h.settle_window}, {"run.seed", static_cast<double>(s.run.seed)},
-          {"run.dt", s.run.dt}, {"contact.kn", s.contact.kn}, {"contact.kt", s.contact.kt},
-          {"contact.gamma_n", s.contact.gamma_n}, {"contact.gamma_t", s.contact.gamma_t},
-          {"contact.mu", s.contact.mu}, {"gravity.x", s.gravity[0]}, {"gravity.y", s.gravity[1]},
+          {"hopper.settle_window", h.settle_window},
+          {"run.seed", static_cast<double>(s.run.seed)},
+          {"run.dt", s.run.dt},
+          {"contact.kn", s.contact.kn},
+          {"contact.kt", s.contact.kt},
+          {"contact.gamma_n", s.contact.gamma_n},
+          {"contact.gamma_t", s.contact.gamma_t},
+          {"contact.mu", s.contact.mu},
+          {"gravity.x", s.gravity[0]},
+          {"gravity.y", s.gravity[1]},
           {"gravity.z", s.gravity[2]}};
 }
 
@@ -471,7 +491,8 @@ void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& h
 EngineState read_pile(const Scene& scene, HopperProgress& hp) {
   const std::string& path = scene.hopper->pile;
   if (!fs::exists(path))
-    throw InputError(scene.source + ": hopper.pile '" + path + "' does not exist (a run with hopper.settle_base "
+    throw InputError(scene.source + ": hopper.pile '" + path +
+                     "' does not exist (a run with hopper.settle_base "
                      "= false writes OUT/settled.h5; paths are relative to the working directory)");
   try {
     h5::File f(path, h5::File::Mode::Read);
@@ -490,7 +511,8 @@ EngineState read_pile(const Scene& scene, HopperProgress& hp) {
   } catch (const InputError&) {
     throw;
   } catch (const std::runtime_error& e) {
-    throw InputError(scene.source + ": hopper.pile '" + path + "' is not a readable kdem pile (" + e.what() + ")");
+    throw InputError(scene.source + ": hopper.pile '" + path + "' is not a readable kdem pile (" + e.what() +
+                     ")");
   }
 }
 
@@ -515,6 +537,8 @@ struct FieldResult {
   std::vector<double> vx, vy, speed, count;  // ny x nx, row-major
   std::vector<double> curve_x, curve10, curve50;
   double bulk_speed = 0;
+  bool band_in_pile = false;
+  double band_occupancy = 0;
 };
 
 double fixed_mean(std::int64_t sum, std::int64_t count) {
@@ -522,8 +546,9 @@ double fixed_mean(std::int64_t sum, std::int64_t count) {
                    : std::numeric_limits<double>::quiet_NaN();
 }
 
-FieldResult analyse_field(const kernels::HopperProbe& pr, double opening, const std::vector<std::int64_t>& cnt,
-                          const std::vector<std::int64_t>& sx, const std::vector<std::int64_t>& sy) {
+FieldResult analyse_field(const kernels::HopperProbe& pr, double opening,
+                          const std::vector<std::int64_t>& cnt, const std::vector<std::int64_t>& sx,
+                          const std::vector<std::int64_t>& sy) {
   FieldResult r;
   const int nx = pr.field_nx, ny = pr.field_ny;
   const std::size_t cells = static_cast<std::size_t>(nx) * ny;
@@ -538,38 +563,13 @@ FieldResult analyse_field(const kernels::HopperProbe& pr, double opening, const 
     r.vy[c] = fixed_mean(sy[c], cnt[c]);
     r.speed[c] = std::hypot(r.vx[c], r.vy[c]);
   }
-  // Bulk speed: mean cell speed in the band 1.5 a <= y < 2.5 a above the opening
-  // (clipped to the field), over cells holding at least 10% of the band's largest
-  // sample count, so that the sparse free surface does not count.
-  const int y0 = std::min(ny - 1, static_cast<int>(1.5 * opening / pr.cell));
-  const int y1 = std::max(y0 + 1, std::min(ny, static_cast<int>(std::ceil(2.5 * opening / pr.cell))));
-  std::int64_t band_max = 0;
-  for (int y = y0; y < y1; ++y)
-    for (int x = 0; x < nx; ++x) band_max = std::max(band_max, cnt[static_cast<std::size_t>(y) * nx + x]);
-  double sum = 0;
-  int used = 0;
-  for (int y = y0; y < y1; ++y)
-    for (int x = 0; x < nx; ++x) {
-      const std::size_t c = static_cast<std::size_t>(y) * nx + x;
-      if (cnt[c] > 0 && 10 * cnt[c] >= band_max) {
-        sum += r.speed[c];
-        ++used;
-      }
-    }
-  r.bulk_speed = used > 0 ? sum / used : NAN;
-  // Per column, scanning down from the top: first cell faster than (1+f) bulk.
-  for (int x = 0; x < nx; ++x) {
-    r.curve_x.push_back((x + 0.5) * pr.cell);
-    double y10 = NAN, y50 = NAN;
-    for (int y = ny - 1; y >= 0; --y) {
-      const double s = r.speed[static_cast<std::size_t>(y) * nx + x];
-      if (!(s == s)) continue;
-      if (!(y10 == y10) && s > 1.1 * r.bulk_speed) y10 = (y + 0.5) * pr.cell;
-      if (!(y50 == y50) && s > 1.5 * r.bulk_speed) y50 = (y + 0.5) * pr.cell;
-    }
-    r.curve10.push_back(y10);
-    r.curve50.push_back(y50);
-  }
+  const SpeedCurves c = speed_curves(r.speed, r.count, nx, ny, pr.cell, opening);
+  r.bulk_speed = c.bulk_speed;
+  r.band_in_pile = c.band_in_pile;
+  r.band_occupancy = c.band_occupancy;
+  r.curve_x = c.curve_x;
+  r.curve10 = c.curve10;
+  r.curve50 = c.curve50;
   return r;
 }
 
@@ -647,6 +647,20 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
   f.write("/stress/surface_y", hp.stress_surface);
 }
 
+// The first fields of a hopper summary.json: build, scene, kind, seed, dt.
+nlohmann::json summary_header(const RuntimeInfo& info, const Scene& scene, const char* kind) {
+  nlohmann::json j;
+  j["kdem_version"] = info.kdem_version;
+  j["backend"] = info.backend;
+  j["kokkos_version"] = info.kokkos_version;
+  j["threads"] = info.threads;
+  j["scene"] = scene.source;
+  j["kind"] = kind;
+  j["seed"] = scene.run.seed;
+  j["dt"] = scene.run.dt;
+  return j;
+}
+
 void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
                    const RuntimeInfo& info, const Engine& engine, int replica, const HopperProgress& hp,
                    const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
@@ -658,7 +672,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
                                     static_cast<int>(h.flow_rate_batches));
   const std::vector<double> dndt = central_derivative(hp.t, hp.n);
   std::vector<double> frac(hp.n.size());
-  for (std::size_t i = 0; i < frac.size(); ++i) frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
+  for (std::size_t i = 0; i < frac.size(); ++i)
+    frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
   double phi_mean = NAN, phi_std = NAN;
   if (!hp.pack_phi.empty()) {
     phi_mean = 0;
@@ -705,17 +720,38 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/", "units", std::string("reduced: length d (sphere diameter), mass m, time tau = sqrt(d/g)"));
     f.attr("/", "end_reason", hp.end_reason);
     f.group("/parameters");
-    const std::pair<const char*, double> params[] = {
-        {"width", h.width}, {"height", h.height}, {"depth", h.depth}, {"opening", h.opening},
-        {"diameter", h.diameter}, {"density", h.density}, {"mu_wall", h.mu_wall}, {"mu_side", h.mu_side},
-        {"band_height", h.band_height}, {"band_mu", h.band_mu}, {"base_spacing", h.base_spacing},
-        {"settle_ke", h.settle_ke}, {"settle_max_time", h.settle_max_time}, {"outlet_drop", h.outlet_drop},
-        {"clog_time", h.clog_time}, {"drain_max_time", h.drain_max_time}, {"field_cell", h.field_cell},
-        {"field_height", h.field_height}, {"exit_bin", h.exit_bin}, {"steady_from", h.steady_from},
-        {"steady_to", h.steady_to}, {"dt", dt}, {"skin", scene.neighbor.skin}, {"kn", scene.contact.kn},
-        {"kt", scene.contact.kt}, {"gamma_n", scene.contact.gamma_n}, {"gamma_t", scene.contact.gamma_t},
-        {"mu", scene.contact.mu}, {"gravity_y", scene.gravity[1]}, {"physical_diameter_m", scene.physical.diameter_m},
-        {"physical_density_g_cm3", scene.physical.density_g_cm3}, {"physical_g_m_s2", scene.physical.g_m_s2}};
+    const std::pair<const char*, double> params[] = {{"width", h.width},
+                                                     {"height", h.height},
+                                                     {"depth", h.depth},
+                                                     {"opening", h.opening},
+                                                     {"diameter", h.diameter},
+                                                     {"density", h.density},
+                                                     {"mu_wall", h.mu_wall},
+                                                     {"mu_side", h.mu_side},
+                                                     {"band_height", h.band_height},
+                                                     {"band_mu", h.band_mu},
+                                                     {"base_spacing", h.base_spacing},
+                                                     {"settle_ke", h.settle_ke},
+                                                     {"settle_max_time", h.settle_max_time},
+                                                     {"outlet_drop", h.outlet_drop},
+                                                     {"clog_time", h.clog_time},
+                                                     {"drain_max_time", h.drain_max_time},
+                                                     {"field_cell", h.field_cell},
+                                                     {"field_height", h.field_height},
+                                                     {"exit_bin", h.exit_bin},
+                                                     {"steady_from", h.steady_from},
+                                                     {"steady_to", h.steady_to},
+                                                     {"dt", dt},
+                                                     {"skin", scene.neighbor.skin},
+                                                     {"kn", scene.contact.kn},
+                                                     {"kt", scene.contact.kt},
+                                                     {"gamma_n", scene.contact.gamma_n},
+                                                     {"gamma_t", scene.contact.gamma_t},
+                                                     {"mu", scene.contact.mu},
+                                                     {"gravity_y", scene.gravity[1]},
+                                                     {"physical_diameter_m", scene.physical.diameter_m},
+                                                     {"physical_density_g_cm3", scene.physical.density_g_cm3},
+                                                     {"physical_g_m_s2", scene.physical.g_m_s2}};
     for (const auto& [k, v] : params) f.attr("/parameters", k, v);
     f.attr("/parameters", "fill", h.fill);
     f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
@@ -725,7 +761,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.attr("/parameters", "stress_every", h.stress_every);
     f.attr("/parameters", "stress_slab", h.stress_slab);
     f.group("/timeseries");
-    f.attr("/timeseries", "description", std::string("N(t): mobile spheres in the system; t from the start of the drain"));
+    f.attr("/timeseries", "description",
+           std::string("N(t): mobile spheres in the system; t from the start of the drain"));
     f.write("/timeseries/t", hp.t);
     f.write("/timeseries/N", hp.n);
     f.write("/timeseries/fill_fraction", frac);
@@ -751,12 +788,15 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.write("/exit/x", exit_x);
     f.write("/exit/h", exit_h);
     f.write("/exit/count", exit_n);
-    f.attr("/exit", "description", std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
+    f.attr("/exit", "description",
+           std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
     f.group("/field");
     f.attr("/field", "cell", pr.cell);
     f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
     f.attr("/field", "ny", static_cast<std::int64_t>(pr.field_ny));
     f.attr("/field", "bulk_speed", field.bulk_speed);
+    f.attr("/field", "band_in_pile", static_cast<std::int64_t>(field.band_in_pile));
+    f.attr("/field", "band_occupancy", field.band_occupancy);
     f.attr("/field", "samples", hp.flow_samples);
     f.write("/field/vx", field.vx, pr.field_nx);
     f.write("/field/vy", field.vy, pr.field_nx);
@@ -805,15 +845,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   }
   fs::rename(tmp, out / "run.h5");
 
-  nlohmann::json j;
-  j["kdem_version"] = info.kdem_version;
-  j["backend"] = info.backend;
-  j["kokkos_version"] = info.kokkos_version;
-  j["threads"] = info.threads;
-  j["scene"] = scene.source;
-  j["kind"] = "hopper";
-  j["seed"] = scene.run.seed;
-  j["dt"] = dt;
+  nlohmann::json j = summary_header(info, scene, "hopper");
   j["contact_time"] = est.contact_time;
   j["stable_dt"] = est.stable_dt;
   j["opening"] = h.opening;
@@ -1129,15 +1161,7 @@ class HopperReplica {
 
   // A settle_only run's summary.json: the pile in OUT/settled.h5 and its cost.
   void finish_pile(double wall) {
-    nlohmann::json j;
-    j["kdem_version"] = info_.kdem_version;
-    j["backend"] = info_.backend;
-    j["kokkos_version"] = info_.kokkos_version;
-    j["threads"] = info_.threads;
-    j["scene"] = scene_.source;
-    j["kind"] = "hopper_pile";
-    j["seed"] = scene_.run.seed;
-    j["dt"] = dt_;
+    nlohmann::json j = summary_header(info_, scene_, "hopper_pile");
     j["steps"] = engine_->current_step();
     j["particles_inserted"] = hp_.inserted;
     j["particles"] = particles();
@@ -1216,13 +1240,14 @@ class HopperReplica {
     hp_.t.push_back(0.0);
     hp_.n.push_back(static_cast<double>(hp_.n0));
     if (progress_) progress_->set_phase("drain");
-    std::fprintf(
-        stderr,
-        "%s[settle] %s: %s after %.4g tau%s: mean KE per sphere %.3g (threshold %.3g)%s; draining %lld spheres\n",
-        progress_ && isatty(fileno(stderr)) ? "\n" : "", out_.c_str(),
-        hp_.settle_reached ? "settled" : "NOT settled (time cap reached)", hp_.settle_steps * dt_,
-        hp_.settle_reason == "plateau" ? " (plateau: no new KE minimum for settle_window)" : "", hp_.settle_ke,
-        h.settle_ke, h.settle_quench ? ", quenched" : "", static_cast<long long>(hp_.n0));
+    std::fprintf(stderr,
+                 "%s[settle] %s: %s after %.4g tau%s: mean KE per sphere %.3g (threshold %.3g)%s; draining "
+                 "%lld spheres\n",
+                 progress_ && isatty(fileno(stderr)) ? "\n" : "", out_.c_str(),
+                 hp_.settle_reached ? "settled" : "NOT settled (time cap reached)", hp_.settle_steps * dt_,
+                 hp_.settle_reason == "plateau" ? " (plateau: no new KE minimum for settle_window)" : "",
+                 hp_.settle_ke, h.settle_ke, h.settle_quench ? ", quenched" : "",
+                 static_cast<long long>(hp_.n0));
   }
 
   // The flow rate over the steady window so far has a batch-means relative error
@@ -1295,7 +1320,8 @@ class HopperReplica {
 Scene scene_from_checkpoint(const std::string& out_dir) {
   const fs::path file = fs::path(out_dir) / "checkpoint.h5";
   if (!fs::exists(file))
-    throw InputError("--resume " + out_dir + ": no checkpoint.h5 there (a finished run removes it; a run killed "
+    throw InputError("--resume " + out_dir +
+                     ": no checkpoint.h5 there (a finished run removes it; a run killed "
                      "before its first checkpoint left none: start it again)");
   std::unique_ptr<h5::File> fp;
   try {
@@ -1360,13 +1386,15 @@ int run_hopper(const Scene& scene_in, bool resume) {
     if (progress.wants_update(step)) {
       double eta = -1;
       if (hp.phase == Phase::Settle) {  // an upper bound: the time to the settling cap
-        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const double elapsed =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
         eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step)) *
               static_cast<double>(rep.settle_cap() - step);
       }
       if (hp.phase == Phase::Drain && hp.t.size() > 2) {
         const double rate = (hp.n.front() - hp.n.back()) / std::max(hp.t.back(), dt);
-        const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        const double elapsed =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
         const double sim_left = rate > 0 ? hp.n.back() / rate : -1;
         if (sim_left >= 0) eta = elapsed / static_cast<double>(step) * (sim_left / dt);
       }
@@ -1446,7 +1474,8 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
                        std::to_string(first.scene().neighbor.skin) +
                        ": a batch shares both (group the scenes by them)");
     if (!s.hopper->settle_base || !s.hopper->pile.empty())
-      throw InputError("run_hopper_batch: " + s.output.dir + " settles without its base or drains a pile: such "
+      throw InputError("run_hopper_batch: " + s.output.dir +
+                       " settles without its base or drains a pile: such "
                        "runs change engines between phases and run alone (run_hopper)");
     specs.push_back(reps.back()->fill());
   }

@@ -1,18 +1,17 @@
 // `kdem study --plan`: what a study will cost on this build before it runs
 // (docs/study.md, "Cost plan").
-#include "kdem/hopper.hpp"
-#include "kdem/io.hpp"
-#include "kdem/run.hpp"
-#include "kdem/study.hpp"
-
-#include <nlohmann/json.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <string>
+
+#include "kdem/hopper.hpp"
+#include "kdem/io.hpp"
+#include "kdem/run.hpp"
+#include "kdem/study.hpp"
 
 namespace fs = std::filesystem;
 
@@ -72,7 +71,8 @@ void estimate_drain(const Scene& s, double n0, double base, Estimate& e) {
   double t = (1.0 - h.drain_stop_fraction) * n0 / w + (h.drain_stop_fraction > 0 ? 0.0 : h.clog_time);
   e.drain_rule = h.drain_stop_fraction > 0 ? "stop_fraction" : "empty or stalled";
   if (h.flow_rate_rel_err > 0) {
-    const double need = std::max(h.flow_rate_min_time, kOutflowFano / (w * h.flow_rate_rel_err * h.flow_rate_rel_err));
+    const double need =
+        std::max(h.flow_rate_min_time, kOutflowFano / (w * h.flow_rate_rel_err * h.flow_rate_rel_err));
     if (need < window && to_window + need < t) {
       t = to_window + need;
       e.drain_rule = "flow_rate_known";
@@ -116,9 +116,14 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   auto add_row = [&](const std::string& name, const std::string& kind, const Estimate& e) {
     const double ps = e.settle_particle_steps + e.drain_particle_steps;
     total_ps += ps;
-    rows.push_back({{"name", name}, {"kind", kind}, {"settle_time", e.settle_time},
-                    {"settle_rule", e.settle_rule}, {"drain_time", e.drain_time}, {"drain_rule", e.drain_rule},
-                    {"particle_steps", ps}, {"wall_seconds", rate > 0 ? ps / rate : 0.0}});
+    rows.push_back({{"name", name},
+                    {"kind", kind},
+                    {"settle_time", e.settle_time},
+                    {"settle_rule", e.settle_rule},
+                    {"drain_time", e.drain_time},
+                    {"drain_rule", e.drain_rule},
+                    {"particle_steps", ps},
+                    {"wall_seconds", rate > 0 ? ps / rate : 0.0}});
   };
   for (const StudyPile& p : st.piles) {
     const Counts c = replica_counts(p.scene, kept);
@@ -138,7 +143,9 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   j["share_settle"] = st.share_settle;
   j["backend"] = info.backend;
   j["threads"] = info.threads;
-  j["calibration"] = {{"particles", cal.particles}, {"steps", cal.steps}, {"seconds", cal.seconds},
+  j["calibration"] = {{"particles", cal.particles},
+                      {"steps", cal.steps},
+                      {"seconds", cal.seconds},
                       {"particle_steps_per_second", rate}};
   j["model"] = {{"beverloo_C", kBeverlooC}, {"outflow_fano", kOutflowFano}};
   j["rows"] = rows;
@@ -146,12 +153,13 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   j["wall_seconds"] = rate > 0 ? total_ps / rate : 0.0;
   if (print) {
     std::printf("plan for study %s: %zu replicas, %zu shared piles%s\n", st.name.c_str(), st.replicas.size(),
-                st.piles.size(), st.share_settle ? "" : " (share_settle = false: every replica settles its own)");
+                st.piles.size(),
+                st.share_settle ? "" : " (share_settle = false: every replica settles its own)");
     std::printf("calibration: %d particles, %lld steps in %.3g s: %.3g particle-steps/s (%s, %d thread(s))\n",
                 cal.particles, static_cast<long long>(cal.steps), cal.seconds, rate, info.backend.c_str(),
                 info.threads);
-    std::printf("%-44s %-8s %9s %-10s %9s %-16s %11s %10s\n", "name", "kind", "settle", "rule", "drain", "rule",
-                "part-steps", "wall [h]");
+    std::printf("%-44s %-8s %9s %-10s %9s %-16s %11s %10s\n", "name", "kind", "settle", "rule", "drain",
+                "rule", "part-steps", "wall [h]");
     for (const auto& r : rows)
       std::printf("%-44s %-8s %9.1f %-10s %9.1f %-16s %11.3g %10.3f\n", r["name"].get<std::string>().c_str(),
                   r["kind"].get<std::string>().c_str(), r["settle_time"].get<double>(),

@@ -2,8 +2,6 @@
 // key checks, so a typo is an error that names the key instead of a silent default.
 #include "kdem/scene.hpp"
 
-#include "src/scene_toml.hpp"
-
 #include <toml++/toml.h>
 
 #include <cmath>
@@ -12,6 +10,8 @@
 #include <map>
 #include <set>
 #include <sstream>
+
+#include "src/scene_toml.hpp"
 
 namespace fs = std::filesystem;
 
@@ -107,7 +107,8 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
   return load_scene_text(text.str(), path, overrides);
 }
 
-Scene load_scene_text(const std::string& text, const std::string& path, const std::vector<std::string>& overrides) {
+Scene load_scene_text(const std::string& text, const std::string& path,
+                      const std::vector<std::string>& overrides) {
   return detail::scene_from_table(detail::parse_scene_table(text, path, overrides), path, text, overrides);
 }
 
@@ -126,7 +127,8 @@ toml::table detail::parse_scene_table(const std::string& text, const std::string
   return root;
 }
 
-void detail::apply_overrides(toml::table& root, const std::vector<std::string>& overrides, const std::string& path) {
+void detail::apply_overrides(toml::table& root, const std::vector<std::string>& overrides,
+                             const std::string& path) {
   for (const auto& o : overrides) apply_override(root, o, path);
 }
 
@@ -137,9 +139,8 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
   scene.text = text;
   const fs::path base_dir = fs::absolute(fs::path(path)).parent_path();
   scene.overrides = overrides;
-  const std::set<std::string> sections = {"run",    "particles", "contact", "gravity",  "walls",
-                                          "outlet", "output",    "neighbor", "safety", "hopper",
-                                          "physical"};
+  const std::set<std::string> sections = {"run",    "particles", "contact", "gravity", "walls",   "outlet",
+                                          "output", "neighbor",  "safety",  "hopper",  "physical"};
   for (const auto& [k, v] : root) {
     const std::string key(k.str());
     if (!sections.count(key)) {
@@ -178,8 +179,10 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     if (!(scene.run.dt > 0) || !std::isfinite(scene.run.dt))
       r.fail("dt", "must be > 0 (got " + std::to_string(scene.run.dt) + ")");
     if (scene.run.steps < 0) r.fail("steps", "must be >= 0");
-    if (!(scene.run.dt_fraction > 0 && scene.run.dt_fraction <= 0.2)) r.fail("dt_fraction", "must be in (0, 0.2]");
-    if (!(scene.run.max_speed >= 0) || !std::isfinite(scene.run.max_speed)) r.fail("max_speed", "must be >= 0");
+    if (!(scene.run.dt_fraction > 0 && scene.run.dt_fraction <= 0.2))
+      r.fail("dt_fraction", "must be in (0, 0.2]");
+    if (!(scene.run.max_speed >= 0) || !std::isfinite(scene.run.max_speed))
+      r.fail("max_speed", "must be >= 0");
     if (!(scene.run.time >= 0) || !std::isfinite(scene.run.time)) r.fail("time", "must be >= 0");
     if (scene.run.thermo_every <= 0) r.fail("thermo_every", "must be > 0");
   }
@@ -247,7 +250,8 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     if (!(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
       r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
     if (h.fill < 1) r.fail("fill", "must be >= 1");
-    if (!(h.drain_stop_fraction >= 0 && h.drain_stop_fraction < 1)) r.fail("drain_stop_fraction", "must be in [0, 1)");
+    if (!(h.drain_stop_fraction >= 0 && h.drain_stop_fraction < 1))
+      r.fail("drain_stop_fraction", "must be in [0, 1)");
     if (h.height < 4 * h.diameter) r.fail("height", "must be at least 4 diameters");
     if (h.mu_wall < 0) r.fail("mu_wall", "must be >= 0");
     if (h.mu_side < 0) r.fail("mu_side", "must be >= 0");
@@ -265,7 +269,8 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
       r.fail("settle_window", "must be >= 0 (tau without a new kinetic-energy minimum; 0: off)");
     if (h.settle_only && h.settle_base)
       r.fail("settle_only", "needs settle_base = false (a pile that every opening can drain)");
-    if (h.settle_only && !h.pile.empty()) r.fail("settle_only", "and pile are alternatives: a pile is already settled");
+    if (h.settle_only && !h.pile.empty())
+      r.fail("settle_only", "and pile are alternatives: a pile is already settled");
     if (!(h.flow_rate_rel_err >= 0 && h.flow_rate_rel_err < 1))
       r.fail("flow_rate_rel_err", "must be in [0, 1) (target relative standard error of W; 0: off)");
     if (!(h.flow_rate_min_time >= 0) || !std::isfinite(h.flow_rate_min_time))
@@ -278,11 +283,13 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     if (root.contains("particles"))
       throw InputError(path + ": a [hopper] scene builds its own particles; remove [particles]");
     if (root.contains("walls") || root.contains("outlet"))
-      throw InputError(path + ": a [hopper] scene builds its own walls and outlet; remove [[walls]] / [outlet]");
+      throw InputError(path +
+                       ": a [hopper] scene builds its own walls and outlet; remove [[walls]] / [outlet]");
   }
   if (!scene.hopper) {  // [particles]
     TableReader r(section("particles"), "particles", path);
-    if (!r.has("data")) r.fail("data", "is required: a LAMMPS data file (atom_style sphere), or a [hopper] section");
+    if (!r.has("data"))
+      r.fail("data", "is required: a LAMMPS data file (atom_style sphere), or a [hopper] section");
     fs::path data = r.string("data", "");
     if (data.is_relative()) data = base_dir / data;
     scene.particles.data = data.lexically_normal().string();
@@ -304,7 +311,7 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     check_contact(scene.contact, "contact", path);
   }
   if (scene.hopper) scene.gravity = {0.0, -1.0, 0.0};  // the study's g = 1 along -y
-  {  // [gravity]
+  {                                                    // [gravity]
     TableReader r(section("gravity"), "gravity", path);
     if (r.has("g")) {
       const auto g = r.numbers("g");
@@ -323,10 +330,14 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
       TableReader r(el.as_table(), where, path);
       WallParams w;
       const std::string plane = r.string("plane", "");
-      if (plane == "x") w.axis = 0;
-      else if (plane == "y") w.axis = 1;
-      else if (plane == "z") w.axis = 2;
-      else r.fail("plane", "must be \"x\", \"y\" or \"z\" (got \"" + plane + "\")");
+      if (plane == "x")
+        w.axis = 0;
+      else if (plane == "y")
+        w.axis = 1;
+      else if (plane == "z")
+        w.axis = 2;
+      else
+        r.fail("plane", "must be \"x\", \"y\" or \"z\" (got \"" + plane + "\")");
       w.has_lo = r.has("lo");
       w.has_hi = r.has("hi");
       w.lo = r.number("lo", 0.0);
@@ -368,8 +379,7 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
   }
   {  // [safety]
     TableReader r(section("safety"), "safety", path);
-    scene.safety.max_overlap_fraction =
-        r.number("max_overlap_fraction", scene.safety.max_overlap_fraction);
+    scene.safety.max_overlap_fraction = r.number("max_overlap_fraction", scene.safety.max_overlap_fraction);
     r.finish();
     if (!(scene.safety.max_overlap_fraction > 0 && scene.safety.max_overlap_fraction <= 1))
       r.fail("max_overlap_fraction", "must be in (0, 1]");

@@ -1,14 +1,6 @@
 // `kdem study`: sweep expansion, resumable replica runs, and the study's analysis.
 #include "kdem/study.hpp"
 
-#include "kdem/fits.hpp"
-#include "kdem/h5.hpp"
-#include "kdem/hopper.hpp"
-#include "kdem/io.hpp"
-#include "kdem/run.hpp"
-#include "src/scene_toml.hpp"
-
-#include <nlohmann/json.hpp>
 #include <toml++/toml.h>
 
 #include <algorithm>
@@ -19,8 +11,17 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+
+#include "kdem/analysis.hpp"
+#include "kdem/fits.hpp"
+#include "kdem/h5.hpp"
+#include "kdem/hopper.hpp"
+#include "kdem/io.hpp"
+#include "kdem/run.hpp"
+#include "src/scene_toml.hpp"
 
 #ifndef KDEM_STUDY_PLOT_SCRIPT
 #define KDEM_STUDY_PLOT_SCRIPT ""
@@ -66,7 +67,8 @@ std::string toml_literal(const toml::node& node, const std::string& where, const
     }
     return out + "\"";
   }
-  throw InputError(file + ": " + where + " must be a number, string or boolean (or an array of them for a sweep)");
+  throw InputError(file + ": " + where +
+                   " must be a number, string or boolean (or an array of them for a sweep)");
 }
 
 // [scene.section] key = value  ->  "section.key=value"
@@ -97,7 +99,8 @@ void collect_axes(const toml::table& table, const std::string& prefix, const std
       continue;
     }
     if (prefix.empty())
-      throw InputError(file + ": sweep." + key + " must be inside a section, e.g. [sweep.hopper] opening = [...]");
+      throw InputError(file + ": sweep." + key +
+                       " must be inside a section, e.g. [sweep.hopper] opening = [...]");
     StudyAxis axis;
     axis.key = key;
     if (const auto* a = v.as_array()) {
@@ -141,7 +144,8 @@ void share_piles(Study& st) {
   std::map<std::string, int> by_key;
   for (StudyReplica& rep : st.replicas) {
     if (!rep.scene.hopper->pile.empty())
-      throw InputError(st.source + ": replica " + rep.name + " sets hopper.pile, and study.share_settle makes "
+      throw InputError(st.source + ": replica " + rep.name +
+                       " sets hopper.pile, and study.share_settle makes "
                        "its own piles: set study.share_settle = false to drain a given pile");
     std::string key, name;
     std::vector<std::string> overrides;
@@ -161,7 +165,8 @@ void share_piles(Study& st) {
       pile.overrides = overrides;
       pile.overrides.push_back("hopper.settle_base=false");
       pile.overrides.push_back("hopper.settle_only=true");
-      pile.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "piles" / pile.name).string() + "\"");
+      pile.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "piles" / pile.name).string() +
+                               "\"");
       pile.scene = study_scene(st, pile.overrides, "pile " + pile.name);
       st.piles.push_back(std::move(pile));
     }
@@ -170,7 +175,8 @@ void share_piles(Study& st) {
     rep.pile = it->second;
     const std::string dir = rep.overrides.back();  // output.dir stays last
     rep.overrides.pop_back();
-    rep.overrides.push_back("hopper.pile=\"" + (fs::path(pile.scene.output.dir) / "settled.h5").string() + "\"");
+    rep.overrides.push_back("hopper.pile=\"" + (fs::path(pile.scene.output.dir) / "settled.h5").string() +
+                            "\"");
     rep.overrides.push_back(dir);
     rep.scene = study_scene(st, rep.overrides, "replica " + rep.name);
   }
@@ -213,7 +219,8 @@ Study load_study_text(const std::string& text, const std::string& source, const 
   if (!base.empty()) {
     fs::path p(base);
     if (p.is_relative()) p = fs::path(dir) / p;
-    if (!fs::exists(p)) throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
+    if (!fs::exists(p))
+      throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
     st.base_path = p.string();
   }
   if (const auto* scene = root["scene"].as_table()) flatten_scene(*scene, "", source, st.base_overrides);
@@ -227,7 +234,8 @@ Study load_study_text(const std::string& text, const std::string& source, const 
     for (std::int64_t s = 1; s <= seeds; ++s) axis.values.push_back(std::to_string(s));
     st.axes.push_back(axis);
   }
-  std::sort(st.axes.begin(), st.axes.end(), [](const StudyAxis& a, const StudyAxis& b) { return a.key < b.key; });
+  std::sort(st.axes.begin(), st.axes.end(),
+            [](const StudyAxis& a, const StudyAxis& b) { return a.key < b.key; });
   for (const std::string& o : st.base_overrides) {
     const std::string key = o.substr(0, o.find('='));
     for (const auto& a : st.axes)
@@ -235,7 +243,8 @@ Study load_study_text(const std::string& text, const std::string& source, const 
         throw InputError(source + ": " + key + " is a sweep axis; set its values with --set sweep." + key +
                          "=[...] instead of a base-scene value");
     if (key == "output.dir" || key.rfind("output.", 0) == 0)
-      throw InputError(source + ": " + key + " is set per replica by the study; set the study's output.dir instead");
+      throw InputError(source + ": " + key +
+                       " is set per replica by the study; set the study's output.dir instead");
   }
   detail::TableReader outr(root["output"].as_table(), "output", source);
   st.out_dir = outr.string("dir", "study-out");
@@ -245,7 +254,8 @@ Study load_study_text(const std::string& text, const std::string& source, const 
   // Cartesian product, the last axis fastest.
   std::size_t total = 1;
   for (const auto& a : st.axes) total *= a.values.size();
-  if (total > 100000) throw InputError(source + ": the sweep expands to " + std::to_string(total) + " replicas (limit 100000)");
+  if (total > 100000)
+    throw InputError(source + ": the sweep expands to " + std::to_string(total) + " replicas (limit 100000)");
   for (std::size_t r = 0; r < total; ++r) {
     StudyReplica rep;
     rep.index = static_cast<int>(r);
@@ -267,8 +277,9 @@ Study load_study_text(const std::string& text, const std::string& source, const 
     }
     rep.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "replicas" / rep.name).string() + "\"");
     try {
-      rep.scene = st.base_path.empty() ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
-                                       : load_scene(st.base_path, rep.overrides);
+      rep.scene = st.base_path.empty()
+                      ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
+                      : load_scene(st.base_path, rep.overrides);
     } catch (const InputError& e) {
       throw InputError(source + ": replica " + rep.name + ": " + e.what());
     }
@@ -350,7 +361,7 @@ int settle_piles(const Study& st, std::vector<char>& pile_ok) {
     int code = 0;
     try {
       code = fs::exists(dir / "checkpoint.h5") ? run_hopper(scene_from_checkpoint(dir.string()), true)
-                                                : run_hopper(pile.scene, false);
+                                               : run_hopper(pile.scene, false);
     } catch (const InputError&) {
       throw;
     } catch (const std::exception& e) {
@@ -418,17 +429,21 @@ int run_study(const Study& st) {
   int done = 0, failed = 0;
   std::vector<const StudyReplica*> todo;
   for (const auto& rep : st.replicas) {
-    if (replica_finished(rep)) ++done;
-    else todo.push_back(&rep);
+    if (replica_finished(rep))
+      ++done;
+    else
+      todo.push_back(&rep);
   }
   std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
                st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
   // The cost plan of what is left to run, set against the actual in execution.json.
   nlohmann::json plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
   if (!todo.empty())
-    std::fprintf(stderr, "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
-                 plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
-                 st.replicas.size());
+    std::fprintf(
+        stderr,
+        "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
+        plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+        st.replicas.size());
   const auto start = std::chrono::steady_clock::now();
   auto record = [&](const StudyReplica& rep, const std::string& error) {
     if (!error.empty()) {
@@ -487,7 +502,8 @@ int run_study(const Study& st) {
       record(*rep, "its pile " + st.piles[rep->pile].name + " failed (see its pile.json)");
       continue;
     }
-    if (st.batch_size != 1 && rep->pile < 0 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
+    if (st.batch_size != 1 && rep->pile < 0 &&
+        !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
       fresh.push_back(rep);
       continue;
     }
@@ -626,7 +642,8 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   std::ifstream in(dir / "summary.json");
   const nlohmann::json j = nlohmann::json::parse(in);
   auto num = [&](const char* key) {
-    return j.contains(key) && j[key].is_number() ? j[key].get<double>() : std::numeric_limits<double>::quiet_NaN();
+    return j.contains(key) && j[key].is_number() ? j[key].get<double>()
+                                                 : std::numeric_limits<double>::quiet_NaN();
   };
   r.w = num("flow_rate");
   r.w_err = num("flow_rate_err");
@@ -677,7 +694,9 @@ struct Point {
   double opening = 0, mu_wall = 0;
   MeanSem w, phi;
   std::vector<double> exit_x, exit_h, exit_h_err;  // count-weighted mean over seeds
-  std::vector<double> field_speed;
+  std::vector<double> exit_h_sd;                   // seed-to-seed standard deviation per bin
+  std::vector<double> field_speed, field_count;    // count-weighted mean speed, summed counts
+  SpeedCurves field_curves;                        // bulk speed and 10% / 50% curves of the mean field
   std::int64_t field_nx = 0, field_ny = 0;
   double field_cell = 0;
   std::vector<double> centre_y, centre_ay;
@@ -699,6 +718,7 @@ void average_point(Point& p) {
   p.exit_x = first.exit_x;
   p.exit_h.assign(p.exit_x.size(), 0.0);
   p.exit_h_err.assign(p.exit_x.size(), 0.0);
+  p.exit_h_sd.assign(p.exit_x.size(), 0.0);
   for (std::size_t b = 0; b < p.exit_x.size(); ++b) {
     double sum = 0, n = 0;
     std::vector<double> per_seed;
@@ -710,11 +730,13 @@ void average_point(Point& p) {
     }
     p.exit_h[b] = n > 0 ? sum / n : NAN;
     p.exit_h_err[b] = per_seed.size() > 1 ? mean_sem(per_seed).sem : 0.0;
+    p.exit_h_sd[b] = p.exit_h_err[b] * std::sqrt(static_cast<double>(per_seed.size()));
   }
   p.field_nx = first.field_nx;
   p.field_ny = first.field_ny;
   p.field_cell = first.field_cell;
   p.field_speed.assign(first.field_speed.size(), 0.0);
+  p.field_count.assign(first.field_speed.size(), 0.0);
   for (std::size_t c = 0; c < p.field_speed.size(); ++c) {
     double sum = 0, n = 0;
     for (const auto* r : p.runs)
@@ -723,7 +745,11 @@ void average_point(Point& p) {
         n += r->field_count[c];
       }
     p.field_speed[c] = n > 0 ? sum / n : NAN;
+    p.field_count[c] = n;
   }
+  if (p.field_nx > 0 && p.field_ny > 0)
+    p.field_curves = speed_curves(p.field_speed, p.field_count, static_cast<int>(p.field_nx),
+                                  static_cast<int>(p.field_ny), p.field_cell, p.opening);
   p.centre_y = first.centre_y;
   p.centre_ay.assign(p.centre_y.size(), 0.0);
   for (std::size_t c = 0; c < p.centre_y.size(); ++c) {
@@ -780,8 +806,10 @@ template <class Fit>
 void try_fit(Fit fit, FitResult& out, std::string& note) {
   try {
     out = fit();
-    if (!out.converged) note = "not converged: " + out.message;
-    else if (!out.message.empty()) note = out.message;
+    if (!out.converged)
+      note = "not converged: " + out.message;
+    else if (!out.message.empty())
+      note = out.message;
   } catch (const std::exception& e) {
     note = std::string("not fitted: ") + e.what();
   }
@@ -845,7 +873,8 @@ void analyse_study(const Study& st) {
       Series& s = series[key];
       for (const auto& kv : rep.settings)
         if (kv.first != kSeedKey && kv.first != kOpeningKey) s.settings.push_back(kv);
-      for (const auto& [a, v] : s.settings) s.label += (s.label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
+      for (const auto& [a, v] : s.settings)
+        s.label += (s.label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
       if (s.label.empty()) s.label = "all";
       s.mu_wall = rep.scene.hopper->mu_wall;
       s.diameter = rep.scene.hopper->diameter;
@@ -853,7 +882,8 @@ void analyse_study(const Study& st) {
     series[key].points.push_back(&p);
   }
   for (auto& [k, s] : series) {
-    std::sort(s.points.begin(), s.points.end(), [](const Point* a, const Point* b) { return a->opening < b->opening; });
+    std::sort(s.points.begin(), s.points.end(),
+              [](const Point* a, const Point* b) { return a->opening < b->opening; });
     s.n_seeds = 0;
     std::vector<double> a, amd, w, werr, phi, phierr;
     for (const Point* p : s.points) {
@@ -868,7 +898,8 @@ void analyse_study(const Study& st) {
       }
     }
     try_fit([&] { return fit_power_law(amd, w, weights_or_none(werr)); }, s.power, s.power_note);
-    try_fit([&] { return fit_beverloo(a, w, weights_or_none(werr), s.diameter); }, s.beverloo, s.beverloo_note);
+    try_fit([&] { return fit_beverloo(a, w, weights_or_none(werr), s.diameter); }, s.beverloo,
+            s.beverloo_note);
     if (phi.size() == a.size())
       try_fit([&] { return fit_packing(a, phi, weights_or_none(phierr)); }, s.packing, s.packing_note);
     else
@@ -951,30 +982,35 @@ void analyse_study(const Study& st) {
       for (const auto& [a, v] : p.runs.front()->rep->settings)
         if (a != kSeedKey) label += (label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
       md << "| " << label << " | " << fmt(p.opening) << " | " << p.w.n << " | " << fmt(p.w.mean) << " ± "
-         << fmt(p.w.sem, 2) << " | " << (p.phi.n ? fmt(p.phi.mean) + " ± " + fmt(p.phi.sem, 2) : "-") << " |\n";
+         << fmt(p.w.sem, 2) << " | " << (p.phi.n ? fmt(p.phi.mean) + " ± " + fmt(p.phi.sem, 2) : "-")
+         << " |\n";
     }
-    md << "\n## Power law W = C (a - d)^gamma\n\n| series | gamma | C | openings | seeds | reduced chi2 | note |\n"
+    md << "\n## Power law W = C (a - d)^gamma\n\n| series | gamma | C | openings | seeds | reduced chi2 | "
+          "note |\n"
           "|---|---|---|---|---|---|---|\n";
     for (const std::string& sk : series_order) {
       const Series& s = series[sk];
       md << "| " << s.label << " | " << fit_cell(s.power, "gamma") << " | " << fit_cell(s.power, "C") << " | "
-         << s.power.points << " | " << s.n_seeds << " | " << fmt(s.power.reduced_chi2(), 3) << " | " << s.power_note
-         << " |\n";
+         << s.power.points << " | " << s.n_seeds << " | " << fmt(s.power.reduced_chi2(), 3) << " | "
+         << s.power_note << " |\n";
     }
-    md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note |\n|---|---|---|---|---|\n";
+    md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note "
+          "|\n|---|---|---|---|---|\n";
     for (const std::string& sk : series_order) {
       const Series& s = series[sk];
-      md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k") << " | "
-         << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
+      md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k")
+         << " | " << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
     }
     md << "\n## Packing fraction phi = B (1 - C exp(-a/L))\n\n| series | B | C | L | reduced chi2 | note |\n"
           "|---|---|---|---|---|---|\n";
     for (const std::string& sk : series_order) {
       const Series& s = series[sk];
       md << "| " << s.label << " | " << fit_cell(s.packing, "B") << " | " << fit_cell(s.packing, "C") << " | "
-         << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note << " |\n";
+         << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note
+         << " |\n";
     }
-    md << "\n## Stress during flow: Janssen fit sigma_yy = S (1 - exp(-depth/lambda)) per run, mean over seeds\n\n"
+    md << "\n## Stress during flow: Janssen fit sigma_yy = S (1 - exp(-depth/lambda)) per run, mean over "
+          "seeds\n\n"
           "| point | a | S | lambda (d) | seeds fitted |\n|---|---|---|---|---|\n";
     for (const std::string& pk : point_order) {
       const Point& p = points[pk];
@@ -988,7 +1024,8 @@ void analyse_study(const Study& st) {
          << " | " << p.janssen_S.n << " |\n";
     }
     md << "\n## Exit profiles collapsed (X = x/a; H = h or h/a)\n\n"
-          "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse quality | note |\n"
+          "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse "
+          "quality | note |\n"
           "|---|---|---|---|---|---|\n";
     for (const std::string& sk : series_order) {
       const Series& s = series[sk];
@@ -1093,7 +1130,17 @@ void analyse_study(const Study& st) {
         f.write(pg + "/exit_x", p.exit_x);
         f.write(pg + "/exit_h", p.exit_h);
         f.write(pg + "/exit_h_sem", p.exit_h_err);
-        if (p.field_nx > 0) f.write(pg + "/field_speed", p.field_speed, static_cast<std::size_t>(p.field_nx));
+        f.write(pg + "/exit_h_sd", p.exit_h_sd);
+        if (p.field_nx > 0) {
+          f.write(pg + "/field_speed", p.field_speed, static_cast<std::size_t>(p.field_nx));
+          f.write(pg + "/field_count", p.field_count, static_cast<std::size_t>(p.field_nx));
+          f.write(pg + "/field_curve_x", p.field_curves.curve_x);
+          f.write(pg + "/field_curve10_y", p.field_curves.curve10);
+          f.write(pg + "/field_curve50_y", p.field_curves.curve50);
+          f.attr(pg, "field_bulk_speed", p.field_curves.bulk_speed);
+          f.attr(pg, "field_band_in_pile", static_cast<std::int64_t>(p.field_curves.band_in_pile));
+          f.attr(pg, "field_band_occupancy", p.field_curves.band_occupancy);
+        }
         f.attr(pg, "field_cell", p.field_cell);
         f.write(pg + "/centre_y", p.centre_y);
         f.write(pg + "/centre_ay", p.centre_ay);
@@ -1172,8 +1219,8 @@ void analyse_study(const Study& st) {
   const fs::path script = KDEM_STUDY_PLOT_SCRIPT;
   if (fs::exists(script)) {
     const char* python = std::getenv("KDEM_PYTHON");
-    const std::string cmd = std::string("'") + (python && *python ? python : KDEM_PYTHON) + "' '" + script.string() +
-                            "' '" + out.string() + "'";
+    const std::string cmd = std::string("'") + (python && *python ? python : KDEM_PYTHON) + "' '" +
+                            script.string() + "' '" + out.string() + "'";
     const int status = std::system(cmd.c_str());
     if (status != 0)
       std::fprintf(stderr, "[study] figures not written (%s failed); the tables are in %s\n", cmd.c_str(),

@@ -6,6 +6,10 @@
 // expected value is copied from an earlier kdem run: each check is a contract of
 // docs/hopper.md, an independent recomputation from the run's own outputs, or a
 // physical bound.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
 #include "kdem/analysis.hpp"
 #include "kdem/h5.hpp"
 #include "kdem/hopper.hpp"
@@ -14,9 +18,6 @@
 #include "kdem/study.hpp"
 #include "test_util.hpp"
 #include "tiny_hopper.hpp"
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #if __has_include(<hdf5.h>)
 #include <hdf5.h>
@@ -59,7 +60,7 @@ using nlohmann::json;
 const char* const kTinyScene = kdem_test::kTinyHopperScene;
 
 constexpr double kWidth = 14.0, kHeight = 16.0, kDepth = 1.2, kOpening = 5.0, kDt = 1e-4;
-constexpr double kFieldCell = 1.0, kFieldHeight = 12.0, kExitBin = 0.25;  // exit_bin: the default
+constexpr double kFieldCell = 1.0, kFieldHeight = 12.0, kExitBin = 0.25;           // exit_bin: the default
 constexpr std::int64_t kFill = 400, kSampleEvery = 500, kSettleCheckEvery = 1000;  // check: the default
 
 fs::path tiny_dir() {
@@ -75,7 +76,8 @@ fs::path tiny_dir() {
 // 20x slower. Thread-count independence has its own test (HopperThreads).
 CommandResult kdem_cmd(const fs::path& dir, const std::string& args, int threads = 1, int limit_s = 300) {
   return kdem_test::run_command("OMP_WAIT_POLICY=passive OMP_NUM_THREADS=" + std::to_string(threads) +
-                                    " timeout -s KILL " + std::to_string(limit_s) + " '" KDEM_BINARY "' " + args,
+                                    " timeout -s KILL " + std::to_string(limit_s) + " '" KDEM_BINARY "' " +
+                                    args,
                                 dir);
 }
 
@@ -204,7 +206,8 @@ void walk_group(hid_t file, const std::string& group, H5Contents& c) {
       H5Sclose(s);
       d.bits.resize(static_cast<std::size_t>(n));
       if (n > 0)
-        H5Dread(o, d.integer ? H5T_NATIVE_INT64 : H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, d.bits.data());
+        H5Dread(o, d.integer ? H5T_NATIVE_INT64 : H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT,
+                d.bits.data());
       read_attributes(o, full, c.attributes);
       H5Oclose(o);
       c.datasets[full] = std::move(d);
@@ -227,13 +230,32 @@ H5Contents read_h5(const fs::path& file) {
 }
 
 // The datasets that docs/hopper.md promises in run.h5 (a subset of those compared).
-const char* kRunDatasets[] = {
-    "/timeseries/t",    "/timeseries/N",      "/timeseries/fill_fraction", "/timeseries/dNdt", "/packing/t",
-    "/packing/phi",     "/exit/x",            "/exit/h",                   "/exit/count",      "/field/vx",
-    "/field/vy",        "/field/speed",       "/field/count",              "/field/curve_x",   "/field/curve10_y",
-    "/field/curve50_y", "/centreline/y",      "/centreline/vy",            "/centreline/ay",   "/centreline/count",
-    "/final_state/id",  "/final_state/type",  "/final_state/radius",       "/final_state/x",   "/final_state/v",
-    "/final_state/omega"};
+const char* kRunDatasets[] = {"/timeseries/t",
+                              "/timeseries/N",
+                              "/timeseries/fill_fraction",
+                              "/timeseries/dNdt",
+                              "/packing/t",
+                              "/packing/phi",
+                              "/exit/x",
+                              "/exit/h",
+                              "/exit/count",
+                              "/field/vx",
+                              "/field/vy",
+                              "/field/speed",
+                              "/field/count",
+                              "/field/curve_x",
+                              "/field/curve10_y",
+                              "/field/curve50_y",
+                              "/centreline/y",
+                              "/centreline/vy",
+                              "/centreline/ay",
+                              "/centreline/count",
+                              "/final_state/id",
+                              "/final_state/type",
+                              "/final_state/radius",
+                              "/final_state/x",
+                              "/final_state/v",
+                              "/final_state/omega"};
 
 // Every dataset element (bit pattern, so NaN == NaN and nothing else is fuzzy) and
 // every attribute of two run.h5 files are equal, apart from `skip_attrs`.
@@ -242,7 +264,8 @@ void expect_same_run_h5(const fs::path& a, const fs::path& b, const std::set<std
   const H5Contents ca = read_h5(a), cb = read_h5(b);
   ASSERT_TRUE(ca.ok) << a;
   ASSERT_TRUE(cb.ok) << b;
-  for (const char* name : kRunDatasets) EXPECT_TRUE(ca.datasets.count(name)) << what << ": " << name << " missing in " << a;
+  for (const char* name : kRunDatasets)
+    EXPECT_TRUE(ca.datasets.count(name)) << what << ": " << name << " missing in " << a;
   std::set<std::string> names_a, names_b;
   for (const auto& [k, v] : ca.datasets) names_a.insert(k);
   for (const auto& [k, v] : cb.datasets) names_b.insert(k);
@@ -286,13 +309,16 @@ void expect_same_summary(const fs::path& a, const fs::path& b, const std::set<st
   for (const auto& k : keys) {
     if (skip.count(k)) continue;
     EXPECT_TRUE(ja.contains(k) && jb.contains(k)) << what << ": summary key " << k << " only in one file";
-    if (ja.contains(k) && jb.contains(k)) { EXPECT_EQ(ja[k], jb[k]) << what << ": summary." << k; }
+    if (ja.contains(k) && jb.contains(k)) {
+      EXPECT_EQ(ja[k], jb[k]) << what << ": summary." << k;
+    }
   }
 }
 
 // --- a kdem child process that the test can signal --------------------------------
 
-pid_t spawn_kdem(const fs::path& dir, const std::vector<std::string>& args, int threads, const fs::path& log) {
+pid_t spawn_kdem(const fs::path& dir, const std::vector<std::string>& args, int threads,
+                 const fs::path& log) {
   std::vector<std::string> env;
   for (char** e = environ; *e; ++e) {
     const std::string s(*e);
@@ -345,7 +371,8 @@ bool wait_until(pid_t pid, const std::function<bool()>& ready, double limit_s, i
 // Waits for the child to end (killing it after limit_s); its wait status, -1 on timeout.
 int wait_exit(pid_t pid, double limit_s) {
   int status = 0;
-  wait_until(pid, [] { return false; }, limit_s, status);
+  wait_until(
+      pid, [] { return false; }, limit_s, status);
   return status;
 }
 
@@ -383,11 +410,12 @@ OverOpening spheres_over_opening(const fs::path& run_h5, double width, double op
   for (std::size_t i = 0; i < type.size(); ++i) {
     if (type[i] != 1) continue;
     if (!(std::abs(x[3 * i] - 0.5 * width) < 0.5 * opening && x[3 * i + 1] < 2.0)) continue;
-    const double speed = std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]);
+    const double speed =
+        std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]);
     ++o.any;
     o.resting += speed < 0.1;
-    o.listing += "  x=(" + std::to_string(x[3 * i]) + ", " + std::to_string(x[3 * i + 1]) + ") |v|=" +
-                 std::to_string(speed) + "\n";
+    o.listing += "  x=(" + std::to_string(x[3 * i]) + ", " + std::to_string(x[3 * i + 1]) +
+                 ") |v|=" + std::to_string(speed) + "\n";
   }
   return o;
 }
@@ -425,18 +453,22 @@ void expect_valid_fill(const kdem::HopperConfig& h, const kdem::HopperBuild& b) 
   std::sort(base_x.begin(), base_x.end());
   double left = -1e300, right = 1e300;
   for (double x : base_x) {
-    if (x < xc) left = std::max(left, x);
-    else right = std::min(right, x);
+    if (x < xc)
+      left = std::max(left, x);
+    else
+      right = std::min(right, x);
   }
   EXPECT_NEAR((right - r) - (left + r), h.opening, 1e-12) << "clear gap of the opening";
   EXPECT_NEAR(xc - left, right - xc, 1e-12) << "opening not centred";
-  for (double x : base_x) EXPECT_FALSE(std::abs(x - xc) < 0.5 * h.opening + r - 1e-9) << "base sphere in the gap at x=" << x;
+  for (double x : base_x)
+    EXPECT_FALSE(std::abs(x - xc) < 0.5 * h.opening + r - 1e-9) << "base sphere in the gap at x=" << x;
   for (std::size_t k = 1; k < base_x.size(); ++k) {
     if (base_x[k - 1] == left) continue;  // the opening
     EXPECT_NEAR(base_x[k] - base_x[k - 1], h.base_spacing, 1e-9) << "base spacing at x=" << base_x[k];
   }
   EXPECT_LE(base_x.front(), h.base_spacing + 1e-9) << "the base does not reach the side wall x = 0";
-  EXPECT_GE(base_x.back(), h.width - h.base_spacing - 1e-9) << "the base does not reach the side wall x = width";
+  EXPECT_GE(base_x.back(), h.width - h.base_spacing - 1e-9)
+      << "the base does not reach the side wall x = width";
   // Fill spheres: inside the walls, above the temporary floor, no overlap at all
   // (tolerance 0) with each other or with the base.
   for (std::size_t i : mobile) {
@@ -451,7 +483,8 @@ void expect_valid_fill(const kdem::HopperConfig& h, const kdem::HopperBuild& b) 
       double dd = 0;
       for (int k = 0; k < 3; ++k) dd += (p.x[a][k] - p.x[bb][k]) * (p.x[a][k] - p.x[bb][k]);
       if (dd < d * d && overlaps++ < 5)
-        ADD_FAILURE() << "spheres " << p.id[a] << " and " << p.id[bb] << " overlap: distance " << std::sqrt(dd);
+        ADD_FAILURE() << "spheres " << p.id[a] << " and " << p.id[bb] << " overlap: distance "
+                      << std::sqrt(dd);
     }
   EXPECT_EQ(overlaps, 0u);
 }
@@ -559,7 +592,8 @@ void expect_settle_records(const fs::path& out, double threshold) {
   EXPECT_EQ(ke.back(), s["settle_ke_per_particle"].get<double>()) << "the reported KE is not the last check";
   EXPECT_NEAR(t.back(), s["settle_time"].get<double>(), 1e-9);
   // Settling stops at the first check below the threshold: none before it.
-  for (std::size_t i = 0; i + 1 < ke.size(); ++i) EXPECT_GE(ke[i], threshold) << "check " << i << " at t=" << t[i];
+  for (std::size_t i = 0; i + 1 < ke.size(); ++i)
+    EXPECT_GE(ke[i], threshold) << "check " << i << " at t=" << t[i];
   for (std::size_t i = 1; i < t.size(); ++i) EXPECT_LE(t[i] - t[i - 1], kSettleCheckEvery * kDt + 1e-9);
   EXPECT_EQ(s["particles_inserted"].get<long>(), kFill);
   // The drain starts with every kept sphere (none can leave while the floor is in).
@@ -572,8 +606,9 @@ void expect_settle_records(const fs::path& out, double threshold) {
 TEST(HopperSettle, ReachableThresholdIsReachedAtRest) {
   const fs::path dir = tiny_dir();
   const double threshold = 1e-3;  // the pile gets there in ~15 tau (plateau ~1e-4)
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
-                           "--set hopper.drain_max_time=0.2");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                          "--set hopper.drain_max_time=0.2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   EXPECT_TRUE(s["settle_reached"].get<bool>()) << r.output;
@@ -590,8 +625,9 @@ TEST(HopperSettle, ReachableThresholdIsReachedAtRest) {
 TEST(HopperSettle, UnreachableThresholdStopsAtTheCap) {
   const fs::path dir = tiny_dir();
   const double cap = 2.05;  // not a multiple of the check interval (0.1 tau)
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-9 --set hopper.settle_max_time=2.05 "
-                           "--set hopper.drain_max_time=0.2");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-9 --set hopper.settle_max_time=2.05 "
+                          "--set hopper.drain_max_time=0.2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   EXPECT_FALSE(s["settle_reached"].get<bool>());
@@ -608,8 +644,9 @@ TEST(HopperSettle, UnreachableThresholdStopsAtTheCap) {
 // cannot be at rest before its highest sphere has had time to land.
 TEST(HopperSettle, DoesNotStopWhileTheFillIsStillFalling) {
   const fs::path dir = tiny_dir();
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-2 --set hopper.settle_max_time=60 "
-                           "--set hopper.drain_max_time=0.2");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-2 --set hopper.settle_max_time=60 "
+                          "--set hopper.drain_max_time=0.2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   const double fall = top_fall_time(dir / "out" / "initial.data");
@@ -680,7 +717,9 @@ TEST(HopperFlowFit, RecoversAKnownRateInTheSteadyWindow) {
     const kdem::FlowFit f = kdem::fit_flow_rate(s.t, s.n, kN0, 0.85, 0.25);
     ASSERT_GT(f.points, 900);
     ASSERT_GT(f.rate_err_ols, 0.0);
-    if (k == 0) { EXPECT_LT(std::abs(f.rate - kW), 3 * f.rate_err_ols) << f.rate << " +- " << f.rate_err_ols; }
+    if (k == 0) {
+      EXPECT_LT(std::abs(f.rate - kW), 3 * f.rate_err_ols) << f.rate << " +- " << f.rate_err_ols;
+    }
     outside3 += std::abs(f.rate - kW) > 3 * f.rate_err_ols;
     rates.push_back(f.rate);
     errs.push_back(f.rate_err_ols);
@@ -741,7 +780,8 @@ TEST(HopperUnits, SteelSpheresInGramsPerSecond) {
   other.diameter_m = 5e-3;
   other.density_g_cm3 = 2.5;
   other.g_m_s2 = 1.62;
-  const double expect = kdem::rate_g_per_s(1.0, steel) * (2.5 / 7.8) * std::pow(2.0, 2.5) * std::sqrt(1.62 / 9.81);
+  const double expect =
+      kdem::rate_g_per_s(1.0, steel) * (2.5 / 7.8) * std::pow(2.0, 2.5) * std::sqrt(1.62 / 9.81);
   EXPECT_NEAR(kdem::rate_g_per_s(1.0, other), expect, 1e-12 * expect);
 }
 
@@ -897,24 +937,26 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
   // B: periodic checkpoints; SIGKILL once a checkpoint from inside the steady
   // window (drain, accumulators in use) is on disk; resume.
   {
-    const pid_t pid = spawn_kdem(dir, {"run", "scene.toml", "--set", "output.dir=\"B\"", "--set",
-                                       "output.checkpoint_every=500"},
-                                 1, dir / "B.log");
+    const pid_t pid = spawn_kdem(
+        dir, {"run", "scene.toml", "--set", "output.dir=\"B\"", "--set", "output.checkpoint_every=500"}, 1,
+        dir / "B.log");
     ASSERT_GT(pid, 0);
     int status = 0;
     CheckpointInfo info;
     const bool ready = wait_until(
-        pid, [&] { return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.flow_samples > 0; }, 240,
-        status);
-    if (!ready) FAIL() << "run B ended (status " << status << ") before a checkpoint in the steady window:\n"
-                       << read_text(dir / "B.log");
+        pid, [&] { return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.flow_samples > 0; },
+        240, status);
+    if (!ready)
+      FAIL() << "run B ended (status " << status << ") before a checkpoint in the steady window:\n"
+             << read_text(dir / "B.log");
     EXPECT_EQ(info.phase, 1) << "accumulating outside the drain";
     kill(pid, SIGKILL);
     const int st = wait_exit(pid, 60);
     ASSERT_TRUE(WIFSIGNALED(st) && WTERMSIG(st) == SIGKILL) << "status " << st;
     // What SIGKILL left is a complete, readable checkpoint.
     CheckpointInfo left;
-    ASSERT_TRUE(read_checkpoint_info(dir / "B" / "checkpoint.h5", left)) << "the checkpoint after SIGKILL is not valid HDF5";
+    ASSERT_TRUE(read_checkpoint_info(dir / "B" / "checkpoint.h5", left))
+        << "the checkpoint after SIGKILL is not valid HDF5";
     EXPECT_TRUE(read_h5(dir / "B" / "checkpoint.h5").ok);
     EXPECT_GE(left.step, info.step);
     EXPECT_EQ(left.step % 500, 0) << "periodic checkpoints are at multiples of checkpoint_every";
@@ -922,7 +964,8 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
     EXPECT_FALSE(fs::exists(dir / "B" / "run.h5")) << "the killed run did not finish";
     const auto rb = kdem_cmd(dir, "run --resume B");
     ASSERT_EQ(rb.exit_code, 0) << rb.output;
-    EXPECT_NE(rb.output.find("resuming at step " + std::to_string(left.step)), std::string::npos) << rb.output;
+    EXPECT_NE(rb.output.find("resuming at step " + std::to_string(left.step)), std::string::npos)
+        << rb.output;
     EXPECT_FALSE(fs::exists(dir / "B" / "checkpoint.h5")) << "a finished run removes its checkpoint";
   }
 
@@ -934,7 +977,9 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
     int status = 0;
     const bool ready = wait_until(
         pid, [&] { return read_text(dir / "C.log").find("[fill]") != std::string::npos; }, 120, status);
-    if (!ready) FAIL() << "run C ended (status " << status << ") before it started settling:\n" << read_text(dir / "C.log");
+    if (!ready)
+      FAIL() << "run C ended (status " << status << ") before it started settling:\n"
+             << read_text(dir / "C.log");
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
     kill(pid, SIGINT);
     const int st = wait_exit(pid, 120);
@@ -942,7 +987,8 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
     ASSERT_EQ(WEXITSTATUS(st), 130) << read_text(dir / "C.log");
     CheckpointInfo info;
     ASSERT_TRUE(read_checkpoint_info(dir / "C" / "checkpoint.h5", info)) << "SIGINT left no valid checkpoint";
-    EXPECT_NE(read_text(dir / "C.log").find("--resume"), std::string::npos) << "the log should say how to go on";
+    EXPECT_NE(read_text(dir / "C.log").find("--resume"), std::string::npos)
+        << "the log should say how to go on";
     const auto rc = kdem_cmd(dir, "run --resume C");
     ASSERT_EQ(rc.exit_code, 0) << rc.output;
     EXPECT_FALSE(fs::exists(dir / "C" / "checkpoint.h5"));
@@ -975,9 +1021,9 @@ TEST(HopperClog, NarrowOpeningClogsWithinTheClogTime) {
   // 1.8 diameters: an arch spans it almost at once. drain_max_time is left at its
   // default (1e6 tau): only the clog rule can end this run.
   const auto r = kdem_cmd(dir,
-                      "run scene.toml --set hopper.opening=1.8 --set hopper.clog_time=5 "
-                      "--set hopper.settle_max_time=3 --set hopper.drain_max_time=1e6",
-                      1, 240);
+                          "run scene.toml --set hopper.opening=1.8 --set hopper.clog_time=5 "
+                          "--set hopper.settle_max_time=3 --set hopper.drain_max_time=1e6",
+                          1, 240);
   ASSERT_NE(r.exit_code, 137) << "the run hung (killed after 240 s)";
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
@@ -1007,8 +1053,12 @@ TEST(HopperClog, NarrowOpeningClogsWithinTheClogTime) {
   EXPECT_NEAR(f.attr_double("/parameters", "clog_time"), clog_time, 0.0);
   EXPECT_EQ(f.attr_string("/", "end_reason"), "clogged");
   // No sample in the steady window: no fit, no packing samples (null, not NaN text).
-  if (s["flow_fit_points"].get<int>() < 2) { EXPECT_EQ(s["flow_rate"].get<double>(), 0.0); }
-  if (s["packing_samples"].get<int>() == 0) { EXPECT_TRUE(s["packing_fraction_outlet"].is_null()); }
+  if (s["flow_fit_points"].get<int>() < 2) {
+    EXPECT_EQ(s["flow_rate"].get<double>(), 0.0);
+  }
+  if (s["packing_samples"].get<int>() == 0) {
+    EXPECT_TRUE(s["packing_fraction_outlet"].is_null());
+  }
   // The clog is an arch: spheres at rest over the opening.
   const OverOpening o = spheres_over_opening(dir / "out" / "run.h5", kWidth, 1.8);
   EXPECT_GE(o.resting, 2) << "no arch at rest over the opening:\n" << o.listing;
@@ -1017,7 +1067,8 @@ TEST(HopperClog, NarrowOpeningClogsWithinTheClogTime) {
 // drain_stop_fraction ends the drain at the first step with N/N0 below it.
 TEST(HopperClog, StopFractionEndsTheDrain) {
   const fs::path dir = tiny_dir();
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.drain_stop_fraction=0.6 --set hopper.drain_max_time=1e6");
+  const auto r =
+      kdem_cmd(dir, "run scene.toml --set hopper.drain_stop_fraction=0.6 --set hopper.drain_max_time=1e6");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   EXPECT_EQ(s["end_reason"].get<std::string>(), "stop_fraction");
@@ -1029,7 +1080,8 @@ TEST(HopperClog, StopFractionEndsTheDrain) {
   const auto n = f.read_double("/timeseries/N");
   ASSERT_GE(n.size(), 2u);
   EXPECT_EQ(n.back(), left);
-  for (std::size_t i = 0; i + 1 < n.size(); ++i) EXPECT_GE(n[i] / n0, 0.6) << "sample " << i << " already below";
+  for (std::size_t i = 0; i + 1 < n.size(); ++i)
+    EXPECT_GE(n[i] / n0, 0.6) << "sample " << i << " already below";
 }
 
 // ================================================================================
@@ -1040,8 +1092,9 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   const fs::path dir = tiny_dir();
   // A settled pile (1e-3 per sphere) drains through a 5 d opening until only the
   // dead zones on the flat base are left (no removal for clog_time) or it empties.
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
-                           "--set hopper.drain_max_time=1e6");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                          "--set hopper.drain_max_time=1e6");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const fs::path out = dir / "out";
   const json s = read_json(out / "summary.json");
@@ -1060,7 +1113,9 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   ASSERT_EQ(dndt.size(), n.size());
   for (std::size_t i = 0; i < n.size(); ++i) EXPECT_DOUBLE_EQ(frac[i], n[i] / n0);
   for (std::size_t i = 0; i + 1 < t.size(); ++i)
-    if (i + 2 < t.size()) { EXPECT_NEAR(t[i + 1] - t[i], kSampleEvery * kDt, 1e-9) << "sample spacing at " << i; }
+    if (i + 2 < t.size()) {
+      EXPECT_NEAR(t[i + 1] - t[i], kSampleEvery * kDt, 1e-9) << "sample spacing at " << i;
+    }
   // dN/dt: central differences of N(t), one-sided at the ends.
   const auto my_dndt = kdem::central_derivative(t, n);
   for (std::size_t i = 1; i + 1 < n.size(); ++i)
@@ -1122,9 +1177,10 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   EXPECT_LT(w / beverloo, 2.0);
   // In g/s with the default steel spheres.
   const kdem::PhysicalConfig steel;
-  EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>(), kdem::rate_g_per_s(w, steel), 1e-12 * kdem::rate_g_per_s(w, steel));
-  EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(), kdem::rate_g_per_s(s["flow_rate_err"].get<double>(), steel),
-              1e-12 * (1 + w));
+  EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>(), kdem::rate_g_per_s(w, steel),
+              1e-12 * kdem::rate_g_per_s(w, steel));
+  EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(),
+              kdem::rate_g_per_s(s["flow_rate_err"].get<double>(), steel), 1e-12 * (1 + w));
   EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>() / w, 0.063814 / 0.015964, 1e-3 * 4.0);
 
   // Packing fraction at the opening: in (0, 1), and below what a monolayer can
@@ -1208,8 +1264,12 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
       EXPECT_GT(c10[x], 0.0);
       EXPECT_LT(c10[x], kFieldHeight);
     }
-    if (!std::isnan(c50[x]) && !std::isnan(c10[x])) { EXPECT_LE(c50[x], c10[x]) << x; }
-    if (!std::isnan(c50[x])) { EXPECT_FALSE(std::isnan(c10[x])) << "a 50% point but no 10% point at column " << x; }
+    if (!std::isnan(c50[x]) && !std::isnan(c10[x])) {
+      EXPECT_LE(c50[x], c10[x]) << x;
+    }
+    if (!std::isnan(c50[x])) {
+      EXPECT_FALSE(std::isnan(c10[x])) << "a 50% point but no 10% point at column " << x;
+    }
   }
 
   // Centre line: ceil(field_height) 1 x 1 cells; spheres accelerate downwards into
@@ -1228,8 +1288,10 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
     EXPECT_DOUBLE_EQ(cy[y], y + 0.5);
     const std::size_t lo = y == 0 ? 0 : y - 1, hi = std::min(cn - 1, y + 1);
     const double expect = cvy[y] * (cvy[hi] - cvy[lo]) / (cy[hi] - cy[lo]);
-    if (std::isnan(expect)) EXPECT_TRUE(std::isnan(cay[y])) << y;
-    else EXPECT_NEAR(cay[y], expect, 1e-12 * (1 + std::abs(expect))) << y;
+    if (std::isnan(expect))
+      EXPECT_TRUE(std::isnan(cay[y])) << y;
+    else
+      EXPECT_NEAR(cay[y], expect, 1e-12 * (1 + std::abs(expect))) << y;
   }
 }
 
@@ -1239,15 +1301,17 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
 // Same run as DrainsAndMeasures: a 5 d opening that drains to its dead zones.
 TEST(HopperEndToEnd, EndReasonMatchesTheFinalState) {
   const fs::path dir = tiny_dir();
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
-                               "--set hopper.drain_max_time=1e6");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                          "--set hopper.drain_max_time=1e6");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   const std::string reason = s["end_reason"].get<std::string>();
   const OverOpening o = spheres_over_opening(dir / "out" / "run.h5", kWidth, kOpening);
   if (reason == "clogged") {
     EXPECT_GE(o.resting, 1) << "reported clogged, but no sphere rests over the opening (" << o.any
-                            << " moving through it):\n" << o.listing;
+                            << " moving through it):\n"
+                            << o.listing;
   } else if (reason == "stalled") {
     // Stalled: nothing rests in or over the opening (a sphere may still be
     // rolling off a stagnant zone into it when the clog time runs out).
@@ -1368,8 +1432,9 @@ TEST_F(HopperBadInput, ResumeNeedsACheckpoint) {
 
 TEST(HopperSnapshots, DumpAndXdmfDescribeTheSameFrames) {
   const fs::path dir = tiny_dir();
-  const auto r = kdem_cmd(dir, "run scene.toml --set output.dump='\"traj.dump\"' --set output.dump_every=20000 "
-                               "--set output.snapshots_h5=true");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set output.dump='\"traj.dump\"' --set output.dump_every=20000 "
+                          "--set output.snapshots_h5=true");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto frames = kdem_test::read_dump(dir / "out" / "traj.dump");
   ASSERT_GE(frames.size(), 3u);
@@ -1604,7 +1669,6 @@ TEST(HopperBatch, MixedReplicasEqualTheirSingleRuns) {
   EXPECT_THROW(kdem::run_hopper_batch(mixed_dt), kdem::InputError);
 }
 
-
 // ================================================================================
 // 10. Issue 9: settling that ends, piles, a drain that stops when W is known
 // ================================================================================
@@ -1615,8 +1679,9 @@ TEST(HopperBatch, MixedReplicasEqualTheirSingleRuns) {
 TEST(HopperSettle, PlateauEndsWhenTheKineticEnergyStopsFalling) {
   const fs::path dir = tiny_dir();
   const double window = 1.0;
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
-                           "--set hopper.settle_max_time=60 --set hopper.drain_max_time=0.2");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+                          "--set hopper.settle_max_time=60 --set hopper.drain_max_time=0.2");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   EXPECT_EQ(s["settle_reason"].get<std::string>(), "plateau") << r.output;
@@ -1637,7 +1702,9 @@ TEST(HopperSettle, PlateauEndsWhenTheKineticEnergyStopsFalling) {
       best = ke[i];
       best_t = t[i];
     }
-    if (i + 1 < t.size()) EXPECT_LT(t[i] - best_t, window - 1e-9) << "should have ended at t = " << t[i];
+    if (i + 1 < t.size()) {
+      EXPECT_LT(t[i] - best_t, window - 1e-9) << "should have ended at t = " << t[i];
+    }
   }
   EXPECT_GE(end - best_t, window - 1e-9);
   EXPECT_LT(end - best_t, window + kSettleCheckEvery * kDt + 1e-9);
@@ -1650,7 +1717,9 @@ double max_mobile_speed(const fs::path& run_h5) {
   const auto v = f.read_double("/final_state/v");
   double vmax = 0;
   for (std::size_t i = 0; i < type.size(); ++i)
-    if (type[i] == 1) vmax = std::max(vmax, std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]));
+    if (type[i] == 1)
+      vmax = std::max(
+          vmax, std::sqrt(v[3 * i] * v[3 * i] + v[3 * i + 1] * v[3 * i + 1] + v[3 * i + 2] * v[3 * i + 2]));
   return vmax;
 }
 
@@ -1659,8 +1728,9 @@ double max_mobile_speed(const fs::path& run_h5) {
 // step allow; without it the creeping pile keeps its speeds.
 TEST(HopperSettle, QuenchStopsEverySphereBeforeTheDrain) {
   const fs::path dir = tiny_dir();
-  const std::string args = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
-                           "--set hopper.settle_max_time=60 --set hopper.drain_max_time=1e-4 ";
+  const std::string args =
+      "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+      "--set hopper.settle_max_time=60 --set hopper.drain_max_time=1e-4 ";
   const auto q = kdem_cmd(dir, args + "--set hopper.settle_quench=true --set output.dir=\"Q\"");
   ASSERT_EQ(q.exit_code, 0) << q.output;
   const auto n = kdem_cmd(dir, args + "--set output.dir=\"N\"");
@@ -1678,13 +1748,15 @@ TEST(HopperSettle, QuenchStopsEverySphereBeforeTheDrain) {
 // drains it too. A scene that differs in a pile key is refused, naming the key.
 TEST(HopperPile, DrainFromAPileEqualsTheRunThatSettledIt) {
   const fs::path dir = tiny_dir();
-  const std::string settle = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
-                             "--set hopper.settle_max_time=30 ";
+  const std::string settle =
+      "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+      "--set hopper.settle_max_time=30 ";
   const auto full = kdem_cmd(dir, settle + "--set hopper.settle_base=false --set output.dir=\"A\"");
   ASSERT_EQ(full.exit_code, 0) << full.output;
   ASSERT_TRUE(fs::exists(dir / "A" / "settled.h5"));
-  const auto only = kdem_cmd(dir, settle + "--set hopper.settle_base=false --set hopper.settle_only=true "
-                                           "--set output.dir=\"P\"");
+  const auto only = kdem_cmd(dir, settle +
+                                      "--set hopper.settle_base=false --set hopper.settle_only=true "
+                                      "--set output.dir=\"P\"");
   ASSERT_EQ(only.exit_code, 0) << only.output;
   EXPECT_EQ(read_json(dir / "P" / "summary.json")["kind"].get<std::string>(), "hopper_pile");
   EXPECT_FALSE(fs::exists(dir / "P" / "run.h5"));
@@ -1701,15 +1773,17 @@ TEST(HopperPile, DrainFromAPileEqualsTheRunThatSettledIt) {
   EXPECT_EQ(static_cast<std::int64_t>(ids.size()), sa["particles_initial"].get<std::int64_t>());
   EXPECT_EQ(*std::max_element(ids.begin(), ids.end()), static_cast<std::int64_t>(ids.size()));
   // Another opening drains the same pile.
-  const auto wide = kdem_cmd(dir, settle + "--set hopper.pile=\"P/settled.h5\" --set hopper.opening=7 "
-                                           "--set output.dir=\"C\"");
+  const auto wide = kdem_cmd(dir, settle +
+                                      "--set hopper.pile=\"P/settled.h5\" --set hopper.opening=7 "
+                                      "--set output.dir=\"C\"");
   ASSERT_EQ(wide.exit_code, 0) << wide.output;
   EXPECT_EQ(read_json(dir / "C" / "summary.json")["particles_initial"], sa["particles_initial"]);
   EXPECT_GT(read_json(dir / "C" / "summary.json")["flow_rate"].get<double>(), sa["flow_rate"].get<double>())
       << "a wider opening drains faster";
   // Refusals.
-  const auto other = kdem_cmd(dir, settle + "--set hopper.pile=\"P/settled.h5\" --set hopper.mu_wall=0.6 "
-                                            "--set output.dir=\"D\"");
+  const auto other = kdem_cmd(dir, settle +
+                                       "--set hopper.pile=\"P/settled.h5\" --set hopper.mu_wall=0.6 "
+                                       "--set output.dir=\"D\"");
   EXPECT_EQ(other.exit_code, 2) << other.output;
   EXPECT_NE(other.output.find("hopper.mu_wall"), std::string::npos) << other.output;
   const auto missing = kdem_cmd(dir, settle + "--set hopper.pile=\"nope/settled.h5\" --set output.dir=\"E\"");
@@ -1724,40 +1798,46 @@ TEST(HopperPile, DrainFromAPileEqualsTheRunThatSettledIt) {
 // resumed, ends bit-identical to the uninterrupted drain.
 TEST(HopperPile, DrainFromAPileResumesBitIdentical) {
   const fs::path dir = tiny_dir();
-  const std::string settle = "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
-                             "--set hopper.settle_max_time=30 ";
+  const std::string settle =
+      "run scene.toml --set hopper.settle_ke=1e-12 --set hopper.settle_window=1 "
+      "--set hopper.settle_max_time=30 ";
   ASSERT_EQ(kdem_cmd(dir, settle + "--set hopper.settle_base=false --set hopper.settle_only=true "
-                                   "--set output.dir=P").exit_code, 0);
+                                   "--set output.dir=P")
+                .exit_code,
+            0);
   const std::string drain = settle + "--set hopper.pile=P/settled.h5 ";
   const auto r = kdem_cmd(dir, drain + "--set output.dir=R");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const pid_t pid = spawn_kdem(dir, {"run", "scene.toml", "--set", "hopper.settle_ke=1e-12", "--set",
-                                     "hopper.settle_window=1", "--set", "hopper.settle_max_time=30", "--set",
-                                     "hopper.pile=P/settled.h5", "--set", "output.dir=K", "--set",
-                                     "output.checkpoint_every=500"},
-                               1, dir / "K.log");
+  const pid_t pid =
+      spawn_kdem(dir,
+                 {"run", "scene.toml", "--set", "hopper.settle_ke=1e-12", "--set", "hopper.settle_window=1",
+                  "--set", "hopper.settle_max_time=30", "--set", "hopper.pile=P/settled.h5", "--set",
+                  "output.dir=K", "--set", "output.checkpoint_every=500"},
+                 1, dir / "K.log");
   ASSERT_GT(pid, 0);
   int status = 0;
   CheckpointInfo info;
   const bool ready = wait_until(
-      pid, [&] { return read_checkpoint_info(dir / "K" / "checkpoint.h5", info) && info.flow_samples > 0; }, 240,
-      status);
+      pid, [&] { return read_checkpoint_info(dir / "K" / "checkpoint.h5", info) && info.flow_samples > 0; },
+      240, status);
   if (!ready) FAIL() << "run K ended (status " << status << ") first:\n" << read_text(dir / "K.log");
   kill(pid, SIGKILL);
   wait_exit(pid, 60);
   const auto resumed = kdem_cmd(dir, "run --resume K");
   ASSERT_EQ(resumed.exit_code, 0) << resumed.output;
   expect_same_run_h5(dir / "R" / "run.h5", dir / "K" / "run.h5", {}, "resumed pile drain");
-  EXPECT_EQ(read_json(dir / "R" / "summary.json")["flow_rate"], read_json(dir / "K" / "summary.json")["flow_rate"]);
+  EXPECT_EQ(read_json(dir / "R" / "summary.json")["flow_rate"],
+            read_json(dir / "K" / "summary.json")["flow_rate"]);
 }
 
 // The stop rule: the drain ends once the batch-means relative error of W is
 // below flow_rate_rel_err after at least flow_rate_min_time of steady window.
 TEST(HopperFlowStop, EndsWhenTheFlowRateIsKnown) {
   const fs::path dir = tiny_dir();
-  const auto r = kdem_cmd(dir, "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
-                           "--set hopper.drain_max_time=1e6 --set hopper.flow_rate_rel_err=0.2 "
-                           "--set hopper.flow_rate_min_time=2 --set hopper.flow_rate_batches=4");
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.settle_ke=1e-3 --set hopper.settle_max_time=60 "
+                          "--set hopper.drain_max_time=1e6 --set hopper.flow_rate_rel_err=0.2 "
+                          "--set hopper.flow_rate_min_time=2 --set hopper.flow_rate_batches=4");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const json s = read_json(dir / "out" / "summary.json");
   ASSERT_EQ(s["end_reason"].get<std::string>(), "flow_rate_known") << r.output;
@@ -1770,7 +1850,8 @@ TEST(HopperFlowStop, EndsWhenTheFlowRateIsKnown) {
   t.pop_back();
   n.pop_back();
   const kdem::FlowFit before = kdem::fit_flow_rate(t, n, s["particles_initial"].get<double>(), 0.85, 0.25, 4);
-  EXPECT_FALSE(before.batches > 0 && before.t_end - before.t_begin >= 2.0 && before.rate_err < 0.2 * before.rate)
+  EXPECT_FALSE(before.batches > 0 && before.t_end - before.t_begin >= 2.0 &&
+               before.rate_err < 0.2 * before.rate)
       << "the drain should have stopped one sample earlier";
 }
 
@@ -1796,7 +1877,11 @@ TEST(HopperFlowFit, BatchMeansErrorMatchesTheScatterOfCorrelatedFlows) {
     errs.push_back(fit.rate_err);
     ols.push_back(fit.rate_err_ols);
   }
-  auto mean = [](const std::vector<double>& v) { double m = 0; for (double a : v) m += a / v.size(); return m; };
+  auto mean = [](const std::vector<double>& v) {
+    double m = 0;
+    for (double a : v) m += a / v.size();
+    return m;
+  };
   const double m = mean(rates);
   double var = 0;
   for (double r : rates) var += (r - m) * (r - m) / (rates.size() - 1);
@@ -1804,6 +1889,64 @@ TEST(HopperFlowFit, BatchMeansErrorMatchesTheScatterOfCorrelatedFlows) {
   EXPECT_NEAR(m, w, 4 * scatter / std::sqrt(400.0));
   EXPECT_NEAR(mean(errs) / scatter, 1.0, 0.2) << "batch means " << mean(errs) << ", scatter " << scatter;
   EXPECT_LT(mean(ols) / scatter, 0.3) << "the OLS error should underestimate correlated flows";
+}
+
+// The batch-means error of W against the scatter of W over independent seeds of a
+// small hopper (12 seeds, each its own fill and settle, run as one batch). Measured
+// (docs/hopper.md): scatter 0.18 spheres/tau at W = 7.5, rms batch-means error 0.33
+// (conservative by 1.8x: the outflow's rate fluctuations are anti-correlated from
+// batch to batch, for any batch count from 2 to 32), rms OLS error 0.010 (18x too
+// small). Asserted: the batch-means error is neither too small (the scatter is at
+// most 1.5 times it) nor far too large (at least 0.35 times it), and the OLS
+// error falls short by more than 5x. With 12 seeds the scatter itself is known
+// to about 20%.
+TEST(HopperFlowFit, BatchMeansErrorMatchesTheScatterOverSeeds) {
+  const fs::path dir = tiny_dir();
+  std::vector<kdem::Scene> scenes;
+  for (int seed = 1; seed <= 12; ++seed) {
+    const std::vector<std::string> o = {
+        "hopper.width=20.0",
+        "hopper.height=30.0",
+        "hopper.fill=1500",
+        "hopper.opening=6.0",
+        "hopper.settle_max_time=8.0",
+        "hopper.clog_time=5.0",
+        "hopper.drain_max_time=200.0",
+        "hopper.drain_stop_fraction=0.3",
+        "hopper.steady_to=0.35",
+        "hopper.flow_rate_batches=8",
+        "hopper.field_every=0",
+        "hopper.packing_every=0",
+        "hopper.stress_every=0",
+        "hopper.sample_every=200",
+        "run.seed=" + std::to_string(seed),
+        "output.dir=\"" + (dir / ("s" + std::to_string(seed))).string() + "\""};
+    scenes.push_back(kdem::load_scene_text(kTinyScene, "<seeds>", o));
+  }
+  ASSERT_EQ(kdem::run_hopper_batch(scenes), 0);
+  std::vector<double> w, err, ols;
+  for (int seed = 1; seed <= 12; ++seed) {
+    const json s = read_json(dir / ("s" + std::to_string(seed)) / "summary.json");
+    ASSERT_TRUE(s["flow_rate_err"].is_number()) << seed;
+    w.push_back(s["flow_rate"].get<double>());
+    err.push_back(s["flow_rate_err"].get<double>());
+    ols.push_back(s["flow_rate_err_ols"].get<double>());
+  }
+  double m = 0, var = 0, e2 = 0, o2 = 0;
+  for (double v : w) m += v / w.size();
+  for (std::size_t k = 0; k < w.size(); ++k) {
+    var += (w[k] - m) * (w[k] - m) / (w.size() - 1);
+    e2 += err[k] * err[k] / w.size();
+    o2 += ols[k] * ols[k] / w.size();
+  }
+  const double scatter = std::sqrt(var);
+  std::printf(
+      "[seeds] W = %.4g, scatter %.4g, rms batch-means error %.4g (ratio %.3g), rms OLS error %.4g "
+      "(ratio %.3g)\n",
+      m, scatter, std::sqrt(e2), scatter / std::sqrt(e2), std::sqrt(o2), scatter / std::sqrt(o2));
+  EXPECT_GT(scatter / std::sqrt(e2), 0.35) << "the batch-means error is far too large";
+  EXPECT_LT(scatter / std::sqrt(e2), 1.5) << "the batch-means error is too small";
+  EXPECT_GT(scatter / std::sqrt(o2), 5.0) << "the OLS error should fall far short of the seed scatter";
 }
 
 }  // namespace

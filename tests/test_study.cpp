@@ -1,22 +1,20 @@
 // kdem study: sweep expansion, key routing and errors; an end-to-end tiny study
 // whose replicas equal single `kdem run`s of the same scenes; resume without
 // redoing finished replicas; the analysis outputs.
-#include "test_util.hpp"
-#include "tiny_hopper.hpp"
-
-#include "kdem/h5.hpp"
-#include "kdem/scene.hpp"
-#include "kdem/study.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cstring>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <string>
 #include <vector>
 
-#include <nlohmann/json.hpp>
+#include "kdem/h5.hpp"
+#include "kdem/scene.hpp"
+#include "kdem/study.hpp"
+#include "test_util.hpp"
+#include "tiny_hopper.hpp"
 
 namespace {
 
@@ -56,7 +54,8 @@ std::vector<std::string> lines_of(const fs::path& file) {
 
 TEST(StudyParse, ExpandsTheCartesianProductWithNamedReplicas) {
   const fs::path dir = study_dir();
-  const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {"output.dir=X", "hopper.height=18.0"});
+  const kdem::Study st =
+      kdem::load_study((dir / "study.toml").string(), {"output.dir=X", "hopper.height=18.0"});
   ASSERT_EQ(st.replicas.size(), 6u);  // 3 openings x 2 mu_wall x 1 seed
   ASSERT_EQ(st.axes.size(), 3u);
   EXPECT_EQ(st.axes[0].key, "hopper.mu_wall");
@@ -66,8 +65,8 @@ TEST(StudyParse, ExpandsTheCartesianProductWithNamedReplicas) {
   std::set<std::string> names;
   for (const auto& r : st.replicas) {
     names.insert(r.name);
-    EXPECT_EQ(r.scene.hopper->fill, 380);       // [scene] applies to all
-    EXPECT_EQ(r.scene.hopper->height, 18.0);    // so does a plain --set scene key
+    EXPECT_EQ(r.scene.hopper->fill, 380);     // [scene] applies to all
+    EXPECT_EQ(r.scene.hopper->height, 18.0);  // so does a plain --set scene key
     EXPECT_EQ(r.scene.run.seed, 1u);
     EXPECT_EQ(fs::path(r.scene.output.dir).parent_path(), fs::path("X") / "replicas");
   }
@@ -184,7 +183,6 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   EXPECT_NE(third.output.find("6 already finished, 0 to run"), std::string::npos) << third.output;
 }
 
-
 // study.share_settle (the default): the replicas that differ only in the opening
 // drain one pile, settled once; share_settle = false gives every replica its own
 // settle. --plan prints the cost before anything runs, and the run records the
@@ -223,8 +221,9 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
     // Its members started from the same settled state: the same settle record.
     std::set<double> settle_times;
     for (int m : pile.members)
-      settle_times.insert(json::parse(read_text(dir / st.replicas[m].scene.output.dir / "summary.json"))["settle_time"]
-                              .get<double>());
+      settle_times.insert(
+          json::parse(read_text(dir / st.replicas[m].scene.output.dir / "summary.json"))["settle_time"]
+              .get<double>());
     EXPECT_EQ(settle_times.size(), 1u) << pile.name;
   }
   const json ex = json::parse(read_text(dir / "S" / "execution.json"));

@@ -107,12 +107,17 @@ def main(out):
         fig, ax = plt.subplots(figsize=(8, 8 * ny / max(nx, 1) * 0.6 + 1))
         im = ax.imshow(speed, origin="lower", extent=[0, nx * cell, 0, ny * cell], aspect="equal", cmap="viridis")
         cx = f["field/curve_x"][:]
-        ax.plot(cx, f["field/curve10_y"][:], "w-", label="speed > 1.1 bulk")
-        ax.plot(cx, f["field/curve50_y"][:], "r-", label="speed > 1.5 bulk")
         fig.colorbar(im, ax=ax, label="|<v>| (d / tau)")
+        if int(f["field"].attrs.get("band_in_pile", 1)):
+            ax.plot(cx, f["field/curve10_y"][:], "w-", label="speed > 1.1 bulk")
+            ax.plot(cx, f["field/curve50_y"][:], "r-", label="speed > 1.5 bulk")
+            ax.legend(loc="upper right")
+        else:
+            ax.text(0.5, 0.95, "pile too low for the bulk band (1.5a..2.5a above the opening):\n"
+                    "no bulk speed, no 10% / 50% curves", ha="center", va="top", color="w", fontsize=8,
+                    transform=ax.transAxes)
         ax.set_xlabel("x (d)")
         ax.set_ylabel("y (d)")
-        ax.legend(loc="upper right")
         ax.set_title("velocity field, " + title)
         save(fig, "velocity_field.png")
 

@@ -7,10 +7,12 @@ reads OUT/study.h5 and writes, like the study's figures:
   flow_rate.png        W against a - d on log-log axes, power-law fit per series (solid)
                        and Beverloo fit (dashed)
   packing.png          packing fraction at the opening against a, with B (1 - C exp(-a/L))
-  exit_profiles.png    h = v^2/2g against x for every opening (one panel per series)
+  exit_profiles.png    h = v^2/2g against x for every opening (one panel per series), with
+                       the seed-to-seed standard deviation as bars
   exit_collapse.png    the same against x/a (left) and h/a against x/a (right), with the
                        parabola and A (1 - B exp(-C (|X| - 1))) fits
-  velocity_fields.png  time- and seed-averaged speed maps of the first series' openings
+  velocity_fields.png  time- and seed-averaged speed maps for a = 14 and 22 (else the two
+                       largest openings) at every series, colour bar, 10% / 50% curves
   centreline.png       a_y = v_y dv_y/dy along the centre line against y
   stress.png           sigma_yy during the drain against height (when the runs measured it)
 Needs python3-matplotlib, python3-h5py and python3-numpy (Debian packages).
@@ -50,8 +52,9 @@ def save(fig, out, name):
     plt.close(fig)
 
 
-def per_opening_panels(series, xkey, ykey, xlabel, ylabel, out, name):
-    """One panel per series, one line per opening (exit profiles, centre line)."""
+def per_opening_panels(series, xkey, ykey, xlabel, ylabel, out, name, errkey=None):
+    """One panel per series, one line per opening (exit profiles, centre line); with
+    errkey, error bars from that dataset."""
     n = len(series)
     fig, axes = plt.subplots(1, max(n, 1), figsize=(4 * max(n, 1), 3.5), squeeze=False)
     for i, s in enumerate(series):
@@ -59,13 +62,57 @@ def per_opening_panels(series, xkey, ykey, xlabel, ylabel, out, name):
         pts = s["points"]
         for k in sorted(pts.keys(), key=int):
             p = pts[k]
-            if xkey in p:
+            if xkey in p and errkey and errkey in p:
+                ax.errorbar(p[xkey][:], p[ykey][:], yerr=p[errkey][:], fmt="-", capsize=1.5, elinewidth=0.6,
+                            label="a = %g" % p.attrs["opening"])
+            elif xkey in p:
                 ax.plot(p[xkey][:], p[ykey][:], "-", label="a = %g" % p.attrs["opening"])
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         ax.set_title(text(s.attrs["label"]), fontsize=9)
         ax.legend(fontsize=6)
     save(fig, out, name)
+
+
+def field_openings(series):
+    """The openings drawn in velocity_fields.png: 14 and 22 when swept, else the two largest."""
+    openings = sorted({float(s["points"][k].attrs["opening"]) for s in series for k in s["points"].keys()})
+    pick = [a for a in (14.0, 22.0) if a in openings]
+    return pick if len(pick) == 2 else openings[-2:]
+
+
+def velocity_fields(series, out):
+    """Seed-averaged speed maps, one row per series (every mu_W), one column per chosen
+    opening, with a colour bar and the 10% / 50% curves; where the pile was too low
+    for the bulk band the panel says so instead of drawing curves."""
+    openings = field_openings(series)
+    fig, axes = plt.subplots(len(series), len(openings), figsize=(4.2 * len(openings), 3.6 * len(series)),
+                             squeeze=False)
+    for i, s in enumerate(series):
+        by_a = {float(s["points"][k].attrs["opening"]): s["points"][k] for k in s["points"].keys()}
+        for j, a in enumerate(openings):
+            ax = axes[i][j]
+            ax.set_title("%s, a = %g" % (text(s.attrs["label"]), a), fontsize=8)
+            p = by_a.get(a)
+            if p is None or "field_speed" not in p:
+                ax.text(0.5, 0.5, "not run", ha="center", transform=ax.transAxes)
+                continue
+            sp = p["field_speed"][:]
+            cell = float(p.attrs["field_cell"])
+            im = ax.imshow(sp, origin="lower", extent=(0, sp.shape[1] * cell, 0, sp.shape[0] * cell),
+                           aspect="equal", cmap="viridis")
+            fig.colorbar(im, ax=ax, label="|<v>| (d / tau)", shrink=0.8)
+            if int(p.attrs.get("field_band_in_pile", 0)):
+                cx = p["field_curve_x"][:]
+                ax.plot(cx, p["field_curve10_y"][:], "w-", lw=1, label="> 1.1 bulk")
+                ax.plot(cx, p["field_curve50_y"][:], "r-", lw=1, label="> 1.5 bulk")
+                ax.legend(fontsize=6, loc="upper right")
+            else:
+                ax.text(0.5, 0.92, "pile too low for the bulk band\n(1.5a..2.5a): no curves", ha="center",
+                        va="top", fontsize=7, color="w", transform=ax.transAxes)
+            ax.set_xlabel("x (d)")
+            ax.set_ylabel("y (d)")
+    save(fig, out, "velocity_fields.png")
 
 
 def main(out):
@@ -116,7 +163,7 @@ def main(out):
         save(fig, out, "packing.png")
 
         per_opening_panels(series, "exit_x", "exit_h", "x from the opening centre", "h = v^2 / 2g", out,
-                           "exit_profiles.png")
+                           "exit_profiles.png", errkey="exit_h_sd")
 
         fig, axes = plt.subplots(n, 2, figsize=(9, 3.2 * n), squeeze=False)
         for i, s in enumerate(series):
@@ -144,22 +191,7 @@ def main(out):
         save(fig, out, "exit_collapse.png")
 
         if n:
-            pts = series[0]["points"]
-            keys = sorted(pts.keys(), key=int)
-            fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3.5), squeeze=False)
-            for j, k in enumerate(keys):
-                p = pts[k]
-                ax = axes[0][j]
-                if "field_speed" in p:
-                    sp = p["field_speed"][:]
-                    cell = float(p.attrs["field_cell"])
-                    ax.imshow(sp, origin="lower", extent=(0, sp.shape[1] * cell, 0, sp.shape[0] * cell),
-                              aspect="equal", cmap="viridis")
-                ax.set_title("a = %g" % p.attrs["opening"], fontsize=8)
-                ax.set_xlabel("x")
-            axes[0][0].set_ylabel("y")
-            fig.suptitle("speed, %s" % text(series[0].attrs["label"]), fontsize=9)
-            save(fig, out, "velocity_fields.png")
+            velocity_fields(series, out)
 
         per_opening_panels(series, "centre_y", "centre_ay", "y", "a_y on the centre line", out, "centreline.png")
         if any("stress_y" in s["points"][k] for s in series for k in s["points"].keys()):

@@ -1,10 +1,10 @@
 // Host-side analysis of hopper measurements: fits and unit conversions.
 #pragma once
 
-#include "kdem/scene.hpp"
-
 #include <cstdint>
 #include <vector>
+
+#include "kdem/scene.hpp"
 
 namespace kdem {
 
@@ -28,8 +28,8 @@ struct FlowFit {
   double t_begin = 0, t_end = 0;  // the window used
   int points = 0;
 };
-FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from, double to,
-                      int batches = 10);
+FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from,
+                      double to, int batches = 10);
 
 // Batch means for the rate of a falling count N(t) (samples in time order): the
 // samples' intervals are split into `batches` runs of consecutive intervals (as
@@ -43,6 +43,21 @@ struct BatchMeans {
   int batches = 0;
 };
 BatchMeans flow_rate_batch_means(const std::vector<double>& t, const std::vector<double>& n, int batches);
+
+// The velocity field's bulk speed and its 10% / 50% curves (docs/hopper.md,
+// "Velocity field"). speed and count are ny x nx, row-major, cells of side
+// `cell` from y = 0. The bulk band is 1.5 a <= y < 2.5 a (clipped to the field);
+// it is in the pile when its mean count per cell is at least half the densest
+// row's; otherwise (a pile too low for the band: the band would sit at the free
+// surface) band_in_pile is false and the bulk speed and curves are NaN.
+struct SpeedCurves {
+  double bulk_speed = 0;
+  bool band_in_pile = false;
+  double band_occupancy = 0;  // band's mean count per cell / the densest row's
+  std::vector<double> curve_x, curve10, curve50;
+};
+SpeedCurves speed_curves(const std::vector<double>& speed, const std::vector<double>& count, int nx, int ny,
+                         double cell, double opening);
 
 // (dN/dt)_i = (N_{i+1} - N_{i-1}) / (t_{i+1} - t_{i-1}); ends one-sided.
 std::vector<double> central_derivative(const std::vector<double>& t, const std::vector<double>& n);

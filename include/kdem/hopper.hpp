@@ -1,20 +1,20 @@
 // The hopper study run: build, fill, settle, drain, measure (docs/hopper.md).
 #pragma once
 
-#include "kdem/io.hpp"
-#include "kdem/scene.hpp"
-
 #include <cstdint>
 #include <functional>
 #include <string>
 #include <vector>
+
+#include "kdem/io.hpp"
+#include "kdem/scene.hpp"
 
 namespace kdem {
 
 struct HopperBuild {
   HostParticles particles;  // frozen base (type 2) first, then the fill (type 1)
   int base_count = 0;
-  int inserted = 0;         // fill spheres before overlap deletion
+  int inserted = 0;  // fill spheres before overlap deletion
 };
 
 // Frozen base with a centred opening of clear width `opening`, and the random

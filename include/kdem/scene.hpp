@@ -1,14 +1,14 @@
 // A scene: everything one `kdem run` needs, parsed from TOML with strict key checks.
 #pragma once
 
-#include "kdem/types.hpp"
-
 #include <array>
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include "kdem/types.hpp"
 
 namespace kdem {
 
@@ -20,12 +20,12 @@ class InputError : public std::runtime_error {
 
 struct RunConfig {
   double dt = 1e-4;
-  bool dt_auto = false;        // run.dt = "auto": dt_fraction of the contact time
-  double dt_fraction = 0.02;   // 1/50 of the Hertz contact time (the study's choice)
-  double max_speed = 0.0;      // expected largest impact speed; 0: estimated
-  bool force_dt = false;       // run a dt above the stable limit anyway
+  bool dt_auto = false;            // run.dt = "auto": dt_fraction of the contact time
+  double dt_fraction = 0.02;       // 1/50 of the Hertz contact time (the study's choice)
+  double max_speed = 0.0;          // expected largest impact speed; 0: estimated
+  bool force_dt = false;           // run a dt above the stable limit anyway
   bool specialize_kernels = true;  // kernels specialised to the scene (false: general ones)
-  double time = 0.0;           // simulated duration (tau); > 0 sets steps = ceil(time / dt)
+  double time = 0.0;               // simulated duration (tau); > 0 sets steps = ceil(time / dt)
   std::int64_t steps = 0;
   std::uint64_t seed = 1;
   int thermo_every = 1000;  // log line interval (steps)
@@ -57,7 +57,7 @@ struct OutputConfig {
   std::string dir = "out";
   std::string dump;  // empty: no dump
   std::int64_t dump_every = 1000;
-  std::string final_data;  // empty: none; else a LAMMPS data file of the end state
+  std::string final_data;             // empty: none; else a LAMMPS data file of the end state
   std::int64_t checkpoint_every = 0;  // steps between checkpoints (0: only on signals)
   bool snapshots_h5 = false;          // also write HDF5+XDMF particle snapshots at dump_every
 };
@@ -69,44 +69,44 @@ struct HopperConfig {
   double height = 460.0;
   double depth = 1.2;
   double opening = 14.0;
-  std::int64_t fill = 45000;      // spheres inserted before overlap deletion
+  std::int64_t fill = 45000;  // spheres inserted before overlap deletion
   double diameter = 1.0;
   double density = 1.9098593171027443;  // 6/pi: mass 1 for d = 1
-  double mu_wall = 0.3;           // front/back planes z = 0, depth
-  double mu_side = 0.3;           // side planes x = 0, width
-  double band_height = 0.0;       // friction band above the base on front/back walls (0: none)
+  double mu_wall = 0.3;                 // front/back planes z = 0, depth
+  double mu_side = 0.3;                 // side planes x = 0, width
+  double band_height = 0.0;             // friction band above the base on front/back walls (0: none)
   double band_mu = 0.3;
-  double base_spacing = 0.25;     // centre spacing of the frozen base spheres
-  double settle_ke = 1e-12;       // mean kinetic energy per sphere that ends settling
+  double base_spacing = 0.25;       // centre spacing of the frozen base spheres
+  double settle_ke = 1e-12;         // mean kinetic energy per sphere that ends settling
   double settle_max_time = 1000.0;  // cap on settling (tau); reported if reached
   std::int64_t settle_check_every = 1000;
   // Settling also ends when the mean KE per sphere has made no new minimum for
   // this long (tau): the pile is as still as this contact law lets it get (0: off).
   double settle_window = 0.0;
-  bool settle_quench = false;     // zero every velocity and spin when settling ends
+  bool settle_quench = false;  // zero every velocity and spin when settling ends
   // false: the base spheres are put in only when the drain starts; the pile
   // settles on the temporary floor alone, so every opening can drain it
   // (OUT/settled.h5 is written at the end of settling).
   bool settle_base = true;
-  bool settle_only = false;       // stop after settling (needs settle_base = false)
-  std::string pile;               // start the drain from this settled.h5 (no fill, no settle)
-  double outlet_drop = 1.0;       // spheres below y = -outlet_drop leave
-  double clog_time = 20.0;        // no sphere left for this long (tau): clogged
-  double drain_max_time = 1e6;    // cap on draining (tau)
+  bool settle_only = false;          // stop after settling (needs settle_base = false)
+  std::string pile;                  // start the drain from this settled.h5 (no fill, no settle)
+  double outlet_drop = 1.0;          // spheres below y = -outlet_drop leave
+  double clog_time = 20.0;           // no sphere left for this long (tau): clogged
+  double drain_max_time = 1e6;       // cap on draining (tau)
   double drain_stop_fraction = 0.0;  // stop once N/N0 falls below this (0: drain fully)
   // Stop once the flow rate's batch-means relative standard error is below this
   // and the steady window has lasted flow_rate_min_time (0: off).
   double flow_rate_rel_err = 0.0;
-  double flow_rate_min_time = 20.0;   // tau
+  double flow_rate_min_time = 20.0;     // tau
   std::int64_t flow_rate_batches = 10;  // batch means over this many equal batches
   std::int64_t sample_every = 1000;     // N(t) interval (steps)
   std::int64_t packing_every = 10000;   // packing-fraction samples (steps)
   std::int64_t field_every = 100;       // velocity / exit samples (steps)
-  double field_cell = 1.0;        // coarse-graining cell side (0.25 or 1)
-  double field_height = 60.0;     // the lower hopper: 0 <= y < field_height
+  double field_cell = 1.0;              // coarse-graining cell side (0.25 or 1)
+  double field_height = 60.0;           // the lower hopper: 0 <= y < field_height
   double exit_bin = 0.25;
-  double steady_from = 0.85;      // steady window: fill fraction from ... (see docs)
-  double steady_to = 0.25;        // ... down to
+  double steady_from = 0.85;         // steady window: fill fraction from ... (see docs)
+  double steady_to = 0.25;           // ... down to
   std::int64_t stress_every = 1000;  // slab-stress samples (steps; 0: off)
   double stress_slab = 1.0;          // slab height of the stress profile
 };
@@ -139,7 +139,8 @@ struct Scene {
 // InputError naming the offending key or file.
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides);
 // The same from text; `source` names it in messages and anchors relative paths.
-Scene load_scene_text(const std::string& text, const std::string& source, const std::vector<std::string>& overrides);
+Scene load_scene_text(const std::string& text, const std::string& source,
+                      const std::vector<std::string>& overrides);
 
 // The scene `kdem run` runs without arguments: a reduced hopper (docs/hopper.md).
 extern const char* const kDefaultSceneToml;

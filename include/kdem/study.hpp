@@ -2,14 +2,13 @@
 // (resumably), and analysed into the study's tables and figures (docs/study.md).
 #pragma once
 
-#include "kdem/scene.hpp"
-
-#include <nlohmann/json_fwd.hpp>
-
 #include <cstdint>
+#include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <utility>
 #include <vector>
+
+#include "kdem/scene.hpp"
 
 namespace kdem {
 
@@ -21,11 +20,11 @@ struct StudyAxis {
 
 struct StudyReplica {
   int index = 0;
-  std::string name;                                      // folder name under OUT/replicas
+  std::string name;                                           // folder name under OUT/replicas
   std::vector<std::pair<std::string, std::string>> settings;  // axis key -> TOML literal
-  std::vector<std::string> overrides;                    // every override that makes its scene
-  Scene scene;                                           // output.dir = OUT/replicas/<name>
-  int pile = -1;                                         // its shared pile in Study::piles (-1: none)
+  std::vector<std::string> overrides;                         // every override that makes its scene
+  Scene scene;                                                // output.dir = OUT/replicas/<name>
+  int pile = -1;                                              // its shared pile in Study::piles (-1: none)
 };
 
 // A filled and settled pile that the replicas differing only in the opening
@@ -39,11 +38,11 @@ struct StudyPile {
 };
 
 struct Study {
-  std::string source;                // the study file ("<...>" for embedded text)
+  std::string source;  // the study file ("<...>" for embedded text)
   std::string name;
-  std::string base_path;             // base scene file ("" = the embedded default hopper)
+  std::string base_path;                    // base scene file ("" = the embedded default hopper)
   std::vector<std::string> base_overrides;  // [scene] table and --set keys of the scene
-  std::vector<StudyAxis> axes;       // in key order
+  std::vector<StudyAxis> axes;              // in key order
   std::string out_dir;
   std::vector<StudyReplica> replicas;
   bool share_settle = true;
