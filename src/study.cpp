@@ -594,6 +594,11 @@ int run_study(const Study& st) {
   execution["piles"] = st.piles.size();
   execution["plan"] = plan;
   execution["actual"] = actual_cost(st);
+  if (!plan.is_null())
+    std::fprintf(stderr, "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
+                 plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+                 execution["actual"]["particle_steps"].get<double>(),
+                 execution["actual"]["wall_seconds"].get<double>() / 3600.0);
   execution["share_settle"] = st.share_settle;
   execution["batches"] = batches;
   execution["batch_particle_steps_per_second"] = batch_wall > 0 ? batch_steps / batch_wall : 0.0;

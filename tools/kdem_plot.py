@@ -113,9 +113,9 @@ def main(out):
             ax.plot(cx, f["field/curve50_y"][:], "r-", label="speed > 1.5 bulk")
             ax.legend(loc="upper right")
         else:
-            ax.text(0.5, 0.95, "pile too low for the bulk band (1.5a..2.5a above the opening):\n"
-                    "no bulk speed, no 10% / 50% curves", ha="center", va="top", color="w", fontsize=8,
-                    transform=ax.transAxes)
+            ax.text(0.5, 0.97, "pile too low for the bulk band (1.5a..2.5a above the opening):\n"
+                    "no bulk speed, no 10% / 50% curves", ha="center", va="top", fontsize=8,
+                    transform=ax.transAxes, bbox=dict(facecolor="white", alpha=0.8, edgecolor="none"))
         ax.set_xlabel("x (d)")
         ax.set_ylabel("y (d)")
         ax.set_title("velocity field, " + title)

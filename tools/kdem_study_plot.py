@@ -86,8 +86,8 @@ def velocity_fields(series, out):
     opening, with a colour bar and the 10% / 50% curves; where the pile was too low
     for the bulk band the panel says so instead of drawing curves."""
     openings = field_openings(series)
-    fig, axes = plt.subplots(len(series), len(openings), figsize=(4.2 * len(openings), 3.6 * len(series)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(series), len(openings), figsize=(4.6 * len(openings), 3.6 * len(series)),
+                             squeeze=False, constrained_layout=True)
     for i, s in enumerate(series):
         by_a = {float(s["points"][k].attrs["opening"]): s["points"][k] for k in s["points"].keys()}
         for j, a in enumerate(openings):
@@ -108,8 +108,9 @@ def velocity_fields(series, out):
                 ax.plot(cx, p["field_curve50_y"][:], "r-", lw=1, label="> 1.5 bulk")
                 ax.legend(fontsize=6, loc="upper right")
             else:
-                ax.text(0.5, 0.92, "pile too low for the bulk band\n(1.5a..2.5a): no curves", ha="center",
-                        va="top", fontsize=7, color="w", transform=ax.transAxes)
+                ax.text(0.5, 0.97, "pile too low for the bulk band\n(1.5a..2.5a): no 10% / 50% curves",
+                        ha="center", va="top", fontsize=7, transform=ax.transAxes,
+                        bbox=dict(facecolor="white", alpha=0.8, edgecolor="none"))
             ax.set_xlabel("x (d)")
             ax.set_ylabel("y (d)")
     save(fig, out, "velocity_fields.png")
