@@ -80,13 +80,11 @@ add_library(kdem_core STATIC
   src/reference.cpp
   src/run.cpp
   src/scene.cpp
+  src/scripts.cpp
   src/snapshot.cpp
   src/stability.cpp
   src/stress.cpp
   src/study.cpp)
-# kdem study draws its figures with this script (python3 + matplotlib + h5py).
-set_source_files_properties(src/study.cpp PROPERTIES COMPILE_DEFINITIONS
-  "KDEM_STUDY_PLOT_SCRIPT=\"${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_study_plot.py\"")
 target_include_directories(kdem_core PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include
   ${CMAKE_CURRENT_SOURCE_DIR})
@@ -97,18 +95,43 @@ target_compile_definitions(kdem_core PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINI
 target_link_libraries(kdem_core PUBLIC Kokkos::kokkos ${HDF5_C_LIBRARIES}
   PRIVATE nlohmann_json::nlohmann_json Eigen3::Eigen kdem_warnings)
 
+# Every header compiles on its own: one translation unit per header that includes
+# only it (built with everything else, so a header that leans on an include it
+# does not make fails the build).
+file(GLOB KDEM_HEADERS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/include/kdem/*.hpp
+     ${CMAKE_CURRENT_SOURCE_DIR}/kernels/*.hpp ${CMAKE_CURRENT_SOURCE_DIR}/src/*.hpp)
+set(KDEM_HEADER_TUS "")
+foreach(header ${KDEM_HEADERS})
+  file(RELATIVE_PATH rel ${CMAKE_CURRENT_SOURCE_DIR} ${header})
+  string(REGEX REPLACE "^include/" "" inc ${rel})
+  string(REPLACE "/" "_" stem ${rel})
+  set(tu ${CMAKE_CURRENT_BINARY_DIR}/header_check/${stem}.cpp)
+  file(CONFIGURE OUTPUT ${tu} CONTENT "#include \"${inc}\"\n")
+  list(APPEND KDEM_HEADER_TUS ${tu})
+endforeach()
+add_library(kdem_header_check OBJECT ${KDEM_HEADER_TUS})
+target_include_directories(kdem_header_check SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS}
+                                                            ${HDF5_INCLUDE_DIRS})
+target_link_libraries(kdem_header_check PRIVATE kdem_core nlohmann_json::nlohmann_json Eigen3::Eigen
+                                                kdem_warnings)
+
 add_executable(kdem apps/kdem.cpp)
 target_link_libraries(kdem PRIVATE kdem_core CLI11::CLI11 kdem_warnings)
-# `kdem plot` needs a Python with h5py and matplotlib: Debian's (scripts/setup.sh
-# installs them there), not whichever python3 comes first on PATH.
+# The plots need a Python with h5py and matplotlib: Debian's (scripts/setup.sh
+# installs them there), not whichever python3 comes first on PATH. The scripts are
+# found installed beside the binary (share/kdem/tools) or else in this source tree
+# (src/scripts.cpp).
 find_program(KDEM_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT KDEM_PYTHON)
   find_program(KDEM_PYTHON python3)
 endif()
-set_property(SOURCE src/study.cpp APPEND PROPERTY COMPILE_DEFINITIONS "KDEM_PYTHON=\"${KDEM_PYTHON}\"")
-target_compile_definitions(kdem PRIVATE KDEM_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_plot.py"
-                                        KDEM_ACCURACY_PLOT_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/tools/kdem_accuracy_plot.py"
-                                        KDEM_PYTHON="${KDEM_PYTHON}")
+set_source_files_properties(src/scripts.cpp PROPERTIES COMPILE_DEFINITIONS
+  "KDEM_PYTHON=\"${KDEM_PYTHON}\";KDEM_SOURCE_TOOLS_DIR=\"${CMAKE_CURRENT_SOURCE_DIR}/tools\"")
+
+include(GNUInstallDirs)
+install(TARGETS kdem RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(PROGRAMS tools/kdem_plot.py tools/kdem_accuracy_plot.py tools/kdem_study_plot.py
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/kdem/tools)
 
 if(KDEM_BUILD_TESTS)
   enable_testing()

@@ -3,7 +3,9 @@
 //   kdem run --resume OUT                                  (continue from OUT/checkpoint.h5)
 //   kdem plot OUT                                          (PNG figures of a hopper run)
 //   kdem accuracy [FILE.toml] [--set section.key=value ...] (work-precision report)
+//   kdem study STUDY.toml [--plan] [--set key=value ...]   (a sweep of hoppers and its fits)
 //   kdem version
+// Arguments that start with --kokkos- go to Kokkos; every other one to kdem.
 #include <CLI/CLI.hpp>
 #include <Kokkos_Core.hpp>
 #include <cstdio>
@@ -17,45 +19,20 @@
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
+#include "kdem/scripts.hpp"
 #include "kdem/study.hpp"
 
-#ifndef KDEM_PLOT_SCRIPT
-#define KDEM_PLOT_SCRIPT ""
-#endif
-#ifndef KDEM_ACCURACY_PLOT_SCRIPT
-#define KDEM_ACCURACY_PLOT_SCRIPT ""
-#endif
-#ifndef KDEM_PYTHON
-#define KDEM_PYTHON "python3"
-#endif
-
 namespace {
-
-std::string shell_quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
-
-// Runs one of the plotting scripts on an output folder with the Python found at
-// build time (or $KDEM_PYTHON); returns the script's exit status.
-int run_python_script(const char* script_path, const std::string& out_dir) {
-  namespace fs = std::filesystem;
-  // The plotting script lives beside the binary when installed, else in the source tree.
-  fs::path script = fs::path(script_path);
-  if (!fs::exists(script)) throw kdem::InputError("plot script not found at " + script.string());
-  const char* python = std::getenv("KDEM_PYTHON");  // override the interpreter found at build time
-  const std::string cmd = shell_quote(python && *python ? python : KDEM_PYTHON) + " " +
-                          shell_quote(script.string()) + " " + shell_quote(out_dir);
-  const int status = std::system(cmd.c_str());
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
-}
 
 int run_plot(const std::string& out_dir) {
   namespace fs = std::filesystem;
   if (!fs::exists(fs::path(out_dir) / "run.h5"))
     throw kdem::InputError("kdem plot " + out_dir + ": no run.h5 there (run a hopper scene first)");
-  return run_python_script(KDEM_PLOT_SCRIPT, out_dir);
+  if (kdem::plot_script("kdem_plot.py").empty())
+    throw kdem::InputError(
+        "kdem plot: tools/kdem_plot.py is neither installed beside the binary "
+        "(share/kdem/tools) nor in the source tree it was built from");
+  return kdem::run_plot_script("kdem_plot.py", out_dir);
 }
 
 // The report's tables first, then the figure: without Python or matplotlib the
@@ -67,24 +44,52 @@ int run_accuracy(const std::string& file, const std::vector<std::string>& overri
   const std::string& out = config.scene.output.dir;
   std::fprintf(stderr, "kdem accuracy: %zu rows -> %s/accuracy.csv, %s/accuracy.md, %s/summary.json\n",
                report.rows.size(), out.c_str(), out.c_str(), out.c_str());
-  if (run_python_script(KDEM_ACCURACY_PLOT_SCRIPT, out) != 0) {
+  if (kdem::run_plot_script("kdem_accuracy_plot.py", out) != 0) {
     std::fprintf(stderr,
                  "kdem accuracy: %s/accuracy.png NOT written: the plot needs Python 3 with matplotlib "
                  "(interpreter %s; set KDEM_PYTHON to another); the CSV, markdown and JSON are complete\n",
-                 out.c_str(), std::getenv("KDEM_PYTHON") ? std::getenv("KDEM_PYTHON") : KDEM_PYTHON);
+                 out.c_str(), kdem::python_interpreter().c_str());
     return 1;
   }
   std::fprintf(stderr, "kdem accuracy: %s/accuracy.png\n", out.c_str());
   return 0;
 }
 
+// The command line split in two: Kokkos' own --kokkos-* arguments (with argv[0])
+// and kdem's. Kokkos::initialize reads --help too and prints its own help block,
+// so it must never see kdem's arguments.
+struct SplitArgs {
+  std::vector<char*> kokkos, kdem;
+};
+SplitArgs split_args(int argc, char** argv) {
+  SplitArgs out;
+  out.kokkos.push_back(argv[0]);
+  out.kdem.push_back(argv[0]);
+  for (int i = 1; i < argc; ++i)
+    (std::string(argv[i]).rfind("--kokkos-", 0) == 0 ? out.kokkos : out.kdem).push_back(argv[i]);
+  return out;
+}
+
+const char* const kSubcommands[] = {"run", "plot", "accuracy", "study", "version"};
+
+// A first argument that is neither an option nor a subcommand: say which one was
+// meant to be a subcommand (CLI11 would only say that one is required).
+bool unknown_subcommand(const std::vector<char*>& args) {
+  if (args.size() < 2 || args[1][0] == '-') return false;
+  for (const char* name : kSubcommands)
+    if (std::string(args[1]) == name) return false;
+  std::fprintf(stderr,
+               "kdem: unknown subcommand '%s' (one of: run, plot, accuracy, study, version; "
+               "kdem --help lists them)\n",
+               args[1]);
+  return true;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  // Without a binding policy Kokkos warns at start; leave threads unbound unless
-  // the user chose otherwise (several kdem processes may share the cores).
-  setenv("OMP_PROC_BIND", "false", 0);
-  Kokkos::ScopeGuard kokkos(argc, argv);
+  SplitArgs args = split_args(argc, argv);
+  if (unknown_subcommand(args.kdem)) return 2;
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   app.require_subcommand(1);
   std::string scene_path, resume_dir, plot_dir;
@@ -113,10 +118,20 @@ int main(int argc, char** argv) {
                   "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
   auto* version = app.add_subcommand("version", "print version, backend and threads");
   try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
+    app.parse(static_cast<int>(args.kdem.size()), args.kdem.data());
+  } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    app.exit(e);  // prints what was wrong
+    return 2;     // bad input, like every other
   }
+  // Without a binding policy Kokkos warns at start; leave threads unbound unless
+  // the user chose otherwise (several kdem processes may share the cores).
+  setenv("OMP_PROC_BIND", "false", 0);
+  int kokkos_argc = static_cast<int>(args.kokkos.size());
+  Kokkos::ScopeGuard kokkos(kokkos_argc, args.kokkos.data());
   try {
     if (*version) {
       const auto info = kdem::runtime_info();

@@ -30,8 +30,9 @@ struct ContactForce {
 
 // The Coulomb limit |Ft| <= mu |Fn| with LAMMPS' rescale of the stored shear.
 // Compared squared so that sticking contacts need no sqrt.
-KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2, double fn_abs,
-                                          const double vtr[3], double s[3], double fs[3]) {
+KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2,
+                                               double fn_abs, const double vtr[3], double s[3],
+                                               double fs[3]) {
   const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
   const double fn = c.mu * fn_abs;
   if (fs2 > fn * fn) {
@@ -50,9 +51,6 @@ KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, double da
   }
 }
 
-// Evaluates the contact and updates the stored shear `s` (orientation i relative
-// to its partner) exactly as LAMMPS does: increment, projection onto the tangent
-// plane, Coulomb rescale. `update_history` is false during run set-up.
 // The normal part of the law (shared by the frictional and frictionless pair
 // variants, so both compute the normal force with the same operations).
 struct PairNormal {
@@ -76,7 +74,8 @@ KOKKOS_FORCEINLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c,
 // Frictionless contact (mu = 0 everywhere): LAMMPS' tangential force is then
 // exactly zero (the Coulomb limit rescales it to 0), so only the normal part is
 // evaluated and no history is kept. The force equals hertz_history's with mu = 0.
-KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c, const ContactGeometry& g) {
+KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c,
+                                                            const ContactGeometry& g) {
   const PairNormal n = hertz_pair_normal(c, g);
   ContactForce out;
   out.overlap = n.overlap;
@@ -87,8 +86,11 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams&
   return out;
 }
 
+// Evaluates the contact and updates the stored shear `s` (orientation i relative
+// to its partner) exactly as LAMMPS does: increment, projection onto the tangent
+// plane, Coulomb rescale. `update_history` is false during run set-up.
 KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
-                                                  const ContactGeometry& g, double s[3]) {
+                                                       const ContactGeometry& g, double s[3]) {
   const PairNormal n = hertz_pair_normal(c, g);
   const double r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
   const double overlap = n.overlap, polyhertz = n.polyhertz, ccel = n.ccel;
@@ -137,9 +139,9 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, d
 // force is exactly zero, so neither the spin nor the history `s` is used.
 template <int a, bool Friction>
 KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
-                                                        bool update_history, double dist, double radius,
-                                                        double mass, const double v[3], const double wsum[3],
-                                                        double s[3]) {
+                                                             bool update_history, double dist, double radius,
+                                                             double mass, const double v[3],
+                                                             const double wsum[3], double s[3]) {
   constexpr int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
   constexpr int cc = b == 2 ? 0 : b + 1;
   const double rsq = dist * dist;
@@ -190,8 +192,8 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams
 // Runtime-axis entry point: one switch, then the constant-axis kernel above.
 template <bool Friction>
 KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double dt, bool update_history,
-                                                int axis, double dist, double radius, double mass,
-                                                const double v[3], const double wsum[3], double s[3]) {
+                                                     int axis, double dist, double radius, double mass,
+                                                     const double v[3], const double wsum[3], double s[3]) {
   switch (axis) {
     case 0:
       return hertz_history_plane<0, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);

@@ -3,11 +3,11 @@
 // floating-point totals, so outputs are bit-identical for any thread count.
 #pragma once
 
-#include "kdem/particles.hpp"
-
 #include <Kokkos_Core.hpp>
 #include <cstdint>
 #include <vector>
+
+#include "kdem/particles.hpp"
 
 namespace kdem {
 namespace kernels {
@@ -22,11 +22,13 @@ KOKKOS_INLINE_FUNCTION long long to_fixed(double v) {
 // Sum of value(i) for i < n: blocks of 256 summed in order on the device, block
 // sums in order on the host. Independent of the thread count.
 template <class ExecSpace, class MemorySpace, class Value>
-double deterministic_sum(const char* label, int n, const Value& value, Kokkos::View<double*, MemorySpace>& blocks) {
+double deterministic_sum(const char* label, int n, const Value& value,
+                         Kokkos::View<double*, MemorySpace>& blocks) {
   constexpr int kBlock = 256;
   const int nb = (n + kBlock - 1) / kBlock;
   if (static_cast<int>(blocks.extent(0)) < nb)
-    blocks = Kokkos::View<double*, MemorySpace>(Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string("kdem::sum_blocks")), nb);
+    blocks = Kokkos::View<double*, MemorySpace>(
+        Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string("kdem::sum_blocks")), nb);
   auto b = blocks;
   Kokkos::parallel_for(
       label, Kokkos::RangePolicy<ExecSpace>(0, nb), KOKKOS_LAMBDA(const int blk) {
@@ -35,7 +37,8 @@ double deterministic_sum(const char* label, int n, const Value& value, Kokkos::V
         for (int i = blk * kBlock; i < end; ++i) s += value(i);
         b(blk) = s;
       });
-  auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), Kokkos::subview(b, Kokkos::make_pair(0, nb)));
+  auto host =
+      Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), Kokkos::subview(b, Kokkos::make_pair(0, nb)));
   double total = 0.0;
   for (int k = 0; k < nb; ++k) total += host(k);
   return total;
@@ -43,23 +46,23 @@ double deterministic_sum(const char* label, int n, const Value& value, Kokkos::V
 
 // Geometry of the hopper measurements (docs/hopper.md).
 struct HopperProbe {
-  double xc;          // centre of the opening
-  double half_open;   // a / 2
+  double xc;                  // centre of the opening
+  double half_open;           // a / 2
   double box_lo_y, box_hi_y;  // the opening box in y
-  double exit_bin;    // x-bin width of exit profiles
+  double exit_bin;            // x-bin width of exit profiles
   int exit_bins;
-  double cell;        // velocity-field cell side
+  double cell;             // velocity-field cell side
   int field_nx, field_ny;  // cells over 0 <= x < width, 0 <= y < field_height
-  int centre_ny;      // 1x1 cells along the centre line, 0 <= y < centre_ny
-  double g;           // |gravity|
+  int centre_ny;           // 1x1 cells along the centre line, 0 <= y < centre_ny
+  double g;                // |gravity|
 };
 
 template <class MemorySpace>
 struct FlowAccumulators {
   using acc_view = Kokkos::View<long long*, MemorySpace>;
-  acc_view exit_count, exit_h;                      // per x-bin at the opening
-  acc_view field_count, field_vx, field_vy;         // per cell (row-major, x fastest)
-  acc_view centre_count, centre_vy;                 // per 1x1 cell along the centre line
+  acc_view exit_count, exit_h;               // per x-bin at the opening
+  acc_view field_count, field_vx, field_vy;  // per cell (row-major, x fastest)
+  acc_view centre_count, centre_vy;          // per 1x1 cell along the centre line
   void allocate(const HopperProbe& p) {
     exit_count = acc_view("kdem::exit_count", p.exit_bins);
     exit_h = acc_view("kdem::exit_h", p.exit_bins);

@@ -2,9 +2,9 @@
 // read by the host once per step (neighbour check, outlet, non-finite values).
 #pragma once
 
-#include "kdem/compat.hpp"
-
 #include <Kokkos_Core.hpp>
+
+#include "kdem/compat.hpp"
 
 namespace kdem {
 namespace kernels {
@@ -53,10 +53,10 @@ struct BoxOp {
 using BoxReducer = StructReducer<Box, BoxOp>;
 
 struct StepStatus {
-  double max_disp2;  // largest squared displacement since the last list build
-  int below_outlet;  // mobile particles below the outlet height
-  int non_finite;    // particles with a NaN/Inf position, velocity or spin
-  double max_overlap; // largest overlap / radius of the previous force evaluation
+  double max_disp2;    // largest squared displacement since the last list build
+  int below_outlet;    // mobile particles below the outlet height
+  int non_finite;      // particles with a NaN/Inf position, velocity or spin
+  double max_overlap;  // largest overlap / radius of the previous force evaluation
 };
 
 struct StepStatusOp {

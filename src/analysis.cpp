@@ -63,12 +63,12 @@ BatchMeans flow_rate_batch_means(const std::vector<double>& t, const std::vector
 }
 
 FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from,
-                      double to, int batches) {
+                      double to, int batches, double after) {
   FlowFit out;
   std::vector<double> ts, ns;
   for (std::size_t i = 0; i < t.size() && i < n.size(); ++i) {
     const double frac = n0 > 0 ? n[i] / n0 : 0.0;
-    if (frac <= from && frac >= to) {
+    if (in_steady_window(frac, t[i], from, to, after)) {
       ts.push_back(t[i]);
       ns.push_back(n[i]);
     }

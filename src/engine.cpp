@@ -605,7 +605,23 @@ std::size_t particle_bytes(const Particles& p) {
 }
 }  // namespace
 
-EngineFeatures Engine::features() const { return features(0); }
+// The union over the replicas, which is what chose the kernels: a feature is on
+// when any replica needs it; wall w is frictional when it is in any replica.
+EngineFeatures Engine::features() const {
+  EngineFeatures f = features_;
+  f.walls = 0;
+  f.outlet = false;
+  f.wall_friction.clear();
+  for (int r = 0; r < static_cast<int>(reps_.size()); ++r) {
+    const EngineFeatures one = features(r);
+    f.outlet = f.outlet || one.outlet;
+    f.walls = std::max(f.walls, one.walls);
+    f.wall_friction.resize(static_cast<std::size_t>(f.walls), false);
+    for (int w = 0; w < one.walls; ++w) f.wall_friction[w] = f.wall_friction[w] || one.wall_friction[w];
+  }
+  f.frictional_walls = static_cast<int>(std::count(f.wall_friction.begin(), f.wall_friction.end(), true));
+  return f;
+}
 
 EngineFeatures Engine::features(int r) const {
   const Replica& rep = reps_.at(r);

@@ -23,9 +23,13 @@ struct Handle {  // closes any HDF5 object id on scope exit
 template <class T>
 hid_t mem_type();
 template <>
-hid_t mem_type<double>() { return H5T_NATIVE_DOUBLE; }
+hid_t mem_type<double>() {
+  return H5T_NATIVE_DOUBLE;
+}
 template <>
-hid_t mem_type<std::int64_t>() { return H5T_NATIVE_INT64; }
+hid_t mem_type<std::int64_t>() {
+  return H5T_NATIVE_INT64;
+}
 
 template <class T>
 void write_dataset(hid_t file, const std::string& path, const std::vector<T>& data, std::size_t cols,
@@ -36,7 +40,8 @@ void write_dataset(hid_t file, const std::string& path, const std::vector<T>& da
   if (H5Lexists(file, path.c_str(), H5P_DEFAULT) > 0) H5Ldelete(file, path.c_str(), H5P_DEFAULT);
   Handle lcpl{H5Pcreate(H5P_LINK_CREATE), H5Pclose};
   H5Pset_create_intermediate_group(lcpl.id, 1);
-  Handle set{H5Dcreate2(file, path.c_str(), mem_type<T>(), space.id, lcpl.id, H5P_DEFAULT, H5P_DEFAULT), H5Dclose};
+  Handle set{H5Dcreate2(file, path.c_str(), mem_type<T>(), space.id, lcpl.id, H5P_DEFAULT, H5P_DEFAULT),
+             H5Dclose};
   if (set.id < 0) fail("cannot create dataset " + path, fname);
   if (!data.empty() && H5Dwrite(set.id, mem_type<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, data.data()) < 0)
     fail("cannot write dataset " + path, fname);
@@ -60,7 +65,8 @@ void write_attr(hid_t file, const std::string& obj, const std::string& name, hid
   if (H5Aexists_by_name(file, obj.c_str(), name.c_str(), H5P_DEFAULT) > 0)
     H5Adelete_by_name(file, obj.c_str(), name.c_str(), H5P_DEFAULT);
   Handle space{H5Screate(H5S_SCALAR), H5Sclose};
-  Handle a{H5Acreate_by_name(file, obj.c_str(), name.c_str(), type, space.id, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
+  Handle a{H5Acreate_by_name(file, obj.c_str(), name.c_str(), type, space.id, H5P_DEFAULT, H5P_DEFAULT,
+                             H5P_DEFAULT),
            H5Aclose};
   if (a.id < 0 || H5Awrite(a.id, type, value) < 0) fail("cannot write attribute " + obj + ":" + name, fname);
 }
@@ -103,19 +109,22 @@ void File::attr(const std::string& obj, const std::string& name, const std::stri
 }
 
 double File::attr_double(const std::string& obj, const std::string& name) const {
-  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+           H5Aclose};
   double v = 0;
   if (a.id < 0 || H5Aread(a.id, H5T_NATIVE_DOUBLE, &v) < 0) fail("no attribute " + obj + ":" + name, path_);
   return v;
 }
 std::int64_t File::attr_int(const std::string& obj, const std::string& name) const {
-  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+           H5Aclose};
   std::int64_t v = 0;
   if (a.id < 0 || H5Aread(a.id, H5T_NATIVE_INT64, &v) < 0) fail("no attribute " + obj + ":" + name, path_);
   return v;
 }
 std::string File::attr_string(const std::string& obj, const std::string& name) const {
-  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
+           H5Aclose};
   if (a.id < 0) fail("no attribute " + obj + ":" + name, path_);
   Handle type{H5Aget_type(a.id), H5Tclose};
   const std::size_t size = H5Tget_size(type.id);

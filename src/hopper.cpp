@@ -28,6 +28,7 @@
 #include "kdem/stability.hpp"
 #include "kdem/stress.hpp"
 #include "kernels/diagnostics.hpp"
+#include "src/run_summary.hpp"
 
 namespace fs = std::filesystem;
 
@@ -288,12 +289,32 @@ std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
   return std::vector<std::int64_t>(v.begin(), v.end());
 }
 
+// v with `digits` significant digits (printf's %g).
+std::string format_g(double v, int digits) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+  return buf;
+}
+
 // --- checkpoints -------------------------------------------------------------
+
+constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
 
 const char* kAccNames[] = {"exit_count",   "exit_h",    "field_count",    "field_vx",       "field_vy",
                            "centre_count", "centre_vy", "stress_contact", "stress_kinetic", "stress_mass"};
-// Positions of the stress sums in acc_list (and in the host copies of it).
-enum : std::size_t { kAccStressContact = 7, kAccStressKinetic = 8, kAccStressMass = 9 };
+// Positions of the sums in acc_list (and in the host copies of it), as in kAccNames.
+enum : std::size_t {
+  kAccExitCount = 0,
+  kAccExitH,
+  kAccFieldCount,
+  kAccFieldVx,
+  kAccFieldVy,
+  kAccCentreCount,
+  kAccCentreVy,
+  kAccStressContact,
+  kAccStressKinetic,
+  kAccStressMass
+};
 
 std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
   return {a.exit_count,   a.exit_h,    a.field_count, a.field_vx, a.field_vy,
@@ -390,7 +411,7 @@ void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& eng
   const fs::path tmp = out / "checkpoint.h5.tmp";
   {
     h5::File f(tmp.string(), h5::File::Mode::Create);
-    f.attr("/", "kind", std::string("kdem hopper checkpoint"));
+    f.attr("/", "kind", std::string(kCheckpointKind));
     write_scene_record(f, scene);
     write_settle_progress(f, hp);
     f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
@@ -648,19 +669,6 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
 }
 
 // The first fields of a hopper summary.json: build, scene, kind, seed, dt.
-nlohmann::json summary_header(const RuntimeInfo& info, const Scene& scene, const char* kind) {
-  nlohmann::json j;
-  j["kdem_version"] = info.kdem_version;
-  j["backend"] = info.backend;
-  j["kokkos_version"] = info.kokkos_version;
-  j["threads"] = info.threads;
-  j["scene"] = scene.source;
-  j["kind"] = kind;
-  j["seed"] = scene.run.seed;
-  j["dt"] = scene.run.dt;
-  return j;
-}
-
 void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
                    const RuntimeInfo& info, const Engine& engine, int replica, const HopperProgress& hp,
                    const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
@@ -669,7 +677,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
   const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
-                                    static_cast<int>(h.flow_rate_batches));
+                                    static_cast<int>(h.flow_rate_batches), h.steady_after);
   const std::vector<double> dndt = central_derivative(hp.t, hp.n);
   std::vector<double> frac(hp.n.size());
   for (std::size_t i = 0; i < frac.size(); ++i)
@@ -687,15 +695,16 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   std::vector<double> exit_x, exit_h, exit_n;
   for (int b = 0; b < pr.exit_bins; ++b) {
     exit_x.push_back(-pr.half_open + (b + 0.5) * pr.exit_bin);
-    exit_h.push_back(fixed_mean(acc[1][b], acc[0][b]));
-    exit_n.push_back(static_cast<double>(acc[0][b]));
+    exit_h.push_back(fixed_mean(acc[kAccExitH][b], acc[kAccExitCount][b]));
+    exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
   }
-  const FieldResult field = analyse_field(pr, h.opening, acc[2], acc[3], acc[4]);
+  const FieldResult field =
+      analyse_field(pr, h.opening, acc[kAccFieldCount], acc[kAccFieldVx], acc[kAccFieldVy]);
   std::vector<double> cy, cvy, cay, cn;
   for (int y = 0; y < pr.centre_ny; ++y) {
     cy.push_back(y + 0.5);
-    cvy.push_back(fixed_mean(acc[6][y], acc[5][y]));
-    cn.push_back(static_cast<double>(acc[5][y]));
+    cvy.push_back(fixed_mean(acc[kAccCentreVy][y], acc[kAccCentreCount][y]));
+    cn.push_back(static_cast<double>(acc[kAccCentreCount][y]));
   }
   for (int y = 0; y < pr.centre_ny; ++y) {  // a_y = v_y dv_y/dy, central differences in 1x1 cells
     const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
@@ -741,6 +750,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
                                                      {"exit_bin", h.exit_bin},
                                                      {"steady_from", h.steady_from},
                                                      {"steady_to", h.steady_to},
+                                                     {"steady_after", h.steady_after},
                                                      {"dt", dt},
                                                      {"skin", scene.neighbor.skin},
                                                      {"kn", scene.contact.kn},
@@ -842,6 +852,8 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     f.write("/final_state/x", x, 3);
     f.write("/final_state/v", v, 3);
     f.write("/final_state/omega", w, 3);
+    // output.final_data: the same end state (base included) as a LAMMPS data file.
+    if (!scene.output.final_data.empty()) write_lammps_data((out / scene.output.final_data).string(), s);
   }
   fs::rename(tmp, out / "run.h5");
 
@@ -1089,7 +1101,7 @@ class HopperReplica {
     } else if (hp_.phase == Phase::Drain) {
       drain_step(step);
     }
-    if (scene_.output.dump_every > 0 && step % scene_.output.dump_every == 0) write_snapshot(step);
+    if (step % scene_.output.dump_every == 0) write_snapshot(step);  // dump_every > 0: the parser
   }
 
   void checkpoint() {
@@ -1111,8 +1123,8 @@ class HopperReplica {
     fs::remove(out_ / "checkpoint.h5");
     // The run's summary, as in summary.json.
     const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to,
-                                      static_cast<int>(h.flow_rate_batches));
-    double phi = 0, phi_sd = 0;
+                                      static_cast<int>(h.flow_rate_batches), h.steady_after);
+    double phi = 0, phi_sd = 0;  // printed only with samples
     for (double v : hp_.pack_phi) phi += v;
     if (!hp_.pack_phi.empty()) phi /= hp_.pack_phi.size();
     for (double v : hp_.pack_phi) phi_sd += (v - phi) * (v - phi);
@@ -1124,13 +1136,20 @@ class HopperReplica {
     std::printf("  settle         %.4g tau, mean KE per sphere %.3g (%s)%s%s\n", hp_.settle_steps * dt_,
                 hp_.settle_ke, hp_.settle_reason.c_str(), h.pile.empty() ? "" : ", from pile ",
                 h.pile.c_str());
-    std::printf(
-        "  flow rate      W = %.4g +- %.2g spheres/tau = %.4g +- %.2g g/s (fit over t = %.4g..%.4g, %d "
-        "points; error by batch means)\n",
-        fit.rate, fit.rate_err, rate_g_per_s(fit.rate, scene_.physical),
-        rate_g_per_s(fit.rate_err, scene_.physical), fit.t_begin, fit.t_end, fit.points);
-    std::printf("  packing        %.4g +- %.2g at the opening (%zu samples)\n", phi, phi_sd,
-                hp_.pack_phi.size());
+    // As summary.json: what could not be measured says so (null there), never 0.
+    if (fit.points < 2)
+      std::printf("  flow rate      none (fewer than 2 N(t) samples in the steady window)\n");
+    else
+      std::printf(
+          "  flow rate      W = %.4g +- %s spheres/tau = %.4g g/s (fit over t = %.4g..%.4g, %d points; "
+          "error by batch means)\n",
+          fit.rate, std::isfinite(fit.rate_err) ? format_g(fit.rate_err, 2).c_str() : "n/a (< 4 batches)",
+          rate_g_per_s(fit.rate, scene_.physical), fit.t_begin, fit.t_end, fit.points);
+    if (hp_.pack_phi.empty())
+      std::printf("  packing        none (no sample in the steady window)\n");
+    else
+      std::printf("  packing        %.4g +- %s at the opening (%zu samples)\n", phi,
+                  hp_.pack_phi.size() > 1 ? format_g(phi_sd, 2).c_str() : "n/a", hp_.pack_phi.size());
     std::printf("  end            %s after %.4g tau of drain, %lld spheres left\n", hp_.end_reason.c_str(),
                 hp_.t.empty() ? 0.0 : hp_.t.back(), static_cast<long long>(particles() - hp_.base_count));
     std::printf("  run            %.1f s, %.3g particle-steps/s, %d thread(s) %s\n", wall,
@@ -1255,7 +1274,7 @@ class HopperReplica {
   bool flow_rate_known() const {
     const HopperConfig& h = *scene_.hopper;
     const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to,
-                                      static_cast<int>(h.flow_rate_batches));
+                                      static_cast<int>(h.flow_rate_batches), h.steady_after);
     return fit.batches > 0 && fit.rate > 0 && fit.t_end - fit.t_begin >= h.flow_rate_min_time &&
            fit.rate_err < h.flow_rate_rel_err * fit.rate;
   }
@@ -1273,7 +1292,7 @@ class HopperReplica {
       hp_.n.push_back(static_cast<double>(mobile));
     }
     const double frac = hp_.n0 > 0 ? static_cast<double>(mobile) / hp_.n0 : 0.0;
-    if (frac <= h.steady_from && frac >= h.steady_to) {
+    if (in_steady_window(frac, ds * dt_, h.steady_from, h.steady_to, h.steady_after)) {
       const auto [begin, end] = engine_->replica_range(r_);
       if (h.field_every > 0 && ds % h.field_every == 0) {
         kernels::accumulate_flow<ExecSpace>(engine_->device_particles(), begin, end, probe_, acc_);
@@ -1331,11 +1350,20 @@ Scene scene_from_checkpoint(const std::string& out_dir) {
                      "); start the run again without --resume");
   }
   h5::File& f = *fp;
+  std::string kind;
+  try {
+    kind = f.attr_string("/", "kind");
+  } catch (const std::runtime_error&) {
+    kind = "(none)";
+  }
+  if (kind != kCheckpointKind)
+    throw InputError(file.string() + " is not a kdem hopper checkpoint (its kind is '" + kind +
+                     "', expected '" + kCheckpointKind + "'); start the run again without --resume");
   std::vector<std::string> overrides;
   std::stringstream ss(f.attr_string("/", "overrides"));
   for (std::string line; std::getline(ss, line);)
     if (!line.empty()) overrides.push_back(line);
-  overrides.push_back("output.dir=\"" + out_dir + "\"");
+  overrides.push_back("output.dir=" + toml_string(out_dir));
   return load_scene_text(f.attr_string("/", "scene_text"), f.attr_string("/", "scene"), overrides);
 }
 

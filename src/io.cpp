@@ -1,8 +1,5 @@
 #include "kdem/io.hpp"
 
-#include "kdem/scene.hpp"
-#include "kdem/snapshot.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -11,6 +8,9 @@
 #include <numeric>
 #include <sstream>
 #include <unordered_map>
+
+#include "kdem/scene.hpp"
+#include "kdem/snapshot.hpp"
 
 namespace kdem {
 
@@ -25,9 +25,7 @@ std::string trim_comment(const std::string& line) {
   return s.substr(b, e - b + 1);
 }
 
-bool starts_with_word(const std::string& s, const char* word) {
-  return s.rfind(word, 0) == 0;
-}
+bool starts_with_word(const std::string& s, const char* word) { return s.rfind(word, 0) == 0; }
 }  // namespace
 
 void HostParticles::push(std::int64_t id_, int type_, double diameter, double density,
@@ -93,7 +91,8 @@ HostParticles read_lammps_data(const std::string& path) {
     const bool atoms = starts_with_word(section, "Atoms");
     const bool vels = starts_with_word(section, "Velocities");
     if (!atoms && !vels)
-      fail("section '" + section + "' is not supported (kdem reads Atoms and Velocities of atom_style sphere)");
+      fail("section '" + section +
+           "' is not supported (kdem reads Atoms and Velocities of atom_style sphere)");
     if (atoms && line.find('#') != std::string::npos) {
       const std::string style = trim_comment(line.substr(line.find('#') + 1));
       if (!style.empty() && style != "sphere")
@@ -121,7 +120,8 @@ HostParticles read_lammps_data(const std::string& path) {
           fail("Atoms row needs: id type diameter density x y z");
         if (id <= 0 || id >= (std::int64_t(1) << 31)) fail("atom id must be in 1..2^31-1");
         if (type <= 0) fail("atom type must be positive");
-        if (!(diameter > 0) || !std::isfinite(diameter)) fail("diameter must be > 0 (kdem simulates finite spheres)");
+        if (!(diameter > 0) || !std::isfinite(diameter))
+          fail("diameter must be > 0 (kdem simulates finite spheres)");
         if (!(density > 0) || !std::isfinite(density)) fail("density must be > 0");
         for (double c : pos)
           if (!std::isfinite(c)) fail("position is not finite");
@@ -168,7 +168,8 @@ void write_lammps_data(const std::string& path, const HostParticles& p) {
   os.precision(17);
   int ntypes = 0;
   for (int t : p.type) ntypes = std::max(ntypes, t);
-  os << "kdem data file (atom_style sphere)\n\n" << p.size() << " atoms\n"
+  os << "kdem data file (atom_style sphere)\n\n"
+     << p.size() << " atoms\n"
      << std::max(ntypes, 1) << " atom types\n\n";
   const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
   for (int d = 0; d < 3; ++d) os << p.box_lo[d] << " " << p.box_hi[d] << " " << names[d] << "\n";
@@ -176,13 +177,13 @@ void write_lammps_data(const std::string& path, const HostParticles& p) {
   for (std::size_t i = 0; i < p.size(); ++i) {
     const double d = 2 * p.radius[i];
     const double density = p.mass[i] / (kPi * d * d * d / 6.0);
-    os << p.id[i] << " " << p.type[i] << " " << d << " " << density << " " << p.x[i][0] << " "
-       << p.x[i][1] << " " << p.x[i][2] << "\n";
+    os << p.id[i] << " " << p.type[i] << " " << d << " " << density << " " << p.x[i][0] << " " << p.x[i][1]
+       << " " << p.x[i][2] << "\n";
   }
   os << "\nVelocities\n\n";
   for (std::size_t i = 0; i < p.size(); ++i)
-    os << p.id[i] << " " << p.v[i][0] << " " << p.v[i][1] << " " << p.v[i][2] << " "
-       << p.omega[i][0] << " " << p.omega[i][1] << " " << p.omega[i][2] << "\n";
+    os << p.id[i] << " " << p.v[i][0] << " " << p.v[i][1] << " " << p.v[i][2] << " " << p.omega[i][0] << " "
+       << p.omega[i][1] << " " << p.omega[i][2] << "\n";
   write_file_atomic(path, os.str());
 }
 

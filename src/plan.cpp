@@ -66,8 +66,9 @@ void estimate_settle(const Scene& s, double g, double mobile, double base, Estim
 void estimate_drain(const Scene& s, double n0, double base, Estimate& e) {
   const HopperConfig& h = *s.hopper;
   const double w = estimated_flow_rate(h);
-  const double to_window = (1.0 - h.steady_from) * n0 / w;
-  const double window = (h.steady_from - h.steady_to) * n0 / w;
+  double to_window = (1.0 - h.steady_from) * n0 / w;
+  if (h.steady_after > 0) to_window = std::min(to_window, h.steady_after);
+  const double window = (1.0 - h.steady_to) * n0 / w - to_window;
   double t = (1.0 - h.drain_stop_fraction) * n0 / w + (h.drain_stop_fraction > 0 ? 0.0 : h.clog_time);
   e.drain_rule = h.drain_stop_fraction > 0 ? "stop_fraction" : "empty or stalled";
   if (h.flow_rate_rel_err > 0) {

@@ -1,7 +1,8 @@
 #include "kdem/progress.hpp"
 
-#include <cstdio>
 #include <unistd.h>
+
+#include <cstdio>
 
 namespace kdem {
 
@@ -32,14 +33,15 @@ void Progress::update(std::int64_t step, double sim_time, int particles, double 
   if (eta_seconds >= 0) eta = eta_seconds;
   char steps[64];
   if (total_ > 0)
-    std::snprintf(steps, sizeof steps, "%lld/%lld", static_cast<long long>(step), static_cast<long long>(total_));
+    std::snprintf(steps, sizeof steps, "%lld/%lld", static_cast<long long>(step),
+                  static_cast<long long>(total_));
   else
     std::snprintf(steps, sizeof steps, "%lld", static_cast<long long>(step));
   char eta_text[32] = "ETA ?";
   if (eta >= 0) std::snprintf(eta_text, sizeof eta_text, "ETA %.0fs", eta);
   if (tty_)
-    std::fprintf(stderr, "\r\033[K[%s] step %s  t=%.4g  N=%d  %.3g particle-steps/s  %s", phase_.c_str(), steps,
-                 sim_time, particles, rate, eta_text);
+    std::fprintf(stderr, "\r\033[K[%s] step %s  t=%.4g  N=%d  %.3g particle-steps/s  %s", phase_.c_str(),
+                 steps, sim_time, particles, rate, eta_text);
   else
     std::fprintf(stderr, "[%s] step %s t=%.6g N=%d KE=%.6g %.3g particle-steps/s %s\n", phase_.c_str(), steps,
                  sim_time, particles, kinetic_energy, rate, eta_text);

@@ -10,6 +10,7 @@
 #include "kdem/io.hpp"
 #include "kdem/progress.hpp"
 #include "kdem/stability.hpp"
+#include "src/run_summary.hpp"
 
 #ifndef KDEM_VERSION
 #define KDEM_VERSION "0.0.0"
@@ -52,22 +53,18 @@ void add_memory_report(nlohmann::json& summary, const Engine& engine, int partic
       particles_at_setup > 0 ? static_cast<double>(bytes) / particles_at_setup : 0.0;
 }
 
-namespace {
-
-nlohmann::json base_summary(const Scene& scene, const RuntimeInfo& info) {
+nlohmann::json summary_header(const RuntimeInfo& info, const Scene& scene, const char* kind) {
   nlohmann::json j;
   j["kdem_version"] = info.kdem_version;
   j["backend"] = info.backend;
   j["kokkos_version"] = info.kokkos_version;
   j["threads"] = info.threads;
   j["scene"] = scene.source;
-  j["dt"] = scene.run.dt;
-  j["kind"] = "particles";
+  j["kind"] = kind;
   j["seed"] = scene.run.seed;
+  j["dt"] = scene.run.dt;
   return j;
 }
-
-}  // namespace
 
 void run_scene(const Scene& scene_in) {
   Scene scene = scene_in;
@@ -91,9 +88,8 @@ void run_scene(const Scene& scene_in) {
       scene.output.dump.empty() ? "" : (fs::path(scene.output.dir) / scene.output.dump).string();
   if (!dump_path.empty()) dump.open(dump_path);
 
-  nlohmann::json summary = base_summary(scene, info);
+  nlohmann::json summary = summary_header(info, scene, "particles");
   summary["particles_initial"] = particles.size();
-  summary["dt"] = scene.run.dt;
   summary["contact_time"] = est.contact_time;
   summary["stable_dt"] = est.stable_dt;
   summary["impact_speed"] = est.impact_speed;
@@ -112,9 +108,8 @@ void run_scene(const Scene& scene_in) {
         dump.write_frame(s, engine.snapshot());
       }
       if (progress.wants_update(s))
-        progress.update(
-            s, s * scene.run.dt, engine.particle_count(),
-            scene.run.thermo_every > 0 && s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
+        progress.update(s, s * scene.run.dt, engine.particle_count(),
+                        s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
     }
     progress.finish();
     engine.check();
@@ -133,8 +128,7 @@ void run_scene(const Scene& scene_in) {
   summary["list_builds"] = engine.stats().list_builds;
   summary["wall_seconds"] = wall;
   summary["particle_steps_per_second"] = wall > 0 ? particle_steps / wall : 0.0;
-  std::vector<std::string> diagnostics;
-  if (scene.run.thermo_every > 0) diagnostics.push_back("kinetic_energy");
+  std::vector<std::string> diagnostics = {"kinetic_energy"};  // thermo_every > 0 (the parser)
   if (!dump_path.empty()) diagnostics.push_back("dump");
   summary["features"] = features_json(engine, diagnostics);
   add_memory_report(summary, engine, static_cast<int>(particles.size()));

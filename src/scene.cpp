@@ -5,6 +5,7 @@
 #include <toml++/toml.h>
 
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -105,6 +106,23 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
   text << in.rdbuf();
   if (!in.good() && !in.eof()) throw InputError("scene file '" + path + "' cannot be read");
   return load_scene_text(text.str(), path, overrides);
+}
+
+std::string toml_string(const std::string& s) {
+  std::string out = "\"";
+  for (const char c : s) {
+    if (c == '"' || c == '\\') {
+      out += '\\';
+      out += c;
+    } else if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) {
+      char esc[8];
+      std::snprintf(esc, sizeof esc, "\\u%04x", static_cast<unsigned>(static_cast<unsigned char>(c)));
+      out += esc;
+    } else {
+      out += c;
+    }
+  }
+  return out + "\"";
 }
 
 Scene load_scene_text(const std::string& text, const std::string& path,
@@ -224,6 +242,7 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     h.exit_bin = r.number("exit_bin", h.exit_bin);
     h.steady_from = r.number("steady_from", h.steady_from);
     h.steady_to = r.number("steady_to", h.steady_to);
+    h.steady_after = r.number("steady_after", h.steady_after);
     h.stress_every = r.integer("stress_every", h.stress_every);
     h.stress_slab = r.number("stress_slab", h.stress_slab);
     r.finish();
@@ -279,6 +298,9 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
       r.fail("flow_rate_batches", "must be in [4, 1000] (batches of the batch-means error)");
     if (!(h.steady_from <= 1 && h.steady_to >= 0 && h.steady_to < h.steady_from))
       r.fail("steady_from", "and steady_to must satisfy 0 <= steady_to < steady_from <= 1");
+    if (!(h.steady_after >= 0) || !std::isfinite(h.steady_after))
+      r.fail("steady_after",
+             "must be >= 0 (tau into the drain after which the steady window may start; 0: off)");
     scene.hopper = h;
     if (root.contains("particles"))
       throw InputError(path + ": a [hopper] scene builds its own particles; remove [particles]");
@@ -394,6 +416,14 @@ Scene detail::scene_from_table(const toml::table& root, const std::string& path,
     scene.output.snapshots_h5 = r.boolean("snapshots_h5", false);
     r.finish();
     if (scene.output.checkpoint_every < 0) r.fail("checkpoint_every", "must be >= 0");
+    // Particle runs have no checkpoint or HDF5 snapshots: a key that would be
+    // ignored is an error, not a silent default.
+    if (!scene.hopper && scene.output.checkpoint_every > 0)
+      r.fail("checkpoint_every",
+             "is for hopper scenes only (a particle run has no checkpoint or resume); remove it");
+    if (!scene.hopper && scene.output.snapshots_h5)
+      r.fail("snapshots_h5",
+             "is for hopper scenes only (a particle run writes its frames with output.dump); remove it");
     if (scene.output.final_data.find('/') != std::string::npos)
       r.fail("final_data", "is a file name inside output.dir, not a path");
     if (scene.output.dir.empty()) r.fail("dir", "must not be empty");

@@ -1,11 +1,11 @@
 #include "kdem/snapshot.hpp"
 
-#include "kdem/h5.hpp"
-
 #include <algorithm>
 #include <numeric>
 #include <sstream>
 #include <stdexcept>
+
+#include "kdem/h5.hpp"
 
 namespace fs = std::filesystem;
 
@@ -18,7 +18,8 @@ std::string format_dump_frame(std::int64_t step, const HostParticles& p) {
   std::string buf;
   buf.reserve(256 + p.size() * 220);
   char tmp[512];
-  std::snprintf(tmp, sizeof tmp, "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
+  std::snprintf(tmp, sizeof tmp,
+                "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
                 static_cast<long long>(step), p.size());
   buf += tmp;
   for (int d = 0; d < 3; ++d) {
@@ -28,8 +29,8 @@ std::string format_dump_frame(std::int64_t step, const HostParticles& p) {
   buf += "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz\n";
   for (std::size_t k : order) {
     std::snprintf(tmp, sizeof tmp, "%lld %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
-                  static_cast<long long>(p.id[k]), p.type[k], p.x[k][0], p.x[k][1], p.x[k][2], p.v[k][0], p.v[k][1],
-                  p.v[k][2], p.omega[k][0], p.omega[k][1], p.omega[k][2]);
+                  static_cast<long long>(p.id[k]), p.type[k], p.x[k][0], p.x[k][1], p.x[k][2], p.v[k][0],
+                  p.v[k][1], p.v[k][2], p.omega[k][0], p.omega[k][1], p.omega[k][2]);
     buf += tmp;
   }
   return buf;
@@ -41,7 +42,8 @@ void append_dump_frame(std::FILE* file, std::int64_t step, const HostParticles& 
     throw std::runtime_error("writing a dump frame failed (disk full?)");
 }
 
-SnapshotSeries::SnapshotSeries(fs::path out_dir, bool enabled) : out_(std::move(out_dir)), enabled_(enabled) {}
+SnapshotSeries::SnapshotSeries(fs::path out_dir, bool enabled)
+    : out_(std::move(out_dir)), enabled_(enabled) {}
 
 void SnapshotSeries::resume(std::int64_t step) {
   if (!enabled_) return;
@@ -60,7 +62,8 @@ void SnapshotSeries::resume(std::int64_t step) {
       continue;
     }
     h5::File h(f.string(), h5::File::Mode::Read);
-    entries_.push_back({s, h.attr_double("/", "time"), static_cast<std::size_t>(h.attr_int("/", "particles"))});
+    entries_.push_back(
+        {s, h.attr_double("/", "time"), static_cast<std::size_t>(h.attr_int("/", "particles"))});
   }
 }
 
@@ -91,8 +94,9 @@ void SnapshotSeries::write(std::int64_t step, double time, const HostParticles& 
     f.write("/type", type);
   }
   fs::rename(tmp, dir / name);
-  entries_.erase(std::remove_if(entries_.begin(), entries_.end(), [&](const Entry& e) { return e.step == step; }),
-                 entries_.end());
+  entries_.erase(
+      std::remove_if(entries_.begin(), entries_.end(), [&](const Entry& e) { return e.step == step; }),
+      entries_.end());
   entries_.push_back({step, time, p.size()});
   write_index();
 }
@@ -109,17 +113,23 @@ void SnapshotSeries::write_index() const {
        << "    <Time Value=\"" << e.time << "\"/>\n"
        << "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n << "\"/>\n"
        << "    <Geometry GeometryType=\"XYZ\"><DataItem Dimensions=\"" << n
-       << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file << ":/position</DataItem></Geometry>\n";
+       << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file
+       << ":/position</DataItem></Geometry>\n";
     const char* vec[] = {"velocity", "omega"};
     for (const char* a : vec)
-      os << "    <Attribute Name=\"" << a << "\" AttributeType=\"Vector\" Center=\"Node\"><DataItem Dimensions=\"" << n
-         << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file << ":/" << a << "</DataItem></Attribute>\n";
-    os << "    <Attribute Name=\"radius\" AttributeType=\"Scalar\" Center=\"Node\"><DataItem Dimensions=\"" << n
-       << "\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file << ":/radius</DataItem></Attribute>\n";
+      os << "    <Attribute Name=\"" << a
+         << "\" AttributeType=\"Vector\" Center=\"Node\"><DataItem Dimensions=\"" << n
+         << " 3\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file << ":/" << a
+         << "</DataItem></Attribute>\n";
+    os << "    <Attribute Name=\"radius\" AttributeType=\"Scalar\" Center=\"Node\"><DataItem Dimensions=\""
+       << n << "\" NumberType=\"Float\" Precision=\"8\" Format=\"HDF\">" << file
+       << ":/radius</DataItem></Attribute>\n";
     const char* ints[] = {"id", "type"};
     for (const char* a : ints)
-      os << "    <Attribute Name=\"" << a << "\" AttributeType=\"Scalar\" Center=\"Node\"><DataItem Dimensions=\"" << n
-         << "\" NumberType=\"Int\" Precision=\"8\" Format=\"HDF\">" << file << ":/" << a << "</DataItem></Attribute>\n";
+      os << "    <Attribute Name=\"" << a
+         << "\" AttributeType=\"Scalar\" Center=\"Node\"><DataItem Dimensions=\"" << n
+         << "\" NumberType=\"Int\" Precision=\"8\" Format=\"HDF\">" << file << ":/" << a
+         << "</DataItem></Attribute>\n";
     os << "   </Grid>\n";
   }
   os << "  </Grid>\n </Domain>\n</Xdmf>\n";

@@ -6,7 +6,8 @@
 
 namespace kdem {
 
-TimestepEstimate estimate_timestep(const ContactParams& c, double meff, double reff, double speed, double dt_fraction) {
+TimestepEstimate estimate_timestep(const ContactParams& c, double meff, double reff, double speed,
+                                   double dt_fraction) {
   TimestepEstimate e;
   e.impact_speed = speed;
   e.meff = meff;
@@ -33,7 +34,8 @@ TimestepEstimate scene_timestep(const Scene& scene, const HostParticles& p) {
     rmin = std::min(rmin, p.radius[i]);
     vmax = std::max(vmax, std::sqrt(p.v[i][0] * p.v[i][0] + p.v[i][1] * p.v[i][1] + p.v[i][2] * p.v[i][2]));
     if (g > 0) {
-      const double h = -(p.x[i][0] * scene.gravity[0] + p.x[i][1] * scene.gravity[1] + p.x[i][2] * scene.gravity[2]) / g;
+      const double h =
+          -(p.x[i][0] * scene.gravity[0] + p.x[i][1] * scene.gravity[1] + p.x[i][2] * scene.gravity[2]) / g;
       lo = std::min(lo, h);
       hi = std::max(hi, h);
     }
@@ -55,14 +57,16 @@ TimestepEstimate scene_timestep(const Scene& scene, const HostParticles& p) {
 
 void apply_timestep_policy(Scene& scene, const TimestepEstimate& e) {
   if (scene.run.dt_auto) scene.run.dt = e.advised_dt;
-  if (scene.run.time > 0) scene.run.steps = static_cast<std::int64_t>(std::ceil(scene.run.time / scene.run.dt - 1e-9));
+  if (scene.run.time > 0)
+    scene.run.steps = static_cast<std::int64_t>(std::ceil(scene.run.time / scene.run.dt - 1e-9));
   if (scene.run.dt > e.stable_dt && !scene.run.force_dt) {
     std::ostringstream os;
     os.precision(4);
     os << scene.source << ": run.dt = " << scene.run.dt << " is above the stable limit " << e.stable_dt
-       << " for kn = " << scene.contact.kn << ", gamma_n = " << scene.contact.gamma_n << " at impact speeds up to "
-       << e.impact_speed << " (Hertz contact time " << e.contact_time << "); use run.dt <= " << e.stable_dt
-       << " (advised " << e.advised_dt << ", or run.dt = \"auto\"), set run.max_speed if the speeds are lower, "
+       << " for kn = " << scene.contact.kn << ", gamma_n = " << scene.contact.gamma_n
+       << " at impact speeds up to " << e.impact_speed << " (Hertz contact time " << e.contact_time
+       << "); use run.dt <= " << e.stable_dt << " (advised " << e.advised_dt
+       << ", or run.dt = \"auto\"), set run.max_speed if the speeds are lower, "
        << "or run.force_dt = true to run it anyway";
     throw InputError(os.str());
   }

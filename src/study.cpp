@@ -21,14 +21,8 @@
 #include "kdem/hopper.hpp"
 #include "kdem/io.hpp"
 #include "kdem/run.hpp"
+#include "kdem/scripts.hpp"
 #include "src/scene_toml.hpp"
-
-#ifndef KDEM_STUDY_PLOT_SCRIPT
-#define KDEM_STUDY_PLOT_SCRIPT ""
-#endif
-#ifndef KDEM_PYTHON
-#define KDEM_PYTHON "python3"
-#endif
 
 namespace fs = std::filesystem;
 
@@ -59,14 +53,7 @@ std::string toml_literal(const toml::node& node, const std::string& where, const
     return s;
   }
   if (auto v = node.as_boolean()) return v->get() ? "true" : "false";
-  if (auto v = node.as_string()) {
-    std::string out = "\"";
-    for (char c : v->get()) {
-      if (c == '"' || c == '\\') out += '\\';
-      out += c;
-    }
-    return out + "\"";
-  }
+  if (auto v = node.as_string()) return toml_string(v->get());
   throw InputError(file + ": " + where +
                    " must be a number, string or boolean (or an array of them for a sweep)");
 }
@@ -165,8 +152,8 @@ void share_piles(Study& st) {
       pile.overrides = overrides;
       pile.overrides.push_back("hopper.settle_base=false");
       pile.overrides.push_back("hopper.settle_only=true");
-      pile.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "piles" / pile.name).string() +
-                               "\"");
+      pile.overrides.push_back("output.dir=" +
+                               toml_string((fs::path(st.out_dir) / "piles" / pile.name).string()));
       pile.scene = study_scene(st, pile.overrides, "pile " + pile.name);
       st.piles.push_back(std::move(pile));
     }
@@ -175,8 +162,8 @@ void share_piles(Study& st) {
     rep.pile = it->second;
     const std::string dir = rep.overrides.back();  // output.dir stays last
     rep.overrides.pop_back();
-    rep.overrides.push_back("hopper.pile=\"" + (fs::path(pile.scene.output.dir) / "settled.h5").string() +
-                            "\"");
+    rep.overrides.push_back("hopper.pile=" +
+                            toml_string((fs::path(pile.scene.output.dir) / "settled.h5").string()));
     rep.overrides.push_back(dir);
     rep.scene = study_scene(st, rep.overrides, "replica " + rep.name);
   }
@@ -275,7 +262,8 @@ Study load_study_text(const std::string& text, const std::string& source, const 
       rep.overrides.push_back(st.axes[k].key + "=" + value);
       rep.name += "_" + short_name(st.axes[k].key) + folder_safe(unquote(value));
     }
-    rep.overrides.push_back("output.dir=\"" + (fs::path(st.out_dir) / "replicas" / rep.name).string() + "\"");
+    rep.overrides.push_back("output.dir=" +
+                            toml_string((fs::path(st.out_dir) / "replicas" / rep.name).string()));
     try {
       rep.scene = st.base_path.empty()
                       ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
@@ -595,7 +583,8 @@ int run_study(const Study& st) {
   execution["plan"] = plan;
   execution["actual"] = actual_cost(st);
   if (!plan.is_null())
-    std::fprintf(stderr, "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
+    std::fprintf(stderr,
+                 "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
                  plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
                  execution["actual"]["particle_steps"].get<double>(),
                  execution["actual"]["wall_seconds"].get<double>() / 3600.0);
@@ -1221,16 +1210,10 @@ void analyse_study(const Study& st) {
   }
 
   // Figures (python3 + matplotlib + h5py); the tables stay if they are missing.
-  const fs::path script = KDEM_STUDY_PLOT_SCRIPT;
-  if (fs::exists(script)) {
-    const char* python = std::getenv("KDEM_PYTHON");
-    const std::string cmd = std::string("'") + (python && *python ? python : KDEM_PYTHON) + "' '" +
-                            script.string() + "' '" + out.string() + "'";
-    const int status = std::system(cmd.c_str());
-    if (status != 0)
-      std::fprintf(stderr, "[study] figures not written (%s failed); the tables are in %s\n", cmd.c_str(),
-                   out.c_str());
-  }
+  if (!plot_script("kdem_study_plot.py").empty() && run_plot_script("kdem_study_plot.py", out.string()) != 0)
+    std::fprintf(stderr,
+                 "[study] figures not written (%s tools/kdem_study_plot.py failed); the tables are in %s\n",
+                 python_interpreter().c_str(), out.c_str());
   std::fprintf(stderr, "[study] wrote %s/{exponents.csv, fits.md, study.h5, study.json}\n", out.c_str());
 }
 

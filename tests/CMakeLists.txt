@@ -22,3 +22,9 @@ foreach(src ${KDEM_TEST_SOURCES})
   add_dependencies(${name} kdem)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)
 endforeach()
+
+# The sources match .clang-format (scripts/check-format.sh names the files that do not).
+add_test(NAME Format.SourcesMatchClangFormat COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/check-format.sh)
+# `cmake --install` rules: the installed binary finds the installed plotting scripts.
+add_test(NAME Install.PlotScriptsBesideTheBinary
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/install_check.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})

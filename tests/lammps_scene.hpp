@@ -2,8 +2,6 @@
 // data files, kdem scene text and the equivalent LAMMPS input.
 #pragma once
 
-#include "test_util.hpp"
-
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -13,11 +11,12 @@
 #include <string>
 #include <vector>
 
+#include "test_util.hpp"
+
 namespace kdem_test {
 namespace lammps_scene {
 
 constexpr double kPi = 3.14159265358979323846;
-
 
 inline std::string num(double v) {
   char buf[64];
@@ -72,8 +71,8 @@ inline std::string data_file(const Spec& s) {
   for (int d = 0; d < 3; ++d) os << num(s.box_lo[d]) << " " << num(s.box_hi[d]) << " " << names[d] << "\n";
   os << "\nAtoms # sphere\n\n";
   for (const Atom& a : s.atoms)
-    os << a.id << " " << a.type << " " << num(a.diameter) << " " << num(a.density) << " " << num(a.x[0]) << " "
-       << num(a.x[1]) << " " << num(a.x[2]) << "\n";
+    os << a.id << " " << a.type << " " << num(a.diameter) << " " << num(a.density) << " " << num(a.x[0])
+       << " " << num(a.x[1]) << " " << num(a.x[2]) << "\n";
   os << "\nVelocities\n\n";
   for (const Atom& a : s.atoms)
     os << a.id << " " << num(a.v[0]) << " " << num(a.v[1]) << " " << num(a.v[2]) << " " << num(a.w[0]) << " "
@@ -88,7 +87,8 @@ inline std::string kdem_scene(const Spec& s) {
   if (s.frozen_base) os << "frozen_types = [2]\n";
   os << "\n[contact]\nkn = " << num(s.kn) << "\n";
   if (s.kt) os << "kt = " << num(*s.kt) << "\n";
-  os << "gamma_n = " << num(s.gamma_n) << "\ngamma_t = " << num(s.gamma_t) << "\nmu = " << num(s.mu) << "\n\n";
+  os << "gamma_n = " << num(s.gamma_n) << "\ngamma_t = " << num(s.gamma_t) << "\nmu = " << num(s.mu)
+     << "\n\n";
   os << "[gravity]\ng = [" << num(s.g[0]) << ", " << num(s.g[1]) << ", " << num(s.g[2]) << "]\n\n";
   for (const Wall& w : s.walls) {
     os << "[[walls]]\nplane = \"" << w.plane << "\"\n";
@@ -109,9 +109,10 @@ inline std::string kdem_scene(const Spec& s) {
 
 // The gran/hertz/history coefficients "kn kt gamma_n gamma_t mu dampflag" as LAMMPS
 // reads them (kt NULL: LAMMPS' own 2/7 kn default).
-inline std::string lammps_coeffs(double kn, const std::optional<double>& kt, double gamma_n, double gamma_t, double mu) {
-  return num(kn) + " " + (kt ? num(*kt) : std::string("NULL")) + " " + num(gamma_n) + " " + num(gamma_t) + " " +
-         num(mu) + " " + (gamma_t > 0 ? "1" : "0");
+inline std::string lammps_coeffs(double kn, const std::optional<double>& kt, double gamma_n, double gamma_t,
+                                 double mu) {
+  return num(kn) + " " + (kt ? num(*kt) : std::string("NULL")) + " " + num(gamma_n) + " " + num(gamma_t) +
+         " " + num(mu) + " " + (gamma_t > 0 ? "1" : "0");
 }
 
 inline std::string lammps_input(const Spec& s) {
@@ -152,7 +153,6 @@ inline std::string lammps_input(const Spec& s) {
      << "run " << s.steps << "\n";
   return os.str();
 }
-
 
 }  // namespace lammps_scene
 }  // namespace kdem_test

@@ -1,12 +1,12 @@
 // Bad input is an error that names the key or file, with a non-zero exit; a run
 // that goes wrong stops with a reason and keeps what it wrote.
-#include "kdem/io.hpp"
-#include "kdem/scene.hpp"
-#include "test_util.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
+
+#include "kdem/io.hpp"
+#include "kdem/scene.hpp"
+#include "test_util.hpp"
 
 namespace {
 
@@ -59,7 +59,8 @@ class BadInput : public ::testing::Test {
   void expect_input_error(const std::string& args, const std::string& expected) {
     const auto r = kdem_test::run_kdem(dir, "run scene.toml " + args);
     EXPECT_EQ(r.exit_code, 2) << args << "\n" << r.output;
-    EXPECT_NE(r.output.find(expected), std::string::npos) << "expected '" << expected << "' in:\n" << r.output;
+    EXPECT_NE(r.output.find(expected), std::string::npos) << "expected '" << expected << "' in:\n"
+                                                          << r.output;
   }
 };
 
@@ -90,6 +91,9 @@ TEST_F(BadInput, OverrideErrorsNameTheKey) {
       {"missing data", "--set particles.data=nothere.data", "nothere.data"},
       {"bad skin", "--set neighbor.skin=0", "neighbor.skin"},
       {"bad overlap limit", "--set safety.max_overlap_fraction=2", "safety.max_overlap_fraction"},
+      // Keys a particle run would ignore are errors (hopper scenes only).
+      {"checkpoint in a particle run", "--set output.checkpoint_every=100", "output.checkpoint_every"},
+      {"snapshots in a particle run", "--set output.snapshots_h5=true", "output.snapshots_h5"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -116,13 +120,15 @@ TEST_F(BadInput, TomlSyntaxErrorHasLine) {
 }
 
 TEST_F(BadInput, DataFileErrorsHaveLine) {
-  const char* header = "t\n\n2 atoms\n1 atom types\n\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # sphere\n\n";
+  const char* header =
+      "t\n\n2 atoms\n1 atom types\n\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\nAtoms # sphere\n\n";
   const Case cases[] = {
       {"short row", "1 1 1.0 1.0 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "scene.data:12"},
       {"count mismatch", "1 1 1.0 1.0 0.5 0.5 0.5\n", "header says 2"},
       {"zero diameter", "1 1 0.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "diameter"},
       {"duplicate id", "1 1 1.0 1.0 0.5 0.5 0.5\n1 1 1.0 1.0 0.5 0.5 0.5\n", "duplicate atom id 1"},
-      {"unknown velocity id", "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 2.5 0.5 0.5\n\nVelocities\n\n7 0 0 0 0 0 0\n",
+      {"unknown velocity id",
+       "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 2.5 0.5 0.5\n\nVelocities\n\n7 0 0 0 0 0 0\n",
        "unknown atom id 7"},
   };
   for (const Case& c : cases) {
@@ -148,9 +154,10 @@ TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
   // Two spheres approaching at speed 50 with dt far too large for kn: the overlap
   // guard must stop the run, naming the step, the particles and dt.
   write_head_on_pair(dir);
-  const auto r = kdem_test::run_kdem(
-      dir, "run scene.toml --set run.dt=1e-2 --set run.force_dt=true --set run.steps=2000 --set output.dump_every=1 "
-           "--set gravity.g=[0,0,0]");
+  const auto r = kdem_test::run_kdem(dir,
+                                     "run scene.toml --set run.dt=1e-2 --set run.force_dt=true --set "
+                                     "run.steps=2000 --set output.dump_every=1 "
+                                     "--set gravity.g=[0,0,0]");
   EXPECT_EQ(r.exit_code, 3) << r.output;
   EXPECT_NE(r.output.find("step "), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("id 1 and 2"), std::string::npos) << r.output;
@@ -162,8 +169,9 @@ TEST_F(BadInput, UnstableRunStopsWithReasonAndKeepsFrames) {
   EXPECT_NE(summary.find("\"status\": \"failed\""), std::string::npos) << summary;
   // The same scene at a resolving dt runs through.
   const auto ok = kdem_test::run_kdem(
-      dir, "run scene.toml --set run.dt=1e-5 --set run.steps=20000 --set output.dump_every=1000 "
-           "--set gravity.g=[0,0,0] --set output.dir=out_ok");
+      dir,
+      "run scene.toml --set run.dt=1e-5 --set run.steps=20000 --set output.dump_every=1000 "
+      "--set gravity.g=[0,0,0] --set output.dir=out_ok");
   EXPECT_EQ(ok.exit_code, 0) << ok.output;
 }
 
@@ -172,8 +180,8 @@ TEST(SceneParser, ReadsEveryKeyAndDefaults) {
   const path dir = kdem_test::scratch_dir();
   write_two_spheres(dir / "scene.data");
   kdem_test::write_text(dir / "scene.toml", std::string(kScene) + "\n[outlet]\nbelow_y = -5.0\n");
-  const kdem::Scene s = kdem::load_scene((dir / "scene.toml").string(),
-                                         {"contact.kn=1e6", "walls.0.mu=0.25", "run.steps=77"});
+  const kdem::Scene s =
+      kdem::load_scene((dir / "scene.toml").string(), {"contact.kn=1e6", "walls.0.mu=0.25", "run.steps=77"});
   EXPECT_EQ(s.run.steps, 77);
   EXPECT_DOUBLE_EQ(s.contact.kn, 1e6);
   EXPECT_DOUBLE_EQ(s.contact.kt, 2.0 / 7.0 * 1e6);  // kt follows kn when not given
@@ -266,8 +274,9 @@ TEST_F(Timestep, AutoDtIsAFiftiethOfTheHertzContactTime) {
   std::string text = kScene;
   text.erase(text.find("steps = 10\n"), 11);
   kdem_test::write_text(dir / "scene.toml", text);
-  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.dt='\"auto\"' --set run.time=0.05 "
-                                          "--set gravity.g=[0,0,0]");
+  const auto r = kdem_test::run_kdem(dir,
+                                     "run scene.toml --set run.dt='\"auto\"' --set run.time=0.05 "
+                                     "--set gravity.g=[0,0,0]");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const double dt = summary_number("dt");
   EXPECT_NEAR(summary_number("contact_time"), ref.tc, 1e-6 * ref.tc);

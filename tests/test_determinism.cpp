@@ -8,8 +8,6 @@
 // compaction: ~1000 polydisperse frictional spheres, frictional walls, a frozen
 // base (type 2) with two openings, and an outlet that deletes the spheres falling
 // through them.
-#include "test_util.hpp"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -20,6 +18,8 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include "test_util.hpp"
 
 namespace {
 
@@ -52,7 +52,8 @@ std::vector<Atom> make_scene_atoms(int n_mobile) {
   const std::size_t target = atoms.size() + static_cast<std::size_t>(n_mobile);
   for (long attempt = 0; atoms.size() < target && attempt < 2000000L; ++attempt) {
     const double d = 0.7 + 0.2 * u(rng), r = 0.5 * d;
-    const std::array<double, 3> x = {r + (20.0 - d) * u(rng), -0.5 + r + (8.0 - d) * u(rng), r + (6.0 - d) * u(rng)};
+    const std::array<double, 3> x = {r + (20.0 - d) * u(rng), -0.5 + r + (8.0 - d) * u(rng),
+                                     r + (6.0 - d) * u(rng)};
     bool ok = true;
     for (const Atom& b : atoms) {
       double d2 = 0;
@@ -73,7 +74,8 @@ std::vector<Atom> make_scene_atoms(int n_mobile) {
 
 std::string data_file(const std::vector<Atom>& atoms) {
   std::ostringstream os;
-  os << "kdem determinism scene\n\n" << atoms.size() << " atoms\n2 atom types\n\n"
+  os << "kdem determinism scene\n\n"
+     << atoms.size() << " atoms\n2 atom types\n\n"
      << "-1 21 xlo xhi\n-3 10 ylo yhi\n-1 7 zlo zhi\n\nAtoms # sphere\n\n";
   for (const Atom& a : atoms)
     os << a.id << " " << a.type << " " << num(a.diameter) << " 1 " << num(a.x[0]) << " " << num(a.x[1]) << " "
@@ -129,9 +131,9 @@ final_data = "final.data"
 // (OMP_WAIT_POLICY=passive), which changes nothing in the arithmetic but keeps the
 // 2-thread runs fast on a machine whose cores are busy with other work.
 CommandResult run_kdem_threads(const fs::path& dir, const std::string& args, int threads) {
-  return run_command("OMP_NUM_THREADS=" + std::to_string(threads) + " OMP_WAIT_POLICY=passive '" KDEM_BINARY "' " +
-                         args,
-                     dir);
+  return run_command(
+      "OMP_NUM_THREADS=" + std::to_string(threads) + " OMP_WAIT_POLICY=passive '" KDEM_BINARY "' " + args,
+      dir);
 }
 
 std::string summary_field(const std::string& summary, const std::string& key) {
@@ -189,7 +191,8 @@ TEST(Determinism, SameBytesOnOneAndTwoThreads) {
     }
     EXPECT_TRUE(dumps[k] == dumps[0]) << "dump of " << runs[k].name << " is not byte-identical to t1";
     EXPECT_TRUE(finals[k] == finals[0]) << "final.data of " << runs[k].name << " is not byte-identical to t1";
-    EXPECT_EQ(summary_field(summaries[k], "particles_removed"), summary_field(summaries[0], "particles_removed"));
+    EXPECT_EQ(summary_field(summaries[k], "particles_removed"),
+              summary_field(summaries[0], "particles_removed"));
     EXPECT_EQ(summary_field(summaries[k], "list_builds"), summary_field(summaries[0], "list_builds"));
   }
 }

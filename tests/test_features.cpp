@@ -35,8 +35,9 @@ kdem::EngineOptions options(double pair_mu, double mu_x, double mu_z, bool speci
   return o;
 }
 
-// Runs `steps` steps and returns the final state (sorted by id, as snapshots are
-// in engine order).
+// Runs `steps` steps and returns the final state in engine order: the compared
+// runs start from the same spheres and reorder rows the same way, so rows compare
+// one to one (expect_same_state checks the ids row by row).
 kdem::HostParticles run(const kdem::EngineOptions& o, int steps, kdem::EngineFeatures* features = nullptr,
                         std::size_t* bytes = nullptr) {
   kdem::Engine e(o, box_of_spheres(7), {2});
@@ -133,6 +134,26 @@ TEST(Features, BandFrictionMakesAFrictionlessWallFrictional) {
   EXPECT_TRUE(e.features().rotation);
   EXPECT_FALSE(e.features().wall_friction[0]);
   EXPECT_TRUE(e.features().wall_friction[1]);
+}
+
+// A batch's feature set is the union over its replicas (what chose the kernels);
+// features(r) is each replica's own.
+TEST(Features, ABatchReportsTheUnionOfItsReplicas) {
+  kdem::ReplicaSpec frictionless{options(0.0, 0.0, 0.0, true), box_of_spheres(7), {2}};
+  kdem::ReplicaSpec frictional{options(0.5, 0.0, 0.3, true), box_of_spheres(7), {2}};
+  kdem::Engine e({frictionless, frictional});
+  EXPECT_FALSE(e.features(0).pair_friction);
+  EXPECT_FALSE(e.features(0).wall_friction[1]);
+  EXPECT_TRUE(e.features(1).pair_friction);
+  EXPECT_FALSE(e.features(1).wall_friction[0]);
+  EXPECT_TRUE(e.features(1).wall_friction[1]);
+  const kdem::EngineFeatures all = e.features();
+  EXPECT_TRUE(all.pair_friction);
+  EXPECT_TRUE(all.rotation);
+  ASSERT_EQ(all.wall_friction.size(), 2u);
+  EXPECT_FALSE(all.wall_friction[0]);
+  EXPECT_TRUE(all.wall_friction[1]);
+  EXPECT_EQ(all.frictional_walls, 1);
 }
 
 TEST(Features, SummaryReportsFeatureSetAndMemoryPerParticle) {

@@ -10,9 +10,6 @@
 // against gravity by static friction alone, which needs a stored shear that takes
 // hundreds of steps to build up. If a rebuild dropped or mangled it, the run that
 // rebuilds every step would slide down like the frictionless control run.
-#include "lammps_scene.hpp"
-#include "test_util.hpp"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -24,6 +21,9 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include "lammps_scene.hpp"
+#include "test_util.hpp"
 
 namespace {
 
@@ -47,7 +47,8 @@ struct Runs {
 // kdem with rebuild_every = 0 and = 1 (same scene, two output folders), then LAMMPS.
 void run_three(const Spec& s, Runs& out) {
   ASSERT_TRUE(have_lammps()) << "LAMMPS is required but `lmp` was not found when the build was configured "
-                                "(KDEM_LMP='" KDEM_LMP "'). Install the Debian package `lammps` "
+                                "(KDEM_LMP='" KDEM_LMP
+                                "'). Install the Debian package `lammps` "
                                 "(scripts/setup.sh does) and re-run cmake.";
   ASSERT_EQ(s.rebuild_every, 0);
   out.dir = scratch_dir();
@@ -143,8 +144,10 @@ TEST(ShearHistory, DensePackSameWithRebuildEveryStep) {
 
   // Friction (and so the stored shear) shapes this trajectory: without it the
   // result is far off.
-  const CommandResult k = run_kdem(r.dir, "run scene.toml --set output.dir=frictionless --set contact.mu=0 "
-                                           "--set walls.0.mu=0 --set walls.1.mu=0 --set walls.2.mu=0", 1);
+  const CommandResult k = run_kdem(r.dir,
+                                   "run scene.toml --set output.dir=frictionless --set contact.mu=0 "
+                                   "--set walls.0.mu=0 --set walls.1.mu=0 --set walls.2.mu=0",
+                                   1);
   ASSERT_EQ(k.exit_code, 0) << k.output;
   const auto frictionless = read_dump(r.dir / "frictionless" / "traj.dump");
   ASSERT_EQ(frictionless.size(), r.lazy.size());
@@ -167,7 +170,8 @@ TEST(ShearHistory, StaticFrictionHoldsThroughRebuilds) {
   s.g = {0.0, -2.0, 0.0};
   s.frozen_base = true;
   const double overlap = 0.002;
-  auto add = [&](int type, double d, std::array<double, 3> x, std::array<double, 3> v, std::array<double, 3> w) {
+  auto add = [&](int type, double d, std::array<double, 3> x, std::array<double, 3> v,
+                 std::array<double, 3> w) {
     Atom a;
     a.id = static_cast<int>(s.atoms.size()) + 1;
     a.type = type;
@@ -194,8 +198,10 @@ TEST(ShearHistory, StaticFrictionHoldsThroughRebuilds) {
   expect_close(r.lazy, r.lammps, 1e-8, "lazy vs LAMMPS");
   expect_close(r.every_step, r.lammps, 1e-8, "rebuild every step vs LAMMPS");
 
-  const CommandResult k = run_kdem(r.dir, "run scene.toml --set output.dir=frictionless --set contact.mu=0 "
-                                           "--set walls.0.mu=0 --set walls.1.mu=0", 1);
+  const CommandResult k = run_kdem(r.dir,
+                                   "run scene.toml --set output.dir=frictionless --set contact.mu=0 "
+                                   "--set walls.0.mu=0 --set walls.1.mu=0",
+                                   1);
   ASSERT_EQ(k.exit_code, 0) << k.output;
   const auto frictionless = read_dump(r.dir / "frictionless" / "traj.dump");
   ASSERT_EQ(frictionless.size(), r.every_step.size());

@@ -705,6 +705,23 @@ TEST(HopperFlowFit, RecoversAKnownRateInTheSteadyWindow) {
   // so the window is what makes the result right.
   const kdem::FlowFit all = kdem::fit_flow_rate(clean.t, clean.n, kN0, 1.0, 0.0);
   EXPECT_GT(std::abs(all.rate - kW), 0.2 * kW) << "the synthetic curve's non-linear parts are too weak";
+  // steady_after: the window may start by time instead of by fill fraction. From
+  // t = 40 (the end of the start-up, N/N0 = 0.875 > 0.85) the fit is still exact
+  // and four tau longer; a time later than the fraction rule changes nothing.
+  const kdem::FlowFit by_time = kdem::fit_flow_rate(clean.t, clean.n, kN0, 0.85, 0.25, 10, kT1);
+  EXPECT_NEAR(by_time.rate, kW, 1e-9);
+  EXPECT_NEAR(by_time.t_begin, kT1, 1e-9);
+  EXPECT_NEAR(by_time.t_end, 140.0, 0.1 + 1e-9);
+  const kdem::FlowFit late = kdem::fit_flow_rate(clean.t, clean.n, kN0, 0.85, 0.25, 10, 60.0);
+  EXPECT_EQ(late.points, exact.points);
+  EXPECT_EQ(late.t_begin, exact.t_begin);
+  // Too early a time start takes in the transient, and the fit shows it.
+  const kdem::FlowFit early = kdem::fit_flow_rate(clean.t, clean.n, kN0, 0.85, 0.25, 10, 10.0);
+  EXPECT_NEAR(early.t_begin, 10.0, 1e-9);
+  EXPECT_LT(early.rate, 0.99 * kW);
+  EXPECT_FALSE(kdem::in_steady_window(0.9, 5.0, 0.85, 0.25, 0.0));
+  EXPECT_TRUE(kdem::in_steady_window(0.9, 5.0, 0.85, 0.25, 5.0));
+  EXPECT_FALSE(kdem::in_steady_window(0.2, 500.0, 0.85, 0.25, 5.0));
 
   // With noise: |W - W_true| < 3 sigma_err, and the reported error is the scatter of
   // the estimate over many realisations.
@@ -1162,8 +1179,8 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
       rates.push_back((wn[lo] - wn[hi]) / (wt[hi] - wt[lo]));
     }
     double mean = 0, var = 0;
-    for (double r : rates) mean += r / 10;
-    for (double r : rates) var += (r - mean) * (r - mean) / 9;
+    for (double rate : rates) mean += rate / 10;
+    for (double rate : rates) var += (rate - mean) * (rate - mean) / 9;
     EXPECT_NEAR(s["flow_rate_err"].get<double>(), std::sqrt(var / 10), 1e-9 * (1 + w));
     EXPECT_EQ(s["flow_rate_batches"].get<int>(), 10);
   }
@@ -1393,6 +1410,7 @@ TEST_F(HopperBadInput, HopperKeysAreChecked) {
       {"--set hopper.clog_time=0", "hopper.clog_time"},
       {"--set hopper.sample_every=0", "hopper.sample_every"},
       {"--set hopper.steady_to=0.9", "steady_to"},
+      {"--set hopper.steady_after=-1", "hopper.steady_after"},
       {"--set hopper.widht=3", "hopper.widht"},
       {"--set hopper.fill=2.5", "hopper.fill"},
       {"--set hopper.drain_stop_fraction=1", "hopper.drain_stop_fraction"},
@@ -1422,6 +1440,41 @@ TEST_F(HopperBadInput, ResumeNeedsACheckpoint) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("checkpoint.h5"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir / "broken" / "run.h5"));
+  // An HDF5 file of another kind (here a settled pile's) is refused by its /kind.
+  fs::create_directories(dir / "pile");
+  {
+    kdem::h5::File f((dir / "pile" / "checkpoint.h5").string(), kdem::h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper pile"));
+  }
+  expect_input_error("run --resume pile", "is not a kdem hopper checkpoint (its kind is 'kdem hopper pile'");
+  EXPECT_FALSE(fs::exists(dir / "pile" / "run.h5"));
+}
+
+// The command line as a new user tries it: kdem's own help (not Kokkos'), and an
+// unknown subcommand or option is bad input (exit 2) that names it.
+TEST_F(HopperBadInput, CommandLineHelpAndUnknownWords) {
+  const auto help = kdem_cmd(dir, "--help", 1, 60);
+  EXPECT_EQ(help.exit_code, 0) << help.output;
+  EXPECT_NE(help.output.find("kdem: discrete-element"), std::string::npos) << help.output;
+  EXPECT_NE(help.output.find("study"), std::string::npos) << help.output;
+  EXPECT_EQ(help.output.find("--kokkos-help"), std::string::npos) << "Kokkos' help block printed:\n"
+                                                                  << help.output;
+  const auto run_help = kdem_cmd(dir, "run --help", 1, 60);
+  EXPECT_EQ(run_help.exit_code, 0) << run_help.output;
+  EXPECT_NE(run_help.output.find("--resume"), std::string::npos) << run_help.output;
+  EXPECT_EQ(run_help.output.find("--kokkos-help"), std::string::npos) << run_help.output;
+  const auto bogus = kdem_cmd(dir, "bogus", 1, 60);
+  EXPECT_EQ(bogus.exit_code, 2) << bogus.output;
+  EXPECT_NE(bogus.output.find("unknown subcommand 'bogus'"), std::string::npos) << bogus.output;
+  const auto option = kdem_cmd(dir, "run --bogus-option", 1, 60);
+  EXPECT_EQ(option.exit_code, 2) << option.output;
+  EXPECT_NE(option.output.find("--bogus-option"), std::string::npos) << option.output;
+  const auto none = kdem_cmd(dir, "", 1, 60);
+  EXPECT_EQ(none.exit_code, 2) << none.output;
+  // Kokkos still gets its own arguments.
+  const auto threads = kdem_cmd(dir, "version --kokkos-threads=1", 2, 60);
+  EXPECT_EQ(threads.exit_code, 0) << threads.output;
+  EXPECT_NE(threads.output.find("threads 1"), std::string::npos) << threads.output;
 }
 
 }  // namespace
@@ -1853,6 +1906,53 @@ TEST(HopperFlowStop, EndsWhenTheFlowRateIsKnown) {
   EXPECT_FALSE(before.batches > 0 && before.t_end - before.t_begin >= 2.0 &&
                before.rate_err < 0.2 * before.rate)
       << "the drain should have stopped one sample earlier";
+}
+
+// output.final_data on a hopper run: the end state run.h5 holds, as a LAMMPS data
+// file (base included), so that the key does what it does for particle runs.
+TEST(HopperOutputs, FinalDataIsTheEndState) {
+  const fs::path dir = tiny_dir();
+  const auto r =
+      kdem_cmd(dir, "run scene.toml --set output.final_data='\"end.data\"' --set hopper.drain_max_time=1");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const kdem::HostParticles end = kdem::read_lammps_data((dir / "out" / "end.data").string());
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto id = f.read_int("/final_state/id");
+  const auto x = f.read_double("/final_state/x");
+  ASSERT_EQ(end.size(), id.size());
+  std::map<std::int64_t, std::size_t> row_of;  // the data file is in engine order, run.h5 by id
+  for (std::size_t i = 0; i < end.size(); ++i) row_of[end.id[i]] = i;
+  for (std::size_t i = 0; i < id.size(); ++i) {
+    ASSERT_EQ(row_of.count(id[i]), 1u) << "id " << id[i];
+    const std::size_t k = row_of[id[i]];
+    for (int c = 0; c < 3; ++c) ASSERT_EQ(end.x[k][c], x[3 * i + c]) << "id " << id[i];
+  }
+}
+
+// hopper.steady_after opens the steady window by time: the fit and every averaged
+// measurement (here the packing samples) start at that time although N/N0 is still
+// above steady_from, so the fraction rule alone would not have opened it.
+TEST(HopperFlowStop, SteadyAfterOpensTheWindowByTime) {
+  const fs::path dir = tiny_dir();
+  const double after = 2.0, from = 0.1;
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.steady_from=0.1 --set hopper.steady_to=0 "
+                          "--set hopper.steady_after=2");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const json s = read_json(dir / "out" / "summary.json");
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto t = f.read_double("/timeseries/t"), n = f.read_double("/timeseries/N");
+  const double n0 = s["particles_initial"].get<double>();
+  ASSERT_FALSE(t.empty());
+  EXPECT_GT(n.back() / n0, from) << "the fraction rule must not open the window in this test";
+  EXPECT_NEAR(s["flow_fit_window"][0].get<double>(), after, 1e-9);
+  EXPECT_NEAR(s["flow_fit_window"][1].get<double>(), t.back(), 1e-9);
+  const auto pack_t = f.read_double("/packing/t");
+  ASSERT_FALSE(pack_t.empty());
+  EXPECT_GE(pack_t.front(), after - 1e-9);
+  EXPECT_LT(pack_t.front(), after + 0.1 + 1e-9) << "packing_every is 1000 steps (0.1 tau)";
+  const kdem::FlowFit refit = kdem::fit_flow_rate(t, n, n0, from, 0.0, 10, after);
+  EXPECT_EQ(refit.rate, s["flow_rate"].get<double>());
 }
 
 // The batch-means error on a synthetic outflow with correlated rate fluctuations

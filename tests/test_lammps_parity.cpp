@@ -9,9 +9,6 @@
 // conservation, dissipation, rolling, removal through the outlet...), so a scene
 // that stopped exercising what it is named after would fail instead of passing
 // trivially.
-#include "lammps_scene.hpp"
-#include "test_util.hpp"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -23,6 +20,9 @@
 #include <sstream>
 #include <string>
 #include <vector>
+
+#include "lammps_scene.hpp"
+#include "test_util.hpp"
 
 namespace {
 
@@ -77,16 +77,18 @@ void expect_parity(const Spec& s, const Runs& r, double tol = kParityTolerance) 
     EXPECT_LE(d, tol) << "step " << a.step << ": kdem and LAMMPS differ by " << d << " (relative)";
     worst = std::max(worst, d);
   }
-  std::printf("[ parity   ] %zu frames, %zu atoms at the start, %zu at the end, worst relative difference %.3g\n",
-              expected_frames, r.kdem.front().atoms.size(), r.kdem.back().atoms.size(), worst);
+  std::printf(
+      "[ parity   ] %zu frames, %zu atoms at the start, %zu at the end, worst relative difference %.3g\n",
+      expected_frames, r.kdem.front().atoms.size(), r.kdem.back().atoms.size(), worst);
   ::testing::Test::RecordProperty("worst_relative_difference", num(worst));
 }
 
 // Random non-overlapping mobile spheres in a box region (deterministic: fixed seed).
 // Rejects any candidate closer than the sum of radii + gap to a sphere already
 // placed (including the ones in `atoms` before the call).
-void add_random_spheres(std::vector<Atom>& atoms, int count, std::array<double, 3> lo, std::array<double, 3> hi,
-                        double dmin, double dmax, unsigned seed, double gap = 0.02) {
+void add_random_spheres(std::vector<Atom>& atoms, int count, std::array<double, 3> lo,
+                        std::array<double, 3> hi, double dmin, double dmax, unsigned seed,
+                        double gap = 0.02) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<double> u(0.0, 1.0);
   int placed = 0;
@@ -156,7 +158,8 @@ class LammpsParity : public ::testing::Test {
   void SetUp() override {
     ASSERT_TRUE(have_lammps())
         << "LAMMPS is required for the parity tests but `lmp` was not found when the build was configured "
-           "(KDEM_LMP='" KDEM_LMP "'). Install the Debian package `lammps` (scripts/setup.sh does) and "
+           "(KDEM_LMP='" KDEM_LMP
+           "'). Install the Debian package `lammps` (scripts/setup.sh does) and "
            "re-run cmake.";
   }
 };
@@ -168,7 +171,8 @@ TEST_F(LammpsParity, CollisionsWithFrictionAndSpin) {
   s.dump_every = 200;
   s.mu = 0.5;
   s.gamma_n = 50.0;  // kt unset: both codes' 2/7 kn default
-  auto add = [&](double d, double rho, std::array<double, 3> x, std::array<double, 3> v, std::array<double, 3> w) {
+  auto add = [&](double d, double rho, std::array<double, 3> x, std::array<double, 3> v,
+                 std::array<double, 3> w) {
     Atom a;
     a.id = static_cast<int>(s.atoms.size()) + 1;
     a.diameter = d;
@@ -249,7 +253,8 @@ TEST_F(LammpsParity, PileFallingOntoFrozenBase) {
         for (int attempt = 0; attempt < 100 && !placed; ++attempt) {
           a.diameter = 0.9 + 0.1 * u(rng);
           const double r = 0.5 * a.diameter;
-          a.x = {off + i + 0.04 * (u(rng) - 0.5), 0.75 * layer + 0.04 * (u(rng) - 0.5), off + k + 0.04 * (u(rng) - 0.5)};
+          a.x = {off + i + 0.04 * (u(rng) - 0.5), 0.75 * layer + 0.04 * (u(rng) - 0.5),
+                 off + k + 0.04 * (u(rng) - 0.5)};
           a.x[0] = std::clamp(a.x[0], r + 0.01, 10.0 - r - 0.01);
           a.x[2] = std::clamp(a.x[2], r + 0.01, 4.0 - r - 0.01);
           placed = true;
@@ -321,13 +326,13 @@ TEST_F(LammpsParity, WallSlidingAndRolling) {
     a.w = w;
     s.atoms.push_back(a);
   };
-  const double y0 = 0.4999;  // just touching the floor
-  add({0.0, y0, 0.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 0.0});       // 1: pure slide -> rolls at 5/7 v
-  add({0.0, y0, 3.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 3.0});       // 2: backspin
-  add({0.0, y0, 6.0}, {0.2, 0.0, 0.1}, {-2.0, 0.0, -4.0});     // 3: topspin, oblique
-  add({0.0, y0, 9.0}, {0.0, 0.0, 0.0}, {0.0, 5.0, 0.0});       // 4: spins about the normal
-  add({3.0, y0, 12.0}, {0.6, 0.0, 0.0}, {0.0, 0.0, -1.2});     // 5: rolls into the x wall
-  add({0.0, 0.6, 15.0}, {0.3, -0.2, 0.0}, {1.0, 0.0, 1.0});    // 6: lands while spinning
+  const double y0 = 0.4999;                                  // just touching the floor
+  add({0.0, y0, 0.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 0.0});     // 1: pure slide -> rolls at 5/7 v
+  add({0.0, y0, 3.0}, {0.5, 0.0, 0.0}, {0.0, 0.0, 3.0});     // 2: backspin
+  add({0.0, y0, 6.0}, {0.2, 0.0, 0.1}, {-2.0, 0.0, -4.0});   // 3: topspin, oblique
+  add({0.0, y0, 9.0}, {0.0, 0.0, 0.0}, {0.0, 5.0, 0.0});     // 4: spins about the normal
+  add({3.0, y0, 12.0}, {0.6, 0.0, 0.0}, {0.0, 0.0, -1.2});   // 5: rolls into the x wall
+  add({0.0, 0.6, 15.0}, {0.3, -0.2, 0.0}, {1.0, 0.0, 1.0});  // 6: lands while spinning
   // The floor has its own kn and no kt: both codes then take 2/7 of the floor's kn
   // (kdem: kt follows the wall's kn unless [contact] sets kt; LAMMPS: NULL).
   Wall floor('y', 0.0, std::nullopt, 0.4);
@@ -346,7 +351,8 @@ TEST_F(LammpsParity, WallSlidingAndRolling) {
   // Sphere 1: friction turns sliding into rolling, v -> 5/7 v0, slip ~ 0.
   const auto& s1 = last.atoms.at(1);
   EXPECT_NEAR(s1[3], 5.0 / 7.0 * 0.5, 0.02 * 0.5) << "sliding sphere should roll at 5/7 of its speed";
-  EXPECT_LT(std::abs(s1[3] + radius * s1[8]), 0.02 * 0.5) << "sliding sphere should end up rolling without slip";
+  EXPECT_LT(std::abs(s1[3] + radius * s1[8]), 0.02 * 0.5)
+      << "sliding sphere should end up rolling without slip";
   // Sphere 2: backspin slows it more than a plain slide.
   EXPECT_LT(last.atoms.at(2)[3], s1[3]);
   // Sphere 4: a spin about the wall normal meets no frictional torque in this model.
@@ -396,7 +402,8 @@ TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
   for (const Frame& f : r.kdem)
     for (const auto& [id, st] : f.atoms) EXPECT_GE(st[1], -2.0) << "atom " << id << " kept below the outlet";
   // Counts never grow, and summary.json agrees with the dump.
-  for (std::size_t f = 1; f < r.kdem.size(); ++f) EXPECT_LE(r.kdem[f].atoms.size(), r.kdem[f - 1].atoms.size());
+  for (std::size_t f = 1; f < r.kdem.size(); ++f)
+    EXPECT_LE(r.kdem[f].atoms.size(), r.kdem[f - 1].atoms.size());
   const std::string summary = read_text(r.dir / "kdem" / "out" / "summary.json");
   EXPECT_NE(summary.find("\"particles_removed\": " + std::to_string(n0 - n1)), std::string::npos) << summary;
 }
@@ -438,7 +445,8 @@ TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
   // default kt, kdem's trajectory changes well beyond the parity tolerance.
   for (const std::string& change : {std::string("contact.gamma_t=0 --set walls.1.gamma_t=0"),
                                     std::string("contact.kt=57142.857142857145")}) {
-    const CommandResult k = run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change, 1);
+    const CommandResult k =
+        run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change, 1);
     ASSERT_EQ(k.exit_code, 0) << k.output;
     const auto alt = read_dump(r.dir / "kdem" / "alt" / "traj.dump");
     ASSERT_EQ(alt.size(), r.kdem.size());

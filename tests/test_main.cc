@@ -1,7 +1,7 @@
 // GoogleTest entry point that brings Kokkos up once for the whole suite.
-#include <Kokkos_Core.hpp>
 #include <gtest/gtest.h>
 
+#include <Kokkos_Core.hpp>
 #include <cstdlib>
 
 int main(int argc, char** argv) {

@@ -2,8 +2,6 @@
 // LAMMPS, reading LAMMPS text dumps.
 #pragma once
 
-#include "kdem/io.hpp"
-
 #include <gtest/gtest.h>
 
 #include <array>
@@ -16,11 +14,13 @@
 #include <string>
 #include <vector>
 
+#include "kdem/io.hpp"
+
 namespace kdem_test {
 
 namespace fs = std::filesystem;
 
-// A fresh folder under the build tree's temp area, named after the running test.
+// A fresh folder under the system temp folder (kdem-tests/), named after the running test.
 inline fs::path scratch_dir() {
   const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
   std::string name = std::string(info->test_suite_name()) + "." + info->name();
@@ -69,7 +69,8 @@ inline bool have_lammps() { return std::string(KDEM_LMP).size() > 0 && fs::exist
 
 // `lmp -in input` (serial) or with `mpirun -np ranks`.
 inline CommandResult run_lammps(const fs::path& dir, const std::string& input, int ranks = 1) {
-  std::string cmd = ranks > 1 ? "mpirun --allow-run-as-root --oversubscribe -np " + std::to_string(ranks) + " " : "";
+  std::string cmd =
+      ranks > 1 ? "mpirun --allow-run-as-root --oversubscribe -np " + std::to_string(ranks) + " " : "";
   cmd += std::string("'") + KDEM_LMP + "' -in " + input + " -log none -screen none";
   return run_command(cmd, dir);
 }
@@ -96,7 +97,7 @@ inline std::vector<Frame> read_dump(const fs::path& path) {
     std::getline(in, line);
     const long n = std::stol(line);
     for (int k = 0; k < 4; ++k) std::getline(in, line);  // box
-    std::getline(in, line);                               // ITEM: ATOMS ...
+    std::getline(in, line);                              // ITEM: ATOMS ...
     for (long i = 0; i < n; ++i) {
       std::getline(in, line);
       std::istringstream is(line);

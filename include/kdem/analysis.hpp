@@ -18,8 +18,16 @@ struct LineFit {
 // OLS standard error, sqrt(s^2 / Sxx) with s^2 the residual variance (n - 2 dof).
 LineFit fit_line(const std::vector<double>& x, const std::vector<double>& y);
 
-// Flow rate from N(t): the line fitted over the samples whose fill fraction
-// N/N0 lies in [to, from] (the steady window). W = -slope (particles per tau).
+// The steady window of a drain: the samples with fill fraction N/N0 >= to that
+// are past the start-up transient, i.e. N/N0 <= from or (after > 0) at least
+// `after` tau into the drain. N(t) never rises, so the window is one stretch.
+inline bool in_steady_window(double frac, double t, double from, double to, double after) {
+  return frac >= to && (frac <= from || (after > 0 && t >= after));
+}
+
+// Flow rate from N(t): the line fitted over the samples in the steady window
+// (in_steady_window; t is the time since the drain started). W = -slope
+// (particles per tau).
 struct FlowFit {
   double rate = 0;                // particles / tau (OLS slope)
   double rate_err = 0;            // batch-means standard error (flow_rate_batch_means)
@@ -29,7 +37,7 @@ struct FlowFit {
   int points = 0;
 };
 FlowFit fit_flow_rate(const std::vector<double>& t, const std::vector<double>& n, double n0, double from,
-                      double to, int batches = 10);
+                      double to, int batches = 10, double after = 0);
 
 // Batch means for the rate of a falling count N(t) (samples in time order): the
 // samples' intervals are split into `batches` runs of consecutive intervals (as

@@ -3,7 +3,6 @@
 #pragma once
 
 #include <Kokkos_Core.hpp>
-
 #include <string>
 
 #ifndef KOKKOS_VERSION
@@ -28,8 +27,7 @@ KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::Experimental::is
 // "3.4.1", "4.3.0" ...
 inline std::string kokkos_version_string() {
   const int v = KOKKOS_VERSION;
-  return std::to_string(v / 10000) + "." + std::to_string((v / 100) % 100) + "." +
-         std::to_string(v % 100);
+  return std::to_string(v / 10000) + "." + std::to_string((v / 100) % 100) + "." + std::to_string(v % 100);
 }
 
 // Number of threads / concurrency of an execution space instance (static in 3.x,
@@ -46,9 +44,9 @@ int concurrency() {
 // plain references and deprecates the volatile form. Reducers declare both through
 // this macro so each version finds the one it wants.
 #if KOKKOS_VERSION < 40000
-#define KDEM_VOLATILE_JOIN(Value, Op)                                                    \
+#define KDEM_VOLATILE_JOIN(Value, Op)                                                      \
   KOKKOS_INLINE_FUNCTION void join(volatile Value& dst, const volatile Value& src) const { \
-    Op::join(dst, src);                                                                  \
+    Op::join(dst, src);                                                                    \
   }
 #else
 #define KDEM_VOLATILE_JOIN(Value, Op)
@@ -58,8 +56,8 @@ int concurrency() {
 // Kokkos' loop on host backends: GCC otherwise calls the hot force kernels' bodies
 // out of line once they grow, losing ~25% of the step (measured with perf).
 // Device compilers inline kernel bodies anyway, so there it expands to nothing.
-#if (defined(__GNUC__) || defined(__clang__)) && !defined(KOKKOS_ENABLE_CUDA) && !defined(KOKKOS_ENABLE_HIP) && \
-    !defined(KOKKOS_ENABLE_SYCL)
+#if (defined(__GNUC__) || defined(__clang__)) && !defined(KOKKOS_ENABLE_CUDA) && \
+    !defined(KOKKOS_ENABLE_HIP) && !defined(KOKKOS_ENABLE_SYCL)
 #define KDEM_INLINE_BODY __attribute__((always_inline))
 #else
 #define KDEM_INLINE_BODY

@@ -147,7 +147,9 @@ class Engine {
   int particle_count() const;
   const EngineStats& stats() const { return stats_; }
   // The feature set now: the variants chosen at set-up, with the current walls and
-  // outlet (a hopper removes its floor and opens its outlet between phases).
+  // outlet (a hopper removes its floor and opens its outlet between phases). For a
+  // batch, the union over its replicas (what chose the kernels); features(r) is
+  // one replica's own.
   EngineFeatures features() const;
   // Bytes held by the engine's device views (particles, scratch, lists, bins,
   // history map), at their current capacities.

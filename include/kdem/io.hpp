@@ -17,8 +17,7 @@ struct HostParticles {
   std::vector<std::array<double, 3>> x, v, omega;
   std::array<double, 3> box_lo{0, 0, 0}, box_hi{0, 0, 0};
   std::size_t size() const { return id.size(); }
-  void push(std::int64_t id_, int type_, double diameter, double density,
-            std::array<double, 3> pos);
+  void push(std::int64_t id_, int type_, double diameter, double density, std::array<double, 3> pos);
 };
 
 // Reads a LAMMPS data file written for atom_style sphere: header counts and box,

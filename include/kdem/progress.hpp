@@ -12,7 +12,8 @@ class Progress {
   // `every` is the step interval of plain log lines (not a terminal).
   Progress(std::string phase, std::int64_t total_steps, std::int64_t every);
   // eta_seconds < 0: estimated from the step count (total_steps > 0).
-  void update(std::int64_t step, double sim_time, int particles, double kinetic_energy, double eta_seconds = -1);
+  void update(std::int64_t step, double sim_time, int particles, double kinetic_energy,
+              double eta_seconds = -1);
   void set_phase(const std::string& phase) { phase_ = phase; }
   void finish();
   bool wants_update(std::int64_t step) const;

@@ -107,6 +107,7 @@ struct HopperConfig {
   double exit_bin = 0.25;
   double steady_from = 0.85;         // steady window: fill fraction from ... (see docs)
   double steady_to = 0.25;           // ... down to
+  double steady_after = 0.0;         // or from this long (tau) into the drain (0: off)
   std::int64_t stress_every = 1000;  // slab-stress samples (steps; 0: off)
   double stress_slab = 1.0;          // slab height of the stress profile
 };
@@ -141,6 +142,10 @@ Scene load_scene(const std::string& path, const std::vector<std::string>& overri
 // The same from text; `source` names it in messages and anchors relative paths.
 Scene load_scene_text(const std::string& text, const std::string& source,
                       const std::vector<std::string>& overrides);
+
+// s as a TOML basic string ("..." with quotes, backslashes and control characters
+// escaped), for building `--set key=value` overrides from paths and names.
+std::string toml_string(const std::string& s);
 
 // The scene `kdem run` runs without arguments: a reduced hopper (docs/hopper.md).
 extern const char* const kDefaultSceneToml;

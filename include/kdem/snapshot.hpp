@@ -2,13 +2,13 @@
 // index (ParaView).
 #pragma once
 
-#include "kdem/io.hpp"
-
 #include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <string>
 #include <vector>
+
+#include "kdem/io.hpp"
 
 namespace kdem {
 

@@ -2,20 +2,20 @@
 // for run.dt = "auto" and to refuse a dt that cannot resolve the contacts.
 #pragma once
 
+#include <string>
+
 #include "kdem/io.hpp"
 #include "kdem/scene.hpp"
-
-#include <string>
 
 namespace kdem {
 
 struct TimestepEstimate {
-  double impact_speed = 0;   // the speed the estimate assumes
-  double meff = 0, reff = 0; // effective mass and radius of the lightest, smallest pair
-  double peak_overlap = 0;   // undamped Hertz peak overlap at that speed
-  double contact_time = 0;   // undamped Hertz contact time t_c
-  double stable_dt = 0;      // explicit-integration limit (stiffness and damping)
-  double advised_dt = 0;     // dt_fraction * t_c
+  double impact_speed = 0;    // the speed the estimate assumes
+  double meff = 0, reff = 0;  // effective mass and radius of the lightest, smallest pair
+  double peak_overlap = 0;    // undamped Hertz peak overlap at that speed
+  double contact_time = 0;    // undamped Hertz contact time t_c
+  double stable_dt = 0;       // explicit-integration limit (stiffness and damping)
+  double advised_dt = 0;      // dt_fraction * t_c
 };
 
 // Hertz law F = K delta^(3/2), K = kn sqrt(R*): delta_max = (5 meff v^2 / 4K)^(2/5),
