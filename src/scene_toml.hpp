@@ -4,6 +4,12 @@
 // kdem_core (toml++ is a private dependency).
 #pragma once
 
+// toml++ does not compile under nvcc: only host-only translation units (target
+// kdem_host, which defines KDEM_HOST_ONLY) may include it (docs/architecture.md).
+#if !defined(KDEM_HOST_ONLY) || defined(KOKKOS_VERSION)
+#error "src/scene_toml.hpp (toml++) is for host-only sources of kdem_host, never with Kokkos"
+#endif
+
 #include <toml++/toml.h>
 
 #include <cmath>

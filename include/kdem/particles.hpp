@@ -4,6 +4,7 @@
 #include <Kokkos_Core.hpp>
 #include <string>
 
+#include "kdem/exec_space.hpp"
 #include "kdem/types.hpp"
 
 namespace kdem {

@@ -1,13 +1,10 @@
-// Plain parameter types shared by host orchestration and device kernels.
+// Plain parameter types shared by host orchestration and device kernels. No
+// Kokkos here: host-only code (scene parsing, fits, outputs) includes this too.
 #pragma once
 
-#include <Kokkos_Core.hpp>
 #include <cstdint>
 
 namespace kdem {
-
-using ExecSpace = Kokkos::DefaultExecutionSpace;
-using MemSpace = ExecSpace::memory_space;
 
 // Per-particle flag bits.
 enum ParticleFlag : std::uint32_t { kFrozen = 1u };

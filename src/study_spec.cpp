@@ -1,0 +1,262 @@
+// `kdem study` specs: the study file, its sweep expanded into replicas, and the
+// shared piles (study.share_settle). Host code: toml++, no Kokkos.
+#include <toml++/toml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "kdem/study.hpp"
+#include "src/scene_toml.hpp"
+#include "src/study_names.hpp"
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+
+using detail::folder_safe;
+using detail::kOpeningKey;
+using detail::kSeedKey;
+using detail::short_name;
+using detail::shortest_double;
+using detail::unquote;
+
+namespace {
+
+// A TOML value as text that parses back to the same value (floats keep all 17
+// digits and stay floats).
+std::string toml_literal(const toml::node& node, const std::string& where, const std::string& file) {
+  if (auto v = node.as_integer()) return std::to_string(v->get());
+  if (auto v = node.as_floating_point()) {
+    std::string s = shortest_double(v->get());
+    if (s.find_first_of(".eEni") == std::string::npos) s += ".0";
+    return s;
+  }
+  if (auto v = node.as_boolean()) return v->get() ? "true" : "false";
+  if (auto v = node.as_string()) return toml_string(v->get());
+  throw InputError(file + ": " + where +
+                   " must be a number, string or boolean (or an array of them for a sweep)");
+}
+
+// [scene.section] key = value  ->  "section.key=value"
+void flatten_scene(const toml::table& table, const std::string& prefix, const std::string& file,
+                   std::vector<std::string>& out) {
+  for (const auto& [k, v] : table) {
+    const std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const auto* t = v.as_table()) {
+      flatten_scene(*t, key, file, out);
+    } else if (const auto* a = v.as_array()) {
+      std::string s = "[";
+      for (std::size_t i = 0; i < a->size(); ++i)
+        s += (i ? ", " : "") + toml_literal(*a->get(i), "scene." + key, file);
+      out.push_back(key + "=" + s + "]");
+    } else {
+      out.push_back(key + "=" + toml_literal(v, "scene." + key, file));
+    }
+  }
+}
+
+// [sweep.section] key = [values]  ->  axis "section.key"
+void collect_axes(const toml::table& table, const std::string& prefix, const std::string& file,
+                  std::vector<StudyAxis>& out) {
+  for (const auto& [k, v] : table) {
+    const std::string key = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const auto* t = v.as_table()) {
+      collect_axes(*t, key, file, out);
+      continue;
+    }
+    if (prefix.empty())
+      throw InputError(file + ": sweep." + key +
+                       " must be inside a section, e.g. [sweep.hopper] opening = [...]");
+    StudyAxis axis;
+    axis.key = key;
+    if (const auto* a = v.as_array()) {
+      for (const auto& el : *a) axis.values.push_back(toml_literal(el, "sweep." + key, file));
+    } else {
+      axis.values.push_back(toml_literal(v, "sweep." + key, file));
+    }
+    if (axis.values.empty()) throw InputError(file + ": sweep." + key + " has no values");
+    std::set<std::string> seen(axis.values.begin(), axis.values.end());
+    if (seen.size() != axis.values.size()) throw InputError(file + ": sweep." + key + " repeats a value");
+    out.push_back(axis);
+  }
+}
+
+Scene study_scene(const Study& st, const std::vector<std::string>& overrides, const std::string& what) {
+  try {
+    return st.base_path.empty() ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", overrides)
+                                : load_scene(st.base_path, overrides);
+  } catch (const InputError& e) {
+    throw InputError(st.source + ": " + what + ": " + e.what());
+  }
+}
+
+// study.share_settle: replicas that differ only in the opening drain one pile,
+// settled once without the base (hopper.settle_base = false, settle_only) in
+// OUT/piles/<name>; each member's scene gets hopper.pile = that settled.h5.
+void share_piles(Study& st) {
+  std::map<std::string, int> by_key;
+  for (StudyReplica& rep : st.replicas) {
+    if (!rep.scene.hopper->pile.empty())
+      throw InputError(st.source + ": replica " + rep.name +
+                       " sets hopper.pile, and study.share_settle makes "
+                       "its own piles: set study.share_settle = false to drain a given pile");
+    std::string key, name;
+    std::vector<std::string> overrides;
+    for (const std::string& o : rep.overrides)
+      if (o.rfind(std::string(kOpeningKey) + "=", 0) != 0 && o.rfind("output.dir=", 0) != 0) {
+        overrides.push_back(o);
+        key += o + "\n";
+      }
+    auto [it, fresh] = by_key.emplace(key, static_cast<int>(st.piles.size()));
+    if (fresh) {
+      StudyPile pile;
+      char idx[16];
+      std::snprintf(idx, sizeof idx, "p%04zu", st.piles.size());
+      pile.name = idx;
+      for (const auto& [k, v] : rep.settings)
+        if (k != kOpeningKey) pile.name += "_" + short_name(k) + folder_safe(unquote(v));
+      pile.overrides = overrides;
+      pile.overrides.push_back("hopper.settle_base=false");
+      pile.overrides.push_back("hopper.settle_only=true");
+      pile.overrides.push_back("output.dir=" +
+                               toml_string((fs::path(st.out_dir) / "piles" / pile.name).string()));
+      pile.scene = study_scene(st, pile.overrides, "pile " + pile.name);
+      st.piles.push_back(std::move(pile));
+    }
+    StudyPile& pile = st.piles[it->second];
+    pile.members.push_back(rep.index);
+    rep.pile = it->second;
+    const std::string dir = rep.overrides.back();  // output.dir stays last
+    rep.overrides.pop_back();
+    rep.overrides.push_back("hopper.pile=" +
+                            toml_string((fs::path(pile.scene.output.dir) / "settled.h5").string()));
+    rep.overrides.push_back(dir);
+    rep.scene = study_scene(st, rep.overrides, "replica " + rep.name);
+  }
+}
+
+}  // namespace
+
+Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
+                      const std::vector<std::string>& overrides) {
+  std::vector<std::string> study_overrides, scene_sets;
+  for (const std::string& o : overrides) {
+    const std::string section = o.substr(0, o.find_first_of(".="));
+    if (section == "study" || section == "sweep" || section == "scene" || section == "output")
+      study_overrides.push_back(o);
+    else
+      scene_sets.push_back(o);  // a base-scene key for every replica
+  }
+  toml::table root = detail::parse_scene_table(text, source, study_overrides);
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    if (key != "study" && key != "sweep" && key != "scene" && key != "output")
+      throw InputError(source + ": unknown section [" + key + "] (known: study, scene, sweep, output)");
+  }
+  Study st;
+  st.source = source;
+  detail::TableReader sr(root["study"].as_table(), "study", source);
+  st.name = sr.string("name", fs::path(source).stem().string());
+  const std::string base = sr.string("base", "");
+  const std::int64_t seeds = sr.integer("seeds", 0);
+  if (seeds < 0) sr.fail("seeds", "must be >= 0 (0: the base scene's run.seed, or a [sweep.run] seed axis)");
+  const std::int64_t batch_size = sr.integer("batch_size", 0);
+  if (batch_size < 0 || batch_size > 100000)
+    sr.fail("batch_size",
+            "must be 0 (auto: as many as fit batch_memory_mb), 1 (one after another) or a batch size");
+  st.batch_size = static_cast<int>(batch_size);
+  st.batch_memory_mb = sr.integer("batch_memory_mb", st.batch_memory_mb);
+  st.share_settle = sr.boolean("share_settle", st.share_settle);
+  if (st.batch_memory_mb <= 0) sr.fail("batch_memory_mb", "must be > 0 (MiB of device memory per batch)");
+  sr.finish();
+  if (!base.empty()) {
+    fs::path p(base);
+    if (p.is_relative()) p = fs::path(dir) / p;
+    if (!fs::exists(p))
+      throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
+    st.base_path = p.string();
+  }
+  if (const auto* scene = root["scene"].as_table()) flatten_scene(*scene, "", source, st.base_overrides);
+  st.base_overrides.insert(st.base_overrides.end(), scene_sets.begin(), scene_sets.end());
+  if (const auto* sweep = root["sweep"].as_table()) collect_axes(*sweep, "", source, st.axes);
+  const bool has_seed_axis =
+      std::any_of(st.axes.begin(), st.axes.end(), [](const StudyAxis& a) { return a.key == kSeedKey; });
+  if (seeds > 0) {
+    if (has_seed_axis) sr.fail("seeds", "and a [sweep.run] seed axis are alternatives: give one");
+    StudyAxis axis{kSeedKey, {}};
+    for (std::int64_t s = 1; s <= seeds; ++s) axis.values.push_back(std::to_string(s));
+    st.axes.push_back(axis);
+  }
+  std::sort(st.axes.begin(), st.axes.end(),
+            [](const StudyAxis& a, const StudyAxis& b) { return a.key < b.key; });
+  for (const std::string& o : st.base_overrides) {
+    const std::string key = o.substr(0, o.find('='));
+    for (const auto& a : st.axes)
+      if (a.key == key)
+        throw InputError(source + ": " + key + " is a sweep axis; set its values with --set sweep." + key +
+                         "=[...] instead of a base-scene value");
+    if (key == "output.dir" || key.rfind("output.", 0) == 0)
+      throw InputError(source + ": " + key +
+                       " is set per replica by the study; set the study's output.dir instead");
+  }
+  detail::TableReader outr(root["output"].as_table(), "output", source);
+  st.out_dir = outr.string("dir", "study-out");
+  outr.finish();
+  if (st.out_dir.empty()) outr.fail("dir", "must not be empty");
+
+  // Cartesian product, the last axis fastest.
+  std::size_t total = 1;
+  for (const auto& a : st.axes) total *= a.values.size();
+  if (total > 100000)
+    throw InputError(source + ": the sweep expands to " + std::to_string(total) + " replicas (limit 100000)");
+  for (std::size_t r = 0; r < total; ++r) {
+    StudyReplica rep;
+    rep.index = static_cast<int>(r);
+    std::size_t rest = r;
+    std::vector<std::size_t> pick(st.axes.size());
+    for (std::size_t k = st.axes.size(); k-- > 0;) {
+      pick[k] = rest % st.axes[k].values.size();
+      rest /= st.axes[k].values.size();
+    }
+    char idx[16];
+    std::snprintf(idx, sizeof idx, "r%04zu", r);
+    rep.name = idx;
+    rep.overrides = st.base_overrides;
+    for (std::size_t k = 0; k < st.axes.size(); ++k) {
+      const std::string& value = st.axes[k].values[pick[k]];
+      rep.settings.emplace_back(st.axes[k].key, value);
+      rep.overrides.push_back(st.axes[k].key + "=" + value);
+      rep.name += "_" + short_name(st.axes[k].key) + folder_safe(unquote(value));
+    }
+    rep.overrides.push_back("output.dir=" +
+                            toml_string((fs::path(st.out_dir) / "replicas" / rep.name).string()));
+    try {
+      rep.scene = st.base_path.empty()
+                      ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
+                      : load_scene(st.base_path, rep.overrides);
+    } catch (const InputError& e) {
+      throw InputError(source + ": replica " + rep.name + ": " + e.what());
+    }
+    if (!rep.scene.hopper)
+      throw InputError(source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
+    st.replicas.push_back(std::move(rep));
+  }
+  if (st.share_settle) share_piles(st);
+  return st;
+}
+
+Study load_study(const std::string& path, const std::vector<std::string>& overrides) {
+  std::ifstream in(path);
+  if (!in) throw InputError("study file '" + path + "' cannot be read");
+  std::stringstream text;
+  text << in.rdbuf();
+  return load_study_text(text.str(), path, fs::path(path).parent_path().string(), overrides);
+}
+
+}  // namespace kdem
