@@ -27,12 +27,7 @@ namespace fs = std::filesystem;
 
 namespace kdem {
 
-using detail::folder_safe;
-using detail::kOpeningKey;
-using detail::kSeedKey;
-using detail::short_name;
-using detail::shortest_double;
-using detail::unquote;
+using namespace detail;  // src/study_names.hpp
 
 namespace {
 
