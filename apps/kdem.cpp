@@ -70,18 +70,18 @@ SplitArgs split_args(int argc, char** argv) {
   return out;
 }
 
-const char* const kSubcommands[] = {"run", "plot", "accuracy", "study", "version"};
-
-// A first argument that is neither an option nor a subcommand: say which one was
-// meant to be a subcommand (CLI11 would only say that one is required).
-bool unknown_subcommand(const std::vector<char*>& args) {
+// A first argument that is neither an option nor one of app's subcommands: say
+// which one was meant to be a subcommand (CLI11 would only say that one is
+// required).
+bool unknown_subcommand(CLI::App& app, const std::vector<char*>& args) {
   if (args.size() < 2 || args[1][0] == '-') return false;
-  for (const char* name : kSubcommands)
-    if (std::string(args[1]) == name) return false;
-  std::fprintf(stderr,
-               "kdem: unknown subcommand '%s' (one of: run, plot, accuracy, study, version; "
-               "kdem --help lists them)\n",
-               args[1]);
+  std::string names;
+  for (const CLI::App* sub : app.get_subcommands([](CLI::App*) { return true; })) {
+    if (sub->get_name() == args[1]) return false;
+    names += (names.empty() ? "" : ", ") + sub->get_name();
+  }
+  std::fprintf(stderr, "kdem: unknown subcommand '%s' (one of: %s; kdem --help lists them)\n", args[1],
+               names.c_str());
   return true;
 }
 
@@ -89,7 +89,6 @@ bool unknown_subcommand(const std::vector<char*>& args) {
 
 int main(int argc, char** argv) {
   SplitArgs args = split_args(argc, argv);
-  if (unknown_subcommand(args.kdem)) return 2;
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   app.require_subcommand(1);
   std::string scene_path, resume_dir, plot_dir;
@@ -117,6 +116,7 @@ int main(int argc, char** argv) {
   study->add_flag("--plan", study_plan,
                   "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
   auto* version = app.add_subcommand("version", "print version, backend and threads");
+  if (unknown_subcommand(app, args.kdem)) return 2;
   try {
     app.parse(static_cast<int>(args.kdem.size()), args.kdem.data());
   } catch (const CLI::CallForHelp& e) {

@@ -198,12 +198,6 @@ double elastic_energy(const HostParticles& s, double kn, const double box_lo[3],
 // ---------------------------------------------------------------------------
 namespace {
 
-std::string format_g(double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%g", v);
-  return buf;
-}
-
 double relative_error(double value, double reference) {
   return std::abs(value - reference) / std::abs(reference);
 }

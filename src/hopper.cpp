@@ -289,13 +289,6 @@ std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
   return std::vector<std::int64_t>(v.begin(), v.end());
 }
 
-// v with `digits` significant digits (printf's %g).
-std::string format_g(double v, int digits) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-  return buf;
-}
-
 // --- checkpoints -------------------------------------------------------------
 
 constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
@@ -507,6 +500,17 @@ void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& h
   fs::rename(tmp, out / "settled.h5");
 }
 
+// The first pile key on which the pile file at `path` and the scene differ,
+// written "key = pile value, this scene has value"; empty when they agree.
+std::string pile_key_mismatch(const h5::File& f, const Scene& scene) {
+  for (const auto& [key, v] : pile_keys(scene)) {
+    const double pile_value = f.attr_double("/pile", key);
+    if (pile_value != v)
+      return key + " = " + std::to_string(pile_value) + ", this scene has " + std::to_string(v);
+  }
+  return {};
+}
+
 // The pile of scene.hopper->pile, checked against the scene (InputError naming
 // the first key that differs).
 EngineState read_pile(const Scene& scene, HopperProgress& hp) {
@@ -519,14 +523,11 @@ EngineState read_pile(const Scene& scene, HopperProgress& hp) {
     h5::File f(path, h5::File::Mode::Read);
     if (f.attr_string("/", "kind") != "kdem hopper pile")
       throw InputError(scene.source + ": hopper.pile '" + path + "' is not a kdem settled pile");
-    for (const auto& [key, v] : pile_keys(scene)) {
-      const double pile_value = f.attr_double("/pile", key);
-      if (pile_value != v)
-        throw InputError(scene.source + ": hopper.pile '" + path + "' was settled with " + key + " = " +
-                         std::to_string(pile_value) + ", this scene has " + std::to_string(v) +
-                         ": a pile drains only in the scene it settled in (any opening, drain and "
-                         "measurement keys)");
-    }
+    const std::string mismatch = pile_key_mismatch(f, scene);
+    if (!mismatch.empty())
+      throw InputError(scene.source + ": hopper.pile '" + path + "' was settled with " + mismatch +
+                       ": a pile drains only in the scene it settled in (any opening, drain and "
+                       "measurement keys)");
     read_settle_progress(f, hp);
     return read_engine_state(f);
   } catch (const InputError&) {
@@ -1335,6 +1336,17 @@ class HopperReplica {
 };
 
 }  // namespace
+
+std::string pile_mismatch(const Scene& scene, const std::string& path) {
+  try {
+    h5::File f(path, h5::File::Mode::Read);
+    if (f.attr_string("/", "kind") != "kdem hopper pile") return "it is not a kdem settled pile";
+    const std::string mismatch = pile_key_mismatch(f, scene);
+    return mismatch.empty() ? std::string() : "it was settled with " + mismatch;
+  } catch (const std::runtime_error& e) {
+    return std::string("it is not a readable kdem pile (") + e.what() + ")";
+  }
+}
 
 Scene scene_from_checkpoint(const std::string& out_dir) {
   const fs::path file = fs::path(out_dir) / "checkpoint.h5";

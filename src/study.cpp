@@ -59,18 +59,46 @@ bool replica_finished(const StudyReplica& rep) {
   }
 }
 
-// A pile is done when pile.json says so for exactly these overrides and
-// settled.h5 is there.
-bool pile_finished(const StudyPile& pile) {
+// What pile.json records: settled (status "done", with settled.h5 there).
+bool pile_recorded_done(const StudyPile& pile) {
   const fs::path dir = pile.scene.output.dir;
   try {
     std::ifstream in(dir / "pile.json");
     if (!in) return false;
     const nlohmann::json j = nlohmann::json::parse(in);
-    return j.at("status") == "done" && j.at("overrides") == nlohmann::json(pile.overrides) &&
-           fs::exists(dir / "settled.h5");
+    return j.at("status") == "done" && fs::exists(dir / "settled.h5");
   } catch (const std::exception&) {
     return false;
+  }
+}
+
+// A pile is done when pile.json says so and its settled.h5 agrees with the
+// pile's scene on every key a pile depends on (pile_mismatch): editing the
+// study's drain or measurement keys keeps the piles; editing the base scene's
+// geometry, contact law or settle rule settles them again.
+bool pile_finished(const StudyPile& pile) {
+  return pile_recorded_done(pile) &&
+         pile_mismatch(pile.scene, (fs::path(pile.scene.output.dir) / "settled.h5").string()).empty();
+}
+
+// Piles settled with keys the study no longer has (an edited base scene) settle
+// again, and what their members drained is stale: their records and
+// checkpoints go before the study counts what is finished.
+void forget_stale_piles(const Study& st) {
+  for (const StudyPile& pile : st.piles) {
+    if (!pile_recorded_done(pile)) continue;
+    const fs::path dir = pile.scene.output.dir;
+    const std::string why = pile_mismatch(pile.scene, (dir / "settled.h5").string());
+    if (why.empty()) continue;
+    std::fprintf(stderr, "[study] pile %s settles again (%s/settled.h5: %s); its %zu replicas drain again\n",
+                 pile.name.c_str(), dir.string().c_str(), why.c_str(), pile.members.size());
+    std::error_code ec;
+    fs::remove(dir / "pile.json", ec);
+    for (const int m : pile.members) {
+      const fs::path rdir = st.replicas[static_cast<std::size_t>(m)].scene.output.dir;
+      fs::remove(rdir / "replica.json", ec);
+      fs::remove(rdir / "checkpoint.h5", ec);
+    }
   }
 }
 
@@ -156,6 +184,7 @@ int run_study(const Study& st) {
   std::error_code ec;
   fs::create_directories(fs::path(st.out_dir) / "replicas", ec);
   if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
+  forget_stale_piles(st);
   int done = 0, failed = 0;
   std::vector<const StudyReplica*> todo;
   for (const auto& rep : st.replicas) {
@@ -551,12 +580,8 @@ void try_fit(Fit fit, FitResult& out, std::string& note) {
   }
 }
 
-std::string fmt(double v, int digits = 4) {
-  if (!std::isfinite(v)) return "-";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
-  return buf;
-}
+// A table cell: "-" where a fit gave no number.
+std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_g(v, digits) : "-"; }
 
 std::string fit_cell(const FitResult& f, const std::string& name) {
   for (std::size_t i = 0; i < f.names.size(); ++i)

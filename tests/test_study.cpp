@@ -231,6 +231,30 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
   EXPECT_GT(ex["plan"]["particle_steps"].get<double>(), 0.0);
   EXPECT_GT(ex["actual"]["particle_steps"].get<double>(), 0.0);
   EXPECT_EQ(ex["actual"]["runs_counted"], 8);
+
+  // A drain key edited in the study file: the piles are kept, the replicas drain
+  // them again. A key a pile depends on edited in the base scene (which no
+  // override shows): the piles settle again, and so their members drain again.
+  write_text(dir / "study.toml",
+             std::string(kStudy).replace(std::string(kStudy).find("clog_time = 4.0"), 15, "clog_time = 4.5"));
+  const CommandResult drain_edit = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(drain_edit.exit_code, 0) << drain_edit.output;
+  EXPECT_NE(drain_edit.output.find("0 already finished, 6 to run"), std::string::npos) << drain_edit.output;
+  EXPECT_EQ(drain_edit.output.find("[study] pile "), std::string::npos) << "no pile settles again";
+  std::string base = kTinyHopperScene;
+  base.replace(base.find("mu = 0.86"), 9, "mu = 0.80");
+  write_text(dir / "base.toml", base);
+  const CommandResult base_edit = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(base_edit.exit_code, 0) << base_edit.output;
+  EXPECT_NE(base_edit.output.find("settles again ("), std::string::npos) << base_edit.output;
+  EXPECT_NE(base_edit.output.find("contact.mu = 0.860000, this scene has 0.800000"), std::string::npos)
+      << base_edit.output;
+  EXPECT_NE(base_edit.output.find("0 already finished, 6 to run"), std::string::npos) << base_edit.output;
+  for (const auto& pile : st.piles)
+    for (int m : pile.members) {
+      const json rj = json::parse(read_text(dir / st.replicas[m].scene.output.dir / "replica.json"));
+      EXPECT_EQ(rj["status"], "done") << "drained the new pile";
+    }
 }
 
 }  // namespace

@@ -24,6 +24,13 @@ HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed);
 // hopper.settle_base = false, whose base is put in when the drain starts.
 HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed);
 
+// Why the settled pile at `path` (OUT/settled.h5 of a settle_only run) cannot
+// drain in this scene: unreadable, not a pile, or settled with another value of
+// a key the pile depends on (the geometry, fill, friction, settle rule, seed,
+// dt, contact law and gravity; not the opening, drain or measurement keys).
+// Empty when it can.
+std::string pile_mismatch(const Scene& scene, const std::string& path);
+
 // Runs a hopper scene (fresh, or continuing from OUT/checkpoint.h5 when
 // resume is true). Writes OUT/run.h5 and OUT/summary.json.
 // Returns the process exit code (0 done, 130 interrupted with a checkpoint).

@@ -47,6 +47,9 @@ class DumpWriter {
   std::string path_;
 };
 
+// v with `digits` significant digits, as printf's %.*g writes it.
+std::string format_g(double v, int digits = 6);
+
 // Writes `text` to `path` through a temporary file and a rename, so readers never
 // see a half-written file.
 void write_file_atomic(const std::string& path, const std::string& text);
