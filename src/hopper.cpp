@@ -669,29 +669,43 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
   f.write("/stress/surface_y", hp.stress_surface);
 }
 
-// The first fields of a hopper summary.json: build, scene, kind, seed, dt.
+// The run's two headline measurements, computed once for run.h5, summary.json
+// and the printed summary: the flow-rate fit over the steady window and the
+// packing fraction at the opening (NAN without samples; sd 0 with one).
+struct HopperHeadline {
+  FlowFit fit;
+  double phi_mean = NAN, phi_std = NAN;
+};
+
+HopperHeadline hopper_headline(const HopperConfig& h, const HopperProgress& hp) {
+  HopperHeadline r;
+  r.fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
+                        static_cast<int>(h.flow_rate_batches), h.steady_after);
+  if (!hp.pack_phi.empty()) {
+    r.phi_mean = 0;
+    for (double v : hp.pack_phi) r.phi_mean += v;
+    r.phi_mean /= hp.pack_phi.size();
+    double var = 0;
+    for (double v : hp.pack_phi) var += (v - r.phi_mean) * (v - r.phi_mean);
+    r.phi_std = hp.pack_phi.size() > 1 ? std::sqrt(var / (hp.pack_phi.size() - 1)) : 0.0;
+  }
+  return r;
+}
+
+// OUT/run.h5 and OUT/summary.json of a finished hopper run.
 void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
                    const RuntimeInfo& info, const Engine& engine, int replica, const HopperProgress& hp,
-                   const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
-                   const std::vector<std::vector<std::int64_t>>& acc, double wall_seconds,
-                   double particle_steps) {
+                   const HopperHeadline& headline, const kernels::HopperProbe& pr,
+                   const kernels::StressProbe& spr, const std::vector<std::vector<std::int64_t>>& acc,
+                   double wall_seconds, double particle_steps) {
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
-  const FlowFit fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
-                                    static_cast<int>(h.flow_rate_batches), h.steady_after);
+  const FlowFit& fit = headline.fit;
+  const double phi_mean = headline.phi_mean, phi_std = headline.phi_std;
   const std::vector<double> dndt = central_derivative(hp.t, hp.n);
   std::vector<double> frac(hp.n.size());
   for (std::size_t i = 0; i < frac.size(); ++i)
     frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
-  double phi_mean = NAN, phi_std = NAN;
-  if (!hp.pack_phi.empty()) {
-    phi_mean = 0;
-    for (double v : hp.pack_phi) phi_mean += v;
-    phi_mean /= hp.pack_phi.size();
-    double var = 0;
-    for (double v : hp.pack_phi) var += (v - phi_mean) * (v - phi_mean);
-    phi_std = hp.pack_phi.size() > 1 ? std::sqrt(var / (hp.pack_phi.size() - 1)) : 0.0;
-  }
   // Exit profile: x relative to the opening centre, h = v^2 / 2g.
   std::vector<double> exit_x, exit_h, exit_n;
   for (int b = 0; b < pr.exit_bins; ++b) {
@@ -1119,17 +1133,18 @@ class HopperReplica {
     if (h.settle_only) return finish_pile(wall);
     std::vector<std::vector<std::int64_t>> acc_host;
     for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
-    write_results(out_, scene_, est_, info_, *engine_, r_, hp_, probe_, stress_probe_, acc_host, wall,
-                  particle_steps_);
+    const HopperHeadline headline = hopper_headline(h, hp_);
+    write_results(out_, scene_, est_, info_, *engine_, r_, hp_, headline, probe_, stress_probe_, acc_host,
+                  wall, particle_steps_);
     fs::remove(out_ / "checkpoint.h5");
-    // The run's summary, as in summary.json.
-    const FlowFit fit = fit_flow_rate(hp_.t, hp_.n, static_cast<double>(hp_.n0), h.steady_from, h.steady_to,
-                                      static_cast<int>(h.flow_rate_batches), h.steady_after);
-    double phi = 0, phi_sd = 0;  // printed only with samples
-    for (double v : hp_.pack_phi) phi += v;
-    if (!hp_.pack_phi.empty()) phi /= hp_.pack_phi.size();
-    for (double v : hp_.pack_phi) phi_sd += (v - phi) * (v - phi);
-    if (hp_.pack_phi.size() > 1) phi_sd = std::sqrt(phi_sd / (hp_.pack_phi.size() - 1));
+    print_summary(headline, wall);
+  }
+
+  // The run's summary on stdout, as in summary.json.
+  void print_summary(const HopperHeadline& headline, double wall) const {
+    const HopperConfig& h = *scene_.hopper;
+    const FlowFit& fit = headline.fit;
+    const double phi = headline.phi_mean, phi_sd = headline.phi_std;
     std::printf("hopper a = %g, mu_W = %g, seed %llu (%s)\n", h.opening, h.mu_wall,
                 static_cast<unsigned long long>(scene_.run.seed), scene_.source.c_str());
     std::printf("  spheres        %lld after overlap deletion of %lld inserted\n",

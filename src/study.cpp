@@ -40,11 +40,13 @@ nlohmann::json replica_record(const StudyReplica& rep, const std::string& status
   for (const auto& [k, v] : rep.settings) settings[k] = v;
   j["settings"] = settings;
   j["overrides"] = rep.overrides;
+  j["base_text"] = rep.scene.text;
   if (!error.empty()) j["error"] = error;
   return j;
 }
 
-// "done" when replica.json says so for exactly these overrides.
+// "done" when replica.json says so for exactly these overrides and the same
+// base scene text (an edited base file runs its replicas again).
 bool replica_finished(const StudyReplica& rep) {
   const fs::path file = fs::path(rep.scene.output.dir) / "replica.json";
   if (!fs::exists(file)) return false;
@@ -52,6 +54,7 @@ bool replica_finished(const StudyReplica& rep) {
     std::ifstream in(file);
     const nlohmann::json j = nlohmann::json::parse(in);
     return j.at("status") == "done" && j.at("overrides") == nlohmann::json(rep.overrides) &&
+           j.value("base_text", std::string()) == rep.scene.text &&
            fs::exists(fs::path(rep.scene.output.dir) / "summary.json") &&
            fs::exists(fs::path(rep.scene.output.dir) / "run.h5");
   } catch (const std::exception&) {

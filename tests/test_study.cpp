@@ -232,16 +232,21 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
   EXPECT_GT(ex["actual"]["particle_steps"].get<double>(), 0.0);
   EXPECT_EQ(ex["actual"]["runs_counted"], 8);
 
-  // A drain key edited in the study file: the piles are kept, the replicas drain
-  // them again. A key a pile depends on edited in the base scene (which no
-  // override shows): the piles settle again, and so their members drain again.
+  // A drain key edited in the study file and a measurement key in the base
+  // scene: the piles are kept, the replicas drain them again. A key a pile
+  // depends on edited in the base scene (which no override shows): the piles
+  // settle again, and so their members drain again.
   write_text(dir / "study.toml",
              std::string(kStudy).replace(std::string(kStudy).find("clog_time = 4.0"), 15, "clog_time = 4.5"));
+  std::string base = kTinyHopperScene;
+  EXPECT_EQ(json::parse(read_text(dir / st.replicas[0].scene.output.dir / "replica.json"))["base_text"],
+            base);
+  base.replace(base.find("packing_every = 1000"), 20, "packing_every = 500 ");
+  write_text(dir / "base.toml", base);
   const CommandResult drain_edit = run_kdem(dir, "study study.toml");
   ASSERT_EQ(drain_edit.exit_code, 0) << drain_edit.output;
   EXPECT_NE(drain_edit.output.find("0 already finished, 6 to run"), std::string::npos) << drain_edit.output;
   EXPECT_EQ(drain_edit.output.find("[study] pile "), std::string::npos) << "no pile settles again";
-  std::string base = kTinyHopperScene;
   base.replace(base.find("mu = 0.86"), 9, "mu = 0.80");
   write_text(dir / "base.toml", base);
   const CommandResult base_edit = run_kdem(dir, "study study.toml");
