@@ -83,6 +83,7 @@ add_library(kdem_host STATIC
   src/snapshot.cpp
   src/stability.cpp
   src/stress.cpp
+  src/study_analysis.cpp
   src/study_spec.cpp)
 target_include_directories(kdem_host PUBLIC
   ${CMAKE_CURRENT_SOURCE_DIR}/include

@@ -507,22 +507,19 @@ std::string num(double v, const char* fmt = "%.6g") {
 
 nlohmann::json json_num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); }
 
-}  // namespace
-
-void write_accuracy_report(const AccuracyConfig& config, const AccuracyReport& report) {
-  const fs::path out = config.scene.output.dir;
-  std::error_code ec;
-  fs::create_directories(out, ec);
-  if (ec) throw InputError("output.dir '" + out.string() + "' cannot be created: " + ec.message());
-  const ContactParams& c = config.scene.contact;
-
+// accuracy.csv: one row per case, precision, dt and metric.
+void write_accuracy_csv(const fs::path& out, const AccuracyReport& report) {
   std::ostringstream csv;
   csv << "case,precision,dt,metric,error,wall_seconds\n";
   for (const AccuracyRow& r : report.rows)
     csv << r.case_name << ',' << r.precision << ',' << num(r.dt, "%.10g") << ',' << r.metric << ','
         << num(r.error, "%.10g") << ',' << num(r.wall_seconds, "%.6g") << '\n';
   write_file_atomic((out / "accuracy.csv").string(), csv.str());
+}
 
+// accuracy.md: the contact law, the table, the orders and the recommended dt.
+void write_accuracy_md(const fs::path& out, const AccuracyConfig& config, const AccuracyReport& report) {
+  const ContactParams& c = config.scene.contact;
   std::ostringstream md;
   md << "# kdem accuracy report\n\n"
      << "Contact law: kn = " << num(c.kn) << ", kt = " << num(c.kt) << ", gamma_n = " << num(c.gamma_n)
@@ -565,7 +562,11 @@ void write_accuracy_report(const AccuracyConfig& config, const AccuracyReport& r
        << num(config.target_error, "%.3g") << " (limited by " << report.recommended_reason
        << "); extend the ladder to smaller dt.\n";
   write_file_atomic((out / "accuracy.md").string(), md.str());
+}
 
+// summary.json: the same numbers for scripts, with the build that made them.
+void write_accuracy_json(const fs::path& out, const AccuracyConfig& config, const AccuracyReport& report) {
+  const ContactParams& c = config.scene.contact;
   const RuntimeInfo info = runtime_info();
   nlohmann::json j = {{"kdem_version", info.kdem_version},
                       {"backend", info.backend},
@@ -601,6 +602,18 @@ void write_accuracy_report(const AccuracyConfig& config, const AccuracyReport& r
   j["recommended_speed"] = report.recommended_speed;
   j["recommended_limited_by"] = report.recommended_reason;
   write_file_atomic((out / "summary.json").string(), j.dump(2) + "\n");
+}
+
+}  // namespace
+
+void write_accuracy_report(const AccuracyConfig& config, const AccuracyReport& report) {
+  const fs::path out = config.scene.output.dir;
+  std::error_code ec;
+  fs::create_directories(out, ec);
+  if (ec) throw InputError("output.dir '" + out.string() + "' cannot be created: " + ec.message());
+  write_accuracy_csv(out, report);
+  write_accuracy_md(out, config, report);
+  write_accuracy_json(out, config, report);
 }
 
 }  // namespace kdem

@@ -93,6 +93,60 @@ bool is_frozen_type(const std::vector<int>& frozen_types, int type) {
 }
 }  // namespace
 
+// One replica's bookkeeping from its scene: options with the walls' history
+// columns, its own features, the resolution-guard bounds, and its id offset
+// (`next_offset` advances past its ids; `rmax` grows to its largest radius).
+Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_offset, double& rmax) {
+  const HostParticles& hp = *spec.particles;
+  Replica rep;
+  rep.options = *spec.options;
+  rep.box_lo = hp.box_lo;
+  rep.box_hi = hp.box_hi;
+  rep.initial_count = static_cast<int>(hp.size());
+  bool any_frozen = false;
+  for (std::size_t i = 0; i < hp.size(); ++i)
+    any_frozen = any_frozen || is_frozen_type(*spec.frozen_types, hp.type[i]);
+  rep.features = derive_features(rep.options, any_frozen);
+  int columns = 0;
+  for (int w = 0; w < rep.options.walls.count; ++w) {
+    rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? columns : -1;
+    columns += rep.features.wall_friction[w] ? 3 : 0;
+  }
+  // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
+  // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
+  // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
+  // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
+  // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
+  double r_over_m = 0.0, rmax_mobile = 0.0;
+  std::int64_t max_id = 0;
+  for (std::size_t i = 0; i < hp.size(); ++i) {
+    rmax = std::max(rmax, hp.radius[i]);
+    max_id = std::max(max_id, hp.id[i]);
+    if (hp.id[i] < 0) throw std::invalid_argument("Engine: particle ids must not be negative");
+    if (!is_frozen_type(*spec.frozen_types, hp.type[i])) {
+      r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
+      rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
+    }
+  }
+  double kn = rep.options.contact.kn, gamma_n = rep.options.contact.gamma_n;
+  for (int k = 0; k < rep.options.walls.count; ++k) {
+    kn = std::max(kn, rep.options.walls.wall[k].contact.kn);
+    gamma_n = std::max(gamma_n, rep.options.walls.wall[k].contact.gamma_n);
+  }
+  rep.stiffness = 3.0 * kn * r_over_m;
+  rep.damping = gamma_n * rmax_mobile;
+  // Ids offset per replica, increasing with r: partners share a replica, so a
+  // particle sums its contacts in the same order as in its single run, and the
+  // history keys stay unique. Device ids are int (pair keys and the gather sort
+  // hold two of them in 64 bits).
+  rep.id_offset = next_offset;
+  rep.id_slots = static_cast<int>(std::min<std::int64_t>(max_id + 1, INT32_MAX));
+  next_offset += max_id + 1;
+  if (next_offset > INT32_MAX)
+    throw std::invalid_argument("Engine: the batch's particle ids (file id + replica offset) exceed 2^31");
+  return rep;
+}
+
 void Engine::init(const std::vector<SceneRef>& specs) {
   if (specs.empty()) throw std::invalid_argument("Engine: a batch needs at least one replica");
   const int nrep = static_cast<int>(specs.size());
@@ -104,26 +158,13 @@ void Engine::init(const std::vector<SceneRef>& specs) {
   features_ = EngineFeatures{};
   features_.pair_friction = features_.rotation = false;
   for (int r = 0; r < nrep; ++r) {
-    const SceneRef& spec = specs[r];
-    const HostParticles& hp = *spec.particles;
-    Replica& rep = reps_[r];
     // One timestep and one neighbour list for the whole batch.
-    if (spec.options->dt != first.dt || spec.options->skin != first.skin)
+    if (specs[r].options->dt != first.dt || specs[r].options->skin != first.skin)
       throw std::invalid_argument("Engine: replica " + std::to_string(r) +
                                   " has another dt or skin than replica 0; a batch shares both");
-    rep.options = *spec.options;
-    rep.box_lo = hp.box_lo;
-    rep.box_hi = hp.box_hi;
-    rep.initial_count = static_cast<int>(hp.size());
-    bool any_frozen = false;
-    for (std::size_t i = 0; i < hp.size(); ++i)
-      any_frozen = any_frozen || is_frozen_type(*spec.frozen_types, hp.type[i]);
-    rep.features = derive_features(rep.options, any_frozen);
+    Replica& rep = reps_[r] = make_replica(specs[r], next_offset, rmax);
     int columns = 0;
-    for (int w = 0; w < rep.options.walls.count; ++w) {
-      rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? columns : -1;
-      columns += rep.features.wall_friction[w] ? 3 : 0;
-    }
+    for (int w = 0; w < rep.options.walls.count; ++w) columns += rep.features.wall_friction[w] ? 3 : 0;
     // Replicas reuse the same columns: a particle only meets its own walls.
     wall_columns = std::max(wall_columns, columns);
     features_.pair_friction = features_.pair_friction || rep.features.pair_friction;
@@ -131,38 +172,6 @@ void Engine::init(const std::vector<SceneRef>& specs) {
     features_.frozen = features_.frozen || rep.features.frozen;
     features_.outlet = features_.outlet || rep.features.outlet;
     features_.specialized = features_.specialized && rep.features.specialized;
-    // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
-    // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
-    // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
-    // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
-    // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
-    double r_over_m = 0.0, rmax_mobile = 0.0;
-    std::int64_t max_id = 0;
-    for (std::size_t i = 0; i < hp.size(); ++i) {
-      rmax = std::max(rmax, hp.radius[i]);
-      max_id = std::max(max_id, hp.id[i]);
-      if (hp.id[i] < 0) throw std::invalid_argument("Engine: particle ids must not be negative");
-      if (!is_frozen_type(*spec.frozen_types, hp.type[i])) {
-        r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
-        rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
-      }
-    }
-    double kn = rep.options.contact.kn, gamma_n = rep.options.contact.gamma_n;
-    for (int k = 0; k < rep.options.walls.count; ++k) {
-      kn = std::max(kn, rep.options.walls.wall[k].contact.kn);
-      gamma_n = std::max(gamma_n, rep.options.walls.wall[k].contact.gamma_n);
-    }
-    rep.stiffness = 3.0 * kn * r_over_m;
-    rep.damping = gamma_n * rmax_mobile;
-    // Ids offset per replica, increasing with r: partners share a replica, so a
-    // particle sums its contacts in the same order as in its single run, and the
-    // history keys stay unique. Device ids are int (pair keys and the gather sort
-    // hold two of them in 64 bits).
-    rep.id_offset = next_offset;
-    rep.id_slots = static_cast<int>(std::min<std::int64_t>(max_id + 1, INT32_MAX));
-    next_offset += max_id + 1;
-    if (next_offset > INT32_MAX)
-      throw std::invalid_argument("Engine: the batch's particle ids (file id + replica offset) exceed 2^31");
     rep.begin = n;
     n += rep.initial_count;
     rep.end = n;
@@ -172,44 +181,7 @@ void Engine::init(const std::vector<SceneRef>& specs) {
   p.allocate(n, wall_columns, features_.rotation, "kdem::particles::", batch());
   impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::", batch());
   p.count = n;
-  auto x = Kokkos::create_mirror_view(p.x);
-  auto v = Kokkos::create_mirror_view(p.v);
-  auto w = Kokkos::create_mirror_view(p.omega);
-  auto radius = Kokkos::create_mirror_view(p.radius);
-  auto mass = Kokkos::create_mirror_view(p.mass);
-  auto id = Kokkos::create_mirror_view(p.id);
-  auto type = Kokkos::create_mirror_view(p.type);
-  auto replica = Kokkos::create_mirror_view(p.replica);
-  auto flags = Kokkos::create_mirror_view(p.flags);
-  for (int r = 0; r < nrep; ++r) {
-    const HostParticles& hp = *specs[r].particles;
-    for (int k = 0; k < reps_[r].initial_count; ++k) {
-      const int i = reps_[r].begin + k;
-      for (int c = 0; c < 3; ++c) {
-        x(i, c) = hp.x[k][c];
-        v(i, c) = hp.v[k][c];
-        w(i, c) = hp.omega[k][c];
-      }
-      radius(i) = hp.radius[k];
-      mass(i) = hp.mass[k];
-      id(i) = static_cast<int>(hp.id[k] + reps_[r].id_offset);
-      type(i) = hp.type[k];
-      if (batch()) replica(i) = r;
-      flags(i) = is_frozen_type(*specs[r].frozen_types, hp.type[k]) ? kFrozen : 0u;
-    }
-  }
-  Kokkos::deep_copy(p.x, x);
-  Kokkos::deep_copy(p.v, v);
-  Kokkos::deep_copy(p.omega, w);
-  Kokkos::deep_copy(p.radius, radius);
-  Kokkos::deep_copy(p.mass, mass);
-  Kokkos::deep_copy(p.id, id);
-  Kokkos::deep_copy(p.type, type);
-  Kokkos::deep_copy(p.replica, replica);
-  Kokkos::deep_copy(p.flags, flags);
-  Kokkos::deep_copy(p.force, 0.0);
-  Kokkos::deep_copy(p.torque, 0.0);
-  Kokkos::deep_copy(p.wall_shear, 0.0);
+  upload_particles(specs);
   impl_->cell_width = 2.0 * rmax + first.skin;
   impl_->id_slots = static_cast<int>(next_offset);
   if (features_.pair_friction)
@@ -225,6 +197,50 @@ void Engine::init(const std::vector<SceneRef>& specs) {
         Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::replica_begin"), nrep + 1);
     upload_params();
   }
+}
+
+// The replicas' particles into the (allocated) device views, replica after
+// replica, with device ids offset per replica; forces, torques and wall shear zero.
+void Engine::upload_particles(const std::vector<SceneRef>& specs) {
+  auto& p = impl_->p;
+  auto x = Kokkos::create_mirror_view(p.x);
+  auto v = Kokkos::create_mirror_view(p.v);
+  auto w = Kokkos::create_mirror_view(p.omega);
+  auto radius = Kokkos::create_mirror_view(p.radius);
+  auto mass = Kokkos::create_mirror_view(p.mass);
+  auto id = Kokkos::create_mirror_view(p.id);
+  auto type = Kokkos::create_mirror_view(p.type);
+  auto replica = Kokkos::create_mirror_view(p.replica);
+  auto flags = Kokkos::create_mirror_view(p.flags);
+  for (std::size_t r = 0; r < specs.size(); ++r) {
+    const HostParticles& hp = *specs[r].particles;
+    for (int k = 0; k < reps_[r].initial_count; ++k) {
+      const int i = reps_[r].begin + k;
+      for (int c = 0; c < 3; ++c) {
+        x(i, c) = hp.x[k][c];
+        v(i, c) = hp.v[k][c];
+        w(i, c) = hp.omega[k][c];
+      }
+      radius(i) = hp.radius[k];
+      mass(i) = hp.mass[k];
+      id(i) = static_cast<int>(hp.id[k] + reps_[r].id_offset);
+      type(i) = hp.type[k];
+      if (batch()) replica(i) = static_cast<int>(r);
+      flags(i) = is_frozen_type(*specs[r].frozen_types, hp.type[k]) ? kFrozen : 0u;
+    }
+  }
+  Kokkos::deep_copy(p.x, x);
+  Kokkos::deep_copy(p.v, v);
+  Kokkos::deep_copy(p.omega, w);
+  Kokkos::deep_copy(p.radius, radius);
+  Kokkos::deep_copy(p.mass, mass);
+  Kokkos::deep_copy(p.id, id);
+  Kokkos::deep_copy(p.type, type);
+  Kokkos::deep_copy(p.replica, replica);
+  Kokkos::deep_copy(p.flags, flags);
+  Kokkos::deep_copy(p.force, 0.0);
+  Kokkos::deep_copy(p.torque, 0.0);
+  Kokkos::deep_copy(p.wall_shear, 0.0);
 }
 
 namespace {

@@ -669,220 +669,265 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
   f.write("/stress/surface_y", hp.stress_surface);
 }
 
-// The run's two headline measurements, computed once for run.h5, summary.json
-// and the printed summary: the flow-rate fit over the steady window and the
-// packing fraction at the opening (NAN without samples; sd 0 with one).
-struct HopperHeadline {
+// A finished run's measurements, computed once for run.h5, summary.json and the
+// printed summary: the flow-rate fit over the steady window, the packing
+// fraction at the opening (NAN without samples; sd 0 with one), the exit
+// profile, velocity field, centre line and stress from the accumulators.
+struct HopperResults {
   FlowFit fit;
   double phi_mean = NAN, phi_std = NAN;
+  std::vector<double> dndt, fill_fraction;
+  std::vector<double> exit_x, exit_h, exit_n;  // x from the opening centre, h = v^2 / 2g
+  FieldResult field;
+  std::vector<double> centre_y, centre_vy, centre_ay, centre_n;
+  bool stress_on = false;
+  StressProfile stress;
+  int particles_now = 0;
+  std::int64_t mobile_left = 0;
+  double settle_time = 0;
 };
 
-HopperHeadline hopper_headline(const HopperConfig& h, const HopperProgress& hp) {
-  HopperHeadline r;
+void packing_stats(const std::vector<double>& phi, HopperResults& r) {
+  if (phi.empty()) return;
+  r.phi_mean = 0;
+  for (double v : phi) r.phi_mean += v;
+  r.phi_mean /= phi.size();
+  double var = 0;
+  for (double v : phi) var += (v - r.phi_mean) * (v - r.phi_mean);
+  r.phi_std = phi.size() > 1 ? std::sqrt(var / (phi.size() - 1)) : 0.0;
+}
+
+// The centre line's v_y per 1x1 cell and a_y = v_y dv_y/dy by central differences.
+void centreline(const kernels::HopperProbe& pr, const std::vector<std::vector<std::int64_t>>& acc,
+                HopperResults& r) {
+  for (int y = 0; y < pr.centre_ny; ++y) {
+    r.centre_y.push_back(y + 0.5);
+    r.centre_vy.push_back(fixed_mean(acc[kAccCentreVy][y], acc[kAccCentreCount][y]));
+    r.centre_n.push_back(static_cast<double>(acc[kAccCentreCount][y]));
+  }
+  for (int y = 0; y < pr.centre_ny; ++y) {
+    const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
+    r.centre_ay.push_back(hi > lo ? r.centre_vy[y] * (r.centre_vy[hi] - r.centre_vy[lo]) /
+                                        (r.centre_y[hi] - r.centre_y[lo])
+                                  : NAN);
+  }
+}
+
+HopperResults hopper_results(const Scene& scene, const Engine& engine, int replica, const HopperProgress& hp,
+                             const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
+                             const std::vector<std::vector<std::int64_t>>& acc) {
+  const HopperConfig& h = *scene.hopper;
+  HopperResults r;
   r.fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
                         static_cast<int>(h.flow_rate_batches), h.steady_after);
-  if (!hp.pack_phi.empty()) {
-    r.phi_mean = 0;
-    for (double v : hp.pack_phi) r.phi_mean += v;
-    r.phi_mean /= hp.pack_phi.size();
-    double var = 0;
-    for (double v : hp.pack_phi) var += (v - r.phi_mean) * (v - r.phi_mean);
-    r.phi_std = hp.pack_phi.size() > 1 ? std::sqrt(var / (hp.pack_phi.size() - 1)) : 0.0;
+  packing_stats(hp.pack_phi, r);
+  r.dndt = central_derivative(hp.t, hp.n);
+  r.fill_fraction.resize(hp.n.size());
+  for (std::size_t i = 0; i < r.fill_fraction.size(); ++i)
+    r.fill_fraction[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
+  for (int b = 0; b < pr.exit_bins; ++b) {
+    r.exit_x.push_back(-pr.half_open + (b + 0.5) * pr.exit_bin);
+    r.exit_h.push_back(fixed_mean(acc[kAccExitH][b], acc[kAccExitCount][b]));
+    r.exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
   }
+  r.field = analyse_field(pr, h.opening, acc[kAccFieldCount], acc[kAccFieldVx], acc[kAccFieldVy]);
+  centreline(pr, acc, r);
+  r.stress_on = h.stress_every > 0;
+  if (r.stress_on) r.stress = analyse_stress(h, spr, hp, acc);
+  r.particles_now = replica_particles(engine, replica);
+  r.mobile_left = r.particles_now - hp.base_count;
+  r.settle_time = hp.settle_steps * scene.run.dt;
   return r;
 }
 
-// OUT/run.h5 and OUT/summary.json of a finished hopper run.
-void write_results(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
-                   const RuntimeInfo& info, const Engine& engine, int replica, const HopperProgress& hp,
-                   const HopperHeadline& headline, const kernels::HopperProbe& pr,
-                   const kernels::StressProbe& spr, const std::vector<std::vector<std::int64_t>>& acc,
-                   double wall_seconds, double particle_steps) {
+// run.h5 root attributes and /parameters: what ran, with which keys.
+void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& info,
+                          const HopperProgress& hp) {
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
-  const FlowFit& fit = headline.fit;
-  const double phi_mean = headline.phi_mean, phi_std = headline.phi_std;
-  const std::vector<double> dndt = central_derivative(hp.t, hp.n);
-  std::vector<double> frac(hp.n.size());
-  for (std::size_t i = 0; i < frac.size(); ++i)
-    frac[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
-  // Exit profile: x relative to the opening centre, h = v^2 / 2g.
-  std::vector<double> exit_x, exit_h, exit_n;
-  for (int b = 0; b < pr.exit_bins; ++b) {
-    exit_x.push_back(-pr.half_open + (b + 0.5) * pr.exit_bin);
-    exit_h.push_back(fixed_mean(acc[kAccExitH][b], acc[kAccExitCount][b]));
-    exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
-  }
-  const FieldResult field =
-      analyse_field(pr, h.opening, acc[kAccFieldCount], acc[kAccFieldVx], acc[kAccFieldVy]);
-  std::vector<double> cy, cvy, cay, cn;
-  for (int y = 0; y < pr.centre_ny; ++y) {
-    cy.push_back(y + 0.5);
-    cvy.push_back(fixed_mean(acc[kAccCentreVy][y], acc[kAccCentreCount][y]));
-    cn.push_back(static_cast<double>(acc[kAccCentreCount][y]));
-  }
-  for (int y = 0; y < pr.centre_ny; ++y) {  // a_y = v_y dv_y/dy, central differences in 1x1 cells
-    const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
-    cay.push_back(hi > lo ? cvy[y] * (cvy[hi] - cvy[lo]) / (cy[hi] - cy[lo]) : NAN);
-  }
-  const bool stress_on = h.stress_every > 0;
-  const StressProfile stress = stress_on ? analyse_stress(h, spr, hp, acc) : StressProfile{};
-  const int particles_now = replica_particles(engine, replica);
-  const std::int64_t mobile_left = particles_now - hp.base_count;
-  const bool clogged = hp.end_reason == "clogged";
-  const double settle_time = hp.settle_steps * dt;
+  f.attr("/", "kdem_version", info.kdem_version);
+  f.attr("/", "backend", info.backend);
+  f.attr("/", "kokkos_version", info.kokkos_version);
+  f.attr("/", "threads", static_cast<std::int64_t>(info.threads));
+  f.attr("/", "scene", scene.source);
+  f.attr("/", "units", std::string("reduced: length d (sphere diameter), mass m, time tau = sqrt(d/g)"));
+  f.attr("/", "end_reason", hp.end_reason);
+  f.group("/parameters");
+  const std::pair<const char*, double> params[] = {{"width", h.width},
+                                                   {"height", h.height},
+                                                   {"depth", h.depth},
+                                                   {"opening", h.opening},
+                                                   {"diameter", h.diameter},
+                                                   {"density", h.density},
+                                                   {"mu_wall", h.mu_wall},
+                                                   {"mu_side", h.mu_side},
+                                                   {"band_height", h.band_height},
+                                                   {"band_mu", h.band_mu},
+                                                   {"base_spacing", h.base_spacing},
+                                                   {"settle_ke", h.settle_ke},
+                                                   {"settle_max_time", h.settle_max_time},
+                                                   {"outlet_drop", h.outlet_drop},
+                                                   {"clog_time", h.clog_time},
+                                                   {"drain_max_time", h.drain_max_time},
+                                                   {"field_cell", h.field_cell},
+                                                   {"field_height", h.field_height},
+                                                   {"exit_bin", h.exit_bin},
+                                                   {"steady_from", h.steady_from},
+                                                   {"steady_to", h.steady_to},
+                                                   {"steady_after", h.steady_after},
+                                                   {"dt", dt},
+                                                   {"skin", scene.neighbor.skin},
+                                                   {"kn", scene.contact.kn},
+                                                   {"kt", scene.contact.kt},
+                                                   {"gamma_n", scene.contact.gamma_n},
+                                                   {"gamma_t", scene.contact.gamma_t},
+                                                   {"mu", scene.contact.mu},
+                                                   {"gravity_y", scene.gravity[1]},
+                                                   {"physical_diameter_m", scene.physical.diameter_m},
+                                                   {"physical_density_g_cm3", scene.physical.density_g_cm3},
+                                                   {"physical_g_m_s2", scene.physical.g_m_s2}};
+  for (const auto& [k, v] : params) f.attr("/parameters", k, v);
+  f.attr("/parameters", "fill", h.fill);
+  f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
+  f.attr("/parameters", "sample_every", h.sample_every);
+  f.attr("/parameters", "packing_every", h.packing_every);
+  f.attr("/parameters", "field_every", h.field_every);
+  f.attr("/parameters", "stress_every", h.stress_every);
+  f.attr("/parameters", "stress_slab", h.stress_slab);
+}
 
-  // run.h5: written to a temporary name, then renamed.
+// run.h5 measurement groups: N(t), flow, packing, exit profile, field, centre
+// line and stress.
+void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgress& hp, const HopperResults& r,
+                            const kernels::HopperProbe& pr, const kernels::StressProbe& spr) {
+  const HopperConfig& h = *scene.hopper;
+  const FlowFit& fit = r.fit;
+  const FieldResult& field = r.field;
+  f.group("/timeseries");
+  f.attr("/timeseries", "description",
+         std::string("N(t): mobile spheres in the system; t from the start of the drain"));
+  f.write("/timeseries/t", hp.t);
+  f.write("/timeseries/N", hp.n);
+  f.write("/timeseries/fill_fraction", r.fill_fraction);
+  f.write("/timeseries/dNdt", r.dndt);
+  f.group("/flow");
+  f.attr("/flow", "rate", fit.rate);
+  f.attr("/flow", "rate_err", fit.rate_err);
+  f.attr("/flow", "rate_g_per_s", rate_g_per_s(fit.rate, scene.physical));
+  f.attr("/flow", "rate_err_g_per_s", rate_g_per_s(fit.rate_err, scene.physical));
+  f.attr("/flow", "t_begin", fit.t_begin);
+  f.attr("/flow", "t_end", fit.t_end);
+  f.attr("/flow", "points", static_cast<std::int64_t>(fit.points));
+  f.attr("/flow", "rate_err_ols", fit.rate_err_ols);
+  f.attr("/flow", "batches", static_cast<std::int64_t>(fit.batches));
+  f.attr("/flow", "rel_err_target", h.flow_rate_rel_err);
+  f.attr("/flow", "units", std::string("particles/tau"));
+  f.group("/packing");
+  f.write("/packing/t", hp.pack_t);
+  f.write("/packing/phi", hp.pack_phi);
+  f.attr("/packing", "mean", r.phi_mean);
+  f.attr("/packing", "std", r.phi_std);
+  f.group("/exit");
+  f.write("/exit/x", r.exit_x);
+  f.write("/exit/h", r.exit_h);
+  f.write("/exit/count", r.exit_n);
+  f.attr("/exit", "description",
+         std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
+  f.group("/field");
+  f.attr("/field", "cell", pr.cell);
+  f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
+  f.attr("/field", "ny", static_cast<std::int64_t>(pr.field_ny));
+  f.attr("/field", "bulk_speed", field.bulk_speed);
+  f.attr("/field", "band_in_pile", static_cast<std::int64_t>(field.band_in_pile));
+  f.attr("/field", "band_occupancy", field.band_occupancy);
+  f.attr("/field", "samples", hp.flow_samples);
+  f.write("/field/vx", field.vx, pr.field_nx);
+  f.write("/field/vy", field.vy, pr.field_nx);
+  f.write("/field/speed", field.speed, pr.field_nx);
+  f.write("/field/count", field.count, pr.field_nx);
+  f.write("/field/curve_x", field.curve_x);
+  f.write("/field/curve10_y", field.curve10);
+  f.write("/field/curve50_y", field.curve50);
+  f.group("/centreline");
+  f.write("/centreline/y", r.centre_y);
+  f.write("/centreline/vy", r.centre_vy);
+  f.write("/centreline/ay", r.centre_ay);
+  f.write("/centreline/count", r.centre_n);
+  if (r.stress_on) write_stress(f, spr, hp, r.stress);
+}
+
+// run.h5 /settle and /final_state (sorted by id); output.final_data gets the
+// same end state as a LAMMPS data file.
+void write_run_end_state(h5::File& f, const fs::path& out, const Scene& scene, const Engine& engine,
+                         int replica, const HopperProgress& hp, const HopperResults& r) {
+  const HopperConfig& h = *scene.hopper;
+  f.group("/settle");
+  f.attr("/settle", "time", r.settle_time);
+  f.attr("/settle", "reached", static_cast<std::int64_t>(hp.settle_reached));
+  f.attr("/settle", "ke_per_particle", hp.settle_ke);
+  f.attr("/settle", "reason", hp.settle_reason);
+  f.attr("/settle", "quench", static_cast<std::int64_t>(h.settle_quench));
+  f.attr("/settle", "base", static_cast<std::int64_t>(h.settle_base && h.pile.empty()));
+  f.attr("/settle", "pile", h.pile);
+  f.write("/settle/t", hp.settle_t);
+  f.write("/settle/ke_per_particle", hp.settle_ke_series);
+  const HostParticles s = replica_snapshot(engine, replica);
+  std::vector<std::size_t> order(s.size());
+  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
+  std::vector<std::int64_t> id, type;
+  std::vector<double> radius, x, v, w;
+  for (std::size_t k : order) {
+    id.push_back(s.id[k]);
+    type.push_back(s.type[k]);
+    radius.push_back(s.radius[k]);
+    x.insert(x.end(), s.x[k].begin(), s.x[k].end());
+    v.insert(v.end(), s.v[k].begin(), s.v[k].end());
+    w.insert(w.end(), s.omega[k].begin(), s.omega[k].end());
+  }
+  f.group("/final_state");
+  f.write("/final_state/id", id);
+  f.write("/final_state/type", type);
+  f.write("/final_state/radius", radius);
+  f.write("/final_state/x", x, 3);
+  f.write("/final_state/v", v, 3);
+  f.write("/final_state/omega", w, 3);
+  // output.final_data: the same end state (base included) as a LAMMPS data file.
+  if (!scene.output.final_data.empty()) write_lammps_data((out / scene.output.final_data).string(), s);
+}
+
+// OUT/run.h5, written to a temporary name, then renamed.
+void write_run_h5(const fs::path& out, const Scene& scene, const RuntimeInfo& info, const Engine& engine,
+                  int replica, const HopperProgress& hp, const HopperResults& r,
+                  const kernels::HopperProbe& pr, const kernels::StressProbe& spr) {
   const fs::path tmp = out / "run.h5.tmp";
   {
     h5::File f(tmp.string(), h5::File::Mode::Create);
-    f.attr("/", "kdem_version", info.kdem_version);
-    f.attr("/", "backend", info.backend);
-    f.attr("/", "kokkos_version", info.kokkos_version);
-    f.attr("/", "threads", static_cast<std::int64_t>(info.threads));
-    f.attr("/", "scene", scene.source);
-    f.attr("/", "units", std::string("reduced: length d (sphere diameter), mass m, time tau = sqrt(d/g)"));
-    f.attr("/", "end_reason", hp.end_reason);
-    f.group("/parameters");
-    const std::pair<const char*, double> params[] = {{"width", h.width},
-                                                     {"height", h.height},
-                                                     {"depth", h.depth},
-                                                     {"opening", h.opening},
-                                                     {"diameter", h.diameter},
-                                                     {"density", h.density},
-                                                     {"mu_wall", h.mu_wall},
-                                                     {"mu_side", h.mu_side},
-                                                     {"band_height", h.band_height},
-                                                     {"band_mu", h.band_mu},
-                                                     {"base_spacing", h.base_spacing},
-                                                     {"settle_ke", h.settle_ke},
-                                                     {"settle_max_time", h.settle_max_time},
-                                                     {"outlet_drop", h.outlet_drop},
-                                                     {"clog_time", h.clog_time},
-                                                     {"drain_max_time", h.drain_max_time},
-                                                     {"field_cell", h.field_cell},
-                                                     {"field_height", h.field_height},
-                                                     {"exit_bin", h.exit_bin},
-                                                     {"steady_from", h.steady_from},
-                                                     {"steady_to", h.steady_to},
-                                                     {"steady_after", h.steady_after},
-                                                     {"dt", dt},
-                                                     {"skin", scene.neighbor.skin},
-                                                     {"kn", scene.contact.kn},
-                                                     {"kt", scene.contact.kt},
-                                                     {"gamma_n", scene.contact.gamma_n},
-                                                     {"gamma_t", scene.contact.gamma_t},
-                                                     {"mu", scene.contact.mu},
-                                                     {"gravity_y", scene.gravity[1]},
-                                                     {"physical_diameter_m", scene.physical.diameter_m},
-                                                     {"physical_density_g_cm3", scene.physical.density_g_cm3},
-                                                     {"physical_g_m_s2", scene.physical.g_m_s2}};
-    for (const auto& [k, v] : params) f.attr("/parameters", k, v);
-    f.attr("/parameters", "fill", h.fill);
-    f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
-    f.attr("/parameters", "sample_every", h.sample_every);
-    f.attr("/parameters", "packing_every", h.packing_every);
-    f.attr("/parameters", "field_every", h.field_every);
-    f.attr("/parameters", "stress_every", h.stress_every);
-    f.attr("/parameters", "stress_slab", h.stress_slab);
-    f.group("/timeseries");
-    f.attr("/timeseries", "description",
-           std::string("N(t): mobile spheres in the system; t from the start of the drain"));
-    f.write("/timeseries/t", hp.t);
-    f.write("/timeseries/N", hp.n);
-    f.write("/timeseries/fill_fraction", frac);
-    f.write("/timeseries/dNdt", dndt);
-    f.group("/flow");
-    f.attr("/flow", "rate", fit.rate);
-    f.attr("/flow", "rate_err", fit.rate_err);
-    f.attr("/flow", "rate_g_per_s", rate_g_per_s(fit.rate, scene.physical));
-    f.attr("/flow", "rate_err_g_per_s", rate_g_per_s(fit.rate_err, scene.physical));
-    f.attr("/flow", "t_begin", fit.t_begin);
-    f.attr("/flow", "t_end", fit.t_end);
-    f.attr("/flow", "points", static_cast<std::int64_t>(fit.points));
-    f.attr("/flow", "rate_err_ols", fit.rate_err_ols);
-    f.attr("/flow", "batches", static_cast<std::int64_t>(fit.batches));
-    f.attr("/flow", "rel_err_target", h.flow_rate_rel_err);
-    f.attr("/flow", "units", std::string("particles/tau"));
-    f.group("/packing");
-    f.write("/packing/t", hp.pack_t);
-    f.write("/packing/phi", hp.pack_phi);
-    f.attr("/packing", "mean", phi_mean);
-    f.attr("/packing", "std", phi_std);
-    f.group("/exit");
-    f.write("/exit/x", exit_x);
-    f.write("/exit/h", exit_h);
-    f.write("/exit/count", exit_n);
-    f.attr("/exit", "description",
-           std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
-    f.group("/field");
-    f.attr("/field", "cell", pr.cell);
-    f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
-    f.attr("/field", "ny", static_cast<std::int64_t>(pr.field_ny));
-    f.attr("/field", "bulk_speed", field.bulk_speed);
-    f.attr("/field", "band_in_pile", static_cast<std::int64_t>(field.band_in_pile));
-    f.attr("/field", "band_occupancy", field.band_occupancy);
-    f.attr("/field", "samples", hp.flow_samples);
-    f.write("/field/vx", field.vx, pr.field_nx);
-    f.write("/field/vy", field.vy, pr.field_nx);
-    f.write("/field/speed", field.speed, pr.field_nx);
-    f.write("/field/count", field.count, pr.field_nx);
-    f.write("/field/curve_x", field.curve_x);
-    f.write("/field/curve10_y", field.curve10);
-    f.write("/field/curve50_y", field.curve50);
-    f.group("/centreline");
-    f.write("/centreline/y", cy);
-    f.write("/centreline/vy", cvy);
-    f.write("/centreline/ay", cay);
-    f.write("/centreline/count", cn);
-    if (stress_on) write_stress(f, spr, hp, stress);
-    f.group("/settle");
-    f.attr("/settle", "time", settle_time);
-    f.attr("/settle", "reached", static_cast<std::int64_t>(hp.settle_reached));
-    f.attr("/settle", "ke_per_particle", hp.settle_ke);
-    f.attr("/settle", "reason", hp.settle_reason);
-    f.attr("/settle", "quench", static_cast<std::int64_t>(h.settle_quench));
-    f.attr("/settle", "base", static_cast<std::int64_t>(h.settle_base && h.pile.empty()));
-    f.attr("/settle", "pile", h.pile);
-    f.write("/settle/t", hp.settle_t);
-    f.write("/settle/ke_per_particle", hp.settle_ke_series);
-    const HostParticles s = replica_snapshot(engine, replica);
-    std::vector<std::size_t> order(s.size());
-    for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-    std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
-    std::vector<std::int64_t> id, type;
-    std::vector<double> radius, x, v, w;
-    for (std::size_t k : order) {
-      id.push_back(s.id[k]);
-      type.push_back(s.type[k]);
-      radius.push_back(s.radius[k]);
-      x.insert(x.end(), s.x[k].begin(), s.x[k].end());
-      v.insert(v.end(), s.v[k].begin(), s.v[k].end());
-      w.insert(w.end(), s.omega[k].begin(), s.omega[k].end());
-    }
-    f.group("/final_state");
-    f.write("/final_state/id", id);
-    f.write("/final_state/type", type);
-    f.write("/final_state/radius", radius);
-    f.write("/final_state/x", x, 3);
-    f.write("/final_state/v", v, 3);
-    f.write("/final_state/omega", w, 3);
-    // output.final_data: the same end state (base included) as a LAMMPS data file.
-    if (!scene.output.final_data.empty()) write_lammps_data((out / scene.output.final_data).string(), s);
+    write_run_parameters(f, scene, info, hp);
+    write_run_measurements(f, scene, hp, r, pr, spr);
+    write_run_end_state(f, out, scene, engine, replica, hp, r);
   }
   fs::rename(tmp, out / "run.h5");
+}
 
+// OUT/summary.json; what could not be measured is null, never 0.
+void write_hopper_summary(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
+                          const RuntimeInfo& info, const Engine& engine, int replica,
+                          const HopperProgress& hp, const HopperResults& r, double wall_seconds,
+                          double particle_steps) {
+  const HopperConfig& h = *scene.hopper;
+  const FlowFit& fit = r.fit;
   nlohmann::json j = summary_header(info, scene, "hopper");
   j["contact_time"] = est.contact_time;
   j["stable_dt"] = est.stable_dt;
   j["opening"] = h.opening;
   j["mu_wall"] = h.mu_wall;
   j["steps"] = engine.current_step();
-  j["particles"] = particles_now;
+  j["particles"] = r.particles_now;
   j["particles_inserted"] = hp.inserted;
   j["particles_initial"] = hp.n0;
-  j["particles_left"] = mobile_left;
-  j["settle_time"] = settle_time;
+  j["particles_left"] = r.mobile_left;
+  j["settle_time"] = r.settle_time;
   j["settle_reached"] = hp.settle_reached;
   j["settle_ke_per_particle"] = hp.settle_ke;
   j["settle_reason"] = hp.settle_reason;
@@ -899,19 +944,19 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
   j["flow_fit_points"] = fit.points;
   j["flow_fit_window"] = {fit.t_begin, fit.t_end};
   j["steady_window_time"] = fit.t_end - fit.t_begin;
-  j["packing_fraction_outlet"] = num(phi_mean);
-  j["packing_fraction_outlet_std"] = num(phi_std);
+  j["packing_fraction_outlet"] = num(r.phi_mean);
+  j["packing_fraction_outlet_std"] = num(r.phi_std);
   j["packing_samples"] = hp.pack_phi.size();
-  j["clogged"] = clogged;
+  j["clogged"] = hp.end_reason == "clogged";
   j["end_reason"] = hp.end_reason;
-  if (stress_on) {
+  if (r.stress_on) {
     j["stress_samples"] = hp.stress_samples;
-    j["janssen_S"] = num(stress.fit.S);
-    j["janssen_S_err"] = num(stress.fit.S_err);
-    j["janssen_lambda"] = num(stress.fit.lambda);
-    j["janssen_lambda_err"] = num(stress.fit.lambda_err);
-    j["janssen_fit_points"] = stress.fit.points;
-    j["janssen_converged"] = stress.fit.ok;
+    j["janssen_S"] = num(r.stress.fit.S);
+    j["janssen_S_err"] = num(r.stress.fit.S_err);
+    j["janssen_lambda"] = num(r.stress.fit.lambda);
+    j["janssen_lambda_err"] = num(r.stress.fit.lambda_err);
+    j["janssen_fit_points"] = r.stress.fit.points;
+    j["janssen_converged"] = r.stress.fit.ok;
   }
   j["drain_time"] = hp.t.empty() ? 0.0 : hp.t.back();
   j["wall_seconds"] = wall_seconds;
@@ -924,7 +969,7 @@ void write_results(const fs::path& out, const Scene& scene, const TimestepEstima
     diagnostics.push_back("velocity_field");
     diagnostics.push_back("centreline_acceleration");
   }
-  if (stress_on) diagnostics.push_back("stress");
+  if (r.stress_on) diagnostics.push_back("stress");
   if (!scene.output.dump.empty()) diagnostics.push_back("dump");
   j["features"] = features_json(engine, diagnostics, replica);
   add_memory_report(j, engine, static_cast<int>(hp.n0 + hp.base_count));
@@ -1133,15 +1178,15 @@ class HopperReplica {
     if (h.settle_only) return finish_pile(wall);
     std::vector<std::vector<std::int64_t>> acc_host;
     for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
-    const HopperHeadline headline = hopper_headline(h, hp_);
-    write_results(out_, scene_, est_, info_, *engine_, r_, hp_, headline, probe_, stress_probe_, acc_host,
-                  wall, particle_steps_);
+    const HopperResults results = hopper_results(scene_, *engine_, r_, hp_, probe_, stress_probe_, acc_host);
+    write_run_h5(out_, scene_, info_, *engine_, r_, hp_, results, probe_, stress_probe_);
+    write_hopper_summary(out_, scene_, est_, info_, *engine_, r_, hp_, results, wall, particle_steps_);
     fs::remove(out_ / "checkpoint.h5");
-    print_summary(headline, wall);
+    print_summary(results, wall);
   }
 
   // The run's summary on stdout, as in summary.json.
-  void print_summary(const HopperHeadline& headline, double wall) const {
+  void print_summary(const HopperResults& headline, double wall) const {
     const HopperConfig& h = *scene_.hopper;
     const FlowFit& fit = headline.fit;
     const double phi = headline.phi_mean, phi_sd = headline.phi_std;

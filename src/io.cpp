@@ -39,117 +39,146 @@ void HostParticles::push(std::int64_t id_, int type_, double diameter, double de
   omega.push_back({0, 0, 0});
 }
 
-HostParticles read_lammps_data(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError("cannot open data file '" + path + "'");
-  HostParticles p;
-  std::string line;
-  int lineno = 0;
-  auto fail = [&](const std::string& why) {
-    throw InputError(path + ":" + std::to_string(lineno) + ": " + why);
-  };
-  std::getline(in, line);  // first line is a title, always skipped
-  ++lineno;
-  long long natoms = -1;
-  bool box[3] = {false, false, false};
-  std::string pending;  // section keyword found while reading the header
-  // Header.
-  while (std::getline(in, line)) {
-    ++lineno;
-    const std::string s = trim_comment(line);
-    if (s.empty()) continue;
-    std::istringstream is(s);
-    if (s.find("atom types") != std::string::npos) continue;
-    if (s.find("xlo xhi") != std::string::npos || s.find("ylo yhi") != std::string::npos ||
-        s.find("zlo zhi") != std::string::npos) {
-      const int d = s.find("xlo") != std::string::npos ? 0 : s.find("ylo") != std::string::npos ? 1 : 2;
-      if (!(is >> p.box_lo[d] >> p.box_hi[d])) fail("bad box bounds line");
-      box[d] = true;
-      continue;
-    }
-    if (s.find(" atoms") != std::string::npos && std::isdigit(static_cast<unsigned char>(s[0]))) {
-      if (!(is >> natoms) || natoms < 0) fail("bad atom count");
-      continue;
-    }
-    if (std::isdigit(static_cast<unsigned char>(s[0])) || s[0] == '-' || s[0] == '.') {
-      // other counts (bonds, xy xz yz tilt ...) are not used by sphere scenes
-      if (s.find("xy xz yz") != std::string::npos) fail("triclinic boxes are not supported");
-      continue;
-    }
-    pending = s;
-    break;
-  }
-  if (natoms < 0) fail("header has no 'N atoms' line");
-  for (int d = 0; d < 3; ++d)
-    if (!box[d]) fail(std::string("header has no ") + "xyz"[d] + "lo " + "xyz"[d] + "hi line");
+namespace {
 
-  std::unordered_map<std::int64_t, std::size_t> index;
-  bool have_atoms = false;
-  while (!pending.empty()) {
-    const std::string section = pending;
-    pending.clear();
-    const bool atoms = starts_with_word(section, "Atoms");
-    const bool vels = starts_with_word(section, "Velocities");
-    if (!atoms && !vels)
-      fail("section '" + section +
-           "' is not supported (kdem reads Atoms and Velocities of atom_style sphere)");
-    if (atoms && line.find('#') != std::string::npos) {
-      const std::string style = trim_comment(line.substr(line.find('#') + 1));
-      if (!style.empty() && style != "sphere")
-        fail("Atoms section is for atom_style '" + style + "'; kdem reads atom_style sphere");
+// One pass over a LAMMPS data file; every error names path:line.
+class DataFileReader {
+ public:
+  explicit DataFileReader(const std::string& path) : in_(path), path_(path) {
+    if (!in_) throw InputError("cannot open data file '" + path + "'");
+  }
+
+  HostParticles read() {
+    HostParticles p;
+    std::getline(in_, line_);  // first line is a title, always skipped
+    ++lineno_;
+    std::string pending = read_header(p);  // the first section keyword
+    bool have_atoms = false;
+    while (!pending.empty()) {
+      const std::string section = pending;
+      const bool atoms = starts_with_word(section, "Atoms");
+      if (!atoms && !starts_with_word(section, "Velocities"))
+        fail("section '" + section +
+             "' is not supported (kdem reads Atoms and Velocities of atom_style sphere)");
+      if (atoms) check_atom_style();
+      long long rows = 0;
+      pending = read_rows(p, atoms, rows);
+      if (atoms) {
+        if (rows != natoms_)
+          fail("Atoms section has " + std::to_string(rows) + " rows but the header says " +
+               std::to_string(natoms_) + " atoms");
+        have_atoms = true;
+      }
     }
-    long long rows = 0;
-    while (std::getline(in, line)) {
-      ++lineno;
-      const std::string s = trim_comment(line);
-      if (s.empty()) {
-        if (rows == 0 || rows < natoms) continue;
+    if (!have_atoms && natoms_ > 0) fail("no Atoms section");
+    return p;
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& why) const {
+    throw InputError(path_ + ":" + std::to_string(lineno_) + ": " + why);
+  }
+
+  // The header's atom count and box; returns the first section keyword.
+  std::string read_header(HostParticles& p) {
+    bool box[3] = {false, false, false};
+    std::string pending;
+    while (std::getline(in_, line_)) {
+      ++lineno_;
+      const std::string s = trim_comment(line_);
+      if (s.empty()) continue;
+      std::istringstream is(s);
+      if (s.find("atom types") != std::string::npos) continue;
+      if (s.find("xlo xhi") != std::string::npos || s.find("ylo yhi") != std::string::npos ||
+          s.find("zlo zhi") != std::string::npos) {
+        const int d = s.find("xlo") != std::string::npos ? 0 : s.find("ylo") != std::string::npos ? 1 : 2;
+        if (!(is >> p.box_lo[d] >> p.box_hi[d])) fail("bad box bounds line");
+        box[d] = true;
         continue;
       }
-      if (std::isalpha(static_cast<unsigned char>(s[0]))) {
-        pending = s;
-        break;
+      if (s.find(" atoms") != std::string::npos && std::isdigit(static_cast<unsigned char>(s[0]))) {
+        if (!(is >> natoms_) || natoms_ < 0) fail("bad atom count");
+        continue;
       }
+      if (std::isdigit(static_cast<unsigned char>(s[0])) || s[0] == '-' || s[0] == '.') {
+        // other counts (bonds, xy xz yz tilt ...) are not used by sphere scenes
+        if (s.find("xy xz yz") != std::string::npos) fail("triclinic boxes are not supported");
+        continue;
+      }
+      pending = s;
+      break;
+    }
+    if (natoms_ < 0) fail("header has no 'N atoms' line");
+    for (int d = 0; d < 3; ++d)
+      if (!box[d]) fail(std::string("header has no ") + "xyz"[d] + "lo " + "xyz"[d] + "hi line");
+    return pending;
+  }
+
+  // "Atoms # style": kdem reads atom_style sphere only.
+  void check_atom_style() const {
+    if (line_.find('#') == std::string::npos) return;
+    const std::string style = trim_comment(line_.substr(line_.find('#') + 1));
+    if (!style.empty() && style != "sphere")
+      fail("Atoms section is for atom_style '" + style + "'; kdem reads atom_style sphere");
+  }
+
+  // The rows of one section up to the next keyword (returned; empty at the end).
+  std::string read_rows(HostParticles& p, bool atoms, long long& rows) {
+    while (std::getline(in_, line_)) {
+      ++lineno_;
+      const std::string s = trim_comment(line_);
+      if (s.empty()) continue;
+      if (std::isalpha(static_cast<unsigned char>(s[0]))) return s;
       std::istringstream is(s);
-      if (atoms) {
-        std::int64_t id;
-        int type;
-        double diameter, density;
-        std::array<double, 3> pos;
-        if (!(is >> id >> type >> diameter >> density >> pos[0] >> pos[1] >> pos[2]))
-          fail("Atoms row needs: id type diameter density x y z");
-        if (id <= 0 || id >= (std::int64_t(1) << 31)) fail("atom id must be in 1..2^31-1");
-        if (type <= 0) fail("atom type must be positive");
-        if (!(diameter > 0) || !std::isfinite(diameter))
-          fail("diameter must be > 0 (kdem simulates finite spheres)");
-        if (!(density > 0) || !std::isfinite(density)) fail("density must be > 0");
-        for (double c : pos)
-          if (!std::isfinite(c)) fail("position is not finite");
-        if (index.count(id)) fail("duplicate atom id " + std::to_string(id));
-        index[id] = p.size();
-        p.push(id, type, diameter, density, pos);
-      } else {
-        std::int64_t id;
-        std::array<double, 3> v, w;
-        if (!(is >> id >> v[0] >> v[1] >> v[2] >> w[0] >> w[1] >> w[2]))
-          fail("Velocities row needs: id vx vy vz wx wy wz");
-        auto it = index.find(id);
-        if (it == index.end()) fail("Velocities row for unknown atom id " + std::to_string(id));
-        p.v[it->second] = v;
-        p.omega[it->second] = w;
-      }
+      if (atoms)
+        read_atom(is, p);
+      else
+        read_velocity(is, p);
       ++rows;
     }
-    if (atoms) {
-      if (rows != natoms)
-        fail("Atoms section has " + std::to_string(rows) + " rows but the header says " +
-             std::to_string(natoms) + " atoms");
-      have_atoms = true;
-    }
+    return {};
   }
-  if (!have_atoms && natoms > 0) fail("no Atoms section");
-  return p;
-}
+
+  void read_atom(std::istringstream& is, HostParticles& p) {
+    std::int64_t id;
+    int type;
+    double diameter, density;
+    std::array<double, 3> pos;
+    if (!(is >> id >> type >> diameter >> density >> pos[0] >> pos[1] >> pos[2]))
+      fail("Atoms row needs: id type diameter density x y z");
+    if (id <= 0 || id >= (std::int64_t(1) << 31)) fail("atom id must be in 1..2^31-1");
+    if (type <= 0) fail("atom type must be positive");
+    if (!(diameter > 0) || !std::isfinite(diameter))
+      fail("diameter must be > 0 (kdem simulates finite spheres)");
+    if (!(density > 0) || !std::isfinite(density)) fail("density must be > 0");
+    for (double c : pos)
+      if (!std::isfinite(c)) fail("position is not finite");
+    if (index_.count(id)) fail("duplicate atom id " + std::to_string(id));
+    index_[id] = p.size();
+    p.push(id, type, diameter, density, pos);
+  }
+
+  void read_velocity(std::istringstream& is, HostParticles& p) {
+    std::int64_t id;
+    std::array<double, 3> v, w;
+    if (!(is >> id >> v[0] >> v[1] >> v[2] >> w[0] >> w[1] >> w[2]))
+      fail("Velocities row needs: id vx vy vz wx wy wz");
+    auto it = index_.find(id);
+    if (it == index_.end()) fail("Velocities row for unknown atom id " + std::to_string(id));
+    p.v[it->second] = v;
+    p.omega[it->second] = w;
+  }
+
+  std::ifstream in_;
+  std::string path_, line_;  // line_: the line last read (for the Atoms style comment)
+  int lineno_ = 0;
+  long long natoms_ = -1;
+  std::unordered_map<std::int64_t, std::size_t> index_;
+};
+
+}  // namespace
+
+HostParticles read_lammps_data(const std::string& path) { return DataFileReader(path).read(); }
 
 std::string format_g(double v, int digits) {
   char buf[64];

@@ -181,35 +181,82 @@ double replica_particles_bound(const Scene& scene) {
   return static_cast<double>(h.fill) + h.width / h.base_spacing + 2.0;
 }
 
-}  // namespace
+// One `kdem study` run of the unfinished replicas: piles first, then the
+// replicas alone (checkpoints) or in batches of equal dt and skin; it records
+// each replica's outcome as it ends and what the run cost (execution.json).
+class StudyRunner {
+ public:
+  explicit StudyRunner(const Study& st) : st_(st), start_(std::chrono::steady_clock::now()) {}
 
-int run_study(const Study& st) {
-  std::error_code ec;
-  fs::create_directories(fs::path(st.out_dir) / "replicas", ec);
-  if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
-  forget_stale_piles(st);
-  int done = 0, failed = 0;
-  std::vector<const StudyReplica*> todo;
-  for (const auto& rep : st.replicas) {
-    if (replica_finished(rep))
-      ++done;
-    else
-      todo.push_back(&rep);
+  // 0 when every replica ran (or failed on its own), 130 when interrupted.
+  int run(const std::vector<const StudyReplica*>& todo) {
+    std::vector<char> pile_ok;
+    bool piles_needed = false;
+    for (const StudyReplica* rep : todo) piles_needed = piles_needed || rep->pile >= 0;
+    if (piles_needed && settle_piles(st_, pile_ok) == 130) return interrupted();
+    // Replicas with a checkpoint (interrupted in a sequential run) or a pile to
+    // drain run alone (a batch cannot restore a pile's state); the others run in
+    // batches that share dt and skin.
+    std::vector<const StudyReplica*> fresh;
+    for (const StudyReplica* rep : todo) {
+      if (rep->pile >= 0 && !pile_ok[rep->pile]) {
+        record(*rep, "its pile " + st_.piles[rep->pile].name + " failed (see its pile.json)");
+        continue;
+      }
+      if (st_.batch_size != 1 && rep->pile < 0 &&
+          !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
+        fresh.push_back(rep);
+        continue;
+      }
+      if (run_alone(*rep) == 130) return interrupted();
+    }
+    for (const auto& [key, members] : batch_groups(fresh))
+      for (const auto& batch : split_batches(members)) {
+        const int code = batch.size() == 1 ? run_alone(*batch.front())  // a single run keeps its checkpoints
+                                           : run_batch(batch, key.first);
+        if (code == 130) return interrupted();
+      }
+    return 0;
   }
-  std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
-               st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
-  // The cost plan of what is left to run, set against the actual in execution.json.
-  nlohmann::json plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
-  if (!todo.empty())
-    std::fprintf(
-        stderr,
-        "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
-        plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
-        st.replicas.size());
-  const auto start = std::chrono::steady_clock::now();
-  auto record = [&](const StudyReplica& rep, const std::string& error) {
+
+  // execution.json: how the replicas ran, the plan against the actual cost.
+  void write_execution(const nlohmann::json& plan, std::size_t replicas_run) const {
+    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    nlohmann::json execution;
+    execution["batch_size"] = st_.batch_size;
+    execution["batch_memory_mb"] = st_.batch_memory_mb;
+    execution["replicas_run"] = replicas_run;
+    execution["replicas_alone"] = sequential_;
+    execution["piles"] = st_.piles.size();
+    execution["plan"] = plan;
+    execution["actual"] = actual_cost(st_);
+    if (!plan.is_null())
+      std::fprintf(
+          stderr, "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
+          plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+          execution["actual"]["particle_steps"].get<double>(),
+          execution["actual"]["wall_seconds"].get<double>() / 3600.0);
+    execution["share_settle"] = st_.share_settle;
+    execution["batches"] = batches_;
+    execution["batch_particle_steps_per_second"] = batch_wall_ > 0 ? batch_steps_ / batch_wall_ : 0.0;
+    execution["wall_seconds"] = wall;
+    write_file_atomic((fs::path(st_.out_dir) / "execution.json").string(), execution.dump(2) + "\n");
+    std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%zu batches, %d alone, %d failed); analysing\n",
+                 replicas_run, wall, batches_.size(), sequential_, failed_);
+  }
+
+ private:
+  using BatchKey = std::pair<double, double>;  // dt, neighbour skin
+
+  int interrupted() const {
+    std::fprintf(stderr,
+                 "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
+    return 130;
+  }
+
+  void record(const StudyReplica& rep, const std::string& error) {
     if (!error.empty()) {
-      ++failed;
+      ++failed_;
       std::fprintf(stderr, "[study] replica %s failed: %s\n", rep.name.c_str(), error.c_str());
     }
     const fs::path dir = rep.scene.output.dir;
@@ -217,18 +264,15 @@ int run_study(const Study& st) {
     fs::create_directories(dir, dir_ec);
     write_file_atomic((dir / "replica.json").string(),
                       replica_record(rep, error.empty() ? "done" : "failed", error).dump(2) + "\n");
-  };
-  auto describe = [](const StudyReplica& rep) {
+  }
+
+  // One replica alone through run_hopper (checkpoints, resume); 130 when interrupted.
+  int run_alone(const StudyReplica& rep) {
+    ++sequential_;
     std::string what;
     for (const auto& [key, v] : rep.settings)
       what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
-    return what;
-  };
-  int sequential = 0;
-  // One replica alone through run_hopper (checkpoints, resume); 130 when interrupted.
-  auto run_alone = [&](const StudyReplica& rep) {
-    ++sequential;
-    std::fprintf(stderr, "[study] replica %s (%s)\n", rep.name.c_str(), describe(rep).c_str());
+    std::fprintf(stderr, "[study] replica %s (%s)\n", rep.name.c_str(), what.c_str());
     const fs::path dir = rep.scene.output.dir;
     const bool resume = fs::exists(dir / "checkpoint.h5");
     int code = 0;
@@ -243,748 +287,127 @@ int run_study(const Study& st) {
     if (code == 130) return 130;
     record(rep, error);
     return 0;
-  };
-  auto interrupted = [&]() {
-    std::fprintf(stderr,
-                 "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
-    return 130;
-  };
+  }
 
-  // Shared piles first; a replica whose pile failed fails too.
-  std::vector<char> pile_ok;
-  bool piles_needed = false;
-  for (const StudyReplica* rep : todo) piles_needed = piles_needed || rep->pile >= 0;
-  if (piles_needed && settle_piles(st, pile_ok) == 130) return interrupted();
-  // Replicas with a checkpoint (interrupted in a sequential run) or a pile to
-  // drain run alone (a batch cannot restore a pile's state); the others run in
-  // batches that share dt and skin.
-  std::vector<const StudyReplica*> fresh;
-  for (const StudyReplica* rep : todo) {
-    if (rep->pile >= 0 && !pile_ok[rep->pile]) {
-      record(*rep, "its pile " + st.piles[rep->pile].name + " failed (see its pile.json)");
-      continue;
+  // The fresh replicas grouped by (dt, skin), in order of first appearance.
+  static std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
+      const std::vector<const StudyReplica*>& fresh) {
+    std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> groups;
+    for (const StudyReplica* rep : fresh) {
+      const BatchKey key{hopper_timestep(rep->scene), rep->scene.neighbor.skin};
+      auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
+      if (it == groups.end())
+        groups.push_back({key, {rep}});
+      else
+        it->second.push_back(rep);
     }
-    if (st.batch_size != 1 && rep->pile < 0 &&
-        !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
-      fresh.push_back(rep);
-      continue;
-    }
-    if (run_alone(*rep) == 130) return interrupted();
+    return groups;
   }
-  std::vector<std::pair<std::pair<double, double>, std::vector<const StudyReplica*>>> groups;
-  for (const StudyReplica* rep : fresh) {
-    const std::pair<double, double> key{hopper_timestep(rep->scene), rep->scene.neighbor.skin};
-    auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
-    if (it == groups.end())
-      groups.push_back({key, {rep}});
-    else
-      it->second.push_back(rep);
-  }
-  nlohmann::json batches = nlohmann::json::array();
-  double batch_steps = 0, batch_wall = 0;
-  for (const auto& [key, members] : groups) {
-    std::size_t cap = static_cast<std::size_t>(st.batch_size);
-    if (cap == 0) {  // auto: as many as fit the memory budget
+
+  // A group cut into batches of study.batch_size (0: as many as fit the memory budget).
+  std::vector<std::vector<const StudyReplica*>> split_batches(
+      const std::vector<const StudyReplica*>& members) const {
+    std::size_t cap = static_cast<std::size_t>(st_.batch_size);
+    if (cap == 0) {
       double worst = 1;
       for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
       const double fit =
-          static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
+          static_cast<double>(st_.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
       cap = static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
     }
-    for (std::size_t b0 = 0; b0 < members.size(); b0 += cap) {
-      const std::vector<const StudyReplica*> batch(members.begin() + b0,
-                                                   members.begin() + std::min(members.size(), b0 + cap));
-      if (batch.size() == 1) {  // a batch of one is a single run: keep its checkpoints
-        if (run_alone(*batch.front()) == 130) return interrupted();
-        continue;
-      }
-      std::vector<Scene> scenes;
-      std::string names;
-      for (const StudyReplica* rep : batch) {
-        scenes.push_back(rep->scene);
-        names += (names.empty() ? "" : ", ") + rep->name;
-      }
-      std::fprintf(stderr, "[study] batch of %zu replicas (dt %g): %s\n", batch.size(), key.first,
-                   names.c_str());
-      std::vector<char> finished(batch.size(), 0);
-      BatchStats stats;
-      int code = 0;
-      std::string error;
-      try {
-        code = run_hopper_batch(scenes, &stats, [&](std::size_t k) {
-          finished[k] = 1;
-          record(*batch[k], "");
-        });
-      } catch (const InputError&) {
-        throw;
-      } catch (const std::exception& e) {
-        error = e.what();
-      }
-      if (code == 130) return interrupted();
-      nlohmann::json entry;
-      entry["replicas"] = batch.size();
-      entry["dt"] = key.first;
-      if (error.empty()) {
-        entry["steps"] = stats.steps;
-        entry["list_builds"] = stats.list_builds;
-        entry["particle_steps"] = stats.particle_steps;
-        entry["wall_seconds"] = stats.wall_seconds;
-        entry["particle_steps_per_second"] =
-            stats.wall_seconds > 0 ? stats.particle_steps / stats.wall_seconds : 0.0;
-        batch_steps += stats.particle_steps;
-        batch_wall += stats.wall_seconds;
-        std::fprintf(stderr, "[study] batch done: %.3g particle-steps/s over %.1f s\n",
-                     entry["particle_steps_per_second"].get<double>(), stats.wall_seconds);
-      } else {
-        // One replica's simulation error stops the whole engine: the unfinished
-        // ones run again alone, so that only the failing one fails.
-        entry["error"] = error;
-        std::fprintf(stderr, "[study] batch failed (%s); running its unfinished replicas one after another\n",
-                     error.c_str());
-        for (std::size_t k = 0; k < batch.size(); ++k)
-          if (!finished[k] && run_alone(*batch[k]) == 130) return interrupted();
-      }
-      batches.push_back(entry);
-    }
+    std::vector<std::vector<const StudyReplica*>> out;
+    for (std::size_t b0 = 0; b0 < members.size(); b0 += cap)
+      out.emplace_back(members.begin() + b0, members.begin() + std::min(members.size(), b0 + cap));
+    return out;
   }
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  nlohmann::json execution;
-  execution["batch_size"] = st.batch_size;
-  execution["batch_memory_mb"] = st.batch_memory_mb;
-  execution["replicas_run"] = todo.size();
-  execution["replicas_alone"] = sequential;
-  execution["piles"] = st.piles.size();
-  execution["plan"] = plan;
-  execution["actual"] = actual_cost(st);
-  if (!plan.is_null())
-    std::fprintf(stderr,
-                 "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
-                 plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
-                 execution["actual"]["particle_steps"].get<double>(),
-                 execution["actual"]["wall_seconds"].get<double>() / 3600.0);
-  execution["share_settle"] = st.share_settle;
-  execution["batches"] = batches;
-  execution["batch_particle_steps_per_second"] = batch_wall > 0 ? batch_steps / batch_wall : 0.0;
-  execution["wall_seconds"] = wall;
-  write_file_atomic((fs::path(st.out_dir) / "execution.json").string(), execution.dump(2) + "\n");
-  std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%zu batches, %d alone, %d failed); analysing\n",
-               todo.size(), wall, batches.size(), sequential, failed);
-  analyse_study(st);
-  return 0;
-}
 
-// ---------------------------------------------------------------------------
-// Analysis
-// ---------------------------------------------------------------------------
-namespace {
+  // One batch as replicas of one engine; on a simulation error its unfinished
+  // replicas run again alone, so that only the failing one fails.
+  int run_batch(const std::vector<const StudyReplica*>& batch, double dt) {
+    std::vector<Scene> scenes;
+    std::string names;
+    for (const StudyReplica* rep : batch) {
+      scenes.push_back(rep->scene);
+      names += (names.empty() ? "" : ", ") + rep->name;
+    }
+    std::fprintf(stderr, "[study] batch of %zu replicas (dt %g): %s\n", batch.size(), dt, names.c_str());
+    std::vector<char> finished(batch.size(), 0);
+    BatchStats stats;
+    int code = 0;
+    std::string error;
+    try {
+      code = run_hopper_batch(scenes, &stats, [&](std::size_t k) {
+        finished[k] = 1;
+        record(*batch[k], "");
+      });
+    } catch (const InputError&) {
+      throw;
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+    if (code == 130) return 130;
+    nlohmann::json entry;
+    entry["replicas"] = batch.size();
+    entry["dt"] = dt;
+    if (error.empty()) {
+      entry["steps"] = stats.steps;
+      entry["list_builds"] = stats.list_builds;
+      entry["particle_steps"] = stats.particle_steps;
+      entry["wall_seconds"] = stats.wall_seconds;
+      entry["particle_steps_per_second"] =
+          stats.wall_seconds > 0 ? stats.particle_steps / stats.wall_seconds : 0.0;
+      batch_steps_ += stats.particle_steps;
+      batch_wall_ += stats.wall_seconds;
+      std::fprintf(stderr, "[study] batch done: %.3g particle-steps/s over %.1f s\n",
+                   entry["particle_steps_per_second"].get<double>(), stats.wall_seconds);
+    } else {
+      entry["error"] = error;
+      std::fprintf(stderr, "[study] batch failed (%s); running its unfinished replicas one after another\n",
+                   error.c_str());
+      for (std::size_t k = 0; k < batch.size(); ++k)
+        if (!finished[k] && run_alone(*batch[k]) == 130) return 130;
+    }
+    batches_.push_back(entry);
+    return 0;
+  }
 
-struct ReplicaResult {
-  const StudyReplica* rep = nullptr;
-  bool ok = false;
-  std::string status;
-  double w = 0, w_err = 0, phi = NAN, phi_std = NAN, wall_seconds = 0, particle_steps_per_second = 0;
-  double particle_steps = 0;
-  std::string end_reason;
-  bool clogged = false;
-  std::vector<double> exit_x, exit_h, exit_n;
-  std::vector<double> field_speed, field_count;
-  std::int64_t field_nx = 0, field_ny = 0;
-  double field_cell = 0;
-  std::vector<double> centre_y, centre_ay, centre_n;
-  // Slab stress (when the run measured it): y and sigma_yy contact + kinetic.
-  std::vector<double> stress_y, stress_yy;
-  double janssen_S = NAN, janssen_lambda = NAN;
+  const Study& st_;
+  const std::chrono::steady_clock::time_point start_;
+  int failed_ = 0, sequential_ = 0;
+  nlohmann::json batches_ = nlohmann::json::array();
+  double batch_steps_ = 0, batch_wall_ = 0;
 };
-
-ReplicaResult read_replica(const StudyReplica& rep) {
-  ReplicaResult r;
-  r.rep = &rep;
-  const fs::path dir = rep.scene.output.dir;
-  try {
-    std::ifstream rin(dir / "replica.json");
-    r.status = rin ? nlohmann::json::parse(rin).value("status", "missing") : "missing";
-  } catch (const std::exception&) {
-    r.status = "unreadable";
-  }
-  if (r.status != "done") return r;
-  std::ifstream in(dir / "summary.json");
-  const nlohmann::json j = nlohmann::json::parse(in);
-  auto num = [&](const char* key) {
-    return j.contains(key) && j[key].is_number() ? j[key].get<double>()
-                                                 : std::numeric_limits<double>::quiet_NaN();
-  };
-  r.w = num("flow_rate");
-  r.w_err = num("flow_rate_err");
-  r.phi = num("packing_fraction_outlet");
-  r.phi_std = num("packing_fraction_outlet_std");
-  r.wall_seconds = num("wall_seconds");
-  r.particle_steps_per_second = num("particle_steps_per_second");
-  r.particle_steps = r.wall_seconds * r.particle_steps_per_second;
-  r.end_reason = j.value("end_reason", "");
-  r.clogged = j.value("clogged", false);
-  h5::File f((dir / "run.h5").string(), h5::File::Mode::Read);
-  r.exit_x = f.read_double("/exit/x");
-  r.exit_h = f.read_double("/exit/h");
-  r.exit_n = f.read_double("/exit/count");
-  r.field_speed = f.read_double("/field/speed");
-  r.field_count = f.read_double("/field/count");
-  r.field_nx = f.attr_int("/field", "nx");
-  r.field_ny = f.attr_int("/field", "ny");
-  r.field_cell = f.attr_double("/field", "cell");
-  r.centre_y = f.read_double("/centreline/y");
-  r.centre_ay = f.read_double("/centreline/ay");
-  r.centre_n = f.read_double("/centreline/count");
-  if (f.exists("/stress/y") && f.attr_int("/stress", "samples") > 0) {
-    r.stress_y = f.read_double("/stress/y");
-    const auto contact = f.read_double("/stress/contact"), kinetic = f.read_double("/stress/kinetic");
-    const std::size_t cols = contact.size() / std::max<std::size_t>(1, r.stress_y.size());
-    for (std::size_t k = 0; k < r.stress_y.size() && cols == 9; ++k)
-      r.stress_yy.push_back(contact[k * cols + 4] + kinetic[k * cols + 4]);  // yy of xx,xy,xz,yx,yy,...
-    if (f.attr_int("/stress", "janssen_converged")) {
-      r.janssen_S = f.attr_double("/stress", "janssen_S");
-      r.janssen_lambda = f.attr_double("/stress", "janssen_lambda");
-    }
-  }
-  r.ok = std::isfinite(r.w);
-  return r;
-}
-
-// A sweep point: all axes but the seed. A series: all axes but the seed and the opening.
-std::string key_without(const StudyReplica& rep, const std::set<std::string>& drop) {
-  std::string k;
-  for (const auto& [a, v] : rep.settings)
-    if (!drop.count(a)) k += a + "=" + v + ";";
-  return k;
-}
-
-struct Point {
-  std::vector<const ReplicaResult*> runs;  // finished replicas of this point
-  double opening = 0, mu_wall = 0;
-  MeanSem w, phi;
-  std::vector<double> exit_x, exit_h, exit_h_err;  // count-weighted mean over seeds
-  std::vector<double> exit_h_sd;                   // seed-to-seed standard deviation per bin
-  std::vector<double> field_speed, field_count;    // count-weighted mean speed, summed counts
-  SpeedCurves field_curves;                        // bulk speed and 10% / 50% curves of the mean field
-  std::int64_t field_nx = 0, field_ny = 0;
-  double field_cell = 0;
-  std::vector<double> centre_y, centre_ay;
-  std::vector<double> stress_y, stress_yy;  // seed mean of sigma_yy per slab
-  MeanSem janssen_S, janssen_lambda;        // over the seeds whose fit converged
-};
-
-void average_point(Point& p) {
-  std::vector<double> ws, phis;
-  for (const auto* r : p.runs) {
-    ws.push_back(r->w);
-    if (std::isfinite(r->phi)) phis.push_back(r->phi);
-  }
-  p.w = mean_sem(ws);
-  if (!phis.empty()) p.phi = mean_sem(phis);
-  const ReplicaResult& first = *p.runs.front();
-  // Exit profile: per bin, the count-weighted mean of h and the standard error of
-  // the per-seed bin means (0 with one seed).
-  p.exit_x = first.exit_x;
-  p.exit_h.assign(p.exit_x.size(), 0.0);
-  p.exit_h_err.assign(p.exit_x.size(), 0.0);
-  p.exit_h_sd.assign(p.exit_x.size(), 0.0);
-  for (std::size_t b = 0; b < p.exit_x.size(); ++b) {
-    double sum = 0, n = 0;
-    std::vector<double> per_seed;
-    for (const auto* r : p.runs) {
-      if (r->exit_h.size() != p.exit_x.size() || !(r->exit_n[b] > 0)) continue;  // empty bins hold NaN
-      sum += r->exit_h[b] * r->exit_n[b];
-      n += r->exit_n[b];
-      if (r->exit_n[b] > 0) per_seed.push_back(r->exit_h[b]);
-    }
-    p.exit_h[b] = n > 0 ? sum / n : NAN;
-    p.exit_h_err[b] = per_seed.size() > 1 ? mean_sem(per_seed).sem : 0.0;
-    p.exit_h_sd[b] = p.exit_h_err[b] * std::sqrt(static_cast<double>(per_seed.size()));
-  }
-  p.field_nx = first.field_nx;
-  p.field_ny = first.field_ny;
-  p.field_cell = first.field_cell;
-  p.field_speed.assign(first.field_speed.size(), 0.0);
-  p.field_count.assign(first.field_speed.size(), 0.0);
-  for (std::size_t c = 0; c < p.field_speed.size(); ++c) {
-    double sum = 0, n = 0;
-    for (const auto* r : p.runs)
-      if (r->field_speed.size() == p.field_speed.size() && r->field_count[c] > 0) {
-        sum += r->field_speed[c] * r->field_count[c];
-        n += r->field_count[c];
-      }
-    p.field_speed[c] = n > 0 ? sum / n : NAN;
-    p.field_count[c] = n;
-  }
-  if (p.field_nx > 0 && p.field_ny > 0)
-    p.field_curves = speed_curves(p.field_speed, p.field_count, static_cast<int>(p.field_nx),
-                                  static_cast<int>(p.field_ny), p.field_cell, p.opening);
-  p.centre_y = first.centre_y;
-  p.centre_ay.assign(p.centre_y.size(), 0.0);
-  for (std::size_t c = 0; c < p.centre_y.size(); ++c) {
-    double sum = 0, n = 0;
-    for (const auto* r : p.runs)
-      if (r->centre_ay.size() == p.centre_y.size() && r->centre_n[c] > 0 && std::isfinite(r->centre_ay[c])) {
-        sum += r->centre_ay[c] * r->centre_n[c];
-        n += r->centre_n[c];
-      }
-    p.centre_ay[c] = n > 0 ? sum / n : NAN;
-  }
-  p.stress_y = first.stress_y;
-  std::vector<double> js, jl;
-  if (!p.stress_y.empty()) {
-    p.stress_yy.assign(p.stress_y.size(), 0.0);
-    int used = 0;
-    for (const auto* r : p.runs) {
-      if (r->stress_yy.size() != p.stress_y.size()) continue;
-      for (std::size_t k = 0; k < p.stress_y.size(); ++k) p.stress_yy[k] += r->stress_yy[k];
-      ++used;
-    }
-    for (double& v : p.stress_yy) v = used > 0 ? v / used : NAN;
-  }
-  for (const auto* r : p.runs)
-    if (std::isfinite(r->janssen_S)) {
-      js.push_back(r->janssen_S);
-      jl.push_back(r->janssen_lambda);
-    }
-  if (!js.empty()) {
-    p.janssen_S = mean_sem(js);
-    p.janssen_lambda = mean_sem(jl);
-  }
-}
-
-struct Series {
-  std::string label;                                          // e.g. "mu_wall=0.3"
-  std::vector<std::pair<std::string, std::string>> settings;  // the series' axes
-  std::vector<Point*> points;                                 // sorted by opening
-  double mu_wall = 0, diameter = 1;
-  int n_seeds = 0;
-  FitResult power, beverloo, packing;
-  ProfileCollapse collapse_x, collapse_xh;
-  std::string power_note, beverloo_note, packing_note, collapse_note;
-};
-
-// Errors usable as weights: all positive, else none (an unweighted fit).
-std::vector<double> weights_or_none(const std::vector<double>& err) {
-  for (double e : err)
-    if (!(e > 0) || !std::isfinite(e)) return {};
-  return err;
-}
-
-template <class Fit>
-void try_fit(Fit fit, FitResult& out, std::string& note) {
-  try {
-    out = fit();
-    if (!out.converged)
-      note = "not converged: " + out.message;
-    else if (!out.message.empty())
-      note = out.message;
-  } catch (const std::exception& e) {
-    note = std::string("not fitted: ") + e.what();
-  }
-}
-
-// A table cell: "-" where a fit gave no number.
-std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_g(v, digits) : "-"; }
-
-std::string fit_cell(const FitResult& f, const std::string& name) {
-  for (std::size_t i = 0; i < f.names.size(); ++i)
-    if (f.names[i] == name) return fmt(f.params[i]) + " ± " + fmt(f.errors[i], 2);
-  return "-";
-}
-
-void write_fit_attrs(h5::File& f, const std::string& group, const FitResult& fit, const std::string& note) {
-  f.group(group);
-  for (std::size_t i = 0; i < fit.names.size(); ++i) {
-    f.attr(group, fit.names[i], fit.params[i]);
-    f.attr(group, fit.names[i] + "_err", fit.errors[i]);
-  }
-  f.attr(group, "chi2", fit.chi2);
-  f.attr(group, "dof", static_cast<std::int64_t>(fit.dof));
-  f.attr(group, "points", static_cast<std::int64_t>(fit.points));
-  f.attr(group, "converged", static_cast<std::int64_t>(fit.converged));
-  f.attr(group, "note", note);
-}
 
 }  // namespace
 
-void analyse_study(const Study& st) {
-  const fs::path out = st.out_dir;
-  std::vector<ReplicaResult> results;
-  results.reserve(st.replicas.size());
-  for (const auto& rep : st.replicas) results.push_back(read_replica(rep));
-
-  // Points and series, in replica order.
-  std::map<std::string, Point> points;
-  std::vector<std::string> point_order;
-  for (const auto& r : results) {
-    if (!r.ok) continue;
-    const std::string key = key_without(*r.rep, {kSeedKey});
-    if (!points.count(key)) point_order.push_back(key);
-    Point& p = points[key];
-    p.runs.push_back(&r);
-    p.opening = r.rep->scene.hopper->opening;
-    p.mu_wall = r.rep->scene.hopper->mu_wall;
-  }
-  for (auto& [k, p] : points) average_point(p);
-  std::map<std::string, Series> series;
-  std::vector<std::string> series_order;
-  for (const std::string& pk : point_order) {
-    Point& p = points[pk];
-    const StudyReplica& rep = *p.runs.front()->rep;
-    const std::string key = key_without(rep, {kSeedKey, kOpeningKey});
-    if (!series.count(key)) {
-      series_order.push_back(key);
-      Series& s = series[key];
-      for (const auto& kv : rep.settings)
-        if (kv.first != kSeedKey && kv.first != kOpeningKey) s.settings.push_back(kv);
-      for (const auto& [a, v] : s.settings)
-        s.label += (s.label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
-      if (s.label.empty()) s.label = "all";
-      s.mu_wall = rep.scene.hopper->mu_wall;
-      s.diameter = rep.scene.hopper->diameter;
-    }
-    series[key].points.push_back(&p);
-  }
-  for (auto& [k, s] : series) {
-    std::sort(s.points.begin(), s.points.end(),
-              [](const Point* a, const Point* b) { return a->opening < b->opening; });
-    s.n_seeds = 0;
-    std::vector<double> a, amd, w, werr, phi, phierr;
-    for (const Point* p : s.points) {
-      s.n_seeds = s.n_seeds == 0 ? p->w.n : std::min(s.n_seeds, p->w.n);
-      a.push_back(p->opening);
-      amd.push_back(p->opening - s.diameter);
-      w.push_back(p->w.mean);
-      werr.push_back(p->w.sem);
-      if (p->phi.n > 0) {
-        phi.push_back(p->phi.mean);
-        phierr.push_back(p->phi.sem);
-      }
-    }
-    try_fit([&] { return fit_power_law(amd, w, weights_or_none(werr)); }, s.power, s.power_note);
-    try_fit([&] { return fit_beverloo(a, w, weights_or_none(werr), s.diameter); }, s.beverloo,
-            s.beverloo_note);
-    if (phi.size() == a.size())
-      try_fit([&] { return fit_packing(a, phi, weights_or_none(phierr)); }, s.packing, s.packing_note);
+int run_study(const Study& st) {
+  std::error_code ec;
+  fs::create_directories(fs::path(st.out_dir) / "replicas", ec);
+  if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
+  forget_stale_piles(st);
+  int done = 0;
+  std::vector<const StudyReplica*> todo;
+  for (const auto& rep : st.replicas) {
+    if (replica_finished(rep))
+      ++done;
     else
-      s.packing_note = "not fitted: packing fraction missing for some openings";
-    std::vector<double> openings;
-    std::vector<std::vector<double>> xs, hs, herrs;
-    for (const Point* p : s.points) {
-      std::vector<double> x, h, he;
-      for (std::size_t b = 0; b < p->exit_x.size(); ++b)
-        if (std::isfinite(p->exit_h[b])) {
-          x.push_back(p->exit_x[b]);
-          h.push_back(p->exit_h[b]);
-          he.push_back(p->exit_h_err[b]);
-        }
-      if (x.empty()) continue;
-      openings.push_back(p->opening);
-      xs.push_back(x);
-      hs.push_back(h);
-      herrs.push_back(he);
-    }
-    // Per-bin errors from a handful of seeds are themselves so uncertain that a
-    // near-zero one takes over a weighted fit: weight only with at least
-    // kMinSeedsForBinWeights seeds at every opening and an error in every bin;
-    // otherwise fit unweighted (the quality is then the residual variance).
-    constexpr int kMinSeedsForBinWeights = 5;
-    bool all_err = s.n_seeds >= kMinSeedsForBinWeights;
-    for (const auto& he : herrs)
-      for (double e : he) all_err = all_err && e > 0;
-    if (!all_err)
-      for (auto& he : herrs) he.clear();
-    try {
-      if (openings.size() < 1) throw std::invalid_argument("no exit profiles");
-      s.collapse_x = collapse_exit_profiles(openings, xs, hs, herrs, false);
-      s.collapse_xh = collapse_exit_profiles(openings, xs, hs, herrs, true);
-    } catch (const std::exception& e) {
-      s.collapse_note = std::string("not fitted: ") + e.what();
-    }
+      todo.push_back(&rep);
   }
-
-  // exponents.csv
-  {
-    std::ostringstream csv;
-    csv << "mu_wall,gamma,gamma_err,n_openings,n_seeds";
-    std::vector<std::string> extra;
-    if (!series_order.empty())
-      for (const auto& [a, v] : series[series_order.front()].settings)
-        if (a != "hopper.mu_wall") extra.push_back(a);
-    for (const auto& e : extra) csv << "," << e;
-    csv << "\n";
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      const bool ok = !s.power.params.empty();
-      char buf[256];
-      std::snprintf(buf, sizeof buf, ",%.17g,%.17g,%d,%d", ok ? s.power.param("gamma") : NAN,
-                    ok ? s.power.error("gamma") : NAN, ok ? s.power.points : 0, s.n_seeds);
-      csv << shortest_double(s.mu_wall) << buf;
-      for (const auto& e : extra)
-        for (const auto& [a, v] : s.settings)
-          if (a == e) csv << "," << unquote(v);
-      csv << "\n";
-    }
-    write_file_atomic((out / "exponents.csv").string(), csv.str());
-  }
-
-  // fits.md
-  {
-    std::ostringstream md;
-    md << "# Study " << st.name << "\n\n";
-    int ok = 0, bad = 0;
-    for (const auto& r : results) (r.ok ? ok : bad) += 1;
-    md << st.replicas.size() << " replicas (" << ok << " analysed";
-    if (bad) md << ", " << bad << " not finished or failed";
-    md << "); axes:";
-    for (const auto& a : st.axes) md << " " << a.key << " (" << a.values.size() << ")";
-    md << ".\n\n## Flow rate per sweep point (mean ± standard error over seeds)\n\n";
-    md << "| point | a | seeds | W (spheres/tau) | packing fraction |\n|---|---|---|---|---|\n";
-    for (const std::string& pk : point_order) {
-      const Point& p = points[pk];
-      std::string label;
-      for (const auto& [a, v] : p.runs.front()->rep->settings)
-        if (a != kSeedKey) label += (label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
-      md << "| " << label << " | " << fmt(p.opening) << " | " << p.w.n << " | " << fmt(p.w.mean) << " ± "
-         << fmt(p.w.sem, 2) << " | " << (p.phi.n ? fmt(p.phi.mean) + " ± " + fmt(p.phi.sem, 2) : "-")
-         << " |\n";
-    }
-    md << "\n## Power law W = C (a - d)^gamma\n\n| series | gamma | C | openings | seeds | reduced chi2 | "
-          "note |\n"
-          "|---|---|---|---|---|---|---|\n";
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      md << "| " << s.label << " | " << fit_cell(s.power, "gamma") << " | " << fit_cell(s.power, "C") << " | "
-         << s.power.points << " | " << s.n_seeds << " | " << fmt(s.power.reduced_chi2(), 3) << " | "
-         << s.power_note << " |\n";
-    }
-    md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note "
-          "|\n|---|---|---|---|---|\n";
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k")
-         << " | " << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
-    }
-    md << "\n## Packing fraction phi = B (1 - C exp(-a/L))\n\n| series | B | C | L | reduced chi2 | note |\n"
-          "|---|---|---|---|---|---|\n";
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      md << "| " << s.label << " | " << fit_cell(s.packing, "B") << " | " << fit_cell(s.packing, "C") << " | "
-         << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note
-         << " |\n";
-    }
-    md << "\n## Stress during flow: Janssen fit sigma_yy = S (1 - exp(-depth/lambda)) per run, mean over "
-          "seeds\n\n"
-          "| point | a | S | lambda (d) | seeds fitted |\n|---|---|---|---|---|\n";
-    for (const std::string& pk : point_order) {
-      const Point& p = points[pk];
-      if (p.stress_y.empty()) continue;
-      std::string label;
-      for (const auto& [a, v] : p.runs.front()->rep->settings)
-        if (a != kSeedKey) label += (label.empty() ? "" : ", ") + short_name(a) + "=" + unquote(v);
-      md << "| " << label << " | " << fmt(p.opening) << " | "
-         << (p.janssen_S.n ? fmt(p.janssen_S.mean) + " ± " + fmt(p.janssen_S.sem, 2) : "-") << " | "
-         << (p.janssen_lambda.n ? fmt(p.janssen_lambda.mean) + " ± " + fmt(p.janssen_lambda.sem, 2) : "-")
-         << " | " << p.janssen_S.n << " |\n";
-    }
-    md << "\n## Exit profiles collapsed (X = x/a; H = h or h/a)\n\n"
-          "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse "
-          "quality | note |\n"
-          "|---|---|---|---|---|---|\n";
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
-        md << "| " << s.label << " | " << (c->scale_h ? "x/a, h/a" : "x/a") << " | ";
-        for (std::size_t i = 0; i < c->parabola.params.size(); ++i)
-          md << (i ? ", " : "") << fmt(c->parabola.params[i]);
-        md << " | ";
-        for (std::size_t i = 0; i < c->exponential.params.size(); ++i)
-          md << (i ? ", " : "") << fmt(c->exponential.params[i]);
-        md << " | " << fmt(c->quality, 3) << " | " << s.collapse_note << " |\n";
-      }
-    }
-    write_file_atomic((out / "fits.md").string(), md.str());
-  }
-
-  // study.h5 (written to a temporary name, then renamed).
-  const fs::path tmp = out / "study.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
-    f.attr("/", "name", st.name);
-    f.attr("/", "source", st.source);
-    f.attr("/", "axes", [&] {
-      std::string s;
-      for (const auto& a : st.axes) s += (s.empty() ? "" : ",") + a.key;
-      return s;
-    }());
-    f.group("/replicas");
-    std::vector<double> ropen, rmu, rseed, rw, rwerr, rphi, rok;
-    for (const auto& r : results) {
-      ropen.push_back(r.rep->scene.hopper->opening);
-      rmu.push_back(r.rep->scene.hopper->mu_wall);
-      rseed.push_back(static_cast<double>(r.rep->scene.run.seed));
-      rw.push_back(r.ok ? r.w : NAN);
-      rwerr.push_back(r.ok ? r.w_err : NAN);
-      rphi.push_back(r.ok ? r.phi : NAN);
-      rok.push_back(r.ok ? 1.0 : 0.0);
-    }
-    f.write("/replicas/opening", ropen);
-    f.write("/replicas/mu_wall", rmu);
-    f.write("/replicas/seed", rseed);
-    f.write("/replicas/flow_rate", rw);
-    f.write("/replicas/flow_rate_err", rwerr);
-    f.write("/replicas/packing_fraction", rphi);
-    f.write("/replicas/analysed", rok);
-    for (std::size_t k = 0; k < st.axes.size(); ++k) {
-      std::vector<double> v;
-      bool numeric = true;
-      for (const auto& rep : st.replicas) {
-        const std::string& lit = rep.settings[k].second;
-        char* end = nullptr;
-        const double d = std::strtod(lit.c_str(), &end);
-        numeric = numeric && end && *end == '\0';
-        v.push_back(d);
-      }
-      if (numeric) f.write("/replicas/axis_" + folder_safe(st.axes[k].key), v);
-    }
-    f.group("/series");
-    f.attr("/series", "count", static_cast<std::int64_t>(series_order.size()));
-    for (std::size_t si = 0; si < series_order.size(); ++si) {
-      const Series& s = series[series_order[si]];
-      const std::string g = "/series/" + std::to_string(si);
-      f.group(g);
-      f.attr(g, "label", s.label);
-      f.attr(g, "mu_wall", s.mu_wall);
-      f.attr(g, "diameter", s.diameter);
-      f.attr(g, "n_seeds", static_cast<std::int64_t>(s.n_seeds));
-      std::vector<double> a, w, werr, phi, phierr, n;
-      for (const Point* p : s.points) {
-        a.push_back(p->opening);
-        w.push_back(p->w.mean);
-        werr.push_back(p->w.sem);
-        phi.push_back(p->phi.n ? p->phi.mean : NAN);
-        phierr.push_back(p->phi.n ? p->phi.sem : NAN);
-        n.push_back(p->w.n);
-      }
-      f.write(g + "/opening", a);
-      f.write(g + "/flow_rate", w);
-      f.write(g + "/flow_rate_sem", werr);
-      f.write(g + "/packing_fraction", phi);
-      f.write(g + "/packing_fraction_sem", phierr);
-      f.write(g + "/seeds", n);
-      write_fit_attrs(f, g + "/power_law", s.power, s.power_note);
-      write_fit_attrs(f, g + "/beverloo", s.beverloo, s.beverloo_note);
-      write_fit_attrs(f, g + "/packing_fit", s.packing, s.packing_note);
-      for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
-        const std::string cg = g + (c->scale_h ? "/collapse_xh" : "/collapse_x");
-        f.group(cg);
-        f.write(cg + "/X", c->X);
-        f.write(cg + "/H", c->H);
-        std::vector<double> oi(c->opening_index.begin(), c->opening_index.end());
-        f.write(cg + "/opening_index", oi);
-        f.attr(cg, "quality", c->quality);
-        write_fit_attrs(f, cg + "/parabola", c->parabola, s.collapse_note);
-        write_fit_attrs(f, cg + "/exponential", c->exponential, s.collapse_note);
-      }
-      for (std::size_t pi = 0; pi < s.points.size(); ++pi) {
-        const Point& p = *s.points[pi];
-        const std::string pg = g + "/points/" + std::to_string(pi);
-        f.group(pg);
-        f.attr(pg, "opening", p.opening);
-        f.write(pg + "/exit_x", p.exit_x);
-        f.write(pg + "/exit_h", p.exit_h);
-        f.write(pg + "/exit_h_sem", p.exit_h_err);
-        f.write(pg + "/exit_h_sd", p.exit_h_sd);
-        if (p.field_nx > 0) {
-          f.write(pg + "/field_speed", p.field_speed, static_cast<std::size_t>(p.field_nx));
-          f.write(pg + "/field_count", p.field_count, static_cast<std::size_t>(p.field_nx));
-          f.write(pg + "/field_curve_x", p.field_curves.curve_x);
-          f.write(pg + "/field_curve10_y", p.field_curves.curve10);
-          f.write(pg + "/field_curve50_y", p.field_curves.curve50);
-          f.attr(pg, "field_bulk_speed", p.field_curves.bulk_speed);
-          f.attr(pg, "field_band_in_pile", static_cast<std::int64_t>(p.field_curves.band_in_pile));
-          f.attr(pg, "field_band_occupancy", p.field_curves.band_occupancy);
-        }
-        f.attr(pg, "field_cell", p.field_cell);
-        f.write(pg + "/centre_y", p.centre_y);
-        f.write(pg + "/centre_ay", p.centre_ay);
-        if (!p.stress_y.empty()) {
-          f.write(pg + "/stress_y", p.stress_y);
-          f.write(pg + "/stress_yy", p.stress_yy);
-          f.attr(pg, "janssen_S", p.janssen_S.n ? p.janssen_S.mean : NAN);
-          f.attr(pg, "janssen_S_sem", p.janssen_S.n ? p.janssen_S.sem : NAN);
-          f.attr(pg, "janssen_lambda", p.janssen_lambda.n ? p.janssen_lambda.mean : NAN);
-          f.attr(pg, "janssen_lambda_sem", p.janssen_lambda.n ? p.janssen_lambda.sem : NAN);
-        }
-      }
-    }
-  }
-  fs::rename(tmp, out / "study.h5");
-
-  // study.json: the same numbers for scripts.
-  {
-    nlohmann::json j;
-    const RuntimeInfo info = runtime_info();
-    j["name"] = st.name;
-    j["replicas"] = st.replicas.size();
-    double wall = 0, steps = 0;
-    int ok = 0;
-    nlohmann::json failed = nlohmann::json::array();
-    for (const auto& r : results) {
-      if (r.ok) {
-        ++ok;
-        wall += r.wall_seconds;
-        steps += r.particle_steps;
-      } else {
-        failed.push_back({{"name", r.rep->name}, {"status", r.status}});
-      }
-    }
-    j["replicas_analysed"] = ok;
-    j["replicas_not_analysed"] = failed;
-    j["replica_wall_seconds"] = wall;
-    j["particle_steps_per_second"] = wall > 0 ? steps / wall : 0.0;
-    // How the replicas of the last `kdem study` run ran (execution.json).
-    try {
-      std::ifstream ein(out / "execution.json");
-      j["execution"] = ein ? nlohmann::json::parse(ein) : nlohmann::json("not recorded (analysis only)");
-    } catch (const std::exception&) {
-      j["execution"] = "unreadable execution.json";
-    }
-    j["backend"] = info.backend;
-    j["threads"] = info.threads;
-    nlohmann::json ser = nlohmann::json::array();
-    for (const std::string& sk : series_order) {
-      const Series& s = series[sk];
-      nlohmann::json e;
-      e["label"] = s.label;
-      e["mu_wall"] = s.mu_wall;
-      e["n_seeds"] = s.n_seeds;
-      auto fit_json = [](const FitResult& f, const std::string& note) {
-        nlohmann::json o;
-        for (std::size_t i = 0; i < f.names.size(); ++i) {
-          o[f.names[i]] = f.params[i];
-          o[f.names[i] + "_err"] = f.errors[i];
-        }
-        o["points"] = f.points;
-        o["converged"] = f.converged;
-        o["note"] = note;
-        return o;
-      };
-      e["power_law"] = fit_json(s.power, s.power_note);
-      e["beverloo"] = fit_json(s.beverloo, s.beverloo_note);
-      e["packing"] = fit_json(s.packing, s.packing_note);
-      ser.push_back(e);
-    }
-    j["series"] = ser;
-    write_file_atomic((out / "study.json").string(), j.dump(2) + "\n");
-  }
-
-  // Figures (python3 + matplotlib + h5py); the tables stay if they are missing.
-  if (!plot_script("kdem_study_plot.py").empty() && run_plot_script("kdem_study_plot.py", out.string()) != 0)
-    std::fprintf(stderr,
-                 "[study] figures not written (%s tools/kdem_study_plot.py failed); the tables are in %s\n",
-                 python_interpreter().c_str(), out.c_str());
-  std::fprintf(stderr, "[study] wrote %s/{exponents.csv, fits.md, study.h5, study.json}\n", out.c_str());
+  std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
+               st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
+  // The cost plan of what is left to run, set against the actual in execution.json.
+  const nlohmann::json plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
+  if (!todo.empty())
+    std::fprintf(
+        stderr,
+        "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
+        plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+        st.replicas.size());
+  StudyRunner runner(st);
+  if (runner.run(todo) == 130) return 130;
+  runner.write_execution(plan, todo.size());
+  analyse_study(st, runtime_info());
+  return 0;
 }
 
 }  // namespace kdem

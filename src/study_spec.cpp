@@ -136,26 +136,10 @@ void share_piles(Study& st) {
   }
 }
 
-}  // namespace
-
-Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
-                      const std::vector<std::string>& overrides) {
-  std::vector<std::string> study_overrides, scene_sets;
-  for (const std::string& o : overrides) {
-    const std::string section = o.substr(0, o.find_first_of(".="));
-    if (section == "study" || section == "sweep" || section == "scene" || section == "output")
-      study_overrides.push_back(o);
-    else
-      scene_sets.push_back(o);  // a base-scene key for every replica
-  }
-  toml::table root = detail::parse_scene_table(text, source, study_overrides);
-  for (const auto& [k, v] : root) {
-    const std::string key(k.str());
-    if (key != "study" && key != "sweep" && key != "scene" && key != "output")
-      throw InputError(source + ": unknown section [" + key + "] (known: study, scene, sweep, output)");
-  }
-  Study st;
-  st.source = source;
+// [study]: name, base (resolved against the study file's folder), seeds and
+// the execution keys; returns study.seeds.
+std::int64_t read_study_section(const toml::table& root, const std::string& source, const std::string& dir,
+                                Study& st) {
   detail::TableReader sr(root["study"].as_table(), "study", source);
   st.name = sr.string("name", fs::path(source).stem().string());
   const std::string base = sr.string("base", "");
@@ -177,9 +161,13 @@ Study load_study_text(const std::string& text, const std::string& source, const 
       throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
     st.base_path = p.string();
   }
-  if (const auto* scene = root["scene"].as_table()) flatten_scene(*scene, "", source, st.base_overrides);
-  st.base_overrides.insert(st.base_overrides.end(), scene_sets.begin(), scene_sets.end());
-  if (const auto* sweep = root["sweep"].as_table()) collect_axes(*sweep, "", source, st.axes);
+  return seeds;
+}
+
+// study.seeds as a run.seed axis 1..seeds (or a [sweep.run] seed axis, not both);
+// the axes sorted by key; no base override may set an axis or an output key.
+void finish_axes(Study& st, std::int64_t seeds, const std::string& source) {
+  detail::TableReader sr(nullptr, "study", source);
   const bool has_seed_axis =
       std::any_of(st.axes.begin(), st.axes.end(), [](const StudyAxis& a) { return a.key == kSeedKey; });
   if (seeds > 0) {
@@ -200,16 +188,16 @@ Study load_study_text(const std::string& text, const std::string& source, const 
       throw InputError(source + ": " + key +
                        " is set per replica by the study; set the study's output.dir instead");
   }
-  detail::TableReader outr(root["output"].as_table(), "output", source);
-  st.out_dir = outr.string("dir", "study-out");
-  outr.finish();
-  if (st.out_dir.empty()) outr.fail("dir", "must not be empty");
+}
 
-  // Cartesian product, the last axis fastest.
+// The Cartesian product of the axes (the last axis fastest), each replica's
+// scene parsed and checked.
+void expand_replicas(Study& st) {
   std::size_t total = 1;
   for (const auto& a : st.axes) total *= a.values.size();
   if (total > 100000)
-    throw InputError(source + ": the sweep expands to " + std::to_string(total) + " replicas (limit 100000)");
+    throw InputError(st.source + ": the sweep expands to " + std::to_string(total) +
+                     " replicas (limit 100000)");
   for (std::size_t r = 0; r < total; ++r) {
     StudyReplica rep;
     rep.index = static_cast<int>(r);
@@ -236,12 +224,45 @@ Study load_study_text(const std::string& text, const std::string& source, const 
                       ? load_scene_text(kDefaultSceneToml, "<default hopper scene>", rep.overrides)
                       : load_scene(st.base_path, rep.overrides);
     } catch (const InputError& e) {
-      throw InputError(source + ": replica " + rep.name + ": " + e.what());
+      throw InputError(st.source + ": replica " + rep.name + ": " + e.what());
     }
     if (!rep.scene.hopper)
-      throw InputError(source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
+      throw InputError(st.source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
     st.replicas.push_back(std::move(rep));
   }
+}
+
+}  // namespace
+
+Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
+                      const std::vector<std::string>& overrides) {
+  std::vector<std::string> study_overrides, scene_sets;
+  for (const std::string& o : overrides) {
+    const std::string section = o.substr(0, o.find_first_of(".="));
+    if (section == "study" || section == "sweep" || section == "scene" || section == "output")
+      study_overrides.push_back(o);
+    else
+      scene_sets.push_back(o);  // a base-scene key for every replica
+  }
+  toml::table root = detail::parse_scene_table(text, source, study_overrides);
+  for (const auto& [k, v] : root) {
+    const std::string key(k.str());
+    if (key != "study" && key != "sweep" && key != "scene" && key != "output")
+      throw InputError(source + ": unknown section [" + key + "] (known: study, scene, sweep, output)");
+  }
+  Study st;
+  st.source = source;
+  const std::int64_t seeds = read_study_section(root, source, dir, st);
+  if (const auto* scene = root["scene"].as_table()) flatten_scene(*scene, "", source, st.base_overrides);
+  st.base_overrides.insert(st.base_overrides.end(), scene_sets.begin(), scene_sets.end());
+  if (const auto* sweep = root["sweep"].as_table()) collect_axes(*sweep, "", source, st.axes);
+  finish_axes(st, seeds, source);
+  detail::TableReader outr(root["output"].as_table(), "output", source);
+  st.out_dir = outr.string("dir", "study-out");
+  outr.finish();
+  if (st.out_dir.empty()) outr.fail("dir", "must not be empty");
+
+  expand_replicas(st);
   if (st.share_settle) share_piles(st);
   return st;
 }

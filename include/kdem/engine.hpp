@@ -189,6 +189,8 @@ class Engine {
     const std::vector<int>* frozen_types;
   };
   void init(const std::vector<SceneRef>& scenes);
+  static Replica make_replica(const SceneRef& spec, std::int64_t& next_offset, double& rmax);
+  void upload_particles(const std::vector<SceneRef>& specs);
   bool batch() const { return reps_.size() > 1; }
   void upload_params();
   void rebuild(bool remove_outlet, bool history_in_map = false);

@@ -5,17 +5,12 @@
 #include <vector>
 
 #include "kdem/engine.hpp"
+#include "kdem/runtime_info.hpp"
 #include "kdem/scene.hpp"
 
 namespace kdem {
 
-struct RuntimeInfo {
-  std::string kdem_version;
-  std::string backend;
-  std::string kokkos_version;
-  int threads = 1;
-};
-
+// This build and process (Kokkos must be initialised).
 RuntimeInfo runtime_info();
 
 // Runs the scene; writes the dump (if asked) and OUT/summary.json. Throws
