@@ -91,7 +91,7 @@ def run_key(p, mu_wall, seed):
 
 
 def fit_flow(t, n, n0, steady_from, steady_to):
-    """kdem's rule (src/analysis.cpp): ordinary least squares through the samples
+    """kdem's rule (src/analysis/analysis.cpp): ordinary least squares through the samples
     with steady_to <= N/N0 <= steady_from; W = -slope and the OLS standard error of
     the slope."""
     t = np.asarray(t, float)

@@ -9,7 +9,7 @@ command -v clang-format >/dev/null || { echo "check-format: clang-format not fou
 bad=()
 while IFS= read -r -d '' f; do
   clang-format --dry-run -Werror "$f" >/dev/null 2>&1 || bad+=("$f")
-done < <(find apps bench include kernels src tests -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.cc' -o -name '*.h' \) -print0 | sort -z)
+done < <(find apps bench include src tests -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.cc' -o -name '*.h' \) -print0 | sort -z)
 if [ ${#bad[@]} -gt 0 ]; then
   echo "check-format: ${#bad[@]} file(s) do not match .clang-format; run: clang-format -i ${bad[*]}"
   exit 1

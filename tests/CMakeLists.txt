@@ -14,7 +14,8 @@ file(GLOB KDEM_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*
 foreach(src ${KDEM_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src} $<TARGET_OBJECTS:kdem_test_main>)
-  target_link_libraries(${name} PRIVATE kdem_core GTest::gtest kdem_warnings)
+  target_link_libraries(${name} PRIVATE kdem_study kdem_accuracy GTest::gtest kdem_warnings)
+  target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/src)
   target_compile_definitions(${name} PRIVATE
     KDEM_BINARY="$<TARGET_FILE:kdem>"
     KDEM_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
@@ -28,3 +29,6 @@ add_test(NAME Format.SourcesMatchClangFormat COMMAND bash ${PROJECT_SOURCE_DIR}/
 # `cmake --install` rules: the installed binary finds the installed plotting scripts.
 add_test(NAME Install.PlotScriptsBesideTheBinary
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/install_check.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+# The module rule (docs/architecture.md): every include stays within a module and
+# the modules it links.
+add_test(NAME Architecture.ModulesIncludeOnlyWhatTheyLink COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-modules.py)

@@ -12,10 +12,10 @@
 #include <string>
 #include <vector>
 
+#include "hopper/kernels.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/h5.hpp"
 #include "kdem/stress.hpp"
-#include "kernels/diagnostics.hpp"
 #include "test_util.hpp"
 #include "tiny_hopper.hpp"
 

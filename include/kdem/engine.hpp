@@ -10,19 +10,13 @@
 #include <utility>
 #include <vector>
 
+#include "kdem/errors.hpp"
 #include "kdem/io.hpp"
 #include "kdem/particles.hpp"
 #include "kdem/scene.hpp"
 #include "kdem/types.hpp"
 
 namespace kdem {
-
-// The simulation became invalid (non-finite values, overlap beyond the limit).
-// The message names the step, the particle id(s) and the likely cause.
-class SimulationError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
 
 struct EngineOptions {
   double dt = 1e-4;

@@ -8,15 +8,10 @@
 #include <string>
 #include <vector>
 
+#include "kdem/errors.hpp"
 #include "kdem/types.hpp"
 
 namespace kdem {
-
-// Bad user input: the message says what is wrong, where, and how to fix it.
-class InputError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
 
 struct RunConfig {
   double dt = 1e-4;

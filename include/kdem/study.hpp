@@ -80,7 +80,7 @@ int plan_study(const Study& study);
 nlohmann::json make_study_plan(const Study& study, bool print);
 
 // The analysis alone, from the replicas' outputs (OUT/study.h5, exponents.csv,
-// fits.md, study.json, PNGs; src/study_analysis.cpp, host only). `info` is
+// fits.md, study.json, PNGs; src/study/study_analysis.cpp, host only). `info` is
 // recorded in study.json.
 void analyse_study(const Study& study, const RuntimeInfo& info);
 

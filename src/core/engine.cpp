@@ -5,12 +5,13 @@
 #include <cmath>
 #include <sstream>
 
-#include "kernels/diagnostics.hpp"
-#include "kernels/forces.hpp"
-#include "kernels/history.hpp"
-#include "kernels/integrate.hpp"
-#include "kernels/neighbors.hpp"
-#include "kernels/replicas.hpp"
+#include "core/kernels/compact.hpp"
+#include "core/kernels/forces.hpp"
+#include "core/kernels/history.hpp"
+#include "core/kernels/integrate.hpp"
+#include "core/kernels/neighbors.hpp"
+#include "core/kernels/replicas.hpp"
+#include "core/kernels/sums.hpp"
 
 namespace kdem {
 

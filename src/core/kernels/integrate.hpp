@@ -4,9 +4,9 @@
 
 #include <Kokkos_Core.hpp>
 
+#include "core/kernels/reducers.hpp"
+#include "core/kernels/replicas.hpp"
 #include "kdem/particles.hpp"
-#include "kernels/reducers.hpp"
-#include "kernels/replicas.hpp"
 
 namespace kdem {
 namespace kernels {

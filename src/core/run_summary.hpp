@@ -1,5 +1,5 @@
 // What every summary.json starts with, shared by `kdem run` on particles
-// (src/run.cpp) and on hoppers (src/hopper.cpp). Private: nlohmann/json is not
+// (src/core/run.cpp) and on hoppers (src/hopper/results.cpp). Private: nlohmann/json is not
 // part of kdem's public headers.
 #pragma once
 

@@ -12,7 +12,7 @@
 #include <set>
 #include <sstream>
 
-#include "src/scene_toml.hpp"
+#include "scene/scene_toml.hpp"
 
 namespace fs = std::filesystem;
 

@@ -7,7 +7,7 @@
 // toml++ does not compile under nvcc: only host-only translation units (target
 // kdem_host, which defines KDEM_HOST_ONLY) may include it (docs/architecture.md).
 #if !defined(KDEM_HOST_ONLY) || defined(KOKKOS_VERSION)
-#error "src/scene_toml.hpp (toml++) is for host-only sources of kdem_host, never with Kokkos"
+#error "src/scene/scene_toml.hpp (toml++) is for host-only sources of kdem_host, never with Kokkos"
 #endif
 
 #include <toml++/toml.h>

@@ -6,9 +6,9 @@
 
 #include <Kokkos_Core.hpp>
 
+#include "core/kernels/contact_law.hpp"
+#include "core/kernels/replicas.hpp"
 #include "kdem/particles.hpp"
-#include "kernels/contact_law.hpp"
-#include "kernels/replicas.hpp"
 
 namespace kdem {
 namespace kernels {

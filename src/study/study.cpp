@@ -1,5 +1,5 @@
 // `kdem study`: resumable replica runs (shared piles first) and the study's
-// analysis. The spec is read by src/study_spec.cpp.
+// analysis. The spec is read by src/study/study_spec.cpp.
 #include "kdem/study.hpp"
 
 #include <algorithm>
@@ -21,13 +21,13 @@
 #include "kdem/io.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scripts.hpp"
-#include "src/study_names.hpp"
+#include "study/study_names.hpp"
 
 namespace fs = std::filesystem;
 
 namespace kdem {
 
-using namespace detail;  // src/study_names.hpp
+using namespace detail;  // src/study/study_names.hpp
 
 namespace {
 

@@ -9,8 +9,8 @@
 #include <sstream>
 #include <unordered_map>
 
-#include "kdem/scene.hpp"
-#include "kdem/snapshot.hpp"
+#include "kdem/errors.hpp"
+#include "kdem/snapshot.hpp"  // format_dump_frame
 
 namespace kdem {
 

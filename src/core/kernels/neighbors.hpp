@@ -11,8 +11,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/kernels/reducers.hpp"
 #include "kdem/particles.hpp"
-#include "kernels/reducers.hpp"
 
 namespace kdem {
 namespace kernels {

@@ -10,7 +10,7 @@
 #include <sstream>
 
 #include "kdem/accuracy.hpp"
-#include "src/scene_toml.hpp"
+#include "scene/scene_toml.hpp"
 
 namespace fs = std::filesystem;
 

@@ -12,14 +12,14 @@
 #include <sstream>
 
 #include "kdem/study.hpp"
-#include "src/scene_toml.hpp"
-#include "src/study_names.hpp"
+#include "scene/scene_toml.hpp"
+#include "study/study_names.hpp"
 
 namespace fs = std::filesystem;
 
 namespace kdem {
 
-using namespace detail;  // src/study_names.hpp
+using namespace detail;  // src/study/study_names.hpp
 
 namespace {
 

@@ -5,12 +5,12 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "core/run_summary.hpp"
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/io.hpp"
 #include "kdem/progress.hpp"
 #include "kdem/stability.hpp"
-#include "src/run_summary.hpp"
 
 #ifndef KDEM_VERSION
 #define KDEM_VERSION "0.0.0"

@@ -1,5 +1,5 @@
-// Names shared by the study's spec (src/study_spec.cpp) and its run and analysis
-// (src/study.cpp): sweep keys, numbers and values as they appear in folder names,
+// Names shared by the study's spec (src/study/study_spec.cpp) and its run and analysis
+// (src/study/study.cpp): sweep keys, numbers and values as they appear in folder names,
 // labels and tables. Private to kdem; no Kokkos, no toml++.
 #pragma once
 

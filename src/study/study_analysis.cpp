@@ -20,13 +20,13 @@
 #include "kdem/io.hpp"
 #include "kdem/scripts.hpp"
 #include "kdem/study.hpp"
-#include "src/study_names.hpp"
+#include "study/study_names.hpp"
 
 namespace fs = std::filesystem;
 
 namespace kdem {
 
-using namespace detail;  // src/study_names.hpp
+using namespace detail;  // src/study/study_names.hpp
 
 namespace {
 

@@ -1,0 +1,22 @@
+// The two errors kdem stops with: bad input (exit 2) and a simulation that
+// became invalid (exit 3). Host-only, so every module can throw them.
+#pragma once
+
+#include <stdexcept>
+
+namespace kdem {
+
+// Bad user input: the message says what is wrong, where, and how to fix it.
+class InputError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The simulation became invalid (non-finite values, overlap beyond the limit).
+// The message names the step, the particle id(s) and the likely cause.
+class SimulationError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+}  // namespace kdem

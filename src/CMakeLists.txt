@@ -1,0 +1,123 @@
+# kdem's modules. Each folder is a module; each module is one library target (two
+# where it has host and device parts), and a target links only the modules below
+# it (docs/architecture.md has the map):
+#
+#   host (no Kokkos)                       device (Kokkos)
+#   kdem_io        io/                     kdem_core      core/ (engine, kernels, kdem run)
+#   kdem_scene     scene/      -> io       kdem_hopper    hopper/      -> core, analysis
+#   kdem_analysis  analysis/   -> scene    kdem_study     study/ runs  -> hopper, study_spec
+#   kdem_study_spec study/ spec, analysis  kdem_accuracy  accuracy/    -> hopper, accuracy_spec
+#   kdem_accuracy_spec accuracy/ files
+#
+# include/kdem/ holds the modules' public headers; a module's private headers
+# (scene/scene_toml.hpp, core/kernels/, hopper/kernels.hpp, ...) are included by
+# their path under src/, which only kdem's own targets see. Host targets define
+# KDEM_HOST_ONLY and have no Kokkos on their include path: a CUDA build sends
+# only the device targets to nvcc (Kokkos' compile launcher).
+
+# The default scene and accuracy study are embedded in the binary from their files.
+file(READ ${PROJECT_SOURCE_DIR}/scenes/hopper-default.toml KDEM_DEFAULT_SCENE)
+configure_file(scene/default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
+file(READ ${PROJECT_SOURCE_DIR}/scenes/accuracy-default.toml KDEM_DEFAULT_ACCURACY)
+configure_file(accuracy/default_accuracy.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_accuracy.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/hopper-default.toml
+                                                               ${PROJECT_SOURCE_DIR}/scenes/accuracy-default.toml)
+
+# GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
+set_source_files_properties(analysis/analysis.cpp accuracy/accuracy.cpp analysis/fits.cpp analysis/stress.cpp
+                            study/study.cpp study/study_analysis.cpp PROPERTIES COMPILE_OPTIONS
+                            -Wno-maybe-uninitialized)
+# The plots need a Python with h5py and matplotlib: Debian's (scripts/setup.sh
+# installs them there), not whichever python3 comes first on PATH. The scripts are
+# found installed beside the binary (share/kdem/tools) or else in this source tree
+# (io/scripts.cpp).
+find_program(KDEM_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT KDEM_PYTHON)
+  find_program(KDEM_PYTHON python3)
+endif()
+set_source_files_properties(io/scripts.cpp PROPERTIES COMPILE_DEFINITIONS
+  "KDEM_PYTHON=\"${KDEM_PYTHON}\";KDEM_SOURCE_TOOLS_DIR=\"${PROJECT_SOURCE_DIR}/tools\"")
+
+# kdem_module(NAME HOST|DEVICE SOURCES ... DEPS ... [PRIVATE_DEPS ...]): a static
+# library of a module. DEPS are the modules (and libraries) it exposes, PRIVATE_DEPS
+# those only its sources use.
+function(kdem_module name kind)
+  cmake_parse_arguments(M "" "" "SOURCES;DEPS;PRIVATE_DEPS" ${ARGN})
+  add_library(${name} STATIC ${M_SOURCES})
+  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/include PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_include_directories(${name} SYSTEM PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+  target_compile_definitions(${name} PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
+  if(kind STREQUAL "HOST")
+    target_compile_definitions(${name} PRIVATE KDEM_HOST_ONLY)
+  else()
+    list(APPEND M_DEPS Kokkos::kokkos)
+  endif()
+  target_link_libraries(${name} PUBLIC ${M_DEPS} PRIVATE ${M_PRIVATE_DEPS} kdem_warnings)
+endfunction()
+
+kdem_module(kdem_io HOST
+  SOURCES io/io.cpp io/h5.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
+  DEPS ${HDF5_C_LIBRARIES})
+target_compile_definitions(kdem_io PUBLIC KDEM_VERSION="${PROJECT_VERSION}")
+kdem_module(kdem_scene HOST
+  SOURCES scene/scene.cpp scene/stability.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
+  DEPS kdem_io)
+target_include_directories(kdem_scene SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
+kdem_module(kdem_analysis HOST
+  SOURCES analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp
+  DEPS kdem_scene PRIVATE_DEPS Eigen3::Eigen)
+kdem_module(kdem_study_spec HOST
+  SOURCES study/study_spec.cpp study/study_analysis.cpp
+  DEPS kdem_scene kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)
+target_include_directories(kdem_study_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
+kdem_module(kdem_accuracy_spec HOST
+  SOURCES accuracy/accuracy_config.cpp accuracy/reference.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_accuracy.cpp
+  DEPS kdem_scene)
+target_include_directories(kdem_accuracy_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
+
+kdem_module(kdem_core DEVICE
+  SOURCES core/engine.cpp core/run.cpp
+  DEPS kdem_scene PRIVATE_DEPS nlohmann_json::nlohmann_json)
+kdem_module(kdem_hopper DEVICE
+  SOURCES hopper/fill.cpp hopper/checkpoint.cpp hopper/results.cpp hopper/protocol.cpp
+  DEPS kdem_core kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)
+kdem_module(kdem_study DEVICE
+  SOURCES study/study.cpp study/plan.cpp
+  DEPS kdem_hopper kdem_study_spec PRIVATE_DEPS nlohmann_json::nlohmann_json)
+kdem_module(kdem_accuracy DEVICE
+  SOURCES accuracy/accuracy.cpp
+  DEPS kdem_hopper kdem_accuracy_spec PRIVATE_DEPS nlohmann_json::nlohmann_json Eigen3::Eigen)
+
+# Every header compiles on its own: one translation unit per header that includes
+# only it (built with everything else, so a header that leans on an include it
+# does not make fails the build). Host headers are compiled without Kokkos on the
+# include path, so one that pulls Kokkos in fails too.
+set(KDEM_DEVICE_HEADERS include/kdem/compat.hpp include/kdem/engine.hpp include/kdem/exec_space.hpp
+    include/kdem/particles.hpp include/kdem/run.hpp src/core/run_summary.hpp src/hopper/kernels.hpp
+    src/hopper/detail.hpp)
+file(GLOB KDEM_HEADERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/kdem/*.hpp ${PROJECT_SOURCE_DIR}/src/*/*.hpp
+     ${PROJECT_SOURCE_DIR}/src/*/kernels/*.hpp)
+set(KDEM_HOST_HEADER_TUS "")
+set(KDEM_DEVICE_HEADER_TUS "")
+foreach(header ${KDEM_HEADERS})
+  file(RELATIVE_PATH rel ${PROJECT_SOURCE_DIR} ${header})
+  string(REGEX REPLACE "^(include|src)/" "" inc ${rel})
+  string(REPLACE "/" "_" stem ${rel})
+  set(tu ${CMAKE_CURRENT_BINARY_DIR}/header_check/${stem}.cpp)
+  file(CONFIGURE OUTPUT ${tu} CONTENT "#include \"${inc}\"\n")
+  if(rel IN_LIST KDEM_DEVICE_HEADERS OR rel MATCHES "/kernels/")
+    list(APPEND KDEM_DEVICE_HEADER_TUS ${tu})
+  else()
+    list(APPEND KDEM_HOST_HEADER_TUS ${tu})
+  endif()
+endforeach()
+add_library(kdem_header_check_host OBJECT ${KDEM_HOST_HEADER_TUS})
+target_compile_definitions(kdem_header_check_host PRIVATE KDEM_HOST_ONLY)
+target_include_directories(kdem_header_check_host PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(kdem_header_check_host SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS}
+                                                                 ${HDF5_INCLUDE_DIRS})
+target_link_libraries(kdem_header_check_host PRIVATE kdem_study_spec kdem_accuracy_spec nlohmann_json::nlohmann_json
+                                                     Eigen3::Eigen kdem_warnings)
+add_library(kdem_header_check OBJECT ${KDEM_DEVICE_HEADER_TUS})
+target_include_directories(kdem_header_check PRIVATE ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(kdem_header_check PRIVATE kdem_core nlohmann_json::nlohmann_json kdem_warnings)

@@ -1,0 +1,330 @@
+// Checkpoints (OUT/checkpoint.h5: scene, engine state, progress, accumulators)
+// and settled piles (OUT/settled.h5 of settle_only runs, drained with
+// hopper.pile): their HDF5 format, written to a temporary name and renamed.
+#include <algorithm>
+#include <filesystem>
+#include <string>
+
+#include "hopper/detail.hpp"
+#include "kdem/h5.hpp"
+
+namespace fs = std::filesystem;
+
+namespace kdem {
+namespace hopper_detail {
+
+namespace {
+
+void write_vec3(h5::File& f, const std::string& path, const std::vector<std::array<double, 3>>& v) {
+  std::vector<double> flat;
+  flat.reserve(v.size() * 3);
+  for (const auto& a : v) flat.insert(flat.end(), a.begin(), a.end());
+  f.write(path, flat, 3);
+}
+
+std::vector<std::array<double, 3>> read_vec3(const h5::File& f, const std::string& path) {
+  const auto flat = f.read_double(path);
+  std::vector<std::array<double, 3>> v(flat.size() / 3);
+  for (std::size_t i = 0; i < v.size(); ++i) v[i] = {flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]};
+  return v;
+}
+
+std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
+  return std::vector<std::int64_t>(v.begin(), v.end());
+}
+
+// --- checkpoints -------------------------------------------------------------
+
+constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
+
+const char* kAccNames[] = {"exit_count",   "exit_h",    "field_count",    "field_vx",       "field_vy",
+                           "centre_count", "centre_vy", "stress_contact", "stress_kinetic", "stress_mass"};
+
+// The scene a state belongs to: its text, path and --set overrides.
+void write_scene_record(h5::File& f, const Scene& scene) {
+  f.attr("/", "scene", scene.source);
+  f.attr("/", "scene_text", scene.text);
+  std::string overrides;
+  for (const auto& o : scene.overrides) overrides += o + "\n";
+  f.attr("/", "overrides", overrides);
+}
+
+void write_engine_state(h5::File& f, const EngineState& st) {
+  f.attr("/", "step", st.step);
+  f.attr("/", "list_builds", st.list_builds);
+  f.attr("/", "particles_removed", st.particles_removed);
+  const HostParticles& p = st.particles;
+  f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
+  f.write("/state/type", to_i64(p.type));
+  f.write("/state/radius", p.radius);
+  f.write("/state/mass", p.mass);
+  write_vec3(f, "/state/x", p.x);
+  write_vec3(f, "/state/v", p.v);
+  write_vec3(f, "/state/omega", p.omega);
+  write_vec3(f, "/state/force", st.force);
+  write_vec3(f, "/state/torque", st.torque);
+  f.write("/state/flags", std::vector<std::int64_t>(st.flags.begin(), st.flags.end()));
+  f.write("/state/wall_shear", st.wall_shear, static_cast<std::size_t>(st.wall_columns));
+  f.attr("/state", "wall_columns", static_cast<std::int64_t>(st.wall_columns));
+  f.write("/state/pair_a", st.pair_a);
+  f.write("/state/pair_b", st.pair_b);
+  write_vec3(f, "/state/pair_shear", st.pair_shear);
+}
+
+EngineState read_engine_state(const h5::File& f) {
+  EngineState st;
+  st.step = f.attr_int("/", "step");
+  st.list_builds = f.attr_int("/", "list_builds");
+  st.particles_removed = f.attr_int("/", "particles_removed");
+  HostParticles& p = st.particles;
+  p.id = f.read_int("/state/id");
+  const auto type = f.read_int("/state/type");
+  p.type.assign(type.begin(), type.end());
+  p.radius = f.read_double("/state/radius");
+  p.mass = f.read_double("/state/mass");
+  p.x = read_vec3(f, "/state/x");
+  p.v = read_vec3(f, "/state/v");
+  p.omega = read_vec3(f, "/state/omega");
+  st.force = read_vec3(f, "/state/force");
+  st.torque = read_vec3(f, "/state/torque");
+  const auto flags = f.read_int("/state/flags");
+  st.flags.assign(flags.begin(), flags.end());
+  st.wall_columns = static_cast<int>(f.attr_int("/state", "wall_columns"));
+  st.wall_shear = f.read_double("/state/wall_shear");
+  st.pair_a = f.read_int("/state/pair_a");
+  st.pair_b = f.read_int("/state/pair_b");
+  st.pair_shear = read_vec3(f, "/state/pair_shear");
+  return st;
+}
+
+// What the settle phase leaves behind (in checkpoints and piles).
+void write_settle_progress(h5::File& f, const HopperProgress& hp) {
+  f.group("/progress");
+  f.attr("/progress", "inserted", hp.inserted);
+  f.attr("/progress", "settle_steps", hp.settle_steps);
+  f.attr("/progress", "settle_reached", static_cast<std::int64_t>(hp.settle_reached));
+  f.attr("/progress", "settle_ke", hp.settle_ke);
+  f.attr("/progress", "settle_reason", hp.settle_reason.empty() ? std::string("-") : hp.settle_reason);
+  f.attr("/progress", "settle_min_ke", hp.settle_min_ke);
+  f.attr("/progress", "settle_min_step", hp.settle_min_step);
+  f.write("/progress/settle_t", hp.settle_t);
+  f.write("/progress/settle_ke", hp.settle_ke_series);
+}
+
+void read_settle_progress(const h5::File& f, HopperProgress& hp) {
+  hp.inserted = f.attr_int("/progress", "inserted");
+  hp.settle_steps = f.attr_int("/progress", "settle_steps");
+  hp.settle_reached = f.attr_int("/progress", "settle_reached") != 0;
+  hp.settle_ke = f.attr_double("/progress", "settle_ke");
+  hp.settle_reason = f.attr_string("/progress", "settle_reason");
+  if (hp.settle_reason == "-") hp.settle_reason.clear();
+  hp.settle_min_ke = f.attr_double("/progress", "settle_min_ke");
+  hp.settle_min_step = f.attr_int("/progress", "settle_min_step");
+  hp.settle_t = f.read_double("/progress/settle_t");
+  hp.settle_ke_series = f.read_double("/progress/settle_ke");
+}
+
+// --- piles (hopper.settle_base = false) ---------------------------------------
+
+// The scene keys a settled pile depends on: it drains only in a scene that agrees
+// on every one (the opening, the drain and the measurements may differ).
+std::vector<std::pair<std::string, double>> pile_keys(const Scene& s) {
+  const HopperConfig& h = *s.hopper;
+  return {{"hopper.width", h.width},
+          {"hopper.height", h.height},
+          {"hopper.depth", h.depth},
+          {"hopper.fill", static_cast<double>(h.fill)},
+          {"hopper.diameter", h.diameter},
+          {"hopper.density", h.density},
+          {"hopper.mu_wall", h.mu_wall},
+          {"hopper.mu_side", h.mu_side},
+          {"hopper.band_height", h.band_height},
+          {"hopper.band_mu", h.band_mu},
+          {"hopper.settle_ke", h.settle_ke},
+          {"hopper.settle_max_time", h.settle_max_time},
+          {"hopper.settle_check_every", static_cast<double>(h.settle_check_every)},
+          {"hopper.settle_window", h.settle_window},
+          {"run.seed", static_cast<double>(s.run.seed)},
+          {"run.dt", s.run.dt},
+          {"contact.kn", s.contact.kn},
+          {"contact.kt", s.contact.kt},
+          {"contact.gamma_n", s.contact.gamma_n},
+          {"contact.gamma_t", s.contact.gamma_t},
+          {"contact.mu", s.contact.mu},
+          {"gravity.x", s.gravity[0]},
+          {"gravity.y", s.gravity[1]},
+          {"gravity.z", s.gravity[2]}};
+}
+
+// The first pile key on which the pile file at `path` and the scene differ,
+// written "key = pile value, this scene has value"; empty when they agree.
+std::string pile_key_mismatch(const h5::File& f, const Scene& scene) {
+  for (const auto& [key, v] : pile_keys(scene)) {
+    const double pile_value = f.attr_double("/pile", key);
+    if (pile_value != v)
+      return key + " = " + std::to_string(pile_value) + ", this scene has " + std::to_string(v);
+  }
+  return {};
+}
+
+}  // namespace
+
+void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
+                      const Acc& acc, const StressAcc& stress) {
+  const fs::path final_path = out / "checkpoint.h5";
+  const fs::path tmp = out / "checkpoint.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kind", std::string(kCheckpointKind));
+    write_scene_record(f, scene);
+    write_settle_progress(f, hp);
+    f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
+    f.attr("/progress", "base_count", hp.base_count);
+    f.attr("/progress", "drain_start", hp.drain_start);
+    f.attr("/progress", "n0", hp.n0);
+    f.attr("/progress", "last_removal", hp.last_removal);
+    f.attr("/progress", "last_count", hp.last_count);
+    f.attr("/progress", "flow_samples", hp.flow_samples);
+    f.attr("/progress", "stress_samples", hp.stress_samples);
+    f.write("/progress/stress_surface", hp.stress_surface);
+    f.attr("/progress", "dump_bytes", hp.dump_bytes);
+    f.write("/progress/t", hp.t);
+    f.write("/progress/n", hp.n);
+    f.write("/progress/pack_t", hp.pack_t);
+    f.write("/progress/pack_phi", hp.pack_phi);
+    const auto views = acc_list(acc, stress);
+    for (std::size_t k = 0; k < views.size(); ++k)
+      f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
+    write_engine_state(f, engine.save_state());
+  }
+  fs::rename(tmp, final_path);
+}
+
+EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
+                            std::vector<std::vector<std::int64_t>>& acc) {
+  h5::File f(file.string(), h5::File::Mode::Read);
+  read_settle_progress(f, hp);
+  hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
+  hp.base_count = f.attr_int("/progress", "base_count");
+  hp.drain_start = f.attr_int("/progress", "drain_start");
+  hp.n0 = f.attr_int("/progress", "n0");
+  hp.last_removal = f.attr_int("/progress", "last_removal");
+  hp.last_count = f.attr_int("/progress", "last_count");
+  hp.flow_samples = f.attr_int("/progress", "flow_samples");
+  hp.stress_samples = f.attr_int("/progress", "stress_samples");
+  hp.stress_surface = f.read_double("/progress/stress_surface");
+  hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
+  hp.t = f.read_double("/progress/t");
+  hp.n = f.read_double("/progress/n");
+  hp.pack_t = f.read_double("/progress/pack_t");
+  hp.pack_phi = f.read_double("/progress/pack_phi");
+  acc.clear();
+  for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
+  return read_engine_state(f);
+}
+
+// OUT/settled.h5: the settled pile's engine state, its settle record and the
+// keys it depends on; written to a temporary name, then renamed.
+void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& hp, const EngineState& st) {
+  const fs::path tmp = out / "settled.h5.tmp";
+  {
+    h5::File f(tmp.string(), h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper pile"));
+    write_scene_record(f, scene);
+    f.group("/pile");
+    for (const auto& [key, v] : pile_keys(scene)) f.attr("/pile", key, v);
+    write_settle_progress(f, hp);
+    write_engine_state(f, st);
+  }
+  fs::rename(tmp, out / "settled.h5");
+}
+
+// The pile of scene.hopper->pile, checked against the scene (InputError naming
+// the first key that differs).
+EngineState read_pile(const Scene& scene, HopperProgress& hp) {
+  const std::string& path = scene.hopper->pile;
+  if (!fs::exists(path))
+    throw InputError(scene.source + ": hopper.pile '" + path +
+                     "' does not exist (a run with hopper.settle_base "
+                     "= false writes OUT/settled.h5; paths are relative to the working directory)");
+  try {
+    h5::File f(path, h5::File::Mode::Read);
+    if (f.attr_string("/", "kind") != "kdem hopper pile")
+      throw InputError(scene.source + ": hopper.pile '" + path + "' is not a kdem settled pile");
+    const std::string mismatch = pile_key_mismatch(f, scene);
+    if (!mismatch.empty())
+      throw InputError(scene.source + ": hopper.pile '" + path + "' was settled with " + mismatch +
+                       ": a pile drains only in the scene it settled in (any opening, drain and "
+                       "measurement keys)");
+    read_settle_progress(f, hp);
+    return read_engine_state(f);
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::runtime_error& e) {
+    throw InputError(scene.source + ": hopper.pile '" + path + "' is not a readable kdem pile (" + e.what() +
+                     ")");
+  }
+}
+
+// The drain's starting state: the pile with this scene's base put in below the
+// floor (ids after the pile's, no force and no history yet).
+EngineState pile_with_base(const HopperConfig& h, const EngineState& pile, int& base_count) {
+  EngineState st = pile;
+  std::int64_t next_id = 1;
+  for (std::int64_t id : pile.particles.id) next_id = std::max(next_id, id + 1);
+  base_count = add_base(st.particles, h, next_id);
+  const std::size_t n = st.particles.size();
+  st.force.resize(n, {0.0, 0.0, 0.0});
+  st.torque.resize(n, {0.0, 0.0, 0.0});
+  st.flags.resize(n, kFrozen);
+  st.wall_shear.resize(n * static_cast<std::size_t>(st.wall_columns), 0.0);
+  return st;
+}
+
+}  // namespace hopper_detail
+
+using namespace hopper_detail;
+
+std::string pile_mismatch(const Scene& scene, const std::string& path) {
+  try {
+    h5::File f(path, h5::File::Mode::Read);
+    if (f.attr_string("/", "kind") != "kdem hopper pile") return "it is not a kdem settled pile";
+    const std::string mismatch = pile_key_mismatch(f, scene);
+    return mismatch.empty() ? std::string() : "it was settled with " + mismatch;
+  } catch (const std::runtime_error& e) {
+    return std::string("it is not a readable kdem pile (") + e.what() + ")";
+  }
+}
+
+Scene scene_from_checkpoint(const std::string& out_dir) {
+  const fs::path file = fs::path(out_dir) / "checkpoint.h5";
+  if (!fs::exists(file))
+    throw InputError("--resume " + out_dir +
+                     ": no checkpoint.h5 there (a finished run removes it; a run killed "
+                     "before its first checkpoint left none: start it again)");
+  std::unique_ptr<h5::File> fp;
+  try {
+    fp = std::make_unique<h5::File>(file.string(), h5::File::Mode::Read);
+  } catch (const std::runtime_error& e) {
+    throw InputError(file.string() + " is not a readable kdem checkpoint (" + e.what() +
+                     "); start the run again without --resume");
+  }
+  h5::File& f = *fp;
+  std::string kind;
+  try {
+    kind = f.attr_string("/", "kind");
+  } catch (const std::runtime_error&) {
+    kind = "(none)";
+  }
+  if (kind != kCheckpointKind)
+    throw InputError(file.string() + " is not a kdem hopper checkpoint (its kind is '" + kind +
+                     "', expected '" + kCheckpointKind + "'); start the run again without --resume");
+  std::vector<std::string> overrides;
+  std::stringstream ss(f.attr_string("/", "overrides"));
+  for (std::string line; std::getline(ss, line);)
+    if (!line.empty()) overrides.push_back(line);
+  overrides.push_back("output.dir=" + toml_string(out_dir));
+  return load_scene_text(f.attr_string("/", "scene_text"), f.attr_string("/", "scene"), overrides);
+}
+
+}  // namespace kdem

@@ -1,0 +1,181 @@
+// The hopper module's internals shared by its files (fill.cpp, checkpoint.cpp,
+// results.cpp, protocol.cpp): the run's progress record, the accumulators and
+// the functions one file provides to another. Not a public header.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "hopper/kernels.hpp"
+#include "kdem/analysis.hpp"
+#include "kdem/engine.hpp"
+#include "kdem/hopper.hpp"
+#include "kdem/run.hpp"
+#include "kdem/stability.hpp"
+#include "kdem/stress.hpp"
+
+namespace kdem {
+namespace hopper_detail {
+
+constexpr int kMobileType = 1;
+constexpr int kBaseType = 2;
+
+// Pile: settled without the base (settle_base = false); the pile is written and
+// either the run ends (settle_only) or the base goes in and the drain starts.
+enum class Phase : int { Settle = 0, Drain = 1, Done = 2, Pile = 3 };
+
+// Everything about the run's progress beyond the engine state; checkpointed.
+struct HopperProgress {
+  Phase phase = Phase::Settle;
+  std::int64_t base_count = 0;
+  std::int64_t inserted = 0;
+  std::int64_t settle_steps = 0;
+  bool settle_reached = false;
+  double settle_ke = 0.0;
+  std::string settle_reason;          // threshold, plateau or time_cap
+  double settle_min_ke = 0.0;         // lowest mean KE per sphere past the free-fall floor
+  std::int64_t settle_min_step = -1;  // ... and its step (-1: none yet)
+  std::int64_t drain_start = 0;
+  std::int64_t n0 = 0;
+  std::int64_t last_removal = 0;
+  std::int64_t last_count = 0;
+  std::string end_reason;
+  std::vector<double> settle_t, settle_ke_series;  // mean KE per sphere while settling
+  std::vector<double> t, n;                        // N(t)
+  std::vector<double> pack_t, pack_phi;            // packing fraction samples
+  std::int64_t flow_samples = 0;                   // samples in the accumulators
+  std::int64_t stress_samples = 0;                 // samples in the stress accumulators
+  std::vector<double> stress_surface;              // free-surface height of each stress sample
+  std::int64_t dump_bytes = 0;                     // LAMMPS dump size at the checkpoint
+};
+
+// Replica r's view of an engine. On a single run the unindexed calls are used:
+// they are the reference that a batch member's indexed calls equal to the bit.
+inline int replica_particles(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.particle_count() : e.particle_count(r);
+}
+inline HostParticles replica_snapshot(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.snapshot() : e.snapshot(r);
+}
+inline double replica_kinetic_energy(const Engine& e, int r) {
+  return e.replicas() == 1 ? e.kinetic_energy() : e.kinetic_energy(r);
+}
+
+using Acc = kernels::FlowAccumulators<MemSpace>;
+using StressAcc = kernels::StressAccumulators<MemSpace>;
+
+inline std::vector<std::int64_t> to_host(const Acc::acc_view& v) {
+  auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
+  std::vector<std::int64_t> out(v.extent(0));
+  for (std::size_t i = 0; i < out.size(); ++i) out[i] = h(i);
+  return out;
+}
+
+inline void from_host(const Acc::acc_view& v, const std::vector<std::int64_t>& data) {
+  if (data.size() != v.extent(0)) throw InputError("checkpoint accumulator size does not match the scene");
+  auto h = Kokkos::create_mirror_view(v);
+  for (std::size_t i = 0; i < data.size(); ++i) h(i) = data[i];
+  Kokkos::deep_copy(v, h);
+}
+
+// Positions of the sums in acc_list (and in the host copies of it), as in kAccNames.
+enum : std::size_t {
+  kAccExitCount = 0,
+  kAccExitH,
+  kAccFieldCount,
+  kAccFieldVx,
+  kAccFieldVy,
+  kAccCentreCount,
+  kAccCentreVy,
+  kAccStressContact,
+  kAccStressKinetic,
+  kAccStressMass
+};
+
+inline std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
+  return {a.exit_count,   a.exit_h,    a.field_count, a.field_vx, a.field_vy,
+          a.centre_count, a.centre_vy, s.contact,     s.kinetic,  s.mass};
+}
+
+// --- fill.cpp -----------------------------------------------------------------
+
+// Appends the frozen base (type 2, ids from next_id) with its centred opening;
+// returns how many spheres it has.
+int add_base(HostParticles& p, const HopperConfig& h, std::int64_t next_id);
+// The box (for dumps and LAMMPS data files) around every sphere, with a margin.
+void set_hopper_box(HostParticles& p, const HopperConfig& h);
+
+// --- checkpoint.cpp: checkpoints and piles ---------------------------------------
+
+// OUT/checkpoint.h5: the scene, the engine state, the progress and the
+// accumulators; written to a temporary name, then renamed.
+void write_checkpoint(const std::filesystem::path& out, const Scene& scene, const Engine& engine,
+                      const HopperProgress& hp, const Acc& acc, const StressAcc& stress);
+// The state of a checkpoint, with its progress and accumulators restored.
+EngineState read_checkpoint(const std::filesystem::path& file, HopperProgress& hp,
+                            std::vector<std::vector<std::int64_t>>& acc);
+// OUT/settled.h5 of a settle_only run.
+void write_pile(const std::filesystem::path& out, const Scene& scene, const HopperProgress& hp,
+                const EngineState& st);
+// The pile of scene.hopper->pile, checked against the scene (InputError naming
+// the first key that differs).
+EngineState read_pile(const Scene& scene, HopperProgress& hp);
+// The drain's starting state: the pile with this scene's base put in below the
+// floor (`base_count` gets the base's size).
+EngineState pile_with_base(const HopperConfig& h, const EngineState& pile, int& base_count);
+
+// --- results.cpp: the finished run's measurements and outputs ------------------
+
+struct FieldResult {
+  std::vector<double> vx, vy, speed, count;  // ny x nx, row-major
+  std::vector<double> curve_x, curve10, curve50;
+  double bulk_speed = 0;
+  bool band_in_pile = false;
+  double band_occupancy = 0;
+};
+
+struct StressProfile {
+  std::vector<double> y, contact, kinetic, phi;  // contact, kinetic: slabs x 9, row-major
+  std::vector<double> total_yy;
+  double surface_mean = NAN, fit_y_min = 0;
+  JanssenFit fit;
+};
+
+// A finished run's measurements, computed once for run.h5, summary.json and the
+// printed summary: the flow-rate fit over the steady window, the packing
+// fraction at the opening (NAN without samples; sd 0 with one), the exit
+// profile, velocity field, centre line and stress from the accumulators.
+struct HopperResults {
+  FlowFit fit;
+  double phi_mean = NAN, phi_std = NAN;
+  std::vector<double> dndt, fill_fraction;
+  std::vector<double> exit_x, exit_h, exit_n;  // x from the opening centre, h = v^2 / 2g
+  FieldResult field;
+  std::vector<double> centre_y, centre_vy, centre_ay, centre_n;
+  bool stress_on = false;
+  StressProfile stress;
+  int particles_now = 0;
+  std::int64_t mobile_left = 0;
+  double settle_time = 0;
+};
+
+// The free surface of the stress accumulators' mass profile (one sample).
+double sample_surface(const kernels::StressProbe& pr, const StressAcc& a);
+HopperResults hopper_results(const Scene& scene, const Engine& engine, int replica, const HopperProgress& hp,
+                             const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
+                             const std::vector<std::vector<std::int64_t>>& acc);
+// OUT/run.h5, written to a temporary name, then renamed.
+void write_run_h5(const std::filesystem::path& out, const Scene& scene, const RuntimeInfo& info,
+                  const Engine& engine, int replica, const HopperProgress& hp, const HopperResults& r,
+                  const kernels::HopperProbe& pr, const kernels::StressProbe& spr);
+// OUT/summary.json; what could not be measured is null, never 0.
+void write_hopper_summary(const std::filesystem::path& out, const Scene& scene, const TimestepEstimate& est,
+                          const RuntimeInfo& info, const Engine& engine, int replica,
+                          const HopperProgress& hp, const HopperResults& r, double wall_seconds,
+                          double particle_steps);
+
+}  // namespace hopper_detail
+}  // namespace kdem
