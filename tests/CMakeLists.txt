@@ -32,3 +32,26 @@ add_test(NAME Install.PlotScriptsBesideTheBinary
 # The module rule (docs/architecture.md): every include stays within a module and
 # the modules it links.
 add_test(NAME Architecture.ModulesIncludeOnlyWhatTheyLink COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-modules.py)
+
+# The engine's kernels on every backend this Kokkos build has (Cabana's harness):
+# tests/backend/kernel_tests.hpp compiled once per execution space, as
+# test_kernels_<Backend> with suites Kernels_<Backend>.
+set(KDEM_TEST_BACKENDS "")
+foreach(backend Serial OpenMP Cuda HIP)
+  string(TOUPPER ${backend} upper)
+  if(upper IN_LIST Kokkos_DEVICES)
+    list(APPEND KDEM_TEST_BACKENDS ${backend})
+  endif()
+endforeach()
+foreach(backend ${KDEM_TEST_BACKENDS})
+  set(tu ${CMAKE_CURRENT_BINARY_DIR}/test_kernels_${backend}.cpp)
+  file(CONFIGURE OUTPUT ${tu} CONTENT "#define KDEM_TEST_EXECSPACE Kokkos::${backend}
+#define KDEM_TEST_BACKEND ${backend}
+#include \"backend/kernel_tests.hpp\"
+")
+  add_executable(test_kernels_${backend} ${tu} $<TARGET_OBJECTS:kdem_test_main>)
+  target_include_directories(test_kernels_${backend} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(test_kernels_${backend} PRIVATE kdem_core GTest::gtest kdem_warnings)
+  gtest_discover_tests(test_kernels_${backend} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+endforeach()
+message(STATUS "kdem: kernel tests for the backends ${KDEM_TEST_BACKENDS}")
