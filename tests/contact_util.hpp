@@ -117,7 +117,7 @@ inline HeadOn head_on(const Sphere& a, const Sphere& b, bool b_frozen, const kde
   for (long n = 0; n < max_steps && after < 3; ++n) {
     e.step();
     ++out.steps;
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     const int i = s.id[0] == 1 ? 0 : 1, j = 1 - i;
     const double r = std::abs(s.x[j][0] - s.x[i][0]);
     for (int c = 0; c < 3; ++c)

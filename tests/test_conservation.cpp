@@ -135,7 +135,7 @@ CloudRun run_cloud(double mu, int steps, double dt) {
   const kdem::ContactParams c = o.contact;
   for (int n = 1; n <= steps; ++n) {
     e.step();
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     const ById prev_id(prev);
     const int count = static_cast<int>(s.size());
     std::vector<V3> vhalf(count);
@@ -295,7 +295,7 @@ EnergyRun run_gas(double dt, double duration, double sample_every) {
   for (long n = 1; n <= steps; ++n) {
     e.step();
     if (n % every != 0) continue;
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     const double rel = (total_energy(s, o.contact.kn) - e0) / e0;
     out.max_rel = std::max(out.max_rel, std::abs(rel));
     sum2 += rel * rel;

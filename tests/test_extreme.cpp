@@ -66,7 +66,7 @@ TEST(Extreme, FrictionlessObliqueImpactKeepsTangentialVelocityAndSpin) {
     long inside = 0;
     for (int n = 0; n < 2000; ++n) {
       e.step();
-      const kdem::HostParticles s = e.snapshot();
+      const kdem::HostParticles s = e.snapshot(0);
       inside += s.x[0][1] < s.radius[0];
       EXPECT_EQ(s.v[0][0], v0[0]);
       EXPECT_EQ(s.v[0][2], v0[2]);
@@ -90,7 +90,7 @@ TEST(Extreme, FrictionlessObliqueImpactKeepsTangentialVelocityAndSpin) {
   kdem::Engine e(o, p, {});
   e.setup();
   for (int n = 0; n < 3000; ++n) e.step();
-  const kdem::HostParticles s = e.snapshot();
+  const kdem::HostParticles s = e.snapshot(0);
   for (std::size_t i = 0; i < 2; ++i) EXPECT_EQ(s.omega[i], p.omega[s.id[i] - 1]);
   EXPECT_LT(s.v[s.id[0] == 1 ? 0 : 1][0], 1.0);  // they collided
 }
@@ -109,7 +109,7 @@ TEST(Extreme, HugeFrictionSticksAndRollsWithoutSlip) {
                    {});
     e.setup();
     for (int n = 0; n < 3000; ++n) e.step();
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     ASSERT_TRUE(kdem_test::all_finite(s));
     const double u = s.v[0][0] + R * s.omega[0][2];
     const double l = 0.4 * m * R * R * s.omega[0][2] - m * R * s.v[0][0];
@@ -141,13 +141,13 @@ TEST(Extreme, ElasticContactRestitutionOneAndEnergyConserved) {
   const double dt = kdem::estimate_timestep(law(0.0, 0.5), 1.0, 0.5, vi, 0.02).advised_dt;
   kdem::Engine e(floor_options(law(0.0, 0.5), dt, g), one_sphere({0, 0.5 + h, 0}, {0, 0, 0}), {});
   e.setup();
-  const double e0 = kdem_test::elastic_energy(e.snapshot(), 2e5, 1e9, g);
+  const double e0 = kdem_test::elastic_energy(e.snapshot(0), 2e5, 1e9, g);
   double worst = 0.0;
   int bounces = 0;
   bool was_inside = false;
   for (long n = 0; n < std::lround(5 * 2 * std::sqrt(2 * h / g) / dt); ++n) {
     e.step();
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     worst = std::max(worst, std::abs(kdem_test::elastic_energy(s, 2e5, 1e9, g) - e0) / e0);
     const bool inside = s.x[0][1] < 0.5;
     bounces += was_inside && !inside;
@@ -234,7 +234,7 @@ TEST(Extreme, SpheresFlyingFarApartWithoutWalls) {
   e.setup();
   const long steps = 2500;
   for (long n = 0; n < steps; ++n) e.step();
-  const kdem::HostParticles s = e.snapshot();
+  const kdem::HostParticles s = e.snapshot(0);
   ASSERT_EQ(s.size(), 7u);
   const double t = steps * o.dt;
   for (std::size_t i = 0; i < s.size(); ++i) {
@@ -271,9 +271,9 @@ TEST(Extreme, AllFrozenNothingMoves) {
   kdem::Engine e(floor_options(law(50.0, 0.5), 1e-4, 1.0), p, {1});
   e.setup();
   for (int n = 0; n < 200; ++n) e.step();
-  const kdem::HostParticles s = e.snapshot();
+  const kdem::HostParticles s = e.snapshot(0);
   for (std::size_t i = 0; i < 2; ++i) EXPECT_EQ(s.x[i], p.x[s.id[i] - 1]);
-  EXPECT_EQ(e.kinetic_energy(), 0.0);
+  EXPECT_EQ(e.kinetic_energy(0), 0.0);
   EXPECT_EQ(e.stats().pairs, 0);
   const kdem::EngineState st = e.save_state();
   for (const auto& f : st.force) EXPECT_EQ(f, (std::array<double, 3>{0, 0, 0}));
@@ -301,9 +301,9 @@ TEST(Extreme, ZeroParticlesRunCleanly) {
     kdem::Engine e(o, kdem::HostParticles{}, {});
     e.setup();
     for (int n = 0; n < 10; ++n) e.step();
-    EXPECT_EQ(e.particle_count(), 0);
-    EXPECT_EQ(e.kinetic_energy(), 0.0);
-    EXPECT_EQ(e.snapshot().size(), 0u);
+    EXPECT_EQ(e.total_particles(), 0);
+    EXPECT_EQ(e.kinetic_energy(0), 0.0);
+    EXPECT_EQ(e.snapshot(0).size(), 0u);
   }
   const fs::path dir = kdem_test::scratch_dir();
   kdem::HostParticles empty;
@@ -378,7 +378,7 @@ TEST(Extreme, VeryDifferentRadii) {
     kdem::Engine e(o, p, {2});
     e.setup();
     for (int n = 0; n < 2000; ++n) e.step();
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     const int i = s.id[0] == 1 ? 0 : 1;
     const double delta = R + r - s.x[i][1];
     const double expected = std::pow(p.mass[0] * g / (2e5 * std::sqrt(reff)), 2.0 / 3.0);

@@ -44,7 +44,7 @@ kdem::HostParticles run(const kdem::EngineOptions& o, int steps, kdem::EngineFea
   for (int s = 0; s < steps; ++s) e.step();
   if (features) *features = e.features();
   if (bytes) *bytes = e.memory_bytes();
-  return e.snapshot();
+  return e.snapshot(0);
 }
 
 // Bit-identical states (== also equates +0 and -0, the only freedom the

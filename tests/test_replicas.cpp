@@ -134,16 +134,16 @@ Result run_single(const Scenario& s, int steps) {
   for (int k = 0; k < steps; ++k) {
     apply_changes(s, k, [&](const Change& c) {
       if (c.walls)
-        e.set_walls(c.wall_set);
+        e.set_walls(0, c.wall_set);
       else
-        e.set_outlet(c.outlet, c.below_y);
+        e.set_outlet(0, c.outlet, c.below_y);
     });
     e.step();
-    if ((k + 1) % kKineticEvery == 0) r.kinetic.push_back(e.kinetic_energy());
+    if ((k + 1) % kKineticEvery == 0) r.kinetic.push_back(e.kinetic_energy(0));
   }
-  r.state = sorted_by_id(e.snapshot());
+  r.state = sorted_by_id(e.snapshot(0));
   r.removed = e.stats().particles_removed;
-  r.count = e.particle_count();
+  r.count = e.total_particles();
   return r;
 }
 
@@ -295,12 +295,12 @@ TEST(Replicas, RetiringBeforeTheFirstStepAndRetiredQueries) {
   EXPECT_FALSE(e.retired(1));
   for (int k = 0; k < 200; ++k) e.step();
   EXPECT_EQ(e.particle_count(0), 0);
-  EXPECT_EQ(e.particle_count(1), e.particle_count());
+  EXPECT_EQ(e.particle_count(1), e.total_particles());
   EXPECT_EQ(e.particles_removed(1), 0);
   EXPECT_EQ(e.stats().particles_removed, 0);  // retiring is not an outlet removal
   kdem::Engine single(specs[1].options, specs[1].particles, specs[1].frozen_types);
   for (int k = 0; k < 200; ++k) single.step();
-  EXPECT_EQ(e.kinetic_energy(1), single.kinetic_energy());
+  EXPECT_EQ(e.kinetic_energy(1), single.kinetic_energy(0));
   // Ids: replica 1's are offset on the device and translated back in snapshots.
   EXPECT_GT(e.id_offset(1), 0);
   const kdem::HostParticles s = sorted_by_id(e.snapshot(1));

@@ -199,7 +199,7 @@ BoxRun run_box(double kn, double duration, int samples) {
   for (long n = 1; n <= steps; ++n) {
     e.step();
     if (n % sample_every) continue;
-    const kdem::HostParticles s = e.snapshot();
+    const kdem::HostParticles s = e.snapshot(0);
     out.max_rel = std::max(out.max_rel, std::abs(kdem_test::elastic_energy(s, kn, length) - e0) / e0);
     for (std::size_t i = 0; i < s.size(); ++i) {
       for (int c = 0; c < 3; ++c) out.contacts += std::min(s.x[i][c], length - s.x[i][c]) < s.radius[i];
@@ -275,14 +275,14 @@ TEST(Stiffness, ForcedTooLargeDtStopsBeforeGarbage) {
     p.x[1][0] = 0.5 + 1.37 * v * o.dt;
     kdem::Engine e(o, p, {});
     e.setup();
-    const double ke0 = e.kinetic_energy();
+    const double ke0 = e.kinetic_energy(0);
     std::string message;
     double ke_max = 0.0;
     try {
       for (int n = 0; n < 1000; ++n) {
         e.step();
         e.check();
-        ke_max = std::max(ke_max, e.kinetic_energy());
+        ke_max = std::max(ke_max, e.kinetic_energy(0));
       }
     } catch (const kdem::SimulationError& err) {
       message = err.what();
@@ -295,7 +295,7 @@ TEST(Stiffness, ForcedTooLargeDtStopsBeforeGarbage) {
     EXPECT_NE(message.find("id 1 and 2"), std::string::npos) << message;
     EXPECT_NE(message.find("under-resolved"), std::string::npos) << message;
     EXPECT_NE(message.find("Likely cause: dt"), std::string::npos) << message;
-    EXPECT_TRUE(kdem_test::all_finite(e.snapshot()));
+    EXPECT_TRUE(kdem_test::all_finite(e.snapshot(0)));
   }
 }
 

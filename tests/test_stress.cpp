@@ -36,7 +36,7 @@ struct SlabStress {
 SlabStress measure(const kdem::Engine& engine, const kdem::kernels::StressProbe& probe) {
   kdem::kernels::StressAccumulators<kdem::MemSpace> acc;
   acc.allocate(probe);
-  kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.particle_count(),
+  kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.total_particles(),
                                                     engine.device_pairs(), probe, acc);
   auto get = [](const auto& view) {
     auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), view);
@@ -109,7 +109,7 @@ TEST(Stress, StaticPileCarriesTheWeightAbove) {
   const int samples = 200;
   for (int n = 0; n < samples; ++n) {
     for (int s = 0; s < 250; ++s) engine.step();
-    kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.particle_count(),
+    kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.total_particles(),
                                                       engine.device_pairs(), probe, acc);
     const kdem::EngineState st = engine.save_state();
     const kdem::HostParticles& q = st.particles;
@@ -120,7 +120,7 @@ TEST(Stress, StaticPileCarriesTheWeightAbove) {
         residual[k] += st.force[i][1] * w / volume / samples;  // signed: it averages out
       }
     for (const auto& x : q.x) top = std::max(top, x[1]);
-    ke += engine.kinetic_energy() / engine.particle_count() / samples;
+    ke += engine.kinetic_energy(0) / engine.total_particles() / samples;
   }
   auto mean = [&](const auto& view) {
     auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), view);
@@ -153,7 +153,7 @@ TEST(Stress, StaticPileCarriesTheWeightAbove) {
   std::printf(
       "[static pile] %d spheres, mean KE per sphere %.3g; %d slabs checked, worst |sigma_yy - W/A| / (W/A) "
       "= %.3g; slab 1: sigma_yy = %.6g (kinetic %.3g), weight above per area %.6g, sigma_xx %.4g\n",
-      engine.particle_count(), ke, checked, worst_rel, contact[9 + kYY], kinetic[9 + kYY], ref[1],
+      engine.total_particles(), ke, checked, worst_rel, contact[9 + kYY], kinetic[9 + kYY], ref[1],
       contact[9 + kXX]);
 }
 
@@ -187,7 +187,7 @@ void check_gas(bool mirrored) {
   engine.setup();
   const kdem::kernels::StressProbe probe{0.0, slab, 4, L * L};
   const SlabStress m = measure(engine, probe);
-  const kdem::HostParticles q = engine.snapshot();
+  const kdem::HostParticles q = engine.snapshot(0);
   const double volume = slab * L * L;
   for (double c : m.contact) EXPECT_EQ(c, 0.0);
   for (int s = 0; s < 4; ++s) {

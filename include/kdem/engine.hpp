@@ -77,11 +77,11 @@ struct ReplicaSpec {
   std::vector<int> frozen_types;
 };
 
-// A single run, or a batch of independent replicas in one set of views
-// (docs/ensembles.md): each replica's trajectory is bit-identical to a single
-// Engine's on the same scene. The API without a replica index is the single
-// run's; on a batch it addresses replica 0 (options, features, set_walls,
-// set_outlet) or the whole batch (particle_count, snapshot, kinetic_energy).
+// A batch of independent replicas in one set of views (docs/ensembles.md); a
+// single run is a batch of one. Each replica's trajectory is bit-identical to
+// its run as a batch of one. Per-replica state and results are addressed by the
+// replica index only; the calls without one are about the engine as a whole
+// (step, save/restore, the union of features, the total particle count, memory).
 class Engine {
  public:
   Engine(const EngineOptions& options, const HostParticles& particles, const std::vector<int>& frozen_types);
@@ -103,10 +103,6 @@ class Engine {
   // Single runs only (a batch throws std::logic_error).
   EngineState save_state() const;
   void restore_state(const EngineState& state);
-  // Scene changes between phases (e.g. removing a temporary floor). The wall
-  // count may shrink, never grow; a wall keeps its history column.
-  void set_walls(const WallSet& walls);
-  void set_outlet(bool enabled, double below_y);
   const ParticleViews<MemSpace>& device_particles() const;
   // The neighbour list; after step() its force terms are those of the current
   // positions (valid where touch is 1), for measurements such as the stress.
@@ -114,6 +110,8 @@ class Engine {
 
   // --- Batches: replica r's own scene and results ---------------------------
   int replicas() const { return static_cast<int>(reps_.size()); }
+  // Scene changes between phases (e.g. removing a temporary floor). The wall
+  // count may shrink, never grow; a wall keeps its history column.
   void set_walls(int replica, const WallSet& walls);
   void set_outlet(int replica, bool enabled, double below_y);
   // Removes the replica's particles now (the others continue unaffected); its
@@ -138,7 +136,8 @@ class Engine {
   void quench(int replica);
 
   std::int64_t current_step() const { return step_; }
-  int particle_count() const;
+  // Particles in the engine, over every replica (a single run: its particles).
+  int total_particles() const;
   const EngineStats& stats() const { return stats_; }
   // The feature set now: the variants chosen at set-up, with the current walls and
   // outlet (a hopper removes its floor and opens its outlet between phases). For a
@@ -148,10 +147,6 @@ class Engine {
   // Bytes held by the engine's device views (particles, scratch, lists, bins,
   // history map), at their current capacities.
   std::size_t memory_bytes() const;
-  const EngineOptions& options() const { return reps_[0].options; }
-  // Copies the state to the host (for dumps and analysis).
-  HostParticles snapshot() const;
-  double kinetic_energy() const;  // translational + rotational, mobile particles
 
  private:
   // Host-side bookkeeping of one replica (a single run has one).

@@ -97,7 +97,7 @@ double run_contact(const EngineOptions& o, const HostParticles& p, ContactTrack&
     t0 = Clock::now();
     e.step();
     wall += seconds_since(t0);
-    track.observe(n, gap(e.snapshot()));
+    track.observe(n, gap(e.snapshot(0)));
   }
   return wall;
 }
@@ -348,7 +348,7 @@ struct Study {
           e.step();
           wall += seconds_since(t0);
           if (n % every == 0 || n == steps)
-            worst = std::max(worst, std::abs(elastic_energy(e.snapshot(), c.kn, lo, hi) - e0) / e0);
+            worst = std::max(worst, std::abs(elastic_energy(e.snapshot(0), c.kn, lo, hi) - e0) / e0);
         }
       } catch (const SimulationError& err) {
         std::fprintf(stderr, "[accuracy] %s dt %g failed: %s\n", name.c_str(), dt, err.what());

@@ -268,7 +268,7 @@ void Engine::upload_params() {
 
 Engine::~Engine() = default;
 
-int Engine::particle_count() const { return impl_->p.count; }
+int Engine::total_particles() const { return impl_->p.count; }
 
 void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   auto& m = *impl_;
@@ -400,7 +400,7 @@ void Engine::check() {
   Kokkos::deep_copy(po, m.pair_overlap);
   Kokkos::deep_copy(wo, m.wall_overlap);
   check_overlap(std::max(po, wo), false);
-  const HostParticles s = snapshot();
+  const HostParticles s = snapshot_range(0, m.p.count, 0, reps_[0]);  // every replica
   for (std::size_t i = 0; i < s.size(); ++i)
     for (int c = 0; c < 3; ++c)
       if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
@@ -438,10 +438,6 @@ void Engine::step() {
 const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
 
 const PairList<MemSpace>& Engine::device_pairs() const { return impl_->list; }
-
-void Engine::set_walls(const WallSet& walls) { set_walls(0, walls); }
-
-void Engine::set_outlet(bool enabled, double below_y) { set_outlet(0, enabled, below_y); }
 
 void Engine::set_walls(int r, const WallSet& walls) {
   Replica& rep = reps_.at(r);
@@ -510,7 +506,7 @@ EngineState Engine::save_state() const {
   st.step = step_;
   st.list_builds = stats_.list_builds;
   st.particles_removed = stats_.particles_removed;
-  st.particles = snapshot();
+  st.particles = snapshot_range(0, p.count, 0, reps_[0]);
   const int n = p.count;
   auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
   auto torque = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.torque);
@@ -675,8 +671,6 @@ std::size_t Engine::memory_bytes() const {
   return bytes;
 }
 
-HostParticles Engine::snapshot() const { return snapshot_range(0, impl_->p.count, 0, reps_[0]); }
-
 HostParticles Engine::snapshot(int r) const {
   const Replica& rep = reps_.at(r);
   return snapshot_range(rep.begin, rep.end, rep.id_offset, rep);
@@ -730,10 +724,6 @@ HostParticles Engine::snapshot_range(int begin, int end, std::int64_t id_offset,
     }
   }
   return out;
-}
-
-double Engine::kinetic_energy() const {
-  return kinetic_energy_range(0, impl_->p.count, 0, impl_->id_slots, impl_->p.capacity());
 }
 
 double Engine::kinetic_energy(int r) const {

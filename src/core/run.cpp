@@ -98,18 +98,18 @@ void run_scene(const Scene& scene_in) {
   std::string failure;
   try {
     engine.setup();
-    if (dump.is_open()) dump.write_frame(0, engine.snapshot());
+    if (dump.is_open()) dump.write_frame(0, engine.snapshot(0));
     Progress progress("run", scene.run.steps, scene.run.thermo_every);
     for (std::int64_t s = 1; s <= scene.run.steps; ++s) {
-      particle_steps += engine.particle_count();
+      particle_steps += engine.total_particles();
       engine.step();
       if (dump.is_open() && s % scene.output.dump_every == 0) {
         engine.check();  // no frame from a state that the next step would reject
-        dump.write_frame(s, engine.snapshot());
+        dump.write_frame(s, engine.snapshot(0));
       }
       if (progress.wants_update(s))
-        progress.update(s, s * scene.run.dt, engine.particle_count(),
-                        s % scene.run.thermo_every == 0 ? engine.kinetic_energy() : 0.0);
+        progress.update(s, s * scene.run.dt, engine.total_particles(),
+                        s % scene.run.thermo_every == 0 ? engine.kinetic_energy(0) : 0.0);
     }
     progress.finish();
     engine.check();
@@ -118,12 +118,12 @@ void run_scene(const Scene& scene_in) {
   }
   dump.close();
   if (!scene.output.final_data.empty() && failure.empty())
-    write_lammps_data((fs::path(scene.output.dir) / scene.output.final_data).string(), engine.snapshot());
+    write_lammps_data((fs::path(scene.output.dir) / scene.output.final_data).string(), engine.snapshot(0));
   const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
   summary["steps"] = engine.current_step();
   summary["steps_requested"] = scene.run.steps;
-  summary["particles"] = engine.particle_count();
+  summary["particles"] = engine.total_particles();
   summary["particles_removed"] = engine.stats().particles_removed;
   summary["list_builds"] = engine.stats().list_builds;
   summary["wall_seconds"] = wall;
@@ -136,7 +136,7 @@ void run_scene(const Scene& scene_in) {
   if (!failure.empty()) summary["error"] = failure;
   write_file_atomic((fs::path(scene.output.dir) / "summary.json").string(), summary.dump(2) + "\n");
   std::fprintf(stderr, "kdem: %lld steps, %d particles, %.3f s, %.4g particle-steps/s -> %s\n",
-               static_cast<long long>(engine.current_step()), engine.particle_count(), wall,
+               static_cast<long long>(engine.current_step()), engine.total_particles(), wall,
                wall > 0 ? particle_steps / wall : 0.0, scene.output.dir.c_str());
   if (!failure.empty()) throw SimulationError(failure);
 }

@@ -52,18 +52,6 @@ struct HopperProgress {
   std::int64_t dump_bytes = 0;                     // LAMMPS dump size at the checkpoint
 };
 
-// Replica r's view of an engine. On a single run the unindexed calls are used:
-// they are the reference that a batch member's indexed calls equal to the bit.
-inline int replica_particles(const Engine& e, int r) {
-  return e.replicas() == 1 ? e.particle_count() : e.particle_count(r);
-}
-inline HostParticles replica_snapshot(const Engine& e, int r) {
-  return e.replicas() == 1 ? e.snapshot() : e.snapshot(r);
-}
-inline double replica_kinetic_energy(const Engine& e, int r) {
-  return e.replicas() == 1 ? e.kinetic_energy() : e.kinetic_energy(r);
-}
-
 using Acc = kernels::FlowAccumulators<MemSpace>;
 using StressAcc = kernels::StressAccumulators<MemSpace>;
 

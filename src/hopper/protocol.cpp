@@ -274,7 +274,7 @@ class HopperReplica {
     if (!resumed_ && engine.current_step() == 0) write_snapshot(0);
   }
 
-  int particles() const { return replica_particles(*engine_, r_); }
+  int particles() const { return engine_->particle_count(r_); }
 
   // Before each engine step: the particle-steps this replica is about to take.
   void before_step() { particle_steps_ += particles(); }
@@ -390,7 +390,7 @@ class HopperReplica {
 
   void write_snapshot(std::int64_t step) {
     if (!dump_ && !scene_.output.snapshots_h5) return;
-    const HostParticles s = replica_snapshot(*engine_, r_);
+    const HostParticles s = engine_->snapshot(r_);
     if (dump_) append_dump_frame(dump_.get(), step, s);
     snapshots_->write(step, step * dt_, s);
   }
@@ -402,7 +402,7 @@ class HopperReplica {
   void settle_check(std::int64_t step) {
     const HopperConfig& h = *scene_.hopper;
     const std::int64_t mobile = particles() - hp_.base_count;
-    hp_.settle_ke = mobile > 0 ? replica_kinetic_energy(*engine_, r_) / mobile : 0.0;
+    hp_.settle_ke = mobile > 0 ? engine_->kinetic_energy(r_) / mobile : 0.0;
     hp_.settle_t.push_back(step * dt_);
     hp_.settle_ke_series.push_back(hp_.settle_ke);
     const bool past_floor = step >= fall_steps_;
@@ -427,13 +427,8 @@ class HopperReplica {
 
   void open_outlet() {
     const HopperConfig& h = *scene_.hopper;
-    if (engine_->replicas() == 1) {
-      engine_->set_walls(hopper_walls(h, scene_.contact, false));
-      engine_->set_outlet(true, -h.outlet_drop);
-    } else {
-      engine_->set_walls(r_, hopper_walls(h, scene_.contact, false));
-      engine_->set_outlet(r_, true, -h.outlet_drop);
-    }
+    engine_->set_walls(r_, hopper_walls(h, scene_.contact, false));
+    engine_->set_outlet(r_, true, -h.outlet_drop);
   }
 
   void start_drain(std::int64_t step) {
@@ -507,7 +502,7 @@ class HopperReplica {
     else if (frac < h.drain_stop_fraction)
       reason = "stop_fraction";
     else if (step - hp_.last_removal >= clog_steps_)
-      reason = spheres_over_opening(replica_snapshot(*engine_, r_), h, g_) > 0 ? "clogged" : "stalled";
+      reason = spheres_over_opening(engine_->snapshot(r_), h, g_) > 0 ? "clogged" : "stalled";
     else if (ds >= drain_cap_)
       reason = "drain_max_time";
     else if (h.flow_rate_rel_err > 0 && ds % h.sample_every == 0 && flow_rate_known())
@@ -584,8 +579,8 @@ int run_hopper(const Scene& scene_in, bool resume) {
         const double sim_left = rate > 0 ? hp.n.back() / rate : -1;
         if (sim_left >= 0) eta = elapsed / static_cast<double>(step) * (sim_left / dt);
       }
-      progress.update(step, step * dt, engine->particle_count() - static_cast<int>(hp.base_count),
-                      step % scene.run.thermo_every == 0 ? engine->kinetic_energy() : 0.0, eta);
+      progress.update(step, step * dt, engine->total_particles() - static_cast<int>(hp.base_count),
+                      step % scene.run.thermo_every == 0 ? engine->kinetic_energy(0) : 0.0, eta);
     }
     if (g_stop_signal != 0) {
       progress.finish();
@@ -626,7 +621,7 @@ HopperCalibration calibrate_hopper(const Scene& scene_in, int mobile, int steps)
   engine.setup();
   for (int k = 0; k < 20; ++k) engine.step();
   HopperCalibration c;
-  c.particles = engine.particle_count();
+  c.particles = engine.total_particles();
   c.steps = steps;
   const auto start = std::chrono::steady_clock::now();
   for (int k = 0; k < steps; ++k) engine.step();
@@ -675,9 +670,9 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
   std::size_t left = reps.size();
   std::vector<char> running(reps.size(), 1);
   std::fprintf(stderr, "[batch] %zu replicas, %d particles in one engine\n", reps.size(),
-               engine.particle_count());
+               engine.total_particles());
   while (left > 0) {
-    particle_steps += engine.particle_count();
+    particle_steps += engine.total_particles();
     for (std::size_t r = 0; r < reps.size(); ++r)
       if (running[r]) reps[r]->before_step();
     engine.step();

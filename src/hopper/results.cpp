@@ -265,7 +265,7 @@ void write_run_end_state(h5::File& f, const fs::path& out, const Scene& scene, c
   f.attr("/settle", "pile", h.pile);
   f.write("/settle/t", hp.settle_t);
   f.write("/settle/ke_per_particle", hp.settle_ke_series);
-  const HostParticles s = replica_snapshot(engine, replica);
+  const HostParticles s = engine.snapshot(replica);
   std::vector<std::size_t> order(s.size());
   for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
   std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
@@ -322,7 +322,7 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
   centreline(pr, acc, r);
   r.stress_on = h.stress_every > 0;
   if (r.stress_on) r.stress = analyse_stress(h, spr, hp, acc);
-  r.particles_now = replica_particles(engine, replica);
+  r.particles_now = engine.particle_count(replica);
   r.mobile_left = r.particles_now - hp.base_count;
   r.settle_time = hp.settle_steps * scene.run.dt;
   return r;
