@@ -76,7 +76,7 @@ kdem_module(kdem_accuracy_spec HOST
 target_include_directories(kdem_accuracy_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
 
 kdem_module(kdem_core DEVICE
-  SOURCES core/engine.cpp core/run.cpp
+  SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp
   DEPS kdem_scene PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_hopper DEVICE
   SOURCES hopper/fill.cpp hopper/checkpoint.cpp hopper/results.cpp hopper/protocol.cpp
@@ -94,7 +94,7 @@ kdem_module(kdem_accuracy DEVICE
 # include path, so one that pulls Kokkos in fails too.
 set(KDEM_DEVICE_HEADERS include/kdem/compat.hpp include/kdem/engine.hpp include/kdem/exec_space.hpp
     include/kdem/particles.hpp include/kdem/run.hpp src/core/run_summary.hpp src/hopper/kernels.hpp
-    src/hopper/detail.hpp)
+    src/hopper/detail.hpp src/core/engine_impl.hpp)
 file(GLOB KDEM_HEADERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/kdem/*.hpp ${PROJECT_SOURCE_DIR}/src/*/*.hpp
      ${PROJECT_SOURCE_DIR}/src/*/kernels/*.hpp)
 set(KDEM_HOST_HEADER_TUS "")

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "core/engine_impl.hpp"
 #include "core/kernels/compact.hpp"
 #include "core/kernels/forces.hpp"
 #include "core/kernels/history.hpp"
@@ -14,27 +15,6 @@
 #include "core/kernels/sums.hpp"
 
 namespace kdem {
-
-struct Engine::Impl {
-  ParticleViews<MemSpace> p;
-  ParticleViews<MemSpace> scratch;  // target of sorting / compaction gathers
-  PairList<MemSpace> list;
-  kernels::BinStorage<MemSpace> bins;
-  kernels::HistoryMap<ExecSpace, MemSpace> history;
-  Kokkos::View<double, MemSpace> pair_overlap{"kdem::pair_overlap"};
-  Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
-  Kokkos::View<double*, MemSpace> sum_blocks;
-  Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
-  int id_slots = 0;                          // max id + 1 (over the batch)
-  double cell_width = 1.0;
-  // Batches only: per-replica parameters (and their host copy) and overlaps.
-  Kokkos::View<kernels::ReplicaParams*, MemSpace> params;
-  Kokkos::View<kernels::ReplicaParams*, MemSpace>::HostMirror params_host;
-  Kokkos::View<double*, MemSpace> replica_overlap;
-  Kokkos::View<int*, MemSpace> replica_begin;  // scratch: R + 1 range starts
-
-  kernels::BatchScene<MemSpace> batch_scene() const { return {params, p.replica, replica_overlap}; }
-};
 
 namespace {
 
@@ -271,6 +251,7 @@ Engine::~Engine() = default;
 int Engine::total_particles() const { return impl_->p.count; }
 
 void Engine::rebuild(bool remove_outlet, bool history_in_map) {
+  const ProfilingRegion region("kdem::rebuild");
   auto& m = *impl_;
   const bool friction = features_.pair_friction;
   if (!history_in_map && friction) {
@@ -334,6 +315,7 @@ void Engine::update_ranges(int cells) {
 }
 
 void Engine::compute_forces(bool update_history, bool integrate) {
+  const ProfilingRegion region("kdem::forces");
   auto& m = *impl_;
   kernels::StepParams sp;
   sp.dt = reps_[0].options.dt;
@@ -371,44 +353,9 @@ void Engine::setup() {
   check();
 }
 
-void Engine::check_overlap(double batch_max, bool positions_advanced) {
-  if (!batch()) {
-    const double o = batch_max;
-    if (o > reps_[0].options.max_overlap_fraction) fail_overlap(0, step_, o, positions_advanced);
-    if (resolution(0, o) > 1.0) fail_overlap(0, step_, o, positions_advanced, resolution(0, o));
-    return;
-  }
-  // Nothing to look at unless the batch's largest overlap would fail some
-  // replica's limits (the usual case: no copy of the per-replica values).
-  bool suspect = false;
-  for (int r = 0; r < replicas(); ++r)
-    suspect = suspect || (!reps_[r].retired && (batch_max > reps_[r].options.max_overlap_fraction ||
-                                                resolution(r, batch_max) > 1.0));
-  if (!suspect) return;
-  auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->replica_overlap);
-  for (int r = 0; r < replicas(); ++r) {
-    if (reps_[r].retired) continue;
-    const double o = host(r);
-    if (o > reps_[r].options.max_overlap_fraction) fail_overlap(r, step_, o, positions_advanced);
-    if (resolution(r, o) > 1.0) fail_overlap(r, step_, o, positions_advanced, resolution(r, o));
-  }
-}
-
-void Engine::check() {
-  auto& m = *impl_;
-  double po = 0, wo = 0;
-  Kokkos::deep_copy(po, m.pair_overlap);
-  Kokkos::deep_copy(wo, m.wall_overlap);
-  check_overlap(std::max(po, wo), false);
-  const HostParticles s = snapshot_range(0, m.p.count, 0, reps_[0]);  // every replica
-  for (std::size_t i = 0; i < s.size(); ++i)
-    for (int c = 0; c < 3; ++c)
-      if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
-        fail_non_finite(step_);
-}
-
 void Engine::step() {
   if (!setup_done_) setup();
+  const ProfilingRegion region("kdem::step");
   auto& m = *impl_;
   const double dt = reps_[0].options.dt;
   auto integrate = [&](const auto& scene) {
@@ -416,9 +363,12 @@ void Engine::step() {
                ? kernels::initial_integrate<ExecSpace, true>(m.p, dt, scene, m.pair_overlap, m.wall_overlap)
                : kernels::initial_integrate<ExecSpace, false>(m.p, dt, scene, m.pair_overlap, m.wall_overlap);
   };
-  const kernels::StepStatus status =
-      batch() ? integrate(m.batch_scene())
-              : integrate(kernels::OneScene{replica_params(reps_[0].options, false)});
+  kernels::StepStatus status;
+  {
+    const ProfilingRegion phase("kdem::step::integrate");
+    status = batch() ? integrate(m.batch_scene())
+                     : integrate(kernels::OneScene{replica_params(reps_[0].options, false)});
+  }
   check_overlap(status.max_overlap, true);
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
@@ -498,111 +448,6 @@ void Engine::quench(int r) {
   Kokkos::fence();
 }
 
-EngineState Engine::save_state() const {
-  if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
-  const auto& p = impl_->p;
-  const auto& list = impl_->list;
-  EngineState st;
-  st.step = step_;
-  st.list_builds = stats_.list_builds;
-  st.particles_removed = stats_.particles_removed;
-  st.particles = snapshot_range(0, p.count, 0, reps_[0]);
-  const int n = p.count;
-  auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
-  auto torque = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.torque);
-  auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
-  auto wall_shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.wall_shear);
-  st.force.resize(n);
-  st.torque.resize(n);
-  st.flags.resize(n);
-  st.wall_columns = static_cast<int>(p.wall_shear.extent(1));
-  st.wall_shear.resize(static_cast<std::size_t>(n) * st.wall_columns);
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      st.force[i][c] = force(i, c);
-      st.torque[i][c] = features_.rotation ? torque(i, c) : 0.0;
-    }
-    st.flags[i] = flags(i);
-    for (int c = 0; c < st.wall_columns; ++c)
-      st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c] = wall_shear(i, c);
-  }
-  if (list.pairs > 0 && features_.pair_friction) {
-    auto owner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.owner);
-    auto partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.partner);
-    auto shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.shear);
-    auto touch = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.touch);
-    for (int k = 0; k < list.pairs; ++k) {
-      if (!touch(k) || (shear(k, 0) == 0.0 && shear(k, 1) == 0.0 && shear(k, 2) == 0.0)) continue;
-      std::int64_t a = st.particles.id[owner(k)], b = st.particles.id[partner(k)];
-      double sign = 1.0;
-      if (a > b) {
-        std::swap(a, b);
-        sign = -1.0;
-      }
-      st.pair_a.push_back(a);
-      st.pair_b.push_back(b);
-      st.pair_shear.push_back({sign * shear(k, 0), sign * shear(k, 1), sign * shear(k, 2)});
-    }
-  }
-  return st;
-}
-
-void Engine::restore_state(const EngineState& st) {
-  if (batch()) throw std::logic_error("Engine::restore_state: checkpoints of a batch are not supported");
-  auto& m = *impl_;
-  auto& p = m.p;
-  const int n = static_cast<int>(st.particles.size());
-  if (n != p.count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
-    throw std::runtime_error("checkpoint does not match the engine (particle count or walls differ)");
-  auto force = Kokkos::create_mirror_view(p.force);
-  auto torque = Kokkos::create_mirror_view(p.torque);
-  auto flags = Kokkos::create_mirror_view(p.flags);
-  auto wall_shear = Kokkos::create_mirror_view(p.wall_shear);
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      force(i, c) = st.force[i][c];
-      if (features_.rotation) torque(i, c) = st.torque[i][c];
-    }
-    flags(i) = st.flags[i];
-    for (int c = 0; c < st.wall_columns; ++c)
-      wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
-  }
-  Kokkos::deep_copy(p.force, force);
-  Kokkos::deep_copy(p.torque, torque);
-  Kokkos::deep_copy(p.flags, flags);
-  Kokkos::deep_copy(p.wall_shear, wall_shear);
-  // Pair history into the map, then a list build that reads it back.
-  const int np = static_cast<int>(st.pair_a.size());
-  if (!features_.pair_friction && np > 0)
-    throw std::runtime_error("checkpoint has pair shear history but the scene's pairs are frictionless");
-  if (features_.pair_friction) load_history_map(st);
-  step_ = st.step;
-  rebuild(false, /*history_in_map=*/true);
-  // The rebuild above is the restore's own; the statistics continue the run's.
-  stats_.list_builds = st.list_builds;
-  stats_.particles_removed = st.particles_removed;
-  reps_[0].removed = st.particles_removed;
-  setup_done_ = true;
-}
-
-void Engine::load_history_map(const EngineState& st) {
-  auto& m = *impl_;
-  const int np = static_cast<int>(st.pair_a.size());
-  Kokkos::View<std::uint64_t*, MemSpace> keys("kdem::restore_keys", np);
-  Kokkos::View<double* [3], Kokkos::LayoutLeft, MemSpace> values("kdem::restore_values", np);
-  auto hk = Kokkos::create_mirror_view(keys);
-  auto hv = Kokkos::create_mirror_view(values);
-  for (int k = 0; k < np; ++k) {
-    hk(k) = kernels::pair_key(static_cast<int>(st.pair_a[k]), static_cast<int>(st.pair_b[k]));
-    for (int c = 0; c < 3; ++c) hv(k, c) = st.pair_shear[k][c];
-  }
-  Kokkos::deep_copy(keys, hk);
-  Kokkos::deep_copy(values, hv);
-  if (m.history.capacity() < static_cast<std::uint32_t>(2 * np + 1024)) m.history.rehash(2 * np + 1024);
-  while (!kernels::load_history<ExecSpace>(m.history, keys, values, np))
-    m.history.rehash(2 * m.history.capacity() + 1024);
-}
-
 namespace {
 template <class View>
 std::size_t view_bytes(const View& v) {
@@ -676,20 +521,6 @@ HostParticles Engine::snapshot(int r) const {
   return snapshot_range(rep.begin, rep.end, rep.id_offset, rep);
 }
 
-namespace {
-// Host copy of rows [begin, end) of a device view (contiguous per component).
-template <class View>
-auto host_rows(const View& v, int begin, int end) {
-  return Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(),
-                                             Kokkos::subview(v, Kokkos::make_pair(begin, end)));
-}
-template <class View>
-auto host_rows(const View& v, int begin, int end, int c) {
-  return Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(),
-                                             Kokkos::subview(v, Kokkos::make_pair(begin, end), c));
-}
-}  // namespace
-
 HostParticles Engine::snapshot_range(int begin, int end, std::int64_t id_offset, const Replica& box) const {
   const auto& p = impl_->p;
   auto radius = host_rows(p.radius, begin, end);
@@ -740,124 +571,6 @@ double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, 
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
   return kernels::kinetic_energy_sum<ExecSpace>(impl_->p, begin, end, static_cast<int>(id_offset), slots,
                                                 capacity, impl_->ke_by_id, impl_->sum_blocks);
-}
-
-namespace {
-// Hertz contact duration for F = K delta^(3/2) with K = kn sqrt(Reff), meff and
-// impact speed v (undamped): t_c = 2.9432 delta_max / v, delta_max = (5 meff v^2 / 4K)^(2/5).
-double hertz_contact_time(double kn, double reff, double meff, double speed) {
-  const double k = kn * std::sqrt(reff);
-  const double dmax = std::pow(5.0 * meff * speed * speed / (4.0 * k), 0.4);
-  return 2.9432 * dmax / speed;
-}
-}  // namespace
-
-void Engine::fail_non_finite(std::int64_t step) const {
-  std::ostringstream os;
-  os << "step " << step << ": ";
-  int culprit_replica = 0;
-  for (int r = 0; r < replicas(); ++r) {
-    const HostParticles s = snapshot(r);
-    bool found = false;
-    for (std::size_t i = 0; i < s.size() && !found; ++i) {
-      bool bad = false;
-      for (int c = 0; c < 3; ++c)
-        bad = bad || !std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]);
-      if (bad) {
-        if (batch()) os << "replica " << r << ": ";
-        os << "particle id " << s.id[i] << " has a non-finite position, velocity or spin. ";
-        found = true;
-      }
-    }
-    if (found) {
-      culprit_replica = r;
-      break;
-    }
-  }
-  const EngineOptions& o = reps_[culprit_replica].options;
-  os << "Likely cause: dt = " << o.dt << " is too large for kn = " << o.contact.kn
-     << " (the contact is under-resolved); reduce run.dt.";
-  throw SimulationError(os.str());
-}
-
-// Velocity Verlet is stable for a contact only while omega dt < 2 (its linearised
-// stiffness) and rate dt < 2 (its explicit damping), the limits estimate_timestep
-// applies at the expected speed; here they are checked at the overlap reached.
-// An under-resolved contact overshoots without ever overlapping much (it kicks
-// the spheres apart far faster than they came), so the overlap limit alone misses it.
-double Engine::resolution(int r, double ratio) const {
-  if (!(ratio > 0.0)) return 0.0;
-  const Replica& rep = reps_[r];
-  const double q = std::sqrt(ratio);
-  const double omega = std::sqrt(rep.stiffness * q), rate = rep.damping * q;
-  return 0.5 * rep.options.dt * std::max(omega, rate);
-}
-
-void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions_advanced,
-                          double resolution) const {
-  const Replica& rep = reps_[r];
-  const EngineOptions& options = rep.options;
-  // Replica r's particles (local index k is engine index begin + k; its pairs
-  // and walls are all its own).
-  HostParticles s = snapshot(r);
-  const int begin = rep.begin;
-  // The overlap was measured by the last force pass; when the first half-step has
-  // already moved the particles, step them back (x - dt v) to find the culprits.
-  const auto flags = host_rows(impl_->p.flags, rep.begin, rep.end);
-  if (positions_advanced)
-    for (std::size_t i = 0; i < s.size(); ++i)
-      if (!(flags(i) & kFrozen))
-        for (int c = 0; c < 3; ++c) s.x[i][c] -= options.dt * s.v[i][c];
-  double worst = -1.0;
-  std::string culprit;
-  const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
-  const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
-  for (int i = 0; i < static_cast<int>(s.size()); ++i) {
-    for (int k = list_offsets(begin + i); k < list_offsets(begin + i + 1); ++k) {
-      const int j = list_partner(k) - begin;
-      double d2 = 0;
-      for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
-      const double q = (s.radius[i] + s.radius[j] - std::sqrt(d2)) / std::min(s.radius[i], s.radius[j]);
-      if (q > worst) {
-        worst = q;
-        culprit = "particles id " + std::to_string(s.id[i]) + " and " + std::to_string(s.id[j]);
-      }
-    }
-    for (int w = 0; w < options.walls.count; ++w) {
-      const WallParams& wall = options.walls.wall[w];
-      const double dist = kernels::wall_offset(wall, s.x[i][wall.axis]);
-      if (dist == 0.0 || std::fabs(dist) > s.radius[i]) continue;
-      const double q = (s.radius[i] - std::fabs(dist)) / s.radius[i];
-      if (q > worst) {
-        worst = q;
-        culprit = "particle id " + std::to_string(s.id[i]) + " against wall " + std::to_string(w) + " (" +
-                  "xyz"[wall.axis] + " plane)";
-      }
-    }
-  }
-  double vmax = 0.0, rmin = 1e300, mmin = 1e300;
-  for (std::size_t i = 0; i < s.size(); ++i) {
-    vmax = std::max(vmax, std::sqrt(s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2]));
-    rmin = std::min(rmin, s.radius[i]);
-    mmin = std::min(mmin, s.mass[i]);
-  }
-  std::ostringstream os;
-  os << "step " << step << ": ";
-  if (batch()) os << "replica " << r << ": ";
-  if (resolution > 1.0)
-    os << "contact under-resolved: at an overlap of " << ratio
-       << " of the radius its Hertz stiffness needs dt < " << options.dt / resolution
-       << " (explicit-integration limit), dt = " << options.dt;
-  else
-    os << "overlap of " << ratio
-       << " of the radius exceeds safety.max_overlap_fraction = " << options.max_overlap_fraction;
-  if (!culprit.empty()) os << " (" << culprit << ")";
-  const double speed = std::max(2 * vmax, 1e-3);
-  const double tc = hertz_contact_time(options.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
-  os << ". Likely cause: dt = " << options.dt << " is too large for kn = " << options.contact.kn
-     << " at impact speeds up to " << speed << " (Hertz contact time ~" << tc << "; dt <= " << tc / 50
-     << " resolves it), or kn is too soft for the load.";
-  throw SimulationError(os.str());
 }
 
 }  // namespace kdem

@@ -1,0 +1,167 @@
+// The Engine's guards: the overlap limit (with the timestep resolution of the
+// stiffest contact such an overlap can be in) and non-finite values, each an
+// error that names the step, the particles and the likely cause.
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "core/engine_impl.hpp"
+#include "core/kernels/contact_law.hpp"
+
+namespace kdem {
+
+void Engine::check_overlap(double batch_max, bool positions_advanced) {
+  if (!batch()) {
+    const double o = batch_max;
+    if (o > reps_[0].options.max_overlap_fraction) fail_overlap(0, step_, o, positions_advanced);
+    if (resolution(0, o) > 1.0) fail_overlap(0, step_, o, positions_advanced, resolution(0, o));
+    return;
+  }
+  // Nothing to look at unless the batch's largest overlap would fail some
+  // replica's limits (the usual case: no copy of the per-replica values).
+  bool suspect = false;
+  for (int r = 0; r < replicas(); ++r)
+    suspect = suspect || (!reps_[r].retired && (batch_max > reps_[r].options.max_overlap_fraction ||
+                                                resolution(r, batch_max) > 1.0));
+  if (!suspect) return;
+  auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->replica_overlap);
+  for (int r = 0; r < replicas(); ++r) {
+    if (reps_[r].retired) continue;
+    const double o = host(r);
+    if (o > reps_[r].options.max_overlap_fraction) fail_overlap(r, step_, o, positions_advanced);
+    if (resolution(r, o) > 1.0) fail_overlap(r, step_, o, positions_advanced, resolution(r, o));
+  }
+}
+
+void Engine::check() {
+  auto& m = *impl_;
+  double po = 0, wo = 0;
+  Kokkos::deep_copy(po, m.pair_overlap);
+  Kokkos::deep_copy(wo, m.wall_overlap);
+  check_overlap(std::max(po, wo), false);
+  const HostParticles s = snapshot_range(0, m.p.count, 0, reps_[0]);  // every replica
+  for (std::size_t i = 0; i < s.size(); ++i)
+    for (int c = 0; c < 3; ++c)
+      if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
+        fail_non_finite(step_);
+}
+
+namespace {
+// Hertz contact duration for F = K delta^(3/2) with K = kn sqrt(Reff), meff and
+// impact speed v (undamped): t_c = 2.9432 delta_max / v, delta_max = (5 meff v^2 / 4K)^(2/5).
+double hertz_contact_time(double kn, double reff, double meff, double speed) {
+  const double k = kn * std::sqrt(reff);
+  const double dmax = std::pow(5.0 * meff * speed * speed / (4.0 * k), 0.4);
+  return 2.9432 * dmax / speed;
+}
+}  // namespace
+
+void Engine::fail_non_finite(std::int64_t step) const {
+  std::ostringstream os;
+  os << "step " << step << ": ";
+  int culprit_replica = 0;
+  for (int r = 0; r < replicas(); ++r) {
+    const HostParticles s = snapshot(r);
+    bool found = false;
+    for (std::size_t i = 0; i < s.size() && !found; ++i) {
+      bool bad = false;
+      for (int c = 0; c < 3; ++c)
+        bad = bad || !std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]);
+      if (bad) {
+        if (batch()) os << "replica " << r << ": ";
+        os << "particle id " << s.id[i] << " has a non-finite position, velocity or spin. ";
+        found = true;
+      }
+    }
+    if (found) {
+      culprit_replica = r;
+      break;
+    }
+  }
+  const EngineOptions& o = reps_[culprit_replica].options;
+  os << "Likely cause: dt = " << o.dt << " is too large for kn = " << o.contact.kn
+     << " (the contact is under-resolved); reduce run.dt.";
+  throw SimulationError(os.str());
+}
+
+// Velocity Verlet is stable for a contact only while omega dt < 2 (its linearised
+// stiffness) and rate dt < 2 (its explicit damping), the limits estimate_timestep
+// applies at the expected speed; here they are checked at the overlap reached.
+// An under-resolved contact overshoots without ever overlapping much (it kicks
+// the spheres apart far faster than they came), so the overlap limit alone misses it.
+double Engine::resolution(int r, double ratio) const {
+  if (!(ratio > 0.0)) return 0.0;
+  const Replica& rep = reps_[r];
+  const double q = std::sqrt(ratio);
+  const double omega = std::sqrt(rep.stiffness * q), rate = rep.damping * q;
+  return 0.5 * rep.options.dt * std::max(omega, rate);
+}
+
+void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions_advanced,
+                          double resolution) const {
+  const Replica& rep = reps_[r];
+  const EngineOptions& options = rep.options;
+  // Replica r's particles (local index k is engine index begin + k; its pairs
+  // and walls are all its own).
+  HostParticles s = snapshot(r);
+  const int begin = rep.begin;
+  // The overlap was measured by the last force pass; when the first half-step has
+  // already moved the particles, step them back (x - dt v) to find the culprits.
+  const auto flags = host_rows(impl_->p.flags, rep.begin, rep.end);
+  if (positions_advanced)
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (!(flags(i) & kFrozen))
+        for (int c = 0; c < 3; ++c) s.x[i][c] -= options.dt * s.v[i][c];
+  double worst = -1.0;
+  std::string culprit;
+  const auto list_offsets = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.offsets);
+  const auto list_partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), impl_->list.partner);
+  for (int i = 0; i < static_cast<int>(s.size()); ++i) {
+    for (int k = list_offsets(begin + i); k < list_offsets(begin + i + 1); ++k) {
+      const int j = list_partner(k) - begin;
+      double d2 = 0;
+      for (int c = 0; c < 3; ++c) d2 += (s.x[i][c] - s.x[j][c]) * (s.x[i][c] - s.x[j][c]);
+      const double q = (s.radius[i] + s.radius[j] - std::sqrt(d2)) / std::min(s.radius[i], s.radius[j]);
+      if (q > worst) {
+        worst = q;
+        culprit = "particles id " + std::to_string(s.id[i]) + " and " + std::to_string(s.id[j]);
+      }
+    }
+    for (int w = 0; w < options.walls.count; ++w) {
+      const WallParams& wall = options.walls.wall[w];
+      const double dist = kernels::wall_offset(wall, s.x[i][wall.axis]);
+      if (dist == 0.0 || std::fabs(dist) > s.radius[i]) continue;
+      const double q = (s.radius[i] - std::fabs(dist)) / s.radius[i];
+      if (q > worst) {
+        worst = q;
+        culprit = "particle id " + std::to_string(s.id[i]) + " against wall " + std::to_string(w) + " (" +
+                  "xyz"[wall.axis] + " plane)";
+      }
+    }
+  }
+  double vmax = 0.0, rmin = 1e300, mmin = 1e300;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    vmax = std::max(vmax, std::sqrt(s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2]));
+    rmin = std::min(rmin, s.radius[i]);
+    mmin = std::min(mmin, s.mass[i]);
+  }
+  std::ostringstream os;
+  os << "step " << step << ": ";
+  if (batch()) os << "replica " << r << ": ";
+  if (resolution > 1.0)
+    os << "contact under-resolved: at an overlap of " << ratio
+       << " of the radius its Hertz stiffness needs dt < " << options.dt / resolution
+       << " (explicit-integration limit), dt = " << options.dt;
+  else
+    os << "overlap of " << ratio
+       << " of the radius exceeds safety.max_overlap_fraction = " << options.max_overlap_fraction;
+  if (!culprit.empty()) os << " (" << culprit << ")";
+  const double speed = std::max(2 * vmax, 1e-3);
+  const double tc = hertz_contact_time(options.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
+  os << ". Likely cause: dt = " << options.dt << " is too large for kn = " << options.contact.kn
+     << " at impact speeds up to " << speed << " (Hertz contact time ~" << tc << "; dt <= " << tc / 50
+     << " resolves it), or kn is too soft for the load.";
+  throw SimulationError(os.str());
+}
+
+}  // namespace kdem

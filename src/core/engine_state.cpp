@@ -1,0 +1,117 @@
+// Engine::save_state / restore_state: the whole state of a single run on the
+// host (particles, forces, wall shear, the touching pairs' shear by id), and
+// back, with the history map reloaded (rehash and retry when it is full).
+#include <algorithm>
+#include <map>
+
+#include "core/engine_impl.hpp"
+#include "core/kernels/history.hpp"
+
+namespace kdem {
+
+EngineState Engine::save_state() const {
+  if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
+  const auto& p = impl_->p;
+  const auto& list = impl_->list;
+  EngineState st;
+  st.step = step_;
+  st.list_builds = stats_.list_builds;
+  st.particles_removed = stats_.particles_removed;
+  st.particles = snapshot_range(0, p.count, 0, reps_[0]);
+  const int n = p.count;
+  auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
+  auto torque = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.torque);
+  auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
+  auto wall_shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.wall_shear);
+  st.force.resize(n);
+  st.torque.resize(n);
+  st.flags.resize(n);
+  st.wall_columns = static_cast<int>(p.wall_shear.extent(1));
+  st.wall_shear.resize(static_cast<std::size_t>(n) * st.wall_columns);
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      st.force[i][c] = force(i, c);
+      st.torque[i][c] = features_.rotation ? torque(i, c) : 0.0;
+    }
+    st.flags[i] = flags(i);
+    for (int c = 0; c < st.wall_columns; ++c)
+      st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c] = wall_shear(i, c);
+  }
+  if (list.pairs > 0 && features_.pair_friction) {
+    auto owner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.owner);
+    auto partner = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.partner);
+    auto shear = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.shear);
+    auto touch = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.touch);
+    for (int k = 0; k < list.pairs; ++k) {
+      if (!touch(k) || (shear(k, 0) == 0.0 && shear(k, 1) == 0.0 && shear(k, 2) == 0.0)) continue;
+      std::int64_t a = st.particles.id[owner(k)], b = st.particles.id[partner(k)];
+      double sign = 1.0;
+      if (a > b) {
+        std::swap(a, b);
+        sign = -1.0;
+      }
+      st.pair_a.push_back(a);
+      st.pair_b.push_back(b);
+      st.pair_shear.push_back({sign * shear(k, 0), sign * shear(k, 1), sign * shear(k, 2)});
+    }
+  }
+  return st;
+}
+
+void Engine::restore_state(const EngineState& st) {
+  if (batch()) throw std::logic_error("Engine::restore_state: checkpoints of a batch are not supported");
+  auto& m = *impl_;
+  auto& p = m.p;
+  const int n = static_cast<int>(st.particles.size());
+  if (n != p.count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
+    throw std::runtime_error("checkpoint does not match the engine (particle count or walls differ)");
+  auto force = Kokkos::create_mirror_view(p.force);
+  auto torque = Kokkos::create_mirror_view(p.torque);
+  auto flags = Kokkos::create_mirror_view(p.flags);
+  auto wall_shear = Kokkos::create_mirror_view(p.wall_shear);
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < 3; ++c) {
+      force(i, c) = st.force[i][c];
+      if (features_.rotation) torque(i, c) = st.torque[i][c];
+    }
+    flags(i) = st.flags[i];
+    for (int c = 0; c < st.wall_columns; ++c)
+      wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
+  }
+  Kokkos::deep_copy(p.force, force);
+  Kokkos::deep_copy(p.torque, torque);
+  Kokkos::deep_copy(p.flags, flags);
+  Kokkos::deep_copy(p.wall_shear, wall_shear);
+  // Pair history into the map, then a list build that reads it back.
+  const int np = static_cast<int>(st.pair_a.size());
+  if (!features_.pair_friction && np > 0)
+    throw std::runtime_error("checkpoint has pair shear history but the scene's pairs are frictionless");
+  if (features_.pair_friction) load_history_map(st);
+  step_ = st.step;
+  rebuild(false, /*history_in_map=*/true);
+  // The rebuild above is the restore's own; the statistics continue the run's.
+  stats_.list_builds = st.list_builds;
+  stats_.particles_removed = st.particles_removed;
+  reps_[0].removed = st.particles_removed;
+  setup_done_ = true;
+}
+
+void Engine::load_history_map(const EngineState& st) {
+  auto& m = *impl_;
+  const int np = static_cast<int>(st.pair_a.size());
+  Kokkos::View<std::uint64_t*, MemSpace> keys("kdem::restore_keys", np);
+  Kokkos::View<double* [3], Kokkos::LayoutLeft, MemSpace> values("kdem::restore_values", np);
+  auto hk = Kokkos::create_mirror_view(keys);
+  auto hv = Kokkos::create_mirror_view(values);
+  for (int k = 0; k < np; ++k) {
+    hk(k) = kernels::pair_key(static_cast<int>(st.pair_a[k]), static_cast<int>(st.pair_b[k]));
+    for (int c = 0; c < 3; ++c) hv(k, c) = st.pair_shear[k][c];
+  }
+  Kokkos::deep_copy(keys, hk);
+  Kokkos::deep_copy(values, hv);
+  if (m.history.capacity() < static_cast<std::uint32_t>(2 * np + 1024)) m.history.rehash(2 * np + 1024);
+  while (!kernels::load_history<ExecSpace>(m.history, keys, values, np))
+    m.history.rehash(2 * m.history.capacity() + 1024);
+}
+
+}  // namespace kdem
