@@ -36,8 +36,9 @@ struct SlabStress {
 SlabStress measure(const kdem::Engine& engine, const kdem::kernels::StressProbe& probe) {
   kdem::kernels::StressAccumulators<kdem::MemSpace> acc;
   acc.allocate(probe);
-  kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.total_particles(),
-                                                    engine.device_pairs(), probe, acc);
+  kdem::kernels::accumulate_stress<kdem::ExecSpace>(kdem::ExecSpace(), engine.device_particles(), 0,
+                                                    engine.total_particles(), engine.device_pairs(), probe,
+                                                    acc);
   auto get = [](const auto& view) {
     auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), view);
     std::vector<double> out(view.extent(0));
@@ -109,8 +110,9 @@ TEST(Stress, StaticPileCarriesTheWeightAbove) {
   const int samples = 200;
   for (int n = 0; n < samples; ++n) {
     for (int s = 0; s < 250; ++s) engine.step();
-    kdem::kernels::accumulate_stress<kdem::ExecSpace>(engine.device_particles(), 0, engine.total_particles(),
-                                                      engine.device_pairs(), probe, acc);
+    kdem::kernels::accumulate_stress<kdem::ExecSpace>(kdem::ExecSpace(), engine.device_particles(), 0,
+                                                      engine.total_particles(), engine.device_pairs(), probe,
+                                                      acc);
     const kdem::EngineState st = engine.save_state();
     const kdem::HostParticles& q = st.particles;
     for (int k = 0; k < rows; ++k)

@@ -256,7 +256,7 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   const bool friction = features_.pair_friction;
   if (!history_in_map && friction) {
     if (m.list.pairs > 0)
-      kernels::save_history<ExecSpace>(m.p, m.list, m.history);
+      kernels::save_history<ExecSpace>(m.space, m.p, m.list, m.history);
     else
       m.history.clear();
   }
@@ -266,28 +266,28 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
     int leaving_retired = 0;  // not counted as removed through an outlet
     for (const Replica& rep : reps_)
       if (rep.retired) leaving_retired += rep.end - rep.begin;
-    const int kept = batch()
-                         ? kernels::keep_order<ExecSpace>(m.p, m.batch_scene(), remove_outlet, m.bins.order)
-                         : kernels::keep_order<ExecSpace>(
-                               m.p, kernels::OneScene{replica_params(reps_[0].options, reps_[0].retired)},
-                               remove_outlet, m.bins.order);
-    kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, kept);
+    const int kept =
+        batch() ? kernels::keep_order<ExecSpace>(m.space, m.p, m.batch_scene(), remove_outlet, m.bins.order)
+                : kernels::keep_order<ExecSpace>(
+                      m.space, m.p, kernels::OneScene{replica_params(reps_[0].options, reps_[0].retired)},
+                      remove_outlet, m.bins.order);
+    kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, kept);
     std::swap(m.p, m.scratch);
     stats_.particles_removed += before - kept - leaving_retired;
     purge_retired_ = false;
   }
-  const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.p);
+  const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.space, m.p);
   // The bin budget is the batch's (replica blocks share it), so a batch's bins
   // scale with its particles, not with particles x replicas.
   const long max_bins = std::max<long>(8L * m.p.count, 1L << 16);
   const kernels::BinGrid grid = kernels::make_grid(box, m.cell_width, max_bins, replicas());
-  kernels::bin_sort_order<ExecSpace>(m.p, grid, m.bins);
-  kernels::gather_particles<ExecSpace>(m.p, m.scratch, m.bins.order, m.p.count);
+  kernels::bin_sort_order<ExecSpace>(m.space, m.p, grid, m.bins);
+  kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, m.p.count);
   std::swap(m.p, m.scratch);
   update_ranges(grid.cells());
-  kernels::mark_build_positions<ExecSpace>(m.p);
-  kernels::build_pair_list<ExecSpace>(m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
-  if (friction) kernels::restore_history<ExecSpace>(m.p, m.list, m.history);
+  kernels::mark_build_positions<ExecSpace>(m.space, m.p);
+  kernels::build_pair_list<ExecSpace>(m.space, m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
+  if (friction) kernels::restore_history<ExecSpace>(m.space, m.p, m.list, m.history);
   stats_.list_builds += 1;
   stats_.pairs = m.list.pairs;
 }
@@ -303,7 +303,7 @@ void Engine::update_ranges(int cells) {
     reps_[0].begin = 0;
     reps_[0].end = m.p.count;
   } else {
-    kernels::replica_begins<ExecSpace>(m.bins.offset, m.replica_begin, nrep, cells);
+    kernels::replica_begins<ExecSpace>(m.space, m.bins.offset, m.replica_begin, nrep, cells);
     auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.replica_begin);
     for (int r = 0; r < nrep; ++r) {
       reps_[r].begin = host(r);
@@ -323,8 +323,8 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   sp.integrate = integrate;
   auto forces = [&](auto variant, const auto& scene) {
     using Variant = decltype(variant);
-    kernels::pair_forces<ExecSpace, Variant>(m.p, m.list, scene, sp, m.pair_overlap);
-    kernels::finish_forces<ExecSpace, Variant>(m.p, m.list, scene, sp, m.wall_overlap);
+    kernels::pair_forces<ExecSpace, Variant>(m.space, m.p, m.list, scene, sp, m.pair_overlap);
+    kernels::finish_forces<ExecSpace, Variant>(m.space, m.p, m.list, scene, sp, m.wall_overlap);
   };
   // The one place where the features pick the kernel variants (for a batch, the
   // union of its replicas': the specialised kernels equal the general ones to
@@ -359,9 +359,10 @@ void Engine::step() {
   auto& m = *impl_;
   const double dt = reps_[0].options.dt;
   auto integrate = [&](const auto& scene) {
-    return features_.rotation
-               ? kernels::initial_integrate<ExecSpace, true>(m.p, dt, scene, m.pair_overlap, m.wall_overlap)
-               : kernels::initial_integrate<ExecSpace, false>(m.p, dt, scene, m.pair_overlap, m.wall_overlap);
+    return features_.rotation ? kernels::initial_integrate<ExecSpace, true>(m.space, m.p, dt, scene,
+                                                                            m.pair_overlap, m.wall_overlap)
+                              : kernels::initial_integrate<ExecSpace, false>(m.space, m.p, dt, scene,
+                                                                             m.pair_overlap, m.wall_overlap);
   };
   kernels::StepStatus status;
   {
@@ -444,7 +445,7 @@ std::pair<int, int> Engine::replica_range(int r) const {
 
 void Engine::quench(int r) {
   const auto [begin, end] = replica_range(r);
-  kernels::zero_motion<ExecSpace>(impl_->p, begin, end);
+  kernels::zero_motion<ExecSpace>(impl_->space, impl_->p, begin, end);
   Kokkos::fence();
 }
 
@@ -569,8 +570,9 @@ double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, 
                                     int capacity) const {
   if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
-  return kernels::kinetic_energy_sum<ExecSpace>(impl_->p, begin, end, static_cast<int>(id_offset), slots,
-                                                capacity, impl_->ke_by_id, impl_->sum_blocks);
+  return kernels::kinetic_energy_sum<ExecSpace>(impl_->space, impl_->p, begin, end,
+                                                static_cast<int>(id_offset), slots, capacity, impl_->ke_by_id,
+                                                impl_->sum_blocks);
 }
 
 }  // namespace kdem

@@ -13,6 +13,7 @@
 namespace kdem {
 
 struct Engine::Impl {
+  ExecSpace space;  // the instance every kernel of this engine runs on
   ParticleViews<MemSpace> p;
   ParticleViews<MemSpace> scratch;  // target of sorting / compaction gathers
   PairList<MemSpace> list;

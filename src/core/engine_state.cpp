@@ -110,7 +110,7 @@ void Engine::load_history_map(const EngineState& st) {
   Kokkos::deep_copy(keys, hk);
   Kokkos::deep_copy(values, hv);
   if (m.history.capacity() < static_cast<std::uint32_t>(2 * np + 1024)) m.history.rehash(2 * np + 1024);
-  while (!kernels::load_history<ExecSpace>(m.history, keys, values, np))
+  while (!kernels::load_history<ExecSpace>(m.space, m.history, keys, values, np))
     m.history.rehash(2 * m.history.capacity() + 1024);
 }
 

@@ -48,14 +48,14 @@ struct FlowAccumulators {
 // Adds one sample of the exit profile, the velocity field and the centre line,
 // over particles [begin, end) (one replica's range in a batch).
 template <class ExecSpace, class MemorySpace>
-void accumulate_flow(const ParticleViews<MemorySpace>& p, int begin, int end, const HopperProbe& probe,
-                     const FlowAccumulators<MemorySpace>& acc) {
+void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
+                     const HopperProbe& probe, const FlowAccumulators<MemorySpace>& acc) {
   auto x = p.x, v = p.v;
   auto flags = p.flags;
   const FlowAccumulators<MemorySpace> a = acc;
   const HopperProbe pr = probe;
   Kokkos::parallel_for(
-      "kdem::accumulate_flow", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+      "kdem::accumulate_flow", Kokkos::RangePolicy<ExecSpace>(space, begin, end), KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
         const double px = x(i, 0), py = x(i, 1);
         const double vx = v(i, 0), vy = v(i, 1), vz = v(i, 2);
@@ -89,15 +89,15 @@ void accumulate_flow(const ParticleViews<MemorySpace>& p, int begin, int end, co
 // width; the part of each sphere inside the box's height exactly), fixed point,
 // over particles [begin, end).
 template <class ExecSpace, class MemorySpace>
-long long opening_volume_fixed(const ParticleViews<MemorySpace>& p, int begin, int end,
-                               const HopperProbe& probe) {
+long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin,
+                               int end, const HopperProbe& probe) {
   auto x = p.x;
   auto radius = p.radius;
   auto flags = p.flags;
   const HopperProbe pr = probe;
   long long total = 0;
   Kokkos::parallel_reduce(
-      "kdem::opening_volume", Kokkos::RangePolicy<ExecSpace>(begin, end),
+      "kdem::opening_volume", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
       KOKKOS_LAMBDA(const int i, long long& sum) {
         if (flags(i) & kFrozen) return;
         const double dx = x(i, 0) - pr.xc;
@@ -171,7 +171,7 @@ KOKKOS_INLINE_FUNCTION int mobile_slab(const StressProbe& pr, std::uint32_t flag
 // Leaves this sample's per-slab mass and momentum in acc.moments. Only particles
 // [begin, end) and the pairs they own count (pairs never cross replicas).
 template <class ExecSpace, class MemorySpace>
-void accumulate_stress(const ParticleViews<MemorySpace>& p, int begin, int end,
+void accumulate_stress(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
                        const PairList<MemorySpace>& list, const StressProbe& probe,
                        const StressAccumulators<MemorySpace>& acc) {
   auto x = p.x, v = p.v;
@@ -188,7 +188,8 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, int begin, int end,
   // vertical extent inside each, so that a thin slab sees the force carried across
   // it (with the midpoint rule a 1 d slab would hold 0, 1 or 2 contacts per sphere).
   Kokkos::parallel_for(
-      "kdem::stress_contacts", Kokkos::RangePolicy<ExecSpace>(0, list.pairs), KOKKOS_LAMBDA(const int k) {
+      "kdem::stress_contacts", Kokkos::RangePolicy<ExecSpace>(space, 0, list.pairs),
+      KOKKOS_LAMBDA(const int k) {
         if (!touch(k)) return;
         const int i = owner(k), j = partner(k);
         if (i < begin || i >= end) return;
@@ -218,7 +219,7 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, int begin, int end,
       });
   // Pass 1: each slab's mass and momentum in this sample (mobile spheres, by centre).
   Kokkos::parallel_for(
-      "kdem::stress_moments", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+      "kdem::stress_moments", Kokkos::RangePolicy<ExecSpace>(space, begin, end), KOKKOS_LAMBDA(const int i) {
         const int s = mobile_slab(pr, flags(i), x(i, 1));
         if (s < 0) return;
         const double m = mass(i);
@@ -229,7 +230,7 @@ void accumulate_stress(const ParticleViews<MemorySpace>& p, int begin, int end,
   // Pass 2: velocity fluctuations about the slab's mean (the mean from the integer
   // sums of pass 1, so it too is independent of the thread count).
   Kokkos::parallel_for(
-      "kdem::stress_kinetic", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+      "kdem::stress_kinetic", Kokkos::RangePolicy<ExecSpace>(space, begin, end), KOKKOS_LAMBDA(const int i) {
         const int s = mobile_slab(pr, flags(i), x(i, 1));
         if (s < 0) return;
         const double m = mass(i);

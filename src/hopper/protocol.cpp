@@ -479,18 +479,19 @@ class HopperReplica {
     if (in_steady_window(frac, ds * dt_, h.steady_from, h.steady_to, h.steady_after)) {
       const auto [begin, end] = engine_->replica_range(r_);
       if (h.field_every > 0 && ds % h.field_every == 0) {
-        kernels::accumulate_flow<ExecSpace>(engine_->device_particles(), begin, end, probe_, acc_);
+        kernels::accumulate_flow<ExecSpace>(ExecSpace(), engine_->device_particles(), begin, end, probe_,
+                                            acc_);
         hp_.flow_samples += 1;
       }
       if (h.packing_every > 0 && ds % h.packing_every == 0) {
-        const long long vol =
-            kernels::opening_volume_fixed<ExecSpace>(engine_->device_particles(), begin, end, probe_);
+        const long long vol = kernels::opening_volume_fixed<ExecSpace>(
+            ExecSpace(), engine_->device_particles(), begin, end, probe_);
         hp_.pack_t.push_back(ds * dt_);
         hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale /
                                (h.opening * h.diameter * h.depth));
       }
       if (h.stress_every > 0 && ds % h.stress_every == 0) {
-        kernels::accumulate_stress<ExecSpace>(engine_->device_particles(), begin, end,
+        kernels::accumulate_stress<ExecSpace>(ExecSpace(), engine_->device_particles(), begin, end,
                                               engine_->device_pairs(), stress_probe_, stress_acc_);
         hp_.stress_surface.push_back(sample_surface(stress_probe_, stress_acc_));
         hp_.stress_samples += 1;

@@ -108,14 +108,14 @@ struct BuiltList {
 };
 
 BuiltList sort_and_build(const Views& p, double skin) {
-  const kdem::kernels::Box box = kdem::kernels::particle_bounds<Exec>(p);
+  const kdem::kernels::Box box = kdem::kernels::particle_bounds<Exec>(Exec(), p);
   const kdem::kernels::BinGrid grid = kdem::kernels::make_grid(box, 2 * 0.6 + skin, 1L << 16);
   kdem::kernels::BinStorage<Mem> bins;
-  kdem::kernels::bin_sort_order<Exec>(p, grid, bins);
+  kdem::kernels::bin_sort_order<Exec>(Exec(), p, grid, bins);
   BuiltList b;
   b.sorted.allocate(p.count, 0, true, "test::sorted::");
-  kdem::kernels::gather_particles<Exec>(p, b.sorted, bins.order, p.count);
-  kdem::kernels::build_pair_list<Exec>(b.sorted, grid, bins, skin, true, b.list);
+  kdem::kernels::gather_particles<Exec>(Exec(), p, b.sorted, bins.order, p.count);
+  kdem::kernels::build_pair_list<Exec>(Exec(), b.sorted, grid, bins, skin, true, b.list);
   return b;
 }
 
@@ -202,7 +202,7 @@ KDEM_BACKEND_TEST(RowSortSortsEveryRow) {
                                    offsets.data(), offsets.size()));
   Kokkos::deep_copy(d_entries, Kokkos::View<std::uint64_t*, Kokkos::HostSpace, Kokkos::MemoryUnmanaged>(
                                    entries.data(), entries.size()));
-  kdem::kernels::sort_rows<Exec>("test::sort_rows", d_offsets, d_entries, 500);
+  kdem::kernels::sort_rows<Exec>(Exec(), "test::sort_rows", d_offsets, d_entries, 500);
   const auto sorted = host_vector(d_entries, entries.size());
   for (int r = 0; r < 500; ++r) {
     std::vector<std::uint64_t> want(entries.begin() + offsets[r], entries.begin() + offsets[r + 1]);
@@ -236,15 +236,15 @@ KDEM_BACKEND_TEST(HistorySurvivesAReorder) {
   }
   Kokkos::deep_copy(first.list.shear, shear);
   kdem::kernels::HistoryMap<Exec, Mem> map(16);
-  kdem::kernels::save_history<Exec>(first.sorted, first.list, map);
+  kdem::kernels::save_history<Exec>(Exec(), first.sorted, first.list, map);
   EXPECT_EQ(map.size(), static_cast<std::uint32_t>(stored.size()));
   EXPECT_GT(map.capacity(), 16u) << "the save should have rehashed";
 
   Views flipped;
   flipped.allocate(n, 0, true, "test::flipped::");
-  kdem::kernels::gather_particles<Exec>(first.sorted, flipped, reverse_order(n), n);
+  kdem::kernels::gather_particles<Exec>(Exec(), first.sorted, flipped, reverse_order(n), n);
   BuiltList second = sort_and_build(flipped, skin);
-  kdem::kernels::restore_history<Exec>(second.sorted, second.list, map);
+  kdem::kernels::restore_history<Exec>(Exec(), second.sorted, second.list, map);
   const int pairs2 = second.list.pairs;
   EXPECT_EQ(pairs2, pairs) << "the same spheres have the same pairs";
   const auto id2 = host_vector(second.sorted.id, n);

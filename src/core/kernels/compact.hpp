@@ -15,13 +15,13 @@ namespace kernels {
 // `outlet`, every replica with an open outlet loses its mobile particles below it
 // (frozen ones always stay).
 template <class ExecSpace, class Scene, class MemorySpace>
-int keep_order(const ParticleViews<MemorySpace>& p, const Scene& scene, bool outlet,
+int keep_order(const ExecSpace& space, const ParticleViews<MemorySpace>& p, const Scene& scene, bool outlet,
                Kokkos::View<int*, MemorySpace> order) {
   auto x = p.x;
   auto flags = p.flags;
   int kept = 0;
   Kokkos::parallel_scan(
-      "kdem::outlet_compact", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      "kdem::outlet_compact", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
       KOKKOS_LAMBDA(const int i, int& update, const bool final) {
         const ReplicaParams& rp = scene(i);
         const bool below = outlet && rp.outlet && x(i, 1) < rp.outlet_below_y;

@@ -40,8 +40,9 @@ struct StepParams {
 // gather and the largest overlap / smaller radius in max_overlap_out (and per
 // replica through scene.record_overlap). Both partners are in one replica.
 template <class ExecSpace, class Variant, class Scene, class MemorySpace>
-void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list, const Scene& scene,
-                 const StepParams& step, Kokkos::View<double, MemorySpace> max_overlap_out) {
+void pair_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
+                 const PairList<MemorySpace>& list, const Scene& scene, const StepParams& step,
+                 Kokkos::View<double, MemorySpace> max_overlap_out) {
   auto x = p.x, v = p.v, omega = p.omega;
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
@@ -52,7 +53,7 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
   const double dt = step.dt;
   const bool update = step.update_history;
   Kokkos::parallel_reduce(
-      "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(0, list.pairs),
+      "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(space, 0, list.pairs),
       KOKKOS_LAMBDA(const int k, double& max_overlap) KDEM_INLINE_BODY {
         const int i = owner(k), j = partner(k);
         const ContactParams& contact = scene(i).contact;
@@ -103,8 +104,9 @@ void pair_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace
 // overlap / radius in max_overlap_out. A wall with history_column < 0 is
 // frictionless (its own compile-time variant of the law).
 template <class ExecSpace, class Variant, class Scene, class MemorySpace>
-void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list, const Scene& scene,
-                   const StepParams& step, Kokkos::View<double, MemorySpace> max_overlap_out) {
+void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
+                   const PairList<MemorySpace>& list, const Scene& scene, const StepParams& step,
+                   Kokkos::View<double, MemorySpace> max_overlap_out) {
   auto v = p.v, x = p.x, omega = p.omega, force = p.force, torque = p.torque;
   auto radius = p.radius, mass = p.mass;
   auto flags = p.flags;
@@ -115,7 +117,7 @@ void finish_forces(const ParticleViews<MemorySpace>& p, const PairList<MemorySpa
   auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   const StepParams st = step;
   Kokkos::parallel_reduce(
-      "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
       KOKKOS_LAMBDA(const int i, double& max_overlap) KDEM_INLINE_BODY {
         if (flags(i) & kFrozen) {  // LAMMPS fix freeze: no force, no torque, no motion
           for (int c = 0; c < 3; ++c) force(i, c) = 0.0;

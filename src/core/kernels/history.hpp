@@ -31,8 +31,8 @@ KOKKOS_INLINE_FUNCTION std::uint64_t pair_key(int id_a, int id_b) {
 // Stores every touching pair's shear (non-zero) in `map`. Grows the map and
 // retries when an insert fails (failed_insert()).
 template <class ExecSpace, class MemorySpace>
-void save_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
-                  HistoryMap<ExecSpace, MemorySpace>& map) {
+void save_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
+                  const PairList<MemorySpace>& list, HistoryMap<ExecSpace, MemorySpace>& map) {
   auto id = p.id;
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
@@ -41,7 +41,7 @@ void save_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpac
     map.clear();
     auto m = map;
     Kokkos::parallel_for(
-        "kdem::history_save", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+        "kdem::history_save", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
           for (int k = offsets(i); k < offsets(i + 1); ++k) {
             const double s0 = shear(k, 0), s1 = shear(k, 1), s2 = shear(k, 2);
             if (s0 == 0.0 && s1 == 0.0 && s2 == 0.0) continue;
@@ -63,15 +63,15 @@ void save_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpac
 // with a stored shear as touching so that a pair which separated during the
 // rebuild step still gets its shear reset.
 template <class ExecSpace, class MemorySpace>
-void restore_history(const ParticleViews<MemorySpace>& p, const PairList<MemorySpace>& list,
-                     const HistoryMap<ExecSpace, MemorySpace>& map) {
+void restore_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
+                     const PairList<MemorySpace>& list, const HistoryMap<ExecSpace, MemorySpace>& map) {
   auto id = p.id;
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
   auto touch = list.touch;
   auto m = map;
   Kokkos::parallel_for(
-      "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count), KOKKOS_LAMBDA(const int i) {
         for (int k = offsets(i); k < offsets(i + 1); ++k) {
           const int j = partner(k);
           const auto slot = m.find(pair_key(id(i), id(j)));
@@ -91,12 +91,12 @@ void restore_history(const ParticleViews<MemorySpace>& p, const PairList<MemoryS
 // Inserts (keys(k), values(k)) for k < n into `map` (cleared first); false when
 // the map ran out of room (the caller rehashes and calls again).
 template <class ExecSpace, class MemorySpace, class ValuesView>
-bool load_history(HistoryMap<ExecSpace, MemorySpace>& map, Kokkos::View<std::uint64_t*, MemorySpace> keys,
-                  ValuesView values, int n) {
+bool load_history(const ExecSpace& space, HistoryMap<ExecSpace, MemorySpace>& map,
+                  Kokkos::View<std::uint64_t*, MemorySpace> keys, ValuesView values, int n) {
   map.clear();
   auto m = map;
   Kokkos::parallel_for(
-      "kdem::history_load", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int k) {
+      "kdem::history_load", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int k) {
         Shear3 s;
         for (int c = 0; c < 3; ++c) s.s[c] = values(k, c);
         m.insert(keys(k), s);

@@ -18,8 +18,8 @@ namespace kernels {
 // The outlet is the particle's replica's (Scene: kernels/replicas.hpp); the status
 // is batch-wide.
 template <class ExecSpace, bool Rotation, class Scene, class MemorySpace>
-StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, const Scene& scene,
-                             Kokkos::View<double, MemorySpace> pair_overlap,
+StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemorySpace>& p, double dt,
+                             const Scene& scene, Kokkos::View<double, MemorySpace> pair_overlap,
                              Kokkos::View<double, MemorySpace> wall_overlap) {
   auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
   auto x_at_build = p.x_at_build;
@@ -27,7 +27,7 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, con
   auto flags = p.flags;
   StepStatus status;
   Kokkos::parallel_reduce(
-      "kdem::initial_integrate", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      "kdem::initial_integrate", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
       KOKKOS_LAMBDA(const int i, StepStatus& s) {
         if (i == 0) {
           const double o = pair_overlap() > wall_overlap() ? pair_overlap() : wall_overlap();
@@ -65,11 +65,11 @@ StepStatus initial_integrate(const ParticleViews<MemorySpace>& p, double dt, con
 // Rows [begin, end): every mobile particle's velocity and spin set to zero (the
 // hopper's settle_quench). Positions, forces and shear history are kept.
 template <class ExecSpace, class MemorySpace>
-void zero_motion(const ParticleViews<MemorySpace>& p, int begin, int end) {
+void zero_motion(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end) {
   auto v = p.v, omega = p.omega;
   auto flags = p.flags;
   Kokkos::parallel_for(
-      "kdem::zero_motion", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+      "kdem::zero_motion", Kokkos::RangePolicy<ExecSpace>(space, begin, end), KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
         for (int c = 0; c < 3; ++c) {
           v(i, c) = 0.0;

@@ -67,11 +67,11 @@ inline BinGrid make_grid(const Box& box, double min_width, long max_bins, int re
 }
 
 template <class ExecSpace, class MemorySpace>
-Box particle_bounds(const ParticleViews<MemorySpace>& p) {
+Box particle_bounds(const ExecSpace& space, const ParticleViews<MemorySpace>& p) {
   Box box;
   auto x = p.x;
   Kokkos::parallel_reduce(
-      "kdem::particle_bounds", Kokkos::RangePolicy<ExecSpace>(0, p.count),
+      "kdem::particle_bounds", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
       KOKKOS_LAMBDA(const int i, Box& b) {
         for (int d = 0; d < 3; ++d) {
           if (x(i, d) < b.lo[d]) b.lo[d] = x(i, d);
@@ -104,10 +104,10 @@ struct BinStorage {
 // Exclusive scan of `values` in place over [0, n]; values(n) is treated as 0 and
 // receives the total, which is returned.
 template <class ExecSpace, class View>
-int exclusive_scan_in_place(const char* label, View values, int n) {
+int exclusive_scan_in_place(const ExecSpace& space, const char* label, View values, int n) {
   int total = 0;
   Kokkos::parallel_scan(
-      label, Kokkos::RangePolicy<ExecSpace>(0, n + 1),
+      label, Kokkos::RangePolicy<ExecSpace>(space, 0, n + 1),
       KOKKOS_LAMBDA(const int i, int& update, const bool final) {
         const int c = i < n ? values(i) : 0;
         if (final) values(i) = update;
@@ -119,9 +119,9 @@ int exclusive_scan_in_place(const char* label, View values, int n) {
 
 // Insertion sort of each CSR row (rows are short: a few entries).
 template <class ExecSpace, class OffsetView, class EntryView>
-void sort_rows(const char* label, OffsetView offsets, EntryView entries, int rows) {
+void sort_rows(const ExecSpace& space, const char* label, OffsetView offsets, EntryView entries, int rows) {
   Kokkos::parallel_for(
-      label, Kokkos::RangePolicy<ExecSpace>(0, rows), KOKKOS_LAMBDA(const int r) {
+      label, Kokkos::RangePolicy<ExecSpace>(space, 0, rows), KOKKOS_LAMBDA(const int r) {
         const int b = offsets(r), e = offsets(r + 1);
         for (int a = b + 1; a < e; ++a) {
           const auto v = entries(a);
@@ -138,7 +138,8 @@ void sort_rows(const char* label, OffsetView offsets, EntryView entries, int row
 // Fills bins.order with the particle indices in cell order (ascending index within
 // a cell) and bins.offset with each cell's range in that order.
 template <class ExecSpace, class MemorySpace>
-void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, BinStorage<MemorySpace>& bins) {
+void bin_sort_order(const ExecSpace& space, const ParticleViews<MemorySpace>& p, const BinGrid& grid,
+                    BinStorage<MemorySpace>& bins) {
   const int n = p.count;
   const int nbins = grid.bins();
   bins.reserve(nbins, n);
@@ -148,37 +149,37 @@ void bin_sort_order(const ParticleViews<MemorySpace>& p, const BinGrid& grid, Bi
   auto count = bins.count, offset = bins.offset, cursor = bins.cursor, order = bins.order;
   Kokkos::deep_copy(Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
   Kokkos::parallel_for(
-      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+      "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         const int r = batch ? replica(i) : 0;
         Kokkos::atomic_add(&count(grid.key_of(r, x(i, 0), x(i, 1), x(i, 2))), 1);
       });
   Kokkos::parallel_for(
-      "kdem::bin_copy_count", Kokkos::RangePolicy<ExecSpace>(0, nbins),
+      "kdem::bin_copy_count", Kokkos::RangePolicy<ExecSpace>(space, 0, nbins),
       KOKKOS_LAMBDA(const int b) { offset(b) = count(b); });
-  exclusive_scan_in_place<ExecSpace>("kdem::bin_scan", offset, nbins);
+  exclusive_scan_in_place<ExecSpace>(space, "kdem::bin_scan", offset, nbins);
   Kokkos::parallel_for(
-      "kdem::bin_cursor", Kokkos::RangePolicy<ExecSpace>(0, nbins),
+      "kdem::bin_cursor", Kokkos::RangePolicy<ExecSpace>(space, 0, nbins),
       KOKKOS_LAMBDA(const int b) { cursor(b) = offset(b); });
   Kokkos::parallel_for(
-      "kdem::bin_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+      "kdem::bin_fill", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         const int r = batch ? replica(i) : 0;
         const int slot = Kokkos::atomic_fetch_add(&cursor(grid.key_of(r, x(i, 0), x(i, 1), x(i, 2))), 1);
         order(slot) = i;
       });
-  sort_rows<ExecSpace>("kdem::bin_sort_within", offset, order, nbins);
+  sort_rows<ExecSpace>(space, "kdem::bin_sort_within", offset, order, nbins);
 }
 
 // dst[k] = src[order[k]] for every per-particle field, k < n_new.
 template <class ExecSpace, class MemorySpace, class OrderView>
-void gather_particles(const ParticleViews<MemorySpace>& src, ParticleViews<MemorySpace>& dst, OrderView order,
-                      int n_new) {
+void gather_particles(const ExecSpace& space, const ParticleViews<MemorySpace>& src,
+                      ParticleViews<MemorySpace>& dst, OrderView order, int n_new) {
   const int hist_cols = src.wall_shear.extent(0) > 0 ? static_cast<int>(src.wall_shear.extent(1)) : 0;
   const bool has_torque = src.torque.extent(0) > 0;
   const bool batch = src.replica.extent(0) > 0;
   auto s = src;
   auto d = dst;
   Kokkos::parallel_for(
-      "kdem::gather_particles", Kokkos::RangePolicy<ExecSpace>(0, n_new), KOKKOS_LAMBDA(const int k) {
+      "kdem::gather_particles", Kokkos::RangePolicy<ExecSpace>(space, 0, n_new), KOKKOS_LAMBDA(const int k) {
         const int o = order(k);
         for (int c = 0; c < 3; ++c) {
           d.x(k, c) = s.x(o, c);
@@ -252,7 +253,7 @@ struct PairStencil {
 // per-particle gather list sorted by partner id. Grows the pair storage when
 // needed (only on list builds).
 template <class ExecSpace, class MemorySpace>
-void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
+void build_pair_list(const ExecSpace& space, const ParticleViews<MemorySpace>& p, const BinGrid& grid,
                      const BinStorage<MemorySpace>& bins, double skin, bool pair_friction,
                      PairList<MemorySpace>& list) {
   using int_view = Kokkos::View<int*, MemorySpace>;
@@ -275,12 +276,12 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   const PairStencil<MemorySpace> for_each_partner{x, radius, flags, p.replica, bin_offset, grid, skin};
 
   Kokkos::parallel_for(
-      "kdem::pair_count", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+      "kdem::pair_count", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         int c = 0;
         for_each_partner(i, [&](int) { ++c; });
         offsets(i) = c;
       });
-  const int pairs = exclusive_scan_in_place<ExecSpace>("kdem::pair_scan", offsets, n);
+  const int pairs = exclusive_scan_in_place<ExecSpace>(space, "kdem::pair_scan", offsets, n);
   if (list.pair_capacity() < pairs) {
     const int cap = pairs + pairs / 2 + 64;
     list.owner = int_view(alloc("kdem::pair_owner"), cap);
@@ -299,7 +300,7 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   auto partner = list.partner;
   auto touch = list.touch;
   Kokkos::parallel_for(
-      "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+      "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         int slot = offsets(i);
         for_each_partner(i, [&](int j) {
           owner(slot) = i;
@@ -314,35 +315,36 @@ void build_pair_list(const ParticleViews<MemorySpace>& p, const BinGrid& grid,
   auto g_cursor = list.gather_cursor;
   auto gather = list.gather;
   Kokkos::parallel_for(
-      "kdem::gather_init", Kokkos::RangePolicy<ExecSpace>(0, n + 1),
+      "kdem::gather_init", Kokkos::RangePolicy<ExecSpace>(space, 0, n + 1),
       KOKKOS_LAMBDA(const int i) { g_offsets(i) = i < n ? offsets(i + 1) - offsets(i) : 0; });
   Kokkos::parallel_for(
-      "kdem::gather_count", Kokkos::RangePolicy<ExecSpace>(0, pairs),
+      "kdem::gather_count", Kokkos::RangePolicy<ExecSpace>(space, 0, pairs),
       KOKKOS_LAMBDA(const int k) { Kokkos::atomic_add(&g_offsets(partner(k)), 1); });
-  exclusive_scan_in_place<ExecSpace>("kdem::gather_scan", g_offsets, n);
+  exclusive_scan_in_place<ExecSpace>(space, "kdem::gather_scan", g_offsets, n);
   Kokkos::parallel_for(
-      "kdem::gather_own", Kokkos::RangePolicy<ExecSpace>(0, n), KOKKOS_LAMBDA(const int i) {
+      "kdem::gather_own", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         int slot = g_offsets(i);
         for (int k = offsets(i); k < offsets(i + 1); ++k) gather(slot++) = gather_entry(id(partner(k)), k, 0);
         g_cursor(i) = slot;
       });
   Kokkos::parallel_for(
-      "kdem::gather_partner", Kokkos::RangePolicy<ExecSpace>(0, pairs), KOKKOS_LAMBDA(const int k) {
+      "kdem::gather_partner", Kokkos::RangePolicy<ExecSpace>(space, 0, pairs), KOKKOS_LAMBDA(const int k) {
         gather(Kokkos::atomic_fetch_add(&g_cursor(partner(k)), 1)) = gather_entry(id(owner(k)), k, 1);
       });
-  sort_rows<ExecSpace>("kdem::gather_sort", g_offsets, gather, n);
+  sort_rows<ExecSpace>(space, "kdem::gather_sort", g_offsets, gather, n);
   auto code = list.gather_code;
   Kokkos::parallel_for(
-      "kdem::gather_codes", Kokkos::RangePolicy<ExecSpace>(0, 2 * pairs),
+      "kdem::gather_codes", Kokkos::RangePolicy<ExecSpace>(space, 0, 2 * pairs),
       KOKKOS_LAMBDA(const int q) { code(q) = static_cast<int>(gather(q) & 0xffffffffu); });
 }
 
 // x_at_build = x: the reference for the skin/2 rebuild trigger.
 template <class ExecSpace, class MemorySpace>
-void mark_build_positions(const ParticleViews<MemorySpace>& p) {
+void mark_build_positions(const ExecSpace& space, const ParticleViews<MemorySpace>& p) {
   auto x = p.x, x_at_build = p.x_at_build;
   Kokkos::parallel_for(
-      "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::mark_build_position", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
+      KOKKOS_LAMBDA(const int i) {
         for (int c = 0; c < 3; ++c) x_at_build(i, c) = x(i, c);
       });
 }

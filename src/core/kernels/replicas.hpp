@@ -53,10 +53,10 @@ struct BatchScene {
 // begin(r) = the first particle of replica r after the replica-major bin sort
 // (r = 0..replicas; begin(replicas) is the end of the last one).
 template <class ExecSpace, class MemorySpace>
-void replica_begins(Kokkos::View<int*, MemorySpace> bin_offset, Kokkos::View<int*, MemorySpace> begin,
-                    int replicas, int cells_per_replica) {
+void replica_begins(const ExecSpace& space, Kokkos::View<int*, MemorySpace> bin_offset,
+                    Kokkos::View<int*, MemorySpace> begin, int replicas, int cells_per_replica) {
   Kokkos::parallel_for(
-      "kdem::replica_ranges", Kokkos::RangePolicy<ExecSpace>(0, replicas + 1),
+      "kdem::replica_ranges", Kokkos::RangePolicy<ExecSpace>(space, 0, replicas + 1),
       KOKKOS_LAMBDA(const int r) { begin(r) = bin_offset(r * cells_per_replica); });
 }
 

@@ -22,7 +22,7 @@ KOKKOS_INLINE_FUNCTION long long to_fixed(double v) {
 // Sum of value(i) for i < n: blocks of 256 summed in order on the device, block
 // sums in order on the host. Independent of the thread count.
 template <class ExecSpace, class MemorySpace, class Value>
-double deterministic_sum(const char* label, int n, const Value& value,
+double deterministic_sum(const ExecSpace& space, const char* label, int n, const Value& value,
                          Kokkos::View<double*, MemorySpace>& blocks) {
   constexpr int kBlock = 256;
   const int nb = (n + kBlock - 1) / kBlock;
@@ -31,7 +31,7 @@ double deterministic_sum(const char* label, int n, const Value& value,
         Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string("kdem::sum_blocks")), nb);
   auto b = blocks;
   Kokkos::parallel_for(
-      label, Kokkos::RangePolicy<ExecSpace>(0, nb), KOKKOS_LAMBDA(const int blk) {
+      label, Kokkos::RangePolicy<ExecSpace>(space, 0, nb), KOKKOS_LAMBDA(const int blk) {
         double s = 0.0;
         const int end = (blk + 1) * kBlock < n ? (blk + 1) * kBlock : n;
         for (int i = blk * kBlock; i < end; ++i) s += value(i);
@@ -53,8 +53,8 @@ double deterministic_sum(const char* label, int n, const Value& value,
 // (slots > 16 capacity + 2^20) are summed in memory order instead (still
 // independent of the thread count).
 template <class ExecSpace, class MemorySpace>
-double kinetic_energy_sum(const ParticleViews<MemorySpace>& p, int begin, int end, int id_offset, int slots,
-                          int capacity, Kokkos::View<double*, MemorySpace> by_id,
+double kinetic_energy_sum(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
+                          int id_offset, int slots, int capacity, Kokkos::View<double*, MemorySpace> by_id,
                           Kokkos::View<double*, MemorySpace>& sum_blocks) {
   auto v = p.v, w = p.omega;
   auto mass = p.mass, radius = p.radius;
@@ -62,7 +62,7 @@ double kinetic_energy_sum(const ParticleViews<MemorySpace>& p, int begin, int en
   auto id = p.id;
   if (static_cast<long>(slots) > 16L * capacity + (1L << 20)) {
     return deterministic_sum<ExecSpace>(
-        "kdem::kinetic_energy", end - begin,
+        space, "kdem::kinetic_energy", end - begin,
         KOKKOS_LAMBDA(const int k) {
           const int i = begin + k;
           if (flags(i) & kFrozen) return 0.0;
@@ -75,7 +75,8 @@ double kinetic_energy_sum(const ParticleViews<MemorySpace>& p, int begin, int en
   }
   Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(id_offset, id_offset + slots)), 0.0);
   Kokkos::parallel_for(
-      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(begin, end), KOKKOS_LAMBDA(const int i) {
+      "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
+      KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
         const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
         double e = 0.0;
@@ -83,7 +84,8 @@ double kinetic_energy_sum(const ParticleViews<MemorySpace>& p, int begin, int en
         by_id(id(i)) = 0.5 * e;
       });
   return deterministic_sum<ExecSpace>(
-      "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(id_offset + k); }, sum_blocks);
+      space, "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(id_offset + k); },
+      sum_blocks);
 }
 
 }  // namespace kernels
