@@ -1,0 +1,88 @@
+#!/usr/bin/env bash
+# Behaviour check for refactors: runs the same small study (16 replicas of a
+# tiny hopper: 4 openings x 2 wall frictions x 2 seeds, shared piles) with two
+# kdem binaries and compares every output: run.h5 and settled.h5 of each replica
+# and pile and study.h5 (h5diff), summary.json (all fields but timing and
+# memory), exponents.csv and fits.md (bytes). Exit 0 when all are the same.
+#   bash scripts/compare-outputs.sh OLD/kdem NEW/kdem
+set -euo pipefail
+[ $# -eq 2 ] || { echo "usage: $0 OLD_KDEM NEW_KDEM"; exit 2; }
+old=$(realpath "$1"); new=$(realpath "$2")
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+write_study() {
+  mkdir -p "$1"
+  cat > "$1/base.toml" <<'EOF'
+[run]
+dt = 1e-4
+seed = 7
+thermo_every = 1000000
+[hopper]
+width = 14.0
+height = 16.0
+depth = 1.2
+opening = 5.0
+fill = 400
+mu_wall = 0.3
+mu_side = 0.3
+settle_ke = 1e-9
+settle_max_time = 4.0
+clog_time = 5.0
+drain_max_time = 10.0
+sample_every = 500
+packing_every = 1000
+field_every = 50
+field_cell = 1.0
+field_height = 12.0
+[contact]
+kn = 2.0e5
+gamma_n = 50.0
+gamma_t = 0.0
+mu = 0.86
+[output]
+dir = "out"
+EOF
+  cat > "$1/study.toml" <<'EOF'
+[study]
+name = "compare"
+base = "base.toml"
+seeds = 2
+[scene.hopper]
+fill = 380
+settle_max_time = 3.0
+clog_time = 4.0
+drain_max_time = 6.0
+field_every = 100
+[sweep.hopper]
+opening = [4.0, 5.0, 6.0, 7.0]
+mu_wall = [0.0, 0.9]
+[output]
+dir = "S"
+EOF
+}
+for side in old new; do
+  write_study "$work/$side"
+  bin=$old; [ $side = new ] && bin=$new
+  (cd "$work/$side" && OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} "$bin" study study.toml > run.log 2>&1) ||
+    { echo "compare-outputs: the $side binary failed:"; tail -5 "$work/$side/run.log"; exit 1; }
+done
+bad=0
+cd "$work/old"
+while IFS= read -r f; do
+  h5diff "$work/old/$f" "$work/new/$f" > /dev/null 2>&1 || { echo "differs: $f"; bad=1; }
+done < <(find S -name '*.h5' | sort)
+while IFS= read -r f; do
+  /usr/bin/python3 - "$work/old/$f" "$work/new/$f" <<'PY' || { echo "differs: $f"; bad=1; }
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:])
+timing = ("wall_seconds", "particle_steps_per_second", "memory")
+for j in (a, b):
+    for k in [k for k in j if any(t in k for t in timing)]:
+        j.pop(k)
+sys.exit(0 if a == b else 1)
+PY
+done < <(find S -name summary.json | sort)
+for f in S/exponents.csv S/fits.md; do cmp -s "$work/old/$f" "$work/new/$f" || { echo "differs: $f"; bad=1; }; done
+n=$(find S -name run.h5 | wc -l)
+[ $bad -eq 0 ] && echo "compare-outputs: the same outputs ($n replicas, their piles and the study's analysis)"
+exit $bad
