@@ -8,40 +8,14 @@
 set -euo pipefail
 [ $# -eq 2 ] || { echo "usage: $0 OLD_KDEM NEW_KDEM"; exit 2; }
 old=$(realpath "$1"); new=$(realpath "$2")
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 write_study() {
   mkdir -p "$1"
-  cat > "$1/base.toml" <<'EOF'
-[run]
-dt = 1e-4
-seed = 7
-thermo_every = 1000000
-[hopper]
-width = 14.0
-height = 16.0
-depth = 1.2
-opening = 5.0
-fill = 400
-mu_wall = 0.3
-mu_side = 0.3
-settle_ke = 1e-9
-settle_max_time = 4.0
-clog_time = 5.0
-drain_max_time = 10.0
-sample_every = 500
-packing_every = 1000
-field_every = 50
-field_cell = 1.0
-field_height = 12.0
-[contact]
-kn = 2.0e5
-gamma_n = 50.0
-gamma_t = 0.0
-mu = 0.86
-[output]
-dir = "out"
-EOF
+  # The tests' tiny hopper (tests/tiny_hopper.hpp holds it as a raw string).
+  /usr/bin/python3 -c 'import re, sys; print(re.search(r"R\"\((.*?)\)\";", open(sys.argv[1]).read(), re.S).group(1), end="")' \
+    "$root/tests/tiny_hopper.hpp" > "$1/base.toml"
   cat > "$1/study.toml" <<'EOF'
 [study]
 name = "compare"
