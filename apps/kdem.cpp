@@ -85,40 +85,48 @@ bool unknown_subcommand(CLI::App& app, const std::vector<char*>& args) {
   return true;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  SplitArgs args = split_args(argc, argv);
-  CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
-  app.require_subcommand(1);
-  std::string scene_path, resume_dir, plot_dir;
-  std::vector<std::string> overrides;
-  auto* run = app.add_subcommand("run", "run a scene file (no file: the default reduced hopper)");
-  run->add_option("scene", scene_path, "scene file (TOML)");
-  run->add_option("--set", overrides, "override a scene key: section.key=value (repeatable)");
-  run->add_option("--resume", resume_dir, "continue the run whose checkpoint is in this output folder");
-  auto* plot = app.add_subcommand("plot", "write PNG figures of a hopper run's run.h5");
-  plot->add_option("out", plot_dir, "the run's output folder")->required();
-  std::string accuracy_path;
-  std::vector<std::string> accuracy_overrides;
-  auto* accuracy = app.add_subcommand(
-      "accuracy", "work-precision report: error and run time against dt (no file: the default study)");
-  accuracy->add_option("file", accuracy_path, "accuracy file (TOML with an [accuracy] section)");
-  accuracy->add_option("--set", accuracy_overrides, "override a key: section.key=value (repeatable)");
-  std::string study_path;
-  std::vector<std::string> study_overrides;
-  auto* study = app.add_subcommand("study", "run a sweep of hoppers (resumable) and fit the study's laws");
-  study->add_option("file", study_path, "study file (TOML: [study], [scene], [sweep], [output])")->required();
-  study->add_option(
-      "--set", study_overrides,
-      "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
+// What the command line asked for; the subcommand pointers say which one.
+struct CommandLine {
+  CLI::App* run = nullptr;
+  CLI::App* plot = nullptr;
+  CLI::App* accuracy = nullptr;
+  CLI::App* study = nullptr;
+  CLI::App* version = nullptr;
+  std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path;
+  std::vector<std::string> overrides, accuracy_overrides, study_overrides;
   bool study_plan = false;
-  study->add_flag("--plan", study_plan,
-                  "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
-  auto* version = app.add_subcommand("version", "print version, backend and threads");
-  if (unknown_subcommand(app, args.kdem)) return 2;
+};
+
+void add_subcommands(CLI::App& app, CommandLine& cl) {
+  app.require_subcommand(1);
+  cl.run = app.add_subcommand("run", "run a scene file (no file: the default reduced hopper)");
+  cl.run->add_option("scene", cl.scene_path, "scene file (TOML)");
+  cl.run->add_option("--set", cl.overrides, "override a scene key: section.key=value (repeatable)");
+  cl.run->add_option("--resume", cl.resume_dir, "continue the run whose checkpoint is in this output folder");
+  cl.plot = app.add_subcommand("plot", "write PNG figures of a hopper run's run.h5");
+  cl.plot->add_option("out", cl.plot_dir, "the run's output folder")->required();
+  cl.accuracy = app.add_subcommand(
+      "accuracy", "work-precision report: error and run time against dt (no file: the default study)");
+  cl.accuracy->add_option("file", cl.accuracy_path, "accuracy file (TOML with an [accuracy] section)");
+  cl.accuracy->add_option("--set", cl.accuracy_overrides, "override a key: section.key=value (repeatable)");
+  cl.study = app.add_subcommand("study", "run a sweep of hoppers (resumable) and fit the study's laws");
+  cl.study->add_option("file", cl.study_path, "study file (TOML: [study], [scene], [sweep], [output])")
+      ->required();
+  cl.study->add_option(
+      "--set", cl.study_overrides,
+      "override a key: study.*, sweep.section.key=[...], output.dir, or a base-scene section.key");
+  cl.study->add_flag(
+      "--plan", cl.study_plan,
+      "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
+  cl.version = app.add_subcommand("version", "print version, backend and threads");
+}
+
+// Parses kdem's arguments; returns the exit status when the process should stop
+// here (help printed: 0; bad input: 2), or -1 to go on.
+int parse_command_line(CLI::App& app, std::vector<char*>& args) {
+  if (unknown_subcommand(app, args)) return 2;
   try {
-    app.parse(static_cast<int>(args.kdem.size()), args.kdem.data());
+    app.parse(static_cast<int>(args.size()), args.data());
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
@@ -127,35 +135,39 @@ int main(int argc, char** argv) {
     app.exit(e);  // prints what was wrong
     return 2;     // bad input, like every other
   }
-  // Without a binding policy Kokkos warns at start; leave threads unbound unless
-  // the user chose otherwise (several kdem processes may share the cores).
-  setenv("OMP_PROC_BIND", "false", 0);
-  int kokkos_argc = static_cast<int>(args.kokkos.size());
-  Kokkos::ScopeGuard kokkos(kokkos_argc, args.kokkos.data());
+  return -1;
+}
+
+int run_scene_command(const CommandLine& cl) {
+  if (!cl.resume_dir.empty()) {
+    if (!cl.scene_path.empty() || !cl.overrides.empty())
+      throw kdem::InputError("--resume takes no scene or --set: the checkpoint holds the scene");
+    return kdem::run_hopper(kdem::scene_from_checkpoint(cl.resume_dir), true);
+  }
+  const kdem::Scene scene =
+      cl.scene_path.empty()
+          ? kdem::load_scene_text(kdem::kDefaultSceneToml, "<default hopper scene>", cl.overrides)
+          : kdem::load_scene(cl.scene_path, cl.overrides);
+  if (scene.hopper) return kdem::run_hopper(scene, false);
+  kdem::run_scene(scene);
+  return 0;
+}
+
+// Runs the chosen subcommand; kdem's error kinds become its exit statuses.
+int dispatch(const CommandLine& cl) {
   try {
-    if (*version) {
+    if (*cl.version) {
       const auto info = kdem::runtime_info();
       std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\n", info.kdem_version.c_str(),
                   info.backend.c_str(), info.kokkos_version.c_str(), info.threads);
       return 0;
     }
-    if (*plot) return run_plot(plot_dir);
-    if (*study && study_plan) return kdem::plan_study(kdem::load_study(study_path, study_overrides));
-    if (*study) return kdem::run_study(kdem::load_study(study_path, study_overrides));
-    if (*accuracy) return run_accuracy(accuracy_path, accuracy_overrides);
-    if (*run) {
-      if (!resume_dir.empty()) {
-        if (!scene_path.empty() || !overrides.empty())
-          throw kdem::InputError("--resume takes no scene or --set: the checkpoint holds the scene");
-        return kdem::run_hopper(kdem::scene_from_checkpoint(resume_dir), true);
-      }
-      const kdem::Scene scene =
-          scene_path.empty()
-              ? kdem::load_scene_text(kdem::kDefaultSceneToml, "<default hopper scene>", overrides)
-              : kdem::load_scene(scene_path, overrides);
-      if (scene.hopper) return kdem::run_hopper(scene, false);
-      kdem::run_scene(scene);
-    }
+    if (*cl.plot) return run_plot(cl.plot_dir);
+    if (*cl.study && cl.study_plan)
+      return kdem::plan_study(kdem::load_study(cl.study_path, cl.study_overrides));
+    if (*cl.study) return kdem::run_study(kdem::load_study(cl.study_path, cl.study_overrides));
+    if (*cl.accuracy) return run_accuracy(cl.accuracy_path, cl.accuracy_overrides);
+    if (*cl.run) return run_scene_command(cl);
   } catch (const kdem::InputError& e) {
     std::fprintf(stderr, "kdem: input error: %s\n", e.what());
     return 2;
@@ -167,4 +179,20 @@ int main(int argc, char** argv) {
     return 1;
   }
   return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  SplitArgs args = split_args(argc, argv);
+  CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
+  CommandLine cl;
+  add_subcommands(app, cl);
+  if (const int status = parse_command_line(app, args.kdem); status >= 0) return status;
+  // Without a binding policy Kokkos warns at start; leave threads unbound unless
+  // the user chose otherwise (several kdem processes may share the cores).
+  setenv("OMP_PROC_BIND", "false", 0);
+  int kokkos_argc = static_cast<int>(args.kokkos.size());
+  Kokkos::ScopeGuard kokkos(kokkos_argc, args.kokkos.data());
+  return dispatch(cl);
 }

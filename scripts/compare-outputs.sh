@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Behaviour check for refactors: runs the same small study (16 replicas of a
-# tiny hopper: 4 openings x 2 wall frictions x 2 seeds, shared piles) with two
+# Behaviour check for refactors: runs the same small study (16 replicas of the
+# tests' tiny hopper: 4 openings x 2 wall frictions x 2 seeds, shared piles) with two
 # kdem binaries and compares every output: run.h5 and settled.h5 of each replica
 # and pile and study.h5 (h5diff), summary.json (all fields but timing and
 # memory), exponents.csv and fits.md (bytes). Exit 0 when all are the same.
@@ -11,33 +11,21 @@ old=$(realpath "$1"); new=$(realpath "$2")
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+# The tests' tiny hopper and tiny study (tests/tiny_hopper.hpp holds both as raw
+# strings), run here with two seeds and a fourth opening (16 replicas).
+raw_string() {
+  /usr/bin/python3 -c 'import re, sys; print(re.search(sys.argv[2] + r" = R\"\((.*?)\)\";", open(sys.argv[1]).read(), re.S).group(1), end="")' \
+    "$root/tests/tiny_hopper.hpp" "$1"
+}
 write_study() {
   mkdir -p "$1"
-  # The tests' tiny hopper (tests/tiny_hopper.hpp holds it as a raw string).
-  /usr/bin/python3 -c 'import re, sys; print(re.search(r"R\"\((.*?)\)\";", open(sys.argv[1]).read(), re.S).group(1), end="")' \
-    "$root/tests/tiny_hopper.hpp" > "$1/base.toml"
-  cat > "$1/study.toml" <<'EOF'
-[study]
-name = "compare"
-base = "base.toml"
-seeds = 2
-[scene.hopper]
-fill = 380
-settle_max_time = 3.0
-clog_time = 4.0
-drain_max_time = 6.0
-field_every = 100
-[sweep.hopper]
-opening = [4.0, 5.0, 6.0, 7.0]
-mu_wall = [0.0, 0.9]
-[output]
-dir = "S"
-EOF
+  raw_string kTinyHopperScene > "$1/base.toml"
+  raw_string kTinyStudy > "$1/study.toml"
 }
 for side in old new; do
   write_study "$work/$side"
   bin=$old; [ $side = new ] && bin=$new
-  (cd "$work/$side" && OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} "$bin" study study.toml > run.log 2>&1) ||
+  (cd "$work/$side" && OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} "$bin" study study.toml --set study.seeds=2 --set "sweep.hopper.opening=[4.0, 5.0, 6.0, 7.0]" > run.log 2>&1) ||
     { echo "compare-outputs: the $side binary failed:"; tail -5 "$work/$side/run.log"; exit 1; }
 done
 bad=0

@@ -75,9 +75,22 @@ kdem_module(kdem_accuracy_spec HOST
   DEPS kdem_scene)
 target_include_directories(kdem_accuracy_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
 
+set(KDEM_CORE_SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp)
+set_property(GLOBAL PROPERTY KDEM_CORE_SOURCES ${KDEM_CORE_SOURCES})
 kdem_module(kdem_core DEVICE
-  SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp
+  SOURCES ${KDEM_CORE_SOURCES}
   DEPS kdem_scene PRIVATE_DEPS nlohmann_json::nlohmann_json)
+# The engine on another backend of the Kokkos build, kdem_core_<Backend>, for the
+# per-backend engine tests (tests/CMakeLists.txt). Never linked beside kdem_core:
+# both define kdem::Engine.
+function(kdem_core_for_backend backend)
+  get_property(core_sources GLOBAL PROPERTY KDEM_CORE_SOURCES)
+  list(TRANSFORM core_sources PREPEND ${PROJECT_SOURCE_DIR}/src/ OUTPUT_VARIABLE sources)
+  kdem_module(kdem_core_${backend} DEVICE
+    SOURCES ${sources}
+    DEPS kdem_scene PRIVATE_DEPS nlohmann_json::nlohmann_json)
+  target_compile_definitions(kdem_core_${backend} PUBLIC KDEM_EXECSPACE=Kokkos::${backend})
+endfunction()
 kdem_module(kdem_hopper DEVICE
   SOURCES hopper/fill.cpp hopper/checkpoint.cpp hopper/results.cpp hopper/protocol.cpp
   DEPS kdem_core kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)

@@ -7,6 +7,8 @@
 //  - per-replica wall and outlet changes mid-run;
 //  - retiring one replica mid-run leaves the others unaffected;
 //  - a failing replica is named in the error; a batch rejects mixed dt.
+// Built once per backend of the Kokkos build (test_replicas_<Backend>); the batch
+// of the first test must also be the same on every backend (Backends.*).
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -250,7 +252,15 @@ TEST(Replicas, EachReplicaEqualsItsSingleRun) {
   // Friction made a difference (the comparisons are not vacuous).
   EXPECT_NE(batch[0].kinetic.back(), batch[2].kinetic.back());
   // The child process of OneThreadGivesTheSameBatch: hand the batch back.
-  if (const char* out = std::getenv("KDEM_REPLICA_STATE_OUT")) write_text(out, serialize(batch));
+  if (const char* out = std::getenv("KDEM_REPLICA_STATE_OUT")) {
+    write_text(out, serialize(batch));
+  } else {
+#ifdef KDEM_TEST_BACKEND_STATE
+    // For Backends.ReplicaBatchSameOn*: this backend's batch, compared with the
+    // other backends' (tests/CMakeLists.txt).
+    write_text(KDEM_TEST_BACKEND_STATE, serialize(batch));
+#endif
+  }
 }
 
 // The same test on one thread, in a child process (Kokkos' thread count is fixed

@@ -21,27 +21,10 @@ namespace {
 using namespace kdem_test;
 using json = nlohmann::json;
 
-const char* kStudy = R"([study]
-name = "tiny"
-base = "base.toml"
-seeds = 1
-[scene.hopper]
-fill = 380
-settle_max_time = 3.0
-clog_time = 4.0
-drain_max_time = 6.0
-field_every = 100
-[sweep.hopper]
-opening = [4.0, 5.0, 6.5]
-mu_wall = [0.0, 0.9]
-[output]
-dir = "S"
-)";
-
 fs::path study_dir() {
   const fs::path dir = scratch_dir();
   write_text(dir / "base.toml", kTinyHopperScene);  // tests/tiny_hopper.hpp
-  write_text(dir / "study.toml", kStudy);
+  write_text(dir / "study.toml", kTinyStudy);       // tests/tiny_hopper.hpp
   return dir;
 }
 
@@ -237,7 +220,8 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
   // depends on edited in the base scene (which no override shows): the piles
   // settle again, and so their members drain again.
   write_text(dir / "study.toml",
-             std::string(kStudy).replace(std::string(kStudy).find("clog_time = 4.0"), 15, "clog_time = 4.5"));
+             std::string(kTinyStudy)
+                 .replace(std::string(kTinyStudy).find("clog_time = 4.0"), 15, "clog_time = 4.5"));
   std::string base = kTinyHopperScene;
   EXPECT_EQ(json::parse(read_text(dir / st.replicas[0].scene.output.dir / "replica.json"))["base_text"],
             base);

@@ -1,5 +1,7 @@
 // The tiny quasi-2D hopper scene shared by the hopper and stress tests (see the
-// comment at its use in tests/test_hopper.cpp).
+// comment at its use in tests/test_hopper.cpp), and the small study of it that
+// tests/test_study.cpp and scripts/compare-outputs.sh run (the script reads both
+// raw strings from this file).
 #pragma once
 
 namespace kdem_test {
@@ -36,6 +38,25 @@ mu = 0.86
 
 [output]
 dir = "out"
+)";
+
+// Six replicas (3 openings x 2 wall frictions, 1 seed) of the tiny hopper,
+// written beside it as base.toml.
+inline const char* const kTinyStudy = R"([study]
+name = "tiny"
+base = "base.toml"
+seeds = 1
+[scene.hopper]
+fill = 380
+settle_max_time = 3.0
+clog_time = 4.0
+drain_max_time = 6.0
+field_every = 100
+[sweep.hopper]
+opening = [4.0, 5.0, 6.5]
+mu_wall = [0.0, 0.9]
+[output]
+dir = "S"
 )";
 
 }  // namespace kdem_test

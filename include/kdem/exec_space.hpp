@@ -1,5 +1,6 @@
 // The execution and memory space kdem runs in: Kokkos' default of the build
-// (Serial, OpenMP, CUDA or HIP). Device-side code only.
+// (Serial, OpenMP, CUDA or HIP), or the one KDEM_EXECSPACE names (the engine
+// libraries the per-backend tests link, tests/CMakeLists.txt). Device-side code only.
 #pragma once
 
 #if defined(TOML_LIB_MAJOR) || defined(KDEM_HOST_ONLY)
@@ -10,7 +11,11 @@
 
 namespace kdem {
 
+#ifdef KDEM_EXECSPACE
+using ExecSpace = KDEM_EXECSPACE;
+#else
 using ExecSpace = Kokkos::DefaultExecutionSpace;
+#endif
 using MemSpace = ExecSpace::memory_space;
 
 }  // namespace kdem

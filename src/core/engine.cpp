@@ -332,7 +332,7 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   // way the kernels read the scene parameters.
   auto run = [&](auto variant) {
     if (batch()) {
-      Kokkos::deep_copy(m.replica_overlap, 0.0);
+      Kokkos::deep_copy(m.space, m.replica_overlap, 0.0);
       forces(variant, m.batch_scene());
     } else {
       forces(variant, kernels::OneScene{replica_params(reps_[0].options, false)});
@@ -446,7 +446,6 @@ std::pair<int, int> Engine::replica_range(int r) const {
 void Engine::quench(int r) {
   const auto [begin, end] = replica_range(r);
   kernels::zero_motion<ExecSpace>(impl_->space, impl_->p, begin, end);
-  Kokkos::fence();
 }
 
 namespace {

@@ -183,7 +183,7 @@ void accumulate_stress(const ExecSpace& space, const ParticleViews<MemorySpace>&
   const StressAccumulators<MemorySpace> a = acc;
   const StressProbe pr = probe;
   const double inv_volume = 1.0 / (pr.h * pr.area);
-  Kokkos::deep_copy(a.moments, 0LL);
+  Kokkos::deep_copy(space, a.moments, 0LL);
   // Contacts: the branch is split between the slabs it crosses in proportion to its
   // vertical extent inside each, so that a thin slab sees the force carried across
   // it (with the midpoint rule a 1 d slab would hold 0, 1 or 2 contacts per sphere).

@@ -147,7 +147,7 @@ void bin_sort_order(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
   auto replica = p.replica;
   const bool batch = replica.extent(0) > 0;
   auto count = bins.count, offset = bins.offset, cursor = bins.cursor, order = bins.order;
-  Kokkos::deep_copy(Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
+  Kokkos::deep_copy(space, Kokkos::subview(count, Kokkos::make_pair(0, nbins)), 0);
   Kokkos::parallel_for(
       "kdem::bin_count", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         const int r = batch ? replica(i) : 0;

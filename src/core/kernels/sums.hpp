@@ -73,7 +73,7 @@ double kinetic_energy_sum(const ExecSpace& space, const ParticleViews<MemorySpac
         },
         sum_blocks);
   }
-  Kokkos::deep_copy(Kokkos::subview(by_id, Kokkos::make_pair(id_offset, id_offset + slots)), 0.0);
+  Kokkos::deep_copy(space, Kokkos::subview(by_id, Kokkos::make_pair(id_offset, id_offset + slots)), 0.0);
   Kokkos::parallel_for(
       "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
       KOKKOS_LAMBDA(const int i) {
