@@ -27,6 +27,20 @@ find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
+# A CUDA Kokkos: CMAKE_CXX_COMPILER stays a host compiler and Kokkos' compile
+# launcher sends only the sources of targets that link Kokkos to nvcc (toml++
+# does not compile under nvcc; the host modules never link Kokkos). With the
+# Kokkos of `scripts/setup.sh --cuda` that is its kdem-nvcc (Debian's nvcc 11.8
+# and g++-11); with another CUDA Kokkos, its own nvcc_wrapper. Device code gets
+# no fused multiply-add, as host code gets -ffp-contract=off: the GPU then
+# computes what the CPU computes (docs/gpu.md).
+if(Kokkos_ENABLE_CUDA)
+  get_filename_component(KDEM_KOKKOS_PREFIX "${Kokkos_DIR}/../../.." ABSOLUTE)
+  if(EXISTS "${KDEM_KOKKOS_PREFIX}/bin/kdem-nvcc")
+    kokkos_compilation(GLOBAL COMPILER "${KDEM_KOKKOS_PREFIX}/bin/kdem-nvcc")
+  endif()
+  message(STATUS "kdem: CUDA build (Kokkos sources through nvcc, the others through ${CMAKE_CXX_COMPILER})")
+endif()
 
 add_library(kdem_warnings INTERFACE)
 target_compile_options(kdem_warnings INTERFACE -Wall -Wextra -Wshadow -Wno-unknown-pragmas)
@@ -34,6 +48,12 @@ target_compile_options(kdem_warnings INTERFACE -Wall -Wextra -Wshadow -Wno-unkno
 # portable builds (and the exact i<->j antisymmetry of contact terms holds by
 # construction).
 target_compile_options(kdem_warnings INTERFACE -ffp-contract=off)
+# Targets that link Kokkos (compiled by nvcc in a CUDA build) also link this:
+# no fused multiply-add in device code either.
+add_library(kdem_device_flags INTERFACE)
+if(Kokkos_ENABLE_CUDA)
+  target_compile_options(kdem_device_flags INTERFACE --fmad=false)
+endif()
 # GCC's straight-line (SLP) vectoriser packs pairs of the contact law's scalar
 # components into 2-wide vectors, paying shuffles and store-forwarding stalls; the
 # kernels run ~5% faster without it (measured on the bench hopper, same results to
@@ -41,13 +61,16 @@ target_compile_options(kdem_warnings INTERFACE -ffp-contract=off)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)
   target_compile_options(kdem_warnings INTERFACE -fno-tree-slp-vectorize)
 endif()
+set(KDEM_HOST_ARCH "portable")
 if(KDEM_NATIVE AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)
   include(CheckCXXCompilerFlag)
   check_cxx_compiler_flag(-march=native KDEM_HAS_MARCH_NATIVE)
   if(KDEM_HAS_MARCH_NATIVE)
     target_compile_options(kdem_warnings INTERFACE -march=native)
+    set(KDEM_HOST_ARCH "native")
   endif()
 endif()
+# What the host code was compiled for (runtime_info(), via build_config.hpp).
 if(KDEM_SANITIZE)
   target_compile_options(kdem_warnings INTERFACE -fsanitize=${KDEM_SANITIZE} -fno-omit-frame-pointer)
   target_link_options(kdem_warnings INTERFACE -fsanitize=${KDEM_SANITIZE})

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -158,8 +159,9 @@ int dispatch(const CommandLine& cl) {
   try {
     if (*cl.version) {
       const auto info = kdem::runtime_info();
-      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\n", info.kdem_version.c_str(),
-                  info.backend.c_str(), info.kokkos_version.c_str(), info.threads);
+      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\ndevice %s\narchitecture %s\n",
+                  info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
+                  info.device.c_str(), info.architecture.c_str());
       return 0;
     }
     if (*cl.plot) return run_plot(cl.plot_dir);
@@ -193,6 +195,15 @@ int main(int argc, char** argv) {
   // the user chose otherwise (several kdem processes may share the cores).
   setenv("OMP_PROC_BIND", "false", 0);
   int kokkos_argc = static_cast<int>(args.kokkos.size());
-  Kokkos::ScopeGuard kokkos(kokkos_argc, args.kokkos.data());
+  // A backend that cannot start (a CUDA build on a machine without a GPU) is an
+  // error that says which backend and why, not an uncaught exception.
+  std::optional<Kokkos::ScopeGuard> kokkos;
+  try {
+    kokkos.emplace(kokkos_argc, args.kokkos.data());
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "kdem: the %s backend of this build could not start: %s\n",
+                 Kokkos::DefaultExecutionSpace::name(), e.what());
+    return 1;
+  }
   return dispatch(cl);
 }

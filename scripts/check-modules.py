@@ -44,7 +44,13 @@ def owner_of_source(rel):
     return best[0] if best else None
 
 
-def owner_of_include(inc):
+# Generated into the build tree (cmake/build_config.hpp.in): any module may include it.
+GENERATED = {"build_config.hpp"}
+
+
+def owner_of_include(inc, module=None):
+    if inc in GENERATED:
+        return module
     if inc.startswith("kdem/"):
         name = inc[len("kdem/"):-len(".hpp")]
         for m, (headers, _, _) in MODULES.items():
@@ -69,7 +75,7 @@ def main():
             m = re.match(r'\s*#\s*include\s+"([^"]+)"', line)
             if not m:
                 continue
-            target = owner_of_include(m.group(1))
+            target = owner_of_include(m.group(1), module)
             if target is None:
                 bad.append(f"{rel}:{n}: includes \"{m.group(1)}\", which belongs to no module")
             elif target not in allowed:

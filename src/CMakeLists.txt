@@ -35,8 +35,7 @@ find_program(KDEM_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
 if(NOT KDEM_PYTHON)
   find_program(KDEM_PYTHON python3)
 endif()
-set_source_files_properties(io/scripts.cpp PROPERTIES COMPILE_DEFINITIONS
-  "KDEM_PYTHON=\"${KDEM_PYTHON}\";KDEM_SOURCE_TOOLS_DIR=\"${PROJECT_SOURCE_DIR}/tools\"")
+configure_file(${PROJECT_SOURCE_DIR}/cmake/build_config.hpp.in ${PROJECT_BINARY_DIR}/generated/build_config.hpp @ONLY)
 
 # kdem_module(NAME HOST|DEVICE SOURCES ... DEPS ... [PRIVATE_DEPS ...]): a static
 # library of a module. DEPS are the modules (and libraries) it exposes, PRIVATE_DEPS
@@ -44,13 +43,14 @@ set_source_files_properties(io/scripts.cpp PROPERTIES COMPILE_DEFINITIONS
 function(kdem_module name kind)
   cmake_parse_arguments(M "" "" "SOURCES;DEPS;PRIVATE_DEPS" ${ARGN})
   add_library(${name} STATIC ${M_SOURCES})
-  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/include PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/include
+                             PRIVATE ${PROJECT_SOURCE_DIR}/src ${PROJECT_BINARY_DIR}/generated)
   target_include_directories(${name} SYSTEM PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
   target_compile_definitions(${name} PRIVATE ${HDF5_C_DEFINITIONS} ${HDF5_DEFINITIONS})
   if(kind STREQUAL "HOST")
     target_compile_definitions(${name} PRIVATE KDEM_HOST_ONLY)
   else()
-    list(APPEND M_DEPS Kokkos::kokkos)
+    list(APPEND M_DEPS Kokkos::kokkos kdem_device_flags)
   endif()
   target_link_libraries(${name} PUBLIC ${M_DEPS} PRIVATE ${M_PRIVATE_DEPS} kdem_warnings)
 endfunction()
@@ -58,7 +58,6 @@ endfunction()
 kdem_module(kdem_io HOST
   SOURCES io/io.cpp io/h5.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
   DEPS ${HDF5_C_LIBRARIES})
-target_compile_definitions(kdem_io PUBLIC KDEM_VERSION="${PROJECT_VERSION}")
 kdem_module(kdem_scene HOST
   SOURCES scene/scene.cpp scene/stability.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
   DEPS kdem_io)

@@ -884,6 +884,11 @@ TEST(HopperH5, RunFileAgreesWithSummary) {
   EXPECT_EQ(f.attr_double("/packing", "mean"), s["packing_fraction_outlet"].get<double>());
   EXPECT_EQ(f.attr_int("/", "threads"), s["threads"].get<std::int64_t>());
   EXPECT_EQ(f.attr_string("/", "backend"), s["backend"].get<std::string>());
+  // The device it ran on and what the binary was compiled for, in both.
+  EXPECT_EQ(f.attr_string("/", "device"), s["device"].get<std::string>());
+  EXPECT_FALSE(s["device"].get<std::string>().empty());
+  EXPECT_EQ(f.attr_string("/", "architecture"), s["architecture"].get<std::string>());
+  EXPECT_EQ(s["architecture"].get<std::string>().rfind("host ", 0), 0u) << s["architecture"];
   // The overrides are what ran.
   EXPECT_EQ(f.attr_double("/parameters", "mu_wall"), 0.45);
   EXPECT_EQ(s["mu_wall"].get<double>(), 0.45);
@@ -1475,6 +1480,9 @@ TEST_F(HopperBadInput, CommandLineHelpAndUnknownWords) {
   const auto threads = kdem_cmd(dir, "version --kokkos-threads=1", 2, 60);
   EXPECT_EQ(threads.exit_code, 0) << threads.output;
   EXPECT_NE(threads.output.find("threads 1"), std::string::npos) << threads.output;
+  // `kdem version` names the backend, the device and what the binary was built for.
+  for (const char* line : {"\nbackend ", "\ndevice ", "\narchitecture host "})
+    EXPECT_NE(threads.output.find(line), std::string::npos) << line << " missing in:\n" << threads.output;
 }
 
 }  // namespace

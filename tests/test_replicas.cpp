@@ -255,10 +255,12 @@ TEST(Replicas, EachReplicaEqualsItsSingleRun) {
   if (const char* out = std::getenv("KDEM_REPLICA_STATE_OUT")) {
     write_text(out, serialize(batch));
   } else {
-#ifdef KDEM_TEST_BACKEND_STATE
+#ifdef KDEM_TEST_BACKEND_NAME
     // For Backends.ReplicaBatchSameOn*: this backend's batch, compared with the
     // other backends' (tests/CMakeLists.txt).
-    write_text(KDEM_TEST_BACKEND_STATE, serialize(batch));
+#define KDEM_STRINGIZE2(x) #x
+#define KDEM_STRINGIZE(x) KDEM_STRINGIZE2(x)
+    write_text(KDEM_BACKEND_STATE_DIR "/" KDEM_STRINGIZE(KDEM_TEST_BACKEND_NAME) ".txt", serialize(batch));
 #endif
   }
 }

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "kdem/io.hpp"
+#include "test_config.hpp"  // generated: KDEM_BINARY, KDEM_LMP, KDEM_BACKEND_STATE_DIR
 
 namespace kdem_test {
 

@@ -1,5 +1,6 @@
 // What a run was built and run with: kdem's version, the Kokkos backend and
-// version, and the threads (plain data, for outputs; filled by runtime_info()).
+// version, the threads, the device it ran on and the architectures the binary
+// was compiled for (plain data, for outputs; filled by runtime_info()).
 #pragma once
 
 #include <string>
@@ -11,6 +12,8 @@ struct RuntimeInfo {
   std::string backend;
   std::string kokkos_version;
   int threads = 1;
+  std::string device;        // the GPU's name and compute capability, or the CPU's model name
+  std::string architecture;  // host: native or portable; device: the Kokkos GPU architecture
 };
 
 }  // namespace kdem

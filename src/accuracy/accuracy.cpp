@@ -568,10 +568,9 @@ void write_accuracy_md(const fs::path& out, const AccuracyConfig& config, const 
 void write_accuracy_json(const fs::path& out, const AccuracyConfig& config, const AccuracyReport& report) {
   const ContactParams& c = config.scene.contact;
   const RuntimeInfo info = runtime_info();
-  nlohmann::json j = {{"kdem_version", info.kdem_version},
-                      {"backend", info.backend},
-                      {"kokkos_version", info.kokkos_version},
-                      {"threads", info.threads}};
+  nlohmann::json j = {
+      {"kdem_version", info.kdem_version}, {"backend", info.backend}, {"kokkos_version", info.kokkos_version},
+      {"threads", info.threads},           {"device", info.device},   {"architecture", info.architecture}};
   j["kind"] = "accuracy";
   j["source"] = config.scene.source;
   j["precision"] = {"double"};

@@ -3,8 +3,12 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
+#include <string>
+#include <type_traits>
 
+#include "build_config.hpp"  // KDEM_VERSION, KDEM_HOST_ARCH
 #include "core/run_summary.hpp"
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
@@ -12,13 +16,70 @@
 #include "kdem/progress.hpp"
 #include "kdem/stability.hpp"
 
-#ifndef KDEM_VERSION
-#define KDEM_VERSION "0.0.0"
-#endif
-
 namespace fs = std::filesystem;
 
 namespace kdem {
+
+namespace {
+
+// The first "model name" of /proc/cpuinfo (empty where there is none).
+std::string cpu_model_name() {
+  std::ifstream in("/proc/cpuinfo");
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("model name", 0) == 0) {
+      const std::size_t colon = line.find(':');
+      if (colon != std::string::npos && colon + 2 <= line.size()) return line.substr(colon + 2);
+    }
+  return "";
+}
+
+// The device the execution space runs on: a GPU's name and compute capability,
+// else the CPU's model name.
+std::string device_name() {
+#if defined(KOKKOS_ENABLE_CUDA)
+  if (std::is_same<ExecSpace, Kokkos::Cuda>::value) {
+    int id = 0;
+    cudaDeviceProp prop;
+    if (cudaGetDevice(&id) == cudaSuccess && cudaGetDeviceProperties(&prop, id) == cudaSuccess)
+      return std::string(prop.name) + " (compute capability " + std::to_string(prop.major) + "." +
+             std::to_string(prop.minor) + ")";
+    return "CUDA device (properties unavailable)";
+  }
+#elif defined(KOKKOS_ENABLE_HIP)
+  if (std::is_same<ExecSpace, Kokkos::Experimental::HIP>::value) {
+    int id = 0;
+    hipDeviceProp_t prop;
+    if (hipGetDevice(&id) == hipSuccess && hipGetDeviceProperties(&prop, id) == hipSuccess)
+      return std::string(prop.name) + " (" + prop.gcnArchName + ")";
+    return "HIP device (properties unavailable)";
+  }
+#endif
+  const std::string cpu = cpu_model_name();
+  return cpu.empty() ? "host CPU" : cpu;
+}
+
+// The GPU architecture Kokkos compiled device code for (Kokkos 3.4 and 4.x names).
+const char* kokkos_gpu_arch() {
+#if defined(KOKKOS_ARCH_HOPPER90)
+  return "HOPPER90 (sm_90)";
+#elif defined(KOKKOS_ARCH_ADA89)
+  return "ADA89 (sm_89)";
+#elif defined(KOKKOS_ARCH_AMPERE86)
+  return "AMPERE86 (sm_86)";
+#elif defined(KOKKOS_ARCH_AMPERE80)
+  return "AMPERE80 (sm_80)";
+#elif defined(KOKKOS_ARCH_TURING75)
+  return "TURING75 (sm_75)";
+#elif defined(KOKKOS_ARCH_VOLTA70)
+  return "VOLTA70 (sm_70)";
+#elif defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP)
+  return "the Kokkos default GPU architecture";
+#else
+  return nullptr;
+#endif
+}
+
+}  // namespace
 
 RuntimeInfo runtime_info() {
   RuntimeInfo info;
@@ -26,6 +87,9 @@ RuntimeInfo runtime_info() {
   info.backend = ExecSpace::name();
   info.kokkos_version = compat::kokkos_version_string();
   info.threads = compat::concurrency<ExecSpace>();
+  info.device = device_name();
+  info.architecture = std::string("host ") + KDEM_HOST_ARCH;
+  if (const char* gpu = kokkos_gpu_arch()) info.architecture += std::string(", device ") + gpu;
   return info;
 }
 
@@ -59,6 +123,8 @@ nlohmann::json summary_header(const RuntimeInfo& info, const Scene& scene, const
   j["backend"] = info.backend;
   j["kokkos_version"] = info.kokkos_version;
   j["threads"] = info.threads;
+  j["device"] = info.device;
+  j["architecture"] = info.architecture;
   j["scene"] = scene.source;
   j["kind"] = kind;
   j["seed"] = scene.run.seed;

@@ -143,6 +143,8 @@ void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& in
   f.attr("/", "backend", info.backend);
   f.attr("/", "kokkos_version", info.kokkos_version);
   f.attr("/", "threads", static_cast<std::int64_t>(info.threads));
+  f.attr("/", "device", info.device);
+  f.attr("/", "architecture", info.architecture);
   f.attr("/", "scene", scene.source);
   f.attr("/", "units", std::string("reduced: length d (sphere diameter), mass m, time tau = sqrt(d/g)"));
   f.attr("/", "end_reason", hp.end_reason);

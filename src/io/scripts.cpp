@@ -7,12 +7,7 @@
 #include <cstdlib>
 #include <system_error>
 
-#ifndef KDEM_SOURCE_TOOLS_DIR
-#define KDEM_SOURCE_TOOLS_DIR ""
-#endif
-#ifndef KDEM_PYTHON
-#define KDEM_PYTHON "python3"
-#endif
+#include "build_config.hpp"  // KDEM_PYTHON, KDEM_SOURCE_TOOLS_DIR
 
 namespace kdem {
 

@@ -144,6 +144,8 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   j["share_settle"] = st.share_settle;
   j["backend"] = info.backend;
   j["threads"] = info.threads;
+  j["device"] = info.device;
+  j["architecture"] = info.architecture;
   j["calibration"] = {{"particles", cal.particles},
                       {"steps", cal.steps},
                       {"seconds", cal.seconds},

@@ -677,6 +677,8 @@ void write_study_json(const Study& st, const fs::path& out, const StudyAnalysis&
   }
   j["backend"] = info.backend;
   j["threads"] = info.threads;
+  j["device"] = info.device;
+  j["architecture"] = info.architecture;
   nlohmann::json ser = nlohmann::json::array();
   for (const std::string& sk : a.series_order) {
     const Series& s = a.series.at(sk);

@@ -96,7 +96,7 @@ void pair_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
         if (ratio > max_overlap) max_overlap = ratio;
         scene.record_overlap(i, ratio);
       },
-      Kokkos::Max<double>(max_overlap_out));
+      Kokkos::Max<double, MemorySpace>(max_overlap_out));
 }
 
 // Per particle: the sum of its contacts in partner-id order, gravity, walls,
@@ -210,7 +210,7 @@ void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
           }
         }
       },
-      Kokkos::Max<double>(max_overlap_out));
+      Kokkos::Max<double, MemorySpace>(max_overlap_out));
 }
 
 }  // namespace kernels
