@@ -40,6 +40,11 @@ add_test(NAME Format.SourcesMatchClangFormat COMMAND bash ${PROJECT_SOURCE_DIR}/
 # `cmake --install` rules: the installed binary finds the installed plotting scripts.
 add_test(NAME Install.PlotScriptsBesideTheBinary
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/install_check.sh ${PROJECT_BINARY_DIR} ${PROJECT_SOURCE_DIR})
+# scripts/compare-backends.sh and compare_runs.py (the CPU-against-GPU check of
+# docs/gpu.md): the same on 1 and 2 threads, and a changed value is found.
+add_test(NAME Tools.CompareBackendsSameOnOneAndTwoThreads
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/compare_runs_check.sh $<TARGET_FILE:kdem> ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+set_tests_properties(Tools.CompareBackendsSameOnOneAndTwoThreads PROPERTIES TIMEOUT 600)
 # The module rule (docs/architecture.md): every include stays within a module and
 # the modules it links.
 add_test(NAME Architecture.ModulesIncludeOnlyWhatTheyLink COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-modules.py)

@@ -1198,7 +1198,7 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   EXPECT_GT(w / beverloo, 0.2);
   EXPECT_LT(w / beverloo, 2.0);
   // In g/s with the default steel spheres.
-  const kdem::PhysicalConfig steel;
+  const kdem::PhysicalConfig steel{};
   EXPECT_NEAR(s["flow_rate_g_per_s"].get<double>(), kdem::rate_g_per_s(w, steel),
               1e-12 * kdem::rate_g_per_s(w, steel));
   EXPECT_NEAR(s["flow_rate_err_g_per_s"].get<double>(),

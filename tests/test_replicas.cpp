@@ -257,10 +257,14 @@ TEST(Replicas, EachReplicaEqualsItsSingleRun) {
   } else {
 #ifdef KDEM_TEST_BACKEND_NAME
     // For Backends.ReplicaBatchSameOn*: this backend's batch, compared with the
-    // other backends' (tests/CMakeLists.txt).
+    // other backends' (tests/CMakeLists.txt), in KDEM_TEST_STATE_DIR where set
+    // (scripts/device-check.sh runs the binary away from its build tree).
 #define KDEM_STRINGIZE2(x) #x
 #define KDEM_STRINGIZE(x) KDEM_STRINGIZE2(x)
-    write_text(KDEM_BACKEND_STATE_DIR "/" KDEM_STRINGIZE(KDEM_TEST_BACKEND_NAME) ".txt", serialize(batch));
+    const char* dir = std::getenv("KDEM_TEST_STATE_DIR");
+    write_text(
+        std::string(dir ? dir : KDEM_BACKEND_STATE_DIR) + "/" KDEM_STRINGIZE(KDEM_TEST_BACKEND_NAME) ".txt",
+        serialize(batch));
 #endif
   }
 }
@@ -293,6 +297,48 @@ TEST(Replicas, RetiringOneLeavesTheOthersBitIdentical) {
   EXPECT_EQ(batch[1].count, 0);
   EXPECT_EQ(batch[1].state.size(), 0u);
   EXPECT_EQ(batch[1].kinetic.back(), 0.0);
+}
+
+// Each replica continued from a saved single-run state (as a study's drains from
+// shared piles are): a batch restored with restore_replicas equals each state
+// restored alone, bit for bit, and every replica keeps its own step count.
+TEST(Replicas, ABatchRestoredFromStatesEqualsEachStateRestoredAlone) {
+  const std::vector<Scenario> scenarios = {frictional(), frictionless(), draining()};
+  std::vector<kdem::EngineState> states;
+  const int before[3] = {700, 400, 900};  // different steps, as piles settle for different times
+  for (std::size_t r = 0; r < scenarios.size(); ++r) {
+    kdem::Engine e(scenarios[r].options, scenarios[r].particles, scenarios[r].frozen);
+    for (int k = 0; k < before[r]; ++k) e.step();
+    states.push_back(e.save_state());
+  }
+  EXPECT_FALSE(states[0].pair_a.empty()) << "the frictional state carries pair shear history";
+  const int steps = 1500;
+  std::vector<kdem::ReplicaSpec> specs;
+  for (std::size_t r = 0; r < scenarios.size(); ++r)
+    specs.push_back({scenarios[r].options, states[r].particles, scenarios[r].frozen});
+  kdem::Engine batch(specs);
+  batch.restore_replicas(states);
+  for (int k = 0; k < steps; ++k) batch.step();
+  EXPECT_EQ(batch.current_step(), steps);
+  for (std::size_t r = 0; r < scenarios.size(); ++r) {
+    kdem::Engine single(scenarios[r].options, states[r].particles, scenarios[r].frozen);
+    single.restore_state(states[r]);
+    for (int k = 0; k < steps; ++k) single.step();
+    EXPECT_EQ(single.current_step(), before[r] + steps);
+    Result a, b;
+    a.state = sorted_by_id(batch.snapshot(static_cast<int>(r)));
+    a.count = batch.particle_count(static_cast<int>(r));
+    a.kinetic = {batch.kinetic_energy(static_cast<int>(r))};
+    b.state = sorted_by_id(single.snapshot(0));
+    b.count = single.total_particles();
+    b.kinetic = {single.kinetic_energy(0)};
+    expect_same(a, b, "replica " + std::to_string(r));
+  }
+  // A state that is not the replica's is refused.
+  std::vector<kdem::EngineState> wrong = states;
+  std::swap(wrong[0], wrong[1]);
+  kdem::Engine other(specs);
+  EXPECT_THROW(other.restore_replicas(wrong), std::runtime_error);
 }
 
 TEST(Replicas, RetiringBeforeTheFirstStepAndRetiredQueries) {

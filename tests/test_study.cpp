@@ -127,6 +127,12 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
     EXPECT_EQ(cells[4], "1");
   }
 
+  // The 6 drains of the 2 shared piles ran as one batch (docs/study.md "Execution").
+  const json ex = json::parse(read_text(out / "execution.json"));
+  ASSERT_EQ(ex["batches"].size(), 1u) << ex.dump();
+  EXPECT_EQ(ex["batches"][0]["replicas"], 6);
+  EXPECT_EQ(ex["replicas_alone"], 0);
+
   // A replica is a single `kdem run` of its scene: run one alone and compare.
   const kdem::Study st = kdem::load_study((dir / "study.toml").string(), {});
   const auto& rep = st.replicas[4];  // mu_wall 0.9, opening 5

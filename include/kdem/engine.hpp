@@ -103,6 +103,16 @@ class Engine {
   // Single runs only (a batch throws std::logic_error).
   EngineState save_state() const;
   void restore_state(const EngineState& state);
+  // A batch's start from one single-run state per replica (instead of setup()),
+  // each replica then continuing as its single run from restore_state(states[r])
+  // would, bit for bit. The states' particles must be the ones the replicas were
+  // made with, in the same order. The engine's step starts at 0: each replica's
+  // own step is its state's step plus current_step().
+  void restore_replicas(const std::vector<EngineState>& states);
+  // The execution-space instance every kernel of this engine runs on; callers
+  // that launch kernels on the engine's views (the hopper's measurements) use it
+  // too, so their work is ordered after the step's without a fence.
+  const ExecSpace& execution_space() const;
   const ParticleViews<MemSpace>& device_particles() const;
   // The neighbour list; after step() its force terms are those of the current
   // positions (valid where touch is 1), for measurements such as the stress.

@@ -17,6 +17,8 @@ class Progress {
   void set_phase(const std::string& phase) { phase_ = phase; }
   void finish();
   bool wants_update(std::int64_t step) const;
+  // The step the run starts from (a resumed run's): the rate counts from it.
+  void begin_at(std::int64_t step) { last_step_ = step; }
 
  private:
   std::string phase_;

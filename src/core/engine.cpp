@@ -386,6 +386,7 @@ void Engine::step() {
   compute_forces(/*update_history=*/true, /*integrate=*/true);
 }
 
+const ExecSpace& Engine::execution_space() const { return impl_->space; }
 const ParticleViews<MemSpace>& Engine::device_particles() const { return impl_->p; }
 
 const PairList<MemSpace>& Engine::device_pairs() const { return impl_->list; }

@@ -1,6 +1,7 @@
 // Engine::save_state / restore_state: the whole state of a single run on the
 // host (particles, forces, wall shear, the touching pairs' shear by id), and
-// back, with the history map reloaded (rehash and retry when it is full).
+// back, with the history map reloaded (rehash and retry when it is full);
+// restore_replicas: one such state per replica of a batch.
 #include <algorithm>
 #include <map>
 
@@ -58,33 +59,53 @@ EngineState Engine::save_state() const {
   return st;
 }
 
+namespace {
+// Host mirrors of the per-particle state that a restore sets.
+template <class Particles>
+struct StateMirrors {
+  explicit StateMirrors(const Particles& p)
+      : force(Kokkos::create_mirror_view(p.force)),
+        torque(Kokkos::create_mirror_view(p.torque)),
+        flags(Kokkos::create_mirror_view(p.flags)),
+        wall_shear(Kokkos::create_mirror_view(p.wall_shear)) {
+    Kokkos::deep_copy(wall_shear, 0.0);  // columns a replica does not use stay zero
+  }
+  // The state's particles into rows [begin, begin + its count).
+  void fill(const EngineState& st, int begin, bool rotation) {
+    for (std::size_t k = 0; k < st.particles.size(); ++k) {
+      const int i = begin + static_cast<int>(k);
+      for (int c = 0; c < 3; ++c) {
+        force(i, c) = st.force[k][c];
+        if (rotation) torque(i, c) = st.torque[k][c];
+      }
+      flags(i) = st.flags[k];
+      for (int c = 0; c < st.wall_columns; ++c) wall_shear(i, c) = st.wall_shear[k * st.wall_columns + c];
+    }
+  }
+  void upload(const Particles& p) const {
+    Kokkos::deep_copy(p.force, force);
+    Kokkos::deep_copy(p.torque, torque);
+    Kokkos::deep_copy(p.flags, flags);
+    Kokkos::deep_copy(p.wall_shear, wall_shear);
+  }
+  typename decltype(Particles::force)::HostMirror force;
+  typename decltype(Particles::torque)::HostMirror torque;
+  typename decltype(Particles::flags)::HostMirror flags;
+  typename decltype(Particles::wall_shear)::HostMirror wall_shear;
+};
+}  // namespace
+
 void Engine::restore_state(const EngineState& st) {
-  if (batch()) throw std::logic_error("Engine::restore_state: checkpoints of a batch are not supported");
-  auto& m = *impl_;
-  auto& p = m.p;
+  if (batch()) throw std::logic_error("Engine::restore_state: a batch restores with restore_replicas");
+  auto& p = impl_->p;
   const int n = static_cast<int>(st.particles.size());
   if (n != p.count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
     throw std::runtime_error("checkpoint does not match the engine (particle count or walls differ)");
-  auto force = Kokkos::create_mirror_view(p.force);
-  auto torque = Kokkos::create_mirror_view(p.torque);
-  auto flags = Kokkos::create_mirror_view(p.flags);
-  auto wall_shear = Kokkos::create_mirror_view(p.wall_shear);
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      force(i, c) = st.force[i][c];
-      if (features_.rotation) torque(i, c) = st.torque[i][c];
-    }
-    flags(i) = st.flags[i];
-    for (int c = 0; c < st.wall_columns; ++c)
-      wall_shear(i, c) = st.wall_shear[static_cast<std::size_t>(i) * st.wall_columns + c];
-  }
-  Kokkos::deep_copy(p.force, force);
-  Kokkos::deep_copy(p.torque, torque);
-  Kokkos::deep_copy(p.flags, flags);
-  Kokkos::deep_copy(p.wall_shear, wall_shear);
+  StateMirrors<ParticleViews<MemSpace>> rows(p);
+  rows.fill(st, 0, features_.rotation);
+  rows.upload(p);
   // Pair history into the map, then a list build that reads it back.
-  const int np = static_cast<int>(st.pair_a.size());
-  if (!features_.pair_friction && np > 0)
+  if (!features_.pair_friction && !st.pair_a.empty())
     throw std::runtime_error("checkpoint has pair shear history but the scene's pairs are frictionless");
   if (features_.pair_friction) load_history_map(st);
   step_ = st.step;
@@ -93,6 +114,42 @@ void Engine::restore_state(const EngineState& st) {
   stats_.list_builds = st.list_builds;
   stats_.particles_removed = st.particles_removed;
   reps_[0].removed = st.particles_removed;
+  setup_done_ = true;
+}
+
+void Engine::restore_replicas(const std::vector<EngineState>& states) {
+  if (states.size() != reps_.size())
+    throw std::invalid_argument("Engine::restore_replicas: " + std::to_string(states.size()) +
+                                " states for " + std::to_string(reps_.size()) + " replicas");
+  if (setup_done_) throw std::logic_error("Engine::restore_replicas: only before the first step");
+  auto& p = impl_->p;
+  StateMirrors<ParticleViews<MemSpace>> rows(p);
+  EngineState pairs;  // every replica's touching pairs, by device id
+  stats_.particles_removed = 0;
+  for (std::size_t r = 0; r < states.size(); ++r) {
+    const EngineState& st = states[r];
+    Replica& rep = reps_[r];
+    if (static_cast<int>(st.particles.size()) != rep.initial_count ||
+        st.wall_columns > static_cast<int>(p.wall_shear.extent(1)))
+      throw std::runtime_error("Engine::restore_replicas: the state of replica " + std::to_string(r) +
+                               " does not match it (particle count or walls differ)");
+    if (!features_.pair_friction && !st.pair_a.empty())
+      throw std::runtime_error("Engine::restore_replicas: replica " + std::to_string(r) +
+                               " has pair shear history but the batch's pairs are frictionless");
+    rows.fill(st, rep.begin, features_.rotation);
+    for (std::size_t k = 0; k < st.pair_a.size(); ++k) {
+      pairs.pair_a.push_back(st.pair_a[k] + rep.id_offset);
+      pairs.pair_b.push_back(st.pair_b[k] + rep.id_offset);
+      pairs.pair_shear.push_back(st.pair_shear[k]);
+    }
+    rep.removed = st.particles_removed;
+    stats_.particles_removed += st.particles_removed;
+  }
+  rows.upload(p);
+  if (features_.pair_friction) load_history_map(pairs);
+  step_ = 0;
+  rebuild(false, /*history_in_map=*/true);
+  stats_.list_builds = 0;  // the batch's own list builds from here
   setup_done_ = true;
 }
 

@@ -161,7 +161,7 @@ void write_run_h5(const std::filesystem::path& out, const Scene& scene, const Ru
                   const kernels::HopperProbe& pr, const kernels::StressProbe& spr);
 // OUT/summary.json; what could not be measured is null, never 0.
 void write_hopper_summary(const std::filesystem::path& out, const Scene& scene, const TimestepEstimate& est,
-                          const RuntimeInfo& info, const Engine& engine, int replica,
+                          const RuntimeInfo& info, const Engine& engine, int replica, std::int64_t steps,
                           const HopperProgress& hp, const HopperResults& r, double wall_seconds,
                           double particle_steps);
 

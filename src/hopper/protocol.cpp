@@ -227,7 +227,7 @@ class HopperReplica {
   }
 
   bool pile_ready() const { return hp_.phase == Phase::Pile; }
-  void start_pile_drain() { start_drain(engine_->current_step()); }
+  void start_pile_drain() { start_drain(step()); }
 
   // A resumed run: progress and accumulators from OUT/checkpoint.h5, and the
   // engine state to restore (into an engine made with settle_options()).
@@ -256,10 +256,13 @@ class HopperReplica {
 
   // Binds the replica to replica r of a set-up (or restored) engine and opens
   // its snapshot outputs; `progress` (may be null) is the single run's line.
-  void attach(Engine& engine, int r, Progress* progress) {
+  // `step_offset`: the replica's step at the engine's step 0 (a batch restored
+  // from piles starts at 0, each replica at its pile's step).
+  void attach(Engine& engine, int r, Progress* progress, std::int64_t step_offset = 0) {
     engine_ = &engine;
     r_ = r;
     progress_ = progress;
+    step_offset_ = step_offset;
     if (hp_.phase == Phase::Drain) open_outlet();
     if (snapshots_) return;  // a new engine for the drain from the pile: outputs stay open
     const fs::path dump_path = scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump;
@@ -270,11 +273,13 @@ class HopperReplica {
       if (!dump_) throw InputError("cannot open dump file '" + dump_path.string() + "'");
     }
     snapshots_ = std::make_unique<SnapshotSeries>(out_, scene_.output.snapshots_h5);
-    if (resumed_) snapshots_->resume(engine.current_step());
-    if (!resumed_ && engine.current_step() == 0) write_snapshot(0);
+    if (resumed_) snapshots_->resume(step());
+    if (!resumed_ && step() == 0) write_snapshot(0);
   }
 
   int particles() const { return engine_->particle_count(r_); }
+  // This replica's step: its engine's, plus where the replica started (attach()).
+  std::int64_t step() const { return engine_->current_step() + step_offset_; }
 
   // Before each engine step: the particle-steps this replica is about to take.
   void before_step() { particle_steps_ += particles(); }
@@ -282,7 +287,7 @@ class HopperReplica {
   // After each engine step: the protocol's step (phase changes, samples, end).
   void after_step() {
     const HopperConfig& h = *scene_.hopper;
-    const std::int64_t step = engine_->current_step();
+    const std::int64_t step = this->step();
     if (hp_.phase == Phase::Settle) {
       hp_.settle_steps = step;
       if (step % h.settle_check_every == 0 || step >= settle_cap_) settle_check(step);
@@ -308,7 +313,8 @@ class HopperReplica {
     for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
     const HopperResults results = hopper_results(scene_, *engine_, r_, hp_, probe_, stress_probe_, acc_host);
     write_run_h5(out_, scene_, info_, *engine_, r_, hp_, results, probe_, stress_probe_);
-    write_hopper_summary(out_, scene_, est_, info_, *engine_, r_, hp_, results, wall, particle_steps_);
+    write_hopper_summary(out_, scene_, est_, info_, *engine_, r_, step(), hp_, results, wall,
+                         particle_steps_);
     fs::remove(out_ / "checkpoint.h5");
     print_summary(results, wall);
   }
@@ -362,6 +368,7 @@ class HopperReplica {
   bool resumed_ = false;
   Engine* engine_ = nullptr;
   int r_ = 0;
+  std::int64_t step_offset_ = 0;  // see attach()
   Progress* progress_ = nullptr;
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> dump_{nullptr, std::fclose};
   std::unique_ptr<SnapshotSeries> snapshots_;
@@ -370,7 +377,7 @@ class HopperReplica {
   // A settle_only run's summary.json: the pile in OUT/settled.h5 and its cost.
   void finish_pile(double wall) {
     nlohmann::json j = summary_header(info_, scene_, "hopper_pile");
-    j["steps"] = engine_->current_step();
+    j["steps"] = step();
     j["particles_inserted"] = hp_.inserted;
     j["particles"] = particles();
     j["settle_time"] = hp_.settle_steps * dt_;
@@ -479,20 +486,20 @@ class HopperReplica {
     if (in_steady_window(frac, ds * dt_, h.steady_from, h.steady_to, h.steady_after)) {
       const auto [begin, end] = engine_->replica_range(r_);
       if (h.field_every > 0 && ds % h.field_every == 0) {
-        kernels::accumulate_flow<ExecSpace>(ExecSpace(), engine_->device_particles(), begin, end, probe_,
-                                            acc_);
+        kernels::accumulate_flow<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin,
+                                            end, probe_, acc_);
         hp_.flow_samples += 1;
       }
       if (h.packing_every > 0 && ds % h.packing_every == 0) {
         const long long vol = kernels::opening_volume_fixed<ExecSpace>(
-            ExecSpace(), engine_->device_particles(), begin, end, probe_);
+            engine_->execution_space(), engine_->device_particles(), begin, end, probe_);
         hp_.pack_t.push_back(ds * dt_);
         hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale /
                                (h.opening * h.diameter * h.depth));
       }
       if (h.stress_every > 0 && ds % h.stress_every == 0) {
-        kernels::accumulate_stress<ExecSpace>(ExecSpace(), engine_->device_particles(), begin, end,
-                                              engine_->device_pairs(), stress_probe_, stress_acc_);
+        kernels::accumulate_stress<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin,
+                                              end, engine_->device_pairs(), stress_probe_, stress_acc_);
         hp_.stress_surface.push_back(sample_surface(stress_probe_, stress_acc_));
         hp_.stress_samples += 1;
       }
@@ -545,6 +552,10 @@ int run_hopper(const Scene& scene_in, bool resume) {
   }
   const HopperProgress& hp = rep.progress();
   Progress progress("settle", 0, scene.run.thermo_every);
+  // A resumed run or a drain from a pile starts at its state's step: rates and
+  // ETAs count the steps of this command only.
+  const std::int64_t first_step = engine->current_step();
+  progress.begin_at(first_step);
   if (hp.phase == Phase::Drain) progress.set_phase("drain");
   rep.attach(*engine, 0, &progress);
   if (!resume && !scene.hopper->pile.empty()) rep.start_pile_drain();
@@ -570,7 +581,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
       if (hp.phase == Phase::Settle) {  // an upper bound: the time to the settling cap
         const double elapsed =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-        eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step)) *
+        eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step - first_step)) *
               static_cast<double>(rep.settle_cap() - step);
       }
       if (hp.phase == Phase::Drain && hp.t.size() > 2) {
@@ -578,7 +589,8 @@ int run_hopper(const Scene& scene_in, bool resume) {
         const double elapsed =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
         const double sim_left = rate > 0 ? hp.n.back() / rate : -1;
-        if (sim_left >= 0) eta = elapsed / static_cast<double>(step) * (sim_left / dt);
+        if (sim_left >= 0)
+          eta = elapsed / static_cast<double>(std::max<std::int64_t>(1, step - first_step)) * (sim_left / dt);
       }
       progress.update(step, step * dt, engine->total_particles() - static_cast<int>(hp.base_count),
                       step % scene.run.thermo_every == 0 ? engine->kinetic_energy(0) : 0.0, eta);
@@ -639,12 +651,14 @@ double hopper_timestep(const Scene& scene_in) {
   return scene.run.dt;
 }
 
-int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
-                     const std::function<void(std::size_t)>& finished) {
-  if (scenes.empty()) return 0;
-  const RuntimeInfo info = runtime_info();
-  std::vector<std::unique_ptr<HopperReplica>> reps;
+namespace {
+// The batch's replicas and their engine: filled hoppers set up, or drains from
+// piles (hopper.pile) restored, each replica at its pile's step; not a mix.
+std::unique_ptr<Engine> start_batch(const std::vector<Scene>& scenes, const RuntimeInfo& info,
+                                    std::vector<std::unique_ptr<HopperReplica>>& reps) {
+  const bool from_piles = !scenes.front().hopper->pile.empty();
   std::vector<ReplicaSpec> specs;
+  std::vector<EngineState> piles;
   for (const Scene& s : scenes) {
     reps.push_back(std::make_unique<HopperReplica>(s, info));
     const HopperReplica& first = *reps.front();
@@ -655,16 +669,42 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
                        std::to_string(first.dt()) + " and skin " +
                        std::to_string(first.scene().neighbor.skin) +
                        ": a batch shares both (group the scenes by them)");
-    if (!s.hopper->settle_base || !s.hopper->pile.empty())
+    if (!s.hopper->settle_base)
       throw InputError("run_hopper_batch: " + s.output.dir +
-                       " settles without its base or drains a pile: such "
-                       "runs change engines between phases and run alone (run_hopper)");
-    specs.push_back(reps.back()->fill());
+                       " settles without its base: such runs change engines between phases and "
+                       "run alone (run_hopper)");
+    if (s.hopper->pile.empty() == from_piles)
+      throw InputError("run_hopper_batch: " + s.output.dir +
+                       (from_piles ? " fills its hopper" : " drains a pile") +
+                       " and the batch's first replica does not: a batch either fills or drains piles");
+    if (from_piles) {
+      piles.push_back(reps.back()->pile_start());
+      specs.push_back({reps.back()->settle_options(), piles.back().particles, std::vector<int>{kBaseType}});
+    } else {
+      specs.push_back(reps.back()->fill());
+    }
   }
-  Engine engine(specs);
+  auto engine = std::make_unique<Engine>(specs);
   specs.clear();  // the engine holds its own copy
-  engine.setup();
-  for (std::size_t r = 0; r < reps.size(); ++r) reps[r]->attach(engine, static_cast<int>(r), nullptr);
+  if (from_piles)
+    engine->restore_replicas(piles);
+  else
+    engine->setup();
+  for (std::size_t r = 0; r < reps.size(); ++r) {
+    reps[r]->attach(*engine, static_cast<int>(r), nullptr, from_piles ? piles[r].step : 0);
+    if (from_piles) reps[r]->start_pile_drain();
+  }
+  return engine;
+}
+}  // namespace
+
+int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
+                     const std::function<void(std::size_t)>& finished) {
+  if (scenes.empty()) return 0;
+  const RuntimeInfo info = runtime_info();
+  std::vector<std::unique_ptr<HopperReplica>> reps;
+  const std::unique_ptr<Engine> batch_engine = start_batch(scenes, info, reps);
+  Engine& engine = *batch_engine;
   const StopSignals signals;
   const auto start = std::chrono::steady_clock::now();
   double particle_steps = 0;

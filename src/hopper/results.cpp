@@ -346,7 +346,7 @@ void write_run_h5(const fs::path& out, const Scene& scene, const RuntimeInfo& in
 
 // OUT/summary.json; what could not be measured is null, never 0.
 void write_hopper_summary(const fs::path& out, const Scene& scene, const TimestepEstimate& est,
-                          const RuntimeInfo& info, const Engine& engine, int replica,
+                          const RuntimeInfo& info, const Engine& engine, int replica, std::int64_t steps,
                           const HopperProgress& hp, const HopperResults& r, double wall_seconds,
                           double particle_steps) {
   const HopperConfig& h = *scene.hopper;
@@ -356,7 +356,7 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
   j["stable_dt"] = est.stable_dt;
   j["opening"] = h.opening;
   j["mu_wall"] = h.mu_wall;
-  j["steps"] = engine.current_step();
+  j["steps"] = steps;
   j["particles"] = r.particles_now;
   j["particles_inserted"] = hp.inserted;
   j["particles_initial"] = hp.n0;

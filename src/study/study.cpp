@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "kdem/analysis.hpp"
 #include "kdem/fits.hpp"
@@ -194,17 +195,16 @@ class StudyRunner {
     bool piles_needed = false;
     for (const StudyReplica* rep : todo) piles_needed = piles_needed || rep->pile >= 0;
     if (piles_needed && settle_piles(st_, pile_ok) == 130) return interrupted();
-    // Replicas with a checkpoint (interrupted in a sequential run) or a pile to
-    // drain run alone (a batch cannot restore a pile's state); the others run in
-    // batches that share dt and skin.
+    // Replicas with a checkpoint (interrupted in a sequential run) run alone; the
+    // others run in batches that share dt and skin and either fill their hoppers
+    // or drain piles (a batch restores each replica's pile).
     std::vector<const StudyReplica*> fresh;
     for (const StudyReplica* rep : todo) {
       if (rep->pile >= 0 && !pile_ok[rep->pile]) {
         record(*rep, "its pile " + st_.piles[rep->pile].name + " failed (see its pile.json)");
         continue;
       }
-      if (st_.batch_size != 1 && rep->pile < 0 &&
-          !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
+      if (st_.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
         fresh.push_back(rep);
         continue;
       }
@@ -213,7 +213,7 @@ class StudyRunner {
     for (const auto& [key, members] : batch_groups(fresh))
       for (const auto& batch : split_batches(members)) {
         const int code = batch.size() == 1 ? run_alone(*batch.front())  // a single run keeps its checkpoints
-                                           : run_batch(batch, key.first);
+                                           : run_batch(batch, std::get<0>(key));
         if (code == 130) return interrupted();
       }
     return 0;
@@ -246,7 +246,7 @@ class StudyRunner {
   }
 
  private:
-  using BatchKey = std::pair<double, double>;  // dt, neighbour skin
+  using BatchKey = std::tuple<double, double, bool>;  // dt, neighbour skin, drains a pile
 
   int interrupted() const {
     std::fprintf(stderr,
@@ -289,12 +289,12 @@ class StudyRunner {
     return 0;
   }
 
-  // The fresh replicas grouped by (dt, skin), in order of first appearance.
+  // The fresh replicas grouped by (dt, skin, from a pile), in order of first appearance.
   static std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
       const std::vector<const StudyReplica*>& fresh) {
     std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> groups;
     for (const StudyReplica* rep : fresh) {
-      const BatchKey key{hopper_timestep(rep->scene), rep->scene.neighbor.skin};
+      const BatchKey key{hopper_timestep(rep->scene), rep->scene.neighbor.skin, rep->pile >= 0};
       auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
       if (it == groups.end())
         groups.push_back({key, {rep}});

@@ -380,6 +380,8 @@ void collapse_profiles(Series& s) {
     for (double e : he) all_err = all_err && e > 0;
   if (!all_err)
     for (auto& he : herrs) he.clear();
+  // Named by scale_h in the outputs even when not fitted (no exit profiles).
+  s.collapse_xh.scale_h = true;
   try {
     if (openings.size() < 1) throw std::invalid_argument("no exit profiles");
     s.collapse_x = collapse_exit_profiles(openings, xs, hs, herrs, false);

@@ -1,0 +1,206 @@
+#!/usr/bin/env bash
+# The GPU check (docs/gpu.md "Device check"), in two halves.
+#
+#   bash scripts/device-check.sh prepare [SEED_STUDY_DIR [REPLICA]]
+#     Here, on the build machine (the CPU half). Needs build/kdem with its test
+#     executables (bash scripts/test.sh) and the CUDA build (bash scripts/build.sh
+#     --cuda). Gathers into build-cuda/device-check/ what a bare GPU machine (no
+#     network, no Debian packages) needs: the CUDA kdem and its two GPU test
+#     executables (stripped), the shared libraries they load (ldd, less glibc and
+#     the driver's libcuda), and the CPU reference outputs of this build:
+#       - scripts/compare-backends.sh's scenes (a tiny hopper, a tiny batched
+#         study, a tiny study with shared piles);
+#       - the replica batch of Replicas.EachReplicaEqualsItsSingleRun on the
+#         OpenMP and Serial backends (backend-state/*.txt);
+#       - with SEED_STUDY_DIR (a finished kdem study of studies/seed-size.toml):
+#         one seed-size drain, REPLICA (default r0034, a = 14, mu_W = 0.9) from its
+#         shared pile, rerun here by this build;
+#       - the ensemble ladder on the CPU (bench/ensemble_ladder.py, 1, 4, 16 replicas).
+#     Prints the size of what travels (at most 64 MiB with the working tree).
+#
+#   bash scripts/device-check.sh run OUT
+#     On the GPU machine, from the repository root with build-cuda/device-check
+#     carried. In at most 8 minutes: the GPU and driver; kdem version; the CUDA
+#     kernel and replica suites; the GPU's replica batch against the CPU's; the
+#     CPU-against-GPU comparison of every output; the ensemble ladder (1, 4, 16,
+#     64, 256 replicas); the seed-size drain, timed and compared. Writes
+#     OUT/report.md (and the logs beside it); exit 0 when every check passed.
+set -uo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+kit=$root/build-cuda/device-check
+ladder_time=0.2  # tau of settle per replica on each rung (2000 steps at dt 1e-4)
+
+die() { echo "device-check: $*" >&2; exit 2; }
+
+gather_libraries() {  # every shared library the binaries load, but glibc's and the driver's
+  mkdir -p "$kit/lib"
+  ldd "$kit"/bin/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
+    case $(basename "$lib") in
+      libc.so* | libm.so* | libpthread.so* | libdl.so* | librt.so* | ld-linux* | libcuda.so* | libresolv.so*) ;;
+      *) cp -L "$lib" "$kit/lib/" ;;
+    esac
+  done
+}
+
+prepare() {
+  local seed_study=${1:-} replica=${2:-r0034}
+  for f in build/kdem build/tests/test_replicas_OpenMP build/tests/test_replicas_Serial; do
+    [ -x "$root/$f" ] || die "no $f: build and test the CPU tree first (bash scripts/test.sh)"
+  done
+  for f in kdem tests/test_kernels_Cuda tests/test_replicas_Cuda; do
+    [ -x "$root/build-cuda/$f" ] || die "no build-cuda/$f: build the CUDA tree first (bash scripts/build.sh --cuda)"
+  done
+  rm -rf "$kit"
+  mkdir -p "$kit/bin" "$kit/reference/backend-state"
+  cp "$root/build-cuda/kdem" "$root/build-cuda/tests/test_kernels_Cuda" "$root/build-cuda/tests/test_replicas_Cuda" "$kit/bin/"
+  strip --strip-unneeded "$kit"/bin/*
+  gather_libraries
+  echo "== CPU reference: scripts/compare-backends.sh's scenes =="
+  bash "$root/scripts/compare-backends.sh" reference "$root/build/kdem" "$kit/reference/compare" || exit 1
+  echo "== CPU reference: the replica batch on OpenMP and Serial =="
+  for b in OpenMP Serial; do
+    KDEM_TEST_STATE_DIR="$kit/reference/backend-state" OMP_NUM_THREADS=2 "$root/build/tests/test_replicas_$b" \
+      --gtest_filter=Replicas.EachReplicaEqualsItsSingleRun > "$kit/reference/replicas-$b.log" 2>&1 ||
+      die "test_replicas_$b failed (log: $kit/reference/replicas-$b.log)"
+  done
+  cmp "$kit/reference/backend-state/OpenMP.txt" "$kit/reference/backend-state/Serial.txt" ||
+    die "the CPU backends disagree on the replica batch"
+  if [ -n "$seed_study" ]; then prepare_seed_drain "$seed_study" "$replica"; fi
+  echo "== CPU ensemble ladder =="
+  /usr/bin/python3 "$root/bench/ensemble_ladder.py" --kdem "$root/build/kdem" --replicas 1,4,16 --time $ladder_time \
+    $(ladder_pile_args) --work "$root/build-bench/ladder-cpu" --json "$kit/reference/ladder-cpu.json" || exit 1
+  local tree kit_bytes
+  tree=$(cd "$root" && git ls-files -co --exclude-standard -z | du -cb --files0-from=- 2>/dev/null | tail -1 | cut -f1)
+  kit_bytes=$(du -sb "$kit" | cut -f1)
+  echo "device-check: build-cuda/device-check holds $((kit_bytes / 1048576)) MiB, the working tree $((tree / 1048576)) MiB:" \
+    "$(((kit_bytes + tree) / 1048576)) MiB travel (limit 64)"
+  [ $((kit_bytes + tree)) -le $((64 * 1048576)) ] || die "too large to travel"
+}
+
+# One seed-size drain from its study's shared pile, by this build: the replica's
+# overrides from replica.json, its pile beside them.
+prepare_seed_drain() {
+  local study=$1 name=$2 dir
+  dir=$(ls -d "$study/replicas/${name}"* 2>/dev/null | head -1)
+  [ -n "$dir" ] && [ -f "$dir/replica.json" ] || die "no replica $name in $study/replicas"
+  mkdir -p "$kit/seed"
+  /usr/bin/python3 - "$dir/replica.json" "$study" "$kit/seed" <<'PY' || die "cannot read $dir/replica.json"
+import json, os, shutil, sys
+rep = json.load(open(sys.argv[1]))
+kit = sys.argv[3]
+out = []
+for o in rep["overrides"]:
+    key, value = o.split("=", 1)
+    if key == "hopper.pile":
+        pile = json.loads(value)
+        src = pile if os.path.isabs(pile) else os.path.join(os.path.dirname(os.path.abspath(sys.argv[2])), pile)
+        shutil.copy(src, os.path.join(kit, "settled.h5"))
+        continue
+    if key == "output.dir":
+        continue
+    out.append(o)
+open(os.path.join(kit, "overrides.txt"), "w").write("\n".join(out) + "\n")
+open(os.path.join(kit, "name.txt"), "w").write(rep["name"] + "\n")
+PY
+  echo "== CPU reference: seed-size drain $(cat "$kit/seed/name.txt") (minutes on 2 cores) =="
+  run_seed_drain "$root/build/kdem" "$kit/reference/seed" || die "the seed-size drain failed on the CPU"
+}
+
+# run_seed_drain KDEM OUT_DIR [SECONDS]: the drain, in the kit's seed/ folder with
+# relative paths (the scene's path is in the outputs), killed after SECONDS if given.
+run_seed_drain() {
+  local kdem=$1 out=$2 limit=${3:-0} args=()
+  while read -r o; do [ -n "$o" ] && args+=(--set "$o"); done < "$kit/seed/overrides.txt"
+  rm -rf "$out"
+  (cd "$kit/seed" && OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} timeout "$limit" "$kdem" run ../../../scenes/hopper-paper.toml \
+    "${args[@]}" --set hopper.pile=settled.h5 --set output.dir="\"$out\"" --set output.checkpoint_every=0) > "$out.log" 2>&1
+}
+
+# The ladder's rungs drain the carried seed pile (with the replica's keys but its
+# opening and seed), or fill and settle when no pile was carried.
+ladder_pile_args() {
+  [ -f "$kit/seed/settled.h5" ] || return 0
+  printf -- '--pile %s' "$kit/seed/settled.h5"
+  grep -v -e '^hopper.opening=' -e '^run.seed=' "$kit/seed/overrides.txt" | while read -r o; do
+    [ -n "$o" ] && printf -- ' --scene-set %s' "$o"
+  done
+}
+
+gpu_run() {
+  local out=$1 failed=0 start=$SECONDS
+  local deadline=$((SECONDS + ${KDEM_DEVICE_CHECK_SECONDS:-480}))  # 8 minutes in all
+  # limit CAP: seconds for the next stage, at most CAP and what is left (at least 1)
+  limit() { local l=$((deadline - SECONDS)); [ "$l" -gt "$1" ] && l=$1; [ "$l" -lt 1 ] && l=1; echo "$l"; }
+  [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 prepare' on the build machine and carry build-cuda/device-check"
+  mkdir -p "$out"
+  export LD_LIBRARY_PATH="$kit/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+  local report=$out/report.md
+  step() { echo "- $1: $2" >> "$report"; echo "device-check: $1: $2"; }
+  {
+    echo "# kdem device check, $(date -u +%FT%TZ)"
+    echo
+    echo '```'
+    nvidia-smi --query-gpu=name,driver_version,memory.total,compute_cap --format=csv 2>&1
+    "$kit/bin/kdem" version 2>&1
+    echo '```'
+    echo
+  } > "$report"
+  if ! "$kit/bin/kdem" version > /dev/null 2>&1; then
+    step "GPU" "the CUDA build cannot start on this machine (above): nothing else was run"
+    return 1
+  fi
+  for t in kernels replicas; do
+    if KDEM_TEST_STATE_DIR="$out" timeout "$(limit 150)" "$kit/bin/test_${t}_Cuda" > "$out/test_$t.log" 2>&1; then
+      step "test_${t}_Cuda" "passed ($(grep -c '^\[       OK' "$out/test_$t.log") tests)"
+    else
+      step "test_${t}_Cuda" "FAILED (test_$t.log)"; failed=1
+    fi
+  done
+  if [ ! -s "$out/Cuda.txt" ]; then
+    step "replica batch" "not written (Replicas.EachReplicaEqualsItsSingleRun did not finish; test_replicas.log)"; failed=1
+  elif cmp -s "$out/Cuda.txt" "$kit/reference/backend-state/OpenMP.txt"; then
+    step "replica batch" "the GPU's equals the CPU's (OpenMP and Serial) byte for byte"
+  else
+    step "replica batch" "DIFFERS from the CPU's (Cuda.txt against reference/backend-state/OpenMP.txt)"; failed=1
+  fi
+  if timeout "$(limit 150)" bash "$root/scripts/compare-backends.sh" check "$kit/bin/kdem" "$kit/reference/compare" "$out/compare-run" \
+    > "$out/compare.log" 2>&1; then
+    step "CPU against GPU outputs" "$(tail -1 "$out/compare.log")"
+  else
+    step "CPU against GPU outputs" "DIFFER or failed (compare.log)"; failed=1
+  fi
+  cp "$out/compare-run/compare.txt" "$out/compare.txt" 2>/dev/null
+  rm -rf "$out/compare-run"
+  if timeout "$(limit 120)" python3 "$root/bench/ensemble_ladder.py" --kdem "$kit/bin/kdem" --time $ladder_time \
+    $(ladder_pile_args) --work /tmp/kdem-ladder --json "$out/ladder-gpu.json" > "$out/ladder.log" 2>&1; then
+    step "ensemble ladder" "done (ladder.log)"
+    { echo; echo '```'; cat "$out/ladder.log"; echo '```'; } >> "$report"
+  else
+    step "ensemble ladder" "FAILED or timed out (ladder.log)"; failed=1
+  fi
+  if [ -f "$kit/seed/settled.h5" ]; then
+    local t0=$SECONDS
+    if run_seed_drain "$kit/bin/kdem" /tmp/kdem-seed "$(limit 120)"; then
+      cp /tmp/kdem-seed.log "$out/seed.log"
+      step "seed-size drain $(cat "$kit/seed/name.txt")" "$((SECONDS - t0)) s; $(grep -m1 'particle-steps/s' /tmp/kdem-seed.log | sed 's/^ *//')"
+      if python3 "$root/scripts/compare_runs.py" "$kit/reference/seed" /tmp/kdem-seed > "$out/seed-compare.log" 2>&1; then
+        step "seed-size drain against the CPU" "$(tail -1 "$out/seed-compare.log")"
+      else
+        step "seed-size drain against the CPU" "DIFFERS ($(tail -1 "$out/seed-compare.log"); seed-compare.log)"; failed=1
+      fi
+    else
+      cp /tmp/kdem-seed.log "$out/seed.log" 2>/dev/null
+      step "seed-size drain" "FAILED or timed out (seed.log)"; failed=1
+    fi
+  else
+    step "seed-size drain" "not carried (prepare without a seed study)"
+  fi
+  step "total" "$((SECONDS - start)) s, $([ $failed = 0 ] && echo 'every check passed' || echo 'some checks FAILED')"
+  return $failed
+}
+
+case ${1:-} in
+  prepare) shift; prepare "$@" ;;
+  run) [ $# -eq 2 ] || die "usage: $0 run OUT"; gpu_run "$2" ;;
+  *) echo "usage: $0 prepare [SEED_STUDY_DIR [REPLICA]] | run OUT" >&2; exit 2 ;;
+esac
