@@ -1,6 +1,6 @@
 // The tiny quasi-2D hopper scene shared by the hopper and stress tests (see the
 // comment at its use in tests/test_hopper.cpp), and the small study of it that
-// tests/test_study.cpp and scripts/compare-outputs.sh run (the script reads both
+// tests/test_study.cpp and scripts/compare-backends.sh run (the script reads both
 // raw strings from this file).
 #pragma once
 

@@ -129,8 +129,10 @@ void Engine::restore_replicas(const std::vector<EngineState>& states) {
   for (std::size_t r = 0; r < states.size(); ++r) {
     const EngineState& st = states[r];
     Replica& rep = reps_[r];
-    if (static_cast<int>(st.particles.size()) != rep.initial_count ||
-        st.wall_columns > static_cast<int>(p.wall_shear.extent(1)))
+    int columns = 0;  // the replica's own wall history columns, as its single run has them
+    for (int w = 0; w < rep.options.walls.count; ++w)
+      columns += rep.options.walls.wall[w].history_column >= 0 ? 3 : 0;
+    if (static_cast<int>(st.particles.size()) != rep.initial_count || st.wall_columns != columns)
       throw std::runtime_error("Engine::restore_replicas: the state of replica " + std::to_string(r) +
                                " does not match it (particle count or walls differ)");
     if (!features_.pair_friction && !st.pair_a.empty())
