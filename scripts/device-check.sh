@@ -34,7 +34,7 @@ die() { echo "device-check: $*" >&2; exit 2; }
 
 gather_libraries() {  # every shared library the binaries load, but glibc's and the driver's
   mkdir -p "$kit/lib"
-  ldd "$kit"/bin/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
+  ldd "$kit"/bin/real/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
     case $(basename "$lib") in
       libc.so* | libm.so* | libpthread.so* | libdl.so* | librt.so* | ld-linux* | libcuda.so* | libresolv.so*) ;;
       *) cp -L "$lib" "$kit/lib/" ;;
@@ -51,10 +51,18 @@ prepare() {
     [ -x "$root/build-cuda/$f" ] || die "no build-cuda/$f: build the CUDA tree first (bash scripts/build.sh --cuda)"
   done
   rm -rf "$kit"
-  mkdir -p "$kit/bin" "$kit/reference/backend-state"
-  cp "$root/build-cuda/kdem" "$root/build-cuda/tests/test_kernels_Cuda" "$root/build-cuda/tests/test_replicas_Cuda" "$kit/bin/"
-  strip --strip-unneeded "$kit"/bin/*
+  mkdir -p "$kit/bin/real" "$kit/reference/backend-state"
+  cp "$root/build-cuda/kdem" "$root/build-cuda/tests/test_kernels_Cuda" "$root/build-cuda/tests/test_replicas_Cuda" \
+    "$kit/bin/real/"
+  strip --strip-unneeded "$kit"/bin/real/*
   gather_libraries
+  # bin/NAME runs bin/real/NAME with the kit's libraries, which nothing else
+  # there (python3 with its own libraries) sees.
+  for f in "$kit"/bin/real/*; do
+    printf '#!/bin/sh\nhere=$(dirname "$(readlink -f "$0")")\nLD_LIBRARY_PATH="$here/../lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}" exec "$here/real/%s" "$@"\n' \
+      "$(basename "$f")" > "$kit/bin/$(basename "$f")"
+    chmod +x "$kit/bin/$(basename "$f")"
+  done
   echo "== CPU reference: scripts/compare-backends.sh's scenes =="
   bash "$root/scripts/compare-backends.sh" reference "$root/build/kdem" "$kit/reference/compare" || exit 1
   echo "== CPU reference: the replica batch on OpenMP and Serial =="
@@ -133,7 +141,6 @@ gpu_run() {
   limit() { local l=$((deadline - SECONDS)); [ "$l" -gt "$1" ] && l=$1; [ "$l" -lt 1 ] && l=1; echo "$l"; }
   [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 prepare' on the build machine and carry build-cuda/device-check"
   mkdir -p "$out"
-  export LD_LIBRARY_PATH="$kit/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
   local report=$out/report.md
   step() { echo "- $1: $2" >> "$report"; echo "device-check: $1: $2"; }
   {
