@@ -60,6 +60,9 @@ endif()
 # the bit: SLP does not change the arithmetic). Loop vectorisation stays on.
 if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)
   target_compile_options(kdem_warnings INTERFACE -fno-tree-slp-vectorize)
+  # errno is never read; without it GCC can vectorise sqrt (the lane kernels:
+  # kernels/forces.hpp). The values are unchanged (IEEE sqrt either way).
+  target_compile_options(kdem_warnings INTERFACE -fno-math-errno)
 endif()
 set(KDEM_HOST_ARCH "portable")
 if(KDEM_NATIVE AND NOT Kokkos_ENABLE_CUDA AND NOT Kokkos_ENABLE_HIP)

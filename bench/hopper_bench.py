@@ -442,14 +442,16 @@ def mean_count(rows, steps, final):
 # benchmark runs
 
 
-def bench_kdem(args, p, start, threads, rep, initial_count):
-    d = os.path.join(args.work, "runs", "kdem-t%d-r%d" % (threads, rep))
+def bench_kdem(args, p, start, threads, rep, initial_count, precision="double"):
+    d = os.path.join(args.work, "runs", "kdem-%st%d-r%d" % ("" if precision == "double" else precision + "-",
+                                                             threads, rep))
     shutil.rmtree(d, ignore_errors=True)
     os.makedirs(d)
     scene = os.path.join(d, "scene.toml")
     with open(scene, "w") as f:
         f.write(kdem_scene(p, start, os.path.join(d, "out"), args.steps, args.thermo_kdem,
-                           floor=False, outlet=True, final_data=None))
+                           floor=False, outlet=True, final_data=None).replace(
+                               "[run]\n", '[run]\nprecision = "%s"\n' % precision, 1))
     thermo, elapsed = run_kdem(args.kdem, scene, threads, os.path.join(d, "kdem.log"))
     s = json.load(open(os.path.join(d, "out", "summary.json")))
     if s.get("status") != "ok":
@@ -457,7 +459,8 @@ def bench_kdem(args, p, start, threads, rep, initial_count):
     secs = s["wall_seconds"]
     mean_n = s["particle_steps_per_second"] * secs / max(s["steps"], 1)
     return {
-        "code": "kdem", "parallel": "%d thread%s" % (threads, "s" if threads > 1 else ""), "workers": threads,
+        "code": "kdem" if precision == "double" else "kdem-" + precision, "precision": precision,
+        "parallel": "%d thread%s" % (threads, "s" if threads > 1 else ""), "workers": threads,
         "repeat": rep, "steps": s["steps"], "seconds": secs, "process_seconds": elapsed,
         "mean_particles": mean_n, "initial_particles": s.get("particles_initial", initial_count),
         "final_particles": s["particles"], "removed": s["particles_removed"],
@@ -523,7 +526,10 @@ def machine_info(args):
     return info
 
 
-CONFIGS = {"kdem1": ("kdem", 1), "kdem2": ("kdem", 2), "lmp1": ("lammps", 1), "lmp2": ("lammps", 2)}
+# name: (code, workers, kdem's run.precision)
+CONFIGS = {"kdem1": ("kdem", 1, "double"), "kdem2": ("kdem", 2, "double"),
+           "kdem1m": ("kdem", 1, "mixed"), "kdem2m": ("kdem", 2, "mixed"),
+           "lmp1": ("lammps", 1, None), "lmp2": ("lammps", 2, None)}
 
 
 def main():
@@ -540,8 +546,9 @@ def main():
     ap.add_argument("--omp-wait-policy", default="", choices=["", "active", "passive"],
                     help="OMP_WAIT_POLICY of the kdem runs (default: inherited/unset). passive helps "
                          "2-thread runs a lot on a loaded machine, and costs a little on an idle one")
-    ap.add_argument("--only", default="kdem1,kdem2,lmp1,lmp2",
-                    help="comma list of configurations: kdem1,kdem2,lmp1,lmp2")
+    ap.add_argument("--only", default="kdem1,kdem2,kdem1m,kdem2m,lmp1,lmp2",
+                    help="comma list of configurations: kdem1,kdem2 (double), kdem1m,kdem2m (run.precision "
+                         "= mixed), lmp1,lmp2")
     ap.add_argument("--json", default=None, help="results file (default WORK/results-N<particles>.json)")
     ap.add_argument("--seed", type=int, default=20240601, help="lattice jitter seed (evaporate seed = seed + 17)")
     ap.add_argument("--opening", type=float, default=14.0, help="outlet width a (default 14)")
@@ -600,17 +607,20 @@ def main():
     results = []
     for rep in range(args.repeat):
         for c in configs:
-            code, k = CONFIGS[c]
-            log("run %d/%d: %s %d ..." % (rep + 1, args.repeat, code, k))
-            r = (bench_kdem if code == "kdem" else bench_lammps)(args, p, start, k, rep, n0)
+            code, k, precision = CONFIGS[c]
+            log("run %d/%d: %s %d %s..." % (rep + 1, args.repeat, code, k, precision + " " if precision else ""))
+            if code == "kdem":
+                r = bench_kdem(args, p, start, k, rep, n0, precision)
+            else:
+                r = bench_lammps(args, p, start, k, rep, n0)
+            r["config"] = c
             log("  %.2f s, %.4g particle-steps/s, removed %d, list builds %s"
                 % (r["seconds"], r["particle_steps_per_second"], r["removed"], r["list_builds"]))
             results.append(r)
 
     best = {}
     for c in configs:
-        code, k = CONFIGS[c]
-        rs = [r for r in results if r["code"].lower() == code and r["workers"] == k]
+        rs = [r for r in results if r["config"] == c]
         b = min(rs, key=lambda r: r["seconds"])
         b = dict(b, seconds_all=[r["seconds"] for r in rs],
                  seconds_median=statistics.median(r["seconds"] for r in rs))
@@ -620,26 +630,30 @@ def main():
     print("Draining hopper, %d mobile + %d base spheres at start, %d steps (dt %g), best of %d; "
           "machine load average at start %.2f (%d cores)"
           % (meta["mobile"], meta["base"], args.steps, p["dt"], args.repeat, info["loadavg_start"][0], info["nproc"]))
-    hdr = "%-7s %-10s %7s %10s %9s %14s %8s %8s %12s" % (
+    hdr = "%-11s %-10s %7s %10s %9s %14s %8s %8s %12s" % (
         "code", "parallel", "steps", "mean N", "seconds", "particle-st/s", "removed", "builds", "final KE")
     print(hdr)
     print("-" * len(hdr))
     for c in configs:
         b = best[c]
         ke = "%.5g" % b["final_ke"] if b.get("final_ke") is not None else "-"
-        print("%-7s %-10s %7d %10.1f %9.3f %14.4g %8d %8s %12s" % (
+        print("%-11s %-10s %7d %10.1f %9.3f %14.4g %8d %8s %12s" % (
             b["code"], b["parallel"], b["steps"], b["mean_particles"], b["seconds"],
             b["particle_steps_per_second"], b["removed"], b["list_builds"], ke))
     ratios = {}
     for num, den, name in (("kdem2", "lmp2", "kdem(2 threads)/LAMMPS(2 ranks)"),
                            ("kdem1", "lmp1", "kdem(1 thread)/LAMMPS(1 rank)"),
+                           ("kdem2m", "lmp2", "kdem mixed(2 threads)/LAMMPS(2 ranks)"),
+                           ("kdem1m", "lmp1", "kdem mixed(1 thread)/LAMMPS(1 rank)"),
+                           ("kdem2m", "kdem2", "kdem mixed/double (2 threads)"),
+                           ("kdem1m", "kdem1", "kdem mixed/double (1 thread)"),
                            ("kdem2", "kdem1", "kdem 2 threads / 1 thread"),
                            ("lmp2", "lmp1", "LAMMPS 2 ranks / 1 rank")):
         if num in best and den in best:
             ratios[name] = best[num]["particle_steps_per_second"] / best[den]["particle_steps_per_second"]
     print()
     for name, v in ratios.items():
-        print("ratio %-34s %.3f" % (name, v))
+        print("ratio %-40s %.3f" % (name, v))
     for c in configs:
         bd = best[c].get("breakdown")
         if bd:
@@ -682,7 +696,7 @@ def main():
         "machine": info,
         "kdem_env": dict(KDEM_ENV),
         "runs": [{k: v for k, v in r.items() if k != "ke_series"} for r in results],
-        "ke_series": {"%s-r%d" % (r["code"] + str(r["workers"]), r["repeat"]): r["ke_series"] for r in results},
+        "ke_series": {"%s-r%d" % (r["config"], r["repeat"]): r["ke_series"] for r in results},
         "best": {c: {k: v for k, v in b.items() if k != "ke_series"} for c, b in best.items()},
         "ratios": ratios,
         "sanity": sanity,

@@ -22,19 +22,19 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 using kdem_test::fs::path;
 
-const kdem::AccuracyOrder& order_of(const kdem::AccuracyReport& r, const std::string& c,
-                                    const std::string& m) {
+const kdem::AccuracyOrder& order_of(const kdem::AccuracyReport& r, const std::string& c, const std::string& m,
+                                    const std::string& precision = "double") {
   for (const auto& o : r.orders)
-    if (o.case_name == c && o.metric == m) return o;
+    if (o.case_name == c && o.metric == m && o.precision == precision) return o;
   throw std::runtime_error("no order for " + c + " " + m);
 }
 
 // The rows of one case and metric, finest dt first.
 std::vector<kdem::AccuracyRow> series(const kdem::AccuracyReport& r, const std::string& c,
-                                      const std::string& m) {
+                                      const std::string& m, const std::string& precision = "double") {
   std::vector<kdem::AccuracyRow> out;
   for (const auto& row : r.rows)
-    if (row.case_name == c && row.metric == m) out.push_back(row);
+    if (row.case_name == c && row.metric == m && row.precision == precision) out.push_back(row);
   std::sort(out.begin(), out.end(), [](const auto& a, const auto& b) { return a.dt < b.dt; });
   return out;
 }
@@ -75,6 +75,34 @@ TEST(Accuracy, ElasticCollisionConvergesAtSecondOrder) {
       const double bound = std::pow(kPi * f, 2) / (std::string(m) == "restitution" ? 16.0 : 4.0);
       EXPECT_LT(s.front().error, bound) << c << " " << m;
     }
+  }
+}
+
+// run.precision = "mixed": float contact geometry and forces. Against double on
+// the same contact, every measured quantity moves by float rounding, no more
+// (relative 1e-7 per operation, accumulated over the ~50-500 steps of a contact:
+// measured 1e-6 or less), and it does move (the float path really runs).
+TEST(Accuracy, MixedPrecisionDiffersFromDoubleByFloatRounding) {
+  kdem::ContactParams c;
+  for (double v : {1.0, 10.0}) {
+    const double tc = kdem::reference::hertz_contact_time(c.kn, 0.5, 0.25, v);
+    const auto d = kdem::engine_collision(c, v, 0.01 * tc, kdem::Precision::Double);
+    const auto m = kdem::engine_collision(c, v, 0.01 * tc, kdem::Precision::Mixed);
+    std::printf("collision v %g: restitution %.12g (double) %.12g (mixed); duration %.12g %.12g\n", v,
+                d.restitution, m.restitution, d.duration, m.duration);
+    EXPECT_NE(d.restitution, m.restitution);
+    EXPECT_LT(std::abs(m.restitution / d.restitution - 1.0), 1e-5);
+    EXPECT_LT(std::abs(m.duration / d.duration - 1.0), 1e-5);
+    EXPECT_LT(std::abs(m.peak / d.peak - 1.0), 1e-5);
+    kdem::ContactParams w = c;
+    w.mu = 0.3;
+    const auto dw = kdem::engine_wall_impact(w, v, v, 0.0, 0.01 * tc, kdem::Precision::Double);
+    const auto mw = kdem::engine_wall_impact(w, v, v, 0.0, 0.01 * tc, kdem::Precision::Mixed);
+    std::printf("wall v %g: vn %.12g %.12g; vx %.12g %.12g; wz %.12g %.12g\n", v, dw.vn, mw.vn, dw.vx, mw.vx,
+                dw.wz, mw.wz);
+    EXPECT_NE(dw.vn, mw.vn);
+    for (auto [a, b] : {std::pair{dw.vn, mw.vn}, std::pair{dw.vx, mw.vx}, std::pair{dw.wz, mw.wz}})
+      EXPECT_LT(std::abs(b / a - 1.0), 1e-5) << a << " " << b;
   }
 }
 
@@ -176,7 +204,7 @@ TEST(Accuracy, ReportHasOneRowPerCasePrecisionDtMetric) {
     const auto& row = csv[i];
     ASSERT_EQ(row.size(), 6u) << "row " << i;
     EXPECT_TRUE(keys.insert({row[0], row[1], row[2], row[3]}).second) << "duplicate row " << i;
-    EXPECT_EQ(row[1], "double");
+    EXPECT_TRUE(row[1] == "double" || row[1] == "mixed") << row[1];
     ASSERT_TRUE(metrics.count(row[0])) << row[0];
     EXPECT_TRUE(metrics.at(row[0]).count(row[3])) << row[0] << " " << row[3];
     EXPECT_GT(std::stod(row[2]), 0.0);
@@ -184,12 +212,14 @@ TEST(Accuracy, ReportHasOneRowPerCasePrecisionDtMetric) {
     EXPECT_GT(std::stod(row[5]), 0.0);
     dts[row[0]].insert(row[2]);
   }
-  EXPECT_EQ(csv.size() - 1, 3u * (3 + 3 + 1));  // 3 dts of 7 case-metrics
+  EXPECT_EQ(csv.size() - 1, 2u * 3u * (3 + 3 + 1));  // 2 precisions x 3 dts of 7 case-metrics
   for (const auto& [c, set] : dts) EXPECT_EQ(set.size(), 3u) << c;
   const std::string md = kdem_test::read_text(dir / "out" / "accuracy.md");
   EXPECT_NE(md.find("| collision_v1 | double |"), std::string::npos);
+  EXPECT_NE(md.find("| collision_v1 | mixed |"), std::string::npos);
   EXPECT_NE(md.find("Observed order of convergence"), std::string::npos);
-  EXPECT_NE(md.find("Recommended dt"), std::string::npos);
+  EXPECT_NE(md.find("| precision | dt/t_c | dt | limited by | cost (s) | hopper dt |"), std::string::npos);
+  EXPECT_NE(md.find("Recommended: "), std::string::npos);
   EXPECT_EQ(std::count(md.begin(), md.end(), '\n') > static_cast<long>(csv.size()), true);
 }
 
@@ -204,20 +234,31 @@ TEST(Accuracy, HopperCaseReportsFlowRateAndItsNoise) {
       "--set hopper.drain_max_time=10 --set hopper.field_height=12 --set output.dir=out");
   ASSERT_EQ(res.exit_code, 0) << res.output;
   const auto csv = read_csv(dir / "out" / "accuracy.csv");
-  ASSERT_EQ(csv.size(), 5u) << kdem_test::read_text(dir / "out" / "accuracy.csv");
-  std::map<std::pair<double, std::string>, double> err;
+  ASSERT_EQ(csv.size(), 9u) << kdem_test::read_text(dir / "out" / "accuracy.csv");
+  std::map<std::tuple<std::string, double, std::string>, double> err;
   for (std::size_t i = 1; i < csv.size(); ++i) {
     EXPECT_EQ(csv[i][0], "hopper");
-    err[{std::stod(csv[i][2]), csv[i][3]}] = std::stod(csv[i][4]);
+    err[{csv[i][1], std::stod(csv[i][2]), csv[i][3]}] = std::stod(csv[i][4]);
   }
-  EXPECT_EQ(err.at({2e-4, "flow_rate"}), 0.0);
-  EXPECT_GT(err.at({4e-4, "flow_rate"}), 0.0);  // another trajectory, another W
-  for (double dt : {2e-4, 4e-4}) {
-    const double stat = err.at({dt, "flow_rate_stat_err"});
-    EXPECT_GT(stat, 0.0);
-    EXPECT_LT(stat, 0.5);
-  }
+  EXPECT_EQ(err.at({"double", 2e-4, "flow_rate"}), 0.0);
+  EXPECT_GT(err.at({"double", 4e-4, "flow_rate"}), 0.0);  // another trajectory, another W
+  // Mixed runs are measured against the finest double run: float contacts are
+  // another trajectory too.
+  EXPECT_GT(err.at({"mixed", 2e-4, "flow_rate"}), 0.0);
+  for (const char* precision : {"double", "mixed"})
+    for (double dt : {2e-4, 4e-4}) {
+      const double stat = err.at({precision, dt, "flow_rate_stat_err"});
+      EXPECT_GT(stat, 0.0);
+      EXPECT_LT(stat, 0.5);
+    }
   EXPECT_TRUE(kdem_test::fs::exists(dir / "out" / "hopper" / "dt-0.0002" / "summary.json"));
+  const std::string mixed = kdem_test::read_text(dir / "out" / "hopper" / "dt-0.0002-mixed" / "summary.json");
+  EXPECT_NE(mixed.find("\"precision\": \"mixed\""), std::string::npos);
+  // The double hopper at the finest dt is the reference itself: its choice is that
+  // dt (zero difference, within any noise), with that run's seconds.
+  const std::string summary = kdem_test::read_text(dir / "out" / "summary.json");
+  EXPECT_NE(summary.find("\"hopper_dt\": 0.0002"), std::string::npos) << summary;
+  EXPECT_NE(summary.find("\"recommended_precision\""), std::string::npos);
 }
 
 // Bad keys and values are input errors (exit 2) that name the key.
@@ -226,6 +267,9 @@ TEST(Accuracy, BadInputIsAnErrorNamingTheKey) {
   for (const auto& [set, key] : std::vector<std::pair<std::string, std::string>>{
            {"accuracy.bogus=1", "accuracy.bogus"},
            {"'accuracy.cases=[\"collision\",\"nope\"]'", "accuracy.cases"},
+           {"'accuracy.precisions=[\"double\",\"quad\"]'", "accuracy.precisions"},
+           {"'accuracy.precisions=[]'", "accuracy.precisions"},
+           {"'run.precision=\"single\"'", "run.precision"},
            {"'accuracy.dt_fractions=[0.1, -0.01]'", "accuracy.dt_fractions"},
            {"'accuracy.speeds=\"fast\"'", "accuracy.speeds"},
            {"accuracy.energy_particles=1", "accuracy.energy_particles"},

@@ -79,6 +79,7 @@ TEST_F(BadInput, OverrideErrorsNameTheKey) {
       {"dt not a number", "--set run.dt=fast", "run.dt"},
       {"negative steps", "--set run.steps=-3", "run.steps"},
       {"steps not integer", "--set run.steps=2.5", "run.steps"},
+      {"precision unknown", "--set run.precision=\"\\\"single\\\"\"", "run.precision"},
       {"no key", "--set steps=3", "section.key"},
       {"no value", "--set run.steps", "KEY=VALUE"},
       {"negative mu", "--set contact.mu=-0.1", "contact.mu"},

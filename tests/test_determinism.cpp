@@ -142,10 +142,13 @@ std::string summary_field(const std::string& summary, const std::string& key) {
   return "";
 }
 
-TEST(Determinism, SameBytesOnOneAndTwoThreads) {
+// Runs the scene on 1, 2 and again 2 threads with `extra` options and checks that
+// every output is the same to the byte; returns the 1-thread final.data.
+std::string check_same_bytes_on_one_and_two_threads(const std::string& extra) {
   const fs::path dir = scratch_dir();
   const std::vector<Atom> atoms = make_scene_atoms(900);
-  ASSERT_EQ(atoms.size(), 990u) << "could not place the spheres without overlap";
+  EXPECT_EQ(atoms.size(), 990u) << "could not place the spheres without overlap";
+  if (atoms.size() != 990u) return "";
   write_text(dir / "scene.data", data_file(atoms));
   write_text(dir / "scene.toml", kScene);
 
@@ -156,8 +159,10 @@ TEST(Determinism, SameBytesOnOneAndTwoThreads) {
   const std::vector<Run> runs = {{"t1", 1}, {"t2", 2}, {"t2_again", 2}};
   std::vector<std::string> dumps, finals, summaries;
   for (const Run& run : runs) {
-    const CommandResult r = run_kdem_threads(dir, "run scene.toml --set output.dir=" + run.name, run.threads);
-    ASSERT_EQ(r.exit_code, 0) << run.name << ":\n" << r.output;
+    const CommandResult r =
+        run_kdem_threads(dir, "run scene.toml --set output.dir=" + run.name + " " + extra, run.threads);
+    EXPECT_EQ(r.exit_code, 0) << run.name << ":\n" << r.output;
+    if (r.exit_code != 0) return "";
     dumps.push_back(read_text(dir / run.name / "traj.dump"));
     finals.push_back(read_text(dir / run.name / "final.data"));
     summaries.push_back(read_text(dir / run.name / "summary.json"));
@@ -168,7 +173,8 @@ TEST(Determinism, SameBytesOnOneAndTwoThreads) {
   // The scene exercised what it is meant to: spheres left through the outlet, and
   // the run went to the end with every frame written.
   const std::vector<Frame> frames = read_dump(dir / "t1" / "traj.dump");
-  ASSERT_EQ(frames.size(), 7u);
+  EXPECT_EQ(frames.size(), 7u);
+  if (frames.size() != 7u) return "";
   const std::size_t n0 = frames.front().atoms.size(), n1 = frames.back().atoms.size();
   EXPECT_EQ(n0, atoms.size());
   EXPECT_LT(n1 + 20, n0) << "too few spheres left through the outlet";
@@ -176,7 +182,7 @@ TEST(Determinism, SameBytesOnOneAndTwoThreads) {
   EXPECT_EQ(summary_field(summaries[0], "status"), "\"ok\"");
 
   for (std::size_t k = 1; k < runs.size(); ++k) {
-    ASSERT_FALSE(dumps[k].empty());
+    EXPECT_FALSE(dumps[k].empty());
     // Byte for byte; on a mismatch, name the first differing frame.
     if (dumps[k] != dumps[0]) {
       const std::vector<Frame> other = read_dump(dir / runs[k].name / "traj.dump");
@@ -195,6 +201,21 @@ TEST(Determinism, SameBytesOnOneAndTwoThreads) {
               summary_field(summaries[0], "particles_removed"));
     EXPECT_EQ(summary_field(summaries[k], "list_builds"), summary_field(summaries[0], "list_builds"));
   }
+  return finals[0];
+}
+
+TEST(Determinism, SameBytesOnOneAndTwoThreads) {
+  const std::string final_double = check_same_bytes_on_one_and_two_threads("");
+  EXPECT_FALSE(final_double.empty());
+}
+
+// run.precision = "mixed" (float contacts) is deterministic in the same way; and it
+// is really another arithmetic: its end state is not the double run's.
+TEST(Determinism, MixedPrecisionSameBytesOnOneAndTwoThreads) {
+  const std::string final_mixed = check_same_bytes_on_one_and_two_threads("--set run.precision='\"mixed\"'");
+  const std::string final_double = check_same_bytes_on_one_and_two_threads("");
+  ASSERT_FALSE(final_mixed.empty());
+  EXPECT_NE(final_mixed, final_double);
 }
 
 }  // namespace

@@ -27,7 +27,8 @@ struct EngineCollision {
 
 // Head-on collision of two spheres at relative speed v; the contact starts 0.37 of
 // a step after t = 0, so its onset is not aligned with a step.
-EngineCollision engine_collision(const ContactParams& contact, double v, double dt);
+EngineCollision engine_collision(const ContactParams& contact, double v, double dt,
+                                 Precision precision = Precision::Double);
 
 struct EngineWallImpact {
   double vn = 0, vx = 0, wz = 0;  // rebound normal speed, tangential velocity, spin
@@ -39,7 +40,8 @@ struct EngineWallImpact {
 };
 
 // Sphere hitting the plane y = 0 with velocity (vx, -vn, 0) and spin (0, 0, wz).
-EngineWallImpact engine_wall_impact(const ContactParams& contact, double vn, double vx, double wz, double dt);
+EngineWallImpact engine_wall_impact(const ContactParams& contact, double vn, double vx, double wz, double dt,
+                                    Precision precision = Precision::Double);
 
 // Sum (m v^2 + I w^2) / 2 + Hertz potentials (2/5) kn sqrt(R*) delta^(5/2) of every
 // pair and of each particle with the nearer plane of the box bounds along each axis
@@ -51,6 +53,7 @@ double elastic_energy(const HostParticles& p, double kn, const double box_lo[3],
 // ---------------------------------------------------------------------------
 struct AccuracyConfig {
   std::vector<std::string> cases{"collision", "wall_impact", "energy", "hopper"};
+  std::vector<Precision> precisions{Precision::Double, Precision::Mixed};      // every case runs at each
   std::vector<double> dt_fractions{0.2, 0.1, 0.05, 0.02, 0.01, 0.005, 0.002};  // of each case's Hertz t_c
   std::vector<double> dts;                // absolute; replace dt_fractions
   std::vector<double> speeds{1.0, 10.0};  // impact speeds (d/tau)
@@ -79,7 +82,7 @@ struct AccuracyRow {
 };
 
 struct AccuracyOrder {
-  std::string case_name, metric;
+  std::string case_name, precision, metric;
   double order = 0;       // least-squares slope of log(error) vs log(dt); NaN if < 2 points
   int points = 0;         // ladder points above fit_floor
   double order_fine = 0;  // the same over the (up to) three finest of them: the asymptotic order
@@ -93,10 +96,36 @@ struct AccuracyReport {
     double speed, tc;  // impact speed and its undamped Hertz contact time
   };
   std::vector<ContactTime> contact_times;
-  double recommended_fraction = 0;  // of t_c; 0: no ladder point meets target_error
-  double recommended_dt = 0;        // fraction * t_c at the largest speed
+  // Per precision: the largest ladder dt meeting target_error and what a run
+  // there costs; and, with the hopper case, the largest hopper dt whose flow rate
+  // is within its own statistical error of the reference, and that run's cost.
+  struct Choice {
+    std::string precision;
+    double fraction = 0;  // of t_c; 0: no ladder point meets target_error
+    double dt = 0;        // fraction * t_c at the largest speed
+    double speed = 0;
+    std::string reason;       // which case/metric limits it
+    double cost_seconds = 0;  // wall seconds of the energy case at that fraction (else the contact cases')
+    std::string cost_of;      // "energy" or "contact cases"
+    double hopper_dt = 0;     // 0: no hopper, or no dt within the noise
+    double hopper_error = 0, hopper_stat_err = 0;
+    double hopper_cost = 0;  // microseconds of run time per sphere and tau at hopper_dt
+  };
+  std::vector<Choice> choices;
+  // The throughput of each hopper run (its summary.json), for hopper_cost.
+  struct HopperRun {
+    std::string precision;
+    double dt, particle_steps_per_second;
+  };
+  std::vector<HopperRun> hopper_runs;
+  // The recommendation: double, unless another precision meets the target and
+  // costs at least 10% less (hopper_cost when the hopper ran: the study's own
+  // scene; else cost_seconds). 10% is about the timing noise of one run.
+  std::string recommended_precision = "double";
+  double recommended_fraction = 0;
+  double recommended_dt = 0;
   double recommended_speed = 0;
-  std::string recommended_reason;  // which case/metric limits it
+  std::string recommended_reason;
 };
 
 // Runs every case (progress on stderr) and fits the orders.

@@ -16,11 +16,15 @@ namespace compat {
 // 3.6 and later have them in Kokkos:: (and 4.x removed the old names).
 #if KOKKOS_VERSION >= 30600
 KOKKOS_INLINE_FUNCTION double sqrt(double x) { return Kokkos::sqrt(x); }
+KOKKOS_INLINE_FUNCTION float sqrt(float x) { return Kokkos::sqrt(x); }
 KOKKOS_INLINE_FUNCTION double fabs(double x) { return Kokkos::fabs(x); }
+KOKKOS_INLINE_FUNCTION float fabs(float x) { return Kokkos::fabs(x); }
 KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::isfinite(x); }
 #else
 KOKKOS_INLINE_FUNCTION double sqrt(double x) { return Kokkos::Experimental::sqrt(x); }
+KOKKOS_INLINE_FUNCTION float sqrt(float x) { return Kokkos::Experimental::sqrt(x); }
 KOKKOS_INLINE_FUNCTION double fabs(double x) { return Kokkos::Experimental::fabs(x); }
+KOKKOS_INLINE_FUNCTION float fabs(float x) { return Kokkos::Experimental::fabs(x); }
 KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::Experimental::isfinite(x); }
 #endif
 

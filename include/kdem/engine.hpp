@@ -31,12 +31,15 @@ struct EngineOptions {
   // Run kernels specialised to the scene's features (false: the general kernels,
   // every feature on; the results are the same, only slower and larger).
   bool specialize_kernels = true;
+  // Contact arithmetic (types.hpp); a batch's replicas share one.
+  Precision precision = Precision::Double;
 };
 
 // What a run needs, derived from the scene at set-up; it selects the compile-time
 // kernel variants and which state is stored at all.
 struct EngineFeatures {
   bool specialized = true;
+  Precision precision = Precision::Double;
   bool pair_friction = true;  // tangential pair forces and their shear history
   bool rotation = true;       // some torque can arise, so spins are integrated
   int walls = 0;

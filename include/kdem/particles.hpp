@@ -70,12 +70,16 @@ struct PairList {
   int_view owner;    // pair -> i (row owner)
   int_view partner;  // pair -> j
   vec3_view shear;   // pair -> stored tangential displacement (orientation i->j)
-  // Contact terms per pair, written once per pair in pair order and valid only
-  // while touch(k) is 1: the force on i (j gets its exact negation), and n x F_t
-  // (each side's torque is -R times this; not allocated for frictionless pairs).
+  // pair -> (Ri Rj / (Ri + Rj), effective mass): fixed while the list lives, so
+  // computed at the build instead of in every step (two divisions per contact).
+  Kokkos::View<double* [2], Kokkos::LayoutRight, MemorySpace> reduced;
+  // Contact terms per pair, written once per pair in pair order: the force on i
+  // (j gets its exact negation), and n x F_t (each side's torque is -R times
+  // this; not allocated for frictionless pairs). Zero while touch(k) is 0.
   vec3_view force_terms, torque_terms;
-  // pair -> 1 while in contact; the pair terms above are valid only then, and a
-  // pair with touch 0 has zero shear.
+  // pair -> 1 while in contact; a pair with touch 0 has zero shear and zero terms
+  // (after a history restore, a pair marked 1 gets its terms from the next pair
+  // pass, which always precedes the gather).
   Kokkos::View<std::uint8_t*, MemorySpace> touch;
   // Per particle: its pairs (as i or j) sorted by partner id; built with the list.
   // Sort key: (partner id << 32) | (2 * pair + side), side 1 when the particle is

@@ -15,12 +15,13 @@ namespace kdem {
 
 struct RunConfig {
   double dt = 1e-4;
-  bool dt_auto = false;            // run.dt = "auto": dt_fraction of the contact time
-  double dt_fraction = 0.02;       // 1/50 of the Hertz contact time (the study's choice)
-  double max_speed = 0.0;          // expected largest impact speed; 0: estimated
-  bool force_dt = false;           // run a dt above the stable limit anyway
-  bool specialize_kernels = true;  // kernels specialised to the scene (false: general ones)
-  double time = 0.0;               // simulated duration (tau); > 0 sets steps = ceil(time / dt)
+  bool dt_auto = false;                     // run.dt = "auto": dt_fraction of the contact time
+  double dt_fraction = 0.02;                // 1/50 of the Hertz contact time (the study's choice)
+  double max_speed = 0.0;                   // expected largest impact speed; 0: estimated
+  bool force_dt = false;                    // run a dt above the stable limit anyway
+  bool specialize_kernels = true;           // kernels specialised to the scene (false: general ones)
+  Precision precision = Precision::Double;  // run.precision: "double" or "mixed"
+  double time = 0.0;                        // simulated duration (tau); > 0 sets steps = ceil(time / dt)
   std::int64_t steps = 0;
   std::uint64_t seed = 1;
   int thermo_every = 1000;  // log line interval (steps)

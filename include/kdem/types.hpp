@@ -10,6 +10,12 @@ namespace kdem {
 enum ParticleFlag : std::uint32_t { kFrozen = 1u };
 
 // Hertz-history contact law parameters (LAMMPS gran/hertz/history semantics).
+// The arithmetic of each contact's geometry and force (run.precision):
+// double everywhere, or "mixed": float contact geometry and forces, double
+// positions, velocities, force sums and shear history (docs/performance.md).
+enum class Precision { Double, Mixed };
+inline const char* precision_name(Precision p) { return p == Precision::Mixed ? "mixed" : "double"; }
+
 struct ContactParams {
   double kn = 2.0e5;
   double kt = 2.0e5 * 2.0 / 7.0;

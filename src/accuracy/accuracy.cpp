@@ -16,6 +16,7 @@
 #include <random>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
@@ -104,7 +105,7 @@ double run_contact(const EngineOptions& o, const HostParticles& p, ContactTrack&
 
 }  // namespace
 
-EngineCollision engine_collision(const ContactParams& contact, double v, double dt) {
+EngineCollision engine_collision(const ContactParams& contact, double v, double dt, Precision precision) {
   const double gap = 0.37 * v * dt;
   HostParticles p;
   p.push(1, 1, 1.0, kUnitDensity, {-0.5 - 0.5 * gap, 0.0, 0.0});
@@ -117,6 +118,7 @@ EngineCollision engine_collision(const ContactParams& contact, double v, double 
   o.dt = dt;
   o.skin = 0.2;
   o.contact = contact;
+  o.precision = precision;
   EngineCollision out;
   out.mass1 = p.mass[0];
   out.mass2 = p.mass[1];
@@ -135,8 +137,8 @@ EngineCollision engine_collision(const ContactParams& contact, double v, double 
   return out;
 }
 
-EngineWallImpact engine_wall_impact(const ContactParams& contact, double vn, double vx, double wz,
-                                    double dt) {
+EngineWallImpact engine_wall_impact(const ContactParams& contact, double vn, double vx, double wz, double dt,
+                                    Precision precision) {
   HostParticles p;
   const double gap = 0.37 * vn * dt;  // contact starts inside the first step
   p.push(1, 1, 1.0, kUnitDensity, {0.0, 0.5 + gap, 0.0});
@@ -147,6 +149,7 @@ EngineWallImpact engine_wall_impact(const ContactParams& contact, double vn, dou
   EngineOptions o;
   o.dt = dt;
   o.contact = contact;
+  o.precision = precision;
   o.walls.count = 1;
   o.walls.wall[0].axis = 1;
   o.walls.wall[0].has_lo = true;
@@ -212,25 +215,34 @@ struct Study {
     for (double f : config.dt_fractions) out.push_back(f * tc);
     return out;
   }
+  Precision precision = Precision::Double;  // of the case being run
+  bool first_precision = true;              // contact times are listed once, not per precision
+
+  void note_contact_time(const AccuracyReport::ContactTime& t) {
+    if (first_precision) report.contact_times.push_back(t);
+  }
+
   void add(const std::string& case_name, double dt, double tc, const std::string& metric, double error,
            double wall) {
-    report.rows.push_back(AccuracyRow{case_name, "double", metric, dt, error, wall, tc > 0 ? dt / tc : 0.0});
+    report.rows.push_back(
+        AccuracyRow{case_name, precision_name(precision), metric, dt, error, wall, tc > 0 ? dt / tc : 0.0});
   }
-  static void progress(const std::string& case_name, double dt, double wall) {
-    std::fprintf(stderr, "[accuracy] %-22s dt %-10.4g %.3f s\n", case_name.c_str(), dt, wall);
+  void progress(const std::string& case_name, double dt, double wall) const {
+    std::fprintf(stderr, "[accuracy] %-22s %-6s dt %-10.4g %.3f s\n", case_name.c_str(),
+                 precision_name(precision), dt, wall);
   }
 
   void collision(double v) {
     const std::string name = "collision_v" + format_g(v);
     const ContactParams& c = config.scene.contact;
     const double tc = reference::hertz_contact_time(c.kn, 0.5, 0.25, v);
-    report.contact_times.push_back({name, v, tc});
+    note_contact_time({name, v, tc});
     bool have_reference = false;
     reference::Collision ref{};
     for (double dt : ladder(tc)) {
       EngineCollision k;
       try {
-        k = engine_collision(c, v, dt);
+        k = engine_collision(c, v, dt, precision);
       } catch (const SimulationError& e) {
         std::fprintf(stderr, "[accuracy] %s dt %g failed: %s\n", name.c_str(), dt, e.what());
         for (const char* m : {"restitution", "contact_duration", "peak_overlap"})
@@ -254,14 +266,14 @@ struct Study {
     ContactParams c = config.scene.contact;
     c.mu = config.wall_mu;
     const double tc = reference::hertz_contact_time(c.kn, 1.0, 0.5, v);
-    report.contact_times.push_back({name, v, tc});
+    note_contact_time({name, v, tc});
     const double vx = config.wall_tangential_ratio * v;
     bool have_reference = false;
     reference::WallImpact ref{};
     for (double dt : ladder(tc)) {
       EngineWallImpact k;
       try {
-        k = engine_wall_impact(c, v, vx, 0.0, dt);
+        k = engine_wall_impact(c, v, vx, 0.0, dt, precision);
       } catch (const SimulationError& e) {
         std::fprintf(stderr, "[accuracy] %s dt %g failed: %s\n", name.c_str(), dt, e.what());
         for (const char* m : {"rebound_tangential_velocity", "rebound_normal_velocity", "rebound_spin"})
@@ -317,7 +329,7 @@ struct Study {
     c.mu = 0.0;
     // Pairs meet at about the rms speed: its Hertz time sets the ladder.
     const double tc = reference::hertz_contact_time(c.kn, 0.5, 0.25, config.energy_speed);
-    report.contact_times.push_back({name, config.energy_speed, tc});
+    note_contact_time({name, config.energy_speed, tc});
     const HostParticles p0 = dense_scene();
     const double lo[3] = {p0.box_lo[0], p0.box_lo[1], p0.box_lo[2]};
     const double hi[3] = {p0.box_hi[0], p0.box_hi[1], p0.box_hi[2]};
@@ -326,6 +338,7 @@ struct Study {
       EngineOptions o;
       o.dt = dt;
       o.contact = c;
+      o.precision = precision;
       o.walls.count = 3;
       for (int a = 0; a < 3; ++a) {
         WallParams& w = o.walls.wall[a];
@@ -359,15 +372,18 @@ struct Study {
     }
   }
 
-  // The hopper's flow rate at each dt against the finest one; the fit's own
-  // standard error beside it shows how much of the difference is noise (the runs
-  // at different dt start from the same fill but follow different trajectories).
+  // The hopper's flow rate at each dt against the finest one in double (a mixed
+  // run's difference then includes its precision's error); the fit's own standard
+  // error beside it shows how much of the difference is noise (the runs at
+  // different dt start from the same fill but follow different trajectories).
+  double hopper_reference = kNaN;  // W at the finest dt in double, once run
+
   void hopper() {
     const fs::path out = fs::path(config.scene.output.dir) / "hopper";
     std::vector<double> dts = config.hopper_dts;
     std::sort(dts.begin(), dts.end());
     struct Point {
-      double dt, w, err, wall;
+      double dt, w, err, wall, rate;
     };
     std::vector<Point> pts;
     for (double dt : dts) {
@@ -375,25 +391,31 @@ struct Study {
       s.run.dt = dt;
       s.run.dt_auto = false;
       s.run.time = 0.0;
-      s.output.dir = (out / ("dt-" + format_g(dt))).string();
+      s.run.precision = precision;
+      const std::string suffix =
+          precision == Precision::Double ? "" : std::string("-") + precision_name(precision);
+      s.output.dir = (out / ("dt-" + format_g(dt) + suffix)).string();
       s.output.checkpoint_every = 0;
-      Point pt{dt, kNaN, kNaN, kNaN};
+      Point pt{dt, kNaN, kNaN, kNaN, kNaN};
       try {
         if (run_hopper(s, false) != 0) throw SimulationError("hopper run interrupted");
         std::ifstream in(fs::path(s.output.dir) / "summary.json");
         const nlohmann::json j = nlohmann::json::parse(in);
         auto num = [&](const char* key) { return j.at(key).is_number() ? j.at(key).get<double>() : kNaN; };
-        pt = Point{dt, num("flow_rate"), num("flow_rate_err"), num("wall_seconds")};
+        pt = Point{dt, num("flow_rate"), num("flow_rate_err"), num("wall_seconds"),
+                   num("particle_steps_per_second")};
       } catch (const SimulationError& e) {
         std::fprintf(stderr, "[accuracy] hopper dt %g failed: %s\n", dt, e.what());
       }
       progress("hopper", dt, pt.wall);
       pts.push_back(pt);
     }
-    const double finest = pts.front().w;
+    if (precision == Precision::Double) hopper_reference = pts.front().w;
+    const double finest = std::isfinite(hopper_reference) ? hopper_reference : pts.front().w;
     for (const Point& pt : pts) {
       add("hopper", pt.dt, 0.0, "flow_rate", relative_error(pt.w, finest), pt.wall);
       add("hopper", pt.dt, 0.0, "flow_rate_stat_err", std::abs(pt.err / pt.w), pt.wall);
+      report.hopper_runs.push_back({precision_name(precision), pt.dt, pt.rate});
     }
   }
 };
@@ -427,8 +449,85 @@ AccuracyOrder fit_order(const std::string& case_name, const std::string& metric,
     if (std::isfinite(r->error) && r->error > floor) pts.emplace_back(std::log(r->dt), std::log(r->error));
   const std::vector<std::pair<double, double>> fine(pts.begin(),
                                                     pts.begin() + std::min<std::size_t>(3, pts.size()));
-  return AccuracyOrder{case_name, metric, log_log_slope(pts), static_cast<int>(pts.size()),
+  return AccuracyOrder{case_name,          "", metric, log_log_slope(pts), static_cast<int>(pts.size()),
                        log_log_slope(fine)};
+}
+
+}  // namespace
+
+namespace {
+
+// The largest ladder fraction of t_c at which every contact metric (and the
+// energy drift) of one precision is within target_error, at that dt and at every
+// smaller one, applied to the shortest contact time of the study (the fastest
+// pair impact); its cost is one run of each contact case at that fraction.
+using SeriesKey = std::tuple<std::string, std::string, std::string>;  // case, precision, metric
+
+AccuracyReport::Choice choose_dt(const AccuracyConfig& config, const AccuracyReport& report,
+                                 const std::vector<SeriesKey>& series,
+                                 std::map<SeriesKey, std::vector<const AccuracyRow*>>& by_series,
+                                 const std::string& precision) {
+  AccuracyReport::Choice choice;
+  choice.precision = precision;
+  double fraction = std::numeric_limits<double>::infinity();
+  for (const auto& key : series) {
+    if (std::get<0>(key) == "hopper" || std::get<1>(key) != precision) continue;
+    std::vector<const AccuracyRow*> rows = by_series[key];
+    std::sort(rows.begin(), rows.end(),
+              [](const AccuracyRow* x, const AccuracyRow* y) { return x->dt < y->dt; });
+    double ok = 0.0;
+    for (const AccuracyRow* r : rows) {
+      if (!(std::isfinite(r->error) && r->error <= config.target_error)) break;
+      ok = r->dt_over_tc;
+    }
+    if (ok < fraction) {
+      fraction = ok;
+      choice.reason = std::get<0>(key) + " " + std::get<2>(key);
+    }
+  }
+  if (!std::isfinite(fraction) || fraction <= 0) return choice;
+  choice.fraction = fraction;
+  double tc_min = std::numeric_limits<double>::infinity();
+  for (const auto& t : report.contact_times)
+    if (t.tc < tc_min) {
+      tc_min = t.tc;
+      choice.speed = t.speed;
+    }
+  choice.dt = fraction * tc_min;
+  // The dense energy scene (hundreds of spheres) times throughput; the two-sphere
+  // cases' seconds are mostly thread start-up, so they count only without it.
+  std::set<std::string> costed;  // one run per case (its metrics share it)
+  double contact_seconds = 0.0;
+  for (const AccuracyRow& r : report.rows)
+    if (r.precision == precision && r.case_name != "hopper" && r.dt_over_tc == fraction &&
+        costed.insert(r.case_name).second) {
+      contact_seconds += r.wall_seconds;
+      if (r.case_name == "energy") choice.cost_seconds = r.wall_seconds;
+    }
+  choice.cost_of = costed.count("energy") ? "energy" : "contact cases";
+  if (!costed.count("energy")) choice.cost_seconds = contact_seconds;
+  return choice;
+}
+
+// The largest hopper dt of one precision at which the flow rate, and that at every
+// smaller dt, is within its own statistical error of the reference.
+void choose_hopper_dt(const AccuracyReport& report, AccuracyReport::Choice& choice) {
+  std::map<double, std::pair<double, double>> by_dt;  // dt -> (error, stat_err)
+  for (const AccuracyRow& r : report.rows)
+    if (r.case_name == "hopper" && r.precision == choice.precision)
+      (r.metric == "flow_rate" ? by_dt[r.dt].first : by_dt[r.dt].second) = r.error;
+  // Run time per sphere and simulated tau, 1 / (dt x throughput): independent of
+  // how long each drain happened to last.
+  std::map<double, double> cost;
+  for (const auto& h : report.hopper_runs)
+    if (h.precision == choice.precision) cost[h.dt] = 1e6 / (h.dt * h.particle_steps_per_second);
+  for (const auto& [dt, e] : by_dt) {  // ascending dt
+    if (!(std::isfinite(e.first) && std::isfinite(e.second) && e.first <= e.second)) break;
+    choice.hopper_dt = dt;
+    choice.hopper_error = e.first;
+    choice.hopper_stat_err = e.second;
+    choice.hopper_cost = cost.count(dt) ? cost[dt] : kNaN;
+  }
 }
 
 }  // namespace
@@ -440,56 +539,51 @@ AccuracyReport compute_accuracy(const AccuracyConfig& config) {
   // start-up: run one short collision before timing anything.
   engine_collision(config.scene.contact, 1.0, 1e-3);
   for (const std::string& name : config.cases) {
-    if (name == "collision")
-      for (double v : config.speeds) study.collision(v);
-    if (name == "wall_impact")
-      for (double v : config.speeds) study.wall_impact(v);
-    if (name == "energy") study.energy();
-    if (name == "hopper") study.hopper();
+    for (Precision precision : config.precisions) {
+      study.precision = precision;
+      study.first_precision = precision == config.precisions.front();
+      if (name == "collision")
+        for (double v : config.speeds) study.collision(v);
+      if (name == "wall_impact")
+        for (double v : config.speeds) study.wall_impact(v);
+      if (name == "energy") study.energy();
+      if (name == "hopper") study.hopper();
+    }
   }
 
-  // Orders, per case and metric, in the order the rows came.
-  std::vector<std::pair<std::string, std::string>> series;
-  std::map<std::pair<std::string, std::string>, std::vector<const AccuracyRow*>> by_series;
+  // Orders, per case, precision and metric, in the order the rows came.
+  std::vector<SeriesKey> series;
+  std::map<SeriesKey, std::vector<const AccuracyRow*>> by_series;
   for (const AccuracyRow& r : report.rows) {
-    const auto key = std::make_pair(r.case_name, r.metric);
+    const SeriesKey key{r.case_name, r.precision, r.metric};
     if (!by_series.count(key)) series.push_back(key);
     by_series[key].push_back(&r);
   }
   for (const auto& key : series) {
-    if (key.second == "flow_rate_stat_err") continue;  // a noise level, not an error in dt
-    report.orders.push_back(fit_order(key.first, key.second, by_series[key], config.fit_floor));
+    if (std::get<2>(key) == "flow_rate_stat_err") continue;  // a noise level, not an error in dt
+    AccuracyOrder o = fit_order(std::get<0>(key), std::get<2>(key), by_series[key], config.fit_floor);
+    o.precision = std::get<1>(key);
+    report.orders.push_back(o);
   }
 
-  // Recommended dt: the largest ladder fraction of t_c at which every contact metric
-  // (and the energy drift) is within target_error, at that dt and at every smaller
-  // one, applied to the shortest contact time of the study (the fastest pair impact).
-  double fraction = std::numeric_limits<double>::infinity();
-  for (const auto& key : series) {
-    if (key.first == "hopper") continue;
-    std::vector<const AccuracyRow*> rows = by_series[key];
-    std::sort(rows.begin(), rows.end(),
-              [](const AccuracyRow* x, const AccuracyRow* y) { return x->dt < y->dt; });
-    double ok = 0.0;
-    for (const AccuracyRow* r : rows) {
-      if (!(std::isfinite(r->error) && r->error <= config.target_error)) break;
-      ok = r->dt_over_tc;
-    }
-    if (ok < fraction) {
-      fraction = ok;
-      report.recommended_reason = key.first + " " + key.second;
-    }
+  // One choice per precision; the recommendation is the cheapest that meets the target.
+  const bool hopper = has_case(config, "hopper");
+  for (Precision precision : config.precisions) {
+    report.choices.push_back(choose_dt(config, report, series, by_series, precision_name(precision)));
+    if (hopper) choose_hopper_dt(report, report.choices.back());
   }
-  if (std::isfinite(fraction)) {
-    report.recommended_fraction = fraction;
-    double tc_min = std::numeric_limits<double>::infinity();
-    for (const auto& t : report.contact_times)
-      if (t.tc < tc_min) {
-        tc_min = t.tc;
-        report.recommended_speed = t.speed;
-      }
-    report.recommended_dt = fraction * tc_min;
-  }
+  auto cost = [&](const AccuracyReport::Choice& c) { return hopper ? c.hopper_cost : c.cost_seconds; };
+  auto meets = [&](const AccuracyReport::Choice& c) {
+    return c.fraction > 0 && (!hopper || (c.hopper_dt > 0 && std::isfinite(c.hopper_cost)));
+  };
+  const AccuracyReport::Choice* best = &report.choices.front();  // double, when it ran
+  for (const auto& c : report.choices)
+    if (meets(c) && (!meets(*best) || cost(c) < 0.9 * cost(*best))) best = &c;
+  report.recommended_precision = best->precision;
+  report.recommended_fraction = best->fraction;
+  report.recommended_dt = best->dt;
+  report.recommended_speed = best->speed;
+  report.recommended_reason = best->reason;
   return report;
 }
 
@@ -524,8 +618,9 @@ void write_accuracy_md(const fs::path& out, const AccuracyConfig& config, const 
   md << "# kdem accuracy report\n\n"
      << "Contact law: kn = " << num(c.kn) << ", kt = " << num(c.kt) << ", gamma_n = " << num(c.gamma_n)
      << ", gamma_t = " << num(c.gamma_t) << ", pair mu = " << num(c.mu)
-     << ", wall mu = " << num(config.wall_mu)
-     << "; spheres d = 1, m = 1. Precision: double (kdem computes in double only). "
+     << ", wall mu = " << num(config.wall_mu) << "; spheres d = 1, m = 1. Precisions (run.precision):";
+  for (Precision p : config.precisions) md << " " << precision_name(p);
+  md << " (mixed: float contact geometry and forces, double state and sums). "
      << "Integrator: velocity Verlet (LAMMPS nve/sphere order).\n\n"
      << "Hertz contact times t_c:";
   for (const auto& t : report.contact_times)
@@ -540,25 +635,48 @@ void write_accuracy_md(const fs::path& out, const AccuracyConfig& config, const 
         "points with error above "
      << num(config.fit_floor, "%.0e")
      << "; `finest 3`: over the three finest of them, the asymptotic order):\n\n"
-        "| case | metric | order | points | order, finest 3 |\n|---|---|---|---|---|\n";
+        "| case | precision | metric | order | points | order, finest 3 |\n|---|---|---|---|---|---|\n";
   auto order_text = [](double o) { return std::isfinite(o) ? num(o, "%.2f") : std::string("-"); };
   for (const AccuracyOrder& o : report.orders)
-    md << "| " << o.case_name << " | " << o.metric << " | " << order_text(o.order) << " | " << o.points
-       << " | " << order_text(o.order_fine) << " |\n";
+    md << "| " << o.case_name << " | " << o.precision << " | " << o.metric << " | " << order_text(o.order)
+       << " | " << o.points << " | " << order_text(o.order_fine) << " |\n";
   md << "\n";
   if (has_case(config, "hopper"))
-    md << "Hopper: `flow_rate` is |W(dt) - W(dt_finest)| / W(dt_finest); `flow_rate_stat_err` beside it is "
-          "the "
-          "relative standard error of W from its fit. A difference below about twice that is noise, not a "
-          "timestep error, and the hopper's order is not meaningful then.\n\n";
+    md << "Hopper: `flow_rate` is |W(dt) - W(dt_finest)| / W(dt_finest), against the finest dt in double "
+          "for every precision; `flow_rate_stat_err` beside it is the relative standard error of W from its "
+          "fit. A difference below about twice that is noise, not a timestep or precision error, and the "
+          "hopper's order is not meaningful then.\n\n";
+  md << "Per precision, the largest ladder dt at which every contact metric and the energy drift are within "
+     << num(config.target_error, "%.3g")
+     << ", and the wall seconds of the run there (the energy case's, else the contact cases'); with the "
+        "hopper, the largest hopper dt whose flow-rate difference is within its statistical error (there and "
+        "at every smaller dt), and that run's cost in microseconds per sphere and tau:\n\n"
+        "| precision | dt/t_c | dt | limited by | cost (s) | hopper dt | hopper dW/W | stat err | hopper "
+        "cost "
+        "(us per sphere-tau) |\n|---|---|---|---|---|---|---|---|---|\n";
+  auto or_dash = [](bool ok, double v, const char* fmt) { return ok ? num(v, fmt) : std::string("-"); };
+  for (const auto& ch : report.choices) {
+    const bool ok = ch.fraction > 0, hop = ch.hopper_dt > 0;
+    md << "| " << ch.precision << " | " << or_dash(ok, ch.fraction, "%.3g") << " | "
+       << or_dash(ok, ch.dt, "%.3g") << " | " << ch.reason << " | "
+       << (ok ? num(ch.cost_seconds, "%.4g") + " (" + ch.cost_of + ")" : std::string("-")) << " | "
+       << or_dash(hop, ch.hopper_dt, "%.3g") << " | " << or_dash(hop, ch.hopper_error, "%.3g") << " | "
+       << or_dash(hop, ch.hopper_stat_err, "%.3g") << " | " << or_dash(hop, ch.hopper_cost, "%.4g") << " |\n";
+  }
+  md << "\n";
   if (report.recommended_fraction > 0)
-    md << "Recommended dt: " << num(report.recommended_dt, "%.3g") << " = "
-       << num(report.recommended_fraction, "%.3g") << " t_c at impact speed "
-       << num(report.recommended_speed, "%.3g")
+    md << "Recommended: precision " << report.recommended_precision
+       << (has_case(config, "hopper")
+               ? " (double unless another precision meets the target, keeps the flow rate within its "
+                 "noise and costs at least 10% less per sphere-tau)"
+               : " (double unless another precision meets the target at 10% less cost)")
+       << ", dt " << num(report.recommended_dt, "%.3g") << " = " << num(report.recommended_fraction, "%.3g")
+       << " t_c at impact speed " << num(report.recommended_speed, "%.3g")
        << ": the largest ladder dt at which every contact metric and the energy drift are within "
        << num(config.target_error, "%.3g") << " (limited by " << report.recommended_reason << ").\n";
   else
-    md << "Recommended dt: none of the ladder's timesteps keeps every contact metric within "
+    md << "Recommended: none; at no precision does any of the ladder's timesteps keep every contact metric "
+          "within "
        << num(config.target_error, "%.3g") << " (limited by " << report.recommended_reason
        << "); extend the ladder to smaller dt.\n";
   write_file_atomic((out / "accuracy.md").string(), md.str());
@@ -573,7 +691,8 @@ void write_accuracy_json(const fs::path& out, const AccuracyConfig& config, cons
       {"threads", info.threads},           {"device", info.device},   {"architecture", info.architecture}};
   j["kind"] = "accuracy";
   j["source"] = config.scene.source;
-  j["precision"] = {"double"};
+  j["precision"] = nlohmann::json::array();
+  for (Precision p : config.precisions) j["precision"].push_back(precision_name(p));
   j["cases"] = config.cases;
   j["contact"] = {{"kn", c.kn},           {"kt", c.kt}, {"gamma_n", c.gamma_n},
                   {"gamma_t", c.gamma_t}, {"mu", c.mu}, {"wall_mu", config.wall_mu}};
@@ -590,11 +709,26 @@ void write_accuracy_json(const fs::path& out, const AccuracyConfig& config, cons
   j["orders"] = nlohmann::json::array();
   for (const AccuracyOrder& o : report.orders)
     j["orders"].push_back({{"case", o.case_name},
+                           {"precision", o.precision},
                            {"metric", o.metric},
                            {"order", json_num(o.order)},
                            {"points", o.points},
                            {"order_finest3", json_num(o.order_fine)}});
   j["target_error"] = config.target_error;
+  j["choices"] = nlohmann::json::array();
+  for (const auto& ch : report.choices)
+    j["choices"].push_back(
+        {{"precision", ch.precision},
+         {"dt_over_tc", json_num(ch.fraction > 0 ? ch.fraction : kNaN)},
+         {"dt", json_num(ch.fraction > 0 ? ch.dt : kNaN)},
+         {"limited_by", ch.reason},
+         {"cost_seconds", json_num(ch.fraction > 0 ? ch.cost_seconds : kNaN)},
+         {"cost_of", ch.cost_of},
+         {"hopper_dt", json_num(ch.hopper_dt > 0 ? ch.hopper_dt : kNaN)},
+         {"hopper_flow_rate_error", json_num(ch.hopper_dt > 0 ? ch.hopper_error : kNaN)},
+         {"hopper_flow_rate_stat_err", json_num(ch.hopper_dt > 0 ? ch.hopper_stat_err : kNaN)},
+         {"hopper_us_per_sphere_tau", json_num(ch.hopper_dt > 0 ? ch.hopper_cost : kNaN)}});
+  j["recommended_precision"] = report.recommended_precision;
   j["recommended_dt"] = json_num(report.recommended_fraction > 0 ? report.recommended_dt : kNaN);
   j["recommended_dt_over_tc"] =
       json_num(report.recommended_fraction > 0 ? report.recommended_fraction : kNaN);

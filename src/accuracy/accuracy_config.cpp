@@ -58,6 +58,19 @@ AccuracyConfig load_accuracy(const std::string& path, const std::vector<std::str
   {
     detail::TableReader r(an ? an->as_table() : nullptr, "accuracy", source);
     if (r.has("cases")) c.cases = r.strings("cases");
+    if (r.has("precisions")) {
+      // Double first whatever the order given: the hopper's reference is its finest
+      // double run, and the first precision lists the contact times.
+      const std::vector<std::string> names = r.strings("precisions");
+      if (names.empty()) r.fail("precisions", "must name at least one of \"double\", \"mixed\"");
+      for (const auto& name : names)
+        if (name != "double" && name != "mixed")
+          r.fail("precisions", "has unknown precision \"" + name + "\" (known: double, mixed)");
+      c.precisions.clear();
+      for (const char* name : {"double", "mixed"})
+        if (std::count(names.begin(), names.end(), name))
+          c.precisions.push_back(std::string(name) == "mixed" ? Precision::Mixed : Precision::Double);
+    }
     if (r.has("dt_fractions")) c.dt_fractions = r.numbers("dt_fractions");
     if (r.has("dts")) c.dts = r.numbers("dts");
     if (r.has("speeds")) c.speeds = r.numbers("speeds");

@@ -23,6 +23,7 @@ namespace {
 EngineFeatures derive_features(const EngineOptions& o, bool any_frozen) {
   EngineFeatures f;
   f.specialized = o.specialize_kernels;
+  f.precision = o.precision;
   f.pair_friction = !f.specialized || o.contact.mu > 0.0;
   f.walls = o.walls.count;
   for (int w = 0; w < o.walls.count; ++w) {
@@ -51,6 +52,7 @@ EngineOptions engine_options(const Scene& scene) {
   o.outlet_below_y = scene.outlet.below_y;
   o.max_overlap_fraction = scene.safety.max_overlap_fraction;
   o.specialize_kernels = scene.run.specialize_kernels;
+  o.precision = scene.run.precision;
   return o;
 }
 
@@ -143,6 +145,9 @@ void Engine::init(const std::vector<SceneRef>& specs) {
     if (specs[r].options->dt != first.dt || specs[r].options->skin != first.skin)
       throw std::invalid_argument("Engine: replica " + std::to_string(r) +
                                   " has another dt or skin than replica 0; a batch shares both");
+    if (specs[r].options->precision != first.precision)
+      throw std::invalid_argument("Engine: replica " + std::to_string(r) +
+                                  " has another run.precision than replica 0; a batch shares one");
     Replica& rep = reps_[r] = make_replica(specs[r], next_offset, rmax);
     int columns = 0;
     for (int w = 0; w < rep.options.walls.count; ++w) columns += rep.features.wall_friction[w] ? 3 : 0;
@@ -153,6 +158,7 @@ void Engine::init(const std::vector<SceneRef>& specs) {
     features_.frozen = features_.frozen || rep.features.frozen;
     features_.outlet = features_.outlet || rep.features.outlet;
     features_.specialized = features_.specialized && rep.features.specialized;
+    features_.precision = rep.features.precision;  // the same in every replica (checked above)
     rep.begin = n;
     n += rep.initial_count;
     rep.end = n;
@@ -338,12 +344,19 @@ void Engine::compute_forces(bool update_history, bool integrate) {
       forces(variant, kernels::OneScene{replica_params(reps_[0].options, false)});
     }
   };
-  if (features_.pair_friction)
-    run(kernels::AllFeatures{});
-  else if (features_.rotation)
-    run(kernels::FrictionlessPairs{});
+  auto pick = [&](auto real) {
+    using Real = decltype(real);
+    if (features_.pair_friction)
+      run(kernels::AllFeatures<Real>{});
+    else if (features_.rotation)
+      run(kernels::FrictionlessPairs<Real>{});
+    else
+      run(kernels::NoFriction<Real>{});
+  };
+  if (features_.precision == Precision::Mixed)
+    pick(float{});
   else
-    run(kernels::NoFriction{});
+    pick(double{});
 }
 
 void Engine::setup() {
@@ -503,8 +516,8 @@ std::size_t Engine::memory_bytes() const {
   std::size_t bytes = particle_bytes(m.p) + particle_bytes(m.scratch);
   bytes += view_bytes(l.offsets) + view_bytes(l.owner) + view_bytes(l.partner) + view_bytes(l.shear) +
            view_bytes(l.force_terms) + view_bytes(l.torque_terms) + view_bytes(l.touch) +
-           view_bytes(l.gather_offsets) + view_bytes(l.gather) + view_bytes(l.gather_code) +
-           view_bytes(l.gather_cursor);
+           view_bytes(l.reduced) + view_bytes(l.gather_offsets) + view_bytes(l.gather) +
+           view_bytes(l.gather_code) + view_bytes(l.gather_cursor);
   bytes += view_bytes(m.bins.count) + view_bytes(m.bins.offset) + view_bytes(m.bins.cursor) +
            view_bytes(m.bins.order);
   bytes += view_bytes(m.sum_blocks) + view_bytes(m.ke_by_id);

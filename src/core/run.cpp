@@ -99,6 +99,7 @@ nlohmann::json features_json(const Engine& engine, const std::vector<std::string
                         : f.rotation    ? "frictionless pairs, frictional walls, rotation"
                                         : "frictionless, no rotation";
   return nlohmann::json{{"specialized_kernels", f.specialized},
+                        {"precision", precision_name(f.precision)},
                         {"kernel_variant", variant},
                         {"pair_friction", f.pair_friction},
                         {"pair_history", f.pair_friction},

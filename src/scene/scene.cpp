@@ -186,6 +186,11 @@ void read_run(const toml::table* table, const std::string& path, Scene& scene) {
   scene.run.max_speed = r.number("max_speed", 0.0);
   scene.run.force_dt = r.boolean("force_dt", false);
   scene.run.specialize_kernels = r.boolean("specialize_kernels", true);
+  const std::string precision = r.string("precision", "double");
+  if (precision == "mixed")
+    scene.run.precision = Precision::Mixed;
+  else if (precision != "double")
+    r.fail("precision", "must be \"double\" or \"mixed\" (got \"" + precision + "\")");
   scene.run.time = r.number("time", 0.0);
   if (r.has("time") && r.has("steps")) r.fail("time", "and run.steps are alternatives: give one");
   scene.run.steps = r.integer("steps", 0);

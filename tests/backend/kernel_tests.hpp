@@ -16,6 +16,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/kernels/contact_law.hpp"
 #include "core/kernels/history.hpp"
 #include "core/kernels/neighbors.hpp"
 #include "kdem/particles.hpp"
@@ -31,7 +32,7 @@ using Mem = typename Exec::memory_space;
 using Views = kdem::ParticleViews<Mem>;
 
 struct HostSpheres {
-  std::vector<double> x, y, z, r;
+  std::vector<double> x, y, z, r, m;
   std::vector<int> id;
   std::vector<std::uint32_t> flags;
   std::size_t size() const { return id.size(); }
@@ -49,6 +50,7 @@ HostSpheres random_spheres(int n, std::uint64_t seed) {
     s.y.push_back(ux(rng));
     s.z.push_back(uz(rng));
     s.r.push_back(ur(rng));
+    s.m.push_back(4.18879 * s.r.back() * s.r.back() * s.r.back());  // density 1: masses differ
     s.id.push_back(i + 1);
     s.flags.push_back(i % 7 == 0 ? kdem::kFrozen : 0u);
   }
@@ -63,6 +65,7 @@ Views upload(const HostSpheres& s) {
   p.count = n;
   auto x = Kokkos::create_mirror_view(p.x);
   auto radius = Kokkos::create_mirror_view(p.radius);
+  auto mass = Kokkos::create_mirror_view(p.mass);
   auto id = Kokkos::create_mirror_view(p.id);
   auto flags = Kokkos::create_mirror_view(p.flags);
   for (int i = 0; i < n; ++i) {
@@ -70,15 +73,16 @@ Views upload(const HostSpheres& s) {
     x(i, 1) = s.y[i];
     x(i, 2) = s.z[i];
     radius(i) = s.r[i];
+    mass(i) = s.m[i];
     id(i) = s.id[i];
     flags(i) = s.flags[i];
   }
   Kokkos::deep_copy(p.x, x);
   Kokkos::deep_copy(p.radius, radius);
+  Kokkos::deep_copy(p.mass, mass);
   Kokkos::deep_copy(p.id, id);
   Kokkos::deep_copy(p.flags, flags);
   for (auto v : {p.v, p.omega, p.force, p.torque, p.x_at_build}) Kokkos::deep_copy(v, 0.0);
-  Kokkos::deep_copy(p.mass, 1.0);
   Kokkos::deep_copy(p.type, 1);
   return p;
 }
@@ -86,6 +90,7 @@ Views upload(const HostSpheres& s) {
 HostSpheres download(const Views& p) {
   auto x = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.x);
   auto radius = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.radius);
+  auto mass = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.mass);
   auto id = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.id);
   auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
   HostSpheres s;
@@ -94,6 +99,7 @@ HostSpheres download(const Views& p) {
     s.y.push_back(x(i, 1));
     s.z.push_back(x(i, 2));
     s.r.push_back(radius(i));
+    s.m.push_back(mass(i));
     s.id.push_back(id(i));
     s.flags.push_back(flags(i));
   }
@@ -163,6 +169,17 @@ KDEM_BACKEND_TEST(PairListMatchesBruteForce) {
     }
   EXPECT_EQ(b.list.pairs, static_cast<int>(expected.size()));
   EXPECT_EQ(listed, expected);
+  // Each pair's reduced radius and mass, stored at the build, are exactly what the
+  // law computed per contact before (and LAMMPS computes): frozen partners count
+  // with the mobile one's mass.
+  auto reduced = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), b.list.reduced);
+  for (int k = 0; k < b.list.pairs; ++k) {
+    const int i = owner[k], j = partner[k];
+    const bool fi = s.flags[i] & kdem::kFrozen, fj = s.flags[j] & kdem::kFrozen;
+    EXPECT_EQ(reduced(k, 0), s.r[i] * s.r[j] / (s.r[i] + s.r[j])) << "pair " << k;
+    EXPECT_EQ(reduced(k, 1), fi ? s.m[j] : (fj ? s.m[i] : s.m[i] * s.m[j] / (s.m[i] + s.m[j])))
+        << "pair " << k;
+  }
 
   const auto g_offsets = host_vector(b.list.gather_offsets, n + 1);
   const auto gather = host_vector(b.list.gather, 2 * b.list.pairs);
@@ -183,6 +200,36 @@ KDEM_BACKEND_TEST(PairListMatchesBruteForce) {
     }
     EXPECT_EQ(seen, partners_of[i]) << "gather row of particle " << i;
   }
+}
+
+// The wall law takes |dist| for LAMMPS' sqrt(dist^2): the two must agree to the bit
+// on the backend, in float and double, over every exponent a contact can have
+// (and the fallback covers the squares that would underflow or overflow).
+template <class Real>
+int plane_distance_mismatches(int samples) {
+  int bad = 0;
+  Kokkos::parallel_reduce(
+      "test::plane_distance", Kokkos::RangePolicy<Exec>(0, samples),
+      KOKKOS_LAMBDA(const int k, int& count) {
+        // A spread of mantissas (a multiplicative hash) and exponents 2^-40 .. 2^20,
+        // both signs, plus a few values whose squares are subnormal or overflow.
+        const std::uint32_t h = static_cast<std::uint32_t>(k) * 2654435761u;
+        Real x = Real(1) + Real(h % 8388608u) / Real(8388608);
+        const int e = k % 61 - 40;
+        for (int q = 0; q < (e < 0 ? -e : e); ++q) x = e < 0 ? x / Real(2) : x * Real(2);
+        if (k % 2) x = -x;
+        if (k % 1009 == 0) x = Real(1e-30);
+        if (k % 1013 == 0) x = Real(3e19);
+        const Real rsq = x * x;
+        if (kdem::kernels::plane_distance(x, rsq) != kdem::compat::sqrt(rsq)) ++count;
+      },
+      bad);
+  return bad;
+}
+
+KDEM_BACKEND_TEST(PlaneDistanceIsTheRootOfTheSquare) {
+  EXPECT_EQ(plane_distance_mismatches<double>(2000000), 0);
+  EXPECT_EQ(plane_distance_mismatches<float>(2000000), 0);
 }
 
 // sort_rows sorts every CSR row (empty rows, duplicates and long rows included)

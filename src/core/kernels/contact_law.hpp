@@ -12,76 +12,95 @@ namespace kernels {
 // kernels, and GCC stopped inlining them (and the kernels' bodies) once the
 // compile-time variants multiplied the instantiations, costing ~25% (perf).
 
+// The law is a template on Real, the type of the contact's geometry and forces:
+// double (run.precision = "double": every operation as LAMMPS performs it) or
+// float ("mixed"). The shear history s is double in both, and so are its
+// increment and projection, so that small increments over many steps are not
+// lost; in double every cast below is the identity and changes no bit.
+
+template <class Real>
 struct ContactGeometry {
-  double d[3];     // separation vector, from partner (or wall) to particle i
-  double rsq;      // |d|^2, strictly positive and below radsum^2
-  double radsum;   // Ri + Rj (pair) or R (wall)
-  double reff;     // Ri Rj / (Ri + Rj) (pair) or R (wall)
-  double meff;     // effective mass (mobile mass against frozen or wall)
-  double vr[3];    // vi - vj (pair) or v (wall at rest)
-  double wsum[3];  // Ri wi + Rj wj (pair) or R w (wall)
+  Real d[3];     // separation vector, from partner (or wall) to particle i
+  Real rsq;      // |d|^2, strictly positive and below radsum^2
+  Real radsum;   // Ri + Rj (pair) or R (wall)
+  Real reff;     // Ri Rj / (Ri + Rj) (pair) or R (wall)
+  Real meff;     // effective mass (mobile mass against frozen or wall)
+  Real vr[3];    // vi - vj (pair) or v (wall at rest)
+  Real wsum[3];  // Ri wi + Rj wj (pair) or R w (wall)
 };
 
+template <class Real>
 struct ContactForce {
-  double overlap;    // radsum - r
-  double f[3];       // force on i (the partner receives -f)
-  double n_x_ft[3];  // n x F_t: torque on i is -Ri times this, on j -Rj times this
+  Real overlap;    // radsum - r
+  Real f[3];       // force on i (the partner receives -f)
+  Real n_x_ft[3];  // n x F_t: torque on i is -Ri times this, on j -Rj times this
 };
+
+// 1 / r^2 given r^2 and 1 / r. Double divides, as LAMMPS does (bit for bit); the
+// mixed precision's float squares 1 / r instead: one division fewer per contact,
+// with an error within float's own rounding.
+KOKKOS_FORCEINLINE_FUNCTION double inverse_square(double rsq, double) { return 1.0 / rsq; }
+KOKKOS_FORCEINLINE_FUNCTION float inverse_square(float, float rinv) { return rinv * rinv; }
 
 // The Coulomb limit |Ft| <= mu |Fn| with LAMMPS' rescale of the stored shear.
 // Compared squared so that sticking contacts need no sqrt.
-KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, double damp_t, double shr2,
-                                               double fn_abs, const double vtr[3], double s[3],
-                                               double fs[3]) {
-  const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
-  const double fn = c.mu * fn_abs;
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, Real damp_t, double shr2, Real fn_abs,
+                                               const Real vtr[3], double s[3], Real fs[3]) {
+  const Real fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
+  const Real fn = Real(c.mu) * fn_abs;
   if (fs2 > fn * fn) {
     if (shr2 != 0.0) {
-      const double scale = fn / compat::sqrt(fs2);
+      const Real scale = fn / compat::sqrt(fs2);
       // LAMMPS divides by kt here; with no tangential damping the term is zero, and
       // kdem keeps it zero (not 0/0) when kt = 0.
-      const double lag = c.gamma_t > 0.0 ? damp_t / c.kt : 0.0;
+      const Real lag = c.gamma_t > 0.0 ? damp_t / Real(c.kt) : Real(0);
       for (int k = 0; k < 3; ++k) {
-        s[k] = scale * (s[k] + lag * vtr[k]) - lag * vtr[k];
+        const double lag_v = static_cast<double>(lag * vtr[k]);
+        s[k] = static_cast<double>(scale) * (s[k] + lag_v) - lag_v;
         fs[k] *= scale;
       }
     } else {
-      fs[0] = fs[1] = fs[2] = 0.0;
+      fs[0] = fs[1] = fs[2] = Real(0);
     }
   }
 }
 
 // The normal part of the law (shared by the frictional and frictionless pair
 // variants, so both compute the normal force with the same operations).
+template <class Real>
 struct PairNormal {
-  double r, rinv, rsqinv, vnnr, overlap, polyhertz, ccel;
+  Real r, rinv, rsqinv, vnnr, overlap, polyhertz, ccel;
 };
 
-KOKKOS_FORCEINLINE_FUNCTION PairNormal hertz_pair_normal(const ContactParams& c, const ContactGeometry& g) {
-  PairNormal n;
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION PairNormal<Real> hertz_pair_normal(const ContactParams& c,
+                                                               const ContactGeometry<Real>& g) {
+  PairNormal<Real> n;
   n.r = compat::sqrt(g.rsq);
-  n.rinv = 1.0 / n.r;
-  n.rsqinv = 1.0 / g.rsq;
+  n.rinv = Real(1) / n.r;
+  n.rsqinv = inverse_square(g.rsq, n.rinv);
   n.vnnr = g.vr[0] * g.d[0] + g.vr[1] * g.d[1] + g.vr[2] * g.d[2];
   // Normal force, stiffness and damping both scaled by sqrt(delta Reff).
-  const double damp = g.meff * c.gamma_n * n.vnnr * n.rsqinv;
+  const Real damp = g.meff * Real(c.gamma_n) * n.vnnr * n.rsqinv;
   n.overlap = g.radsum - n.r;
   n.polyhertz = compat::sqrt(n.overlap * g.reff);
-  n.ccel = (c.kn * n.overlap * n.rinv - damp) * n.polyhertz;
+  n.ccel = (Real(c.kn) * n.overlap * n.rinv - damp) * n.polyhertz;
   return n;
 }
 
 // Frictionless contact (mu = 0 everywhere): LAMMPS' tangential force is then
 // exactly zero (the Coulomb limit rescales it to 0), so only the normal part is
 // evaluated and no history is kept. The force equals hertz_history's with mu = 0.
-KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams& c,
-                                                            const ContactGeometry& g) {
-  const PairNormal n = hertz_pair_normal(c, g);
-  ContactForce out;
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_frictionless(const ContactParams& c,
+                                                                  const ContactGeometry<Real>& g) {
+  const PairNormal<Real> n = hertz_pair_normal(c, g);
+  ContactForce<Real> out;
   out.overlap = n.overlap;
   for (int k = 0; k < 3; ++k) {
     out.f[k] = g.d[k] * n.ccel;
-    out.n_x_ft[k] = 0.0;
+    out.n_x_ft[k] = Real(0);
   }
   return out;
 }
@@ -89,44 +108,57 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_frictionless(const ContactParams&
 // Evaluates the contact and updates the stored shear `s` (orientation i relative
 // to its partner) exactly as LAMMPS does: increment, projection onto the tangent
 // plane, Coulomb rescale. `update_history` is false during run set-up.
-KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, double dt, bool update_history,
-                                                       const ContactGeometry& g, double s[3]) {
-  const PairNormal n = hertz_pair_normal(c, g);
-  const double r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
-  const double overlap = n.overlap, polyhertz = n.polyhertz, ccel = n.ccel;
-  const double* d = g.d;
-  double vt[3];
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history(const ContactParams& c, double dt,
+                                                             bool update_history,
+                                                             const ContactGeometry<Real>& g, double s[3]) {
+  const PairNormal<Real> n = hertz_pair_normal(c, g);
+  const Real r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
+  const Real overlap = n.overlap, polyhertz = n.polyhertz, ccel = n.ccel;
+  const Real* d = g.d;
+  Real vt[3];
   for (int k = 0; k < 3; ++k) vt[k] = g.vr[k] - d[k] * vnnr * rsqinv;
-  double wr[3];
+  Real wr[3];
   for (int k = 0; k < 3; ++k) wr[k] = g.wsum[k] * rinv;
 
   // Relative tangential velocity at the contact point.
-  double vtr[3];
+  Real vtr[3];
   vtr[0] = vt[0] - (d[2] * wr[1] - d[1] * wr[2]);
   vtr[1] = vt[1] - (d[0] * wr[2] - d[2] * wr[0]);
   vtr[2] = vt[2] - (d[1] * wr[0] - d[0] * wr[1]);
 
   if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] += vtr[k] * dt;
+    for (int k = 0; k < 3; ++k) s[k] += static_cast<double>(vtr[k]) * dt;
   // LAMMPS tests |s| != 0 before the projection; the square serves, without a sqrt.
   const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
-  const double rsht = (s[0] * d[0] + s[1] * d[1] + s[2] * d[2]) * rsqinv;
+  const double dd[3] = {static_cast<double>(d[0]), static_cast<double>(d[1]), static_cast<double>(d[2])};
+  const double rsht = (s[0] * dd[0] + s[1] * dd[1] + s[2] * dd[2]) * static_cast<double>(rsqinv);
   if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] -= rsht * d[k];
+    for (int k = 0; k < 3; ++k) s[k] -= rsht * dd[k];
 
-  const double damp_t = g.meff * c.gamma_t;
-  double fs[3];
-  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
+  const Real damp_t = g.meff * Real(c.gamma_t);
+  Real fs[3];
+  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (Real(c.kt) * Real(s[k]) + damp_t * vtr[k]);
 
   coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
 
-  ContactForce out;
+  ContactForce<Real> out;
   out.overlap = overlap;
   for (int k = 0; k < 3; ++k) out.f[k] = d[k] * ccel + fs[k];
   out.n_x_ft[0] = rinv * (d[1] * fs[2] - d[2] * fs[1]);
   out.n_x_ft[1] = rinv * (d[2] * fs[0] - d[0] * fs[2]);
   out.n_x_ft[2] = rinv * (d[0] * fs[1] - d[1] * fs[0]);
   return out;
+}
+
+// LAMMPS' r = sqrt(rsq) for rsq = dist^2, without the sqrt: in binary floating
+// point with rounding to nearest, sqrt(fl(x * x)) is |x| exactly while x * x is a
+// normal number (the bounds below keep it one in float and double; a test checks
+// the identity). Saves one of the three square roots of a wall contact.
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION Real plane_distance(Real dist, Real rsq) {
+  const Real a = compat::fabs(dist);
+  return (a > Real(1e-18) && a < Real(1e18)) ? a : compat::sqrt(rsq);
 }
 
 // The same law against a plane normal to axis `a` (separation dist along it),
@@ -137,63 +169,65 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history(const ContactParams& c, d
 // that every index is a constant and the small arrays stay in registers.
 // Friction = false is a frictionless wall (mu = 0, band included): the tangential
 // force is exactly zero, so neither the spin nor the history `s` is used.
-template <int a, bool Friction>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_history_plane(const ContactParams& c, double dt,
-                                                             bool update_history, double dist, double radius,
-                                                             double mass, const double v[3],
-                                                             const double wsum[3], double s[3]) {
+template <int a, bool Friction, class Real>
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history_plane(const ContactParams& c, double dt,
+                                                                   bool update_history, Real dist,
+                                                                   Real radius, Real mass, const Real v[3],
+                                                                   const Real wsum[3], double s[3]) {
   constexpr int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
   constexpr int cc = b == 2 ? 0 : b + 1;
-  const double rsq = dist * dist;
-  const double r = compat::sqrt(rsq);
-  const double rinv = 1.0 / r;
-  const double rsqinv = 1.0 / rsq;
-  const double vnnr = v[a] * dist;
-  double vt[3];
+  const Real rsq = dist * dist;
+  const Real r = plane_distance(dist, rsq);
+  const Real rinv = Real(1) / r;
+  const Real rsqinv = inverse_square(rsq, rinv);
+  const Real vnnr = v[a] * dist;
+  Real vt[3];
   vt[a] = v[a] - dist * vnnr * rsqinv;
   vt[b] = v[b];
   vt[cc] = v[cc];
-  double wr[3];
+  Real wr[3];
   for (int k = 0; k < 3; ++k) wr[k] = wsum[k] * rinv;
-  const double damp = mass * c.gamma_n * vnnr * rsqinv;
-  const double overlap = radius - r;
-  const double polyhertz = compat::sqrt(overlap * radius);
-  const double ccel = (c.kn * overlap * rinv - damp) * polyhertz;
-  ContactForce out;
+  const Real damp = mass * Real(c.gamma_n) * vnnr * rsqinv;
+  const Real overlap = radius - r;
+  const Real polyhertz = compat::sqrt(overlap * radius);
+  const Real ccel = (Real(c.kn) * overlap * rinv - damp) * polyhertz;
+  ContactForce<Real> out;
   out.overlap = overlap;
   if (!Friction) {
     out.f[a] = dist * ccel;
-    out.f[b] = out.f[cc] = 0.0;
-    out.n_x_ft[0] = out.n_x_ft[1] = out.n_x_ft[2] = 0.0;
+    out.f[b] = out.f[cc] = Real(0);
+    out.n_x_ft[0] = out.n_x_ft[1] = out.n_x_ft[2] = Real(0);
     return out;
   }
-  double vtr[3];  // vt + d x wr with d = dist e_a
+  Real vtr[3];  // vt + d x wr with d = dist e_a
   vtr[a] = vt[a];
   vtr[b] = vt[b] - dist * wr[cc];
   vtr[cc] = vt[cc] + dist * wr[b];
   if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] += vtr[k] * dt;
+    for (int k = 0; k < 3; ++k) s[k] += static_cast<double>(vtr[k]) * dt;
   const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
-  const double rsht = s[a] * dist * rsqinv;
-  if (update_history) s[a] -= rsht * dist;
-  const double damp_t = mass * c.gamma_t;
-  double fs[3];
-  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (c.kt * s[k] + damp_t * vtr[k]);
+  const double dist_d = static_cast<double>(dist);
+  const double rsht = s[a] * dist_d * static_cast<double>(rsqinv);
+  if (update_history) s[a] -= rsht * dist_d;
+  const Real damp_t = mass * Real(c.gamma_t);
+  Real fs[3];
+  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (Real(c.kt) * Real(s[k]) + damp_t * vtr[k]);
   coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
   out.f[a] = dist * ccel + fs[a];
   out.f[b] = fs[b];
   out.f[cc] = fs[cc];
-  out.n_x_ft[a] = 0.0;
+  out.n_x_ft[a] = Real(0);
   out.n_x_ft[b] = -(rinv * (dist * fs[cc]));
   out.n_x_ft[cc] = rinv * (dist * fs[b]);
   return out;
 }
 
 // Runtime-axis entry point: one switch, then the constant-axis kernel above.
-template <bool Friction>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce hertz_plane(const ContactParams& c, double dt, bool update_history,
-                                                     int axis, double dist, double radius, double mass,
-                                                     const double v[3], const double wsum[3], double s[3]) {
+template <bool Friction, class Real>
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_plane(const ContactParams& c, double dt,
+                                                           bool update_history, int axis, Real dist,
+                                                           Real radius, Real mass, const Real v[3],
+                                                           const Real wsum[3], double s[3]) {
   switch (axis) {
     case 0:
       return hertz_history_plane<0, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);

@@ -7,6 +7,7 @@
 #include <Kokkos_Core.hpp>
 
 #include "core/kernels/contact_law.hpp"
+#include "core/kernels/policy.hpp"
 #include "core/kernels/replicas.hpp"
 #include "kdem/particles.hpp"
 
@@ -17,16 +18,22 @@ namespace kernels {
 // scene once (Engine::compute_forces is the one place that picks them):
 //   PairFriction: tangential pair forces, with their shear history;
 //   Rotation: any torque at all (pair or wall friction), so spins evolve.
+//   Real: the type of each contact's geometry and force (run.precision: double,
+//   or float for "mixed"; contact_law.hpp).
 // Without them the kernels neither store, read nor update what cannot change.
-template <bool PairFriction, bool Rotation>
+template <bool PairFriction, bool Rotation, class Real = double>
 struct ForceVariant {
   static_assert(Rotation || !PairFriction, "pair friction makes torques");
   static constexpr bool pair_friction = PairFriction;
   static constexpr bool rotation = Rotation;
+  using real = Real;
 };
-using AllFeatures = ForceVariant<true, true>;
-using FrictionlessPairs = ForceVariant<false, true>;  // walls may still be frictional
-using NoFriction = ForceVariant<false, false>;
+template <class Real>
+using AllFeatures = ForceVariant<true, true, Real>;
+template <class Real>
+using FrictionlessPairs = ForceVariant<false, true, Real>;  // walls may still be frictional
+template <class Real>
+using NoFriction = ForceVariant<false, false, Real>;
 
 // Batch-wide step parameters (gravity, walls and the contact law are per replica:
 // kernels/replicas.hpp).
@@ -36,63 +43,90 @@ struct StepParams {
   bool integrate;       // finish the step (second half kick) after the forces
 };
 
+// The separation of pair (i, j) and the sum of their radii. The differences of
+// the double positions and radii are taken before rounding to Real, so a float
+// contact keeps the separation's full relative accuracy.
+template <class Real, class Particles>
+KOKKOS_FORCEINLINE_FUNCTION ContactGeometry<Real> pair_geometry(const Particles& p, int i, int j) {
+  ContactGeometry<Real> g;
+  g.d[0] = Real(p.x(i, 0) - p.x(j, 0));
+  g.d[1] = Real(p.x(i, 1) - p.x(j, 1));
+  g.d[2] = Real(p.x(i, 2) - p.x(j, 2));
+  g.rsq = g.d[0] * g.d[0] + g.d[1] * g.d[1] + g.d[2] * g.d[2];
+  g.radsum = Real(p.radius(i) + p.radius(j));
+  return g;
+}
+
+// The law of a touching pair: completes g (reduced radius and mass from the
+// list, relative motion), updates the shear s (pair friction) and returns the
+// contact.
+template <class Variant, class Particles>
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<typename Variant::real> pair_contact(
+    const Particles& p, int i, int j, double reff, double meff, const ContactParams& contact,
+    const StepParams& step, ContactGeometry<typename Variant::real>& g, double s[3]) {
+  using Real = typename Variant::real;
+  const Real ri = Real(p.radius(i)), rj = Real(p.radius(j));
+  g.reff = Real(reff);
+  g.meff = Real(meff);
+  for (int c = 0; c < 3; ++c) g.vr[c] = Real(p.v(i, c) - p.v(j, c));
+  if (Variant::pair_friction) {
+    for (int c = 0; c < 3; ++c) g.wsum[c] = ri * Real(p.omega(i, c)) + rj * Real(p.omega(j, c));
+    return hertz_history(contact, step.dt, step.update_history, g, s);
+  }
+  return hertz_frictionless(contact, g);
+}
+
 // Pair forces: one work item per listed pair; stores the pair's terms for the
 // gather and the largest overlap / smaller radius in max_overlap_out (and per
 // replica through scene.record_overlap). Both partners are in one replica.
+// (Vectorising this loop over pairs was measured slower on this machine's CPU:
+// docs/performance.md.)
 template <class ExecSpace, class Variant, class Scene, class MemorySpace>
 void pair_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
                  const PairList<MemorySpace>& list, const Scene& scene, const StepParams& step,
                  Kokkos::View<double, MemorySpace> max_overlap_out) {
-  auto x = p.x, v = p.v, omega = p.omega;
-  auto radius = p.radius, mass = p.mass;
-  auto flags = p.flags;
+  const ParticleViews<MemorySpace> pv = p;
   auto owner = list.owner, partner = list.partner;
   auto shear = list.shear;
   auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   auto touch = list.touch;
-  const double dt = step.dt;
-  const bool update = step.update_history;
+  auto reduced = list.reduced;
+  const StepParams st = step;
   Kokkos::parallel_reduce(
-      "kdem::pair_forces", Kokkos::RangePolicy<ExecSpace>(space, 0, list.pairs),
+      "kdem::pair_forces", step_range(space, list.pairs),
       KOKKOS_LAMBDA(const int k, double& max_overlap) KDEM_INLINE_BODY {
         const int i = owner(k), j = partner(k);
-        const ContactParams& contact = scene(i).contact;
-        ContactGeometry g;
-        g.d[0] = x(i, 0) - x(j, 0);
-        g.d[1] = x(i, 1) - x(j, 1);
-        g.d[2] = x(i, 2) - x(j, 2);
-        g.rsq = g.d[0] * g.d[0] + g.d[1] * g.d[1] + g.d[2] * g.d[2];
-        const double ri = radius(i), rj = radius(j);
-        g.radsum = ri + rj;
+        using Real = typename Variant::real;
+        ContactGeometry<Real> g = pair_geometry<Real>(pv, i, j);
         if (g.rsq >= g.radsum * g.radsum) {
-          // Out of contact: the shear resets and the gather skips the pair. Only
-          // a pair that was touching writes, so most listed pairs cost one byte.
+          // Out of contact: the shear and the terms reset (the gather adds the
+          // zero terms). Only a pair that was touching writes, so most listed
+          // pairs cost one byte.
           if (touch(k)) {
             touch(k) = 0;
+            for (int c = 0; c < 3; ++c) force_terms(k, c) = 0.0;
             if (Variant::pair_friction)
-              for (int c = 0; c < 3; ++c) shear(k, c) = 0.0;
+              for (int c = 0; c < 3; ++c) {
+                shear(k, c) = 0.0;
+                torque_terms(k, c) = 0.0;
+              }
           }
           return;
         }
-        const double mi = mass(i), mj = mass(j);
-        g.reff = ri * rj / g.radsum;
-        g.meff = (flags(i) & kFrozen) ? mj : ((flags(j) & kFrozen) ? mi : mi * mj / (mi + mj));
-        for (int c = 0; c < 3; ++c) g.vr[c] = v(i, c) - v(j, c);
-        ContactForce cf;
-        if (Variant::pair_friction) {
-          for (int c = 0; c < 3; ++c) g.wsum[c] = ri * omega(i, c) + rj * omega(j, c);
-          double s[3] = {shear(k, 0), shear(k, 1), shear(k, 2)};
-          cf = hertz_history(contact, dt, update, g, s);
+        double s[3] = {0.0, 0.0, 0.0};
+        if (Variant::pair_friction)
+          for (int c = 0; c < 3; ++c) s[c] = shear(k, c);
+        const ContactForce<Real> cf =
+            pair_contact<Variant>(pv, i, j, reduced(k, 0), reduced(k, 1), scene(i).contact, st, g, s);
+        if (Variant::pair_friction)
           for (int c = 0; c < 3; ++c) {
             shear(k, c) = s[c];
-            torque_terms(k, c) = cf.n_x_ft[c];
+            torque_terms(k, c) = static_cast<double>(cf.n_x_ft[c]);
           }
-        } else {
-          cf = hertz_frictionless(contact, g);
-        }
         touch(k) = 1;
-        for (int c = 0; c < 3; ++c) force_terms(k, c) = cf.f[c];
-        const double ratio = cf.overlap / (ri < rj ? ri : rj);
+        for (int c = 0; c < 3; ++c) force_terms(k, c) = static_cast<double>(cf.f[c]);
+        const double ri = pv.radius(i), rj = pv.radius(j);
+        const double ratio = static_cast<double>(cf.overlap) / (ri < rj ? ri : rj);
         if (ratio > max_overlap) max_overlap = ratio;
         scene.record_overlap(i, ratio);
       },
@@ -113,11 +147,10 @@ void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
   auto wall_shear = p.wall_shear;
   auto g_offsets = list.gather_offsets;
   auto g_code = list.gather_code;
-  auto touch = list.touch;
   auto force_terms = list.force_terms, torque_terms = list.torque_terms;
   const StepParams st = step;
   Kokkos::parallel_reduce(
-      "kdem::finish_forces", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
+      "kdem::finish_forces", step_range(space, p.count),
       KOKKOS_LAMBDA(const int i, double& max_overlap) KDEM_INLINE_BODY {
         if (flags(i) & kFrozen) {  // LAMMPS fix freeze: no force, no torque, no motion
           for (int c = 0; c < 3; ++c) force(i, c) = 0.0;
@@ -131,7 +164,9 @@ void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
         double fx = 0.0, fy = 0.0, fz = 0.0, tx = 0.0, ty = 0.0, tz = 0.0;
         for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
           const int code = g_code(q), k = code >> 1;
-          if (!touch(k)) continue;
+          // A pair out of contact has +0 terms (never read as a branch, which the
+          // mix of touching and separated pairs made mispredict). Adding +0 changes
+          // no bit: each sum starts at +0 and so is never -0.
           // j's force is the exact negation of i's: f - a == f + (-a) in IEEE.
           if (code & 1) {
             fx -= force_terms(k, 0);
@@ -166,26 +201,29 @@ void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
             continue;
           }
           if (dist == 0.0) continue;  // centre on the plane: normal undefined (LAMMPS divides by 0)
-          const double vi[3] = {v(i, 0), v(i, 1), v(i, 2)};
-          ContactForce cf;
+          using Real = typename Variant::real;
+          const Real vi[3] = {Real(v(i, 0)), Real(v(i, 1)), Real(v(i, 2))};
+          const Real dist_r = Real(dist), ri_r = Real(ri), mi_r = Real(mi);
+          ContactForce<Real> cf;
           if (frictional) {
-            const double wsum[3] = {ri * omega(i, 0), ri * omega(i, 1), ri * omega(i, 2)};
+            const Real wsum[3] = {ri_r * Real(omega(i, 0)), ri_r * Real(omega(i, 1)),
+                                  ri_r * Real(omega(i, 2))};
             double s[3] = {wall_shear(i, col), wall_shear(i, col + 1), wall_shear(i, col + 2)};
             ContactParams law = wall.contact;
             if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
-            cf = hertz_plane<true>(law, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, wsum, s);
+            cf = hertz_plane<true>(law, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r, vi, wsum, s);
             for (int c = 0; c < 3; ++c) wall_shear(i, col + c) = s[c];
-            tx -= ri * cf.n_x_ft[0];
-            ty -= ri * cf.n_x_ft[1];
-            tz -= ri * cf.n_x_ft[2];
+            tx -= ri * static_cast<double>(cf.n_x_ft[0]);
+            ty -= ri * static_cast<double>(cf.n_x_ft[1]);
+            tz -= ri * static_cast<double>(cf.n_x_ft[2]);
           } else {
-            cf = hertz_plane<false>(wall.contact, st.dt, st.update_history, wall.axis, dist, ri, mi, vi, vi,
-                                    nullptr);
+            cf = hertz_plane<false>(wall.contact, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r, vi,
+                                    vi, nullptr);
           }
-          fx += cf.f[0];
-          fy += cf.f[1];
-          fz += cf.f[2];
-          const double ratio = cf.overlap / ri;
+          fx += static_cast<double>(cf.f[0]);
+          fy += static_cast<double>(cf.f[1]);
+          fz += static_cast<double>(cf.f[2]);
+          const double ratio = static_cast<double>(cf.overlap) / ri;
           if (ratio > max_overlap) max_overlap = ratio;
           scene.record_overlap(i, ratio);
         }

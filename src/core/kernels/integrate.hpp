@@ -4,6 +4,7 @@
 
 #include <Kokkos_Core.hpp>
 
+#include "core/kernels/policy.hpp"
 #include "core/kernels/reducers.hpp"
 #include "core/kernels/replicas.hpp"
 #include "kdem/particles.hpp"
@@ -27,7 +28,7 @@ StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemoryS
   auto flags = p.flags;
   StepStatus status;
   Kokkos::parallel_reduce(
-      "kdem::initial_integrate", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count),
+      "kdem::initial_integrate", step_range(space, p.count),
       KOKKOS_LAMBDA(const int i, StepStatus& s) {
         if (i == 0) {
           const double o = pair_overlap() > wall_overlap() ? pair_overlap() : wall_overlap();

@@ -292,6 +292,8 @@ void build_pair_list(const ExecSpace& space, const ParticleViews<MemorySpace>& p
     list.force_terms = vec3_view(alloc("kdem::pair_force_terms"), cap);
     list.torque_terms = vec3_view(alloc("kdem::pair_torque_terms"), friction_cap);
     list.touch = Kokkos::View<std::uint8_t*, MemorySpace>(alloc("kdem::pair_touch"), cap);
+    list.reduced =
+        Kokkos::View<double* [2], Kokkos::LayoutRight, MemorySpace>(alloc("kdem::pair_reduced"), cap);
     list.gather = Kokkos::View<std::uint64_t*, MemorySpace>(alloc("kdem::gather"), 2 * cap);
     list.gather_code = int_view(alloc("kdem::gather_code"), 2 * cap);
   }
@@ -299,13 +301,25 @@ void build_pair_list(const ExecSpace& space, const ParticleViews<MemorySpace>& p
   auto owner = list.owner;
   auto partner = list.partner;
   auto touch = list.touch;
+  auto reduced = list.reduced;
+  auto force_terms = list.force_terms, torque_terms = list.torque_terms;
+  auto mass = p.mass;
   Kokkos::parallel_for(
       "kdem::pair_fill", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
         int slot = offsets(i);
         for_each_partner(i, [&](int j) {
           owner(slot) = i;
           touch(slot) = 0;  // history restore marks the pairs that were touching
-          partner(slot++) = j;
+          partner(slot) = j;
+          // A pair out of contact has zero terms: the force gather adds them unread.
+          for (int c = 0; c < 3; ++c) force_terms(slot, c) = 0.0;
+          if (pair_friction)
+            for (int c = 0; c < 3; ++c) torque_terms(slot, c) = 0.0;
+          // The operations the law performed per contact before (and LAMMPS does).
+          const double ri = radius(i), rj = radius(j), mi = mass(i), mj = mass(j);
+          reduced(slot, 0) = ri * rj / (ri + rj);
+          reduced(slot, 1) = (flags(i) & kFrozen) ? mj : ((flags(j) & kFrozen) ? mi : mi * mj / (mi + mj));
+          ++slot;
         });
       });
 
