@@ -8,6 +8,7 @@
 //  - summary.json reports the feature set and the memory per particle.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -202,3 +203,57 @@ dir = "OUT"
 }
 
 }  // namespace
+
+namespace {
+
+// The state sorted by id (runs that build their lists at other steps order their
+// rows differently).
+kdem::HostParticles by_id(const kdem::HostParticles& s) {
+  std::vector<std::size_t> order(s.size());
+  for (std::size_t k = 0; k < order.size(); ++k) order[k] = k;
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return s.id[a] < s.id[b]; });
+  kdem::HostParticles out;
+  for (std::size_t k : order) {
+    out.push(s.id[k], s.type[k], 2.0 * s.radius[k], 1.0, s.x[k]);
+    out.v.back() = s.v[k];
+    out.omega.back() = s.omega[k];
+  }
+  return out;
+}
+
+// Fast spheres (speeds up to 10) between frictional walls, one of which moves in
+// half way: run with lazy list builds and with a build at every step.
+kdem::HostParticles fast_run(std::int64_t rebuild_every, bool walls) {
+  kdem::EngineOptions o = options(0.5, 0.3, 0.3, true);
+  o.rebuild_every = rebuild_every;
+  if (!walls) o.walls.count = 0;
+  kdem::HostParticles p = box_of_spheres(5);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  for (std::size_t k = 0; k < p.size(); ++k)
+    if (p.type[k] == 1) p.v[k] = {6.0 * u(rng), 6.0 * u(rng), 6.0 * u(rng)};
+  kdem::Engine e(o, p, {2});
+  for (int s = 0; s < 1500; ++s) {
+    if (s == 700 && walls) {
+      kdem::WallSet moved = o.walls;
+      moved.wall[0].hi = 11.9;  // the x wall steps in: spheres out of reach before are near it now
+      e.set_walls(0, moved);
+    }
+    e.step();
+  }
+  return by_id(e.snapshot(0));
+}
+
+}  // namespace
+
+// finish_forces skips the walls a sphere cannot reach before the next list build
+// (kernels::mark_wall_reach). With fast spheres, lazy builds (the reach is up to
+// hundreds of steps old) and a wall that moves between builds, the trajectories
+// are bit-identical to those of a run that builds (and so marks the reach) at
+// every step; and the walls do act.
+TEST(Features, WallsOutOfReachAreSkippedWithoutChangingABit) {
+  const kdem::HostParticles lazy = fast_run(0, true);
+  const kdem::HostParticles every = fast_run(1, true);
+  expect_same_state(lazy, every);
+  EXPECT_GT(max_speed_change(lazy, fast_run(0, false)), 1e-3) << "the walls must change the trajectories";
+}

@@ -198,6 +198,7 @@ class Engine {
   void rebuild(bool remove_outlet, bool history_in_map = false);
   void update_ranges(int cells_per_replica);
   void compute_forces(bool update_history, bool integrate);
+  void update_wall_reach();
   void load_history_map(const EngineState& state);
   // Overlap and resolution guards: `batch_max` is the largest overlap over the
   // batch; each replica is checked against its own limits.

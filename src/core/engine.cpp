@@ -167,6 +167,8 @@ void Engine::init(const std::vector<SceneRef>& specs) {
   auto& p = impl_->p;
   p.allocate(n, wall_columns, features_.rotation, "kdem::particles::", batch());
   impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::", batch());
+  impl_->wall_reach = Kokkos::View<std::uint8_t*, MemSpace>(
+      Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::wall_reach"), n);
   p.count = n;
   upload_particles(specs);
   impl_->cell_width = 2.0 * rmax + first.skin;
@@ -292,6 +294,7 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
   std::swap(m.p, m.scratch);
   update_ranges(grid.cells());
   kernels::mark_build_positions<ExecSpace>(m.space, m.p);
+  update_wall_reach();
   kernels::build_pair_list<ExecSpace>(m.space, m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
   if (friction) kernels::restore_history<ExecSpace>(m.space, m.p, m.list, m.history);
   stats_.list_builds += 1;
@@ -320,6 +323,18 @@ void Engine::update_ranges(int cells) {
     if (!reps_[r].retired) reps_[r].removed += count[r] - (reps_[r].end - reps_[r].begin);
 }
 
+// Which walls each particle can meet before the next list build, from its
+// position at the build (the walls of its own replica).
+void Engine::update_wall_reach() {
+  auto& m = *impl_;
+  const double skin = reps_[0].options.skin;
+  if (batch())
+    kernels::mark_wall_reach<ExecSpace>(m.space, m.p, m.batch_scene(), skin, m.wall_reach);
+  else
+    kernels::mark_wall_reach<ExecSpace>(
+        m.space, m.p, kernels::OneScene{replica_params(reps_[0].options, false)}, skin, m.wall_reach);
+}
+
 void Engine::compute_forces(bool update_history, bool integrate) {
   const ProfilingRegion region("kdem::forces");
   auto& m = *impl_;
@@ -330,7 +345,7 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   auto forces = [&](auto variant, const auto& scene) {
     using Variant = decltype(variant);
     kernels::pair_forces<ExecSpace, Variant>(m.space, m.p, m.list, scene, sp, m.pair_overlap);
-    kernels::finish_forces<ExecSpace, Variant>(m.space, m.p, m.list, scene, sp, m.wall_overlap);
+    kernels::finish_forces<ExecSpace, Variant>(m.space, m.p, m.list, scene, sp, m.wall_reach, m.wall_overlap);
   };
   // The one place where the features pick the kernel variants (for a batch, the
   // union of its replicas': the specialised kernels equal the general ones to
@@ -419,6 +434,8 @@ void Engine::set_walls(int r, const WallSet& walls) {
   }
   rep.options.walls = next;
   upload_params();
+  // The reach of the moved walls (before set-up, set-up's list build marks it).
+  if (setup_done_) update_wall_reach();
 }
 
 void Engine::set_outlet(int r, bool enabled, double below_y) {
@@ -513,7 +530,7 @@ EngineFeatures Engine::features(int r) const {
 std::size_t Engine::memory_bytes() const {
   const auto& m = *impl_;
   const auto& l = m.list;
-  std::size_t bytes = particle_bytes(m.p) + particle_bytes(m.scratch);
+  std::size_t bytes = particle_bytes(m.p) + particle_bytes(m.scratch) + view_bytes(m.wall_reach);
   bytes += view_bytes(l.offsets) + view_bytes(l.owner) + view_bytes(l.partner) + view_bytes(l.shear) +
            view_bytes(l.force_terms) + view_bytes(l.torque_terms) + view_bytes(l.touch) +
            view_bytes(l.reduced) + view_bytes(l.gather_offsets) + view_bytes(l.gather) +

@@ -23,7 +23,10 @@ struct Engine::Impl {
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
   Kokkos::View<double*, MemSpace> sum_blocks;
   Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
-  int id_slots = 0;                          // max id + 1 (over the batch)
+  // Per particle (current order): bit w set while wall w can touch it before the
+  // next list build (kernels::mark_wall_reach).
+  Kokkos::View<std::uint8_t*, MemSpace> wall_reach;
+  int id_slots = 0;  // max id + 1 (over the batch)
   double cell_width = 1.0;
   // Batches only: per-replica parameters (and their host copy) and overlaps.
   Kokkos::View<kernels::ReplicaParams*, MemSpace> params;
