@@ -25,6 +25,24 @@ find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)
+# MPI is optional (docs/cluster.md): found (Debian libopenmpi-dev, installed by
+# scripts/setup.sh) gives a kdem whose `kdem study` spreads over the ranks of an
+# MPI job; without it everything else builds and runs the same.
+set(KDEM_MPI "AUTO" CACHE STRING "Build with MPI: AUTO (if found), ON (required) or OFF")
+set_property(CACHE KDEM_MPI PROPERTY STRINGS AUTO ON OFF)
+set(KDEM_HAVE_MPI OFF)
+if(NOT KDEM_MPI STREQUAL "OFF")
+  if(KDEM_MPI STREQUAL "ON")
+    find_package(MPI REQUIRED COMPONENTS C)
+  else()
+    find_package(MPI COMPONENTS C)
+  endif()
+  if(MPI_C_FOUND)
+    set(KDEM_HAVE_MPI ON)
+  endif()
+endif()
+find_package(Threads REQUIRED)
+message(STATUS "kdem: MPI ${KDEM_HAVE_MPI}")
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
 # A CUDA Kokkos: CMAKE_CXX_COMPILER stays a host compiler and Kokkos' compile

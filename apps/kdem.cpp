@@ -4,18 +4,24 @@
 //   kdem plot OUT                                          (PNG figures of a hopper run)
 //   kdem accuracy [FILE.toml] [--set section.key=value ...] (work-precision report)
 //   kdem study STUDY.toml [--plan] [--set key=value ...]   (a sweep of hoppers and its fits)
+//        [--shard K/N | --analyse]                         (a job array's shard; its analysis)
+//   mpirun -np R kdem study STUDY.toml                     (the study over R ranks: docs/cluster.md)
 //   kdem version
 // Arguments that start with --kokkos- go to Kokkos; every other one to kdem.
 #include <CLI/CLI.hpp>
 #include <Kokkos_Core.hpp>
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "kdem/accuracy.hpp"
+#include "kdem/cluster.hpp"
+#include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
@@ -93,9 +99,9 @@ struct CommandLine {
   CLI::App* accuracy = nullptr;
   CLI::App* study = nullptr;
   CLI::App* version = nullptr;
-  std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path;
+  std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path, study_shard;
   std::vector<std::string> overrides, accuracy_overrides, study_overrides;
-  bool study_plan = false;
+  bool study_plan = false, study_analyse = false;
 };
 
 void add_subcommands(CLI::App& app, CommandLine& cl) {
@@ -119,6 +125,13 @@ void add_subcommands(CLI::App& app, CommandLine& cl) {
   cl.study->add_flag(
       "--plan", cl.study_plan,
       "print the cost plan (replicas, piles, particle-steps, wall time on this build) and exit");
+  auto* shard = cl.study->add_option("--shard", cl.study_shard,
+                                     "run only shard K of N (K/N, 0 <= K < N) of the replicas, without the "
+                                     "analysis (job arrays: docs/cluster.md)");
+  auto* analyse = cl.study->add_flag("--analyse", cl.study_analyse,
+                                     "only the analysis, once every replica (every shard) has run");
+  shard->excludes(analyse);
+  cl.study->get_option("--plan")->excludes(shard)->excludes(analyse);
   cl.version = app.add_subcommand("version", "print version, backend and threads");
 }
 
@@ -154,20 +167,38 @@ int run_scene_command(const CommandLine& cl) {
   return 0;
 }
 
+int run_study_command(const CommandLine& cl, const kdem::Job& job) {
+  if (cl.study_plan)
+    return job.rank() == 0 ? kdem::plan_study(kdem::load_study(cl.study_path, cl.study_overrides)) : 0;
+  kdem::StudyRunOptions options;
+  if (!cl.study_shard.empty()) {
+    const kdem::Shard shard = kdem::parse_shard(cl.study_shard);
+    options.sharded = true;
+    options.shard = shard.index;
+    options.shards = shard.count;
+  }
+  options.analyse_only = cl.study_analyse;
+  return kdem::run_study(kdem::load_study(cl.study_path, cl.study_overrides), job, options);
+}
+
 // Runs the chosen subcommand; kdem's error kinds become its exit statuses.
-int dispatch(const CommandLine& cl) {
+int dispatch(const CommandLine& cl, const kdem::Job& job) {
   try {
     if (*cl.version) {
       const auto info = kdem::runtime_info();
-      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\ndevice %s\narchitecture %s\n",
+      const std::string mpi = kdem::mpi_built() ? "yes (" + kdem::mpi_library_version() + ")" : "no";
+      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\ndevice %s\narchitecture %s\nmpi %s\n",
                   info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
-                  info.device.c_str(), info.architecture.c_str());
+                  info.device.c_str(), info.architecture.c_str(), mpi.c_str());
       return 0;
     }
+    if (job.size() > 1 && !*cl.study)
+      throw kdem::InputError("this is rank " + std::to_string(job.rank()) + " of an MPI job of " +
+                             std::to_string(job.size()) +
+                             ": only `kdem study` spreads over ranks (every rank would run the same command "
+                             "into the same folder); run other commands without mpirun");
     if (*cl.plot) return run_plot(cl.plot_dir);
-    if (*cl.study && cl.study_plan)
-      return kdem::plan_study(kdem::load_study(cl.study_path, cl.study_overrides));
-    if (*cl.study) return kdem::run_study(kdem::load_study(cl.study_path, cl.study_overrides));
+    if (*cl.study) return run_study_command(cl, job);
     if (*cl.accuracy) return run_accuracy(cl.accuracy_path, cl.accuracy_overrides);
     if (*cl.run) return run_scene_command(cl);
   } catch (const kdem::InputError& e) {
@@ -185,12 +216,39 @@ int dispatch(const CommandLine& cl) {
 
 }  // namespace
 
+// Under an MPI job with GPUs, each rank of a node takes its own device (local
+// rank modulo the devices it sees), unless the user chose one for Kokkos.
+void choose_device(const kdem::Job& job, std::vector<std::string>& extra) {
+  if (!job.mpi() || std::getenv("KOKKOS_DEVICE_ID")) return;
+  const int devices = kdem::compat::device_count_before_initialize();
+  if (devices <= 0) return;
+  extra.push_back("--kokkos-device-id=" + std::to_string(job.local_rank() % devices));
+  std::fprintf(stderr, "[job] rank %d (local rank %d on %s) uses device %d of %d\n", job.rank(),
+               job.local_rank(), job.host().c_str(), job.local_rank() % devices, devices);
+}
+
 int main(int argc, char** argv) {
+  // MPI first (a rank's GPU depends on its local rank), and ended last: the
+  // Job outlives Kokkos.
+  std::unique_ptr<kdem::Job> job;
+  try {
+    job = kdem::Job::start(argc, argv);
+  } catch (const kdem::InputError& e) {
+    std::fprintf(stderr, "kdem: input error: %s\n", e.what());
+    return 2;
+  }
   SplitArgs args = split_args(argc, argv);
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   CommandLine cl;
   add_subcommands(app, cl);
   if (const int status = parse_command_line(app, args.kdem); status >= 0) return status;
+  std::vector<std::string> device_args;
+  const bool device_chosen = std::any_of(args.kokkos.begin(), args.kokkos.end(), [](const char* a) {
+    return std::string(a).rfind("--kokkos-device-id", 0) == 0 ||
+           std::string(a).rfind("--kokkos-num-devices", 0) == 0;
+  });
+  if (!device_chosen) choose_device(*job, device_args);
+  for (auto& a : device_args) args.kokkos.push_back(a.data());
   // Without a binding policy Kokkos warns at start; leave threads unbound unless
   // the user chose otherwise (several kdem processes may share the cores).
   setenv("OMP_PROC_BIND", "false", 0);
@@ -205,5 +263,8 @@ int main(int argc, char** argv) {
                  Kokkos::DefaultExecutionSpace::name(), e.what());
     return 1;
   }
-  return dispatch(cl);
+  const int status = dispatch(cl, *job);
+  // A rank that fails ends the job: the others would wait for it forever.
+  if (status != 0 && job->size() > 1) job->abort(status);
+  return status;
 }

@@ -10,6 +10,7 @@ from pathlib import Path
 MODULES = {
     "io": (["errors", "io", "h5", "snapshot", "progress", "scripts", "runtime_info"], ["io/"], []),
     "scene": (["scene", "types", "stability"], ["scene/"], ["io"]),
+    "cluster": (["cluster"], ["cluster/"], ["io"]),
     "analysis": (["analysis", "fits", "stress"], ["analysis/"], ["scene"]),
     "study_spec": (["study"], ["study/study_spec.cpp", "study/study_analysis.cpp", "study/study_names.hpp"],
                    ["scene", "analysis"]),
@@ -17,7 +18,7 @@ MODULES = {
                       ["scene"]),
     "core": (["engine", "particles", "exec_space", "compat", "run"], ["core/"], ["scene"]),
     "hopper": (["hopper"], ["hopper/"], ["core", "analysis"]),
-    "study": ([], ["study/study.cpp", "study/plan.cpp"], ["hopper", "study_spec"]),
+    "study": ([], ["study/study.cpp", "study/plan.cpp"], ["hopper", "study_spec", "cluster"]),
     "accuracy": ([], ["accuracy/accuracy.cpp"], ["hopper", "accuracy_spec"]),
 }
 

@@ -37,7 +37,7 @@ packages=(build-essential cmake pkg-config xz-utils dpkg-dev
           libeigen3-dev libhdf5-dev hdf5-tools libcli11-dev libgtest-dev
           libtomlplusplus-dev nlohmann-json3-dev
           python3 python3-numpy python3-matplotlib python3-h5py
-          lammps openmpi-bin clang-format)
+          lammps openmpi-bin libopenmpi-dev clang-format)
 
 if [ "${KDEM_SKIP_APT:-0}" != 1 ]; then
   missing=()

@@ -58,6 +58,16 @@ endfunction()
 kdem_module(kdem_io HOST
   SOURCES io/io.cpp io/h5.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
   DEPS ${HDF5_C_LIBRARIES})
+# The job (MPI ranks or one process), work dealing, file locks and shards:
+# host code; MPI stays private to it (include/kdem/cluster.hpp has no MPI).
+kdem_module(kdem_cluster HOST
+  SOURCES cluster/job.cpp cluster/deal.cpp cluster/file_lock.cpp
+  DEPS kdem_io PRIVATE_DEPS Threads::Threads)
+if(KDEM_HAVE_MPI)
+  target_link_libraries(kdem_cluster PRIVATE MPI::MPI_C)
+  # The C API only: no MPI C++ bindings (deprecated; they need libmpi_cxx).
+  target_compile_definitions(kdem_cluster PRIVATE KDEM_HAVE_MPI OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
+endif()
 kdem_module(kdem_scene HOST
   SOURCES scene/scene.cpp scene/stability.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
   DEPS kdem_io)
@@ -95,7 +105,7 @@ kdem_module(kdem_hopper DEVICE
   DEPS kdem_core kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_study DEVICE
   SOURCES study/study.cpp study/plan.cpp
-  DEPS kdem_hopper kdem_study_spec PRIVATE_DEPS nlohmann_json::nlohmann_json)
+  DEPS kdem_hopper kdem_study_spec kdem_cluster PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_accuracy DEVICE
   SOURCES accuracy/accuracy.cpp
   DEPS kdem_hopper kdem_accuracy_spec PRIVATE_DEPS nlohmann_json::nlohmann_json Eigen3::Eigen)

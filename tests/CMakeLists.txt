@@ -13,6 +13,17 @@ target_link_libraries(kdem_test_main PRIVATE Kokkos::kokkos kdem_device_flags GT
 file(GLOB KDEM_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 # The engine-level replica tests are built per backend, below.
 list(REMOVE_ITEM KDEM_TEST_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/test_replicas.cpp)
+# The MPI tests (tests/test_cluster.cpp) run when kdem is built with MPI, through
+# the MPI's own launcher.
+set(KDEM_TEST_MPI 0)
+set(KDEM_MPIEXEC "")
+if(KDEM_HAVE_MPI)
+  if(NOT MPIEXEC_EXECUTABLE)
+    message(FATAL_ERROR "kdem is built with MPI but no mpiexec was found (Debian: openmpi-bin)")
+  endif()
+  set(KDEM_TEST_MPI 1)
+  set(KDEM_MPIEXEC "${MPIEXEC_EXECUTABLE}")
+endif()
 # What test_util.hpp needs to know, in a generated header (quoted -D values do not
 # survive Kokkos' compile launcher of a CUDA build).
 set(KDEM_BACKEND_STATE_DIR ${CMAKE_CURRENT_BINARY_DIR}/backend-state)
@@ -21,6 +32,8 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/test_config.hpp CONTE
 #define KDEM_BINARY \"$<TARGET_FILE:kdem>\"
 #define KDEM_LMP \"${KDEM_LMP}\"
 #define KDEM_BACKEND_STATE_DIR \"${KDEM_BACKEND_STATE_DIR}\"
+#define KDEM_TEST_MPI ${KDEM_TEST_MPI}
+#define KDEM_MPIEXEC \"${KDEM_MPIEXEC}\"
 ")
 # A test executable of `source` linking `libraries`, with what test_util.hpp needs.
 function(kdem_test_executable name source)

@@ -41,6 +41,22 @@ int concurrency() {
   return ExecSpace().concurrency();
 }
 
+// The GPUs this process sees, before Kokkos starts (0 for a CPU backend): 4.3
+// and later have Kokkos::num_devices(); before, the backends' own static counts.
+inline int device_count_before_initialize() {
+#if KOKKOS_VERSION >= 40300
+  return Kokkos::num_devices();
+#elif defined(KOKKOS_ENABLE_CUDA)
+  return Kokkos::Cuda::detect_device_count();
+#elif defined(KOKKOS_ENABLE_HIP) && KOKKOS_VERSION >= 40000
+  return Kokkos::HIP::detect_device_count();
+#elif defined(KOKKOS_ENABLE_HIP)
+  return Kokkos::Experimental::HIP::detect_device_count();
+#else
+  return 0;
+#endif
+}
+
 }  // namespace compat
 }  // namespace kdem
 

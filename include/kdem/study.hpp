@@ -13,6 +13,8 @@
 
 namespace kdem {
 
+class Job;  // include/kdem/cluster.hpp
+
 // One sweep axis: a scene key (section.key) and its values as TOML literals.
 struct StudyAxis {
   std::string key;
@@ -64,12 +66,31 @@ Study load_study(const std::string& path, const std::vector<std::string>& overri
 Study load_study_text(const std::string& text, const std::string& source, const std::string& dir,
                       const std::vector<std::string>& overrides);
 
+// The estimated particle-steps of each pile and replica (the plan's model,
+// without its calibration run): what --shard balances.
+struct StudyCosts {
+  std::vector<double> pile, replica;
+};
+StudyCosts estimate_study_costs(const Study& study);
+
+// How `kdem study` runs (docs/cluster.md): the whole study, or with --shard K/N
+// only the K-th of N deterministic shards of its replicas (no analysis), or with
+// --analyse only the analysis, once every replica is done.
+struct StudyRunOptions {
+  bool sharded = false;
+  int shard = 0, shards = 1;
+  bool analyse_only = false;
+};
+
 // Runs the replicas that are not finished (a finished one has OUT/replicas/<name>/
 // replica.json with status "done" for the same overrides; one interrupted in a
 // sequential run continues from its checkpoint, one interrupted in a batch starts
 // again), in batches of equal dt, then analyses everything into OUT. Returns the
 // process exit code: 0, or 130 when interrupted (finished replicas are kept).
-int run_study(const Study& study);
+// Under an MPI job (`job`, include/kdem/cluster.hpp) every rank calls it: rank 0
+// plans the batches and deals them to the ranks as they ask; only rank 0 writes
+// study.json and the analysis.
+int run_study(const Study& study, const Job& job, const StudyRunOptions& options);
 
 // The cost plan (docs/study.md, "Cost plan"): replicas, piles, batches and the
 // estimated particle-steps and wall time per replica and in all for this build,

@@ -104,6 +104,27 @@ Counts replica_counts(const Scene& s, std::map<std::string, double>& kept_cache)
 
 }  // namespace
 
+StudyCosts estimate_study_costs(const Study& st) {
+  std::map<std::string, double> kept;
+  const Scene& first = st.replicas.front().scene;
+  const double g = std::fabs(first.gravity[1]) > 0 ? std::fabs(first.gravity[1]) : 1.0;
+  StudyCosts costs;
+  for (const StudyPile& p : st.piles) {
+    const Counts c = replica_counts(p.scene, kept);
+    Estimate e;
+    estimate_settle(p.scene, g, c.mobile, 0.0, e);
+    costs.pile.push_back(e.settle_particle_steps);
+  }
+  for (const StudyReplica& r : st.replicas) {
+    const Counts c = replica_counts(r.scene, kept);
+    Estimate e;
+    if (r.pile < 0) estimate_settle(r.scene, g, c.mobile, c.base, e);
+    estimate_drain(r.scene, c.mobile, c.base, e);
+    costs.replica.push_back(e.settle_particle_steps + e.drain_particle_steps);
+  }
+  return costs;
+}
+
 nlohmann::json make_study_plan(const Study& st, bool print) {
   std::map<std::string, double> kept;
   const Scene& first = st.replicas.front().scene;

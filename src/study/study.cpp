@@ -1,6 +1,11 @@
 // `kdem study`: resumable replica runs (shared piles first) and the study's
-// analysis. The spec is read by src/study/study_spec.cpp.
+// analysis. Rank 0 cuts the unfinished work into units (piles, replicas alone,
+// batches) that deal_units hands to the job's ranks (one process: in order);
+// --shard runs a deterministic part, --analyse the analysis alone
+// (docs/cluster.md). The spec is read by src/study/study_spec.cpp.
 #include "kdem/study.hpp"
+
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -16,6 +21,7 @@
 #include <tuple>
 
 #include "kdem/analysis.hpp"
+#include "kdem/cluster.hpp"
 #include "kdem/fits.hpp"
 #include "kdem/h5.hpp"
 #include "kdem/hopper.hpp"
@@ -31,6 +37,13 @@ namespace kdem {
 using namespace detail;  // src/study/study_names.hpp
 
 namespace {
+
+std::string read_text_file(const fs::path& path) {
+  std::ifstream in(path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
 
 nlohmann::json replica_record(const StudyReplica& rep, const std::string& status, const std::string& error) {
   nlohmann::json j;
@@ -87,10 +100,12 @@ bool pile_finished(const StudyPile& pile) {
 
 // Piles settled with keys the study no longer has (an edited base scene) settle
 // again, and what their members drained is stale: their records and
-// checkpoints go before the study counts what is finished.
-void forget_stale_piles(const Study& st) {
-  for (const StudyPile& pile : st.piles) {
-    if (!pile_recorded_done(pile)) continue;
+// checkpoints go before the study counts what is finished. Only the piles
+// marked in `in_scope` (a shard's own) are looked at.
+void forget_stale_piles(const Study& st, const std::vector<char>& in_scope) {
+  for (std::size_t k = 0; k < st.piles.size(); ++k) {
+    const StudyPile& pile = st.piles[k];
+    if (!in_scope[k] || !pile_recorded_done(pile)) continue;
     const fs::path dir = pile.scene.output.dir;
     const std::string why = pile_mismatch(pile.scene, (dir / "settled.h5").string());
     if (why.empty()) continue;
@@ -106,44 +121,35 @@ void forget_stale_piles(const Study& st) {
   }
 }
 
-// Settles the study's unfinished piles one after another (with checkpoints, so an
-// interrupted one continues). Returns 130 when interrupted; a failed pile is
-// recorded in its pile.json and fails its members.
-int settle_piles(const Study& st, std::vector<char>& pile_ok) {
-  pile_ok.assign(st.piles.size(), 0);
-  for (std::size_t k = 0; k < st.piles.size(); ++k) {
-    const StudyPile& pile = st.piles[k];
-    if (pile_finished(pile)) {
-      pile_ok[k] = 1;
-      continue;
-    }
-    const fs::path dir = pile.scene.output.dir;
-    std::fprintf(stderr, "[study] pile %s (%zu replicas drain it)\n", pile.name.c_str(), pile.members.size());
-    std::string error;
-    int code = 0;
-    try {
-      code = fs::exists(dir / "checkpoint.h5") ? run_hopper(scene_from_checkpoint(dir.string()), true)
-                                               : run_hopper(pile.scene, false);
-    } catch (const InputError&) {
-      throw;
-    } catch (const std::exception& e) {
-      error = e.what();
-    }
-    if (code == 130) return 130;
-    nlohmann::json j;
-    j["name"] = pile.name;
-    j["status"] = error.empty() ? "done" : "failed";
-    j["overrides"] = pile.overrides;
-    j["members"] = pile.members;
-    if (!error.empty()) {
-      j["error"] = error;
-      std::fprintf(stderr, "[study] pile %s failed: %s\n", pile.name.c_str(), error.c_str());
-    }
-    std::error_code ec;
-    fs::create_directories(dir, ec);
-    write_file_atomic((dir / "pile.json").string(), j.dump(2) + "\n");
-    pile_ok[k] = error.empty() ? 1 : 0;
+// Settles one pile (with checkpoints, so an interrupted one continues) and
+// records the outcome in its pile.json, where the replicas that drain it look.
+// Returns 130 when interrupted.
+int settle_pile(const StudyPile& pile) {
+  const fs::path dir = pile.scene.output.dir;
+  std::fprintf(stderr, "[study] pile %s (%zu replicas drain it)\n", pile.name.c_str(), pile.members.size());
+  std::string error;
+  int code = 0;
+  try {
+    code = fs::exists(dir / "checkpoint.h5") ? run_hopper(scene_from_checkpoint(dir.string()), true)
+                                             : run_hopper(pile.scene, false);
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {
+    error = e.what();
   }
+  if (code == 130) return 130;
+  nlohmann::json j;
+  j["name"] = pile.name;
+  j["status"] = error.empty() ? "done" : "failed";
+  j["overrides"] = pile.overrides;
+  j["members"] = pile.members;
+  if (!error.empty()) {
+    j["error"] = error;
+    std::fprintf(stderr, "[study] pile %s failed: %s\n", pile.name.c_str(), error.c_str());
+  }
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  write_file_atomic((dir / "pile.json").string(), j.dump(2) + "\n");
   return 0;
 }
 
@@ -182,81 +188,73 @@ double replica_particles_bound(const Scene& scene) {
   return static_cast<double>(h.fill) + h.width / h.base_spacing + 2.0;
 }
 
-// One `kdem study` run of the unfinished replicas: piles first, then the
-// replicas alone (checkpoints) or in batches of equal dt and skin; it records
-// each replica's outcome as it ends and what the run cost (execution.json).
-class StudyRunner {
+// One work unit of a study run, as rank 0 deals it: a pile to settle, a
+// replica to run alone (checkpoints, resume) or a batch of replicas in one engine.
+struct StudyUnit {
+  std::string kind;  // "pile", "alone" or "batch"
+  int pile = -1;
+  std::vector<int> replicas;
+  double dt = 0;
+};
+
+nlohmann::json unit_json(const StudyUnit& u) {
+  return {{"kind", u.kind}, {"pile", u.pile}, {"replicas", u.replicas}, {"dt", u.dt}};
+}
+StudyUnit unit_from_json(const nlohmann::json& j) {
+  StudyUnit u;
+  u.kind = j.at("kind").get<std::string>();
+  u.pile = j.at("pile").get<int>();
+  u.replicas = j.at("replicas").get<std::vector<int>>();
+  u.dt = j.at("dt").get<double>();
+  return u;
+}
+
+// The units of one study run and what each needs first (the piles it drains).
+struct StudyWork {
+  std::vector<StudyUnit> units;
+  std::vector<std::vector<int>> needs;
+};
+
+// Runs units on this rank; each unit's report (JSON text) goes to rank 0, which
+// writes execution.json from them. Every replica's record (replica.json) is
+// written here, by the rank that ran it.
+class UnitRunner {
  public:
-  explicit StudyRunner(const Study& st) : st_(st), start_(std::chrono::steady_clock::now()) {}
+  UnitRunner(const Study& st, const Job& job) : st_(st), job_(job) {}
 
-  // 0 when every replica ran (or failed on its own), 130 when interrupted.
-  int run(const std::vector<const StudyReplica*>& todo) {
-    std::vector<char> pile_ok;
-    bool piles_needed = false;
-    for (const StudyReplica* rep : todo) piles_needed = piles_needed || rep->pile >= 0;
-    if (piles_needed && settle_piles(st_, pile_ok) == 130) return interrupted();
-    // Replicas with a checkpoint (interrupted in a sequential run) run alone; the
-    // others run in batches that share dt and skin and either fill their hoppers
-    // or drain piles (a batch restores each replica's pile).
-    std::vector<const StudyReplica*> fresh;
-    for (const StudyReplica* rep : todo) {
-      if (rep->pile >= 0 && !pile_ok[rep->pile]) {
-        record(*rep, "its pile " + st_.piles[rep->pile].name + " failed (see its pile.json)");
-        continue;
+  UnitOutcome run(const StudyUnit& u) {
+    const auto t0 = std::chrono::steady_clock::now();
+    nlohmann::json report = {{"kind", u.kind}, {"alone", 0}, {"failed", 0}};
+    int code = 0;
+    if (u.kind == "pile") {
+      code = settle_pile(st_.piles[static_cast<std::size_t>(u.pile)]);
+    } else {
+      std::vector<const StudyReplica*> ready;
+      for (const int r : u.replicas) {
+        const StudyReplica& rep = st_.replicas[static_cast<std::size_t>(r)];
+        if (rep.pile >= 0 && !pile_finished(st_.piles[static_cast<std::size_t>(rep.pile)]))
+          record(rep,
+                 "its pile " + st_.piles[static_cast<std::size_t>(rep.pile)].name +
+                     " failed (see its pile.json)",
+                 report);
+        else
+          ready.push_back(&rep);
       }
-      if (st_.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5")) {
-        fresh.push_back(rep);
-        continue;
-      }
-      if (run_alone(*rep) == 130) return interrupted();
+      if (ready.size() == 1)  // alone, or all that is left of a batch: a single run keeps its checkpoints
+        code = run_alone(*ready.front(), report);
+      else if (!ready.empty())
+        code = run_batch(ready, u.dt, report);
     }
-    for (const auto& [key, members] : batch_groups(fresh))
-      for (const auto& batch : split_batches(members)) {
-        const int code = batch.size() == 1 ? run_alone(*batch.front())  // a single run keeps its checkpoints
-                                           : run_batch(batch, std::get<0>(key));
-        if (code == 130) return interrupted();
-      }
-    return 0;
-  }
-
-  // execution.json: how the replicas ran, the plan against the actual cost.
-  void write_execution(const nlohmann::json& plan, std::size_t replicas_run) const {
-    const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    nlohmann::json execution;
-    execution["batch_size"] = st_.batch_size;
-    execution["batch_memory_mb"] = st_.batch_memory_mb;
-    execution["replicas_run"] = replicas_run;
-    execution["replicas_alone"] = sequential_;
-    execution["piles"] = st_.piles.size();
-    execution["plan"] = plan;
-    execution["actual"] = actual_cost(st_);
-    if (!plan.is_null())
-      std::fprintf(
-          stderr, "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
-          plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
-          execution["actual"]["particle_steps"].get<double>(),
-          execution["actual"]["wall_seconds"].get<double>() / 3600.0);
-    execution["share_settle"] = st_.share_settle;
-    execution["batches"] = batches_;
-    execution["batch_particle_steps_per_second"] = batch_wall_ > 0 ? batch_steps_ / batch_wall_ : 0.0;
-    execution["wall_seconds"] = wall;
-    write_file_atomic((fs::path(st_.out_dir) / "execution.json").string(), execution.dump(2) + "\n");
-    std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%zu batches, %d alone, %d failed); analysing\n",
-                 replicas_run, wall, batches_.size(), sequential_, failed_);
+    report["replicas"] = u.replicas.size();
+    report["rank"] = job_.rank();
+    report["seconds"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return {report.dump(), code == 130};
   }
 
  private:
-  using BatchKey = std::tuple<double, double, bool>;  // dt, neighbour skin, drains a pile
-
-  int interrupted() const {
-    std::fprintf(stderr,
-                 "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
-    return 130;
-  }
-
-  void record(const StudyReplica& rep, const std::string& error) {
+  void record(const StudyReplica& rep, const std::string& error, nlohmann::json& report) {
     if (!error.empty()) {
-      ++failed_;
+      report["failed"] = report["failed"].get<int>() + 1;
       std::fprintf(stderr, "[study] replica %s failed: %s\n", rep.name.c_str(), error.c_str());
     }
     const fs::path dir = rep.scene.output.dir;
@@ -267,12 +265,12 @@ class StudyRunner {
   }
 
   // One replica alone through run_hopper (checkpoints, resume); 130 when interrupted.
-  int run_alone(const StudyReplica& rep) {
-    ++sequential_;
+  int run_alone(const StudyReplica& rep, nlohmann::json& report) {
+    report["alone"] = report["alone"].get<int>() + 1;
     std::string what;
     for (const auto& [key, v] : rep.settings)
       what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
-    std::fprintf(stderr, "[study] replica %s (%s)\n", rep.name.c_str(), what.c_str());
+    std::fprintf(stderr, "[study%s] replica %s (%s)\n", rank_tag().c_str(), rep.name.c_str(), what.c_str());
     const fs::path dir = rep.scene.output.dir;
     const bool resume = fs::exists(dir / "checkpoint.h5");
     int code = 0;
@@ -285,52 +283,21 @@ class StudyRunner {
       error = e.what();
     }
     if (code == 130) return 130;
-    record(rep, error);
+    record(rep, error, report);
     return 0;
-  }
-
-  // The fresh replicas grouped by (dt, skin, from a pile), in order of first appearance.
-  static std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
-      const std::vector<const StudyReplica*>& fresh) {
-    std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> groups;
-    for (const StudyReplica* rep : fresh) {
-      const BatchKey key{hopper_timestep(rep->scene), rep->scene.neighbor.skin, rep->pile >= 0};
-      auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
-      if (it == groups.end())
-        groups.push_back({key, {rep}});
-      else
-        it->second.push_back(rep);
-    }
-    return groups;
-  }
-
-  // A group cut into batches of study.batch_size (0: as many as fit the memory budget).
-  std::vector<std::vector<const StudyReplica*>> split_batches(
-      const std::vector<const StudyReplica*>& members) const {
-    std::size_t cap = static_cast<std::size_t>(st_.batch_size);
-    if (cap == 0) {
-      double worst = 1;
-      for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
-      const double fit =
-          static_cast<double>(st_.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
-      cap = static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
-    }
-    std::vector<std::vector<const StudyReplica*>> out;
-    for (std::size_t b0 = 0; b0 < members.size(); b0 += cap)
-      out.emplace_back(members.begin() + b0, members.begin() + std::min(members.size(), b0 + cap));
-    return out;
   }
 
   // One batch as replicas of one engine; on a simulation error its unfinished
   // replicas run again alone, so that only the failing one fails.
-  int run_batch(const std::vector<const StudyReplica*>& batch, double dt) {
+  int run_batch(const std::vector<const StudyReplica*>& batch, double dt, nlohmann::json& report) {
     std::vector<Scene> scenes;
     std::string names;
     for (const StudyReplica* rep : batch) {
       scenes.push_back(rep->scene);
       names += (names.empty() ? "" : ", ") + rep->name;
     }
-    std::fprintf(stderr, "[study] batch of %zu replicas (dt %g): %s\n", batch.size(), dt, names.c_str());
+    std::fprintf(stderr, "[study%s] batch of %zu replicas (dt %g): %s\n", rank_tag().c_str(), batch.size(),
+                 dt, names.c_str());
     std::vector<char> finished(batch.size(), 0);
     BatchStats stats;
     int code = 0;
@@ -338,7 +305,7 @@ class StudyRunner {
     try {
       code = run_hopper_batch(scenes, &stats, [&](std::size_t k) {
         finished[k] = 1;
-        record(*batch[k], "");
+        record(*batch[k], "", report);
       });
     } catch (const InputError&) {
       throw;
@@ -346,9 +313,7 @@ class StudyRunner {
       error = e.what();
     }
     if (code == 130) return 130;
-    nlohmann::json entry;
-    entry["replicas"] = batch.size();
-    entry["dt"] = dt;
+    nlohmann::json entry = {{"replicas", batch.size()}, {"dt", dt}};
     if (error.empty()) {
       entry["steps"] = stats.steps;
       entry["list_builds"] = stats.list_builds;
@@ -356,56 +321,407 @@ class StudyRunner {
       entry["wall_seconds"] = stats.wall_seconds;
       entry["particle_steps_per_second"] =
           stats.wall_seconds > 0 ? stats.particle_steps / stats.wall_seconds : 0.0;
-      batch_steps_ += stats.particle_steps;
-      batch_wall_ += stats.wall_seconds;
-      std::fprintf(stderr, "[study] batch done: %.3g particle-steps/s over %.1f s\n",
+      std::fprintf(stderr, "[study%s] batch done: %.3g particle-steps/s over %.1f s\n", rank_tag().c_str(),
                    entry["particle_steps_per_second"].get<double>(), stats.wall_seconds);
     } else {
       entry["error"] = error;
       std::fprintf(stderr, "[study] batch failed (%s); running its unfinished replicas one after another\n",
                    error.c_str());
       for (std::size_t k = 0; k < batch.size(); ++k)
-        if (!finished[k] && run_alone(*batch[k]) == 130) return 130;
+        if (!finished[k] && run_alone(*batch[k], report) == 130) return 130;
     }
-    batches_.push_back(entry);
+    report["batch"] = entry;
     return 0;
   }
 
+  std::string rank_tag() const { return job_.size() > 1 ? " rank " + std::to_string(job_.rank()) : ""; }
+
   const Study& st_;
-  const std::chrono::steady_clock::time_point start_;
-  int failed_ = 0, sequential_ = 0;
-  nlohmann::json batches_ = nlohmann::json::array();
-  double batch_steps_ = 0, batch_wall_ = 0;
+  const Job& job_;
 };
 
-}  // namespace
+using BatchKey = std::tuple<double, double, bool>;  // dt, neighbour skin, drains a pile
 
-int run_study(const Study& st) {
+// The fresh replicas grouped by (dt, skin, from a pile), in order of first appearance.
+std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
+    const std::vector<const StudyReplica*>& fresh) {
+  std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> groups;
+  for (const StudyReplica* rep : fresh) {
+    const BatchKey key{hopper_timestep(rep->scene), rep->scene.neighbor.skin, rep->pile >= 0};
+    auto it = std::find_if(groups.begin(), groups.end(), [&](const auto& g) { return g.first == key; });
+    if (it == groups.end())
+      groups.push_back({key, {rep}});
+    else
+      it->second.push_back(rep);
+  }
+  return groups;
+}
+
+// A group cut into batches: of study.batch_size; or (batch_size 0) as few as fit
+// batch_memory_mb, but at least one per rank, so that every rank of a job has a
+// batch; the sizes then differ by at most one.
+std::vector<std::vector<const StudyReplica*>> split_batches(const Study& st,
+                                                            const std::vector<const StudyReplica*>& members,
+                                                            int ranks) {
+  const std::size_t n = members.size();
+  std::size_t count = 0;
+  if (st.batch_size > 0) {
+    count = (n + static_cast<std::size_t>(st.batch_size) - 1) / static_cast<std::size_t>(st.batch_size);
+  } else {
+    double worst = 1;
+    for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
+    const double fit = static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
+    const std::size_t cap = static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
+    count = std::max((n + cap - 1) / cap, std::min(n, static_cast<std::size_t>(std::max(1, ranks))));
+  }
+  std::vector<std::vector<const StudyReplica*>> out;
+  std::size_t begin = 0;
+  for (std::size_t b = 0; b < count; ++b) {
+    const std::size_t size = st.batch_size > 0 ? std::min(n - begin, static_cast<std::size_t>(st.batch_size))
+                                               : n / count + (b < n % count);
+    out.emplace_back(members.begin() + static_cast<std::ptrdiff_t>(begin),
+                     members.begin() + static_cast<std::ptrdiff_t>(begin + size));
+    begin += size;
+  }
+  return out;
+}
+
+// The units of the unfinished replicas `todo`: their unsettled piles first,
+// then the replicas with a checkpoint (interrupted alone) and those of
+// batch_size 1 alone, then the others in batches that share dt and skin and
+// either fill their hoppers or drain piles (a batch restores each replica's pile).
+StudyWork plan_units(const Study& st, const std::vector<const StudyReplica*>& todo, int ranks) {
+  StudyWork w;
+  std::map<int, int> pile_unit;  // pile -> its unit
+  for (const StudyReplica* rep : todo)
+    if (rep->pile >= 0 && !pile_unit.count(rep->pile) &&
+        !pile_finished(st.piles[static_cast<std::size_t>(rep->pile)]))
+      pile_unit[rep->pile] = -1;
+  for (auto& [pile, unit] : pile_unit) {
+    unit = static_cast<int>(w.units.size());
+    w.units.push_back({"pile", pile, {}, 0.0});
+    w.needs.emplace_back();
+  }
+  auto add = [&](StudyUnit u) {
+    std::set<int> needs;
+    for (const int r : u.replicas)
+      if (const int p = st.replicas[static_cast<std::size_t>(r)].pile; p >= 0 && pile_unit.count(p))
+        needs.insert(pile_unit[p]);
+    w.units.push_back(std::move(u));
+    w.needs.emplace_back(needs.begin(), needs.end());
+  };
+  std::vector<const StudyReplica*> fresh;
+  for (const StudyReplica* rep : todo) {
+    if (st.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5"))
+      fresh.push_back(rep);
+    else
+      add({"alone", -1, {rep->index}, hopper_timestep(rep->scene)});
+  }
+  for (const auto& [key, members] : batch_groups(fresh))
+    for (const auto& batch : split_batches(st, members, ranks)) {
+      StudyUnit u{
+          batch.size() == 1 ? "alone" : "batch", -1, {}, std::get<0>(key)};  // one alone keeps checkpoints
+      for (const StudyReplica* rep : batch) u.replicas.push_back(rep->index);
+      add(std::move(u));
+    }
+  return w;
+}
+
+// execution.json (or, for a shard, execution-shard-K-of-N.json): how the
+// replicas ran, on which ranks, and the plan against the actual cost.
+void write_execution(const Study& st, const Job& job, const StudyRunOptions& opt, const nlohmann::json& plan,
+                     const StudyWork& work, const DealtUnits& dealt, std::size_t replicas_run, double wall) {
+  nlohmann::json execution, units = nlohmann::json::array(), batches = nlohmann::json::array();
+  int alone = 0, failed = 0;
+  double batch_steps = 0, batch_wall = 0;
+  for (std::size_t u = 0; u < work.units.size(); ++u) {
+    if (dealt.reports[u].empty()) continue;
+    const nlohmann::json r = nlohmann::json::parse(dealt.reports[u]);
+    alone += r.value("alone", 0);
+    failed += r.value("failed", 0);
+    units.push_back({{"kind", r["kind"]},
+                     {"replicas", r["replicas"]},
+                     {"rank", dealt.ran_on[u]},
+                     {"seconds", r["seconds"]}});
+    if (!r.contains("batch")) continue;
+    nlohmann::json b = r["batch"];
+    b["rank"] = dealt.ran_on[u];
+    batch_steps += b.value("particle_steps", 0.0);
+    batch_wall += b.value("wall_seconds", 0.0);
+    batches.push_back(b);
+  }
+  execution["batch_size"] = st.batch_size;
+  execution["batch_memory_mb"] = st.batch_memory_mb;
+  execution["replicas_run"] = replicas_run;
+  execution["replicas_alone"] = alone;
+  execution["piles"] = st.piles.size();
+  execution["plan"] = plan;
+  execution["actual"] = actual_cost(st);
+  if (!plan.is_null())
+    std::fprintf(stderr,
+                 "[study] cost: planned %.3g particle-steps (%.2f h), actual %.3g particle-steps (%.2f h)\n",
+                 plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
+                 execution["actual"]["particle_steps"].get<double>(),
+                 execution["actual"]["wall_seconds"].get<double>() / 3600.0);
+  execution["share_settle"] = st.share_settle;
+  execution["batches"] = batches;
+  execution["batch_particle_steps_per_second"] = batch_wall > 0 ? batch_steps / batch_wall : 0.0;
+  execution["ranks"] = job.size();
+  execution["mpi"] = job.mpi();
+  execution["units"] = units;
+  execution["wait_seconds_per_rank"] = dealt.wait_seconds;
+  if (opt.sharded) execution["shard"] = {{"index", opt.shard}, {"count", opt.shards}};
+  execution["wall_seconds"] = wall;
+  const std::string file = opt.sharded ? "execution-shard-" + std::to_string(opt.shard) + "-of-" +
+                                             std::to_string(opt.shards) + ".json"
+                                       : "execution.json";
+  write_file_atomic((fs::path(st.out_dir) / file).string(), execution.dump(2) + "\n");
+  std::fprintf(stderr, "[study] ran %zu replicas in %.1f s (%zu batches, %d alone, %d failed, %d rank(s))\n",
+               replicas_run, wall, batches.size(), alone, failed, job.size());
+}
+
+// --- one study directory, one job (docs/cluster.md) ------------------------------
+
+// Who holds the study directory's locks, as their files describe them (this
+// process left out: a shard refused for another split holds its own lock).
+std::string lock_holders(const fs::path& out) {
+  std::string who;
+  const std::string self = "pid " + std::to_string(::getpid()) + " ";
+  auto add = [&](const fs::path& file) {
+    const std::string text = read_text_file(file);
+    if (!text.empty() && text.rfind(self, 0) != 0) who += "\n  " + text.substr(0, text.find('\n'));
+  };
+  add(out / "study.lock");
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("shard-", 0) == 0 && name.size() > 5 && e.path().extension() == ".lock")
+      if (!FileLock::try_take(e.path().string(), FileLock::Kind::Exclusive)) add(e.path());
+  }
+  return who.empty() ? " (holder unknown)" : who;
+}
+
+// Keeps other processes out of the study directory while this one works in it:
+// the whole study and --analyse hold OUT/study.lock exclusively; a shard holds it
+// shared, OUT/shard-K-of-N.lock exclusively and OUT/shards-of-N.lock shared, so
+// that only shards of one split run side by side. The kernel drops the locks
+// when the process ends, however it ends.
+std::vector<FileLock> lock_study_dir(const Study& st, const StudyRunOptions& opt, const Job& job) {
+  const fs::path out = st.out_dir;
+  std::string what = process_description() + ": kdem study " + st.source;
+  if (opt.sharded) what += " --shard " + std::to_string(opt.shard) + "/" + std::to_string(opt.shards);
+  if (opt.analyse_only) what += " --analyse";
+  if (job.mpi()) what += " (rank 0 of an MPI job of " + std::to_string(job.size()) + ")";
+  auto refuse = [&](const std::string& why) {
+    return InputError(
+        "study directory '" + st.out_dir + "' is in use by another kdem process" + why +
+        "\nA study directory takes one job at a time: its ranks under mpirun, or shards of one "
+        "split (--shard K/N with the same N). Wait for that job to end or stop it (its locks go "
+        "with it), then run this command again; finished replicas are kept (docs/cluster.md).");
+  };
+  std::vector<FileLock> locks;
+  auto take = [&](const fs::path& file, FileLock::Kind kind) {
+    auto lock = FileLock::try_take(file.string(), kind);
+    if (!lock) throw refuse(lock_holders(out));
+    locks.push_back(std::move(*lock));
+  };
+  if (!opt.sharded) {
+    take(out / "study.lock", FileLock::Kind::Exclusive);
+    locks.back().describe(what);
+    return locks;
+  }
+  take(out / "study.lock", FileLock::Kind::Shared);
+  take(out / ("shard-" + std::to_string(opt.shard) + "-of-" + std::to_string(opt.shards) + ".lock"),
+       FileLock::Kind::Exclusive);
+  locks.back().describe(what);
+  take(out / ("shards-of-" + std::to_string(opt.shards) + ".lock"), FileLock::Kind::Shared);
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(out, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("shards-of-", 0) != 0 || name == "shards-of-" + std::to_string(opt.shards) + ".lock")
+      continue;
+    if (!FileLock::try_take(e.path().string(), FileLock::Kind::Exclusive))
+      throw refuse(" (shards of another split, " + name.substr(10, name.size() - 15) +
+                   " shards, are running):" + lock_holders(out));
+  }
+  return locks;
+}
+
+// The replicas of shard K of N: piles go whole (with every member) to one shard;
+// the groups are balanced by their estimated particle-steps. Depends only on the
+// study file, so every shard of a job array computes the same split.
+std::vector<char> shard_replicas(const Study& st, const StudyRunOptions& opt) {
+  std::vector<char> in(st.replicas.size(), 1);
+  if (!opt.sharded) return in;
+  const StudyCosts costs = estimate_study_costs(st);
+  std::vector<std::vector<int>> groups;
+  std::vector<double> group_cost;
+  std::vector<int> group_of_pile(st.piles.size(), -1);
+  for (const StudyReplica& rep : st.replicas) {
+    const auto pile = static_cast<std::size_t>(rep.pile);
+    int g = rep.pile >= 0 ? group_of_pile[pile] : -1;
+    if (g < 0) {
+      g = static_cast<int>(groups.size());
+      groups.emplace_back();
+      group_cost.push_back(rep.pile >= 0 ? costs.pile[pile] : 0.0);
+      if (rep.pile >= 0) group_of_pile[pile] = g;
+    }
+    groups[static_cast<std::size_t>(g)].push_back(rep.index);
+    group_cost[static_cast<std::size_t>(g)] += costs.replica[static_cast<std::size_t>(rep.index)];
+  }
+  const std::vector<int> shard = balance_shards(group_cost, opt.shards);
+  for (std::size_t g = 0; g < groups.size(); ++g)
+    for (const int r : groups[g]) in[static_cast<std::size_t>(r)] = shard[g] == opt.shard;
+  return in;
+}
+
+// The status a replica's record gives it: "done", "failed" or "" (no record, or
+// one for other overrides or another base scene).
+std::string recorded_status(const StudyReplica& rep) {
+  try {
+    const nlohmann::json j =
+        nlohmann::json::parse(read_text_file(fs::path(rep.scene.output.dir) / "replica.json"));
+    if (j.at("overrides") != nlohmann::json(rep.overrides) ||
+        j.value("base_text", std::string()) != rep.scene.text)
+      return "";
+    if (j.at("status") == "done") return replica_finished(rep) ? "done" : "";
+    return j.at("status").get<std::string>();
+  } catch (const std::exception&) {
+    return "";
+  }
+}
+
+// `kdem study --analyse`: the analysis of a study whose shards have all ended.
+int analyse_only(const Study& st, const Job& job) {
+  if (job.rank() != 0) return 0;
+  std::error_code dir_ec;
+  fs::create_directories(st.out_dir, dir_ec);
+  const auto locks = lock_study_dir(st, {}, job);
+  std::vector<std::string> missing;
+  for (const StudyReplica& rep : st.replicas)
+    if (recorded_status(rep).empty()) missing.push_back(rep.name);
+  if (!missing.empty()) {
+    std::string list;
+    for (std::size_t k = 0; k < missing.size() && k < 5; ++k) list += (k ? ", " : "") + missing[k];
+    throw InputError("kdem study --analyse: " + std::to_string(missing.size()) + " of " +
+                     std::to_string(st.replicas.size()) + " replicas of '" + st.out_dir + "' have not run (" +
+                     list + (missing.size() > 5 ? ", ..." : "") +
+                     "): run the shards that are missing (or `kdem study " + st.source +
+                     "` to run them here), then --analyse again");
+  }
+  nlohmann::json shards = nlohmann::json::object();
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(st.out_dir, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("execution-shard-", 0) == 0 && e.path().extension() == ".json")
+      shards[name] = nlohmann::json::parse(read_text_file(e.path()));
+  }
+  if (!shards.empty())
+    write_file_atomic((fs::path(st.out_dir) / "execution.json").string(),
+                      nlohmann::json{{"shards", shards}}.dump(2) + "\n");
+  analyse_study(st, runtime_info());
+  return 0;
+}
+
+// Rank 0's part before any unit runs: the lock, the replicas left to run, the
+// plan and the units, as the text every rank receives.
+std::string prepare_study_run(const Study& st, const Job& job, const StudyRunOptions& opt,
+                              std::vector<FileLock>& locks, nlohmann::json& plan, std::size_t& to_run) {
   std::error_code ec;
   fs::create_directories(fs::path(st.out_dir) / "replicas", ec);
   if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
-  forget_stale_piles(st);
-  int done = 0;
+  locks = lock_study_dir(st, opt, job);
+  const std::vector<char> in_shard = shard_replicas(st, opt);
+  std::vector<char> pile_in(st.piles.size(), 0);
+  for (const auto& rep : st.replicas)
+    if (rep.pile >= 0 && in_shard[static_cast<std::size_t>(rep.index)])
+      pile_in[static_cast<std::size_t>(rep.pile)] = 1;
+  forget_stale_piles(st, pile_in);
+  int done = 0, in = 0;
   std::vector<const StudyReplica*> todo;
   for (const auto& rep : st.replicas) {
+    if (!in_shard[static_cast<std::size_t>(rep.index)]) continue;
+    ++in;
     if (replica_finished(rep))
       ++done;
     else
       todo.push_back(&rep);
   }
-  std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes), %d already finished, %zu to run -> %s\n",
-               st.name.c_str(), st.replicas.size(), st.axes.size(), done, todo.size(), st.out_dir.c_str());
+  std::string scope = opt.sharded
+                          ? " of shard " + std::to_string(opt.shard) + "/" + std::to_string(opt.shards) +
+                                " (" + std::to_string(in) + " of " + std::to_string(st.replicas.size()) + ")"
+                          : "";
+  const std::string on = job.size() > 1 ? " on " + std::to_string(job.size()) + " ranks" : "";
+  std::fprintf(stderr, "[study] %s: %zu replicas (%zu axes)%s, %d already finished, %zu to run -> %s%s\n",
+               st.name.c_str(), st.replicas.size(), st.axes.size(), scope.c_str(), done, todo.size(),
+               st.out_dir.c_str(), on.c_str());
   // The cost plan of what is left to run, set against the actual in execution.json.
-  const nlohmann::json plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
+  plan = todo.empty() ? nlohmann::json(nullptr) : make_study_plan(st, false);
   if (!todo.empty())
     std::fprintf(
         stderr,
         "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
         plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
         st.replicas.size());
-  StudyRunner runner(st);
-  if (runner.run(todo) == 130) return 130;
-  runner.write_execution(plan, todo.size());
+  to_run = todo.size();
+  const StudyWork work = plan_units(st, todo, job.size() - (job.root_works() ? 0 : 1));
+  nlohmann::json units = nlohmann::json::array();
+  for (const StudyUnit& u : work.units) units.push_back(unit_json(u));
+  return nlohmann::json{{"units", units}, {"needs", work.needs}, {"replicas", st.replicas.size()}}.dump();
+}
+
+}  // namespace
+
+int run_study(const Study& st, const Job& job, const StudyRunOptions& opt) {
+  if (opt.analyse_only) return analyse_only(st, job);
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<FileLock> locks;
+  nlohmann::json plan;
+  std::size_t to_run = 0;
+  std::string text;
+  if (job.rank() == 0) {
+    try {
+      text = prepare_study_run(st, job, opt, locks, plan, to_run);
+    } catch (const InputError& e) {
+      if (job.size() == 1) throw;
+      text = nlohmann::json{{"error", e.what()}}.dump();
+    }
+  }
+  job.broadcast(text);
+  const nlohmann::json j = nlohmann::json::parse(text);
+  if (j.contains("error")) {
+    if (job.rank() == 0) throw InputError(j["error"].get<std::string>());
+    return 0;  // rank 0 says why, and ends the job with exit code 2
+  }
+  if (j["replicas"].get<std::size_t>() != st.replicas.size())
+    throw InputError(
+        "rank " + std::to_string(job.rank()) + " reads " + std::to_string(st.replicas.size()) +
+        " replicas from " + st.source + ", rank 0 " + j["replicas"].dump() +
+        ": every rank must read the same study file (a shared filesystem, unchanged while it starts)");
+  StudyWork work;
+  for (const auto& u : j["units"]) work.units.push_back(unit_from_json(u));
+  work.needs = j["needs"].get<std::vector<std::vector<int>>>();
+  UnitRunner runner(st, job);
+  const DealtUnits dealt =
+      deal_units(job, work.needs, [&](int u) { return runner.run(work.units[static_cast<std::size_t>(u)]); });
+  if (dealt.interrupted) {
+    if (job.rank() == 0)
+      std::fprintf(stderr,
+                   "[study] interrupted; finished replicas are kept. Continue with the same command.\n");
+    if (job.size() > 1) job.leave(130);  // the job is ending: no rank waits for the others
+    return 130;
+  }
+  if (job.rank() != 0) return 0;
+  write_execution(st, job, opt, plan, work, dealt, to_run,
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  if (opt.sharded) {
+    std::fprintf(
+        stderr,
+        "[study] shard %d/%d done; once every shard is, `kdem study %s --analyse` writes the analysis\n",
+        opt.shard, opt.shards, st.source.c_str());
+    return 0;
+  }
+  std::fprintf(stderr, "[study] analysing\n");
   analyse_study(st, runtime_info());
   return 0;
 }
