@@ -2,7 +2,9 @@
 // that goes wrong stops with a reason and keeps what it wrote.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <string>
 
 #include "kdem/io.hpp"
 #include "kdem/scene.hpp"
@@ -129,14 +131,66 @@ TEST_F(BadInput, DataFileErrorsHaveLine) {
       {"zero diameter", "1 1 0.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "diameter"},
       {"duplicate id", "1 1 1.0 1.0 0.5 0.5 0.5\n1 1 1.0 1.0 0.5 0.5 0.5\n", "duplicate atom id 1"},
       {"unknown velocity id",
-       "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 2.5 0.5 0.5\n\nVelocities\n\n7 0 0 0 0 0 0\n",
+       "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.9 0.5 0.5\n\nVelocities\n\n7 0 0 0 0 0 0\n",
        "unknown atom id 7"},
+      {"nan radius", "1 1 nan 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "scene.data:12: diameter"},
+      {"negative density", "1 1 1.0 -1.0 0.5 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "density must be > 0"},
+      {"infinite position", "1 1 1.0 1.0 inf 0.5 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "not finite"},
+      // As in LAMMPS: a centre outside the header's box (here at 1e308) is refused.
+      {"outside the box", "1 1 1.0 1.0 0.5 0.5 0.5\n2 1 1.0 1.0 1e308 0.5 0.5\n",
+       "scene.data:13: atom id 2 has x = 1e+308, outside the box's xlo xhi = 0 1"},
+      {"below the box", "1 1 1.0 1.0 0.5 -0.25 0.5\n2 1 1.0 1.0 0.5 0.5 0.5\n", "y = -0.25, outside"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
     kdem_test::write_text(dir / "scene.data", std::string(header) + c.set);
     expect_input_error("", c.expected);
   }
+}
+
+// Spheres that start overlapping each other or a wall beyond the overlap limit:
+// the input's fault, not dt's. Exit 2, the data file and the particles named,
+// and nothing written.
+TEST_F(BadInput, InitialOverlapIsTheInputsFault) {
+  struct Start {
+    const char* name;
+    std::array<double, 3> a, b;
+    std::string culprit;
+  };
+  const Start starts[] = {
+      {"two spheres", {0.0, 2.0, 0.0}, {0.3, 2.0, 0.0}, "particles id 1 and 2"},
+      {"a sphere in the wall", {0.0, 0.1, 0.0}, {3.0, 2.0, 0.0}, "particle id 1 against wall 0"},
+  };
+  for (const Start& st : starts) {
+    SCOPED_TRACE(st.name);
+    kdem::HostParticles p;
+    p.push(1, 1, 1.0, 1.9098593171027443, st.a);
+    p.push(2, 1, 1.0, 1.9098593171027443, st.b);
+    p.box_lo = {-5, -5, -5};
+    p.box_hi = {5, 5, 5};
+    kdem::write_lammps_data((dir / "scene.data").string(), p);
+    kdem_test::fs::remove_all(dir / "out");
+    const auto r = kdem_test::run_kdem(dir, "run scene.toml");
+    EXPECT_EQ(r.exit_code, 2) << r.output;
+    for (const std::string& want : {std::string("scene.data: the initial state"), st.culprit,
+                                    std::string("The cause is the input, not dt")})
+      EXPECT_NE(r.output.find(want), std::string::npos) << want << "\n" << r.output;
+    EXPECT_EQ(r.output.find("Likely cause: dt"), std::string::npos) << r.output;
+    EXPECT_FALSE(kdem_test::fs::exists(dir / "out")) << "an input error writes nothing";
+  }
+}
+
+// The last progress line of a run shorter than thermo_every shows the kinetic
+// energy (it was printed as 0).
+TEST_F(BadInput, LastProgressLineShowsTheKineticEnergy) {
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.thermo_every=1000");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const auto at = r.output.find("[run] step 10/10");
+  ASSERT_NE(at, std::string::npos) << r.output;
+  const auto ke = r.output.find("KE=", at);
+  ASSERT_NE(ke, std::string::npos) << r.output;
+  // Two spheres falling from rest for 10 steps of 1e-4 under g = 1: KE = m (g t)^2 = 1e-6.
+  EXPECT_NEAR(std::stod(r.output.substr(ke + 3)), 1e-6, 1e-8) << r.output.substr(at, 120);
 }
 
 // Two unit spheres 3 apart on the x axis, approaching head-on at 25 each.
@@ -224,6 +278,14 @@ TEST(DataFile, RoundTripKeepsEveryValue) {
   }
   EXPECT_EQ(q.box_lo, p.box_lo);
   EXPECT_EQ(q.box_hi, p.box_hi);
+  // A sphere that left the box (a run's end state): the written box grows to
+  // its centre, on that side only, and the file reads back.
+  p.x[1] = {7.5, -2.5, 0.25};
+  kdem::write_lammps_data((dir / "left.data").string(), p);
+  const kdem::HostParticles r = kdem::read_lammps_data((dir / "left.data").string());
+  EXPECT_EQ(r.box_lo, (std::array<double, 3>{-1, -2.5, -3}));
+  EXPECT_EQ(r.box_hi, (std::array<double, 3>{7.5, 5, 6}));
+  EXPECT_EQ(r.x[1], p.x[1]);
 }
 
 }  // namespace

@@ -1086,6 +1086,16 @@ TEST(HopperEndToEnd, PlotWritesTheSixFigures) {
     EXPECT_EQ(head, std::string("\x89PNG\r\n\x1a\n", 8)) << name << " is not a PNG";
     EXPECT_GT(fs::file_size(png), 1000u) << name;
   }
+  // The plot script starts without a shell: a folder named like a command runs none.
+  const std::string hostile = "a';touch PWNED;'$(touch PWNED2)`touch PWNED3`";
+  fs::copy(dir / "out", dir / hostile, fs::copy_options::recursive);
+  fs::remove_all(dir / hostile / "plots");
+  std::vector<std::string> args = {"plot", hostile};
+  const pid_t pid = spawn_kdem(dir, args, 1, dir / "hostile.log");
+  const int st = wait_exit(pid, 300);
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << read_text(dir / "hostile.log");
+  EXPECT_TRUE(fs::exists(dir / hostile / "plots" / "fill.png")) << read_text(dir / "hostile.log");
+  for (const char* f : {"PWNED", "PWNED2", "PWNED3"}) EXPECT_FALSE(fs::exists(dir / f)) << f;
 }
 
 // ================================================================================

@@ -366,6 +366,31 @@ TEST(Replicas, RetiringBeforeTheFirstStepAndRetiredQueries) {
 }
 
 TEST(Replicas, AFailingReplicaIsNamed) {
+  // Two spheres of replica 2, high above its pile, 0.1 apart and approaching at
+  // 600: within a few steps their overlap passes the limit (0.5 of the radius).
+  Scenario bad = frictionless();
+  bad.particles.x[40][1] = 500.0;
+  bad.particles.x[41] = bad.particles.x[40];
+  bad.particles.x[41][1] += 1.1;
+  bad.particles.v[40] = {0.0, 300.0, 0.0};
+  bad.particles.v[41] = {0.0, -300.0, 0.0};
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : {frictional(), draining(), bad})
+    specs.push_back({s.options, s.particles, s.frozen});
+  kdem::Engine e(specs);
+  try {
+    for (int k = 0; k < 200; ++k) e.step();
+    FAIL() << "no error";
+  } catch (const kdem::SimulationError& err) {
+    const std::string what = err.what();
+    EXPECT_NE(what.find("replica 2:"), std::string::npos) << what;
+    EXPECT_NE(what.find("particles id 41 and 42"), std::string::npos) << what;
+  }
+}
+
+// The same placed overlapping from the start: the replica's input is at fault
+// (an InputError naming the replica), not a step.
+TEST(Replicas, AReplicaStartingOverlappedIsBadInput) {
   Scenario bad = frictionless();
   // Two spheres 0.3 apart (overlap 0.7 of the radius, the limit is 0.5).
   bad.particles.x[40] = bad.particles.x[41];
@@ -377,9 +402,9 @@ TEST(Replicas, AFailingReplicaIsNamed) {
   try {
     e.step();
     FAIL() << "no error";
-  } catch (const kdem::SimulationError& err) {
+  } catch (const kdem::InputError& err) {
     const std::string what = err.what();
-    EXPECT_NE(what.find("replica 2:"), std::string::npos) << what;
+    EXPECT_NE(what.find("initial state of replica 2"), std::string::npos) << what;
     EXPECT_NE(what.find("particles id"), std::string::npos) << what;
   }
 }

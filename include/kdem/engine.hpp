@@ -210,6 +210,9 @@ class Engine {
   // stability limit (see resolution()); the message then says so.
   [[noreturn]] void fail_overlap(int replica, std::int64_t step, double ratio, bool positions_advanced,
                                  double resolution = 0.0) const;
+  // The same found in the state as given, before any step: an InputError.
+  [[noreturn]] void fail_initial_overlap(int replica, double ratio, const std::string& culprit,
+                                         double resolution) const;
   // dt / (explicit-integration limit) for the stiffest contact that an overlap of
   // `ratio` of the smaller radius can be in replica r (an upper bound; > 1 is unstable).
   double resolution(int replica, double ratio) const;

@@ -7,9 +7,6 @@
 
 namespace kdem {
 
-// s in single quotes for /bin/sh, any quote inside escaped.
-std::string shell_quote(const std::string& s);
-
 // The interpreter: $KDEM_PYTHON if set, else the python3 found at build time
 // (Debian's, which has h5py and matplotlib), else python3 on PATH.
 std::string python_interpreter();
@@ -19,8 +16,9 @@ std::string python_interpreter();
 // was built from. Empty when neither exists.
 std::filesystem::path plot_script(const std::string& name);
 
-// `python script out_dir`; the script's exit status (1 when it did not run, 127
-// when no script was found).
+// `python script out_dir`, started with an argument vector (posix_spawnp: no
+// shell); the script's exit status (1 when it did not run, 127 when no script
+// was found).
 int run_plot_script(const std::string& name, const std::string& out_dir);
 
 }  // namespace kdem

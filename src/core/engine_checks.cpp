@@ -97,6 +97,25 @@ double Engine::resolution(int r, double ratio) const {
   return 0.5 * rep.options.dt * std::max(omega, rate);
 }
 
+// An overlap beyond the limit in the state given to the engine, before any step:
+// no dt causes that, the positions (or walls) do. Bad input.
+void Engine::fail_initial_overlap(int r, double ratio, const std::string& culprit, double resolution) const {
+  const EngineOptions& options = reps_[r].options;
+  std::ostringstream os;
+  os << "the initial state";
+  if (batch()) os << " of replica " << r;
+  os << " has an overlap of " << ratio << " of the radius";
+  if (!culprit.empty()) os << " (" << culprit << ")";
+  if (resolution > 1.0)
+    os << ", so deep that its Hertz stiffness needs dt < " << options.dt / resolution
+       << ". The cause is the input, not dt: move these spheres apart (or the wall)";
+  else
+    os << ", beyond safety.max_overlap_fraction = " << options.max_overlap_fraction
+       << ". The cause is the input, not dt: move these spheres apart (or the wall), or raise "
+          "safety.max_overlap_fraction if the overlap is meant";
+  throw InputError(os.str());
+}
+
 void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions_advanced,
                           double resolution) const {
   const Replica& rep = reps_[r];
@@ -146,6 +165,9 @@ void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions
     mmin = std::min(mmin, s.mass[i]);
   }
   std::ostringstream os;
+  if (step == 0 && !positions_advanced) {  // the state as given, before any step: the input's fault
+    fail_initial_overlap(r, ratio, culprit, resolution);
+  }
   os << "step " << step << ": ";
   if (batch()) os << "replica " << r << ": ";
   if (resolution > 1.0)

@@ -145,11 +145,18 @@ void run_scene(const Scene& scene_in) {
   std::fprintf(
       stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
       scene.run.dt, est.contact_time, est.impact_speed, est.contact_time / scene.run.dt, est.stable_dt);
+  // Set up (the first force pass and its checks) before anything is written: an
+  // initial state beyond the overlap limit is bad input, and leaves no outputs.
+  Engine engine(engine_options(scene), particles, scene.particles.frozen_types);
+  try {
+    engine.setup();
+  } catch (const InputError& e) {
+    throw InputError(scene.particles.data + ": " + e.what());
+  }
   std::error_code ec;
   fs::create_directories(scene.output.dir, ec);
   if (ec) throw InputError("output.dir '" + scene.output.dir + "' cannot be created: " + ec.message());
 
-  Engine engine(engine_options(scene), particles, scene.particles.frozen_types);
   DumpWriter dump;
   const std::string dump_path =
       scene.output.dump.empty() ? "" : (fs::path(scene.output.dir) / scene.output.dump).string();
@@ -164,7 +171,6 @@ void run_scene(const Scene& scene_in) {
   double particle_steps = 0.0;
   std::string failure;
   try {
-    engine.setup();
     if (dump.is_open()) dump.write_frame(0, engine.snapshot(0));
     Progress progress("run", scene.run.steps, scene.run.thermo_every);
     for (std::int64_t s = 1; s <= scene.run.steps; ++s) {
@@ -174,9 +180,12 @@ void run_scene(const Scene& scene_in) {
         engine.check();  // no frame from a state that the next step would reject
         dump.write_frame(s, engine.snapshot(0));
       }
+      // The kinetic energy on thermo steps and on the last one (which always
+      // reports): a short run's only line shows it too.
       if (progress.wants_update(s))
-        progress.update(s, s * scene.run.dt, engine.total_particles(),
-                        s % scene.run.thermo_every == 0 ? engine.kinetic_energy(0) : 0.0);
+        progress.update(
+            s, s * scene.run.dt, engine.total_particles(),
+            s % scene.run.thermo_every == 0 || s == scene.run.steps ? engine.kinetic_energy(0) : 0.0);
     }
     progress.finish();
     engine.check();

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -139,13 +140,25 @@ class DataFileReader {
     return {};
   }
 
+  // A number field as strtod reads it (nan and inf included, so that the checks
+  // below can say what is wrong with them); false if the field is not a number.
+  static bool parse_number(const std::string& field, double& v) {
+    char* end = nullptr;
+    v = std::strtod(field.c_str(), &end);
+    return !field.empty() && end == field.c_str() + field.size();
+  }
+
   void read_atom(std::istringstream& is, HostParticles& p) {
     std::int64_t id;
     int type;
-    double diameter, density;
-    std::array<double, 3> pos;
-    if (!(is >> id >> type >> diameter >> density >> pos[0] >> pos[1] >> pos[2]))
-      fail("Atoms row needs: id type diameter density x y z");
+    std::string fields[5];
+    double diameter = 0, density = 0;
+    std::array<double, 3> pos{};
+    bool ok =
+        static_cast<bool>(is >> id >> type >> fields[0] >> fields[1] >> fields[2] >> fields[3] >> fields[4]);
+    ok = ok && parse_number(fields[0], diameter) && parse_number(fields[1], density);
+    for (int c = 0; c < 3; ++c) ok = ok && parse_number(fields[2 + c], pos[c]);
+    if (!ok) fail("Atoms row needs: id type diameter density x y z (integers, then numbers)");
     if (id <= 0 || id >= (std::int64_t(1) << 31)) fail("atom id must be in 1..2^31-1");
     if (type <= 0) fail("atom type must be positive");
     if (!(diameter > 0) || !std::isfinite(diameter))
@@ -153,6 +166,14 @@ class DataFileReader {
     if (!(density > 0) || !std::isfinite(density)) fail("density must be > 0");
     for (double c : pos)
       if (!std::isfinite(c)) fail("position is not finite");
+    // As LAMMPS' read_data, which loses such atoms and stops: a centre outside
+    // the header's box is a mistake in the file (and a far one would make the
+    // neighbour grid crawl).
+    for (int d = 0; d < 3; ++d)
+      if (pos[d] < p.box_lo[d] || pos[d] > p.box_hi[d])
+        fail("atom id " + std::to_string(id) + " has " + "xyz"[d] + " = " + format_g(pos[d], 17) +
+             ", outside the box's " + "xyz"[d] + "lo " + "xyz"[d] + "hi = " + format_g(p.box_lo[d], 17) +
+             " " + format_g(p.box_hi[d], 17) + " (header): fix its coordinates or widen the box");
     if (index_.count(id)) fail("duplicate atom id " + std::to_string(id));
     index_[id] = p.size();
     p.push(id, type, diameter, density, pos);
@@ -206,8 +227,17 @@ void write_lammps_data(const std::string& path, const HostParticles& p) {
   os << "kdem data file (atom_style sphere)\n\n"
      << p.size() << " atoms\n"
      << std::max(ntypes, 1) << " atom types\n\n";
+  // The box widened to every centre, as LAMMPS' shrink-wrapped boundaries do: a
+  // sphere that left the box still reads back (read_lammps_data refuses atoms
+  // outside the header's box).
+  std::array<double, 3> lo = p.box_lo, hi = p.box_hi;
+  for (const auto& x : p.x)
+    for (int d = 0; d < 3; ++d) {
+      lo[d] = std::min(lo[d], x[d]);
+      hi[d] = std::max(hi[d], x[d]);
+    }
   const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
-  for (int d = 0; d < 3; ++d) os << p.box_lo[d] << " " << p.box_hi[d] << " " << names[d] << "\n";
+  for (int d = 0; d < 3; ++d) os << lo[d] << " " << hi[d] << " " << names[d] << "\n";
   os << "\nAtoms # sphere\n\n";
   for (std::size_t i = 0; i < p.size(); ++i) {
     const double d = 2 * p.radius[i];

@@ -1,23 +1,21 @@
 // The plotting scripts: lookup (installed, then source tree) and start.
 #include "kdem/scripts.hpp"
 
+#include <spawn.h>
 #include <sys/wait.h>
 
+#include <cerrno>
 #include <cstdio>
 #include <cstdlib>
 #include <system_error>
 
 #include "build_config.hpp"  // KDEM_PYTHON, KDEM_SOURCE_TOOLS_DIR
 
+extern char** environ;
+
 namespace kdem {
 
 namespace fs = std::filesystem;
-
-std::string shell_quote(const std::string& s) {
-  std::string out = "'";
-  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
-  return out + "'";
-}
 
 std::string python_interpreter() {
   const char* python = std::getenv("KDEM_PYTHON");
@@ -43,9 +41,14 @@ int run_plot_script(const std::string& name, const std::string& out_dir) {
                  name.c_str(), KDEM_SOURCE_TOOLS_DIR);
     return 127;
   }
-  const std::string cmd =
-      shell_quote(python_interpreter()) + " " + shell_quote(script.string()) + " " + shell_quote(out_dir);
-  const int status = std::system(cmd.c_str());
+  // An argument vector, no shell: no folder name can run a command.
+  std::string python = python_interpreter(), path = script.string(), dir = out_dir;
+  char* argv[] = {python.data(), path.data(), dir.data(), nullptr};
+  pid_t pid = 0;
+  if (posix_spawnp(&pid, argv[0], nullptr, nullptr, argv, environ) != 0) return 1;
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0)
+    if (errno != EINTR) return 1;
   return WIFEXITED(status) ? WEXITSTATUS(status) : 1;
 }
 
