@@ -13,6 +13,12 @@ option(KDEM_BUILD_TESTS "Build the GoogleTest suite" ON)
 # units by default (about 15% faster here); turn off for a portable binary.
 option(KDEM_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
 set(KDEM_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined")
+# The fuzz build (scripts/fuzz.sh): clang, the host readers and tests/fuzz/ only.
+option(KDEM_FUZZ "Build only the libFuzzer targets of tests/fuzz (clang, no Kokkos)" OFF)
+if(KDEM_FUZZ)
+  include(cmake/fuzz.cmake)
+  return()
+endif()
 
 # Kokkos: a user's own install via -DKokkos_ROOT=..., else the project-local OpenMP
 # build made by scripts/setup.sh.
@@ -22,6 +28,7 @@ endif()
 find_package(Kokkos 3.4 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(ZLIB REQUIRED)  # CRC-32 of sealed files (zlib1g-dev, which libhdf5-dev pulls in)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_path(TOMLPP_INCLUDE_DIR toml++/toml.h REQUIRED)

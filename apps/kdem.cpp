@@ -11,6 +11,7 @@
 #include <CLI/CLI.hpp>
 #include <Kokkos_Core.hpp>
 #include <algorithm>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -207,6 +208,9 @@ int dispatch(const CommandLine& cl, const kdem::Job& job) {
   } catch (const kdem::SimulationError& e) {
     std::fprintf(stderr, "kdem: simulation stopped: %s\n", e.what());
     return 3;
+  } catch (const kdem::OutputError& e) {
+    std::fprintf(stderr, "kdem: output error: %s\n", e.what());
+    return 4;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "kdem: error: %s\n", e.what());
     return 1;
@@ -228,6 +232,9 @@ void choose_device(const kdem::Job& job, std::vector<std::string>& extra) {
 }
 
 int main(int argc, char** argv) {
+  // A write past a file-size limit (ulimit -f) fails with EFBIG, reported as an
+  // output error, instead of SIGXFSZ ending the process without a word.
+  std::signal(SIGXFSZ, SIG_IGN);
   // MPI first (a rank's GPU depends on its local rank), and ended last: the
   // Job outlives Kokkos.
   std::unique_ptr<kdem::Job> job;

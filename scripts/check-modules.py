@@ -8,11 +8,13 @@ from pathlib import Path
 
 # module: (public headers in include/kdem/, source paths under src/, modules it links)
 MODULES = {
-    "io": (["errors", "io", "h5", "snapshot", "progress", "scripts", "runtime_info"], ["io/"], []),
+    "io": (["errors", "io", "h5", "durable", "memory", "snapshot", "progress", "scripts", "runtime_info"], ["io/"],
+           []),
     "scene": (["scene", "types", "stability"], ["scene/"], ["io"]),
     "cluster": (["cluster"], ["cluster/"], ["io"]),
     "analysis": (["analysis", "fits", "stress"], ["analysis/"], ["scene"]),
-    "study_spec": (["study"], ["study/study_spec.cpp", "study/study_analysis.cpp", "study/study_names.hpp"],
+    "study_spec": (["study"], ["study/study_spec.cpp", "study/study_analysis.cpp", "study/study_names.hpp",
+                    "study/run_h5.hpp"],
                    ["scene", "analysis"]),
     "accuracy_spec": (["accuracy", "reference"], ["accuracy/accuracy_config.cpp", "accuracy/reference.cpp"],
                       ["scene"]),

@@ -34,10 +34,11 @@ if [ "$(id -u)" -ne 0 ]; then
 fi
 
 packages=(build-essential cmake pkg-config xz-utils dpkg-dev
-          libeigen3-dev libhdf5-dev hdf5-tools libcli11-dev libgtest-dev
+          libeigen3-dev libhdf5-dev zlib1g-dev hdf5-tools libcli11-dev libgtest-dev
           libtomlplusplus-dev nlohmann-json3-dev
           python3 python3-numpy python3-matplotlib python3-h5py
-          lammps openmpi-bin libopenmpi-dev clang-format)
+          lammps openmpi-bin libopenmpi-dev clang-format
+          clang-14 libclang-rt-14-dev)  # clang-14 and libFuzzer: scripts/fuzz.sh
 
 if [ "${KDEM_SKIP_APT:-0}" != 1 ]; then
   missing=()

@@ -56,8 +56,8 @@ function(kdem_module name kind)
 endfunction()
 
 kdem_module(kdem_io HOST
-  SOURCES io/io.cpp io/h5.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
-  DEPS ${HDF5_C_LIBRARIES})
+  SOURCES io/io.cpp io/h5.cpp io/durable.cpp io/memory.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
+  DEPS ${HDF5_C_LIBRARIES} PRIVATE_DEPS ZLIB::ZLIB)
 # The job (MPI ranks or one process), work dealing, file locks and shards:
 # host code; MPI stays private to it (include/kdem/cluster.hpp has no MPI).
 kdem_module(kdem_cluster HOST
@@ -83,6 +83,10 @@ kdem_module(kdem_accuracy_spec HOST
   SOURCES accuracy/accuracy_config.cpp accuracy/reference.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_accuracy.cpp
   DEPS kdem_scene)
 target_include_directories(kdem_accuracy_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
+# The fuzz build (cmake/fuzz.cmake) needs only the host modules above.
+if(KDEM_FUZZ)
+  return()
+endif()
 
 set(KDEM_CORE_SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp)
 set_property(GLOBAL PROPERTY KDEM_CORE_SOURCES ${KDEM_CORE_SOURCES})

@@ -58,6 +58,15 @@ add_test(NAME Install.PlotScriptsBesideTheBinary
 add_test(NAME Tools.CompareBackendsSameOnOneAndTwoThreads
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/compare_runs_check.sh $<TARGET_FILE:kdem> ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.CompareBackendsSameOnOneAndTwoThreads PROPERTIES TIMEOUT 600)
+# The short kill-and-resume soak (docs/reliability.md): the tiny hopper killed 20
+# times and the tiny batched study 10 times with SIGKILL at random moments and at
+# output writes, resumed each time, and every output compared bit for bit with an
+# uninterrupted run. Exit 77 (skipped) only without h5py.
+add_test(NAME Soak.KilledAtRandomAndResumedEqualsTheUninterruptedRun
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/soak/ci.sh $<TARGET_FILE:kdem> ${CMAKE_CURRENT_BINARY_DIR}/soak)
+set_tests_properties(Soak.KilledAtRandomAndResumedEqualsTheUninterruptedRun
+                     PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77
+                     ENVIRONMENT "KDEM_SOAK_PYTHON=${KDEM_PYTHON};OMP_NUM_THREADS=1")
 # The module rule (docs/architecture.md): every include stays within a module and
 # the modules it links.
 add_test(NAME Architecture.ModulesIncludeOnlyWhatTheyLink COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-modules.py)

@@ -148,6 +148,46 @@ TEST_F(BadInput, DataFileErrorsHaveLine) {
   }
 }
 
+// A scene that needs more memory than the machine has is refused before anything
+// is allocated, with the estimate in the message: a data file's atom count, a
+// hopper's fill.
+TEST_F(BadInput, ASceneTooLargeForTheMemoryIsRefusedUpFront) {
+  kdem_test::write_text(dir / "scene.data",
+                        "t\n\n100000000000 atoms\n1 atom types\n\n0 1 xlo xhi\n0 1 ylo yhi\n0 1 zlo zhi\n\n"
+                        "Atoms # sphere\n\n1 1 1.0 1.0 0.5 0.5 0.5\n");
+  expect_input_error("", "scene.data:3: '100000000000 atoms': 1e+11 spheres need about");
+  expect_input_error("", "GiB of this machine's free memory; use fewer spheres");
+  kdem_test::write_text(dir / "hopper.toml", "[hopper]\nfill = 2000000000\n[output]\ndir = \"big\"\n");
+  const auto r = kdem_test::run_kdem(dir, "run hopper.toml");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("hopper.toml: hopper.fill = 2000000000: 2e+09 spheres need about"),
+            std::string::npos)
+      << r.output;
+}
+
+// Spheres so far from the rest that the neighbour grid would put thousands in one
+// cell (every list build testing millions of pairs, a hang): refused at the start.
+TEST_F(BadInput, ASphereFarFromTheRestIsRefusedNotAHang) {
+  kdem::HostParticles p;
+  std::int64_t id = 1;
+  for (int i = 0; i < 17; ++i)
+    for (int j = 0; j < 17; ++j)
+      for (int k = 0; k < 17; ++k) p.push(id++, 1, 1.0, 1.9, {1.01 * i, 1.0 + 1.01 * j, 1.01 * k});
+  p.push(id, 1, 1.0, 1.9, {1e12, 5.0, 5.0});
+  p.box_lo = {-1, -1, -1};
+  p.box_hi = {2e12, 20, 20};
+  kdem::write_lammps_data((dir / "scene.data").string(), p);
+  expect_input_error("", "the initial spheres span x 0 .. 1e+12");
+  expect_input_error("", "Likely cause: spheres placed far from the rest");
+  // The same lattice without the far sphere runs.
+  p.id.pop_back(), p.type.pop_back(), p.radius.pop_back(), p.mass.pop_back();
+  p.x.pop_back(), p.v.pop_back(), p.omega.pop_back();
+  p.box_hi = {20, 20, 20};
+  kdem::write_lammps_data((dir / "scene.data").string(), p);
+  const auto r = kdem_test::run_kdem(dir, "run scene.toml --set run.steps=2");
+  EXPECT_EQ(r.exit_code, 0) << r.output;
+}
+
 // Spheres that start overlapping each other or a wall beyond the overlap limit:
 // the input's fault, not dt's. Exit 2, the data file and the particles named,
 // and nothing written.

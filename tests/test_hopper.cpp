@@ -1183,13 +1183,18 @@ TEST_F(HopperBadInput, ResumeNeedsACheckpoint) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("checkpoint.h5"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir / "broken" / "run.h5"));
-  // An HDF5 file of another kind (here a settled pile's) is refused by its /kind.
-  fs::create_directories(dir / "pile");
+  // An HDF5 file without kdem's seal (tests/test_reliability.cpp has the damage
+  // of every kind), and a sealed one of another kind (a settled pile's).
+  fs::create_directories(dir / "unsealed");
   {
-    kdem::h5::File f((dir / "pile" / "checkpoint.h5").string(), kdem::h5::File::Mode::Create);
-    f.attr("/", "kind", std::string("kdem hopper pile"));
+    kdem::h5::File f((dir / "unsealed" / "checkpoint.h5").string(), kdem::h5::File::Mode::Create);
+    f.attr("/", "kind", std::string("kdem hopper checkpoint"));
   }
-  expect_input_error("run --resume pile", "is not a kdem hopper checkpoint (its kind is 'kdem hopper pile'");
+  expect_input_error("run --resume unsealed", "unsealed/checkpoint.h5: it has no kdem seal");
+  fs::create_directories(dir / "pile");
+  kdem::h5::write_sealed((dir / "pile" / "checkpoint.h5").string(),
+                         [](kdem::h5::File& f) { f.attr("/", "kind", std::string("kdem hopper pile")); });
+  expect_input_error("run --resume pile", "pile/checkpoint.h5: it is not a kdem hopper checkpoint");
   EXPECT_FALSE(fs::exists(dir / "pile" / "run.h5"));
 }
 

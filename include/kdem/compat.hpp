@@ -3,6 +3,8 @@
 #pragma once
 
 #include <Kokkos_Core.hpp>
+#include <cstddef>
+#include <cstdint>
 #include <string>
 
 #ifndef KOKKOS_VERSION
@@ -55,6 +57,19 @@ inline int device_count_before_initialize() {
 #else
   return 0;
 #endif
+}
+
+// Free bytes of the GPU that Kokkos runs on (CUDA, HIP); 0 for a host backend or
+// when the runtime cannot say (the callers then check host memory, or nothing).
+inline std::uint64_t device_free_bytes() {
+  std::size_t free = 0, total = 0;
+#if defined(KOKKOS_ENABLE_CUDA)
+  if (cudaMemGetInfo(&free, &total) != cudaSuccess) return 0;
+#elif defined(KOKKOS_ENABLE_HIP)
+  if (hipMemGetInfo(&free, &total) != hipSuccess) return 0;
+#endif
+  (void)total;
+  return free;
 }
 
 }  // namespace compat

@@ -192,6 +192,9 @@ class Engine {
   };
   void init(const std::vector<SceneRef>& scenes);
   static Replica make_replica(const SceneRef& spec, std::int64_t& next_offset, double& rmax);
+  // InputError when the spheres spread so far that a neighbour cell would hold
+  // thousands of them (engine_checks.cpp).
+  static void check_initial_spread(const std::vector<SceneRef>& specs, double cell_width);
   void upload_particles(const std::vector<SceneRef>& specs);
   bool batch() const { return reps_.size() > 1; }
   void upload_params();

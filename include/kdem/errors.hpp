@@ -1,5 +1,6 @@
-// The two errors kdem stops with: bad input (exit 2) and a simulation that
-// became invalid (exit 3). Host-only, so every module can throw them.
+// The errors kdem stops with: bad input (exit 2), a simulation that became
+// invalid (exit 3) and an output that could not be written (exit 4). Host-only,
+// so every module can throw them.
 #pragma once
 
 #include <stdexcept>
@@ -15,6 +16,13 @@ class InputError : public std::runtime_error {
 // The simulation became invalid (non-finite values, overlap beyond the limit).
 // The message names the step, the particle id(s) and the likely cause.
 class SimulationError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// An output could not be written (a full disk, a file-size limit, permissions).
+// What was written before is intact: the message names the file and the cause.
+class OutputError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };

@@ -31,8 +31,15 @@ HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed);
 // Empty when it can.
 std::string pile_mismatch(const Scene& scene, const std::string& path);
 
-// Runs a hopper scene (fresh, or continuing from OUT/checkpoint.h5 when
-// resume is true). Writes OUT/run.h5 and OUT/summary.json.
+// Whether OUT holds a checkpoint of any generation (sound or not), and removing
+// them all (a finished run, or a run started afresh).
+bool has_checkpoint(const std::string& out_dir);
+void remove_checkpoints(const std::string& out_dir);
+// Why no checkpoint of OUT can be resumed from (empty when one can).
+std::string checkpoint_problem(const std::string& out_dir);
+
+// Runs a hopper scene (fresh, or continuing from OUT's latest sound checkpoint
+// when resume is true). Writes OUT/run.h5 and OUT/summary.json.
 // Returns the process exit code (0 done, 130 interrupted with a checkpoint).
 int run_hopper(const Scene& scene, bool resume);
 

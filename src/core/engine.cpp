@@ -4,6 +4,7 @@
 #include <climits>
 #include <cmath>
 #include <sstream>
+#include <type_traits>
 
 #include "core/engine_impl.hpp"
 #include "core/kernels/compact.hpp"
@@ -13,6 +14,8 @@
 #include "core/kernels/neighbors.hpp"
 #include "core/kernels/replicas.hpp"
 #include "core/kernels/sums.hpp"
+#include "kdem/compat.hpp"
+#include "kdem/memory.hpp"
 
 namespace kdem {
 
@@ -130,6 +133,19 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
   return rep;
 }
 
+namespace {
+// Before anything is allocated: the engine's estimated memory against the free
+// memory of the GPU it runs on, or of the host for a host backend.
+void check_engine_memory(int particles) {
+  const bool on_gpu = !std::is_same<MemSpace, Kokkos::HostSpace>::value;
+  const std::uint64_t gpu_free = on_gpu ? compat::device_free_bytes() : 0;
+  if (on_gpu && gpu_free > 0)
+    check_memory_for(particles, gpu_free, "the engine", "free memory on the GPU");
+  else if (!on_gpu)
+    check_memory_for(particles, host_available_bytes(), "the engine", "this machine's free memory");
+}
+}  // namespace
+
 void Engine::init(const std::vector<SceneRef>& specs) {
   if (specs.empty()) throw std::invalid_argument("Engine: a batch needs at least one replica");
   const int nrep = static_cast<int>(specs.size());
@@ -164,6 +180,7 @@ void Engine::init(const std::vector<SceneRef>& specs) {
     rep.end = n;
   }
   if (nrep == 1) features_ = reps_[0].features;
+  check_engine_memory(n);
   auto& p = impl_->p;
   p.allocate(n, wall_columns, features_.rotation, "kdem::particles::", batch());
   impl_->scratch.allocate(n, wall_columns, features_.rotation, "kdem::particles_scratch::", batch());
@@ -172,6 +189,7 @@ void Engine::init(const std::vector<SceneRef>& specs) {
   p.count = n;
   upload_particles(specs);
   impl_->cell_width = 2.0 * rmax + first.skin;
+  check_initial_spread(specs, impl_->cell_width);
   impl_->id_slots = static_cast<int>(next_offset);
   if (features_.pair_friction)
     impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
@@ -285,10 +303,8 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
     purge_retired_ = false;
   }
   const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.space, m.p);
-  // The bin budget is the batch's (replica blocks share it), so a batch's bins
-  // scale with its particles, not with particles x replicas.
-  const long max_bins = std::max<long>(8L * m.p.count, 1L << 16);
-  const kernels::BinGrid grid = kernels::make_grid(box, m.cell_width, max_bins, replicas());
+  const kernels::BinGrid grid =
+      kernels::make_grid(box, m.cell_width, kernels::bin_budget(m.p.count), replicas());
   kernels::bin_sort_order<ExecSpace>(m.space, m.p, grid, m.bins);
   kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, m.p.count);
   std::swap(m.p, m.scratch);

@@ -7,6 +7,7 @@
 
 #include "core/engine_impl.hpp"
 #include "core/kernels/contact_law.hpp"
+#include "core/kernels/neighbors.hpp"
 
 namespace kdem {
 
@@ -95,6 +96,51 @@ double Engine::resolution(int r, double ratio) const {
   const double q = std::sqrt(ratio);
   const double omega = std::sqrt(rep.stiffness * q), rate = rep.damping * q;
   return 0.5 * rep.options.dt * std::max(omega, rate);
+}
+
+// Spheres spread so far that the neighbour grid (cells of at least 2 r_max +
+// skin, within the bin budget) must be stretched until one cell holds thousands of
+// them: every list build would test millions of pairs, a hang for any real run.
+// Host-side, at set-up only; a scene whose grid is not stretched is not binned.
+void Engine::check_initial_spread(const std::vector<SceneRef>& specs, double cell_width) {
+  kernels::Box box{{HUGE_VAL, HUGE_VAL, HUGE_VAL}, {-HUGE_VAL, -HUGE_VAL, -HUGE_VAL}};
+  int n = 0;
+  for (const auto& spec : specs)
+    for (const auto& x : spec.particles->x) {
+      ++n;
+      for (int d = 0; d < 3; ++d)
+        box.lo[d] = std::min(box.lo[d], x[d]), box.hi[d] = std::max(box.hi[d], x[d]);
+    }
+  if (n == 0) return;
+  const int replicas = static_cast<int>(specs.size());
+  const kernels::BinGrid grid = kernels::make_grid(box, cell_width, kernels::bin_budget(n), replicas);
+  double width = 0;
+  for (int d = 0; d < 3; ++d)
+    if (grid.inv_width[d] > 0) width = std::max(width, 1.0 / grid.inv_width[d]);
+  constexpr int kMaxPerCell = 4096;
+  if (width <= 4 * cell_width || n < kMaxPerCell) return;
+  std::vector<int> keys;
+  keys.reserve(static_cast<std::size_t>(n));
+  for (int r = 0; r < replicas; ++r)
+    for (const auto& x : specs[static_cast<std::size_t>(r)].particles->x)
+      keys.push_back(grid.key_of(r, x[0], x[1], x[2]));
+  std::sort(keys.begin(), keys.end());
+  int fullest = 0;
+  for (std::size_t i = 0, j = 0; i < keys.size(); i = j) {
+    while (j < keys.size() && keys[j] == keys[i]) ++j;
+    fullest = std::max(fullest, static_cast<int>(j - i));
+  }
+  if (fullest < kMaxPerCell) return;
+  std::ostringstream os;
+  os << "the initial spheres span x " << box.lo[0] << " .. " << box.hi[0] << ", y " << box.lo[1] << " .. "
+     << box.hi[1] << ", z " << box.lo[2] << " .. " << box.hi[2] << ": to cover that within its budget the "
+     << "neighbour grid needs cells " << width << " wide (2 r_max + skin = " << cell_width << "), and one of "
+     << "them holds " << fullest << " spheres, so every neighbour-list build would test ~"
+     << 0.5 * fullest * fullest
+     << " pairs. Likely cause: spheres placed far from the rest (an extreme coordinate in the data file or "
+        "the "
+        "scene); move them, or leave them out";
+  throw InputError(os.str());
 }
 
 // An overlap beyond the limit in the state given to the engine, before any step:

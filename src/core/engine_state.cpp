@@ -4,11 +4,50 @@
 // restore_replicas: one such state per replica of a batch.
 #include <algorithm>
 #include <map>
+#include <numeric>
 
 #include "core/engine_impl.hpp"
 #include "core/kernels/history.hpp"
 
 namespace kdem {
+
+namespace {
+// Particles in id order and pairs in (a, b) order: a saved state (checkpoint,
+// pile) does not depend on the engine's memory order, which a restart changes.
+void sort_by_id(EngineState& st) {
+  HostParticles& p = st.particles;
+  const std::size_t n = p.size(), cols = static_cast<std::size_t>(st.wall_columns);
+  std::vector<std::size_t> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
+  const auto permute = [&](auto& v) {
+    auto sorted = v;
+    for (std::size_t k = 0; k < n; ++k) sorted[k] = v[order[k]];
+    v.swap(sorted);
+  };
+  permute(p.id), permute(p.type), permute(p.radius), permute(p.mass);
+  permute(p.x), permute(p.v), permute(p.omega), permute(st.force), permute(st.torque), permute(st.flags);
+  std::vector<double> shear(st.wall_shear.size());
+  for (std::size_t k = 0; k < n; ++k)
+    std::copy_n(st.wall_shear.begin() + static_cast<std::ptrdiff_t>(order[k] * cols), cols,
+                shear.begin() + static_cast<std::ptrdiff_t>(k * cols));
+  st.wall_shear.swap(shear);
+  std::vector<std::size_t> pairs(st.pair_a.size());
+  std::iota(pairs.begin(), pairs.end(), 0);
+  std::sort(pairs.begin(), pairs.end(), [&](std::size_t a, std::size_t b) {
+    return std::make_pair(st.pair_a[a], st.pair_b[a]) < std::make_pair(st.pair_a[b], st.pair_b[b]);
+  });
+  EngineState sorted_pairs;
+  for (std::size_t k : pairs) {
+    sorted_pairs.pair_a.push_back(st.pair_a[k]);
+    sorted_pairs.pair_b.push_back(st.pair_b[k]);
+    sorted_pairs.pair_shear.push_back(st.pair_shear[k]);
+  }
+  st.pair_a.swap(sorted_pairs.pair_a);
+  st.pair_b.swap(sorted_pairs.pair_b);
+  st.pair_shear.swap(sorted_pairs.pair_shear);
+}
+}  // namespace
 
 EngineState Engine::save_state() const {
   if (batch()) throw std::logic_error("Engine::save_state: checkpoints of a batch are not supported");
@@ -56,6 +95,7 @@ EngineState Engine::save_state() const {
       st.pair_shear.push_back({sign * shear(k, 0), sign * shear(k, 1), sign * shear(k, 2)});
     }
   }
+  sort_by_id(st);
   return st;
 }
 

@@ -1,11 +1,14 @@
-// Checkpoints (OUT/checkpoint.h5: scene, engine state, progress, accumulators)
-// and settled piles (OUT/settled.h5 of settle_only runs, drained with
-// hopper.pile): their HDF5 format, written to a temporary name and renamed.
+// Checkpoints (OUT/checkpoint.h5 and the generation before it: scene, engine
+// state, progress, accumulators, series record) and settled piles (OUT/settled.h5
+// of settle_only runs, drained with hopper.pile): sealed HDF5 files (h5.hpp),
+// written to a temporary name and renamed, checked before they are read.
 #include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <string>
 
 #include "hopper/detail.hpp"
+#include "kdem/durable.hpp"
 #include "kdem/h5.hpp"
 
 namespace fs = std::filesystem;
@@ -36,6 +39,10 @@ std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
 // --- checkpoints -------------------------------------------------------------
 
 constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
+constexpr std::int64_t kCheckpointFormat = 2;                      // 2: sealed, with the series record
+// The generations, newest name first: the last, one being made the last (a kill
+// between two renames leaves it), the one before.
+const char* const kGenerations[] = {"checkpoint.h5", "checkpoint.new.h5", "checkpoint.prev.h5"};
 
 const char* kAccNames[] = {"exit_count",   "exit_h",    "field_count",    "field_vx",       "field_vy",
                            "centre_count", "centre_vy", "stress_contact", "stress_kinetic", "stress_mass"};
@@ -69,6 +76,9 @@ void write_engine_state(h5::File& f, const EngineState& st) {
   f.write("/state/pair_a", st.pair_a);
   f.write("/state/pair_b", st.pair_b);
   write_vec3(f, "/state/pair_shear", st.pair_shear);
+  // The box of dumps and data files (a resumed run's dump frames keep it).
+  f.write("/state/box",
+          std::vector<double>{p.box_lo[0], p.box_lo[1], p.box_lo[2], p.box_hi[0], p.box_hi[1], p.box_hi[2]});
 }
 
 EngineState read_engine_state(const h5::File& f) {
@@ -94,6 +104,20 @@ EngineState read_engine_state(const h5::File& f) {
   st.pair_a = f.read_int("/state/pair_a");
   st.pair_b = f.read_int("/state/pair_b");
   st.pair_shear = read_vec3(f, "/state/pair_shear");
+  // A sealed file is kdem's own, but its arrays are checked against each other
+  // all the same: the engine would index past a short one.
+  const std::size_t n = p.id.size();
+  const bool agree = p.type.size() == n && p.radius.size() == n && p.mass.size() == n && p.x.size() == n &&
+                     p.v.size() == n && p.omega.size() == n && st.force.size() == n &&
+                     st.torque.size() == n && st.flags.size() == n && st.wall_columns >= 0 &&
+                     st.wall_shear.size() == n * static_cast<std::size_t>(st.wall_columns) &&
+                     st.pair_b.size() == st.pair_a.size() && st.pair_shear.size() == st.pair_a.size();
+  if (!agree) throw std::runtime_error("/state: its arrays disagree in length with /state/id");
+  const auto box = f.read_double("/state/box");
+  if (box.size() != 6)
+    throw std::runtime_error("/state/box holds " + std::to_string(box.size()) + " values, not 6");
+  p.box_lo = {box[0], box[1], box[2]};
+  p.box_hi = {box[3], box[4], box[5]};
   return st;
 }
 
@@ -167,42 +191,125 @@ std::string pile_key_mismatch(const h5::File& f, const Scene& scene) {
   return {};
 }
 
+void write_series_record(h5::File& f, const SeriesRecord& r) {
+  f.group("/series");
+  f.attr("/series", "dump_bytes", r.dump_bytes);
+  f.attr("/series", "dump_crc", static_cast<std::int64_t>(r.dump_crc));
+  f.write("/series/snapshot_steps", r.snapshot_steps);
+  f.write("/series/snapshot_crcs", std::vector<std::int64_t>(r.snapshot_crcs.begin(), r.snapshot_crcs.end()));
+}
+
+SeriesRecord read_series_record(const h5::File& f) {
+  SeriesRecord r;
+  r.dump_bytes = f.attr_int("/series", "dump_bytes");
+  r.dump_crc = static_cast<std::uint32_t>(f.attr_int("/series", "dump_crc"));
+  r.snapshot_steps = f.read_int("/series/snapshot_steps");
+  const auto crcs = f.read_int("/series/snapshot_crcs");
+  if (crcs.size() != r.snapshot_steps.size())
+    throw std::runtime_error("/series: steps and CRCs differ in length");
+  for (std::int64_t c : crcs) r.snapshot_crcs.push_back(static_cast<std::uint32_t>(c));
+  return r;
+}
+
+void write_progress(h5::File& f, const HopperProgress& hp) {
+  write_settle_progress(f, hp);
+  f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
+  f.attr("/progress", "base_count", hp.base_count);
+  f.attr("/progress", "drain_start", hp.drain_start);
+  f.attr("/progress", "n0", hp.n0);
+  f.attr("/progress", "last_removal", hp.last_removal);
+  f.attr("/progress", "last_count", hp.last_count);
+  f.attr("/progress", "flow_samples", hp.flow_samples);
+  f.attr("/progress", "stress_samples", hp.stress_samples);
+  f.write("/progress/stress_surface", hp.stress_surface);
+  f.write("/progress/t", hp.t);
+  f.write("/progress/n", hp.n);
+  f.write("/progress/pack_t", hp.pack_t);
+  f.write("/progress/pack_phi", hp.pack_phi);
+}
+
+// The step of a sound checkpoint generation (why it cannot be used otherwise).
+std::int64_t generation_step(const fs::path& file, std::string& why) {
+  const h5::SealCheck seal = h5::check_seal(file.string());
+  if (!seal.ok) return why = seal.why, -1;
+  try {
+    h5::File f(file.string(), h5::File::Mode::Read);
+    if (f.attr_string("/", "kind") != kCheckpointKind) return why = "it is not a kdem hopper checkpoint", -1;
+    const std::int64_t format = f.attr_int("/", "format");
+    if (format != kCheckpointFormat)
+      return why = "its format is " + std::to_string(format) + ", this kdem reads " +
+                   std::to_string(kCheckpointFormat),
+             -1;
+    return f.attr_int("/", "step");
+  } catch (const std::runtime_error& e) {
+    return why = e.what(), -1;
+  }
+}
+
 }  // namespace
 
 void write_checkpoint(const fs::path& out, const Scene& scene, const Engine& engine, const HopperProgress& hp,
-                      const Acc& acc, const StressAcc& stress) {
-  const fs::path final_path = out / "checkpoint.h5";
-  const fs::path tmp = out / "checkpoint.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
-    f.attr("/", "kind", std::string(kCheckpointKind));
-    write_scene_record(f, scene);
-    write_settle_progress(f, hp);
-    f.attr("/progress", "phase", static_cast<std::int64_t>(hp.phase));
-    f.attr("/progress", "base_count", hp.base_count);
-    f.attr("/progress", "drain_start", hp.drain_start);
-    f.attr("/progress", "n0", hp.n0);
-    f.attr("/progress", "last_removal", hp.last_removal);
-    f.attr("/progress", "last_count", hp.last_count);
-    f.attr("/progress", "flow_samples", hp.flow_samples);
-    f.attr("/progress", "stress_samples", hp.stress_samples);
-    f.write("/progress/stress_surface", hp.stress_surface);
-    f.attr("/progress", "dump_bytes", hp.dump_bytes);
-    f.write("/progress/t", hp.t);
-    f.write("/progress/n", hp.n);
-    f.write("/progress/pack_t", hp.pack_t);
-    f.write("/progress/pack_phi", hp.pack_phi);
-    const auto views = acc_list(acc, stress);
-    for (std::size_t k = 0; k < views.size(); ++k)
-      f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
-    write_engine_state(f, engine.save_state());
+                      const Acc& acc, const StressAcc& stress, const SeriesRecord& series) {
+  const fs::path next = out / "checkpoint.new.h5";
+  h5::write_sealed(
+      next.string(),
+      [&](h5::File& f) {
+        f.attr("/", "kind", std::string(kCheckpointKind));
+        f.attr("/", "format", kCheckpointFormat);
+        write_scene_record(f, scene);
+        write_progress(f, hp);
+        const auto views = acc_list(acc, stress);
+        for (std::size_t k = 0; k < views.size(); ++k)
+          f.write(std::string("/acc/") + kAccNames[k], to_host(views[k]));
+        write_series_record(f, series);
+        write_engine_state(f, engine.save_state());
+      },
+      /*sync_folder=*/false);
+  // The last generation becomes the previous one, the new one the last; the
+  // folder is flushed once, after the three renames.
+  const fs::path last = out / "checkpoint.h5";
+  if (fs::exists(last)) rename_file(last.string(), (out / "checkpoint.prev.h5").string(), false);
+  rename_file(next.string(), last.string());
+}
+
+fs::path choose_checkpoint(const fs::path& out, std::string* damaged) {
+  fs::path best;
+  std::int64_t best_step = -1;
+  std::string problems;
+  for (const char* name : kGenerations) {
+    const fs::path file = out / name;
+    if (!fs::exists(file)) continue;
+    std::string why;
+    const std::int64_t step = generation_step(file, why);
+    if (step < 0)
+      problems += "  " + file.string() + ": " + why + "\n";
+    else if (step > best_step)
+      best = file, best_step = step;
   }
-  fs::rename(tmp, final_path);
+  if (damaged) *damaged = problems;
+  if (best.empty()) {
+    if (problems.empty())
+      throw InputError("--resume " + out.string() +
+                       ": no checkpoint.h5 there (a finished run removes it; a run killed before its first "
+                       "checkpoint left none: start it again)");
+    throw InputError("--resume " + out.string() + ": no sound checkpoint there:\n" + problems +
+                     "start the run again without --resume (it rewrites the outputs)");
+  }
+  return best;
+}
+
+void set_damaged_checkpoints_aside(const fs::path& out) {
+  for (const char* name : kGenerations) {
+    const fs::path file = out / name;
+    std::string why;
+    if (fs::exists(file) && generation_step(file, why) < 0)
+      rename_file(file.string(), file.string() + ".damaged");
+  }
 }
 
 EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
-                            std::vector<std::vector<std::int64_t>>& acc) {
-  h5::File f(file.string(), h5::File::Mode::Read);
+                            std::vector<std::vector<std::int64_t>>& acc, SeriesRecord& series) {
+  h5::File f(file.string(), h5::File::Mode::ReadSealed);
   read_settle_progress(f, hp);
   hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
   hp.base_count = f.attr_int("/progress", "base_count");
@@ -213,30 +320,27 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
   hp.flow_samples = f.attr_int("/progress", "flow_samples");
   hp.stress_samples = f.attr_int("/progress", "stress_samples");
   hp.stress_surface = f.read_double("/progress/stress_surface");
-  hp.dump_bytes = f.attr_int("/progress", "dump_bytes");
   hp.t = f.read_double("/progress/t");
   hp.n = f.read_double("/progress/n");
   hp.pack_t = f.read_double("/progress/pack_t");
   hp.pack_phi = f.read_double("/progress/pack_phi");
   acc.clear();
   for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
+  series = read_series_record(f);
   return read_engine_state(f);
 }
 
 // OUT/settled.h5: the settled pile's engine state, its settle record and the
-// keys it depends on; written to a temporary name, then renamed.
+// keys it depends on (a sealed file).
 void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& hp, const EngineState& st) {
-  const fs::path tmp = out / "settled.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
+  h5::write_sealed((out / "settled.h5").string(), [&](h5::File& f) {
     f.attr("/", "kind", std::string("kdem hopper pile"));
     write_scene_record(f, scene);
     f.group("/pile");
     for (const auto& [key, v] : pile_keys(scene)) f.attr("/pile", key, v);
     write_settle_progress(f, hp);
     write_engine_state(f, st);
-  }
-  fs::rename(tmp, out / "settled.h5");
+  });
 }
 
 // The pile of scene.hopper->pile, checked against the scene (InputError naming
@@ -248,7 +352,7 @@ EngineState read_pile(const Scene& scene, HopperProgress& hp) {
                      "' does not exist (a run with hopper.settle_base "
                      "= false writes OUT/settled.h5; paths are relative to the working directory)");
   try {
-    h5::File f(path, h5::File::Mode::Read);
+    h5::File f(path, h5::File::Mode::ReadSealed);
     if (f.attr_string("/", "kind") != "kdem hopper pile")
       throw InputError(scene.source + ": hopper.pile '" + path + "' is not a kdem settled pile");
     const std::string mismatch = pile_key_mismatch(f, scene);
@@ -287,7 +391,7 @@ using namespace hopper_detail;
 
 std::string pile_mismatch(const Scene& scene, const std::string& path) {
   try {
-    h5::File f(path, h5::File::Mode::Read);
+    h5::File f(path, h5::File::Mode::ReadSealed);
     if (f.attr_string("/", "kind") != "kdem hopper pile") return "it is not a kdem settled pile";
     const std::string mismatch = pile_key_mismatch(f, scene);
     return mismatch.empty() ? std::string() : "it was settled with " + mismatch;
@@ -297,34 +401,43 @@ std::string pile_mismatch(const Scene& scene, const std::string& path) {
 }
 
 Scene scene_from_checkpoint(const std::string& out_dir) {
-  const fs::path file = fs::path(out_dir) / "checkpoint.h5";
-  if (!fs::exists(file))
-    throw InputError("--resume " + out_dir +
-                     ": no checkpoint.h5 there (a finished run removes it; a run killed "
-                     "before its first checkpoint left none: start it again)");
-  std::unique_ptr<h5::File> fp;
-  try {
-    fp = std::make_unique<h5::File>(file.string(), h5::File::Mode::Read);
-  } catch (const std::runtime_error& e) {
-    throw InputError(file.string() + " is not a readable kdem checkpoint (" + e.what() +
-                     "); start the run again without --resume");
-  }
-  h5::File& f = *fp;
-  std::string kind;
-  try {
-    kind = f.attr_string("/", "kind");
-  } catch (const std::runtime_error&) {
-    kind = "(none)";
-  }
-  if (kind != kCheckpointKind)
-    throw InputError(file.string() + " is not a kdem hopper checkpoint (its kind is '" + kind +
-                     "', expected '" + kCheckpointKind + "'); start the run again without --resume");
+  std::string damaged;
+  const fs::path file = choose_checkpoint(out_dir, &damaged);
+  if (!damaged.empty())
+    std::fprintf(
+        stderr, "[resume] damaged checkpoint(s), set aside as <name>.damaged:\n%s[resume] going on from %s\n",
+        damaged.c_str(), file.c_str());
+  h5::File f(file.string(), h5::File::Mode::Read);  // sound: choose_checkpoint checked its seal
   std::vector<std::string> overrides;
   std::stringstream ss(f.attr_string("/", "overrides"));
+  // The run's folder is where it is now (it may have moved), said once.
   for (std::string line; std::getline(ss, line);)
-    if (!line.empty()) overrides.push_back(line);
+    if (!line.empty() && line.rfind("output.dir=", 0) != 0) overrides.push_back(line);
   overrides.push_back("output.dir=" + toml_string(out_dir));
   return load_scene_text(f.attr_string("/", "scene_text"), f.attr_string("/", "scene"), overrides);
+}
+
+bool has_checkpoint(const std::string& out_dir) {
+  for (const char* name : kGenerations)
+    if (fs::exists(fs::path(out_dir) / name)) return true;
+  return false;
+}
+
+void remove_checkpoints(const std::string& out_dir) {
+  std::error_code ec;
+  for (const char* name : kGenerations) {
+    fs::remove(fs::path(out_dir) / name, ec);
+    fs::remove(fs::path(out_dir) / (std::string(name) + ".tmp"), ec);
+  }
+}
+
+std::string checkpoint_problem(const std::string& out_dir) {
+  try {
+    choose_checkpoint(out_dir);
+    return {};
+  } catch (const InputError& e) {
+    return e.what();
+  }
 }
 
 }  // namespace kdem

@@ -14,6 +14,7 @@
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
 #include "kdem/run.hpp"
+#include "kdem/snapshot.hpp"
 #include "kdem/stability.hpp"
 #include "kdem/stress.hpp"
 
@@ -49,7 +50,6 @@ struct HopperProgress {
   std::int64_t flow_samples = 0;                   // samples in the accumulators
   std::int64_t stress_samples = 0;                 // samples in the stress accumulators
   std::vector<double> stress_surface;              // free-surface height of each stress sample
-  std::int64_t dump_bytes = 0;                     // LAMMPS dump size at the checkpoint
 };
 
 using Acc = kernels::FlowAccumulators<MemSpace>;
@@ -98,13 +98,23 @@ void set_hopper_box(HostParticles& p, const HopperConfig& h);
 
 // --- checkpoint.cpp: checkpoints and piles ---------------------------------------
 
-// OUT/checkpoint.h5: the scene, the engine state, the progress and the
-// accumulators; written to a temporary name, then renamed.
+// OUT/checkpoint.h5: the scene, the engine state, the progress, the
+// accumulators and what the particle series hold; a sealed file, written as
+// OUT/checkpoint.new.h5 and then made the last generation (the one before it
+// kept as OUT/checkpoint.prev.h5).
 void write_checkpoint(const std::filesystem::path& out, const Scene& scene, const Engine& engine,
-                      const HopperProgress& hp, const Acc& acc, const StressAcc& stress);
-// The state of a checkpoint, with its progress and accumulators restored.
+                      const HopperProgress& hp, const Acc& acc, const StressAcc& stress,
+                      const SeriesRecord& series);
+// The generation a resumed run of OUT continues from: the sound one with the
+// latest step. `damaged` lists the others that exist, each with why (a line
+// each). Throws InputError when none is sound.
+std::filesystem::path choose_checkpoint(const std::filesystem::path& out, std::string* damaged = nullptr);
+// Renames the damaged generations of OUT to <name>.damaged, so that the next
+// checkpoint does not push the sound one out.
+void set_damaged_checkpoints_aside(const std::filesystem::path& out);
+// The state of a checkpoint, with its progress, accumulators and series record.
 EngineState read_checkpoint(const std::filesystem::path& file, HopperProgress& hp,
-                            std::vector<std::vector<std::int64_t>>& acc);
+                            std::vector<std::vector<std::int64_t>>& acc, SeriesRecord& series);
 // OUT/settled.h5 of a settle_only run.
 void write_pile(const std::filesystem::path& out, const Scene& scene, const HopperProgress& hp,
                 const EngineState& st);

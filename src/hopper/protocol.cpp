@@ -15,6 +15,7 @@
 
 #include "core/run_summary.hpp"
 #include "hopper/detail.hpp"
+#include "kdem/memory.hpp"
 #include "kdem/progress.hpp"
 #include "kdem/snapshot.hpp"
 
@@ -189,7 +190,7 @@ class HopperReplica {
                  b.inserted, b.particles.size() - b.base_count, b.base_count);
     // The filled hopper as a LAMMPS data file: the same scene can be run in LAMMPS.
     write_lammps_data((out_ / "initial.data").string(), b.particles);
-    fs::remove(out_ / "checkpoint.h5");
+    remove_checkpoints(out_.string());
     return {settle_options(), b.particles, std::vector<int>{kBaseType}};
   }
 
@@ -229,17 +230,20 @@ class HopperReplica {
   bool pile_ready() const { return hp_.phase == Phase::Pile; }
   void start_pile_drain() { start_drain(step()); }
 
-  // A resumed run: progress and accumulators from OUT/checkpoint.h5, and the
-  // engine state to restore (into an engine made with settle_options()).
+  // A resumed run: progress, accumulators and series record from OUT's latest
+  // sound checkpoint, and the engine state to restore (into an engine made with
+  // settle_options()).
   EngineState read_resume() {
     std::vector<std::vector<std::int64_t>> acc_host;
     EngineState st;
+    const fs::path file = choose_checkpoint(out_);
     try {
-      st = read_checkpoint(out_ / "checkpoint.h5", hp_, acc_host);
+      st = read_checkpoint(file, hp_, acc_host, series_record_);
     } catch (const std::runtime_error& e) {
-      throw InputError((out_ / "checkpoint.h5").string() + " is not a readable kdem checkpoint (" + e.what() +
+      throw InputError(file.string() + " is not a readable kdem checkpoint (" + e.what() +
                        "); start the run again without --resume");
     }
+    set_damaged_checkpoints_aside(out_);
     const auto views = acc_list(acc_, stress_acc_);
     for (std::size_t k = 0; k < views.size(); ++k) from_host(views[k], acc_host[k]);
     resumed_ = true;
@@ -264,16 +268,14 @@ class HopperReplica {
     progress_ = progress;
     step_offset_ = step_offset;
     if (hp_.phase == Phase::Drain) open_outlet();
-    if (snapshots_) return;  // a new engine for the drain from the pile: outputs stay open
-    const fs::path dump_path = scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump;
-    if (!dump_path.empty()) {
-      if (resumed_ && fs::exists(dump_path))
-        fs::resize_file(dump_path, static_cast<std::uintmax_t>(hp_.dump_bytes));
-      dump_.reset(std::fopen(dump_path.c_str(), resumed_ ? "ab" : "wb"));
-      if (!dump_) throw InputError("cannot open dump file '" + dump_path.string() + "'");
-    }
-    snapshots_ = std::make_unique<SnapshotSeries>(out_, scene_.output.snapshots_h5);
-    if (resumed_) snapshots_->resume(step());
+    if (series_) return;  // a new engine for the drain from the pile: outputs stay open
+    series_ = std::make_unique<ParticleSeries>(
+        out_, scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump,
+        scene_.output.snapshots_h5);
+    if (resumed_)
+      series_->resume(series_record_, step());
+    else
+      series_->start();
     if (!resumed_ && step() == 0) write_snapshot(0);
   }
 
@@ -297,17 +299,13 @@ class HopperReplica {
     if (step % scene_.output.dump_every == 0) write_snapshot(step);  // dump_every > 0: the parser
   }
 
-  void checkpoint() {
-    hp_.dump_bytes = dump_ ? static_cast<std::int64_t>(std::ftell(dump_.get())) : 0;
-    if (dump_) std::fflush(dump_.get());
-    write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_);
-  }
+  void checkpoint() { write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_, series_->record()); }
 
   // The finished run's outputs (run.h5, summary.json; the checkpoint removed)
   // and its summary on stdout. `wall` is the seconds its engine has run.
   void finish(double wall) {
     const HopperConfig& h = *scene_.hopper;
-    dump_.reset();
+    series_->close();
     if (h.settle_only) return finish_pile(wall);
     std::vector<std::vector<std::int64_t>> acc_host;
     for (const auto& v : acc_list(acc_, stress_acc_)) acc_host.push_back(to_host(v));
@@ -315,7 +313,7 @@ class HopperReplica {
     write_run_h5(out_, scene_, info_, *engine_, r_, hp_, results, probe_, stress_probe_);
     write_hopper_summary(out_, scene_, est_, info_, *engine_, r_, step(), hp_, results, wall,
                          particle_steps_);
-    fs::remove(out_ / "checkpoint.h5");
+    remove_checkpoints(out_.string());
     print_summary(results, wall);
   }
 
@@ -370,8 +368,8 @@ class HopperReplica {
   int r_ = 0;
   std::int64_t step_offset_ = 0;  // see attach()
   Progress* progress_ = nullptr;
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> dump_{nullptr, std::fclose};
-  std::unique_ptr<SnapshotSeries> snapshots_;
+  std::unique_ptr<ParticleSeries> series_;  // the dump and snapshots (attach())
+  SeriesRecord series_record_;              // what a resumed run's checkpoint records of them
   double particle_steps_ = 0;
 
   // A settle_only run's summary.json: the pile in OUT/settled.h5 and its cost.
@@ -389,17 +387,15 @@ class HopperReplica {
     j["particle_steps"] = particle_steps_;
     j["particle_steps_per_second"] = wall > 0 ? particle_steps_ / wall : 0.0;
     write_file_atomic((out_ / "summary.json").string(), j.dump(2) + "\n");
-    fs::remove(out_ / "checkpoint.h5");
+    remove_checkpoints(out_.string());
     std::printf("hopper pile, seed %llu (%s): %d spheres settled (%s) after %.4g tau in %.1f s -> %s\n",
                 static_cast<unsigned long long>(scene_.run.seed), scene_.source.c_str(), particles(),
                 hp_.settle_reason.c_str(), hp_.settle_steps * dt_, wall, (out_ / "settled.h5").c_str());
   }
 
   void write_snapshot(std::int64_t step) {
-    if (!dump_ && !scene_.output.snapshots_h5) return;
-    const HostParticles s = engine_->snapshot(r_);
-    if (dump_) append_dump_frame(dump_.get(), step, s);
-    snapshots_->write(step, step * dt_, s);
+    if (!series_->enabled()) return;
+    series_->write(step, step * dt_, engine_->snapshot(r_));
   }
 
   // Settling ends at the first check past the free-fall floor with the mean KE
@@ -528,7 +524,19 @@ class HopperReplica {
 
 }  // namespace
 
+// Before any sphere is made: the fills' estimated memory against the host's.
+static void check_fill_memory(const std::vector<Scene>& scenes) {
+  double spheres = 0;
+  for (const Scene& s : scenes) spheres += s.hopper->fill;
+  const Scene& first = scenes.front();
+  check_memory_for(spheres, host_available_bytes(),
+                   scenes.size() == 1 ? first.source + ": hopper.fill = " + std::to_string(first.hopper->fill)
+                                      : "a batch of " + std::to_string(scenes.size()) + " hoppers",
+                   "this machine's free memory");
+}
+
 int run_hopper(const Scene& scene_in, bool resume) {
+  check_fill_memory({scene_in});
   const RuntimeInfo info = runtime_info();
   HopperReplica rep(scene_in, info);
   const Scene& scene = rep.scene();
@@ -701,6 +709,7 @@ std::unique_ptr<Engine> start_batch(const std::vector<Scene>& scenes, const Runt
 int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
                      const std::function<void(std::size_t)>& finished) {
   if (scenes.empty()) return 0;
+  check_fill_memory(scenes);
   const RuntimeInfo info = runtime_info();
   std::vector<std::unique_ptr<HopperReplica>> reps;
   const std::unique_ptr<Engine> batch_engine = start_batch(scenes, info, reps);

@@ -330,18 +330,15 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
   return r;
 }
 
-// OUT/run.h5, written to a temporary name, then renamed.
+// OUT/run.h5 (a sealed file).
 void write_run_h5(const fs::path& out, const Scene& scene, const RuntimeInfo& info, const Engine& engine,
                   int replica, const HopperProgress& hp, const HopperResults& r,
                   const kernels::HopperProbe& pr, const kernels::StressProbe& spr) {
-  const fs::path tmp = out / "run.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
+  h5::write_sealed((out / "run.h5").string(), [&](h5::File& f) {
     write_run_parameters(f, scene, info, hp);
     write_run_measurements(f, scene, hp, r, pr, spr);
     write_run_end_state(f, out, scene, engine, replica, hp, r);
-  }
-  fs::rename(tmp, out / "run.h5");
+  });
 }
 
 // OUT/summary.json; what could not be measured is null, never 0.

@@ -1,6 +1,7 @@
 #include "kdem/io.hpp"
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 #include <cstring>
@@ -10,7 +11,9 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "kdem/durable.hpp"
 #include "kdem/errors.hpp"
+#include "kdem/memory.hpp"
 #include "kdem/snapshot.hpp"  // format_dump_frame
 
 namespace kdem {
@@ -99,6 +102,9 @@ class DataFileReader {
       }
       if (s.find(" atoms") != std::string::npos && std::isdigit(static_cast<unsigned char>(s[0]))) {
         if (!(is >> natoms_) || natoms_ < 0) fail("bad atom count");
+        check_memory_for(static_cast<double>(natoms_), host_available_bytes(),
+                         path_ + ":" + std::to_string(lineno_) + ": '" + s + "'",
+                         "this machine's free memory");
         continue;
       }
       if (std::isdigit(static_cast<unsigned char>(s[0])) || s[0] == '-' || s[0] == '.') {
@@ -209,14 +215,16 @@ std::string format_g(double v, int digits) {
 
 void write_file_atomic(const std::string& path, const std::string& text) {
   const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot write '" + tmp + "'");
-    out << text;
-    out.flush();
-    if (!out) throw std::runtime_error("write to '" + tmp + "' failed (disk full?)");
+  std::FILE* out = std::fopen(tmp.c_str(), "wb");
+  if (!out) throw_output_error(tmp, "creating", errno);
+  const bool written = std::fwrite(text.data(), 1, text.size(), out) == text.size() && std::fflush(out) == 0;
+  const int err = errno;
+  std::fclose(out);
+  if (!written) {
+    std::remove(tmp.c_str());
+    throw_output_error(path, "writing", err);
   }
-  std::filesystem::rename(tmp, path);
+  publish_file(tmp, path);
 }
 
 void write_lammps_data(const std::string& path, const HostParticles& p) {
@@ -239,14 +247,19 @@ void write_lammps_data(const std::string& path, const HostParticles& p) {
   const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
   for (int d = 0; d < 3; ++d) os << lo[d] << " " << hi[d] << " " << names[d] << "\n";
   os << "\nAtoms # sphere\n\n";
-  for (std::size_t i = 0; i < p.size(); ++i) {
+  // Rows sorted by id: the file does not depend on the engine's memory order.
+  std::vector<std::size_t> order(p.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
+  for (std::size_t i : order) {
     const double d = 2 * p.radius[i];
     const double density = p.mass[i] / (kPi * d * d * d / 6.0);
     os << p.id[i] << " " << p.type[i] << " " << d << " " << density << " " << p.x[i][0] << " " << p.x[i][1]
        << " " << p.x[i][2] << "\n";
   }
   os << "\nVelocities\n\n";
-  for (std::size_t i = 0; i < p.size(); ++i)
+  for (std::size_t i : order)
     os << p.id[i] << " " << p.v[i][0] << " " << p.v[i][1] << " " << p.v[i][2] << " " << p.omega[i][0] << " "
        << p.omega[i][1] << " " << p.omega[i][2] << "\n";
   write_file_atomic(path, os.str());
@@ -257,7 +270,7 @@ DumpWriter::~DumpWriter() { close(); }
 void DumpWriter::open(const std::string& path) {
   close();
   file_ = std::fopen(path.c_str(), "w");
-  if (!file_) throw std::runtime_error("cannot open dump file '" + path + "' for writing");
+  if (!file_) throw_output_error(path, "creating the dump file", errno);
   path_ = path;
 }
 
@@ -270,7 +283,7 @@ void DumpWriter::write_frame(std::int64_t step, const HostParticles& p) {
   if (!file_) return;
   const std::string buf = format_dump_frame(step, p);
   if (std::fwrite(buf.data(), 1, buf.size(), file_) != buf.size() || std::fflush(file_) != 0)
-    throw std::runtime_error("writing dump '" + path_ + "' failed (disk full?)");
+    throw_output_error(path_, "appending a frame to the dump file", errno);
 }
 
 }  // namespace kdem

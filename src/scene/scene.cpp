@@ -34,16 +34,18 @@ toml::table parse_value(const std::string& text) {
 }
 
 void apply_override(toml::table& root, const std::string& spec, const std::string& file) {
+  if (spec.find('\0') != std::string::npos)  // a TOML key or string may hold one; messages would end there
+    throw InputError(file + ": --set '" + std::string(spec.c_str()) + "...' contains a NUL character");
   const auto eq = spec.find('=');
   if (eq == std::string::npos || eq == 0)
-    throw InputError("--set '" + spec + "': expected KEY=VALUE with KEY as section.key");
+    throw InputError(file + ": --set '" + spec + "': expected KEY=VALUE with KEY as section.key");
   const std::string key = spec.substr(0, eq);
   const std::string value = spec.substr(eq + 1);
   std::vector<std::string> parts;
   std::stringstream ss(key);
   for (std::string p; std::getline(ss, p, '.');) parts.push_back(p);
   if (parts.size() < 2)
-    throw InputError("--set '" + spec + "': KEY must be section.key (for example run.steps=100)");
+    throw InputError(file + ": --set '" + spec + "': KEY must be section.key (for example run.steps=100)");
   toml::table* table = &root;
   for (std::size_t i = 0; i + 1 < parts.size(); ++i) {
     const std::string& p = parts[i];
@@ -63,7 +65,7 @@ void apply_override(toml::table& root, const std::string& spec, const std::strin
       table = arr->get(idx)->as_table();
       ++i;
       if (i + 1 >= parts.size())
-        throw InputError("--set '" + spec + "': missing key after " + p + "." + parts[i]);
+        throw InputError(file + ": --set '" + spec + "': missing key after " + p + "." + parts[i]);
       continue;
     }
     table = next->as_table();
@@ -100,7 +102,8 @@ void check_contact(const ContactParams& c, const std::string& where, const std::
 }  // namespace
 
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
-  if (!fs::exists(path)) throw InputError("scene file '" + path + "' does not exist");
+  std::error_code ec;
+  if (!fs::exists(path, ec)) throw InputError("scene file '" + path + "' does not exist");
   std::ifstream in(path, std::ios::binary);
   std::stringstream text;
   text << in.rdbuf();
@@ -323,7 +326,8 @@ void read_particles(const toml::table* table, const std::string& path, const fs:
     scene.particles.frozen_types.push_back(static_cast<int>(t));
   }
   r.finish();
-  if (!fs::exists(scene.particles.data))
+  std::error_code ec;  // a name too long for the file system is "does not exist", not an exception
+  if (!fs::exists(scene.particles.data, ec))
     throw InputError(path + ": particles.data file '" + scene.particles.data +
                      "' does not exist (relative paths resolve against the scene file's folder)");
 }

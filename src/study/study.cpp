@@ -70,7 +70,7 @@ bool replica_finished(const StudyReplica& rep) {
     return j.at("status") == "done" && j.at("overrides") == nlohmann::json(rep.overrides) &&
            j.value("base_text", std::string()) == rep.scene.text &&
            fs::exists(fs::path(rep.scene.output.dir) / "summary.json") &&
-           fs::exists(fs::path(rep.scene.output.dir) / "run.h5");
+           h5::check_seal((fs::path(rep.scene.output.dir) / "run.h5").string()).ok;
   } catch (const std::exception&) {
     return false;
   }
@@ -116,9 +116,20 @@ void forget_stale_piles(const Study& st, const std::vector<char>& in_scope) {
     for (const int m : pile.members) {
       const fs::path rdir = st.replicas[static_cast<std::size_t>(m)].scene.output.dir;
       fs::remove(rdir / "replica.json", ec);
-      fs::remove(rdir / "checkpoint.h5", ec);
+      remove_checkpoints(rdir.string());
     }
   }
+}
+
+// Whether the run in `dir` goes on from a checkpoint. One whose checkpoints are
+// all damaged starts again (its outputs are made again, bit for bit), saying so.
+bool resumable(const fs::path& dir) {
+  if (!has_checkpoint(dir.string())) return false;
+  const std::string problem = checkpoint_problem(dir.string());
+  if (problem.empty()) return true;
+  std::fprintf(stderr, "[study] %s starts again: %s\n", dir.string().c_str(), problem.c_str());
+  remove_checkpoints(dir.string());
+  return false;
 }
 
 // Settles one pile (with checkpoints, so an interrupted one continues) and
@@ -130,8 +141,8 @@ int settle_pile(const StudyPile& pile) {
   std::string error;
   int code = 0;
   try {
-    code = fs::exists(dir / "checkpoint.h5") ? run_hopper(scene_from_checkpoint(dir.string()), true)
-                                             : run_hopper(pile.scene, false);
+    code = resumable(dir) ? run_hopper(scene_from_checkpoint(dir.string()), true)
+                          : run_hopper(pile.scene, false);
   } catch (const InputError&) {
     throw;
   } catch (const std::exception& e) {
@@ -272,7 +283,7 @@ class UnitRunner {
       what += (what.empty() ? "" : ", ") + short_name(key) + " " + unquote(v);
     std::fprintf(stderr, "[study%s] replica %s (%s)\n", rank_tag().c_str(), rep.name.c_str(), what.c_str());
     const fs::path dir = rep.scene.output.dir;
-    const bool resume = fs::exists(dir / "checkpoint.h5");
+    const bool resume = resumable(dir);
     int code = 0;
     std::string error;
     try {
@@ -412,7 +423,7 @@ StudyWork plan_units(const Study& st, const std::vector<const StudyReplica*>& to
   };
   std::vector<const StudyReplica*> fresh;
   for (const StudyReplica* rep : todo) {
-    if (st.batch_size != 1 && !fs::exists(fs::path(rep->scene.output.dir) / "checkpoint.h5"))
+    if (st.batch_size != 1 && !has_checkpoint(rep->scene.output.dir))
       fresh.push_back(rep);
     else
       add({"alone", -1, {rep->index}, hopper_timestep(rep->scene)});

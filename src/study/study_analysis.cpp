@@ -10,16 +10,19 @@
 #include <fstream>
 #include <limits>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 
 #include "kdem/analysis.hpp"
+#include "kdem/errors.hpp"
 #include "kdem/fits.hpp"
 #include "kdem/h5.hpp"
 #include "kdem/io.hpp"
 #include "kdem/scripts.hpp"
 #include "kdem/study.hpp"
+#include "study/run_h5.hpp"
 #include "study/study_names.hpp"
 
 namespace fs = std::filesystem;
@@ -48,6 +51,56 @@ struct ReplicaResult {
   double janssen_S = NAN, janssen_lambda = NAN;
 };
 
+// A replica's run.h5 (src/hopper/results.cpp writes it), as the analysis reads it.
+// A file that is not sound, lacks a dataset or an attribute, or holds arrays whose
+// lengths do not match is an InputError naming the file and the dataset.
+void read_run_h5(const std::string& path, const std::string& replica, ReplicaResult& r) {
+  auto bad = [&](const std::string& what) {  // h5::File's messages name the file
+    throw InputError(what + ": replica " + replica +
+                     " is recorded done but its run.h5 cannot be used; `kdem study` runs it again");
+  };
+  try {
+    const h5::File f(path, h5::File::Mode::ReadSealed);
+    r.exit_x = f.read_double("/exit/x");
+    r.exit_h = f.read_double("/exit/h");
+    r.exit_n = f.read_double("/exit/count");
+    r.field_speed = f.read_double("/field/speed");
+    r.field_count = f.read_double("/field/count");
+    r.field_nx = f.attr_int("/field", "nx");
+    r.field_ny = f.attr_int("/field", "ny");
+    r.field_cell = f.attr_double("/field", "cell");
+    r.centre_y = f.read_double("/centreline/y");
+    r.centre_ay = f.read_double("/centreline/ay");
+    r.centre_n = f.read_double("/centreline/count");
+    if (f.exists("/stress/y") && f.attr_int("/stress", "samples") > 0) {
+      r.stress_y = f.read_double("/stress/y");
+      const auto contact = f.read_double("/stress/contact"), kinetic = f.read_double("/stress/kinetic");
+      if (kinetic.size() != contact.size())
+        throw std::runtime_error(path + ": /stress/kinetic must have as many values as /stress/contact");
+      const std::size_t cols = contact.size() / std::max<std::size_t>(1, r.stress_y.size());
+      for (std::size_t k = 0; k < r.stress_y.size() && cols == 9; ++k)
+        r.stress_yy.push_back(contact[k * cols + 4] + kinetic[k * cols + 4]);  // yy of xx,xy,xz,yx,yy,...
+      if (f.attr_int("/stress", "janssen_converged")) {
+        r.janssen_S = f.attr_double("/stress", "janssen_S");
+        r.janssen_lambda = f.attr_double("/stress", "janssen_lambda");
+      }
+    }
+  } catch (const std::runtime_error& e) {
+    bad(e.what());
+  }
+  if (r.exit_h.size() != r.exit_x.size() || r.exit_n.size() != r.exit_x.size())
+    bad(path + ": /exit/h and /exit/count must have as many values as /exit/x");
+  if (r.field_count.size() != r.field_speed.size())
+    bad(path + ": /field/count must have as many values as /field/speed");
+  if (r.field_nx < 0 || r.field_ny < 0 ||
+      (r.field_nx > 0 && r.field_ny > 0 &&
+       (r.field_nx > static_cast<std::int64_t>(r.field_speed.size()) ||
+        r.field_nx * r.field_ny != static_cast<std::int64_t>(r.field_speed.size()))))
+    bad(path + ": /field/speed must hold nx * ny values (attributes nx, ny of /field)");
+  if (r.centre_ay.size() != r.centre_y.size() || r.centre_n.size() != r.centre_y.size())
+    bad(path + ": /centreline/ay and /centreline/count must have as many values as /centreline/y");
+}
+
 ReplicaResult read_replica(const StudyReplica& rep) {
   ReplicaResult r;
   r.rep = &rep;
@@ -74,29 +127,7 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   r.particle_steps = r.wall_seconds * r.particle_steps_per_second;
   r.end_reason = j.value("end_reason", "");
   r.clogged = j.value("clogged", false);
-  h5::File f((dir / "run.h5").string(), h5::File::Mode::Read);
-  r.exit_x = f.read_double("/exit/x");
-  r.exit_h = f.read_double("/exit/h");
-  r.exit_n = f.read_double("/exit/count");
-  r.field_speed = f.read_double("/field/speed");
-  r.field_count = f.read_double("/field/count");
-  r.field_nx = f.attr_int("/field", "nx");
-  r.field_ny = f.attr_int("/field", "ny");
-  r.field_cell = f.attr_double("/field", "cell");
-  r.centre_y = f.read_double("/centreline/y");
-  r.centre_ay = f.read_double("/centreline/ay");
-  r.centre_n = f.read_double("/centreline/count");
-  if (f.exists("/stress/y") && f.attr_int("/stress", "samples") > 0) {
-    r.stress_y = f.read_double("/stress/y");
-    const auto contact = f.read_double("/stress/contact"), kinetic = f.read_double("/stress/kinetic");
-    const std::size_t cols = contact.size() / std::max<std::size_t>(1, r.stress_y.size());
-    for (std::size_t k = 0; k < r.stress_y.size() && cols == 9; ++k)
-      r.stress_yy.push_back(contact[k * cols + 4] + kinetic[k * cols + 4]);  // yy of xx,xy,xz,yx,yy,...
-    if (f.attr_int("/stress", "janssen_converged")) {
-      r.janssen_S = f.attr_double("/stress", "janssen_S");
-      r.janssen_lambda = f.attr_double("/stress", "janssen_lambda");
-    }
-  }
+  read_run_h5((dir / "run.h5").string(), rep.name, r);
   r.ok = std::isfinite(r.w);
   return r;
 }
@@ -618,11 +649,9 @@ void write_series_h5(h5::File& f, const std::string& g, const Series& s) {
     write_point_h5(f, g + "/points/" + std::to_string(pi), *s.points[pi]);
 }
 
-// study.h5, written to a temporary name, then renamed.
+// study.h5 (a sealed file).
 void write_study_h5(const Study& st, const fs::path& out, const StudyAnalysis& a) {
-  const fs::path tmp = out / "study.h5.tmp";
-  {
-    h5::File f(tmp.string(), h5::File::Mode::Create);
+  h5::write_sealed((out / "study.h5").string(), [&](h5::File& f) {
     f.attr("/", "name", st.name);
     f.attr("/", "source", st.source);
     std::string axes;
@@ -633,8 +662,7 @@ void write_study_h5(const Study& st, const fs::path& out, const StudyAnalysis& a
     f.attr("/series", "count", static_cast<std::int64_t>(a.series_order.size()));
     for (std::size_t si = 0; si < a.series_order.size(); ++si)
       write_series_h5(f, "/series/" + std::to_string(si), a.series.at(a.series_order[si]));
-  }
-  fs::rename(tmp, out / "study.h5");
+  });
 }
 
 nlohmann::json fit_json(const FitResult& f, const std::string& note) {
@@ -698,6 +726,11 @@ void write_study_json(const Study& st, const fs::path& out, const StudyAnalysis&
 }
 
 }  // namespace
+
+void detail::read_replica_run_h5(const std::string& path) {
+  ReplicaResult r;
+  read_run_h5(path, "(fuzz)", r);
+}
 
 void analyse_study(const Study& st, const RuntimeInfo& info) {
   const fs::path out = st.out_dir;

@@ -157,8 +157,12 @@ std::int64_t read_study_section(const toml::table& root, const std::string& sour
   if (!base.empty()) {
     fs::path p(base);
     if (p.is_relative()) p = fs::path(dir) / p;
-    if (!fs::exists(p))
+    std::error_code ec;  // a name too long for the file system is "not found", not an exception
+    if (!fs::exists(p, ec))
       throw InputError(source + ": study.base '" + base + "' not found (looked for " + p.string() + ")");
+    if (!fs::is_regular_file(p, ec))  // a device (/dev/zero) or a folder would be read forever or not at all
+      throw InputError(source + ": study.base '" + base + "' is not a regular file (looked for " +
+                       p.string() + ")");
     st.base_path = p.string();
   }
   return seeds;

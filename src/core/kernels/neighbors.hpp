@@ -40,6 +40,10 @@ struct BinGrid {
   int bins() const { return cells() * replicas; }
 };
 
+// The bins a list build may use for `particles` (over the replicas of a batch):
+// a batch's bins scale with its particles, not with particles x replicas.
+inline long bin_budget(int particles) { return std::max<long>(8L * particles, 1L << 16); }
+
 // Cells at least `min_width` wide covering `box`, one block per replica; widened
 // if the count (over all replicas) would exceed `max_bins` (a few particles flying
 // far away must not blow up memory).
