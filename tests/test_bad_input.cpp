@@ -111,6 +111,20 @@ TEST_F(BadInput, WallWithoutBound) {
   expect_input_error("", "walls[0].lo");
 }
 
+// A device or a folder where a file should be: an error, never a read that goes
+// on forever.
+TEST_F(BadInput, ADeviceOrAFolderIsNotAnInputFile) {
+  const auto scene = kdem_test::run_kdem(dir, "run /dev/zero");
+  EXPECT_EQ(scene.exit_code, 2) << scene.output;
+  EXPECT_NE(scene.output.find("scene file '/dev/zero' is not a regular file"), std::string::npos)
+      << scene.output;
+  expect_input_error("--set 'particles.data=\"/dev/zero\"'", "data file '/dev/zero' is not a regular file");
+  const auto study = kdem_test::run_kdem(dir, "study /dev/zero");
+  EXPECT_EQ(study.exit_code, 2) << study.output;
+  EXPECT_NE(study.output.find("study file '/dev/zero' is not a regular file"), std::string::npos)
+      << study.output;
+}
+
 TEST_F(BadInput, MissingSceneFile) {
   const auto r = kdem_test::run_kdem(dir, "run nothere.toml");
   EXPECT_EQ(r.exit_code, 2);

@@ -86,6 +86,16 @@ TEST(StudyParse, BadInputNamesTheKey) {
   EXPECT_NE(message({"study.base=missing.toml"}).find("missing.toml"), std::string::npos);
   EXPECT_NE(message({"study.seeds=2", "sweep.run.seed=[1,2]"}).find("alternatives"), std::string::npos);
   EXPECT_NE(message({"output.dump=x.dump"}).find("output.dump"), std::string::npos);
+  // Beyond the replica limit: refused before anything is expanded (10^12 seeds
+  // made the seed axis first; found by fuzzing).
+  EXPECT_NE(message({"study.seeds=1000000000000"}).find("at most 100000"), std::string::npos);
+  std::string values = "[";
+  for (int i = 1; i <= 100; ++i) values += std::to_string(i) + (i < 100 ? ", " : "]");
+  // The tiny study's 3 openings x 2 wall frictions, x 100 band frictions x 100 seeds x 11 side frictions.
+  const std::string many =
+      message({"sweep.hopper.band_mu=" + values, "sweep.run.seed=" + values, "study.seeds=0",
+               "sweep.hopper.mu_side=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1]"});
+  EXPECT_NE(many.find("expands to 660000 replicas (limit 100000)"), std::string::npos) << many;
   // Through the binary: exit code 2 and the key in the message.
   const CommandResult r = run_kdem(dir, "study study.toml --set hopper.fil=3");
   EXPECT_EQ(r.exit_code, 2) << r.output;

@@ -48,7 +48,13 @@ namespace {
 // One pass over a LAMMPS data file; every error names path:line.
 class DataFileReader {
  public:
-  explicit DataFileReader(const std::string& path) : in_(path), path_(path) {
+  explicit DataFileReader(const std::string& path) : path_(path) {
+    // A device (/dev/zero) or a pipe would be read forever: regular files only.
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(path, ec))
+      throw InputError("data file '" + path +
+                       "' is not a regular file (a data file, not a folder or a device)");
+    in_.open(path);
     if (!in_) throw InputError("cannot open data file '" + path + "'");
   }
 

@@ -104,6 +104,9 @@ void check_contact(const ContactParams& c, const std::string& where, const std::
 Scene load_scene(const std::string& path, const std::vector<std::string>& overrides) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw InputError("scene file '" + path + "' does not exist");
+  if (!fs::is_regular_file(path, ec))  // a device or a pipe would be read forever
+    throw InputError("scene file '" + path +
+                     "' is not a regular file (a TOML file, not a folder or a device)");
   std::ifstream in(path, std::ios::binary);
   std::stringstream text;
   text << in.rdbuf();

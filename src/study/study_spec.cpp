@@ -11,6 +11,7 @@
 #include <set>
 #include <sstream>
 
+#include "kdem/io.hpp"
 #include "kdem/study.hpp"
 #include "scene/scene_toml.hpp"
 #include "study/study_names.hpp"
@@ -22,6 +23,7 @@ namespace kdem {
 using namespace detail;  // src/study/study_names.hpp
 
 namespace {
+constexpr std::size_t kMaxReplicas = 100000;  // a study's replicas, and so its seeds and batch size
 
 // A TOML value as text that parses back to the same value (floats keep all 17
 // digits and stay floats).
@@ -145,8 +147,11 @@ std::int64_t read_study_section(const toml::table& root, const std::string& sour
   const std::string base = sr.string("base", "");
   const std::int64_t seeds = sr.integer("seeds", 0);
   if (seeds < 0) sr.fail("seeds", "must be >= 0 (0: the base scene's run.seed, or a [sweep.run] seed axis)");
+  // Found by fuzzing: 10^12 seeds made the seed axis before the replica limit was checked.
+  if (seeds > static_cast<std::int64_t>(kMaxReplicas))
+    sr.fail("seeds", "must be at most " + std::to_string(kMaxReplicas) + " (the replica limit)");
   const std::int64_t batch_size = sr.integer("batch_size", 0);
-  if (batch_size < 0 || batch_size > 100000)
+  if (batch_size < 0 || batch_size > static_cast<std::int64_t>(kMaxReplicas))
     sr.fail("batch_size",
             "must be 0 (auto: as many as fit batch_memory_mb), 1 (one after another) or a batch size");
   st.batch_size = static_cast<int>(batch_size);
@@ -197,11 +202,12 @@ void finish_axes(Study& st, std::int64_t seeds, const std::string& source) {
 // The Cartesian product of the axes (the last axis fastest), each replica's
 // scene parsed and checked.
 void expand_replicas(Study& st) {
-  std::size_t total = 1;
-  for (const auto& a : st.axes) total *= a.values.size();
-  if (total > 100000)
-    throw InputError(st.source + ": the sweep expands to " + std::to_string(total) +
-                     " replicas (limit 100000)");
+  double total_d = 1;  // in double: the product of many axes would wrap a size_t
+  for (const auto& a : st.axes) total_d *= static_cast<double>(a.values.size());
+  if (total_d > static_cast<double>(kMaxReplicas))
+    throw InputError(st.source + ": the sweep expands to " + format_g(total_d, 6) + " replicas (limit " +
+                     std::to_string(kMaxReplicas) + ")");
+  const auto total = static_cast<std::size_t>(total_d);
   for (std::size_t r = 0; r < total; ++r) {
     StudyReplica rep;
     rep.index = static_cast<int>(r);
@@ -211,7 +217,7 @@ void expand_replicas(Study& st) {
       pick[k] = rest % st.axes[k].values.size();
       rest /= st.axes[k].values.size();
     }
-    char idx[16];
+    char idx[24];
     std::snprintf(idx, sizeof idx, "r%04zu", r);
     rep.name = idx;
     rep.overrides = st.base_overrides;
@@ -272,6 +278,10 @@ Study load_study_text(const std::string& text, const std::string& source, const 
 }
 
 Study load_study(const std::string& path, const std::vector<std::string>& overrides) {
+  std::error_code ec;
+  if (fs::exists(path, ec) && !fs::is_regular_file(path, ec))  // a device or a pipe would be read forever
+    throw InputError("study file '" + path +
+                     "' is not a regular file (a TOML file, not a folder or a device)");
   std::ifstream in(path);
   if (!in) throw InputError("study file '" + path + "' cannot be read");
   std::stringstream text;
