@@ -211,6 +211,9 @@ int dispatch(const CommandLine& cl, const kdem::Job& job) {
   } catch (const kdem::OutputError& e) {
     std::fprintf(stderr, "kdem: output error: %s\n", e.what());
     return 4;
+  } catch (const kdem::Interrupted& e) {
+    std::fprintf(stderr, "kdem: %s\n", e.what());
+    return 130;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "kdem: error: %s\n", e.what());
     return 1;

@@ -20,7 +20,7 @@ MODULES = {
                       ["scene"]),
     "core": (["engine", "particles", "exec_space", "compat", "run"], ["core/"], ["scene"]),
     "hopper": (["hopper"], ["hopper/"], ["core", "analysis"]),
-    "study": ([], ["study/study.cpp", "study/plan.cpp"], ["hopper", "study_spec", "cluster"]),
+    "study": ([], ["study/study.cpp", "study/plan.cpp", "study/status.cpp", "study/status.hpp"], ["hopper", "study_spec", "cluster"]),
     "accuracy": ([], ["accuracy/accuracy.cpp"], ["hopper", "accuracy_spec"]),
 }
 

@@ -108,7 +108,7 @@ kdem_module(kdem_hopper DEVICE
   SOURCES hopper/fill.cpp hopper/checkpoint.cpp hopper/results.cpp hopper/protocol.cpp
   DEPS kdem_core kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_study DEVICE
-  SOURCES study/study.cpp study/plan.cpp
+  SOURCES study/study.cpp study/plan.cpp study/status.cpp
   DEPS kdem_hopper kdem_study_spec kdem_cluster PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_accuracy DEVICE
   SOURCES accuracy/accuracy.cpp

@@ -34,6 +34,7 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/test_config.hpp CONTE
 #define KDEM_BACKEND_STATE_DIR \"${KDEM_BACKEND_STATE_DIR}\"
 #define KDEM_TEST_MPI ${KDEM_TEST_MPI}
 #define KDEM_MPIEXEC \"${KDEM_MPIEXEC}\"
+#define KDEM_SOURCE_DIR \"${PROJECT_SOURCE_DIR}\"
 ")
 # A test executable of `source` linking `libraries`, with what test_util.hpp needs.
 function(kdem_test_executable name source)

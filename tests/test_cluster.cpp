@@ -139,6 +139,39 @@ TEST(Shards, UnionOfTheShardsIsTheWholeStudy) {
   EXPECT_EQ(read_json(dir / "S" / "study.json")["execution"]["shards"].size(), 3u);
 }
 
+// scripts/slurm/study-array.sh as docs/cluster.md runs it, with a stand-in srun:
+// the tiny study in 2 shards, task 1 "preempted" (not run), --analyse refused,
+// task 1 resubmitted alone (SLURM_ARRAY_TASK_COUNT 1) runs shard 1 of the same
+// 2, and the union is the one-process study. A task past the shards is refused.
+TEST(Shards, TheArrayScriptKeepsItsSplitWhenMissingTasksAreResubmitted) {
+  const fs::path root = scratch_dir();
+  const fs::path one = reference_study(root);
+  const fs::path dir = study_dir(root / "array");
+  fs::create_directories(dir / "bin");
+  write_text(dir / "bin" / "srun", "#!/bin/sh\nexec \"$@\"\n");
+  fs::permissions(dir / "bin" / "srun", fs::perms::owner_all);
+  auto task = [&](int id, int count) {
+    return run_command("PATH=\"$PWD/bin:$PATH\" KDEM_SHARDS=2 KDEM='" KDEM_BINARY
+                       "' KDEM_STUDY=study.toml SLURM_CPUS_PER_TASK=1 SLURM_ARRAY_TASK_ID=" +
+                           std::to_string(id) + " SLURM_ARRAY_TASK_COUNT=" + std::to_string(count) +
+                           " timeout -s KILL 300 bash '" KDEM_SOURCE_DIR "/scripts/slurm/study-array.sh'",
+                       dir);
+  };
+  const CommandResult first = task(0, 2);
+  ASSERT_EQ(first.exit_code, 0) << first.output;
+  EXPECT_EQ(kdem(dir, "study study.toml --analyse").exit_code, 2) << "task 1 has not run";
+  const CommandResult resubmitted = task(1, 1);
+  ASSERT_EQ(resubmitted.exit_code, 0) << resubmitted.output;
+  EXPECT_TRUE(fs::exists(dir / "S" / "execution-shard-1-of-2.json")) << resubmitted.output;
+  const CommandResult analyse = kdem(dir, "study study.toml --analyse");
+  ASSERT_EQ(analyse.exit_code, 0) << analyse.output;
+  expect_same_study(one, dir);
+  const CommandResult past = task(2, 3);
+  EXPECT_EQ(past.exit_code, 2) << past.output;
+  EXPECT_NE(past.output.find("array task 2, but the study is cut into 2 shards"), std::string::npos)
+      << past.output;
+}
+
 // A study directory takes one job: a second `kdem study` (or --analyse) there
 // is refused with the holder named while the first runs, and runs after it.
 TEST(StudyLock, SecondProcessIsRefusedWhileTheFirstWorks) {

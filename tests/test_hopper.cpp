@@ -983,6 +983,38 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   EXPECT_GT(mid_h / mid_c, edge_h / edge_c) << "exit profile not peaked in the middle";
   EXPECT_NEAR(ex[bins / 2 - 1], -ex[bins / 2], 1e-12);
 
+  // Exit samples: every sphere counted in the profile, once per flow sample, as
+  // (x from the centre, h); binned again they give the profile's counts and means
+  // (the profile sums in fixed point: equal to 1e-9), and h_sd their spread.
+  const auto sx = f.read_double("/exit/samples_x"), sh = f.read_double("/exit/samples_h");
+  const auto hsd = f.read_double("/exit/h_sd");
+  ASSERT_EQ(sx.size(), sh.size());
+  EXPECT_EQ(f.attr_int("/exit", "samples_dropped"), 0);
+  std::vector<double> n_bin(bins, 0), h_bin(bins, 0), h2_bin(bins, 0);
+  for (std::size_t k = 0; k < sx.size(); ++k) {
+    ASSERT_LT(std::abs(sx[k]), 0.5 * kOpening) << k;
+    const auto b = static_cast<std::size_t>((sx[k] + 0.5 * kOpening) / kExitBin);
+    n_bin[b] += 1;
+    h_bin[b] += sh[k];
+    h2_bin[b] += sh[k] * sh[k];
+  }
+  double total = 0;
+  for (std::size_t b = 0; b < bins; ++b) {
+    total += ec[b];
+    EXPECT_EQ(n_bin[b], ec[b]) << b;
+    if (n_bin[b] > 0) {
+      EXPECT_NEAR(h_bin[b] / n_bin[b], eh[b], 1e-9 * (1 + eh[b])) << b;
+    }
+    if (n_bin[b] > 1) {
+      const double var = (h2_bin[b] - h_bin[b] * h_bin[b] / n_bin[b]) / (n_bin[b] - 1);
+      EXPECT_NEAR(hsd[b], std::sqrt(std::max(0.0, var)), 1e-9 * (1 + hsd[b])) << b;
+    } else {
+      EXPECT_TRUE(std::isnan(hsd[b])) << b;
+    }
+  }
+  EXPECT_EQ(static_cast<double>(sx.size()), total);
+  EXPECT_GT(total, 0.0);
+
   // Velocity field: ny x nx cells; speed = |(vx, vy)| where occupied, NaN where not;
   // the flow goes down.
   const std::size_t nx = static_cast<std::size_t>(std::ceil(kWidth / kFieldCell - 1e-9));
@@ -1045,6 +1077,35 @@ TEST(HopperEndToEnd, DrainsAndMeasures) {
   }
 }
 
+// hopper.exit_samples caps the record at whole flow samples (the first ones,
+// the rest counted as dropped); 0 records none and keeps the profile.
+TEST(HopperExitSamples, TheCapKeepsWholeSamplesAndZeroRecordsNone) {
+  const fs::path dir = tiny_dir();
+  const auto full = kdem_cmd(dir, "run scene.toml --set output.dir=full");
+  ASSERT_EQ(full.exit_code, 0) << full.output;
+  const auto capped = kdem_cmd(dir, "run scene.toml --set output.dir=capped --set hopper.exit_samples=40");
+  ASSERT_EQ(capped.exit_code, 0) << capped.output;
+  const auto none = kdem_cmd(dir, "run scene.toml --set output.dir=none --set hopper.exit_samples=0");
+  ASSERT_EQ(none.exit_code, 0) << none.output;
+  kdem::h5::File f((dir / "full" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  kdem::h5::File c((dir / "capped" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  kdem::h5::File z((dir / "none" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto fx = f.read_double("/exit/samples_x"), cx = c.read_double("/exit/samples_x");
+  ASSERT_GT(fx.size(), 40u);
+  ASSERT_GT(cx.size(), 0u);
+  EXPECT_LE(cx.size(), 40u);
+  EXPECT_EQ(static_cast<std::size_t>(c.attr_int("/exit", "samples_dropped")) + cx.size(), fx.size());
+  EXPECT_TRUE(std::equal(cx.begin(), cx.end(), fx.begin())) << "the first samples, whole";
+  EXPECT_TRUE(z.read_double("/exit/samples_x").empty());
+  const auto zh = z.read_double("/exit/h"), fh = f.read_double("/exit/h");  // NaN in empty bins: bits
+  ASSERT_EQ(zh.size(), fh.size());
+  EXPECT_EQ(std::memcmp(zh.data(), fh.data(), zh.size() * sizeof(double)), 0)
+      << "the profile does not depend on the samples";
+  const auto bad = kdem_cmd(dir, "run scene.toml --set output.dir=bad --set hopper.exit_samples=-1");
+  EXPECT_EQ(bad.exit_code, 2) << bad.output;
+  EXPECT_NE(bad.output.find("hopper.exit_samples must be >= 0"), std::string::npos) << bad.output;
+}
+
 // end_reason against the final state it was decided on (docs/hopper.md): "clogged"
 // means an arch, spheres resting over the opening; "stalled" means none there (the
 // flat base's stagnant zones are all that is left); "empty" means none at all.
@@ -1072,14 +1133,14 @@ TEST(HopperEndToEnd, EndReasonMatchesTheFinalState) {
   }
 }
 
-TEST(HopperEndToEnd, PlotWritesTheSixFigures) {
+TEST(HopperEndToEnd, PlotWritesTheSevenFigures) {
   const fs::path dir = tiny_dir();
   const auto r = kdem_cmd(dir, "run scene.toml");
   ASSERT_EQ(r.exit_code, 0) << r.output;
   const auto p = kdem_cmd(dir, "plot out");
   EXPECT_EQ(p.exit_code, 0) << p.output;
-  for (const char* name : {"fill.png", "dndt.png", "exit_profile.png", "velocity_field.png",
-                           "centreline_acceleration.png", "packing_fraction.png"}) {
+  for (const char* name : {"fill.png", "dndt.png", "exit_profile.png", "exit_scatter.png",
+                           "velocity_field.png", "centreline_acceleration.png", "packing_fraction.png"}) {
     const fs::path png = dir / "out" / "plots" / name;
     ASSERT_TRUE(fs::exists(png)) << name << "\n" << p.output;
     const std::string head = read_text(png).substr(0, 8);

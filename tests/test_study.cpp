@@ -5,6 +5,7 @@
 
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <string>
@@ -54,16 +55,82 @@ TEST(StudyParse, ExpandsTheCartesianProductWithNamedReplicas) {
     EXPECT_EQ(fs::path(r.scene.output.dir).parent_path(), fs::path("X") / "replicas");
   }
   EXPECT_EQ(names.size(), 6u);
-  // Last axis fastest: r0001 differs from r0000 in the opening only.
+  // Last axis fastest: replica 1 differs from replica 0 in the opening only.
   EXPECT_EQ(st.replicas[0].scene.hopper->mu_wall, 0.0);
   EXPECT_EQ(st.replicas[0].scene.hopper->opening, 4.0);
   EXPECT_EQ(st.replicas[1].scene.hopper->opening, 5.0);
   EXPECT_EQ(st.replicas[3].scene.hopper->mu_wall, 0.9);
-  EXPECT_EQ(st.replicas[0].name, "r0000_mu_wall0.0_opening4.0_seed1");
+  // Named by the settings alone (no index), so adding values keeps every name.
+  EXPECT_EQ(st.replicas[0].name, "mu_wall0.0_opening4.0_seed1");
+  EXPECT_EQ(st.piles[0].name, "mu_wall0.0_seed1");
   // A sweep axis replaced from the command line.
   const kdem::Study st2 = kdem::load_study((dir / "study.toml").string(), {"sweep.hopper.opening=[7.0]"});
   EXPECT_EQ(st2.replicas.size(), 2u);
   EXPECT_EQ(st2.replicas[0].scene.hopper->opening, 7.0);
+}
+
+// study.zip: the hybrid linings' two frictions step together (2 linings, not 4).
+TEST(StudyParse, ZippedAxesStepTogether) {
+  const fs::path dir = study_dir();
+  const std::string file = (dir / "study.toml").string();
+  const std::vector<std::string> zip = {"study.zip=[\"hopper.mu_wall\", \"hopper.band_mu\"]",
+                                        "sweep.hopper.mu_wall=[0.3, 0.6]", "sweep.hopper.band_mu=[0.6, 0.3]",
+                                        "hopper.band_height=5.0"};
+  const kdem::Study st = kdem::load_study(file, zip);
+  ASSERT_EQ(st.replicas.size(), 6u);  // 2 linings x 3 openings x 1 seed
+  std::set<std::pair<double, double>> linings;
+  for (const auto& r : st.replicas) linings.insert({r.scene.hopper->mu_wall, r.scene.hopper->band_mu});
+  EXPECT_EQ(linings, (std::set<std::pair<double, double>>{{0.3, 0.6}, {0.6, 0.3}}));
+  EXPECT_EQ(st.replicas[0].name, "band_mu0.6_mu_wall0.3_opening4.0_seed1");
+  EXPECT_EQ(st.replicas[3].name, "band_mu0.3_mu_wall0.6_opening4.0_seed1");
+  EXPECT_EQ(st.piles.size(), 2u);
+  // A zipped axis may repeat a value; the points (value tuples) may not repeat.
+  std::vector<std::string> four = zip;
+  four[1] = "sweep.hopper.mu_wall=[0.3, 0.6, 0.3, 0.6]";
+  four[2] = "sweep.hopper.band_mu=[0.6, 0.3, 0.3, 0.6]";
+  EXPECT_EQ(kdem::load_study(file, four).replicas.size(), 12u);
+  auto message = [&](std::vector<std::string> sets) {
+    try {
+      kdem::load_study(file, sets);
+    } catch (const kdem::InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  std::vector<std::string> bad = zip;
+  bad[2] = "sweep.hopper.band_mu=[0.6]";
+  EXPECT_NE(message(bad).find("as many values each: hopper.mu_wall has 2, hopper.band_mu has 1"),
+            std::string::npos)
+      << message(bad);
+  bad = zip;
+  bad[0] = "study.zip=[\"hopper.mu_wall\", \"hopper.mu_side\"]";
+  EXPECT_NE(message(bad).find("'hopper.mu_side', which is not a sweep axis"), std::string::npos)
+      << message(bad);
+  bad[0] = "study.zip=[\"hopper.mu_wall\"]";
+  EXPECT_NE(message(bad).find("at least two axes"), std::string::npos) << message(bad);
+  bad = zip;
+  bad[1] = "sweep.hopper.mu_wall=[0.3, 0.3]";
+  bad[2] = "sweep.hopper.band_mu=[0.6, 0.6]";
+  EXPECT_NE(message(bad).find("study.zip repeats a point"), std::string::npos) << message(bad);
+}
+
+// A pile has no opening: a study of hoppers narrower than the base scene's
+// opening allows runs with shared piles, and each drain checks its own opening.
+TEST(StudyParse, NarrowHoppersShareValidPilesAndEachDrainChecksItsOpening) {
+  const std::string text =
+      "[study]\nseeds = 1\n[scene.hopper]\nwidth = 12.0\n[sweep.hopper]\n"
+      "opening = [4.0, 6.0]\n";
+  const kdem::Study st = kdem::load_study_text(text, "narrow.toml", ".", {});  // the default hopper: a = 14
+  ASSERT_EQ(st.piles.size(), 1u);
+  EXPECT_EQ(st.piles[0].scene.hopper->width, 12.0);
+  EXPECT_EQ(st.replicas[1].scene.hopper->opening, 6.0);
+  try {
+    kdem::load_study_text(text, "narrow.toml", ".", {"sweep.hopper.opening=[4.0, 11.0]"});
+    ADD_FAILURE() << "an opening wider than the base allows was accepted";
+  } catch (const kdem::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("replica opening11.0_seed1"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("hopper.opening must be > 0"), std::string::npos) << e.what();
+  }
 }
 
 TEST(StudyParse, BadInputNamesTheKey) {
@@ -85,6 +152,11 @@ TEST(StudyParse, BadInputNamesTheKey) {
   EXPECT_NE(message({"sweep.hopper.opening=[-1.0]"}).find("opening"), std::string::npos);
   EXPECT_NE(message({"study.base=missing.toml"}).find("missing.toml"), std::string::npos);
   EXPECT_NE(message({"study.seeds=2", "sweep.run.seed=[1,2]"}).find("alternatives"), std::string::npos);
+  // seeds = 0 without a seed axis would silently run the base seed only; beside one it is accepted.
+  EXPECT_NE(message({"study.seeds=0"}).find("study.seeds = 0 gives no seeds"), std::string::npos)
+      << message({"study.seeds=0"});
+  EXPECT_NE(message({"study.seeds=-2"}).find("study.seeds must be >= 1"), std::string::npos);
+  EXPECT_EQ(message({"study.seeds=0", "sweep.run.seed=[3, 4]"}), "no error");
   EXPECT_NE(message({"output.dump=x.dump"}).find("output.dump"), std::string::npos);
   // Beyond the replica limit: refused before anything is expanded (10^12 seeds
   // made the seed axis first; found by fuzzing).
@@ -115,8 +187,10 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   const fs::path out = dir / "S";
   for (const char* f : {"exponents.csv", "fits.md", "study.h5", "study.json"})
     EXPECT_TRUE(fs::exists(out / f)) << f;
-  for (const char* f : {"flow_rate.png", "packing.png", "exit_profiles.png", "exit_collapse.png",
-                        "velocity_fields.png", "centreline.png"})
+  // The seed paper's figures (docs/paper-figures.md) and the study's own.
+  for (const char* f : {"fill_a14.png", "fill_mu0.png", "dndt.png", "flow_rate.png", "flow_rate_gs.png",
+                        "packing.png", "exit_scatter.png", "exit_profiles.png", "exit_collapse.png",
+                        "collapse.png", "velocity_fields.png", "velocity_deviation.png", "centreline.png"})
     EXPECT_TRUE(fs::exists(out / f)) << f << "\n" << r.output;
 
   // exponents.csv: the header and one row per wall friction, 3 openings, 1 seed.
@@ -260,6 +334,81 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
       const json rj = json::parse(read_text(dir / st.replicas[m].scene.output.dir / "replica.json"));
       EXPECT_EQ(rj["status"], "done") << "drained the new pile";
     }
+}
+
+// A study that grows: openings added to a finished study run only the new
+// drains; the finished replicas and piles are kept byte for byte (their names
+// carry no index), --plan counts them as done, and the analysis covers all.
+// Folders named by an older kdem (r0000_..., p0000_...) are adopted.
+TEST(StudyGrows, AddedOpeningsRunOnlyTheirDrainsAndTheOldOutputsAreKept) {
+  const fs::path dir = study_dir();
+  const CommandResult first = run_kdem(dir, "study study.toml --set 'sweep.hopper.opening=[4.0, 6.5]'");
+  ASSERT_EQ(first.exit_code, 0) << first.output;
+  const kdem::Study grown = kdem::load_study((dir / "study.toml").string(), {});
+  std::map<std::string, std::string> kept;  // file -> bytes, of the first study's outputs
+  for (const auto& rep : grown.replicas)
+    if (rep.scene.hopper->opening != 5.0)
+      for (const char* f : {"run.h5", "summary.json", "initial.data"})
+        kept[(fs::path(rep.scene.output.dir) / f).string()] = read_text(dir / rep.scene.output.dir / f);
+  for (const auto& pile : grown.piles)
+    kept[(fs::path(pile.scene.output.dir) / "settled.h5").string()] =
+        read_text(dir / pile.scene.output.dir / "settled.h5");
+  ASSERT_EQ(kept.size(), 4u * 3u + 2u);
+
+  const CommandResult plan = run_kdem(dir, "study study.toml --plan");
+  ASSERT_EQ(plan.exit_code, 0) << plan.output;
+  EXPECT_NE(plan.output.find("already done in S: 4 of 6 replicas, 2 of 2 piles"), std::string::npos)
+      << plan.output;
+  const json pj = json::parse(read_text(dir / "S" / "plan.json"));
+  int done_rows = 0;
+  for (const auto& row : pj["rows"]) done_rows += row["done"].get<bool>();
+  EXPECT_EQ(done_rows, 6);
+  EXPECT_LT(pj["particle_steps"].get<double>(), 0.5 * pj["particle_steps_all"].get<double>())
+      << "what is left: 2 of 6 drains and no pile";
+
+  const CommandResult r = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("4 already finished, 2 to run"), std::string::npos) << r.output;
+  EXPECT_EQ(r.output.find("[study] pile "), std::string::npos) << "no pile settles again\n" << r.output;
+  for (const auto& [file, bytes] : kept) EXPECT_EQ(read_text(dir / file), bytes) << file;
+  kdem::h5::File sh((dir / "S" / "study.h5").string(), kdem::h5::File::Mode::Read);
+  EXPECT_EQ(sh.read_double("/replicas/flow_rate").size(), 6u);
+  EXPECT_NE(read_text(dir / "S" / "exponents.csv").find(",3,1"), std::string::npos) << "3 openings fitted";
+
+  // The same directory as an older kdem named it: every folder with an index,
+  // the records with its paths. One replica's record is gone (it runs again).
+  std::map<std::string, std::string> legacy;  // new folder -> indexed folder
+  for (std::size_t k = 0; k < grown.piles.size(); ++k)
+    legacy[grown.piles[k].scene.output.dir] =
+        (dir / "S" / "piles" / ("p000" + std::to_string(k) + "_" + grown.piles[k].name)).string();
+  for (const auto& rep : grown.replicas)
+    legacy[rep.scene.output.dir] =
+        (dir / "S" / "replicas" / ("r000" + std::to_string(rep.index) + "_" + rep.name)).string();
+  for (const auto& rep : grown.replicas) {
+    json rj = json::parse(read_text(dir / rep.scene.output.dir / "replica.json"));
+    std::vector<std::string> overrides;
+    for (const std::string& o : rj["overrides"].get<std::vector<std::string>>())
+      overrides.push_back(
+          o.rfind("output.dir=", 0) == 0 ? "output.dir=\"" + legacy[rep.scene.output.dir] + "\""
+          : o.rfind("hopper.pile=", 0) == 0
+              ? "hopper.pile=\"" + legacy[grown.piles[rep.pile].scene.output.dir] + "/settled.h5\""
+              : o);
+    rj["overrides"] = overrides;
+    write_text(dir / rep.scene.output.dir / "replica.json", rj.dump(2));
+  }
+  for (const auto& [now, old] : legacy) fs::rename(dir / now, old);
+  fs::remove(fs::path(legacy[grown.replicas[1].scene.output.dir]) / "replica.json");
+  const CommandResult adopt_plan = run_kdem(dir, "study study.toml --plan");
+  EXPECT_NE(adopt_plan.output.find("already done in S: 5 of 6 replicas, 2 of 2 piles"), std::string::npos)
+      << adopt_plan.output;
+  EXPECT_TRUE(fs::exists(legacy[grown.piles[0].scene.output.dir])) << "--plan renames nothing";
+  const CommandResult adopted = run_kdem(dir, "study study.toml");
+  ASSERT_EQ(adopted.exit_code, 0) << adopted.output;
+  EXPECT_NE(adopted.output.find("adopted 8 folder(s) named by index"), std::string::npos) << adopted.output;
+  EXPECT_NE(adopted.output.find("5 already finished, 1 to run"), std::string::npos) << adopted.output;
+  for (const auto& [file, bytes] : kept) EXPECT_EQ(read_text(dir / file), bytes) << file;
+  const auto& rerun = grown.replicas[1];
+  EXPECT_EQ(json::parse(read_text(dir / rerun.scene.output.dir / "replica.json"))["status"], "done");
 }
 
 }  // namespace

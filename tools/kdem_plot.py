@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """kdem plot OUT: PNG figures of a hopper run (OUT/run.h5) into OUT/plots/.
 
-Figures: fill percentage with the flow-rate fit, dN/dt, exit profile h(x),
+Figures: fill percentage with the flow-rate fit, dN/dt, exit profile h(x) with
+the standard deviation per bin as bars, the exit samples (h of every sphere in
+the opening box at every flow sample, against x, coloured by speed, with the
+mean and standard deviation per bin: exit_scatter.png),
 velocity field with the 10% / 50% over-bulk-speed curves, centre-line
 acceleration, packing fraction at the opening; and, when the run measured it
 (/stress in run.h5), the slab stress sigma_yy against height with the Janssen fit.
@@ -45,6 +48,31 @@ def plot_stress(st, title, save):
     ax.set_title(f"slab stress ({int(at['samples'])} samples), " + title)
     ax.legend(fontsize="small")
     save(fig, "stress.png")
+
+
+def draw_exit_scatter(ax, exit_group, g=1.0, title=""):
+    """h = v^2/2g of every exit sample against x (run.h5 /exit/samples_x, samples_h),
+    coloured by speed |v| = sqrt(2 g h), with the mean per bin (/exit/h) and its
+    standard deviation (/exit/h_sd) as bars. Returns the scatter (for a colour bar),
+    or None when the run recorded no samples (hopper.exit_samples = 0)."""
+    if "samples_x" not in exit_group or exit_group["samples_x"].shape[0] == 0:
+        ax.text(0.5, 0.5, "no exit samples recorded\n(hopper.exit_samples = 0 or no flow)", ha="center",
+                va="center", transform=ax.transAxes)
+        return None
+    sx, sh = exit_group["samples_x"][:], exit_group["samples_h"][:]
+    sc = ax.scatter(sx, sh, c=np.sqrt(2.0 * g * np.maximum(sh, 0.0)), s=2, alpha=0.35, cmap="plasma",
+                    linewidths=0, rasterized=True)
+    x, h = exit_group["x"][:], exit_group["h"][:]
+    sd = exit_group["h_sd"][:] if "h_sd" in exit_group else None
+    ax.errorbar(x, h, yerr=sd, fmt="o-", color="k", ms=3, lw=1, capsize=2, elinewidth=0.8,
+                label="mean per %.3g d bin, bars: standard deviation" % (x[1] - x[0] if len(x) > 1 else 0))
+    dropped = int(exit_group.attrs.get("samples_dropped", 0))
+    note = " (%d more not kept: hopper.exit_samples)" % dropped if dropped else ""
+    ax.set_xlabel("x - x_c (d)")
+    ax.set_ylabel("h = v^2 / 2g (d)")
+    ax.set_title("%s%s samples%s" % (title + ": " if title else "", format(len(sx), ","), note), fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    return sc
 
 
 def main(out):
@@ -95,11 +123,19 @@ def main(out):
         fig, ax = plt.subplots()
         x = f["exit/x"][:]
         h = f["exit/h"][:]
-        ax.plot(x, h, "o-", ms=3)
+        sd = f["exit/h_sd"][:] if "h_sd" in f["exit"] else None
+        ax.errorbar(x, h, yerr=sd, fmt="o-", ms=3, capsize=2, elinewidth=0.8)
         ax.set_xlabel("x - x_c (d)")
         ax.set_ylabel("h = v^2 / 2g (d)")
-        ax.set_title("exit profile, " + title)
+        ax.set_title("exit profile, " + title + (" (bars: standard deviation)" if sd is not None else ""))
         save(fig, "exit_profile.png")
+
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        g = abs(float(par.get("gravity_y", par.get("g", 1.0)))) or 1.0
+        sc = draw_exit_scatter(ax, f["exit"], g, "exit samples, " + title)
+        if sc is not None:
+            fig.colorbar(sc, ax=ax, label="|v| (d / tau)")
+        save(fig, "exit_scatter.png")
 
         cell = f["field"].attrs["cell"]
         speed = f["field/speed"][:]

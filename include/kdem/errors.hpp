@@ -1,6 +1,7 @@
 // The errors kdem stops with: bad input (exit 2), a simulation that became
-// invalid (exit 3) and an output that could not be written (exit 4). Host-only,
-// so every module can throw them.
+// invalid (exit 3), an output that could not be written (exit 4) and a stop
+// signal in a command that runs many simulations (exit 130). Host-only, so every
+// module can throw them.
 #pragma once
 
 #include <stdexcept>
@@ -23,6 +24,13 @@ class SimulationError : public std::runtime_error {
 // An output could not be written (a full disk, a file-size limit, permissions).
 // What was written before is intact: the message names the file and the cause.
 class OutputError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// SIGINT or SIGTERM stopped a command of many runs between or inside them
+// (kdem accuracy's ladder): what finished is kept; the message says where.
+class Interrupted : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
 };

@@ -67,6 +67,11 @@ struct BatchStats {
 int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats = nullptr,
                      const std::function<void(std::size_t)>& finished = {});
 
+// Whether SIGINT or SIGTERM has come since the process's first hopper run
+// installed its handlers (they stay for the process): a caller that runs many
+// (kdem study, kdem accuracy) asks before starting the next.
+bool stop_requested();
+
 // Throughput of this build (backend, threads or GPU) on a dense pile of the
 // scene's hopper: `particles` spheres on a triangular lattice (spacing 0.9995 d,
 // slightly touching) above the base with the settle walls, `steps` timed steps

@@ -101,11 +101,12 @@ struct HopperConfig {
   double field_cell = 1.0;              // coarse-graining cell side (0.25 or 1)
   double field_height = 60.0;           // the lower hopper: 0 <= y < field_height
   double exit_bin = 0.25;
-  double steady_from = 0.85;         // steady window: fill fraction from ... (see docs)
-  double steady_to = 0.25;           // ... down to
-  double steady_after = 0.0;         // or from this long (tau) into the drain (0: off)
-  std::int64_t stress_every = 1000;  // slab-stress samples (steps; 0: off)
-  double stress_slab = 1.0;          // slab height of the stress profile
+  std::int64_t exit_samples = 1000000;  // at most this many exit samples kept (x, h per sphere; 0: none)
+  double steady_from = 0.85;            // steady window: fill fraction from ... (see docs)
+  double steady_to = 0.25;              // ... down to
+  double steady_after = 0.0;            // or from this long (tau) into the drain (0: off)
+  std::int64_t stress_every = 1000;     // slab-stress samples (steps; 0: off)
+  double stress_slab = 1.0;             // slab height of the stress profile
 };
 
 // SI conversion for reports in g/s (steel spheres of 2.5 mm by default).

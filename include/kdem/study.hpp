@@ -46,6 +46,9 @@ struct Study {
   std::string base_path;                    // base scene file ("" = the embedded default hopper)
   std::vector<std::string> base_overrides;  // [scene] table and --set keys of the scene
   std::vector<StudyAxis> axes;              // in key order
+  // study.zip: axes that step together (their k-th values make one point)
+  // instead of spanning a product; empty: every axis is its own dimension.
+  std::vector<std::string> zip;
   std::string out_dir;
   std::vector<StudyReplica> replicas;
   bool share_settle = true;

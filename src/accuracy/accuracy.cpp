@@ -398,7 +398,9 @@ struct Study {
       s.output.checkpoint_every = 0;
       Point pt{dt, kNaN, kNaN, kNaN, kNaN};
       try {
-        if (run_hopper(s, false) != 0) throw SimulationError("hopper run interrupted");
+        if (run_hopper(s, false) == 130)  // a stop signal: the ladder ends, it does not record a failure
+          throw Interrupted("kdem accuracy stopped by a signal during the hopper run at dt " + format_g(dt) +
+                            " (" + s.output.dir + "); the rungs before it are in their folders");
         std::ifstream in(fs::path(s.output.dir) / "summary.json");
         const nlohmann::json j = nlohmann::json::parse(in);
         auto num = [&](const char* key) { return j.at(key).is_number() ? j.at(key).get<double>() : kNaN; };

@@ -2,9 +2,12 @@
 // state, progress, accumulators, series record) and settled piles (OUT/settled.h5
 // of settle_only runs, drained with hopper.pile): sealed HDF5 files (h5.hpp),
 // written to a temporary name and renamed, checked before they are read.
+#include <sys/stat.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <string>
 
 #include "hopper/detail.hpp"
@@ -39,7 +42,10 @@ std::vector<std::int64_t> to_i64(const std::vector<int>& v) {
 // --- checkpoints -------------------------------------------------------------
 
 constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
-constexpr std::int64_t kCheckpointFormat = 2;                      // 2: sealed, with the series record
+// 2: sealed, with the series record; 3: with the exit samples. A format-2
+// checkpoint of a run still settling has no exit samples to lose, so it is read.
+constexpr std::int64_t kCheckpointFormat = 3;
+constexpr std::int64_t kSettleOnlyFormat = 2;
 // The generations, newest name first: the last, one being made the last (a kill
 // between two renames leaves it), the one before.
 const char* const kGenerations[] = {"checkpoint.h5", "checkpoint.new.h5", "checkpoint.prev.h5"};
@@ -226,24 +232,61 @@ void write_progress(h5::File& f, const HopperProgress& hp) {
   f.write("/progress/n", hp.n);
   f.write("/progress/pack_t", hp.pack_t);
   f.write("/progress/pack_phi", hp.pack_phi);
+  f.write("/progress/exit_sample_x", hp.exit_sample_x);
+  f.write("/progress/exit_sample_h", hp.exit_sample_h);
+  f.attr("/progress", "exit_samples_dropped", hp.exit_samples_dropped);
 }
 
 // The step of a sound checkpoint generation (why it cannot be used otherwise).
-std::int64_t generation_step(const fs::path& file, std::string& why) {
+std::int64_t generation_step_unmemoised(const fs::path& file, std::string& why) {
   const h5::SealCheck seal = h5::check_seal(file.string());
   if (!seal.ok) return why = seal.why, -1;
   try {
     h5::File f(file.string(), h5::File::Mode::Read);
     if (f.attr_string("/", "kind") != kCheckpointKind) return why = "it is not a kdem hopper checkpoint", -1;
     const std::int64_t format = f.attr_int("/", "format");
-    if (format != kCheckpointFormat)
+    const bool settling = f.attr_int("/progress", "phase") == static_cast<std::int64_t>(Phase::Settle);
+    if (format == kSettleOnlyFormat && !settling)
+      return why =
+                 "its format is 2 (an older kdem) and it was taken while draining, without the exit "
+                 "samples this kdem records: the run starts again",
+             -1;
+    if (format != kCheckpointFormat && format != kSettleOnlyFormat)
       return why = "its format is " + std::to_string(format) + ", this kdem reads " +
-                   std::to_string(kCheckpointFormat),
+                   std::to_string(kCheckpointFormat) + " (and 2 while settling)",
              -1;
     return f.attr_int("/", "step");
   } catch (const std::runtime_error& e) {
     return why = e.what(), -1;
   }
+}
+
+// A resume asks about the same generations several times (the study's
+// resumable, the scene, the state, the damaged ones set aside): each file is
+// read whole once per process while it stays the same file. A new checkpoint
+// is another inode (written, then renamed), and any write changes its times.
+struct GenerationVerdict {
+  std::int64_t step;
+  std::string why;
+};
+std::int64_t generation_step(const fs::path& file, std::string& why) {
+  static std::map<std::string, GenerationVerdict> verdicts;
+  struct stat sb {};
+  if (::stat(file.c_str(), &sb) != 0) return generation_step_unmemoised(file, why);
+  char key[160];
+  std::snprintf(key, sizeof key, "%llu:%llu:%lld:%lld.%09ld:%lld.%09ld",
+                static_cast<unsigned long long>(sb.st_dev), static_cast<unsigned long long>(sb.st_ino),
+                static_cast<long long>(sb.st_size), static_cast<long long>(sb.st_mtim.tv_sec),
+                sb.st_mtim.tv_nsec, static_cast<long long>(sb.st_ctim.tv_sec), sb.st_ctim.tv_nsec);
+  const std::string id = file.string() + "\n" + key;
+  auto it = verdicts.find(id);
+  if (it == verdicts.end()) {
+    GenerationVerdict v;
+    v.step = generation_step_unmemoised(file, v.why);
+    it = verdicts.emplace(id, v).first;
+  }
+  why = it->second.why;
+  return it->second.step;
 }
 
 }  // namespace
@@ -309,7 +352,9 @@ void set_damaged_checkpoints_aside(const fs::path& out) {
 
 EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
                             std::vector<std::vector<std::int64_t>>& acc, SeriesRecord& series) {
-  h5::File f(file.string(), h5::File::Mode::ReadSealed);
+  std::string why;  // the seal, checked once per process (generation_step)
+  if (generation_step(file, why) < 0) throw std::runtime_error(why);
+  h5::File f(file.string(), h5::File::Mode::Read);
   read_settle_progress(f, hp);
   hp.phase = static_cast<Phase>(f.attr_int("/progress", "phase"));
   hp.base_count = f.attr_int("/progress", "base_count");
@@ -324,6 +369,13 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
   hp.n = f.read_double("/progress/n");
   hp.pack_t = f.read_double("/progress/pack_t");
   hp.pack_phi = f.read_double("/progress/pack_phi");
+  if (f.attr_int("/", "format") >= 3) {
+    hp.exit_sample_x = f.read_double("/progress/exit_sample_x");
+    hp.exit_sample_h = f.read_double("/progress/exit_sample_h");
+    hp.exit_samples_dropped = f.attr_int("/progress", "exit_samples_dropped");
+    if (hp.exit_sample_x.size() != hp.exit_sample_h.size())
+      throw std::runtime_error("/progress: exit samples x and h differ in length");
+  }
   acc.clear();
   for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
   series = read_series_record(f);

@@ -50,6 +50,11 @@ struct HopperProgress {
   std::int64_t flow_samples = 0;                   // samples in the accumulators
   std::int64_t stress_samples = 0;                 // samples in the stress accumulators
   std::vector<double> stress_surface;              // free-surface height of each stress sample
+  // Every sphere in the opening box at each flow sample (hopper.exit_samples at
+  // most; a sample that would pass that is dropped whole): x from the opening's
+  // centre and h = v^2 / 2g, each sample's spheres sorted by (x, h).
+  std::vector<double> exit_sample_x, exit_sample_h;
+  std::int64_t exit_samples_dropped = 0;  // spheres of the samples dropped
 };
 
 using Acc = kernels::FlowAccumulators<MemSpace>;
@@ -151,6 +156,7 @@ struct HopperResults {
   double phi_mean = NAN, phi_std = NAN;
   std::vector<double> dndt, fill_fraction;
   std::vector<double> exit_x, exit_h, exit_n;  // x from the opening centre, h = v^2 / 2g
+  std::vector<double> exit_h_sd;               // standard deviation of h per bin, over the exit samples
   FieldResult field;
   std::vector<double> centre_y, centre_vy, centre_ay, centre_n;
   bool stress_on = false;

@@ -85,6 +85,36 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
       });
 }
 
+// The exit samples: every mobile sphere in the opening box now, as (x from the
+// opening's centre, h = v^2 / 2g), written to out in particle order by one
+// count-scan-fill pass over particles [begin, end). Returns how many spheres
+// are in the box; those past out's extent are counted but not written.
+template <class ExecSpace, class MemorySpace>
+int collect_exit_samples(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
+                         const HopperProbe& probe, const Kokkos::View<double* [2], MemorySpace>& out) {
+  auto x = p.x, v = p.v;
+  auto flags = p.flags;
+  const HopperProbe pr = probe;
+  const Kokkos::View<double* [2], MemorySpace> rec = out;
+  const int capacity = static_cast<int>(out.extent(0));
+  int total = 0;
+  Kokkos::parallel_scan(
+      "kdem::collect_exit_samples", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
+      KOKKOS_LAMBDA(const int i, int& offset, const bool final) {
+        if (flags(i) & kFrozen) return;
+        const double rel = x(i, 0) - (pr.xc - pr.half_open);
+        if (!(x(i, 1) >= pr.box_lo_y && x(i, 1) < pr.box_hi_y && rel >= 0 && rel < 2 * pr.half_open)) return;
+        if (final && offset < capacity) {
+          const double vx = v(i, 0), vy = v(i, 1), vz = v(i, 2);
+          rec(offset, 0) = rel - pr.half_open;
+          rec(offset, 1) = (vx * vx + vy * vy + vz * vz) / (2.0 * pr.g);
+        }
+        offset += 1;
+      },
+      total);
+  return total;
+}
+
 // Volume of mobile spheres inside the opening box (centre within the box's
 // width; the part of each sphere inside the box's height exactly), fixed point,
 // over particles [begin, end).

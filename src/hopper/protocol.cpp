@@ -105,21 +105,20 @@ kernels::StressProbe make_stress_probe(const HopperConfig& h) {
   return p;
 }
 
-// Installs the SIGINT/SIGTERM handlers that set g_stop_signal for its lifetime.
+// The SIGINT/SIGTERM handlers that set g_stop_signal, installed by the first
+// run of the process and kept for the rest of it: a signal that lands between
+// two runs (a study's replicas, kdem accuracy's ladder) stays set, so the next
+// run stops at once and the caller sees it (stop_requested), not a default
+// handler that ends the process without a word.
 struct StopSignals {
-  void (*old_int)(int);
-  void (*old_term)(int);
   StopSignals() {
-    g_stop_signal = 0;
-    old_int = std::signal(SIGINT, on_stop_signal);
-    old_term = std::signal(SIGTERM, on_stop_signal);
+    static const bool installed = [] {
+      std::signal(SIGINT, on_stop_signal);
+      std::signal(SIGTERM, on_stop_signal);
+      return true;
+    }();
+    (void)installed;
   }
-  ~StopSignals() {
-    std::signal(SIGINT, old_int);
-    std::signal(SIGTERM, old_term);
-  }
-  StopSignals(const StopSignals&) = delete;
-  StopSignals& operator=(const StopSignals&) = delete;
 };
 
 // One hopper's protocol on one replica of an engine: fill, settle -> drain ->
@@ -146,6 +145,7 @@ class HopperReplica {
                  dt_, est_.contact_time, est_.impact_speed, est_.contact_time / dt_, est_.stable_dt);
     probe_ = make_probe(h, g_);
     acc_.allocate(probe_);
+    allocate_exit_samples(h);
     stress_probe_ = make_stress_probe(h);
     stress_acc_.allocate(stress_probe_);
     settle_cap_ = static_cast<std::int64_t>(std::ceil(h.settle_max_time / dt_));
@@ -360,6 +360,9 @@ class HopperReplica {
   HopperProgress hp_;
   kernels::HopperProbe probe_;
   Acc acc_;
+  using ExitBuf = Kokkos::View<double* [2], MemSpace>;
+  ExitBuf exit_buf_;               // one flow sample's exit spheres (device)
+  ExitBuf::HostMirror exit_host_;  // ... and their host copy
   kernels::StressProbe stress_probe_;
   StressAcc stress_acc_;
   std::int64_t settle_cap_ = 0, fall_steps_ = 0, settle_window_steps_ = 0, clog_steps_ = 0, drain_cap_ = 0;
@@ -456,6 +459,50 @@ class HopperReplica {
                  static_cast<long long>(hp_.n0));
   }
 
+  // Room for one flow sample's spheres in the opening box (x from its centre, h):
+  // four times what a box of a x d x depth holds at any packing of d spheres.
+  void allocate_exit_samples(const HopperConfig& h) {
+    if (h.exit_samples <= 0 || h.field_every <= 0) return;
+    const double per_row = std::ceil(h.opening / h.diameter) + 2,
+                 per_depth = std::ceil(h.depth / h.diameter) + 2;
+    exit_buf_ = ExitBuf(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::exit_samples"),
+                        static_cast<std::size_t>(4 * per_row * per_depth));
+    exit_host_ = Kokkos::create_mirror_view(exit_buf_);
+  }
+
+  // This flow sample's spheres in the opening box, appended to the exit samples
+  // sorted by (x, h), so that the record does not depend on memory order. Once
+  // a sample would pass hopper.exit_samples, it and every later one are dropped
+  // (counted), so the record is the first samples whole.
+  void record_exit_samples(int begin, int end) {
+    const auto& particles = engine_->device_particles();
+    int n = kernels::collect_exit_samples<ExecSpace>(engine_->execution_space(), particles, begin, end,
+                                                     probe_, exit_buf_);
+    if (n > static_cast<int>(exit_buf_.extent(0))) {  // a denser box than allowed for: grow, collect again
+      exit_buf_ = ExitBuf(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::exit_samples"),
+                          static_cast<std::size_t>(n));
+      exit_host_ = Kokkos::create_mirror_view(exit_buf_);
+      n = kernels::collect_exit_samples<ExecSpace>(engine_->execution_space(), particles, begin, end, probe_,
+                                                   exit_buf_);
+    }
+    if (n == 0) return;
+    if (hp_.exit_samples_dropped > 0 || hp_.exit_sample_x.size() + static_cast<std::size_t>(n) >
+                                            static_cast<std::size_t>(scene_.hopper->exit_samples)) {
+      hp_.exit_samples_dropped += n;
+      return;
+    }
+    const auto rows = std::make_pair(0, n);
+    Kokkos::deep_copy(Kokkos::subview(exit_host_, rows, Kokkos::ALL),
+                      Kokkos::subview(exit_buf_, rows, Kokkos::ALL));
+    std::vector<std::pair<double, double>> sample(static_cast<std::size_t>(n));
+    for (int k = 0; k < n; ++k) sample[static_cast<std::size_t>(k)] = {exit_host_(k, 0), exit_host_(k, 1)};
+    std::sort(sample.begin(), sample.end());
+    for (const auto& [ex, eh] : sample) {
+      hp_.exit_sample_x.push_back(ex);
+      hp_.exit_sample_h.push_back(eh);
+    }
+  }
+
   // The flow rate over the steady window so far has a batch-means relative error
   // below flow_rate_rel_err, and the window has lasted flow_rate_min_time.
   bool flow_rate_known() const {
@@ -485,6 +532,7 @@ class HopperReplica {
         kernels::accumulate_flow<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin,
                                             end, probe_, acc_);
         hp_.flow_samples += 1;
+        if (h.exit_samples > 0) record_exit_samples(begin, end);
       }
       if (h.packing_every > 0 && ds % h.packing_every == 0) {
         const long long vol = kernels::opening_volume_fixed<ExecSpace>(
@@ -523,6 +571,8 @@ class HopperReplica {
 };
 
 }  // namespace
+
+bool stop_requested() { return g_stop_signal != 0; }
 
 // Before any sphere is made: the fills' estimated memory against the host's.
 static void check_fill_memory(const std::vector<Scene>& scenes) {

@@ -227,8 +227,15 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.write("/exit/x", r.exit_x);
   f.write("/exit/h", r.exit_h);
   f.write("/exit/count", r.exit_n);
+  f.write("/exit/h_sd", r.exit_h_sd);
+  f.write("/exit/samples_x", hp.exit_sample_x);
+  f.write("/exit/samples_h", hp.exit_sample_h);
+  f.attr("/exit", "samples_dropped", hp.exit_samples_dropped);
+  f.attr("/exit", "samples_max", h.exit_samples);
   f.attr("/exit", "description",
-         std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre"));
+         std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre; samples_x, "
+                     "samples_h: every sphere in the box at every flow sample (h_sd: their standard "
+                     "deviation per bin)"));
   f.group("/field");
   f.attr("/field", "cell", pr.cell);
   f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
@@ -303,6 +310,24 @@ double sample_surface(const kernels::StressProbe& pr, const StressAcc& a) {
   return surface_height(mass, pr.y0, pr.h);
 }
 
+// The standard deviation of h in each exit bin over the exit samples (NaN where
+// a bin has fewer than two), the spread that kdem plot draws as bars.
+std::vector<double> exit_bin_sd(const kernels::HopperProbe& pr, const std::vector<double>& x,
+                                const std::vector<double>& h) {
+  const auto bins = static_cast<std::size_t>(pr.exit_bins);
+  std::vector<double> n(bins, 0.0), sum(bins, 0.0), sum2(bins, 0.0), sd(bins, std::nan(""));
+  for (std::size_t k = 0; k < x.size(); ++k) {
+    const auto b =
+        std::min(bins - 1, static_cast<std::size_t>(std::max(0.0, (x[k] + pr.half_open) / pr.exit_bin)));
+    n[b] += 1;
+    sum[b] += h[k];
+    sum2[b] += h[k] * h[k];
+  }
+  for (std::size_t b = 0; b < bins; ++b)
+    if (n[b] >= 2) sd[b] = std::sqrt(std::max(0.0, (sum2[b] - sum[b] * sum[b] / n[b]) / (n[b] - 1)));
+  return sd;
+}
+
 HopperResults hopper_results(const Scene& scene, const Engine& engine, int replica, const HopperProgress& hp,
                              const kernels::HopperProbe& pr, const kernels::StressProbe& spr,
                              const std::vector<std::vector<std::int64_t>>& acc) {
@@ -320,6 +345,7 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
     r.exit_h.push_back(fixed_mean(acc[kAccExitH][b], acc[kAccExitCount][b]));
     r.exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
   }
+  r.exit_h_sd = exit_bin_sd(pr, hp.exit_sample_x, hp.exit_sample_h);
   r.field = analyse_field(pr, h.opening, acc[kAccFieldCount], acc[kAccFieldVx], acc[kAccFieldVy]);
   centreline(pr, acc, r);
   r.stress_on = h.stress_every > 0;

@@ -249,6 +249,7 @@ void read_hopper_keys(TableReader& r, HopperConfig& h) {
   h.field_cell = r.number("field_cell", h.field_cell);
   h.field_height = r.number("field_height", h.field_height);
   h.exit_bin = r.number("exit_bin", h.exit_bin);
+  h.exit_samples = r.integer("exit_samples", h.exit_samples);
   h.steady_from = r.number("steady_from", h.steady_from);
   h.steady_to = r.number("steady_to", h.steady_to);
   h.steady_after = r.number("steady_after", h.steady_after);
@@ -279,7 +280,10 @@ void check_hopper(TableReader& r, const HopperConfig& h) {
   if (h.stress_slab > h.height)
     r.fail("stress_slab", "must not exceed the height (the slabs span 0 <= y < height)");
   if (!(h.depth >= h.diameter)) r.fail("depth", "must be at least one diameter");
-  if (!(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
+  // A pile (settled without the base, not drained) has no opening: each scene
+  // that drains it checks its own.
+  const bool pile = h.settle_only && !h.settle_base;
+  if (!pile && !(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
     r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
   if (h.fill < 1) r.fail("fill", "must be >= 1");
   if (!(h.drain_stop_fraction >= 0 && h.drain_stop_fraction < 1))
@@ -295,6 +299,7 @@ void check_hopper(TableReader& r, const HopperConfig& h) {
   // 0 switches a diagnostic off (it is then neither computed nor written).
   for (auto [key, v] : {std::pair<const char*, std::int64_t>{"packing_every", h.packing_every},
                         {"field_every", h.field_every},
+                        {"exit_samples", h.exit_samples},
                         {"stress_every", h.stress_every}})
     if (v < 0) r.fail(key, "must be >= 0 (0: off)");
   if (!(h.settle_window >= 0) || !std::isfinite(h.settle_window))

@@ -12,25 +12,47 @@
 #include "kdem/io.hpp"
 #include "kdem/run.hpp"
 #include "kdem/study.hpp"
+#include "study/status.hpp"
 
 namespace fs = std::filesystem;
 
 namespace kdem {
 namespace {
 
-// The documented flow-rate estimate: a 2D Beverloo law W = C (a - d)^(3/2)
-// (depth / 1.2) spheres per tau, C measured on the default hopper (width 48,
-// depth 1.2, a = 14, mu_W = 0.3: W = 26.73 spheres/tau, 26.73 / 13^1.5 = 0.570).
-// Wall friction lowers W (by up to ~30% at mu_W = 0.9 in the quick study): the
-// estimate then undercounts the drain time.
-constexpr double kBeverlooC = 0.570;
+// The flow-rate estimate W = C (a - d)^gamma (depth / 1.2) spheres per tau, with
+// C and gamma the power-law fits of the seed-size study (width 48, depth 1.2,
+// 5 openings, 2 seeds; docs/study.md) at its four wall frictions, interpolated
+// linearly in mu_W and held beyond 0.9. It replaces one Beverloo constant
+// (0.570, calibrated at mu_W = 0.3), which was 2.2x low at mu_W = 0 and 1.4x
+// high at mu_W = 0.9 on that study.
+struct FlowLawPoint {
+  double mu_wall, C, gamma;
+};
+constexpr FlowLawPoint kFlowLaw[] = {
+    {0.0, 0.8174, 1.66}, {0.3, 0.7463, 1.46}, {0.6, 1.064, 1.204}, {0.9, 1.078, 1.125}};
+// Settling: the seed-size piles stopped on the plateau rule after 63 to 98 tau
+// (mean 80) against 1.5 T_ff + 10 tau = 55 planned: the pile comes to rest at
+// about 2.3 T_ff (T_ff = 30.3 tau there), then the plateau window.
+constexpr double kRestAfterFreeFall = 2.3;
 // Relative variance of the counted outflow per sphere (a Fano factor: 1 for
 // Poisson counting): the batch-means error after time T is about
 // sqrt(F / (W T)). Measured at the seed's size (docs/study.md).
 constexpr double kOutflowFano = 0.3;
 
+// The wall friction that sets W: the bulk's (mu_wall); a band at the opening
+// (band_mu) is the open question the hybrid study answers, so it is not assumed.
 double estimated_flow_rate(const HopperConfig& h) {
-  return kBeverlooC * std::pow(std::max(h.opening - h.diameter, 0.5), 1.5) * (h.depth / 1.2);
+  const double mu = std::max(0.0, h.mu_wall);
+  const std::size_t n = sizeof kFlowLaw / sizeof kFlowLaw[0];
+  FlowLawPoint p = kFlowLaw[n - 1];
+  for (std::size_t k = 0; k + 1 < n; ++k)
+    if (mu < kFlowLaw[k + 1].mu_wall) {
+      const double f = (mu - kFlowLaw[k].mu_wall) / (kFlowLaw[k + 1].mu_wall - kFlowLaw[k].mu_wall);
+      p = {mu, kFlowLaw[k].C + f * (kFlowLaw[k + 1].C - kFlowLaw[k].C),
+           kFlowLaw[k].gamma + f * (kFlowLaw[k + 1].gamma - kFlowLaw[k].gamma)};
+      break;
+    }
+  return p.C * std::pow(std::max(h.opening - h.diameter, 0.5), p.gamma) * (h.depth / 1.2);
 }
 
 struct Estimate {
@@ -39,21 +61,22 @@ struct Estimate {
   std::string settle_rule, drain_rule;
 };
 
-// Settling: the free-fall floor T_ff = sqrt(2 (H - 1.5 d) / g), then about half as
-// long again until the pile comes to rest; with settle_window the plateau is
-// seen that much later. A threshold below 1e-4 per sphere is never reached with
+// Settling: the free-fall floor T_ff = sqrt(2 (H - 1.5 d) / g), then until the
+// pile comes to rest at kRestAfterFreeFall T_ff; with settle_window the plateau
+// is seen that much later. A threshold below 1e-4 per sphere is never reached with
 // this contact law, so the settle cap is taken.
 void estimate_settle(const Scene& s, double g, double mobile, double base, Estimate& e) {
   const HopperConfig& h = *s.hopper;
   const double t_ff = std::sqrt(2.0 * std::max(0.0, h.height - 1.5 * h.diameter) / g);
   double t = h.settle_max_time;
   e.settle_rule = "time_cap";
+  const double rest = kRestAfterFreeFall * t_ff;
   if (h.settle_ke >= 1e-4) {
-    t = 1.5 * t_ff;
+    t = rest;
     e.settle_rule = "threshold";
   }
-  if (h.settle_window > 0 && 1.5 * t_ff + h.settle_window < t) {
-    t = 1.5 * t_ff + h.settle_window;
+  if (h.settle_window > 0 && rest + h.settle_window < t) {
+    t = rest + h.settle_window;
     e.settle_rule = "plateau";
   }
   e.settle_time = std::min(t, h.settle_max_time);
@@ -134,33 +157,51 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   const double rate = cal.particle_steps_per_second;
   const double g = std::fabs(first.gravity[1]) > 0 ? std::fabs(first.gravity[1]) : 1.0;
   nlohmann::json j, rows = nlohmann::json::array();
-  double total_ps = 0;
-  auto add_row = [&](const std::string& name, const std::string& kind, const Estimate& e) {
+  double left_ps = 0, all_ps = 0;
+  int replicas_done = 0, piles_done = 0;
+  // Each row also says what it runs (its settings and scene overrides, as replica.json records them).
+  auto add_row = [&](const std::string& name, const std::string& kind, const Estimate& e, bool done,
+                     const std::vector<std::pair<std::string, std::string>>& settings,
+                     const std::vector<std::string>& overrides) {
+    nlohmann::json set = nlohmann::json::object();
+    for (const auto& [k, v] : settings) set[k] = v;
     const double ps = e.settle_particle_steps + e.drain_particle_steps;
-    total_ps += ps;
+    all_ps += ps;
+    if (!done) left_ps += ps;
     rows.push_back({{"name", name},
                     {"kind", kind},
+                    {"done", done},
                     {"settle_time", e.settle_time},
                     {"settle_rule", e.settle_rule},
                     {"drain_time", e.drain_time},
                     {"drain_rule", e.drain_rule},
                     {"particle_steps", ps},
-                    {"wall_seconds", rate > 0 ? ps / rate : 0.0}});
+                    {"wall_seconds", rate > 0 ? ps / rate : 0.0},
+                    {"settings", set},
+                    {"overrides", overrides}});
   };
   for (const StudyPile& p : st.piles) {
     const Counts c = replica_counts(p.scene, kept);
     Estimate e;
     estimate_settle(p.scene, g, c.mobile, 0.0, e);
-    add_row(p.name, "pile", e);
+    const bool done = detail::pile_done_or_adoptable(st, p);
+    piles_done += done;
+    std::vector<std::pair<std::string, std::string>> settings;
+    for (const auto& kv : st.replicas[static_cast<std::size_t>(p.members.front())].settings)
+      if (kv.first != "hopper.opening") settings.push_back(kv);
+    add_row(p.name, "pile", e, done, settings, p.overrides);
   }
   for (const StudyReplica& r : st.replicas) {
     const Counts c = replica_counts(r.scene, kept);
     Estimate e;
     if (r.pile < 0) estimate_settle(r.scene, g, c.mobile, c.base, e);
     estimate_drain(r.scene, c.mobile, c.base, e);
-    add_row(r.name, "replica", e);
+    const bool done = detail::replica_done_or_adoptable(st, r);
+    replicas_done += done;
+    add_row(r.name, "replica", e, done, r.settings, r.overrides);
   }
   j["replicas"] = st.replicas.size();
+  j["base_text"] = first.text;
   j["piles"] = st.piles.size();
   j["share_settle"] = st.share_settle;
   j["backend"] = info.backend;
@@ -171,14 +212,25 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
                       {"steps", cal.steps},
                       {"seconds", cal.seconds},
                       {"particle_steps_per_second", rate}};
-  j["model"] = {{"beverloo_C", kBeverlooC}, {"outflow_fano", kOutflowFano}};
+  nlohmann::json law = nlohmann::json::array();
+  for (const FlowLawPoint& p : kFlowLaw)
+    law.push_back({{"mu_wall", p.mu_wall}, {"C", p.C}, {"gamma", p.gamma}});
+  j["model"] = {
+      {"flow_law", law}, {"rest_after_free_fall", kRestAfterFreeFall}, {"outflow_fano", kOutflowFano}};
   j["rows"] = rows;
-  j["particle_steps"] = total_ps;
-  j["wall_seconds"] = rate > 0 ? total_ps / rate : 0.0;
+  j["replicas_done"] = replicas_done;
+  j["piles_done"] = piles_done;
+  // What is left to run (rows not done), and the whole study as if nothing were.
+  j["particle_steps"] = left_ps;
+  j["wall_seconds"] = rate > 0 ? left_ps / rate : 0.0;
+  j["particle_steps_all"] = all_ps;
+  j["wall_seconds_all"] = rate > 0 ? all_ps / rate : 0.0;
   if (print) {
     std::printf("plan for study %s: %zu replicas, %zu shared piles%s\n", st.name.c_str(), st.replicas.size(),
                 st.piles.size(),
                 st.share_settle ? "" : " (share_settle = false: every replica settles its own)");
+    std::printf("already done in %s: %d of %zu replicas, %d of %zu piles\n", st.out_dir.c_str(),
+                replicas_done, st.replicas.size(), piles_done, st.piles.size());
     std::printf("calibration: %d particles, %lld steps in %.3g s: %.3g particle-steps/s (%s, %d thread(s))\n",
                 cal.particles, static_cast<long long>(cal.steps), cal.seconds, rate, info.backend.c_str(),
                 info.threads);
@@ -186,12 +238,15 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
                 "rule", "part-steps", "wall [h]");
     for (const auto& r : rows)
       std::printf("%-44s %-8s %9.1f %-10s %9.1f %-16s %11.3g %10.3f\n", r["name"].get<std::string>().c_str(),
-                  r["kind"].get<std::string>().c_str(), r["settle_time"].get<double>(),
-                  r["settle_rule"].get<std::string>().c_str(), r["drain_time"].get<double>(),
-                  r["drain_rule"].get<std::string>().c_str(), r["particle_steps"].get<double>(),
-                  r["wall_seconds"].get<double>() / 3600.0);
-    std::printf("total: %.3g particle-steps, %.2f h on this build (estimate: docs/study.md, \"Cost plan\")\n",
-                total_ps, j["wall_seconds"].get<double>() / 3600.0);
+                  r["done"].get<bool>() ? "done" : r["kind"].get<std::string>().c_str(),
+                  r["settle_time"].get<double>(), r["settle_rule"].get<std::string>().c_str(),
+                  r["drain_time"].get<double>(), r["drain_rule"].get<std::string>().c_str(),
+                  r["particle_steps"].get<double>(), r["wall_seconds"].get<double>() / 3600.0);
+    std::printf(
+        "to run: %.3g particle-steps, %.2f h on this build (the whole study: %.3g, %.2f h; "
+        "estimate: docs/study.md, \"Cost plan\")\n",
+        left_ps, j["wall_seconds"].get<double>() / 3600.0, all_ps,
+        j["wall_seconds_all"].get<double>() / 3600.0);
   }
   return j;
 }

@@ -28,6 +28,7 @@
 #include "kdem/io.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scripts.hpp"
+#include "study/status.hpp"
 #include "study/study_names.hpp"
 
 namespace fs = std::filesystem;
@@ -37,13 +38,6 @@ namespace kdem {
 using namespace detail;  // src/study/study_names.hpp
 
 namespace {
-
-std::string read_text_file(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 nlohmann::json replica_record(const StudyReplica& rep, const std::string& status, const std::string& error) {
   nlohmann::json j;
@@ -56,46 +50,11 @@ nlohmann::json replica_record(const StudyReplica& rep, const std::string& status
   j["overrides"] = rep.overrides;
   j["base_text"] = rep.scene.text;
   if (!error.empty()) j["error"] = error;
+  // Checked once here, so that a later start compares the stamp instead of
+  // reading every finished run.h5 again.
+  const fs::path run = fs::path(rep.scene.output.dir) / "run.h5";
+  if (status == "done" && h5::check_seal(run.string()).ok) j["run_h5"] = output_stamp(run);
   return j;
-}
-
-// "done" when replica.json says so for exactly these overrides and the same
-// base scene text (an edited base file runs its replicas again).
-bool replica_finished(const StudyReplica& rep) {
-  const fs::path file = fs::path(rep.scene.output.dir) / "replica.json";
-  if (!fs::exists(file)) return false;
-  try {
-    std::ifstream in(file);
-    const nlohmann::json j = nlohmann::json::parse(in);
-    return j.at("status") == "done" && j.at("overrides") == nlohmann::json(rep.overrides) &&
-           j.value("base_text", std::string()) == rep.scene.text &&
-           fs::exists(fs::path(rep.scene.output.dir) / "summary.json") &&
-           h5::check_seal((fs::path(rep.scene.output.dir) / "run.h5").string()).ok;
-  } catch (const std::exception&) {
-    return false;
-  }
-}
-
-// What pile.json records: settled (status "done", with settled.h5 there).
-bool pile_recorded_done(const StudyPile& pile) {
-  const fs::path dir = pile.scene.output.dir;
-  try {
-    std::ifstream in(dir / "pile.json");
-    if (!in) return false;
-    const nlohmann::json j = nlohmann::json::parse(in);
-    return j.at("status") == "done" && fs::exists(dir / "settled.h5");
-  } catch (const std::exception&) {
-    return false;
-  }
-}
-
-// A pile is done when pile.json says so and its settled.h5 agrees with the
-// pile's scene on every key a pile depends on (pile_mismatch): editing the
-// study's drain or measurement keys keeps the piles; editing the base scene's
-// geometry, contact law or settle rule settles them again.
-bool pile_finished(const StudyPile& pile) {
-  return pile_recorded_done(pile) &&
-         pile_mismatch(pile.scene, (fs::path(pile.scene.output.dir) / "settled.h5").string()).empty();
 }
 
 // Piles settled with keys the study no longer has (an edited base scene) settle
@@ -234,6 +193,8 @@ class UnitRunner {
   UnitRunner(const Study& st, const Job& job) : st_(st), job_(job) {}
 
   UnitOutcome run(const StudyUnit& u) {
+    // A stop signal between two units (the handlers stay for the process): run no more.
+    if (stop_requested()) return {nlohmann::json{{"kind", u.kind}, {"stopped", true}}.dump(), true};
     const auto t0 = std::chrono::steady_clock::now();
     nlohmann::json report = {{"kind", u.kind}, {"alone", 0}, {"failed", 0}};
     int code = 0;
@@ -241,9 +202,12 @@ class UnitRunner {
       code = settle_pile(st_.piles[static_cast<std::size_t>(u.pile)]);
     } else {
       std::vector<const StudyReplica*> ready;
+      std::map<int, bool> pile_ok;  // each pile's settled.h5 checked once, not once per member
       for (const int r : u.replicas) {
         const StudyReplica& rep = st_.replicas[static_cast<std::size_t>(r)];
-        if (rep.pile >= 0 && !pile_finished(st_.piles[static_cast<std::size_t>(rep.pile)]))
+        if (rep.pile >= 0 && !pile_ok.count(rep.pile))
+          pile_ok[rep.pile] = pile_finished(st_.piles[static_cast<std::size_t>(rep.pile)]);
+        if (rep.pile >= 0 && !pile_ok[rep.pile])
           record(rep,
                  "its pile " + st_.piles[static_cast<std::size_t>(rep.pile)].name +
                      " failed (see its pile.json)",
@@ -586,28 +550,13 @@ std::vector<char> shard_replicas(const Study& st, const StudyRunOptions& opt) {
   return in;
 }
 
-// The status a replica's record gives it: "done", "failed" or "" (no record, or
-// one for other overrides or another base scene).
-std::string recorded_status(const StudyReplica& rep) {
-  try {
-    const nlohmann::json j =
-        nlohmann::json::parse(read_text_file(fs::path(rep.scene.output.dir) / "replica.json"));
-    if (j.at("overrides") != nlohmann::json(rep.overrides) ||
-        j.value("base_text", std::string()) != rep.scene.text)
-      return "";
-    if (j.at("status") == "done") return replica_finished(rep) ? "done" : "";
-    return j.at("status").get<std::string>();
-  } catch (const std::exception&) {
-    return "";
-  }
-}
-
 // `kdem study --analyse`: the analysis of a study whose shards have all ended.
 int analyse_only(const Study& st, const Job& job) {
   if (job.rank() != 0) return 0;
   std::error_code dir_ec;
   fs::create_directories(st.out_dir, dir_ec);
   const auto locks = lock_study_dir(st, {}, job);
+  adopt_indexed_folders(st, std::vector<char>(st.replicas.size(), 1));
   std::vector<std::string> missing;
   for (const StudyReplica& rep : st.replicas)
     if (recorded_status(rep).empty()) missing.push_back(rep.name);
@@ -643,6 +592,7 @@ std::string prepare_study_run(const Study& st, const Job& job, const StudyRunOpt
   if (ec) throw InputError("output.dir '" + st.out_dir + "' cannot be created: " + ec.message());
   locks = lock_study_dir(st, opt, job);
   const std::vector<char> in_shard = shard_replicas(st, opt);
+  adopt_indexed_folders(st, in_shard);
   std::vector<char> pile_in(st.piles.size(), 0);
   for (const auto& rep : st.replicas)
     if (rep.pile >= 0 && in_shard[static_cast<std::size_t>(rep.index)])
@@ -671,9 +621,10 @@ std::string prepare_study_run(const Study& st, const Job& job, const StudyRunOpt
   if (!todo.empty())
     std::fprintf(
         stderr,
-        "[study] plan: %.3g particle-steps, %.2f h on this build for all %zu replicas (kdem study --plan)\n",
+        "[study] plan: %.3g particle-steps, %.2f h on this build for what is left of the study (%d of %zu "
+        "replicas and %d of %zu piles done; kdem study --plan)\n",
         plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
-        st.replicas.size());
+        plan["replicas_done"].get<int>(), st.replicas.size(), plan["piles_done"].get<int>(), st.piles.size());
   to_run = todo.size();
   const StudyWork work = plan_units(st, todo, job.size() - (job.root_works() ? 0 : 1));
   nlohmann::json units = nlohmann::json::array();

@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <cstdlib>
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace kdem::detail {
 
@@ -38,6 +40,27 @@ inline std::string folder_safe(std::string s) {
 inline std::string unquote(const std::string& literal) {
   if (literal.size() >= 2 && literal.front() == '"') return literal.substr(1, literal.size() - 2);
   return literal;
+}
+
+// A replica's or pile's folder name: its axis settings in key order,
+// "<short key><value>" joined by '_' (mu_wall0.3_opening14.0_seed2); `none` when
+// it has no settings. No index: adding values to an axis leaves every existing
+// name as it was, so a grown study finds its finished runs where they are.
+inline std::string settings_folder_name(const std::vector<std::pair<std::string, std::string>>& settings,
+                                        const char* none) {
+  std::string name;
+  for (const auto& [key, value] : settings)
+    name += (name.empty() ? "" : "_") + short_name(key) + folder_safe(unquote(value));
+  return name.empty() ? none : name;
+}
+
+// Study folders named before the names lost their index: "r0012_<name>" for a
+// replica, "p0003_<name>" for a pile. Returns <name>, or "" for any other name.
+inline std::string unindexed_name(const std::string& folder, char prefix) {
+  if (folder.size() < 7 || folder[0] != prefix || folder[5] != '_') return "";
+  for (int k = 1; k < 5; ++k)
+    if (!std::isdigit(static_cast<unsigned char>(folder[static_cast<std::size_t>(k)]))) return "";
+  return folder.substr(6);
 }
 
 }  // namespace kdem::detail

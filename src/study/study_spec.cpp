@@ -78,8 +78,6 @@ void collect_axes(const toml::table& table, const std::string& prefix, const std
       axis.values.push_back(toml_literal(v, "sweep." + key, file));
     }
     if (axis.values.empty()) throw InputError(file + ": sweep." + key + " has no values");
-    std::set<std::string> seen(axis.values.begin(), axis.values.end());
-    if (seen.size() != axis.values.size()) throw InputError(file + ": sweep." + key + " repeats a value");
     out.push_back(axis);
   }
 }
@@ -113,11 +111,10 @@ void share_piles(Study& st) {
     auto [it, fresh] = by_key.emplace(key, static_cast<int>(st.piles.size()));
     if (fresh) {
       StudyPile pile;
-      char idx[16];
-      std::snprintf(idx, sizeof idx, "p%04zu", st.piles.size());
-      pile.name = idx;
-      for (const auto& [k, v] : rep.settings)
-        if (k != kOpeningKey) pile.name += "_" + short_name(k) + folder_safe(unquote(v));
+      std::vector<std::pair<std::string, std::string>> settings;
+      for (const auto& kv : rep.settings)
+        if (kv.first != kOpeningKey) settings.push_back(kv);
+      pile.name = settings_folder_name(settings, "pile");
       pile.overrides = overrides;
       pile.overrides.push_back("hopper.settle_base=false");
       pile.overrides.push_back("hopper.settle_only=true");
@@ -145,8 +142,12 @@ std::int64_t read_study_section(const toml::table& root, const std::string& sour
   detail::TableReader sr(root["study"].as_table(), "study", source);
   st.name = sr.string("name", fs::path(source).stem().string());
   const std::string base = sr.string("base", "");
-  const std::int64_t seeds = sr.integer("seeds", 0);
-  if (seeds < 0) sr.fail("seeds", "must be >= 0 (0: the base scene's run.seed, or a [sweep.run] seed axis)");
+  // Left out (-1): the base scene's run.seed, or a [sweep.run] seed axis; 0
+  // given: no seed axis of its own, which finish_axes accepts only beside a
+  // [sweep.run] seed axis (else it would silently drop the seeds).
+  const std::int64_t seeds = sr.has("seeds") ? sr.integer("seeds", 0) : -1;
+  if (sr.has("seeds") && seeds < 0)
+    sr.fail("seeds", "must be >= 1 (the seeds 1..seeds), or 0 beside a [sweep.run] seed axis");
   // Found by fuzzing: 10^12 seeds made the seed axis before the replica limit was checked.
   if (seeds > static_cast<std::int64_t>(kMaxReplicas))
     sr.fail("seeds", "must be at most " + std::to_string(kMaxReplicas) + " (the replica limit)");
@@ -157,6 +158,7 @@ std::int64_t read_study_section(const toml::table& root, const std::string& sour
   st.batch_size = static_cast<int>(batch_size);
   st.batch_memory_mb = sr.integer("batch_memory_mb", st.batch_memory_mb);
   st.share_settle = sr.boolean("share_settle", st.share_settle);
+  st.zip = sr.strings("zip");
   if (st.batch_memory_mb <= 0) sr.fail("batch_memory_mb", "must be > 0 (MiB of device memory per batch)");
   sr.finish();
   if (!base.empty()) {
@@ -179,6 +181,10 @@ void finish_axes(Study& st, std::int64_t seeds, const std::string& source) {
   detail::TableReader sr(nullptr, "study", source);
   const bool has_seed_axis =
       std::any_of(st.axes.begin(), st.axes.end(), [](const StudyAxis& a) { return a.key == kSeedKey; });
+  if (seeds == 0 && !has_seed_axis)
+    sr.fail("seeds",
+            "= 0 gives no seeds: give study.seeds >= 1 (the seeds 1..seeds), a [sweep.run] seed "
+            "axis, or leave study.seeds out to run the base scene's run.seed");
   if (seeds > 0) {
     if (has_seed_axis) sr.fail("seeds", "and a [sweep.run] seed axis are alternatives: give one");
     StudyAxis axis{kSeedKey, {}};
@@ -199,11 +205,55 @@ void finish_axes(Study& st, std::int64_t seeds, const std::string& source) {
   }
 }
 
-// The Cartesian product of the axes (the last axis fastest), each replica's
-// scene parsed and checked.
+// The sweep's dimensions, in the order of their first axis: every axis alone,
+// except the axes named in study.zip, which make one dimension together (their
+// k-th values are one point). A dimension may not repeat a point.
+std::vector<std::vector<std::size_t>> sweep_dimensions(const Study& st) {
+  detail::TableReader sr(nullptr, "study", st.source);
+  std::vector<std::size_t> zipped;
+  for (const std::string& key : st.zip) {
+    auto it = std::find_if(st.axes.begin(), st.axes.end(), [&](const StudyAxis& a) { return a.key == key; });
+    if (it == st.axes.end()) sr.fail("zip", "names '" + key + "', which is not a sweep axis");
+    const auto k = static_cast<std::size_t>(it - st.axes.begin());
+    if (std::find(zipped.begin(), zipped.end(), k) != zipped.end())
+      sr.fail("zip", "names '" + key + "' twice");
+    if (!zipped.empty() && it->values.size() != st.axes[zipped.front()].values.size())
+      sr.fail("zip", "axes must have as many values each: " + st.zip.front() + " has " +
+                         std::to_string(st.axes[zipped.front()].values.size()) + ", " + key + " has " +
+                         std::to_string(it->values.size()));
+    zipped.push_back(k);
+  }
+  if (zipped.size() == 1) sr.fail("zip", "needs at least two axes to step together");
+  std::sort(zipped.begin(), zipped.end());
+  std::vector<std::vector<std::size_t>> dims;
+  for (std::size_t k = 0; k < st.axes.size(); ++k) {
+    const bool in_zip = std::find(zipped.begin(), zipped.end(), k) != zipped.end();
+    if (!in_zip)
+      dims.push_back({k});
+    else if (k == zipped.front())
+      dims.push_back(zipped);
+  }
+  for (const auto& dim : dims) {
+    std::set<std::string> seen;
+    for (std::size_t v = 0; v < st.axes[dim.front()].values.size(); ++v) {
+      std::string point;
+      for (const std::size_t k : dim) point += st.axes[k].values[v] + "\n";
+      if (seen.insert(point).second) continue;
+      if (dim.size() == 1)
+        throw InputError(st.source + ": sweep." + st.axes[dim.front()].key + " repeats a value");
+      sr.fail("zip",
+              "repeats a point: value " + std::to_string(v + 1) + " of every zipped axis is as before");
+    }
+  }
+  return dims;
+}
+
+// The Cartesian product of the sweep's dimensions (the last fastest), each
+// replica's scene parsed and checked.
 void expand_replicas(Study& st) {
+  const std::vector<std::vector<std::size_t>> dims = sweep_dimensions(st);
   double total_d = 1;  // in double: the product of many axes would wrap a size_t
-  for (const auto& a : st.axes) total_d *= static_cast<double>(a.values.size());
+  for (const auto& d : dims) total_d *= static_cast<double>(st.axes[d.front()].values.size());
   if (total_d > static_cast<double>(kMaxReplicas))
     throw InputError(st.source + ": the sweep expands to " + format_g(total_d, 6) + " replicas (limit " +
                      std::to_string(kMaxReplicas) + ")");
@@ -213,20 +263,18 @@ void expand_replicas(Study& st) {
     rep.index = static_cast<int>(r);
     std::size_t rest = r;
     std::vector<std::size_t> pick(st.axes.size());
-    for (std::size_t k = st.axes.size(); k-- > 0;) {
-      pick[k] = rest % st.axes[k].values.size();
-      rest /= st.axes[k].values.size();
+    for (std::size_t d = dims.size(); d-- > 0;) {
+      const std::size_t n = st.axes[dims[d].front()].values.size();
+      for (const std::size_t k : dims[d]) pick[k] = rest % n;
+      rest /= n;
     }
-    char idx[24];
-    std::snprintf(idx, sizeof idx, "r%04zu", r);
-    rep.name = idx;
     rep.overrides = st.base_overrides;
     for (std::size_t k = 0; k < st.axes.size(); ++k) {
       const std::string& value = st.axes[k].values[pick[k]];
       rep.settings.emplace_back(st.axes[k].key, value);
       rep.overrides.push_back(st.axes[k].key + "=" + value);
-      rep.name += "_" + short_name(st.axes[k].key) + folder_safe(unquote(value));
     }
+    rep.name = settings_folder_name(rep.settings, "base");
     rep.overrides.push_back("output.dir=" +
                             toml_string((fs::path(st.out_dir) / "replicas" / rep.name).string()));
     try {
@@ -240,6 +288,25 @@ void expand_replicas(Study& st) {
       throw InputError(st.source + ": the base scene must be a [hopper] scene (kdem study sweeps hoppers)");
     st.replicas.push_back(std::move(rep));
   }
+}
+
+// Folder names are the settings made safe for a file system, so two values can
+// meet in one name ("a b" and "a_b"): refused, naming both.
+void check_unique_names(const Study& st) {
+  std::map<std::string, std::string> seen;
+  auto check = [&](const std::string& name, const std::string& what) {
+    auto [it, fresh] = seen.emplace(name, what);
+    if (!fresh)
+      throw InputError(st.source + ": " + it->second + " and " + what + " both get the folder name '" + name +
+                       "' (sweep values that differ only in characters other than letters, digits, '.', "
+                       "'-' and '_'): give the axis values that differ in those characters");
+  };
+  for (const StudyReplica& rep : st.replicas) {
+    std::string what = "replica";
+    for (const auto& [k, v] : rep.settings) what += " " + k + "=" + v;
+    check("replicas/" + rep.name, what);
+  }
+  for (const StudyPile& pile : st.piles) check("piles/" + pile.name, "pile " + pile.name);
 }
 
 }  // namespace
@@ -274,6 +341,7 @@ Study load_study_text(const std::string& text, const std::string& source, const 
 
   expand_replicas(st);
   if (st.share_settle) share_piles(st);
+  check_unique_names(st);
   return st;
 }
 
