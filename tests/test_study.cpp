@@ -282,6 +282,11 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
   const json pj = json::parse(read_text(dir / "S" / "plan.json"));
   ASSERT_EQ(pj["rows"].size(), 8u);
   EXPECT_GT(pj["calibration"]["particle_steps_per_second"].get<double>(), 0.0);
+  // The fastest of 3 repeats of at least 0.25 s each (a 0.02 s calibration was
+  // 200x off beside another job).
+  EXPECT_EQ(pj["calibration"]["repeat_rates"].size(), 3u);
+  EXPECT_GE(pj["calibration"]["seconds"].get<double>(), 0.25);
+  EXPECT_GT(pj["machine"]["cores"].get<int>(), 0);
   EXPECT_GT(pj["wall_seconds"].get<double>(), 0.0);
   EXPECT_FALSE(fs::exists(dir / "S" / "replicas")) << "--plan runs nothing";
 
@@ -334,6 +339,24 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
       const json rj = json::parse(read_text(dir / st.replicas[m].scene.output.dir / "replica.json"));
       EXPECT_EQ(rj["status"], "done") << "drained the new pile";
     }
+}
+
+// --plan beside a busy job (two busy loops on the cores): it says the machine
+// looks loaded, and still calibrates on repeats of at least 0.25 s.
+TEST(StudyPlan, ABusyMachineIsSaidAndTheCalibrationStillRepeats) {
+  const fs::path dir = study_dir();
+  const CommandResult r = run_command(
+      "sh -c 'while :; do :; done' & b1=$!; sh -c 'while :; do :; done' & b2=$!; sleep 0.5; "
+      "OMP_NUM_THREADS=2 '" KDEM_BINARY "' study study.toml --plan; code=$?; kill $b1 $b2; exit $code",
+      dir);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_NE(r.output.find("warning: the machine looks loaded ("), std::string::npos) << r.output;
+  const json pj = json::parse(read_text(dir / "S" / "plan.json"));
+  EXPECT_TRUE(pj["machine"]["loaded"].get<bool>()) << pj["machine"].dump();
+  EXPECT_GE(pj["machine"]["others_running"].get<int>(), 1) << pj["machine"].dump();
+  EXPECT_EQ(pj["calibration"]["repeat_rates"].size(), 3u);
+  EXPECT_GE(pj["calibration"]["seconds"].get<double>(), 0.25);
+  EXPECT_GT(pj["calibration"]["particle_steps_per_second"].get<double>(), 0.0);
 }
 
 // A study that grows: openings added to a finished study run only the new

@@ -77,12 +77,17 @@ bool stop_requested();
 // slightly touching) above the base with the settle walls, `steps` timed steps
 // after a short warm-up (docs/study.md, "Cost plan").
 struct HopperCalibration {
-  int particles = 0;  // mobile + base
-  std::int64_t steps = 0;
-  double seconds = 0;
-  double particle_steps_per_second = 0;
+  int particles = 0;                     // mobile + base
+  std::int64_t steps = 0;                // of the fastest repeat
+  double seconds = 0;                    // ... and its time
+  double particle_steps_per_second = 0;  // the fastest repeat's
+  std::vector<double> repeat_rates;      // every repeat's
 };
-HopperCalibration calibrate_hopper(const Scene& scene, int particles, int steps);
+// After 20 steps of warm-up, `steps` steps that size the repeats (each at least
+// min_seconds long), then `repeats` repeats; the fastest is kept (repeats 0:
+// the `steps` alone).
+HopperCalibration calibrate_hopper(const Scene& scene, int particles, int steps, int repeats = 0,
+                                   double min_seconds = 0.0);
 
 // The scene of the run whose checkpoint is in out_dir (its text, path and
 // overrides are stored in the checkpoint), with output.dir = out_dir.

@@ -670,7 +670,8 @@ int run_hopper(const Scene& scene_in, bool resume) {
   return 0;
 }
 
-HopperCalibration calibrate_hopper(const Scene& scene_in, int mobile, int steps) {
+HopperCalibration calibrate_hopper(const Scene& scene_in, int mobile, int steps, int repeats,
+                                   double min_seconds) {
   Scene scene = scene_in;
   double g = 0;
   apply_timestep_policy(scene, HopperReplica::hopper_timestep_estimate(scene, g));
@@ -693,12 +694,38 @@ HopperCalibration calibrate_hopper(const Scene& scene_in, int mobile, int steps)
   for (int k = 0; k < 20; ++k) engine.step();
   HopperCalibration c;
   c.particles = engine.total_particles();
-  c.steps = steps;
-  const auto start = std::chrono::steady_clock::now();
-  for (int k = 0; k < steps; ++k) engine.step();
-  engine.check();
-  c.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  c.particle_steps_per_second = c.seconds > 0 ? static_cast<double>(c.particles) * steps / c.seconds : 0.0;
+  // Only repeats of at least min_seconds count, so that a timer tick, a page
+  // fault or a moment when another job yields cannot set the rate: a shorter one
+  // sizes the next and is dropped. The fastest counted repeat is kept (another
+  // job on the cores only ever slows a repeat). repeats 0: `steps` once.
+  std::int64_t chunk = steps;
+  double last_rate = 0, last_sec = 0;
+  for (int attempt = 0; attempt < repeats + 6; ++attempt) {
+    const auto start = std::chrono::steady_clock::now();
+    for (std::int64_t k = 0; k < chunk; ++k) engine.step();
+    engine.check();
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    last_rate = sec > 0 ? static_cast<double>(c.particles) * static_cast<double>(chunk) / sec : 0.0;
+    last_sec = sec;
+    if (repeats == 0 || sec >= min_seconds) {
+      c.repeat_rates.push_back(last_rate);
+      if (last_rate > c.particle_steps_per_second) {
+        c.particle_steps_per_second = last_rate;
+        c.steps = chunk;
+        c.seconds = sec;
+      }
+      if (static_cast<int>(c.repeat_rates.size()) >= std::max(1, repeats)) break;
+    } else if (sec > 0) {
+      chunk = std::min<std::int64_t>(200000,
+                                     static_cast<std::int64_t>(std::ceil(1.2 * chunk * min_seconds / sec)));
+    }
+  }
+  if (c.repeat_rates.empty()) {  // every try too short (a cap of 200000 steps): the last one
+    c.repeat_rates.push_back(last_rate);
+    c.particle_steps_per_second = last_rate;
+    c.steps = chunk;
+    c.seconds = last_sec;
+  }
   return c;
 }
 

@@ -1,9 +1,14 @@
 // `kdem study --plan`: what a study will cost on this build before it runs
 // (docs/study.md, "Cost plan").
+#include <sched.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -107,6 +112,51 @@ void estimate_drain(const Scene& s, double n0, double base, Estimate& e) {
   e.drain_particle_steps = (0.5 * (n0 + left) + base) * std::ceil(e.drain_time / s.run.dt);
 }
 
+// The calibration: 300 steps to size the repeats, then the fastest of 3 repeats
+// of at least 0.25 s each (a 556-sphere hopper took 0.02 s for 300 steps, which
+// one other job on the cores made 200x slower).
+constexpr int kCalibrationRepeats = 3;
+constexpr double kCalibrationSeconds = 0.25;
+
+// Whether other work shares the cores while the plan calibrates: the processes
+// runnable now besides this one's (/proc/loadavg, /proc/self/task), the 1-minute
+// load average, the cores this process may use, and its threads.
+struct MachineLoad {
+  double load1 = -1;
+  int others_running = -1, cores = 0, threads = 0;
+  bool loaded = false, oversubscribed = false;
+};
+MachineLoad machine_load(int threads) {
+  MachineLoad m;
+  m.threads = threads;
+  cpu_set_t set;
+  m.cores = sched_getaffinity(0, sizeof set, &set) == 0 ? CPU_COUNT(&set) : 0;
+  std::ifstream in("/proc/loadavg");  // "0.50 0.40 0.30 3/120 12345": runnable/total 4th
+  std::string running;
+  double l1 = 0, l5 = 0, l15 = 0;
+  if (in >> l1 >> l5 >> l15 >> running) {
+    m.load1 = l1;
+    int own = 0;  // this process's threads that are running now (the reader among them)
+    std::error_code ec;
+    for (const auto& e : fs::directory_iterator("/proc/self/task", ec)) {
+      std::ifstream st(e.path() / "stat");
+      std::string text((std::istreambuf_iterator<char>(st)), std::istreambuf_iterator<char>());
+      const auto close = text.rfind(')');
+      if (close != std::string::npos && close + 2 < text.size() && text[close + 2] == 'R') ++own;
+    }
+    m.others_running = std::max(0, std::atoi(running.c_str()) - own);
+  }
+  m.oversubscribed = m.cores > 0 && threads > m.cores;
+  m.loaded = m.cores > 0 && m.others_running >= std::max(1, m.cores / 2);  // the load average lags a minute
+  return m;
+}
+
+// The larger load of two looks (before and after the calibration), so that a
+// job that starts or stops meanwhile is seen.
+MachineLoad worse(const MachineLoad& a, const MachineLoad& b) {
+  return a.others_running >= b.others_running ? a : b;
+}
+
 // Spheres kept by the fill (computed exactly, cached per fill) and base spheres.
 struct Counts {
   double mobile = 0, base = 0;
@@ -152,8 +202,11 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   std::map<std::string, double> kept;
   const Scene& first = st.replicas.front().scene;
   const Counts c0 = replica_counts(first, kept);
-  const HopperCalibration cal = calibrate_hopper(first, static_cast<int>(c0.mobile), 300);
   const RuntimeInfo info = runtime_info();
+  const MachineLoad before = machine_load(info.threads);  // before the calibration's own threads run
+  const HopperCalibration cal =
+      calibrate_hopper(first, static_cast<int>(c0.mobile), 300, kCalibrationRepeats, kCalibrationSeconds);
+  const MachineLoad load = worse(before, machine_load(info.threads));
   const double rate = cal.particle_steps_per_second;
   const double g = std::fabs(first.gravity[1]) > 0 ? std::fabs(first.gravity[1]) : 1.0;
   nlohmann::json j, rows = nlohmann::json::array();
@@ -211,7 +264,14 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
   j["calibration"] = {{"particles", cal.particles},
                       {"steps", cal.steps},
                       {"seconds", cal.seconds},
-                      {"particle_steps_per_second", rate}};
+                      {"particle_steps_per_second", rate},
+                      {"repeat_rates", cal.repeat_rates}};
+  j["machine"] = {{"cores", load.cores},
+                  {"threads", load.threads},
+                  {"others_running", load.others_running},
+                  {"load_average_1min", load.load1},
+                  {"loaded", load.loaded},
+                  {"oversubscribed", load.oversubscribed}};
   nlohmann::json law = nlohmann::json::array();
   for (const FlowLawPoint& p : kFlowLaw)
     law.push_back({{"mu_wall", p.mu_wall}, {"C", p.C}, {"gamma", p.gamma}});
@@ -231,9 +291,20 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
                 st.share_settle ? "" : " (share_settle = false: every replica settles its own)");
     std::printf("already done in %s: %d of %zu replicas, %d of %zu piles\n", st.out_dir.c_str(),
                 replicas_done, st.replicas.size(), piles_done, st.piles.size());
-    std::printf("calibration: %d particles, %lld steps in %.3g s: %.3g particle-steps/s (%s, %d thread(s))\n",
-                cal.particles, static_cast<long long>(cal.steps), cal.seconds, rate, info.backend.c_str(),
-                info.threads);
+    std::printf(
+        "calibration: %d particles, fastest of %zu repeats: %lld steps in %.3g s: %.3g particle-steps/s "
+        "(%s, %d thread(s))\n",
+        cal.particles, cal.repeat_rates.size(), static_cast<long long>(cal.steps), cal.seconds, rate,
+        info.backend.c_str(), info.threads);
+    if (load.loaded)
+      std::printf(
+          "warning: the machine looks loaded (%d other process(es) running, load average %.2f on %d "
+          "core(s)): the rate above is what is left to kdem now, and the times below are long if "
+          "that load goes away\n",
+          load.others_running, load.load1, load.cores);
+    if (load.oversubscribed)
+      std::printf("warning: %d threads on %d core(s): oversubscribed (set OMP_NUM_THREADS to at most %d)\n",
+                  load.threads, load.cores, load.cores);
     std::printf("%-44s %-8s %9s %-10s %9s %-16s %11s %10s\n", "name", "kind", "settle", "rule", "drain",
                 "rule", "part-steps", "wall [h]");
     for (const auto& r : rows)
