@@ -13,15 +13,17 @@ patched to each pile's settings and sealed again; no physics runs. Then it times
 and how many bytes each reads (rchar of /proc/PID/io, sampled every 5 ms: what the
 process read through read(2), page cache hits included).
 
-  python3 bench/study_scale.py --kdem build/kdem --from SEED_STUDY_DIR --out /tmp/scale
+  python3 bench/study_scale.py --kdem build/kdem --replica RUN_DIR --pile SETTLED_H5 \
+      --checkpoint CHECKPOINT_H5 --out /tmp/scale
   python3 bench/study_scale.py ... --resumable 0.5      # half the replicas interrupted
   python3 bench/study_scale.py ... --no-stamps          # records as an older kdem wrote
-                                                         # them (every run.h5 read at start)
+                                                         # them (every run.h5 and settled.h5
+                                                         # read whole at start)
 
-SEED_STUDY_DIR is a study folder of scenes/hopper-paper.toml (studies/seed-size.toml,
-hybrid.toml) with at least one finished replica (run.h5, summary.json) and one settled
-pile (settled.h5); a replica's checkpoint.h5 (or a pile's, while it settles) is the
-template of the resumable ones. Standard library and h5py (Debian's python3-h5py).
+The templates are outputs of scenes/hopper-paper.toml runs (the study's base): RUN_DIR a
+finished drain's folder (run.h5, summary.json), SETTLED_H5 a settled pile, CHECKPOINT_H5
+a drain's checkpoint (the resumable replicas' copies resume it). Standard library and
+h5py (Debian's python3-h5py).
 """
 import argparse
 import glob
@@ -52,15 +54,14 @@ def reseal(path):
         f.write(block.ljust(SEAL_BYTES, b"\0"))
 
 
-def templates(src):
-    """A finished replica folder, a settled.h5 and a checkpoint.h5 of a real study."""
-    reps = [os.path.dirname(p) for p in sorted(glob.glob(os.path.join(src, "replicas", "*", "run.h5")))]
-    piles = sorted(glob.glob(os.path.join(src, "piles", "*", "settled.h5")))
-    ckpts = sorted(glob.glob(os.path.join(src, "*", "*", "checkpoint*.h5")))
-    if not reps or not piles:
-        sys.exit("study_scale.py: %s needs a finished replica (replicas/*/run.h5) and a settled pile "
-                 "(piles/*/settled.h5)" % src)
-    return reps[0], piles[0], (ckpts[0] if ckpts else None)
+def templates(args):
+    for what, path in (("--replica", os.path.join(args.replica, "run.h5")), ("--pile", args.pile),
+                       ("--checkpoint", args.checkpoint)):
+        if path and not os.path.isfile(path):
+            sys.exit("study_scale.py: %s: %s is not a file" % (what, path))
+    if args.resumable > 0 and not args.checkpoint:
+        sys.exit("study_scale.py: --resumable needs --checkpoint")
+    return args.replica, args.pile, args.checkpoint
 
 
 def plan(kdem, study, out, extra):
@@ -70,18 +71,21 @@ def plan(kdem, study, out, extra):
         return json.load(f)
 
 
-def make_pile(out, row, settled):
+def make_pile(out, row, settled, stamps):
     d = os.path.join(out, "piles", row["name"])
     os.makedirs(d, exist_ok=True)
     dst = os.path.join(d, "settled.h5")
     shutil.copyfile(settled, dst)
-    with h5py.File(dst, "r+") as f:  # the keys a pile depends on: this pile's settings
-        for key, value in row["settings"].items():
-            if key in f["/pile"].attrs:
-                f["/pile"].attrs[key] = float(value.strip('"'))
+    with h5py.File(dst, "r+") as f:  # the keys a pile depends on: this pile's (plan.json pile_keys)
+        for key, value in row["pile_keys"].items():
+            f["/pile"].attrs[key] = float(value)
     reseal(dst)
+    rec = {"name": row["name"], "status": "done", "overrides": row["overrides"]}
+    if stamps:
+        st = os.stat(dst)
+        rec["settled_h5"] = {"bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
     with open(os.path.join(d, "pile.json"), "w") as f:
-        json.dump({"name": row["name"], "status": "done", "overrides": row["overrides"]}, f, indent=2)
+        json.dump(rec, f, indent=2)
 
 
 def make_replica(out, index, row, template, checkpoint, base_text, stamps, resumable):
@@ -103,7 +107,7 @@ def make_replica(out, index, row, template, checkpoint, base_text, stamps, resum
 
 
 def build(args):
-    template, settled, checkpoint = templates(args.src)
+    template, settled, checkpoint = templates(args)
     if os.path.exists(args.out):
         shutil.rmtree(args.out)
     p = plan(args.kdem, args.study, args.out, args.set)
@@ -111,7 +115,7 @@ def build(args):
     piles = [r for r in rows if r["kind"] == "pile"]
     reps = [r for r in rows if r["kind"] == "replica"]
     for r in piles:
-        make_pile(args.out, r, settled)
+        make_pile(args.out, r, settled, not args.no_stamps)
     every = int(round(1 / args.resumable)) if args.resumable > 0 else 0
     for k, r in enumerate(reps):
         make_replica(args.out, k, r, template, checkpoint, p["base_text"], not args.no_stamps,
@@ -176,7 +180,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kdem", default="build/kdem")
     ap.add_argument("--study", default="studies/paper.toml")
-    ap.add_argument("--from", dest="src", required=True, help="a real study folder (templates)")
+    ap.add_argument("--replica", required=True, help="a finished drain's folder (run.h5, summary.json)")
+    ap.add_argument("--pile", required=True, help="a settled pile (settled.h5)")
+    ap.add_argument("--checkpoint", help="a drain's checkpoint.h5 (for --resumable)")
     ap.add_argument("--out", default="/tmp/kdem-study-scale")
     ap.add_argument("--resumable", type=float, default=0.0, help="fraction of replicas left interrupted")
     ap.add_argument("--no-stamps", action="store_true", help="records without run.h5 stamps")

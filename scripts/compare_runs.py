@@ -25,8 +25,9 @@ import h5py
 import numpy as np
 
 # Fields that name the machine, the build and the timing, not the physics: these
-# names, and every name ending in "seconds" or "per_second" or starting with "memory".
-RUN_FIELDS = {"backend", "device", "architecture", "threads", "execution", "wall"}
+# names (run_h5, settled_h5: a study record's stamp of when a file was written),
+# and every name ending in "seconds" or "per_second" or starting with "memory".
+RUN_FIELDS = {"backend", "device", "architecture", "threads", "execution", "wall", "run_h5", "settled_h5"}
 
 
 def run_field(key):

@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <functional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "kdem/io.hpp"
@@ -20,6 +21,8 @@ struct HopperBuild {
 // Frozen base with a centred opening of clear width `opening`, and the random
 // fill with sequential overlap deletion (reproducible from seed).
 HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed);
+// The frozen base spheres of the hopper (its opening cut out), without a fill.
+int hopper_base_count(const HopperConfig& h);
 // The same fill without the base (ids 1..kept, base_count 0): the pile of
 // hopper.settle_base = false, whose base is put in when the drain starts.
 HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed);
@@ -29,7 +32,12 @@ HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed);
 // a key the pile depends on (the geometry, fill, friction, settle rule, seed,
 // dt, contact law and gravity; not the opening, drain or measurement keys).
 // Empty when it can.
-std::string pile_mismatch(const Scene& scene, const std::string& path);
+// `sealed_before`: the caller has checked the file's seal since it last changed
+// (a study's record of it), so only its keys are read, not the whole file.
+std::string pile_mismatch(const Scene& scene, const std::string& path, bool sealed_before = false);
+// The keys and values of the scene that a pile settled in it records (and
+// pile_mismatch compares), as "hopper.mu_wall" = 0.3.
+std::vector<std::pair<std::string, double>> pile_key_values(const Scene& scene);
 
 // Whether OUT holds a checkpoint of any generation (sound or not), and removing
 // them all (a finished run, or a run started afresh).

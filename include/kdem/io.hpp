@@ -54,4 +54,8 @@ std::string format_g(double v, int digits = 6);
 // see a half-written file.
 void write_file_atomic(const std::string& path, const std::string& text);
 
+// The whole file as text; "" when it cannot be read (the caller's parser then
+// says what is missing).
+std::string read_text_file(const std::string& path);
+
 }  // namespace kdem

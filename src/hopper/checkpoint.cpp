@@ -441,9 +441,11 @@ EngineState pile_with_base(const HopperConfig& h, const EngineState& pile, int& 
 
 using namespace hopper_detail;
 
-std::string pile_mismatch(const Scene& scene, const std::string& path) {
+std::vector<std::pair<std::string, double>> pile_key_values(const Scene& scene) { return pile_keys(scene); }
+
+std::string pile_mismatch(const Scene& scene, const std::string& path, bool sealed_before) {
   try {
-    h5::File f(path, h5::File::Mode::ReadSealed);
+    h5::File f(path, sealed_before ? h5::File::Mode::Read : h5::File::Mode::ReadSealed);
     if (f.attr_string("/", "kind") != "kdem hopper pile") return "it is not a kdem settled pile";
     const std::string mismatch = pile_key_mismatch(f, scene);
     return mismatch.empty() ? std::string() : "it was settled with " + mismatch;

@@ -98,6 +98,11 @@ HopperBuild build_hopper(const HopperConfig& h, std::uint64_t seed) {
   return b;
 }
 
+int hopper_base_count(const HopperConfig& h) {
+  HostParticles p;
+  return add_base(p, h, 1);
+}
+
 HopperBuild build_pile(const HopperConfig& h, std::uint64_t seed) {
   HopperBuild b;
   set_hopper_box(b.particles, h);

@@ -171,7 +171,8 @@ Counts replica_counts(const Scene& s, std::map<std::string, double>& kept_cache)
     it = kept_cache.emplace(key, static_cast<double>(build_pile(h, s.run.seed).particles.size())).first;
   Counts c;
   c.mobile = it->second;
-  c.base = static_cast<double>(build_hopper(h, 1).base_count);
+  c.base =
+      static_cast<double>(hopper_base_count(h));  // the base alone: no fill of 45,000 spheres per replica
   return c;
 }
 
@@ -243,6 +244,9 @@ nlohmann::json make_study_plan(const Study& st, bool print) {
     for (const auto& kv : st.replicas[static_cast<std::size_t>(p.members.front())].settings)
       if (kv.first != "hopper.opening") settings.push_back(kv);
     add_row(p.name, "pile", e, done, settings, p.overrides);
+    nlohmann::json keys = nlohmann::json::object();  // what its settled.h5 records and a drain checks
+    for (const auto& [k, v] : pile_key_values(p.scene)) keys[k] = v;
+    rows.back()["pile_keys"] = keys;
   }
   for (const StudyReplica& r : st.replicas) {
     const Counts c = replica_counts(r.scene, kept);

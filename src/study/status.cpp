@@ -4,9 +4,7 @@
 #include <sys/stat.h>
 
 #include <cstdio>
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <vector>
 
 #include "kdem/h5.hpp"
@@ -18,16 +16,11 @@ namespace fs = std::filesystem;
 
 namespace kdem::detail {
 
-std::string read_text_file(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 namespace {
 
-nlohmann::json read_json(const fs::path& file) { return nlohmann::json::parse(read_text_file(file)); }
+nlohmann::json read_json(const fs::path& file) {
+  return nlohmann::json::parse(read_text_file(file.string()));
+}
 
 // summary.json there, and run.h5 as recorded (same size and time: not read
 // again) or else sealed and sound (read whole).
@@ -138,10 +131,19 @@ bool pile_recorded_done(const StudyPile& pile) {
   }
 }
 
-bool pile_finished(const StudyPile& pile) {
-  return pile_recorded_done(pile) &&
-         pile_mismatch(pile.scene, (fs::path(pile.scene.output.dir) / "settled.h5").string()).empty();
+std::string pile_problem(const StudyPile& pile) {
+  const fs::path dir = pile.scene.output.dir, settled = dir / "settled.h5";
+  bool sealed_before = false;  // settled.h5 as pile.json recorded it after checking its seal
+  try {
+    const nlohmann::json stamp = output_stamp(settled);
+    const nlohmann::json j = read_json(dir / "pile.json");
+    sealed_before = !stamp.is_null() && j.contains("settled_h5") && j["settled_h5"] == stamp;
+  } catch (const std::exception&) {
+  }
+  return pile_mismatch(pile.scene, settled.string(), sealed_before);
 }
+
+bool pile_finished(const StudyPile& pile) { return pile_recorded_done(pile) && pile_problem(pile).empty(); }
 
 int adopt_indexed_folders(const Study& st, const std::vector<char>& in_scope) {
   int adopted = 0;

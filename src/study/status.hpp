@@ -12,9 +12,6 @@
 
 namespace kdem::detail {
 
-// The whole file as text ("" when it cannot be read).
-std::string read_text_file(const std::filesystem::path& path);
-
 // What replica.json records of a finished replica's run.h5: its size and
 // modification time, after its seal was checked. A start then compares them
 // instead of reading the file again (the seal is checked again when they differ).
@@ -38,6 +35,10 @@ bool pile_recorded_done(const StudyPile& pile);
 // study's drain or measurement keys keeps the piles; editing the base scene's
 // geometry, contact law or settle rule settles them again.
 bool pile_finished(const StudyPile& pile);
+// Why the pile's settled.h5 cannot be drained by its members (pile_mismatch;
+// only its keys are read when pile.json's stamp says it is as recorded); empty
+// when it can.
+std::string pile_problem(const StudyPile& pile);
 
 // Folders that an older kdem named with an index ("r0012_<name>", "p0003_<name>")
 // are renamed to the index-free names of the replicas and piles they hold, so a

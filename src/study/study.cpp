@@ -66,7 +66,7 @@ void forget_stale_piles(const Study& st, const std::vector<char>& in_scope) {
     const StudyPile& pile = st.piles[k];
     if (!in_scope[k] || !pile_recorded_done(pile)) continue;
     const fs::path dir = pile.scene.output.dir;
-    const std::string why = pile_mismatch(pile.scene, (dir / "settled.h5").string());
+    const std::string why = pile_problem(pile);
     if (why.empty()) continue;
     std::fprintf(stderr, "[study] pile %s settles again (%s/settled.h5: %s); its %zu replicas drain again\n",
                  pile.name.c_str(), dir.string().c_str(), why.c_str(), pile.members.size());
@@ -113,6 +113,9 @@ int settle_pile(const StudyPile& pile) {
   j["status"] = error.empty() ? "done" : "failed";
   j["overrides"] = pile.overrides;
   j["members"] = pile.members;
+  // Checked once here, so that later starts read only the pile's keys.
+  if (error.empty() && h5::check_seal((dir / "settled.h5").string()).ok)
+    j["settled_h5"] = output_stamp(dir / "settled.h5");
   if (!error.empty()) {
     j["error"] = error;
     std::fprintf(stderr, "[study] pile %s failed: %s\n", pile.name.c_str(), error.c_str());
@@ -463,7 +466,7 @@ std::string lock_holders(const fs::path& out) {
   std::string who;
   const std::string self = "pid " + std::to_string(::getpid()) + " ";
   auto add = [&](const fs::path& file) {
-    const std::string text = read_text_file(file);
+    const std::string text = read_text_file(file.string());
     if (!text.empty() && text.rfind(self, 0) != 0) who += "\n  " + text.substr(0, text.find('\n'));
   };
   add(out / "study.lock");
@@ -574,7 +577,7 @@ int analyse_only(const Study& st, const Job& job) {
   for (const auto& e : fs::directory_iterator(st.out_dir, ec)) {
     const std::string name = e.path().filename().string();
     if (name.rfind("execution-shard-", 0) == 0 && e.path().extension() == ".json")
-      shards[name] = nlohmann::json::parse(read_text_file(e.path()));
+      shards[name] = nlohmann::json::parse(read_text_file(e.path().string()));
   }
   if (!shards.empty())
     write_file_atomic((fs::path(st.out_dir) / "execution.json").string(),

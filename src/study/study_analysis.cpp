@@ -106,14 +106,13 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   r.rep = &rep;
   const fs::path dir = rep.scene.output.dir;
   try {
-    std::ifstream rin(dir / "replica.json");
-    r.status = rin ? nlohmann::json::parse(rin).value("status", "missing") : "missing";
+    const std::string record = read_text_file((dir / "replica.json").string());
+    r.status = record.empty() ? "missing" : nlohmann::json::parse(record).value("status", "missing");
   } catch (const std::exception&) {
     r.status = "unreadable";
   }
   if (r.status != "done") return r;
-  std::ifstream in(dir / "summary.json");
-  const nlohmann::json j = nlohmann::json::parse(in);
+  const nlohmann::json j = nlohmann::json::parse(read_text_file((dir / "summary.json").string()));
   auto num = [&](const char* key) {
     return j.contains(key) && j[key].is_number() ? j[key].get<double>()
                                                  : std::numeric_limits<double>::quiet_NaN();
@@ -700,8 +699,9 @@ void write_study_json(const Study& st, const fs::path& out, const StudyAnalysis&
   j["replica_wall_seconds"] = wall;
   j["particle_steps_per_second"] = wall > 0 ? steps / wall : 0.0;
   try {
-    std::ifstream ein(out / "execution.json");
-    j["execution"] = ein ? nlohmann::json::parse(ein) : nlohmann::json("not recorded (analysis only)");
+    const std::string execution = read_text_file((out / "execution.json").string());
+    j["execution"] =
+        execution.empty() ? nlohmann::json("not recorded (analysis only)") : nlohmann::json::parse(execution);
   } catch (const std::exception&) {
     j["execution"] = "unreadable execution.json";
   }

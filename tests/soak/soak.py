@@ -105,9 +105,12 @@ dir = "S"
 
 # summary.json / JSON keys and HDF5 attributes that are timings (or per-process
 # counters) and may differ between two runs of the same scene (see
-# tests/test_hopper.cpp, HopperResume.KillAndInterruptResumeBitIdentical).
+# tests/test_hopper.cpp, HopperResume.KillAndInterruptResumeBitIdentical); and
+# the study records' stamps of run.h5 and settled.h5 (size and modification
+# time: when the file was written, not what it holds, which is compared itself).
 TIMING_KEYS = {"wall_seconds", "particle_steps", "particle_steps_per_second", "list_builds", "memory_bytes",
-               "memory_bytes_per_particle", "replica_wall_seconds", "execution", "seconds"}
+               "memory_bytes_per_particle", "replica_wall_seconds", "execution", "seconds", "run_h5",
+               "settled_h5"}
 SKIP_FILES = {"execution.json", "study.lock"}
 
 ERROR_RE = re.compile(r"error|exception|terminate|abort|what\(\)|segmentation|HDF5-DIAG|corrupt|"
