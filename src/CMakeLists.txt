@@ -61,7 +61,7 @@ kdem_module(kdem_io HOST
 # The job (MPI ranks or one process), work dealing, file locks and shards:
 # host code; MPI stays private to it (include/kdem/cluster.hpp has no MPI).
 kdem_module(kdem_cluster HOST
-  SOURCES cluster/job.cpp cluster/deal.cpp cluster/file_lock.cpp
+  SOURCES cluster/job.cpp cluster/deal.cpp cluster/file_lock.cpp cluster/shard.cpp
   DEPS kdem_io PRIVATE_DEPS Threads::Threads)
 if(KDEM_HAVE_MPI)
   target_link_libraries(kdem_cluster PRIVATE MPI::MPI_C)

@@ -261,6 +261,18 @@ inline void expect_same_summary(const fs::path& a, const fs::path& b, const std:
 
 // --- a kdem child process that the test can signal --------------------------------
 
+// `kdem ARGS` in dir with OMP_NUM_THREADS=threads (passive waiting: several
+// kdem processes may share the cores), killed after limit_s so that a hang
+// fails its test; `shell` runs before it in the same shell (such as
+// "ulimit -f 100").
+inline CommandResult kdem_in(const fs::path& dir, const std::string& args, int threads = 1, int limit_s = 300,
+                             const std::string& shell = "") {
+  return run_command((shell.empty() ? "" : shell + "; ") +
+                         "OMP_WAIT_POLICY=passive OMP_NUM_THREADS=" + std::to_string(threads) +
+                         " timeout -s KILL " + std::to_string(limit_s) + " '" KDEM_BINARY "' " + args,
+                     dir);
+}
+
 inline pid_t spawn_kdem(const fs::path& dir, const std::vector<std::string>& args, int threads,
                         const fs::path& log) {
   std::vector<std::string> env;

@@ -34,6 +34,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <csignal>
 #include <cstdint>
 #include <cstring>
 #include <functional>
@@ -86,10 +87,7 @@ fs::path tiny_dir() {
 // threads mostly wait on each other, and on 2 loaded cores a 2-thread run is up to
 // 20x slower. Thread-count independence has its own test (HopperThreads).
 CommandResult kdem_cmd(const fs::path& dir, const std::string& args, int threads = 1, int limit_s = 300) {
-  return kdem_test::run_command("OMP_WAIT_POLICY=passive OMP_NUM_THREADS=" + std::to_string(threads) +
-                                    " timeout -s KILL " + std::to_string(limit_s) + " '" KDEM_BINARY "' " +
-                                    args,
-                                dir);
+  return kdem_test::kdem_in(dir, args, threads, limit_s);
 }
 
 kdem::HopperConfig tiny_config() {
@@ -1488,6 +1486,29 @@ TEST(HopperBatch, FailingReplicaDoesNotFailTheOthers) {
 // run_hopper_batch directly: replicas that differ in opening, wall friction, seed
 // and fill count (so in particle count, settling and drain time) each equal
 // run_hopper of the same scene.
+// A stop signal between two runs of one process (kdem study's replicas, kdem
+// accuracy's ladder) is kept: the handlers stay for the process, so the signal
+// neither ends it unannounced nor is lost, and the next run stops at once (130).
+// In a child process (a death test), since the signal stays set for the rest of it.
+TEST(HopperSignals, AStopBetweenTwoRunsStopsTheNextAtOnce) {
+  ::testing::FLAGS_gtest_death_test_style = "threadsafe";
+  const fs::path dir = kdem_test::scratch_dir();
+  EXPECT_EXIT(
+      {
+        kdem::Scene s = kdem::load_scene_text(
+            kTinyScene, "<tiny>",
+            {"hopper.settle_max_time=0.5", "hopper.drain_max_time=0.5", "output.checkpoint_every=0",
+             "output.dir=\"" + (dir / "first").string() + "\""});
+        const int first = kdem::run_hopper(s, false);
+        std::raise(SIGINT);  // between the two runs
+        const bool seen = kdem::stop_requested();
+        s.output.dir = (dir / "second").string();
+        const int second = kdem::run_hopper(s, false);
+        std::_Exit(first == 0 && seen && second == 130 ? 0 : 10 + first + 2 * seen);
+      },
+      ::testing::ExitedWithCode(0), "");
+}
+
 TEST(HopperBatch, MixedReplicasEqualTheirSingleRuns) {
   const fs::path dir = tiny_dir();
   const std::vector<std::vector<std::string>> variants = {

@@ -53,10 +53,7 @@ std::uint32_t write_sample(const fs::path& p) {
 // The output (summary and log) of `kdem ARGS` in dir on one thread, with the
 // shell line `limit` (such as "ulimit -f 100") before it.
 CommandResult kdem_limited(const fs::path& dir, const std::string& args, const std::string& limit = "") {
-  return run_command((limit.empty() ? "" : limit + "; ") +
-                         "OMP_WAIT_POLICY=passive OMP_NUM_THREADS=1 timeout -s KILL 300 '" KDEM_BINARY "' " +
-                         args,
-                     dir);
+  return kdem_in(dir, args, 1, 300, limit);
 }
 
 }  // namespace
@@ -221,6 +218,47 @@ void copy_dir(const fs::path& from, const fs::path& to) {
 }
 
 }  // namespace
+
+// Schema versions: kdem's files carry the root attribute "schema"; a reader
+// refuses a newer one with the versions named (never reads it as damaged, which
+// would run it again over a newer kdem's output), and takes a file without it
+// as schema 1 (an older kdem's).
+TEST(Schema, ANewerFileIsRefusedByNameAndAnOlderOneIsRead) {
+  const fs::path dir = scratch_dir();
+  auto pile_of_schema = [&](const fs::path& p, std::int64_t schema) {
+    kdem::h5::write_sealed(p.string(), [&](kdem::h5::File& f) {
+      f.attr("/", "kind", std::string("kdem hopper pile"));
+      if (schema > 0) kdem::h5::write_schema(f, schema);
+    });
+  };
+  pile_of_schema(dir / "newer.h5", kdem::h5::kPileSchema + 1);
+  pile_of_schema(dir / "none.h5", 0);
+  {
+    kdem::h5::File newer((dir / "newer.h5").string(), kdem::h5::File::Mode::ReadSealed);
+    try {
+      kdem::h5::check_schema(newer, "newer.h5", "settled pile", kdem::h5::kPileSchema);
+      ADD_FAILURE() << "a newer schema was read";
+    } catch (const kdem::InputError& e) {
+      EXPECT_NE(
+          std::string(e.what()).find("a settled pile of schema 2, written by a newer kdem; this kdem reads "
+                                     "settled pile up to schema 1"),
+          std::string::npos)
+          << e.what();
+    }
+    kdem::h5::File none((dir / "none.h5").string(), kdem::h5::File::Mode::ReadSealed);
+    EXPECT_NO_THROW(kdem::h5::check_schema(none, "none.h5", "settled pile", kdem::h5::kPileSchema));
+  }
+  // Through kdem: a drain from the newer pile stops with exit 2 and the versions.
+  write_text(dir / "scene.toml", kTinyHopperScene);
+  const CommandResult r = kdem_limited(dir, "run scene.toml --set hopper.pile=newer.h5 --set output.dir=o");
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  EXPECT_NE(r.output.find("written by a newer kdem"), std::string::npos) << r.output;
+  // kdem's own files say their schema.
+  const CommandResult run = kdem_limited(dir, "run scene.toml --set output.dir=own");
+  ASSERT_EQ(run.exit_code, 0) << run.output;
+  kdem::h5::File own((dir / "own" / "run.h5").string(), kdem::h5::File::Mode::ReadSealed);
+  EXPECT_EQ(own.attr_int("/", "schema"), kdem::h5::kRunSchema);
+}
 
 TEST(CheckpointGenerations, ADamagedLastOneFallsBackToTheOneBeforeAndDamageOfBothStops) {
   const fs::path dir = scratch_dir();

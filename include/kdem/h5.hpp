@@ -34,6 +34,7 @@ class File {
   double attr_double(const std::string& obj, const std::string& name) const;
   std::int64_t attr_int(const std::string& obj, const std::string& name) const;
   std::string attr_string(const std::string& obj, const std::string& name) const;
+  bool has_attr(const std::string& obj, const std::string& name) const;
 
   // Datasets: rows x cols (cols = 1 for a vector), row-major.
   void write(const std::string& path, const std::vector<double>& data, std::size_t cols = 1);
@@ -64,6 +65,16 @@ SealCheck check_seal(const std::string& path);
 // the file and the cause.
 std::uint32_t write_sealed(const std::string& path, const std::function<void(File&)>& fill,
                            bool sync_folder = true);
+
+// The schema versions of kdem's output files (the root attribute "schema"): a
+// reader of one refuses a file of a newer schema with InputError naming both.
+// A file without the attribute is of schema 1, as kdem wrote before it had one.
+inline constexpr std::int64_t kRunSchema = 1;       // run.h5
+inline constexpr std::int64_t kPileSchema = 1;      // settled.h5
+inline constexpr std::int64_t kSnapshotSchema = 1;  // snapshots/step_*.h5
+void write_schema(File& f, std::int64_t schema);
+// `what` names the kind of file ("run.h5") in the message.
+void check_schema(const File& f, const std::string& path, const std::string& what, std::int64_t known);
 
 }  // namespace h5
 }  // namespace kdem

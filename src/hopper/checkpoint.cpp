@@ -387,6 +387,7 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
 void write_pile(const fs::path& out, const Scene& scene, const HopperProgress& hp, const EngineState& st) {
   h5::write_sealed((out / "settled.h5").string(), [&](h5::File& f) {
     f.attr("/", "kind", std::string("kdem hopper pile"));
+    h5::write_schema(f, h5::kPileSchema);
     write_scene_record(f, scene);
     f.group("/pile");
     for (const auto& [key, v] : pile_keys(scene)) f.attr("/pile", key, v);
@@ -407,6 +408,7 @@ EngineState read_pile(const Scene& scene, HopperProgress& hp) {
     h5::File f(path, h5::File::Mode::ReadSealed);
     if (f.attr_string("/", "kind") != "kdem hopper pile")
       throw InputError(scene.source + ": hopper.pile '" + path + "' is not a kdem settled pile");
+    h5::check_schema(f, path, "settled pile", h5::kPileSchema);
     const std::string mismatch = pile_key_mismatch(f, scene);
     if (!mismatch.empty())
       throw InputError(scene.source + ": hopper.pile '" + path + "' was settled with " + mismatch +
@@ -447,8 +449,11 @@ std::string pile_mismatch(const Scene& scene, const std::string& path, bool seal
   try {
     h5::File f(path, sealed_before ? h5::File::Mode::Read : h5::File::Mode::ReadSealed);
     if (f.attr_string("/", "kind") != "kdem hopper pile") return "it is not a kdem settled pile";
+    h5::check_schema(f, path, "settled pile", h5::kPileSchema);
     const std::string mismatch = pile_key_mismatch(f, scene);
     return mismatch.empty() ? std::string() : "it was settled with " + mismatch;
+  } catch (const InputError&) {
+    throw;  // a newer kdem's pile: never settled again over it
   } catch (const std::runtime_error& e) {
     return std::string("it is not a readable kdem pile (") + e.what() + ")";
   }

@@ -139,6 +139,7 @@ void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& in
                           const HopperProgress& hp) {
   const HopperConfig& h = *scene.hopper;
   const double dt = scene.run.dt;
+  h5::write_schema(f, h5::kRunSchema);
   f.attr("/", "kdem_version", info.kdem_version);
   f.attr("/", "backend", info.backend);
   f.attr("/", "kokkos_version", info.kokkos_version);

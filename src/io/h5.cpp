@@ -183,6 +183,10 @@ std::int64_t File::attr_int(const std::string& obj, const std::string& name) con
     fail("no attribute " + obj + ":" + name + " with one integer", path_);
   return v;
 }
+bool File::has_attr(const std::string& obj, const std::string& name) const {
+  return H5Aexists_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT) > 0;
+}
+
 std::string File::attr_string(const std::string& obj, const std::string& name) const {
   Handle a{H5Aopen_by_name(static_cast<hid_t>(id_), obj.c_str(), name.c_str(), H5P_DEFAULT, H5P_DEFAULT),
            H5Aclose};
@@ -319,6 +323,18 @@ std::uint32_t write_sealed(const std::string& path, const std::function<void(Fil
     std::remove(tmp.c_str());
     throw;
   }
+}
+
+void write_schema(File& f, std::int64_t schema) { f.attr("/", "schema", schema); }
+
+void check_schema(const File& f, const std::string& path, const std::string& what, std::int64_t known) {
+  const std::int64_t schema = f.has_attr("/", "schema") ? f.attr_int("/", "schema") : 1;
+  if (schema > known)
+    throw InputError(path + ": a " + what + " of schema " + std::to_string(schema) +
+                     ", written by a newer kdem; this kdem reads " + what + " up to schema " +
+                     std::to_string(known) + ": read it with that kdem (or a newer one than this)");
+  if (schema < 1)
+    throw InputError(path + ": a " + what + " with schema " + std::to_string(schema) + " (not a kdem file?)");
 }
 
 }  // namespace h5

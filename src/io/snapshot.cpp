@@ -158,6 +158,7 @@ void ParticleSeries::write_snapshot(std::int64_t step, double time, const HostPa
   char name[64];
   std::snprintf(name, sizeof name, "step_%012lld.h5", static_cast<long long>(step));
   const std::uint32_t crc = h5::write_sealed((dir / name).string(), [&](h5::File& f) {
+    h5::write_schema(f, h5::kSnapshotSchema);
     f.attr("/", "step", step);
     f.attr("/", "time", time);
     f.attr("/", "particles", static_cast<std::int64_t>(p.size()));

@@ -61,6 +61,7 @@ void read_run_h5(const std::string& path, const std::string& replica, ReplicaRes
   };
   try {
     const h5::File f(path, h5::File::Mode::ReadSealed);
+    h5::check_schema(f, path, "run.h5", h5::kRunSchema);  // a newer kdem's: stop, never run it again
     r.exit_x = f.read_double("/exit/x");
     r.exit_h = f.read_double("/exit/h");
     r.exit_n = f.read_double("/exit/count");
@@ -85,6 +86,8 @@ void read_run_h5(const std::string& path, const std::string& replica, ReplicaRes
         r.janssen_lambda = f.attr_double("/stress", "janssen_lambda");
       }
     }
+  } catch (const InputError&) {
+    throw;
   } catch (const std::runtime_error& e) {
     bad(e.what());
   }

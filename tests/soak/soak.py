@@ -85,23 +85,17 @@ TINY_HOPPER = tiny_hopper_scene()
 STUDY_BASE = TINY_HOPPER.replace(
     'dump = "traj.dump"\ndump_every = 5000\nsnapshots_h5 = true\n', "checkpoint_every = 500\n")
 
-TINY_STUDY = """[study]
-name = "tiny"
-base = "base.toml"
-seeds = 1
-batch_size = 5
-[scene.hopper]
-fill = 380
-settle_max_time = 3.0
-clog_time = 4.0
-drain_max_time = 6.0
-field_every = 100
-[sweep.hopper]
-opening = [4.0, 5.0, 6.5]
-mu_wall = [0.0, 0.9]
-[output]
-dir = "S"
-"""
+def tiny_study():
+    """The tests' tiny study (kTinyStudy, the second raw string of
+    tests/tiny_hopper.hpp), run in batches of at most 5 here."""
+    text = (HERE.parent / "tiny_hopper.hpp").read_text()
+    study = text.split('R"(', 2)[2].split(')"', 1)[0]
+    if "\nseeds = 1\n" not in study:
+        raise SystemExit("soak: tests/tiny_hopper.hpp's tiny study no longer has seeds = 1")
+    return study.replace("\nseeds = 1\n", "\nseeds = 1\nbatch_size = 5\n", 1)
+
+
+TINY_STUDY = tiny_study()
 
 # summary.json / JSON keys and HDF5 attributes that are timings (or per-process
 # counters) and may differ between two runs of the same scene (see
