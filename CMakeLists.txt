@@ -9,6 +9,11 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 option(KDEM_BUILD_TESTS "Build the GoogleTest suite" ON)
+set(KDEM_HEADER_CHECKS "all" CACHE STRING "Header self-containment checks: all, device (Kokkos headers only) or none")
+set_property(CACHE KDEM_HEADER_CHECKS PROPERTY STRINGS all device none)
+if(NOT KDEM_HEADER_CHECKS MATCHES "^(all|device|none)$")
+  message(FATAL_ERROR "KDEM_HEADER_CHECKS is '${KDEM_HEADER_CHECKS}': give all, device or none")
+endif()
 # kdem is built where it runs (scripts/build.sh), so it targets this CPU's vector
 # units by default (about 15% faster here); turn off for a portable binary.
 option(KDEM_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
@@ -52,6 +57,15 @@ find_package(Threads REQUIRED)
 message(STATUS "kdem: MPI ${KDEM_HAVE_MPI}")
 
 message(STATUS "kdem: Kokkos ${Kokkos_VERSION} at ${Kokkos_DIR}")
+# kdem_backend_type(BACKEND OUT): the C++ name of a Kokkos execution space (Kokkos
+# 3.x keeps HIP in Kokkos::Experimental, 4.x in Kokkos).
+function(kdem_backend_type backend out)
+  if(backend STREQUAL "HIP" AND Kokkos_VERSION VERSION_LESS 4.0)
+    set(${out} "Kokkos::Experimental::HIP" PARENT_SCOPE)
+  else()
+    set(${out} "Kokkos::${backend}" PARENT_SCOPE)
+  endif()
+endfunction()
 # A CUDA Kokkos: CMAKE_CXX_COMPILER stays a host compiler and Kokkos' compile
 # launcher sends only the sources of targets that link Kokkos to nvcc (toml++
 # does not compile under nvcc; the host modules never link Kokkos). With the
@@ -66,6 +80,48 @@ if(Kokkos_ENABLE_CUDA)
   endif()
   message(STATUS "kdem: CUDA build (Kokkos sources through nvcc, the others through ${CMAKE_CXX_COMPILER})")
 endif()
+# A HIP Kokkos, the same way: Kokkos' sources through its hipcc, the host modules
+# through CMAKE_CXX_COMPILER, so hipcc never compiles a file without an offload
+# architecture (it would probe for a GPU with rocm_agent_enumerator). Kokkos 3.4.1
+# builds for gfx908 alone; each other gfx of KDEM_HIP_ARCH is one more code object
+# (the list scripts/setup.sh --hip built the Kokkos with, when it made it).
+set(KDEM_DEVICE_ARCHS "")
+if(Kokkos_ENABLE_HIP)
+  get_filename_component(KDEM_KOKKOS_PREFIX "${Kokkos_DIR}/../../.." ABSOLUTE)
+  set(KDEM_HIP_ARCH_DEFAULT "gfx90a gfx908")
+  if(EXISTS "${KDEM_KOKKOS_PREFIX}/.kdem-hip-arch")
+    file(STRINGS "${KDEM_KOKKOS_PREFIX}/.kdem-hip-arch" KDEM_HIP_ARCH_DEFAULT LIMIT_COUNT 1)
+  endif()
+  set(KDEM_HIP_ARCH "${KDEM_HIP_ARCH_DEFAULT}" CACHE STRING "AMD GPU architectures of the HIP build (gfx names)")
+  separate_arguments(KDEM_HIP_ARCH_LIST UNIX_COMMAND "${KDEM_HIP_ARCH}")
+  list(APPEND KDEM_HIP_ARCH_LIST gfx908)  # Kokkos' own VEGA908
+  list(REMOVE_DUPLICATES KDEM_HIP_ARCH_LIST)
+  list(SORT KDEM_HIP_ARCH_LIST)
+  set(KDEM_HIP_OFFLOAD "")
+  foreach(arch ${KDEM_HIP_ARCH_LIST})
+    if(NOT arch MATCHES "^gfx[0-9a-f]+$")
+      message(FATAL_ERROR "KDEM_HIP_ARCH: '${arch}' is not a gfx name (for example gfx90a)")
+    endif()
+    if(NOT arch STREQUAL "gfx908")
+      list(APPEND KDEM_HIP_OFFLOAD "--offload-arch=${arch}")
+    endif()
+  endforeach()
+  # Kokkos' own kernels (deep copies, reductions) need code for every gfx too.
+  if(EXISTS "${KDEM_KOKKOS_PREFIX}/.kdem-hip-arch")
+    separate_arguments(kokkos_archs UNIX_COMMAND "${KDEM_HIP_ARCH_DEFAULT}")
+    foreach(arch ${KDEM_HIP_ARCH_LIST})
+      if(NOT arch IN_LIST kokkos_archs)
+        message(FATAL_ERROR "KDEM_HIP_ARCH has ${arch}, but the Kokkos at ${KDEM_KOKKOS_PREFIX} was built for "
+                            "${KDEM_HIP_ARCH_DEFAULT} only: rebuild it with KDEM_HIP_ARCH=\"${KDEM_HIP_ARCH}\" "
+                            "bash scripts/setup.sh --hip")
+      endif()
+    endforeach()
+  endif()
+  string(REPLACE ";" " " KDEM_DEVICE_ARCHS "${KDEM_HIP_ARCH_LIST}")
+  kokkos_compilation(GLOBAL)
+  message(STATUS "kdem: HIP build for ${KDEM_DEVICE_ARCHS} (Kokkos sources through hipcc, the others through "
+                 "${CMAKE_CXX_COMPILER})")
+endif()
 
 add_library(kdem_warnings INTERFACE)
 target_compile_options(kdem_warnings INTERFACE -Wall -Wextra -Wshadow -Wno-unknown-pragmas)
@@ -78,6 +134,14 @@ target_compile_options(kdem_warnings INTERFACE -ffp-contract=off)
 add_library(kdem_device_flags INTERFACE)
 if(Kokkos_ENABLE_CUDA)
   target_compile_options(kdem_device_flags INTERFACE --fmad=false)
+elseif(Kokkos_ENABLE_HIP)
+  # hipcc contracts device code unless told not to (-ffp-contract=off above is for
+  # host and device alike); the extra code objects go here.
+  target_compile_options(kdem_device_flags INTERFACE ${KDEM_HIP_OFFLOAD})
+  # Code objects are made at compile time (Kokkos' -fno-gpu-rdc); the link is told
+  # the architectures only so that hipcc does not probe for a GPU there either.
+  list(TRANSFORM KDEM_HIP_ARCH_LIST PREPEND "--offload-arch=" OUTPUT_VARIABLE KDEM_HIP_LINK_ARCHS)
+  target_link_options(kdem_device_flags INTERFACE ${KDEM_HIP_LINK_ARCHS})
 endif()
 # GCC's straight-line (SLP) vectoriser packs pairs of the contact law's scalar
 # components into 2-wide vectors, paying shuffles and store-forwarding stalls; the

@@ -14,6 +14,7 @@
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
+#include <deque>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -63,18 +64,26 @@ int run_accuracy(const std::string& file, const std::vector<std::string>& overri
   return 0;
 }
 
-// The command line split in two: Kokkos' own --kokkos-* arguments (with argv[0])
-// and kdem's. Kokkos::initialize reads --help too and prints its own help block,
-// so it must never see kdem's arguments.
+// The command line split in two: Kokkos' own --kokkos-* arguments (with argv[0]),
+// each in the spelling this Kokkos knows (compat.hpp), and kdem's.
+// Kokkos::initialize reads --help too and prints its own help block, so it must
+// never see kdem's arguments.
 struct SplitArgs {
+  std::deque<std::string> kokkos_storage;  // a deque: the pointers stay valid as it grows
   std::vector<char*> kokkos, kdem;
 };
 SplitArgs split_args(int argc, char** argv) {
   SplitArgs out;
   out.kokkos.push_back(argv[0]);
   out.kdem.push_back(argv[0]);
-  for (int i = 1; i < argc; ++i)
-    (std::string(argv[i]).rfind("--kokkos-", 0) == 0 ? out.kokkos : out.kdem).push_back(argv[i]);
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]).rfind("--kokkos-", 0) != 0) {
+      out.kdem.push_back(argv[i]);
+      continue;
+    }
+    out.kokkos_storage.push_back(kdem::compat::kokkos_argument_spelling(argv[i]));
+    out.kokkos.push_back(out.kokkos_storage.back().data());
+  }
   return out;
 }
 
@@ -182,15 +191,19 @@ int run_study_command(const CommandLine& cl, const kdem::Job& job) {
   return kdem::run_study(kdem::load_study(cl.study_path, cl.study_overrides), job, options);
 }
 
+// `kdem version`'s lines (one "key value" each).
+void print_version(const kdem::RuntimeInfo& info) {
+  const std::string mpi = kdem::mpi_built() ? "yes (" + kdem::mpi_library_version() + ")" : "no";
+  std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\ndevice %s\narchitecture %s\nmpi %s\n",
+              info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
+              info.device.c_str(), info.architecture.c_str(), mpi.c_str());
+}
+
 // Runs the chosen subcommand; kdem's error kinds become its exit statuses.
 int dispatch(const CommandLine& cl, const kdem::Job& job) {
   try {
     if (*cl.version) {
-      const auto info = kdem::runtime_info();
-      const std::string mpi = kdem::mpi_built() ? "yes (" + kdem::mpi_library_version() + ")" : "no";
-      std::printf("kdem %s\nbackend %s\nkokkos %s\nthreads %d\ndevice %s\narchitecture %s\nmpi %s\n",
-                  info.kdem_version.c_str(), info.backend.c_str(), info.kokkos_version.c_str(), info.threads,
-                  info.device.c_str(), info.architecture.c_str(), mpi.c_str());
+      print_version(kdem::runtime_info());
       return 0;
     }
     if (job.size() > 1 && !*cl.study)
@@ -271,6 +284,13 @@ int main(int argc, char** argv) {
   } catch (const std::exception& e) {
     std::fprintf(stderr, "kdem: the %s backend of this build could not start: %s\n",
                  Kokkos::DefaultExecutionSpace::name(), e.what());
+    // `kdem version` still says what the binary was built for (a GPU build
+    // checked on a machine without its GPU), and still fails: nothing can run.
+    if (*cl.version) {
+      kdem::RuntimeInfo info = kdem::build_info();
+      info.device = "none (the backend could not start)";
+      print_version(info);
+    }
     return 1;
   }
   const int status = dispatch(cl, *job);

@@ -1,38 +1,51 @@
 #!/usr/bin/env bash
-# The GPU check (docs/gpu.md "Device check"), in two halves.
+# The GPU check (docs/gpu.md "Device check"), in two halves, for the CUDA build
+# (BACKEND cuda, the default) or the HIP build (hip).
 #
-#   bash scripts/device-check.sh prepare [SEED_STUDY_DIR [REPLICA]]
+#   bash scripts/device-check.sh [BACKEND] prepare [SEED_STUDY_DIR [REPLICA]]
 #     Here, on the build machine (the CPU half). Needs build/kdem with its test
-#     executables (bash scripts/test.sh) and the CUDA build (bash scripts/build.sh
-#     --cuda). Gathers into build-cuda/device-check/ what a bare GPU machine (no
-#     network, no Debian packages) needs: the CUDA kdem and its two GPU test
-#     executables (stripped), the shared libraries they load (ldd, less glibc and
-#     the driver's libcuda), and the CPU reference outputs of this build:
+#     executables (bash scripts/test.sh) and the GPU build (bash scripts/build.sh
+#     --cuda or --hip). Gathers into build-BACKEND/device-check/ what a bare GPU
+#     machine (no network, no Debian packages) needs: the GPU kdem and its two GPU
+#     test executables (stripped), the shared libraries they load (ldd, less glibc
+#     and, for CUDA, the driver's libcuda; ROCm's user-space runtime travels), and
+#     the CPU reference outputs of this build, the same for either backend (made
+#     once: a kit of the other backend with the same build/kdem and arguments
+#     lends its own):
 #       - scripts/compare-backends.sh's scenes (a tiny hopper, a tiny batched
 #         study, a tiny study with shared piles);
 #       - the replica batch of Replicas.EachReplicaEqualsItsSingleRun on the
 #         OpenMP and Serial backends (backend-state/*.txt);
 #       - with SEED_STUDY_DIR (a finished kdem study of studies/seed-size.toml):
-#         one seed-size drain, REPLICA (default r0034, a = 14, mu_W = 0.9) from its
+#         one seed-size drain, REPLICA (default mu_wall0.9_opening14.0_seed1, a = 14) from its
 #         shared pile, rerun here by this build;
 #       - the ensemble ladder on the CPU (bench/ensemble_ladder.py, 1, 4, 16 replicas).
 #     Prints the size of what travels (at most 64 MiB with the working tree).
 #
-#   bash scripts/device-check.sh run OUT
-#     On the GPU machine, from the repository root with build-cuda/device-check
-#     carried. In at most 8 minutes: the GPU and driver; kdem version; the CUDA
+#   bash scripts/device-check.sh [BACKEND] run OUT
+#     On the GPU machine, from the repository root with build-BACKEND/device-check
+#     carried. In at most 8 minutes: the GPU and driver; kdem version; the GPU
 #     kernel and replica suites; the GPU's replica batch against the CPU's; the
 #     CPU-against-GPU comparison of every output; the ensemble ladder (1, 4, 16,
 #     64, 256 replicas); the seed-size drain, timed and compared. Writes
 #     OUT/report.md (and the logs beside it); exit 0 when every check passed.
 set -uo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
-kit=$root/build-cuda/device-check
+backend=cuda
+case ${1:-} in cuda | hip) backend=$1; shift ;; esac
+suffix=$([ $backend = cuda ] && echo Cuda || echo HIP)  # the test executables' backend
+gpu_tree=build-$backend
+kit=$root/$gpu_tree/device-check
 ladder_time=0.2  # tau of settle per replica on each rung (2000 steps at dt 1e-4)
 
 die() { echo "device-check: $*" >&2; exit 2; }
 
-gather_libraries() {  # every shared library the binaries load, but glibc's and the driver's
+# Every shared library the binaries load, but glibc's and the driver's (CUDA's
+# libcuda). The HIP runtime also opens libamd_comgr.so.2 (the code-object
+# manager) at run time; with the LLVM, z3 and ICU it loads that is 234 MB here
+# (48 MB as xz -6), past the 64 MiB that travel with everything else, so like
+# libcuda it is the GPU machine's own (its ROCm's): `run` checks that it loads.
+gather_libraries() {
   mkdir -p "$kit/lib"
   ldd "$kit"/bin/real/* | awk '/=> \// {print $3}' | sort -u | while read -r lib; do
     case $(basename "$lib") in
@@ -43,16 +56,15 @@ gather_libraries() {  # every shared library the binaries load, but glibc's and 
 }
 
 prepare() {
-  local seed_study=${1:-} replica=${2:-r0034}
   for f in build/kdem build/tests/test_replicas_OpenMP build/tests/test_replicas_Serial; do
     [ -x "$root/$f" ] || die "no $f: build and test the CPU tree first (bash scripts/test.sh)"
   done
-  for f in kdem tests/test_kernels_Cuda tests/test_replicas_Cuda; do
-    [ -x "$root/build-cuda/$f" ] || die "no build-cuda/$f: build the CUDA tree first (bash scripts/build.sh --cuda)"
+  for f in kdem tests/test_kernels_$suffix tests/test_replicas_$suffix; do
+    [ -x "$root/$gpu_tree/$f" ] || die "no $gpu_tree/$f: build the $backend tree first (bash scripts/build.sh --$backend)"
   done
   rm -rf "$kit"
-  mkdir -p "$kit/bin/real" "$kit/reference/backend-state"
-  cp "$root/build-cuda/kdem" "$root/build-cuda/tests/test_kernels_Cuda" "$root/build-cuda/tests/test_replicas_Cuda" \
+  mkdir -p "$kit/bin/real"
+  cp "$root/$gpu_tree/kdem" "$root/$gpu_tree/tests/test_kernels_$suffix" "$root/$gpu_tree/tests/test_replicas_$suffix" \
     "$kit/bin/real/"
   strip --strip-unneeded "$kit"/bin/real/*
   gather_libraries
@@ -63,6 +75,29 @@ prepare() {
       "$(basename "$f")" > "$kit/bin/$(basename "$f")"
     chmod +x "$kit/bin/$(basename "$f")"
   done
+  prepare_reference "$@"
+  local tree kit_bytes
+  tree=$(cd "$root" && git ls-files -co --exclude-standard -z | du -cb --files0-from=- 2>/dev/null | tail -1 | cut -f1)
+  kit_bytes=$(du -sb "$kit" | cut -f1)
+  echo "device-check: $gpu_tree/device-check holds $((kit_bytes / 1048576)) MiB, the working tree $((tree / 1048576)) MiB:" \
+    "$(((kit_bytes + tree) / 1048576)) MiB travel (limit 64)"
+  [ $((kit_bytes + tree)) -le $((64 * 1048576)) ] || die "too large to travel"
+}
+
+# The CPU half's reference outputs (and the seed drain's inputs) in the kit: the
+# same for either backend, so they are copied from the other backend's kit when
+# that kit's stamp (build/kdem's checksum and these arguments) is this one's.
+prepare_reference() {
+  local seed_study=${1:-} replica=${2:-mu_wall0.9_opening14.0_seed1} stamp other
+  stamp="$(sha256sum "$root/build/kdem" | cut -d' ' -f1) $seed_study $replica"
+  other=$root/build-$([ $backend = cuda ] && echo hip || echo cuda)/device-check
+  if [ -f "$other/reference/stamp" ] && [ "$(cat "$other/reference/stamp")" = "$stamp" ]; then
+    echo "== CPU reference: the same as $(basename "$(dirname "$other")")'s kit (same build/kdem, same arguments) =="
+    cp -r "$other/reference" "$kit/reference"
+    [ -d "$other/seed" ] && cp -r "$other/seed" "$kit/seed"
+    return 0
+  fi
+  mkdir -p "$kit/reference/backend-state"
   echo "== CPU reference: scripts/compare-backends.sh's scenes =="
   bash "$root/scripts/compare-backends.sh" reference "$root/build/kdem" "$kit/reference/compare" || exit 1
   echo "== CPU reference: the replica batch on OpenMP and Serial =="
@@ -77,12 +112,7 @@ prepare() {
   echo "== CPU ensemble ladder =="
   /usr/bin/python3 "$root/bench/ensemble_ladder.py" --kdem "$root/build/kdem" --replicas 1,4,16 --time $ladder_time \
     $(ladder_pile_args) --work "$root/build-bench/ladder-cpu" --json "$kit/reference/ladder-cpu.json" || exit 1
-  local tree kit_bytes
-  tree=$(cd "$root" && git ls-files -co --exclude-standard -z | du -cb --files0-from=- 2>/dev/null | tail -1 | cut -f1)
-  kit_bytes=$(du -sb "$kit" | cut -f1)
-  echo "device-check: build-cuda/device-check holds $((kit_bytes / 1048576)) MiB, the working tree $((tree / 1048576)) MiB:" \
-    "$(((kit_bytes + tree) / 1048576)) MiB travel (limit 64)"
-  [ $((kit_bytes + tree)) -le $((64 * 1048576)) ] || die "too large to travel"
+  echo "$stamp" > "$kit/reference/stamp"
 }
 
 # One seed-size drain from its study's shared pile, by this build: the replica's
@@ -139,7 +169,7 @@ gpu_run() {
   local deadline=$((SECONDS + ${KDEM_DEVICE_CHECK_SECONDS:-480}))  # 8 minutes in all
   # limit CAP: seconds for the next stage, at most CAP and what is left (at least 1)
   limit() { local l=$((deadline - SECONDS)); [ "$l" -gt "$1" ] && l=$1; [ "$l" -lt 1 ] && l=1; echo "$l"; }
-  [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 prepare' on the build machine and carry build-cuda/device-check"
+  [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 $backend prepare' on the build machine and carry $gpu_tree/device-check"
   mkdir -p "$out"
   local report=$out/report.md
   step() { echo "- $1: $2" >> "$report"; echo "device-check: $1: $2"; }
@@ -147,28 +177,36 @@ gpu_run() {
     echo "# kdem device check, $(date -u +%FT%TZ)"
     echo
     echo '```'
-    nvidia-smi --query-gpu=name,driver_version,memory.total,compute_cap --format=csv 2>&1
+    if [ $backend = cuda ]; then
+      nvidia-smi --query-gpu=name,driver_version,memory.total,compute_cap --format=csv 2>&1
+    else
+      rocm-smi --showproductname --showdriverversion --showmeminfo vram 2>&1 || echo "(no rocm-smi here: kdem version names the GPU)"
+    fi
     "$kit/bin/kdem" version 2>&1
     echo '```'
     echo
   } > "$report"
+  if [ $backend = hip ] && ! python3 -c 'import ctypes; ctypes.CDLL("libamd_comgr.so.2")' 2>/dev/null; then
+    step "GPU" "this machine's ROCm has no libamd_comgr.so.2, which the HIP runtime opens and the kit does not carry (docs/gpu.md): nothing else was run"
+    return 1
+  fi
   if ! "$kit/bin/kdem" version > /dev/null 2>&1; then
-    step "GPU" "the CUDA build cannot start on this machine (above): nothing else was run"
+    step "GPU" "the $backend build cannot start on this machine (above): nothing else was run"
     return 1
   fi
   for t in kernels replicas; do
-    if KDEM_TEST_STATE_DIR="$out" timeout "$(limit 150)" "$kit/bin/test_${t}_Cuda" > "$out/test_$t.log" 2>&1; then
-      step "test_${t}_Cuda" "passed ($(grep -c '^\[       OK' "$out/test_$t.log") tests)"
+    if KDEM_TEST_STATE_DIR="$out" timeout "$(limit 150)" "$kit/bin/test_${t}_$suffix" > "$out/test_$t.log" 2>&1; then
+      step "test_${t}_$suffix" "passed ($(grep -c '^\[       OK' "$out/test_$t.log") tests)"
     else
-      step "test_${t}_Cuda" "FAILED (test_$t.log)"; failed=1
+      step "test_${t}_$suffix" "FAILED (test_$t.log)"; failed=1
     fi
   done
-  if [ ! -s "$out/Cuda.txt" ]; then
+  if [ ! -s "$out/$suffix.txt" ]; then
     step "replica batch" "not written (Replicas.EachReplicaEqualsItsSingleRun did not finish; test_replicas.log)"; failed=1
-  elif cmp -s "$out/Cuda.txt" "$kit/reference/backend-state/OpenMP.txt"; then
+  elif cmp -s "$out/$suffix.txt" "$kit/reference/backend-state/OpenMP.txt"; then
     step "replica batch" "the GPU's equals the CPU's (OpenMP and Serial) byte for byte"
   else
-    step "replica batch" "DIFFERS from the CPU's (Cuda.txt against reference/backend-state/OpenMP.txt)"; failed=1
+    step "replica batch" "DIFFERS from the CPU's ($suffix.txt against reference/backend-state/OpenMP.txt)"; failed=1
   fi
   if timeout "$(limit 150)" bash "$root/scripts/compare-backends.sh" check "$kit/bin/kdem" "$kit/reference/compare" "$out/compare-run" \
     > "$out/compare.log" 2>&1; then
@@ -209,5 +247,5 @@ gpu_run() {
 case ${1:-} in
   prepare) shift; prepare "$@" ;;
   run) [ $# -eq 2 ] || die "usage: $0 run OUT"; gpu_run "$2" ;;
-  *) echo "usage: $0 prepare [SEED_STUDY_DIR [REPLICA]] | run OUT" >&2; exit 2 ;;
+  *) echo "usage: $0 [cuda|hip] prepare [SEED_STUDY_DIR [REPLICA]] | [cuda|hip] run OUT" >&2; exit 2 ;;
 esac

@@ -6,12 +6,16 @@
 #   bash scripts/setup.sh          the OpenMP set-up
 #   bash scripts/setup.sh --cuda   also Debian's CUDA 11.8 toolkit (non-free) and a
 #                                  CUDA Kokkos in .deps/kokkos-cuda (docs/gpu.md)
+#   bash scripts/setup.sh --hip    also Debian's ROCm 5.2.3 (hipcc, main archive) and a
+#                                  HIP Kokkos in .deps/kokkos-hip (docs/gpu.md)
 #
 # Environment:
 #   KDEM_KOKKOS_ROOT   use this Kokkos install instead of building one (skips the build)
 #   KDEM_SKIP_APT=1    do not call apt-get (dependencies already present)
 #   KDEM_CUDA_ARCH     the Kokkos architecture of the CUDA build (default AMPERE80:
 #                      native on A100, PTX compiled at load time on H100/H200)
+#   KDEM_HIP_ARCH      the AMD GPUs of the HIP build, gfx names (default "gfx90a gfx908":
+#                      MI200 and MI100); Kokkos 3.4.1 itself always adds gfx908
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -19,11 +23,12 @@ prefix="$root/.deps/kokkos"
 log() { printf '[kdem setup] %s\n' "$*" >&2; }
 die() { printf '[kdem setup] error: %s\n' "$*" >&2; exit 1; }
 
-cuda=0
+cuda=0 hip=0
 for arg in "$@"; do
   case "$arg" in
     --cuda) cuda=1 ;;
-    *) die "unknown argument '$arg' (scripts/setup.sh takes --cuda or nothing)" ;;
+    --hip) hip=1 ;;
+    *) die "unknown argument '$arg' (scripts/setup.sh takes --cuda, --hip or nothing)" ;;
   esac
 done
 
@@ -159,6 +164,46 @@ build_kokkos() {
   log "Kokkos ($what) installed in $to"
 }
 
+# Debian's ROCm 5.2.3 (hipcc on clang-15, main archive) and a HIP Kokkos in
+# .deps/kokkos-hip. Kokkos 3.4.1 knows no gfx90a (MI200): it builds for VEGA908
+# (gfx908) and every other gfx of KDEM_HIP_ARCH is one more --offload-arch, given
+# to Kokkos' own sources here and to kdem's by CMake (KDEM_HIP_ARCH, the same list).
+hip_archs() {  # the gfx list of KDEM_HIP_ARCH, checked, gfx908 included, sorted
+  local a list=()
+  for a in ${KDEM_HIP_ARCH:-gfx90a gfx908}; do
+    [[ "$a" =~ ^gfx[0-9a-f]+$ ]] || die "KDEM_HIP_ARCH: '$a' is not a gfx name (for example gfx90a)"
+    [ -f "/usr/lib/x86_64-linux-gnu/amdgcn/bitcode/oclc_isa_version_${a#gfx}.bc" ] ||
+      die "KDEM_HIP_ARCH: ROCm 5.2's device libraries have no $a (docs/gpu.md lists the targets it has)"
+    list+=("$a")
+  done
+  printf '%s\n' "${list[@]}" gfx908 | sort -u | tr '\n' ' ' | sed 's/ $//'
+}
+setup_hip() {
+  local p missing=()
+  for p in hipcc libamdhip64-dev rocm-device-libs; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    [ "${KDEM_SKIP_APT:-0}" != 1 ] || die "--hip needs ${missing[*]} (Debian main), and KDEM_SKIP_APT=1 forbids installing them"
+    log "installing ${missing[*]} (ROCm 5.2.3 with clang-15, about 1 GB)"
+    export DEBIAN_FRONTEND=noninteractive
+    $as_root apt-get update -qq
+    $as_root apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null ||
+      die "could not install ${missing[*]} from Debian's main archive"
+  fi
+  local archs hip_prefix="$root/.deps/kokkos-hip"
+  archs=$(hip_archs)
+  if [ -f "$hip_prefix/.kdem-kokkos-ok" ] && grep -qx "$archs" "$hip_prefix/.kdem-hip-arch" 2>/dev/null; then
+    log "HIP Kokkos ($archs) already in $hip_prefix"
+    return
+  fi
+  local a offload=""
+  for a in $archs; do [ "$a" = gfx908 ] || offload+=" --offload-arch=$a"; done
+  build_kokkos "$hip_prefix" HIP -DCMAKE_CXX_COMPILER=hipcc -DKokkos_ENABLE_SERIAL=ON -DKokkos_ENABLE_HIP=ON \
+    -DKokkos_ARCH_VEGA908=ON "-DCMAKE_CXX_FLAGS=${offload# }"
+  echo "$archs" > "$hip_prefix/.kdem-hip-arch"
+}
+
 if [ -n "${KDEM_KOKKOS_ROOT:-}" ]; then
   log "using the Kokkos at KDEM_KOKKOS_ROOT=$KDEM_KOKKOS_ROOT"
 elif [ -f "$prefix/.kdem-kokkos-ok" ]; then
@@ -167,6 +212,7 @@ else
   build_kokkos "$prefix" OpenMP -DKokkos_ENABLE_SERIAL=ON -DKokkos_ENABLE_OPENMP=ON
 fi
 
+[ $hip = 1 ] && setup_hip
 [ $cuda = 1 ] || exit 0
 install_cuda_toolkit
 cuda_prefix="$root/.deps/kokkos-cuda"

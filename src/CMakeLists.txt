@@ -23,10 +23,15 @@ configure_file(accuracy/default_accuracy.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/defa
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/hopper-default.toml
                                                                ${PROJECT_SOURCE_DIR}/scenes/accuracy-default.toml)
 
-# GCC 12 warns inside its own AVX-512 intrinsics when Eigen uses them.
-set_source_files_properties(analysis/analysis.cpp accuracy/accuracy.cpp analysis/fits.cpp analysis/stress.cpp
-                            study/study.cpp study/study_analysis.cpp PROPERTIES COMPILE_OPTIONS
-                            -Wno-maybe-uninitialized)
+# GCC 12 warns inside its own AVX-512 intrinsics, and inside Eigen's FullPivLU,
+# when Eigen is used. In a HIP build hipcc (clang, which knows no such option)
+# compiles the Kokkos sources among these and GCC the host ones.
+set_source_files_properties(analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp study/study_analysis.cpp
+                            PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
+if(NOT Kokkos_ENABLE_HIP)
+  set_source_files_properties(accuracy/accuracy.cpp study/study.cpp PROPERTIES COMPILE_OPTIONS
+                              -Wno-maybe-uninitialized)
+endif()
 # The plots need a Python with h5py and matplotlib: Debian's (scripts/setup.sh
 # installs them there), not whichever python3 comes first on PATH. The scripts are
 # found installed beside the binary (share/kdem/tools) or else in this source tree
@@ -102,7 +107,8 @@ function(kdem_core_for_backend backend)
   kdem_module(kdem_core_${backend} DEVICE
     SOURCES ${sources}
     DEPS kdem_scene PRIVATE_DEPS nlohmann_json::nlohmann_json)
-  target_compile_definitions(kdem_core_${backend} PUBLIC KDEM_EXECSPACE=Kokkos::${backend})
+  kdem_backend_type(${backend} space)
+  target_compile_definitions(kdem_core_${backend} PUBLIC KDEM_EXECSPACE=${space})
 endfunction()
 kdem_module(kdem_hopper DEVICE
   SOURCES hopper/fill.cpp hopper/checkpoint.cpp hopper/results.cpp hopper/protocol.cpp
@@ -137,13 +143,19 @@ foreach(header ${KDEM_HEADERS})
     list(APPEND KDEM_HOST_HEADER_TUS ${tu})
   endif()
 endforeach()
-add_library(kdem_header_check_host OBJECT ${KDEM_HOST_HEADER_TUS})
-target_compile_definitions(kdem_header_check_host PRIVATE KDEM_HOST_ONLY)
-target_include_directories(kdem_header_check_host PRIVATE ${PROJECT_SOURCE_DIR}/src)
-target_include_directories(kdem_header_check_host SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS}
-                                                                 ${HDF5_INCLUDE_DIRS})
-target_link_libraries(kdem_header_check_host PRIVATE kdem_study_spec kdem_accuracy_spec nlohmann_json::nlohmann_json
-                                                     Eigen3::Eigen kdem_warnings)
-add_library(kdem_header_check OBJECT ${KDEM_DEVICE_HEADER_TUS})
-target_include_directories(kdem_header_check PRIVATE ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(kdem_header_check PRIVATE kdem_core nlohmann_json::nlohmann_json kdem_warnings)
+# A GPU tree (CI's CUDA and HIP stages) sets KDEM_HEADER_CHECKS=device: its host headers
+# go through the same host compiler the OpenMP tree has already checked them with.
+if(KDEM_HEADER_CHECKS STREQUAL "all")
+  add_library(kdem_header_check_host OBJECT ${KDEM_HOST_HEADER_TUS})
+  target_compile_definitions(kdem_header_check_host PRIVATE KDEM_HOST_ONLY)
+  target_include_directories(kdem_header_check_host PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_include_directories(kdem_header_check_host SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR} ${HDF5_C_INCLUDE_DIRS}
+                                                                   ${HDF5_INCLUDE_DIRS})
+  target_link_libraries(kdem_header_check_host PRIVATE kdem_study_spec kdem_accuracy_spec nlohmann_json::nlohmann_json
+                                                       Eigen3::Eigen kdem_warnings)
+endif()
+if(NOT KDEM_HEADER_CHECKS STREQUAL "none")
+  add_library(kdem_header_check OBJECT ${KDEM_DEVICE_HEADER_TUS})
+  target_include_directories(kdem_header_check PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(kdem_header_check PRIVATE kdem_core nlohmann_json::nlohmann_json kdem_warnings)
+endif()

@@ -92,7 +92,8 @@ endforeach()
 file(MAKE_DIRECTORY ${KDEM_BACKEND_STATE_DIR})
 foreach(backend ${KDEM_TEST_BACKENDS})
   set(tu ${CMAKE_CURRENT_BINARY_DIR}/test_kernels_${backend}.cpp)
-  file(CONFIGURE OUTPUT ${tu} CONTENT "#define KDEM_TEST_EXECSPACE Kokkos::${backend}
+  kdem_backend_type(${backend} space)
+  file(CONFIGURE OUTPUT ${tu} CONTENT "#define KDEM_TEST_EXECSPACE ${space}
 #define KDEM_TEST_BACKEND ${backend}
 #include \"backend/kernel_tests.hpp\"
 ")

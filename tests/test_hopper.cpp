@@ -1278,10 +1278,15 @@ TEST_F(HopperBadInput, CommandLineHelpAndUnknownWords) {
   EXPECT_NE(option.output.find("--bogus-option"), std::string::npos) << option.output;
   const auto none = kdem_cmd(dir, "", 1, 60);
   EXPECT_EQ(none.exit_code, 2) << none.output;
-  // Kokkos still gets its own arguments.
+  // Kokkos still gets its own arguments, the thread count in either Kokkos
+  // spelling (3.4 knows only --kokkos-threads, 4.3 and later only
+  // --kokkos-num-threads; compat.hpp passes on the one this Kokkos knows).
+  const auto spelled = kdem_cmd(dir, "version --kokkos-num-threads=1", 2, 60);
+  EXPECT_EQ(spelled.exit_code, 0) << spelled.output;
+  EXPECT_NE(spelled.output.find("threads 1\n"), std::string::npos) << spelled.output;
   const auto threads = kdem_cmd(dir, "version --kokkos-threads=1", 2, 60);
   EXPECT_EQ(threads.exit_code, 0) << threads.output;
-  EXPECT_NE(threads.output.find("threads 1"), std::string::npos) << threads.output;
+  EXPECT_NE(threads.output.find("threads 1\n"), std::string::npos) << threads.output;
   // `kdem version` names the backend, the device and what the binary was built for.
   for (const char* line : {"\nbackend ", "\ndevice ", "\narchitecture host "})
     EXPECT_NE(threads.output.find(line), std::string::npos) << line << " missing in:\n" << threads.output;

@@ -30,6 +30,26 @@ KOKKOS_INLINE_FUNCTION float fabs(float x) { return Kokkos::Experimental::fabs(x
 KOKKOS_INLINE_FUNCTION bool isfinite(double x) { return Kokkos::Experimental::isfinite(x); }
 #endif
 
+// A Kokkos command-line argument in the spelling this Kokkos knows: 3.7 renamed
+// --kokkos-threads to --kokkos-num-threads (and --kokkos-ndevices to
+// --kokkos-num-devices, which 3.4 already knew), and 4.3 dropped the old names, so
+// either spelling of the thread count reaches every version. Others pass as given.
+inline std::string kokkos_argument_spelling(const std::string& arg) {
+  const std::string old_threads = "--kokkos-threads", new_threads = "--kokkos-num-threads";
+  const auto renamed = [&arg](const std::string& from, const std::string& to) {
+    const bool match =
+        arg.compare(0, from.size(), from) == 0 && (arg.size() == from.size() || arg[from.size()] == '=');
+    return match ? to + arg.substr(from.size()) : std::string();
+  };
+#if KOKKOS_VERSION >= 30700
+  std::string spelled = renamed(old_threads, new_threads);
+  if (spelled.empty()) spelled = renamed("--kokkos-ndevices", "--kokkos-num-devices");
+#else
+  const std::string spelled = renamed(new_threads, old_threads);
+#endif
+  return spelled.empty() ? arg : spelled;
+}
+
 // "3.4.1", "4.3.0" ...
 inline std::string kokkos_version_string() {
   const int v = KOKKOS_VERSION;
@@ -43,6 +63,15 @@ int concurrency() {
   return ExecSpace().concurrency();
 }
 
+#if defined(KOKKOS_ENABLE_HIP)
+// The HIP execution space (Kokkos::Experimental until 4.0).
+#if KOKKOS_VERSION >= 40000
+using HIP = Kokkos::HIP;
+#else
+using HIP = Kokkos::Experimental::HIP;
+#endif
+#endif
+
 // The GPUs this process sees, before Kokkos starts (0 for a CPU backend): 4.3
 // and later have Kokkos::num_devices(); before, the backends' own static counts.
 inline int device_count_before_initialize() {
@@ -50,10 +79,8 @@ inline int device_count_before_initialize() {
   return Kokkos::num_devices();
 #elif defined(KOKKOS_ENABLE_CUDA)
   return Kokkos::Cuda::detect_device_count();
-#elif defined(KOKKOS_ENABLE_HIP) && KOKKOS_VERSION >= 40000
-  return Kokkos::HIP::detect_device_count();
 #elif defined(KOKKOS_ENABLE_HIP)
-  return Kokkos::Experimental::HIP::detect_device_count();
+  return HIP::detect_device_count();
 #else
   return 0;
 #endif
@@ -70,6 +97,27 @@ inline std::uint64_t device_free_bytes() {
 #endif
   (void)total;
   return free;
+}
+
+// The GPU Kokkos runs on, as its runtime names it: CUDA's name and compute
+// capability, HIP's name and gfx architecture; empty in a host-only build.
+inline std::string gpu_name() {
+#if defined(KOKKOS_ENABLE_CUDA)
+  int id = 0;
+  cudaDeviceProp prop;
+  if (cudaGetDevice(&id) == cudaSuccess && cudaGetDeviceProperties(&prop, id) == cudaSuccess)
+    return std::string(prop.name) + " (compute capability " + std::to_string(prop.major) + "." +
+           std::to_string(prop.minor) + ")";
+  return "CUDA device (properties unavailable)";
+#elif defined(KOKKOS_ENABLE_HIP)
+  int id = 0;
+  hipDeviceProp_t prop;
+  if (hipGetDevice(&id) == hipSuccess && hipGetDeviceProperties(&prop, id) == hipSuccess)
+    return std::string(prop.name) + " (" + prop.gcnArchName + ")";
+  return "HIP device (properties unavailable)";
+#else
+  return "";
+#endif
 }
 
 }  // namespace compat

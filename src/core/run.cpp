@@ -33,27 +33,13 @@ std::string cpu_model_name() {
   return "";
 }
 
-// The device the execution space runs on: a GPU's name and compute capability,
-// else the CPU's model name.
+// The device the execution space runs on: the GPU's name (compat.hpp), else the
+// CPU's model name.
 std::string device_name() {
-#if defined(KOKKOS_ENABLE_CUDA)
-  if (std::is_same<ExecSpace, Kokkos::Cuda>::value) {
-    int id = 0;
-    cudaDeviceProp prop;
-    if (cudaGetDevice(&id) == cudaSuccess && cudaGetDeviceProperties(&prop, id) == cudaSuccess)
-      return std::string(prop.name) + " (compute capability " + std::to_string(prop.major) + "." +
-             std::to_string(prop.minor) + ")";
-    return "CUDA device (properties unavailable)";
+  if (!std::is_same<ExecSpace::memory_space, Kokkos::HostSpace>::value) {  // a GPU backend
+    const std::string gpu = compat::gpu_name();
+    if (!gpu.empty()) return gpu;
   }
-#elif defined(KOKKOS_ENABLE_HIP)
-  if (std::is_same<ExecSpace, Kokkos::Experimental::HIP>::value) {
-    int id = 0;
-    hipDeviceProp_t prop;
-    if (hipGetDevice(&id) == hipSuccess && hipGetDeviceProperties(&prop, id) == hipSuccess)
-      return std::string(prop.name) + " (" + prop.gcnArchName + ")";
-    return "HIP device (properties unavailable)";
-  }
-#endif
   const std::string cpu = cpu_model_name();
   return cpu.empty() ? "host CPU" : cpu;
 }
@@ -72,7 +58,9 @@ const char* kokkos_gpu_arch() {
   return "TURING75 (sm_75)";
 #elif defined(KOKKOS_ARCH_VOLTA70)
   return "VOLTA70 (sm_70)";
-#elif defined(KOKKOS_ENABLE_CUDA) || defined(KOKKOS_ENABLE_HIP)
+#elif defined(KOKKOS_ENABLE_HIP)
+  return "AMD " KDEM_DEVICE_ARCHS;
+#elif defined(KOKKOS_ENABLE_CUDA)
   return "the Kokkos default GPU architecture";
 #else
   return nullptr;
@@ -81,15 +69,21 @@ const char* kokkos_gpu_arch() {
 
 }  // namespace
 
-RuntimeInfo runtime_info() {
+RuntimeInfo build_info() {
   RuntimeInfo info;
   info.kdem_version = KDEM_VERSION;
   info.backend = ExecSpace::name();
   info.kokkos_version = compat::kokkos_version_string();
-  info.threads = compat::concurrency<ExecSpace>();
-  info.device = device_name();
+  info.threads = 0;
   info.architecture = std::string("host ") + KDEM_HOST_ARCH;
   if (const char* gpu = kokkos_gpu_arch()) info.architecture += std::string(", device ") + gpu;
+  return info;
+}
+
+RuntimeInfo runtime_info() {
+  RuntimeInfo info = build_info();
+  info.threads = compat::concurrency<ExecSpace>();
+  info.device = device_name();
   return info;
 }
 

@@ -37,7 +37,7 @@ void save_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
   const int n = p.count;
-  for (int attempt = 0;; ++attempt) {
+  for (;;) {  // until every insert fits
     map.clear();
     auto m = map;
     Kokkos::parallel_for(
