@@ -45,7 +45,7 @@ function(kdem_test_executable name source)
 endfunction()
 foreach(src ${KDEM_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
-  kdem_test_executable(${name} ${src} kdem_study kdem_accuracy)
+  kdem_test_executable(${name} ${src} kdem_study kdem_accuracy kdem_lammps)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 1200)
 endforeach()
 
