@@ -74,7 +74,7 @@ if(KDEM_HAVE_MPI)
   target_compile_definitions(kdem_cluster PRIVATE KDEM_HAVE_MPI OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
 endif()
 # LAMMPS' own atom placement and deletion (the start of `kdem lammps`): host code.
-kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp DEPS kdem_io)
+kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/formula.cpp lammps/input.cpp DEPS kdem_io)
 kdem_module(kdem_scene HOST
   SOURCES scene/scene.cpp scene/stability.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
   DEPS kdem_io)

@@ -1,0 +1,83 @@
+// The command language of LAMMPS input scripts, as `kdem lammps` (issue 27) reads
+// it: lines with `&` continuations and `#` comments, quoted words, `$x`, `${name}`
+// and `$(expression)` substitution, variables (index, loop, string, equal),
+// `next`, `label`, `jump`, `if`, `print`, `include`. Every other command goes to
+// the caller's handler, which runs it or refuses it. Host code without Kokkos;
+// checked against Debian's lmp on the same scripts (tests/test_lammps_input.cpp).
+#pragma once
+
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <ostream>
+#include <set>
+#include <string>
+#include <vector>
+
+namespace kdem::lammps {
+
+// One command of a script: where it is, and its words (quotes removed).
+struct Command {
+  std::string file;
+  int line = 0;
+  std::vector<std::string> words;
+  std::string where() const { return file + ":" + std::to_string(line); }
+};
+
+// A variable: index and loop walk through their values (`next`), string holds
+// text, equal holds a formula evaluated each time it is read.
+struct Variable {
+  enum class Style { Index, Loop, String, Equal } style = Style::Index;
+  std::vector<std::string> values;  // index: the values; loop: first and last; string, equal: one
+  long position = 0;                // index and loop: the current value
+  int pad = 0;                      // loop ... pad: the digits of the last value
+};
+
+// Reads a thermo keyword (`step`, `atoms`, `ke`, ...) for a formula; throws
+// InputError where the caller has none.
+using ThermoKeyword = std::function<double(const std::string& keyword)>;
+
+// An equal-style formula with LAMMPS' precedence (unary - and ! above ^, ^
+// above * / %, then + -, comparisons, == !=, &&, || and |^, all left to right),
+// its math functions and v_NAME references.
+double evaluate_formula(const std::string& formula, const std::map<std::string, Variable>& variables,
+                        const ThermoKeyword& thermo);
+
+// LAMMPS' input loop over one script and the files it includes.
+class Interpreter {
+ public:
+  // The caller's commands (everything but the language's own), each run in order.
+  using Handler = std::function<void(const Command&)>;
+  Interpreter(std::ostream& screen, Handler handler, ThermoKeyword thermo);
+
+  // `-var NAME VALUE ...` of the command line: an index variable that the
+  // script's own `variable NAME index ...` does not replace.
+  void define_command_line_variable(const std::string& name, const std::vector<std::string>& values);
+  // Runs the script from its first line (InputError names file, line and command).
+  void run_file(const std::filesystem::path& script);
+  // Runs one command line, as `if ... then` does with its quoted commands.
+  void run_line(const std::string& text, const std::string& file, int line);
+  const std::map<std::string, Variable>& variables() const { return variables_; }
+
+  // The language's own commands.
+  static const std::set<std::string>& language_commands();
+
+ private:
+  std::string substitute(const std::string& text, const Command& where) const;
+  std::string value_of(const std::string& name, const Command& where) const;
+  void run_command(const Command& command);
+  void define_variable(const Command& command);
+  void next_variables(const Command& command);
+  void if_command(const Command& command);
+
+  std::ostream& screen_;
+  Handler handler_;
+  ThermoKeyword thermo_;
+  std::map<std::string, Variable> variables_;
+  std::set<std::string> command_line_variables_;
+  bool skip_next_jump_ = false;             // a `next` ran out of values
+  std::string jump_label_, jump_file_;      // a `jump` in progress: skip to this label
+  std::vector<std::string> include_stack_;  // the files being read, outermost first
+};
+
+}  // namespace kdem::lammps

@@ -1,0 +1,176 @@
+// The LAMMPS command language (include/kdem/lammps_input.hpp) against Debian's
+// lmp: the same scripts, the same printed lines; and the contract with the
+// caller's commands (order, words, where an error is).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "kdem/errors.hpp"
+#include "kdem/lammps_input.hpp"
+#include "test_util.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+using kdem::lammps::Command;
+using kdem::lammps::Interpreter;
+using kdem_test::CommandResult;
+using kdem_test::have_lammps;
+using kdem_test::read_text;
+using kdem_test::run_command;
+using kdem_test::scratch_dir;
+using kdem_test::write_text;
+
+// The lines of `text` that start with "> " (the scripts mark what they print).
+std::vector<std::string> marked_lines(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("> ", 0) == 0) lines.push_back(line);
+  return lines;
+}
+
+double no_thermo(const std::string& keyword) {
+  throw kdem::InputError("no thermo keyword " + keyword + " here");
+}
+
+// The script run by lmp (with -var arguments) and by the interpreter: the marked lines of each.
+std::pair<std::vector<std::string>, std::vector<std::string>> both(const fs::path& dir,
+                                                                   const std::string& vars) {
+  const CommandResult r =
+      run_command(std::string("'") + KDEM_LMP + "' -in in.script -log none -screen screen.txt " + vars, dir);
+  EXPECT_EQ(r.exit_code, 0) << r.output << read_text(dir / "screen.txt");
+  std::ostringstream screen;
+  Interpreter interpreter(
+      screen, [](const Command& c) { ADD_FAILURE() << "unexpected command " << c.words[0]; }, no_thermo);
+  std::istringstream words(vars);
+  for (std::string flag, name, value; words >> flag >> name >> value;)
+    interpreter.define_command_line_variable(name, {value});
+  const fs::path cwd = fs::current_path();
+  fs::current_path(dir);  // include and jump name files as lmp sees them
+  interpreter.run_file("in.script");
+  fs::current_path(cwd);
+  return {marked_lines(screen.str()), marked_lines(read_text(dir / "screen.txt"))};
+}
+
+TEST(LammpsInput, FormulasAndSubstitutionPrintWhatLammpsPrints) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir() / "lammps-formulas";
+  fs::create_directories(dir);
+  write_text(dir / "in.script", R"LMP(# precedence, formats, functions, references
+variable a equal 2^3^2
+print "> A $a"
+variable b equal -2^2+!0
+print "> B $b"
+variable c equal 7%3+10/4
+print "> C ${c} $(1/3) $(sqrt(2)*2:%.3f)"
+variable e equal "1/3 + 2*(1-0.5) >= 1 && 3 < 2 || 1 == 1"
+print "> E ${e} $(1e20) $(1e-7) $(3.0) $(-0.5)"
+print "> G $(floor(2.7)) $(ceil(2.1)) $(round(2.5)) $(round(-2.5)) $(abs(-3)) $(ln(1)) $(exp(0)) &
+ $(atan2(1,1)) $(log(1000)) $(cos(0)) $(7%2.5)"
+variable x equal v_c*2
+variable s string hello   # a comment after a value
+print '> X ${x} ${s} #not a comment'
+)LMP");
+  const auto [kdem, lmp] = both(dir, "");
+  EXPECT_EQ(kdem.size(), 6u);
+  EXPECT_EQ(kdem, lmp);
+}
+
+TEST(LammpsInput, LoopsJumpsIfsAndIncludesRunAsInLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir() / "lammps-flow";
+  fs::create_directories(dir);
+  write_text(dir / "in.part", "print \"> included with n=$n\"\n");
+  write_text(dir / "in.script", R"LMP(variable n loop 3 pad
+variable name index first second third
+label top
+print "> n=$n name=${name}"
+if "$n == 2" then "print '> two'" elif "$n == 3" "print '> three'" "print '> still three'" else "print '> not two'"
+include in.part
+next name
+next n
+jump SELF top
+variable seed index 7
+print "> seed ${seed} opening ${opening}"
+variable k loop 2 4
+label again
+print "> k=$k"
+next k
+jump in.script again
+)LMP");
+  // The second jump reads in.script again from its top: `seed` and `opening`
+  // keep their values, the loop over n is over, and k walks on.
+  const auto [kdem, lmp] = both(dir, "-var opening 14 -var seed 3");
+  EXPECT_GE(kdem.size(), 12u);
+  EXPECT_EQ(kdem, lmp);
+}
+
+TEST(LammpsInput, TheSettleLoopRunsUntilTheThermoKeywordIsQuiet) {
+  const fs::path dir = scratch_dir() / "lammps-settle";
+  fs::create_directories(dir);
+  write_text(dir / "in.settle", R"LMP(variable ke equal ke
+run 1000
+label settle
+run 1000 post no
+if "${ke} > 0.1" then "jump SELF settle"
+print "> settled after $(step) steps"
+)LMP");
+  std::vector<std::string> commands;
+  double energy = 1.0;
+  long step = 0;
+  std::ostringstream screen;
+  Interpreter interpreter(
+      screen,
+      [&](const Command& c) {
+        std::string line = std::to_string(c.line);
+        for (const auto& w : c.words) line += " " + w;
+        commands.push_back(line);
+        step += std::stol(c.words.at(1));
+        energy *= 0.5;
+      },
+      [&](const std::string& k) { return k == "ke"     ? energy
+                                         : k == "step" ? double(step)
+                                                       : no_thermo(k); });
+  interpreter.run_file(dir / "in.settle");
+  // ke 1 -> 0.5 (the first run) -> 0.25 -> 0.125 -> 0.0625, not above 0.1: three
+  // runs of the loop.
+  ASSERT_EQ(commands.size(), 4u);
+  EXPECT_EQ(commands[0], "2 run 1000");
+  EXPECT_EQ(commands[3], "4 run 1000 post no");
+  EXPECT_EQ(screen.str(), "> settled after 4000 steps\n");
+}
+
+TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
+  const fs::path dir = scratch_dir() / "lammps-errors";
+  fs::create_directories(dir);
+  const auto error_of = [&](const std::string& script) {
+    write_text(dir / "in.bad", script);
+    std::ostringstream screen;
+    Interpreter interpreter(
+        screen,
+        [](const Command& c) { throw kdem::InputError(c.where() + ": " + c.words[0] + " is not supported"); },
+        no_thermo);
+    try {
+      interpreter.run_file(dir / "in.bad");
+    } catch (const kdem::InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  const std::string file = (dir / "in.bad").string();
+  EXPECT_EQ(error_of("print ok\n\nprint \"${nothing}\"\n"),
+            file + ":3: substitution for the undefined variable nothing");
+  EXPECT_EQ(error_of("variable a equal 1\nfix 1 all nve/sphere &\n  disc\n"),
+            file + ":2: fix is not supported");
+  EXPECT_NE(error_of("variable a equal 1/0\nprint $a\n").find("divide by 0"), std::string::npos);
+  EXPECT_NE(error_of("jump SELF nowhere\n").find("label nowhere"), std::string::npos);
+  EXPECT_NE(error_of("print $(ternary(1,2,3))\n").find("ternary() is not a function"), std::string::npos);
+  EXPECT_NE(error_of("variable a world 1 2\n").find(file + ":1: variable style 'world'"), std::string::npos);
+  EXPECT_NE(error_of("print \"unclosed\n").find(file + ":1: a \" quote is not closed"), std::string::npos);
+}
+
+}  // namespace
