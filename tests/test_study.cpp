@@ -342,11 +342,13 @@ TEST(StudyPiles, OpeningsShareOnePileAndThePlanComesFirst) {
 }
 
 // --plan beside a busy job (two busy loops on the cores): it says the machine
-// looks loaded, and still calibrates on repeats of at least 0.25 s.
+// looks loaded, and still calibrates on repeats of at least 0.25 s. The loops
+// end by themselves after 2 minutes should the test be killed before it kills them.
 TEST(StudyPlan, ABusyMachineIsSaidAndTheCalibrationStillRepeats) {
   const fs::path dir = study_dir();
   const CommandResult r = run_command(
-      "sh -c 'while :; do :; done' & b1=$!; sh -c 'while :; do :; done' & b2=$!; sleep 0.5; "
+      "timeout 120 sh -c 'while :; do :; done' & b1=$!; timeout 120 sh -c 'while :; do :; done' & b2=$!; "
+      "sleep 0.5; "
       "OMP_NUM_THREADS=2 '" KDEM_BINARY "' study study.toml --plan; code=$?; kill $b1 $b2; exit $code",
       dir);
   ASSERT_EQ(r.exit_code, 0) << r.output;
