@@ -261,6 +261,16 @@ kernels::ReplicaParams replica_params(const EngineOptions& o, bool retired) {
   rp.retired = retired ? 1 : 0;
   return rp;
 }
+
+// Calls f with the scene parameters as the kernels read them: a batch's table on
+// the device (one row per replica), or one run's values captured by value in the
+// launch (OneScene). The one place that chooses between the two.
+template <class F>
+decltype(auto) with_scene(bool batch, const kernels::BatchScene<MemSpace>& table, const EngineOptions& single,
+                          bool retired, F&& f) {
+  if (batch) return f(table);
+  return f(kernels::OneScene{replica_params(single, retired)});
+}
 }  // namespace
 
 // A single run captures its parameters by value in every launch (OneScene); a
@@ -293,10 +303,9 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
     for (const Replica& rep : reps_)
       if (rep.retired) leaving_retired += rep.end - rep.begin;
     const int kept =
-        batch() ? kernels::keep_order<ExecSpace>(m.space, m.p, m.batch_scene(), remove_outlet, m.bins.order)
-                : kernels::keep_order<ExecSpace>(
-                      m.space, m.p, kernels::OneScene{replica_params(reps_[0].options, reps_[0].retired)},
-                      remove_outlet, m.bins.order);
+        with_scene(batch(), m.batch_scene(), reps_[0].options, reps_[0].retired, [&](const auto& scene) {
+          return kernels::keep_order<ExecSpace>(m.space, m.p, scene, remove_outlet, m.bins.order);
+        });
     kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, kept);
     std::swap(m.p, m.scratch);
     stats_.particles_removed += before - kept - leaving_retired;
@@ -344,11 +353,9 @@ void Engine::update_ranges(int cells) {
 void Engine::update_wall_reach() {
   auto& m = *impl_;
   const double skin = reps_[0].options.skin;
-  if (batch())
-    kernels::mark_wall_reach<ExecSpace>(m.space, m.p, m.batch_scene(), skin, m.wall_reach);
-  else
-    kernels::mark_wall_reach<ExecSpace>(
-        m.space, m.p, kernels::OneScene{replica_params(reps_[0].options, false)}, skin, m.wall_reach);
+  with_scene(batch(), m.batch_scene(), reps_[0].options, false, [&](const auto& scene) {
+    kernels::mark_wall_reach<ExecSpace>(m.space, m.p, scene, skin, m.wall_reach);
+  });
 }
 
 void Engine::compute_forces(bool update_history, bool integrate) {
@@ -367,13 +374,10 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   // union of its replicas': the specialised kernels equal the general ones to
   // the bit, so a replica's result does not depend on its batch mates) and the
   // way the kernels read the scene parameters.
+  if (batch()) Kokkos::deep_copy(m.space, m.replica_overlap, 0.0);
   auto run = [&](auto variant) {
-    if (batch()) {
-      Kokkos::deep_copy(m.space, m.replica_overlap, 0.0);
-      forces(variant, m.batch_scene());
-    } else {
-      forces(variant, kernels::OneScene{replica_params(reps_[0].options, false)});
-    }
+    with_scene(batch(), m.batch_scene(), reps_[0].options, false,
+               [&](const auto& scene) { forces(variant, scene); });
   };
   auto pick = [&](auto real) {
     using Real = decltype(real);
@@ -411,8 +415,7 @@ void Engine::step() {
   kernels::StepStatus status;
   {
     const ProfilingRegion phase("kdem::step::integrate");
-    status = batch() ? integrate(m.batch_scene())
-                     : integrate(kernels::OneScene{replica_params(reps_[0].options, false)});
+    status = with_scene(batch(), m.batch_scene(), reps_[0].options, false, integrate);
   }
   check_overlap(status.max_overlap, true);
   ++step_;
