@@ -165,6 +165,7 @@ class Engine {
   // Host-side bookkeeping of one replica (a single run has one).
   struct Replica {
     EngineOptions options;    // walls with their history columns
+    int wall_columns = 0;     // the wall-history columns its frictional walls use
     EngineFeatures features;  // its own, as its single run derives them
     std::array<double, 3> box_lo{0, 0, 0}, box_hi{0, 0, 0};
     std::int64_t id_offset = 0;

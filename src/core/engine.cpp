@@ -93,10 +93,12 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
   for (std::size_t i = 0; i < hp.size(); ++i)
     any_frozen = any_frozen || is_frozen_type(*spec.frozen_types, hp.type[i]);
   rep.features = derive_features(rep.options, any_frozen);
-  int columns = 0;
+  // Each frictional wall's shear history (its 3 components) gets its own columns;
+  // the batch's column count and the saved state take it from here.
+  rep.wall_columns = 0;
   for (int w = 0; w < rep.options.walls.count; ++w) {
-    rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? columns : -1;
-    columns += rep.features.wall_friction[w] ? 3 : 0;
+    rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? rep.wall_columns : -1;
+    rep.wall_columns += rep.features.wall_friction[w] ? 3 : 0;
   }
   // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
   // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
@@ -165,10 +167,8 @@ void Engine::init(const std::vector<SceneRef>& specs) {
       throw std::invalid_argument("Engine: replica " + std::to_string(r) +
                                   " has another run.precision than replica 0; a batch shares one");
     Replica& rep = reps_[r] = make_replica(specs[r], next_offset, rmax);
-    int columns = 0;
-    for (int w = 0; w < rep.options.walls.count; ++w) columns += rep.features.wall_friction[w] ? 3 : 0;
     // Replicas reuse the same columns: a particle only meets its own walls.
-    wall_columns = std::max(wall_columns, columns);
+    wall_columns = std::max(wall_columns, rep.wall_columns);
     features_.pair_friction = features_.pair_friction || rep.features.pair_friction;
     features_.rotation = features_.rotation || rep.features.rotation;
     features_.frozen = features_.frozen || rep.features.frozen;
