@@ -25,13 +25,15 @@ import h5py
 import numpy as np
 
 # Fields that name the machine, the build and the timing, not the physics: these
-# names (run_h5, settled_h5: a study record's stamp of when a file was written),
-# and every name ending in "seconds" or "per_second" or starting with "memory".
-RUN_FIELDS = {"backend", "device", "architecture", "threads", "execution", "wall", "run_h5", "settled_h5"}
+# names (run_h5, settled_h5: a study record's stamp of when a file was written;
+# calibration, machine: a plan's measurement of this machine), and every name
+# with "seconds" in it or ending in "per_second" or starting with "memory".
+RUN_FIELDS = {"backend", "device", "architecture", "threads", "execution", "wall", "run_h5", "settled_h5",
+              "calibration", "machine"}
 
 
 def run_field(key):
-    return key in RUN_FIELDS or key.endswith("seconds") or key.endswith("per_second") or key.startswith("memory")
+    return key in RUN_FIELDS or "seconds" in key or key.endswith("per_second") or key.startswith("memory")
 
 
 def numeric_gap(a, b):
@@ -143,8 +145,8 @@ def main():
         for name in sorted(names):
             ref = os.path.join(top, name)
             rel = os.path.relpath(ref, args.reference)
-            if name.endswith(".log") or name.endswith(".tmp"):
-                continue  # logs carry timings
+            if name.endswith(".log") or name.endswith(".tmp") or name.endswith(".lock"):
+                continue  # logs carry timings, a study's lock its holder's process
             other = os.path.join(args.other, rel)
             files += 1
             if not os.path.exists(other):

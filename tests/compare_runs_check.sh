@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Tools.CompareBackendsSameOnOneAndTwoThreads: scripts/compare-backends.sh on the
-# tiny hopper, reference with 1 thread and check with 2, must find every output
+# Tools.CompareBackendsSameOnOneAndTwoThreads: scripts/compare-backends.sh on its
+# scenes, reference with 1 thread and check with 2, must find every output
 # the same (the thread-count determinism of every file a run writes); then one
 # position changed by 1e-12 in a copy of run.h5 and one digit in the dump must
 # each be found (the comparison is not vacuous).
@@ -9,7 +9,9 @@ set -euo pipefail
 kdem=$1 src=$2 python=$3
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-export KDEM_COMPARE_SCENES=hopper KDEM_PYTHON=$python
+# Every scene of the GPU check: the hopper, the batched study and the study
+# with shared piles (a study's plan carries this machine's calibration).
+export KDEM_PYTHON=$python
 OMP_NUM_THREADS=1 bash "$src/scripts/compare-backends.sh" reference "$kdem" "$work/ref"
 OMP_NUM_THREADS=2 bash "$src/scripts/compare-backends.sh" check "$kdem" "$work/ref" "$work/two"
 cp -r "$work/two" "$work/bad"
