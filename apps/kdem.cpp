@@ -16,8 +16,10 @@
 #include <cstdlib>
 #include <deque>
 #include <filesystem>
+#include <iostream>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -26,6 +28,8 @@
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
+#include "kdem/lammps_input.hpp"
+#include "kdem/lammps_scene.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
 #include "kdem/scripts.hpp"
@@ -109,7 +113,11 @@ struct CommandLine {
   CLI::App* accuracy = nullptr;
   CLI::App* study = nullptr;
   CLI::App* version = nullptr;
+  CLI::App* lammps = nullptr;
   std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path, study_shard;
+  std::string lammps_script, lammps_out = "lammps-out", lammps_log;
+  std::vector<std::vector<std::string>> lammps_vars;
+  bool lammps_to_scene = false;
   std::vector<std::string> overrides, accuracy_overrides, study_overrides;
   bool study_plan = false, study_analyse = false;
 };
@@ -120,6 +128,16 @@ void add_subcommands(CLI::App& app, CommandLine& cl) {
   cl.run->add_option("scene", cl.scene_path, "scene file (TOML)");
   cl.run->add_option("--set", cl.overrides, "override a scene key: section.key=value (repeatable)");
   cl.run->add_option("--resume", cl.resume_dir, "continue the run whose checkpoint is in this output folder");
+  cl.lammps =
+      app.add_subcommand("lammps", "run a LAMMPS granular input script on kdem's engine (docs/lammps.md)");
+  cl.lammps->add_option("script", cl.lammps_script, "the input script")->required();
+  cl.lammps
+      ->add_option("--var", cl.lammps_vars, "NAME VALUE ...: an index variable, as lmp's -var (also -var)")
+      ->expected(2, 1000);
+  cl.lammps->add_option("--log", cl.lammps_log, "as lmp's -log: only `none` so far (also -log)");
+  cl.lammps->add_option("--out", cl.lammps_out, "the folder of the run's outputs (default lammps-out)");
+  cl.lammps->add_flag("--to-scene", cl.lammps_to_scene,
+                      "print the kdem scene the script's run maps to, run nothing");
   cl.plot = app.add_subcommand("plot", "write PNG figures of a hopper run's run.h5");
   cl.plot->add_option("out", cl.plot_dir, "the run's output folder")->required();
   cl.accuracy = app.add_subcommand(
@@ -177,6 +195,47 @@ int run_scene_command(const CommandLine& cl) {
   return 0;
 }
 
+// `kdem lammps`: every command checked first, then the script run by LAMMPS'
+// command language, its one `run` by kdem's engine (docs/lammps.md).
+int run_lammps_command(const CommandLine& cl) {
+  namespace lm = kdem::lammps;
+  if (!cl.lammps_log.empty() && cl.lammps_log != "none")
+    throw kdem::InputError("-log " + cl.lammps_log +
+                           ": kdem lammps writes no LAMMPS log yet (give -log none)");
+  const std::filesystem::path script = cl.lammps_script;
+  std::set<std::string> known = lm::SceneBuilder::commands();
+  known.insert("run");
+  lm::Interpreter::check_commands(script, known);
+  lm::SceneBuilder builder(script.parent_path());
+  const std::string out = std::filesystem::absolute(cl.lammps_out).string();
+  bool ran = false;
+  const auto handle = [&](const lm::Command& c) {
+    if (ran)
+      throw kdem::InputError(c.where() + ": " + c.words[0] +
+                             " after the run: kdem lammps runs a script up to its one run (so far)");
+    if (c.words[0] != "run") return builder.command(c);
+    if (c.words.size() != 2 || c.words[1].find_first_not_of("0123456789") != std::string::npos)
+      throw kdem::InputError(c.where() +
+                             ": kdem lammps takes run N (no upto, start, stop, pre, post, every yet)");
+    const std::string toml = builder.scene_toml(std::stol(c.words[1]), out);
+    ran = true;
+    if (cl.lammps_to_scene) {
+      std::fputs(toml.c_str(), stdout);
+      return;
+    }
+    kdem::run_scene(kdem::load_scene_text(toml, script.string(), {}));
+  };
+  const auto thermo = [](const std::string& k) -> double {
+    throw kdem::InputError("thermo keyword " + k + ": kdem lammps does not evaluate thermo keywords yet");
+  };
+  lm::Interpreter interpreter(std::cout, handle, thermo);
+  for (const auto& v : cl.lammps_vars)
+    interpreter.define_command_line_variable(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
+  interpreter.run_file(script);
+  if (!ran) throw kdem::InputError(script.string() + ": the script has no run");
+  return 0;
+}
+
 int run_study_command(const CommandLine& cl, const kdem::Job& job) {
   if (cl.study_plan)
     return job.rank() == 0 ? kdem::plan_study(kdem::load_study(cl.study_path, cl.study_overrides)) : 0;
@@ -215,6 +274,7 @@ int dispatch(const CommandLine& cl, const kdem::Job& job) {
     if (*cl.study) return run_study_command(cl, job);
     if (*cl.accuracy) return run_accuracy(cl.accuracy_path, cl.accuracy_overrides);
     if (*cl.run) return run_scene_command(cl);
+    if (*cl.lammps) return run_lammps_command(cl);
   } catch (const kdem::InputError& e) {
     std::fprintf(stderr, "kdem: input error: %s\n", e.what());
     return 2;
@@ -261,6 +321,13 @@ int main(int argc, char** argv) {
     return 2;
   }
   SplitArgs args = split_args(argc, argv);
+  // lmp spells its options -var and -log: `kdem lammps` takes those spellings too.
+  static char var_option[] = "--var", log_option[] = "--log";
+  if (args.kdem.size() > 1 && std::string(args.kdem[1]) == "lammps")
+    for (char*& a : args.kdem) {
+      if (std::string(a) == "-var") a = var_option;
+      if (std::string(a) == "-log") a = log_option;
+    }
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   CommandLine cl;
   add_subcommands(app, cl);

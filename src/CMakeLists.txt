@@ -73,12 +73,14 @@ if(KDEM_HAVE_MPI)
   # The C API only: no MPI C++ bindings (deprecated; they need libmpi_cxx).
   target_compile_definitions(kdem_cluster PRIVATE KDEM_HAVE_MPI OMPI_SKIP_MPICXX=1 MPICH_SKIP_MPICXX=1)
 endif()
-# LAMMPS' own atom placement and deletion (the start of `kdem lammps`): host code.
-kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/formula.cpp lammps/input.cpp DEPS kdem_io)
 kdem_module(kdem_scene HOST
   SOURCES scene/scene.cpp scene/stability.cpp ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
   DEPS kdem_io)
 target_include_directories(kdem_scene SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
+# LAMMPS input scripts (`kdem lammps`): atoms, the command language, the scene
+# a script describes. Host code.
+kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/formula.cpp lammps/input.cpp lammps/scene.cpp
+  DEPS kdem_scene)
 kdem_module(kdem_analysis HOST
   SOURCES analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp
   DEPS kdem_scene PRIVATE_DEPS Eigen3::Eigen)

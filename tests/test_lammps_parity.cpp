@@ -53,6 +53,12 @@ void run_both(const Spec& s, Runs& out) {
   ASSERT_EQ(l.exit_code, 0) << "LAMMPS failed in " << ld << ":\n" << l.output;
   out.kdem = read_dump(kd / "out" / "traj.dump");
   out.lammps = read_dump(ld / "lmp.dump");
+  // The one LAMMPS input run by kdem (`kdem lammps`, docs/lammps.md): the same
+  // scene, so the same bytes as kdem's own scene file gives.
+  const CommandResult kl = run_kdem(ld, "lammps in.scene --out kdem-out", 1);
+  ASSERT_EQ(kl.exit_code, 0) << "kdem lammps failed in " << ld << ":\n" << kl.output;
+  EXPECT_EQ(read_text(ld / "kdem-out" / "lmp.dump"), read_text(kd / "out" / "traj.dump"))
+      << "kdem lammps in.scene and kdem run scene.toml differ in " << out.dir;
 }
 
 // Every frame: same step, same atoms (ids and types), values within tolerance.

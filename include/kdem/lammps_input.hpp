@@ -61,6 +61,10 @@ class Interpreter {
 
   // The language's own commands.
   static const std::set<std::string>& language_commands();
+  // Every command a script (and the files it includes by name) can reach, its
+  // `if` branches too, checked against the language's and `known` before
+  // anything runs: InputError at the first other one, with file and line.
+  static void check_commands(const std::filesystem::path& script, const std::set<std::string>& known);
 
  private:
   std::string substitute(const std::string& text, const Command& where) const;

@@ -87,6 +87,37 @@ const std::set<std::string>& Interpreter::language_commands() {
   return commands;
 }
 
+void Interpreter::check_commands(const std::filesystem::path& script, const std::set<std::string>& known) {
+  const auto check = [&](const std::string& name, const std::string& where) {
+    if (!language_commands().count(name) && !known.count(name))
+      throw InputError(where + ": " + name +
+                       " is not a command kdem lammps runs (docs/lammps.md lists them)");
+  };
+  for (const auto& [number, text] : read_lines(script)) {
+    const std::string where = script.string() + ":" + std::to_string(number);
+    std::vector<std::string> words;
+    try {
+      words = split_words(strip_comment(text), where);
+    } catch (const InputError&) {
+      continue;  // the run itself reports it, at this line
+    }
+    if (words.empty() || words[0].find('$') != std::string::npos) continue;
+    check(words[0], where);
+    if (words[0] == "if")
+      for (std::size_t k = 3; k < words.size(); ++k) {
+        if (words[k] == "elif") {
+          ++k;
+          continue;
+        }
+        if (words[k] == "else") continue;
+        const auto branch = split_words(words[k], where);
+        if (!branch.empty()) check(branch[0], where);
+      }
+    if (words[0] == "include" && words.size() == 2 && words[1].find('$') == std::string::npos)
+      check_commands(words[1], known);
+  }
+}
+
 Interpreter::Interpreter(std::ostream& screen, Handler handler, ThermoKeyword thermo)
     : screen_(screen), handler_(std::move(handler)), thermo_(std::move(thermo)) {}
 

@@ -1,0 +1,263 @@
+#include "kdem/scene.hpp"
+
+#include <cmath>
+#include <sstream>
+
+#include "kdem/errors.hpp"
+#include "kdem/lammps_scene.hpp"
+
+namespace kdem::lammps {
+
+namespace {
+
+[[noreturn]] void refuse(const Command& c, const std::string& why) {
+  std::string line;
+  for (const auto& w : c.words) line += (line.empty() ? "" : " ") + w;
+  throw InputError(c.where() + ": " + line + ": " + why);
+}
+
+void expect_words(const Command& c, std::size_t n, const std::string& form) {
+  if (c.words.size() != n) refuse(c, "kdem takes it as `" + form + "`");
+}
+
+void expect_value(const Command& c, std::size_t at, const std::string& value, const std::string& why) {
+  if (c.words.size() <= at || c.words[at] != value) refuse(c, why);
+}
+
+double number(const Command& c, const std::string& word) {
+  std::size_t used = 0;
+  double v = 0;
+  try {
+    v = std::stod(word, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != word.size() || !std::isfinite(v)) refuse(c, "'" + word + "' is not a number");
+  return v;
+}
+
+}  // namespace
+
+const std::set<std::string>& SceneBuilder::commands() {
+  static const std::set<std::string> names = {
+      "units",  "atom_style", "dimension",     "boundary",   "newton",     "comm_modify", "read_data",
+      "group",  "neighbor",   "neigh_modify",  "pair_style", "pair_coeff", "timestep",    "fix",
+      "region", "thermo",     "thermo_modify", "dump",       "dump_modify"};
+  return names;
+}
+
+std::set<int> SceneBuilder::group_types(const Command& c, const std::string& group) const {
+  if (group == "all") return {};
+  const auto it = groups_.find(group);
+  if (it == groups_.end())
+    refuse(c, "no group " + group + " (kdem knows groups of atom types: group NAME type T ...)");
+  return it->second;
+}
+
+void SceneBuilder::command(const Command& c) {
+  const auto& w = c.words;
+  const std::string& name = w[0];
+  if (name == "units")
+    return expect_words(c, 2, "units lj"), expect_value(c, 1, "lj", "kdem runs in lj units");
+  if (name == "atom_style")
+    return expect_words(c, 2, "atom_style sphere"), expect_value(c, 1, "sphere", "kdem's atoms are spheres");
+  if (name == "dimension") return expect_words(c, 2, "dimension 3"), expect_value(c, 1, "3", "kdem is 3-d");
+  if (name == "boundary") {
+    expect_words(c, 4, "boundary f f f");
+    for (int d = 1; d <= 3; ++d) expect_value(c, d, "f", "kdem's boxes are fixed (f) in every direction");
+    return;
+  }
+  if (name == "newton") return;  // where a pair's force is summed: the same forces either way
+  if (name == "comm_modify")
+    return expect_words(c, 3, "comm_modify vel yes"),
+           expect_value(c, 2, "yes", "granular pairs need vel yes");
+  if (name == "read_data") {
+    expect_words(c, 2, "read_data FILE");
+    data_file_ = (dir_ / w[1]).lexically_normal().string();
+    return;
+  }
+  if (name == "group") {
+    if (w.size() < 4 || w[2] != "type") refuse(c, "kdem takes groups of atom types: group NAME type T ...");
+    for (std::size_t k = 3; k < w.size(); ++k) groups_[w[1]].insert(static_cast<int>(number(c, w[k])));
+    return;
+  }
+  if (name == "neighbor") {
+    expect_words(c, 3, "neighbor SKIN bin");
+    expect_value(c, 2, "bin", "kdem bins its neighbour lists");
+    number(c, w[1]);
+    skin_ = w[1];
+    return;
+  }
+  if (name == "neigh_modify") {
+    // kdem rebuilds when a sphere has moved half the skin, checked every step:
+    // LAMMPS' delay 0 every 1 check yes. exclude of the frozen group with itself
+    // is what kdem does anyway (frozen pairs exert nothing).
+    const std::string form = "neigh_modify delay 0 every 1 check yes [exclude group FROZEN FROZEN]";
+    if (w.size() != 7 && w.size() != 11) refuse(c, "kdem takes it as `" + form + "`");
+    if (w[1] != "delay" || w[2] != "0" || w[3] != "every" || w[4] != "1" || w[5] != "check" || w[6] != "yes")
+      refuse(c, "kdem takes it as `" + form + "`");
+    if (w.size() == 11 && (w[7] != "exclude" || w[8] != "group" || w[9] != w[10]))
+      refuse(c, "kdem takes it as `" + form + "`");
+    return;
+  }
+  if (name == "pair_style") return pair_style(c);
+  if (name == "pair_coeff") {
+    expect_words(c, 3, "pair_coeff * *");
+    if (w[1] != "*" || w[2] != "*")
+      refuse(c, "gran/hertz/history has one set of coefficients: pair_coeff * *");
+    pair_coeff_ = true;
+    return;
+  }
+  if (name == "timestep") return expect_words(c, 2, "timestep DT"), number(c, w[1]), void(dt_ = w[1]);
+  if (name == "fix") return fix(c);
+  if (name == "region") {
+    if (w.size() != 11 || w[2] != "block" || w[9] != "units" || w[10] != "box")
+      refuse(c, "kdem takes block regions in box units: region ID block xlo xhi ylo yhi zlo zhi units box");
+    regions_[w[1]] = {w[3], w[4], w[5], w[6], w[7], w[8]};
+    return;
+  }
+  if (name == "thermo" || name == "thermo_modify") return;  // thermo output: not written yet (docs/lammps.md)
+  if (name == "dump" || name == "dump_modify") return dump(c);
+  refuse(c, "not a command kdem runs (docs/lammps.md lists them)");
+}
+
+void SceneBuilder::pair_style(const Command& c) {
+  const auto& w = c.words;
+  if (w.size() != 8 || w[1] != "gran/hertz/history")
+    refuse(c, "kdem's pair style is gran/hertz/history kn kt|NULL gamma_n gamma_t|NULL mu dampflag");
+  for (int k : {2, 4, 6}) number(c, w[k]);
+  if (w[3] != "NULL") number(c, w[3]);
+  // dampflag 0: no tangential damping, whatever gamma_t says (LAMMPS' rule).
+  if (w[7] != "0" && w[7] != "1") refuse(c, "dampflag is 0 or 1");
+  const std::string gamma_t = w[7] == "0" ? "0" : w[5] == "NULL" ? "" : w[5];
+  if (gamma_t.empty()) refuse(c, "gamma_t NULL (half of gamma_n) is not yet read by kdem: give it");
+  number(c, gamma_t);
+  pair_ = std::array<std::string, 5>{w[2], w[3], w[4], gamma_t, w[6]};
+}
+
+void SceneBuilder::fix(const Command& c) {
+  const auto& w = c.words;
+  if (w.size() < 4) refuse(c, "fix ID GROUP STYLE ...");
+  const std::string& style = w[3];
+  const std::set<int> types = group_types(c, w[2]);
+  if (style == "freeze") {
+    expect_words(c, 4, "fix ID GROUP freeze");
+    if (types.empty()) refuse(c, "freezing every atom leaves nothing to run");
+    frozen_types_.insert(types.begin(), types.end());
+    return;
+  }
+  if (style == "nve/sphere") {
+    expect_words(c, 4, "fix ID GROUP nve/sphere");
+    for (int t : types)
+      if (frozen_types_.count(t)) refuse(c, "the integrated group holds frozen type " + std::to_string(t));
+    integrated_ = true;
+    return;
+  }
+  if (style == "gravity") {
+    expect_words(c, 9, "fix ID GROUP gravity MAGNITUDE vector X Y Z");
+    expect_value(c, 5, "vector", "kdem takes gravity as MAGNITUDE vector X Y Z");
+    const double mag = number(c, w[4]), x = number(c, w[6]), y = number(c, w[7]), z = number(c, w[8]);
+    const double length = std::sqrt(x * x + y * y + z * z);
+    if (!(length > 0)) refuse(c, "the gravity vector is zero");
+    gravity_ = {mag * (x / length), mag * (y / length), mag * (z / length)};  // as LAMMPS' fix gravity
+    return;
+  }
+  if (style == "wall/gran") {
+    if (w.size() != 14 || w[4] != "hertz/history")
+      refuse(c,
+             "kdem takes fix ID GROUP wall/gran hertz/history kn kt gamma_n gamma_t mu dampflag "
+             "xplane|yplane|zplane LO|NULL HI|NULL");
+    const std::string& plane = w[11];
+    if (plane != "xplane" && plane != "yplane" && plane != "zplane") refuse(c, "kdem's walls are planes");
+    Wall wall;
+    wall.plane = plane[0];
+    wall.lo = w[12] == "NULL" ? "" : w[12];
+    wall.hi = w[13] == "NULL" ? "" : w[13];
+    wall.kn = w[5];
+    wall.kt = w[6] == "NULL" ? "" : w[6];
+    wall.gamma_n = w[7];
+    wall.gamma_t = w[10] == "0" ? "0" : w[8];
+    wall.mu = w[9];
+    for (const std::string* v : {&wall.lo, &wall.hi, &wall.kt})
+      if (!v->empty()) number(c, *v);
+    for (const std::string* v : {&wall.kn, &wall.gamma_n, &wall.gamma_t, &wall.mu}) number(c, *v);
+    walls_.push_back(wall);
+    return;
+  }
+  if (style == "evaporate") {
+    // Every step, up to N atoms in the region: with N above the atoms that can be
+    // there in a step, every one, which is kdem's outlet.
+    if (w.size() != 8 || w[4] != "1") refuse(c, "kdem takes fix ID GROUP evaporate 1 N REGION SEED");
+    const auto region = regions_.find(w[6]);
+    if (region == regions_.end()) refuse(c, "no region " + w[6]);
+    const auto& b = region->second;
+    if (b[0] != "INF" || b[1] != "INF" || b[2] != "INF" || b[4] != "INF" || b[5] != "INF")
+      refuse(c,
+             "kdem's outlet is everything below a height: region ID block INF INF INF Y INF INF units box");
+    number(c, b[3]);
+    outlet_below_y_ = b[3];
+    return;
+  }
+  refuse(c,
+         "fix style " + style + " is not one kdem has (freeze, nve/sphere, gravity, wall/gran, evaporate)");
+}
+
+void SceneBuilder::dump(const Command& c) {
+  const auto& w = c.words;
+  if (w[0] == "dump_modify") {
+    const bool sorted = w.size() >= 4 && w[2] == "sort" && w[3] == "id";
+    const bool formatted =
+        w.size() == 4 || (w.size() == 7 && w[4] == "format" && w[5] == "float" && w[6] == "%.17g");
+    if (!sorted || !formatted)
+      refuse(c, "kdem's dump is sorted by id with round-trip floats: dump_modify ID sort id");
+    return;
+  }
+  static const char* const columns[] = {"id", "type", "x",      "y",      "z",     "vx",
+                                        "vy", "vz",   "omegax", "omegay", "omegaz"};
+  if (w.size() != 6 + sizeof columns / sizeof columns[0] || w[2] != "all" || w[3] != "custom")
+    refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
+  for (std::size_t k = 0; k < sizeof columns / sizeof columns[0]; ++k)
+    if (w[6 + k] != columns[k])
+      refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
+  dump_every_ = static_cast<long>(number(c, w[4]));
+  dump_file_ = w[5];
+}
+
+std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) const {
+  if (data_file_.empty())
+    throw InputError("the script's run has no atoms: kdem lammps needs a read_data first");
+  if (!pair_ || !pair_coeff_)
+    throw InputError("the script's run has no pair_style gran/hertz/history and pair_coeff");
+  if (!integrated_) throw InputError("the script's run integrates nothing: give fix ID GROUP nve/sphere");
+  std::ostringstream os;
+  os << "[run]\ndt = " << dt_ << "\nsteps = " << steps << "\nseed = 1\n\n";
+  os << "[particles]\ndata = " << toml_string(data_file_) << "\n";
+  if (!frozen_types_.empty()) {
+    os << "frozen_types = [";
+    for (auto it = frozen_types_.begin(); it != frozen_types_.end(); ++it)
+      os << (it == frozen_types_.begin() ? "" : ", ") << *it;
+    os << "]\n";
+  }
+  const auto& p = *pair_;
+  os << "\n[contact]\nkn = " << p[0] << "\n" << (p[1] == "NULL" ? "" : "kt = " + p[1] + "\n");
+  os << "gamma_n = " << p[2] << "\ngamma_t = " << p[3] << "\nmu = " << p[4] << "\n\n";
+  char g[160];
+  std::snprintf(g, sizeof g, "[gravity]\ng = [%.17g, %.17g, %.17g]\n\n", gravity_[0], gravity_[1],
+                gravity_[2]);
+  os << g;
+  for (const Wall& w : walls_) {
+    os << "[[walls]]\nplane = \"" << w.plane << "\"\n";
+    if (!w.lo.empty()) os << "lo = " << w.lo << "\n";
+    if (!w.hi.empty()) os << "hi = " << w.hi << "\n";
+    os << "mu = " << w.mu << "\nkn = " << w.kn << "\n" << (w.kt.empty() ? "" : "kt = " + w.kt + "\n");
+    os << "gamma_n = " << w.gamma_n << "\ngamma_t = " << w.gamma_t << "\n\n";
+  }
+  if (outlet_below_y_) os << "[outlet]\nbelow_y = " << *outlet_below_y_ << "\n\n";
+  os << "[neighbor]\nskin = " << skin_ << "\nrebuild_every = 0\n\n";
+  os << "[output]\ndir = " << toml_string(out_dir) << "\n";
+  if (!dump_file_.empty())
+    os << "dump = " << toml_string(dump_file_) << "\ndump_every = " << dump_every_ << "\n";
+  return os.str();
+}
+
+}  // namespace kdem::lammps
