@@ -28,7 +28,6 @@
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
-#include "kdem/lammps_input.hpp"
 #include "kdem/lammps_scene.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
@@ -195,44 +194,24 @@ int run_scene_command(const CommandLine& cl) {
   return 0;
 }
 
-// `kdem lammps`: every command checked first, then the script run by LAMMPS'
-// command language, its one `run` by kdem's engine (docs/lammps.md).
+// `kdem lammps`: the scene the script describes (every command checked first,
+// then the script read up to its one run), run by kdem's engine (docs/lammps.md).
 int run_lammps_command(const CommandLine& cl) {
-  namespace lm = kdem::lammps;
   if (!cl.lammps_log.empty() && cl.lammps_log != "none")
     throw kdem::InputError("-log " + cl.lammps_log +
                            ": kdem lammps writes no LAMMPS log yet (give -log none)");
-  const std::filesystem::path script = cl.lammps_script;
-  std::set<std::string> known = lm::SceneBuilder::commands();
-  known.insert("run");
-  lm::Interpreter::check_commands(script, known);
-  lm::SceneBuilder builder(script.parent_path());
-  const std::string out = std::filesystem::absolute(cl.lammps_out).string();
-  bool ran = false;
-  const auto handle = [&](const lm::Command& c) {
-    if (ran)
-      throw kdem::InputError(c.where() + ": " + c.words[0] +
-                             " after the run: kdem lammps runs a script up to its one run (so far)");
-    if (c.words[0] != "run") return builder.command(c);
-    if (c.words.size() != 2 || c.words[1].find_first_not_of("0123456789") != std::string::npos)
-      throw kdem::InputError(c.where() +
-                             ": kdem lammps takes run N (no upto, start, stop, pre, post, every yet)");
-    const std::string toml = builder.scene_toml(std::stol(c.words[1]), out);
-    ran = true;
-    if (cl.lammps_to_scene) {
-      std::fputs(toml.c_str(), stdout);
-      return;
-    }
-    kdem::run_scene(kdem::load_scene_text(toml, script.string(), {}));
-  };
-  const auto thermo = [](const std::string& k) -> double {
-    throw kdem::InputError("thermo keyword " + k + ": kdem lammps does not evaluate thermo keywords yet");
-  };
-  lm::Interpreter interpreter(std::cout, handle, thermo);
+  kdem::lammps::ScriptOptions options;
+  options.out_dir = std::filesystem::absolute(cl.lammps_out).string();
   for (const auto& v : cl.lammps_vars)
-    interpreter.define_command_line_variable(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
-  interpreter.run_file(script);
-  if (!ran) throw kdem::InputError(script.string() + ": the script has no run");
+    options.variables.emplace_back(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
+  // With --to-scene, stdout is the scene alone: the script's prints go to stderr.
+  std::ostream& screen = cl.lammps_to_scene ? std::cerr : std::cout;
+  const std::string toml = kdem::lammps::script_scene(cl.lammps_script, options, screen);
+  if (cl.lammps_to_scene) {
+    std::fputs(toml.c_str(), stdout);
+    return 0;
+  }
+  kdem::run_scene(kdem::load_scene_text(toml, cl.lammps_script, {}));
   return 0;
 }
 

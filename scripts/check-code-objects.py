@@ -19,13 +19,19 @@ import tempfile
 MAGIC = b"__CLANG_OFFLOAD_BUNDLE__"
 
 
+class BadInput(Exception):
+    """A binary this cannot read (exit 2)."""
+
+
 def fatbin_section(binary):
-    with tempfile.NamedTemporaryFile() as out:
-        cmd = ["objcopy", "-O", "binary", "--only-section=.hip_fatbin", binary, out.name]
+    # A folder, not a temporary file: objcopy removes its output when it fails.
+    with tempfile.TemporaryDirectory() as folder:
+        out = f"{folder}/fatbin"
+        cmd = ["objcopy", "-O", "binary", "--only-section=.hip_fatbin", binary, out]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
-            sys.exit(f"check-code-objects: objcopy could not read {binary}: {done.stderr.strip()}")
-        return open(out.name, "rb").read()
+            raise BadInput(f"objcopy could not read {binary}: {done.stderr.strip()}")
+        return open(out, "rb").read()
 
 
 def bundles(data):
@@ -33,14 +39,17 @@ def bundles(data):
     found, at = [], data.find(MAGIC)
     while at >= 0:
         pos = at + len(MAGIC)
-        (count,) = struct.unpack_from("<Q", data, pos)
-        pos += 8
-        targets = []
-        for _ in range(count):
-            _offset, _size, id_len = struct.unpack_from("<QQQ", data, pos)
-            pos += 24
-            targets.append(data[pos:pos + id_len].decode("ascii", "replace"))
-            pos += id_len
+        try:
+            (count,) = struct.unpack_from("<Q", data, pos)
+            pos += 8
+            targets = []
+            for _ in range(count):
+                _offset, _size, id_len = struct.unpack_from("<QQQ", data, pos)
+                pos += 24
+                targets.append(data[pos:pos + id_len].decode("ascii", "replace"))
+                pos += id_len
+        except struct.error:
+            raise BadInput(f"the offload bundle at {at:#x} is cut short") from None
         found.append((at, targets))
         at = data.find(MAGIC, pos)
     return found
@@ -51,7 +60,11 @@ def main():
         print(__doc__.strip(), file=sys.stderr)
         return 2
     binary, wanted = sys.argv[1], sys.argv[2:]
-    found = bundles(fatbin_section(binary))
+    try:
+        found = bundles(fatbin_section(binary))
+    except BadInput as e:
+        print(f"check-code-objects: {binary}: {e}", file=sys.stderr)
+        return 2
     if not found:
         print(f"check-code-objects: {binary} has no HIP offload bundle (not a HIP build?)", file=sys.stderr)
         return 1

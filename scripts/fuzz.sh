@@ -8,12 +8,12 @@
 #
 #   bash scripts/fuzz.sh [SECONDS_PER_TARGET]
 #
-# Environment: KDEM_FUZZ_TARGETS (default: all five), KDEM_FUZZ_CXX (clang++-14).
+# Environment: KDEM_FUZZ_TARGETS (default: all six), KDEM_FUZZ_CXX (clang++-14).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 seconds=${1:-60}
 [[ "$seconds" =~ ^[0-9]+$ ]] || { echo "scripts/fuzz.sh: SECONDS_PER_TARGET must be a whole number, got '$seconds'" >&2; exit 2; }
-targets=(${KDEM_FUZZ_TARGETS:-fuzz_scene fuzz_study fuzz_data_file fuzz_run_h5 fuzz_sealed_h5})
+targets=(${KDEM_FUZZ_TARGETS:-fuzz_scene fuzz_study fuzz_data_file fuzz_run_h5 fuzz_sealed_h5 fuzz_lammps})
 cxx=${KDEM_FUZZ_CXX:-clang++-14}
 build="$root/build-fuzz"
 

@@ -246,24 +246,16 @@ TEST(StudyMpi, RanksGiveTheOneProcessStudyBitForBit) {
   EXPECT_NE(run.output.find("only `kdem study` spreads over ranks"), std::string::npos) << run.output;
 }
 
-// SIGKILL to one rank ends the job; the same command on 3 ranks redoes only the
-// unfinished replicas (one continues from its checkpoint), with the outputs of
-// the uninterrupted study; the finished ones are not touched. The launcher may
-// exit before its other ranks have ended (they stop at a checkpoint or are
-// killed), so the rerun waits until none of them runs, as a job scheduler does.
+// SIGKILL to one rank ends the job (tests/kill_one_rank.sh); the same command on 3
+// ranks redoes only the unfinished replicas (one continues from its checkpoint),
+// with the outputs of the uninterrupted study; the finished ones are not touched.
 TEST(StudyMpi, KilledRankEndsTheJobAndTheRerunRedoesOnlyTheRest) {
   const fs::path root = scratch_dir();
   const fs::path one = reference_study(root);
   const fs::path dir = study_dir(root / "killed");
   const std::string cmd = mpirun(2) + "study study.toml --set study.batch_size=1";
-  const CommandResult killed = run_command(
-      cmd +
-          " > job.log 2>&1 & job=$!; for i in $(seq 1 60000); do "
-          "ls S/replicas/*/replica.json > /dev/null 2>&1 && break; sleep 0.002; done; "
-          "ranks=$(pgrep -P $(pgrep -P $job)); kill -9 $(echo $ranks | tr ' ' '\\n' | tail -1); wait $job; "
-          "echo \"job exit $?\"; for p in $ranks; do for i in $(seq 1 3000); do "
-          "grep -qs '^State:.*[RSD]' /proc/$p/status || break; sleep 0.01; done; done",
-      dir);
+  const CommandResult killed =
+      run_command("bash '" KDEM_SOURCE_DIR "/tests/kill_one_rank.sh' job.log " + cmd, dir);
   EXPECT_EQ(killed.output.find("job exit 0"), std::string::npos)
       << killed.output << read_text(dir / "job.log");
   std::vector<std::string> finished;

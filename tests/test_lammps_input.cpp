@@ -144,6 +144,46 @@ print "> settled after $(step) steps"
   EXPECT_EQ(screen.str(), "> settled after 4000 steps\n");
 }
 
+// A script may include itself: a recursion an `if` ends runs as in lmp (and the
+// pre-check reads each file once), and one that never ends stops where lmp stops,
+// at 16 open scripts, with the chain of files named.
+TEST(LammpsInput, IncludesNestAsDeepAsLammpsAllows) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir() / "lammps-nesting";
+  fs::create_directories(dir);
+  write_text(dir / "in.script", R"LMP(variable d loop 6
+print "> depth $d"
+if "$d < 6" then "next d" "include in.script"
+)LMP");
+  Interpreter::check_commands(dir / "in.script", {});
+  const auto [kdem, lmp] = both(dir, "");
+  EXPECT_EQ(kdem.size(), 6u);
+  EXPECT_EQ(kdem, lmp);
+
+  write_text(dir / "in.script", "variable d loop 100\nprint \"> depth $d\"\nnext d\ninclude in.script\n");
+  const CommandResult r = run_command(std::string("'") + KDEM_LMP + "' -in in.script -log none", dir);
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.output.find("Too many nested levels of input scripts"), std::string::npos) << r.output;
+  std::ostringstream screen;
+  Interpreter interpreter(
+      screen, [](const Command& c) { ADD_FAILURE() << "unexpected command " << c.words[0]; }, no_thermo);
+  const fs::path cwd = fs::current_path();
+  fs::current_path(dir);
+  std::string error = "no error";
+  try {
+    interpreter.run_file("in.script");
+  } catch (const kdem::InputError& e) {
+    error = e.what();
+  }
+  fs::current_path(cwd);
+  EXPECT_EQ(marked_lines(screen.str()), marked_lines(r.output));
+  EXPECT_EQ(marked_lines(screen.str()).size(), 16u);
+  EXPECT_NE(error.find("in.script:4: include: too many nested levels of input scripts (16"),
+            std::string::npos)
+      << error;
+  EXPECT_NE(error.find("in.script -> in.script -> in.script"), std::string::npos) << error;
+}
+
 TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
   const fs::path dir = scratch_dir() / "lammps-errors";
   fs::create_directories(dir);
@@ -166,8 +206,17 @@ TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
             file + ":3: substitution for the undefined variable nothing");
   EXPECT_EQ(error_of("variable a equal 1\nfix 1 all nve/sphere &\n  disc\n"),
             file + ":2: fix is not supported");
-  EXPECT_NE(error_of("variable a equal 1/0\nprint $a\n").find("divide by 0"), std::string::npos);
+  EXPECT_EQ(error_of("variable a equal 1/0\nprint $a\n"), file + ":2: formula '1/0': divide by 0");
+  EXPECT_EQ(error_of("print ok\nif \"ke < 1\" then \"print no\"\n"), file + ":2: no thermo keyword ke here");
   EXPECT_NE(error_of("jump SELF nowhere\n").find("label nowhere"), std::string::npos);
+  EXPECT_EQ(error_of("print ok\ninclude in.missing\n"),
+            file + ":2: include in.missing: cannot read the file");
+  EXPECT_EQ(error_of("jump in.missing top\n"), file + ":1: jump in.missing: cannot read the file");
+  for (const char* loop : {"three", "0", "5 2", "1 two", "pad"})
+    EXPECT_NE(
+        error_of(std::string("variable n loop ") + loop + "\n").find(file + ":1: variable n loop takes N"),
+        std::string::npos)
+        << loop;
   EXPECT_NE(error_of("print $(ternary(1,2,3))\n").find("ternary() is not a function"), std::string::npos);
   EXPECT_NE(error_of("variable a world 1 2\n").find(file + ":1: variable style 'world'"), std::string::npos);
   EXPECT_NE(error_of("print \"unclosed\n").find(file + ":1: a \" quote is not closed"), std::string::npos);

@@ -461,4 +461,52 @@ TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
   }
 }
 
+// `kdem lammps` around the run: a command after the run is refused before a step
+// runs (nothing written); --to-scene leaves stdout to the scene alone (the
+// script's prints and kdem's notes go to stderr), and that scene runs as the
+// script does; thermo, which kdem does not write yet, is noted, not silent.
+TEST(LammpsCommand, TheRunIsTheLastCommandAndToScenePrintsOnlyTheScene) {
+  Spec s;
+  s.steps = 200;
+  s.dump_every = 100;
+  for (int k = 0; k < 2; ++k) {
+    Atom a;
+    a.id = k + 1;
+    a.x = {1.2 * k, 0.0, 0.0};
+    a.v = {k ? -1.0 : 1.0, 0.0, 0.0};
+    s.atoms.push_back(a);
+  }
+  const fs::path dir = scratch_dir();
+  write_text(dir / "scene.data", data_file(s));
+  const std::string script = "print \"hello from the script\"\n" + lammps_input(s);
+  write_text(dir / "in.late", script + "fix late all nve/sphere\n");
+  const CommandResult late = run_kdem(dir, "lammps in.late --out late-out", 1);
+  EXPECT_EQ(late.exit_code, 2) << late.output;
+  EXPECT_NE(late.output.find("in.late:" + std::to_string(1 + std::count(script.begin(), script.end(), '\n')) +
+                             ": fix after the run"),
+            std::string::npos)
+      << late.output;
+  EXPECT_FALSE(fs::exists(dir / "late-out")) << "a refused script ran";
+  write_text(dir / "in.empty", "units lj\nrun 10\n");
+  const CommandResult empty = run_kdem(dir, "lammps in.empty", 1);
+  EXPECT_EQ(empty.exit_code, 2) << empty.output;
+  EXPECT_NE(empty.output.find("in.empty:2: run 10: the script's run has no atoms"), std::string::npos)
+      << empty.output;
+
+  write_text(dir / "in.scene", script);
+  const CommandResult to_scene = run_kdem(dir, "lammps in.scene --to-scene > scene.toml 2> screen.txt", 1);
+  ASSERT_EQ(to_scene.exit_code, 0) << to_scene.output << read_text(dir / "screen.txt");
+  const std::string screen = read_text(dir / "screen.txt");
+  EXPECT_NE(screen.find("hello from the script"), std::string::npos) << screen;
+  EXPECT_NE(screen.find("kdem lammps: NOTE: in.scene:"), std::string::npos) << screen;
+  EXPECT_NE(screen.find(": thermo: kdem lammps writes no thermo output yet; ignored"), std::string::npos)
+      << screen;
+  EXPECT_EQ(read_text(dir / "scene.toml").find("hello"), std::string::npos);
+  const CommandResult from_scene = run_kdem(dir, "run scene.toml", 1);
+  ASSERT_EQ(from_scene.exit_code, 0) << from_scene.output;
+  const CommandResult direct = run_kdem(dir, "lammps in.scene --out direct-out", 1);
+  ASSERT_EQ(direct.exit_code, 0) << direct.output;
+  EXPECT_EQ(read_text(dir / "direct-out" / "lmp.dump"), read_text(dir / "lammps-out" / "lmp.dump"));
+}
+
 }  // namespace

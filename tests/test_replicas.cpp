@@ -149,13 +149,18 @@ Result run_single(const Scenario& s, int steps) {
   return r;
 }
 
+// The engine's replica specs of the scenarios, in their order.
+std::vector<kdem::ReplicaSpec> batch_specs(const std::vector<Scenario>& scenarios) {
+  std::vector<kdem::ReplicaSpec> specs;
+  for (const Scenario& s : scenarios) specs.push_back({s.options, s.particles, s.frozen});
+  return specs;
+}
+
 // All scenarios in one engine; `retire` >= 0 retires that replica before step
 // `retire_step`.
 std::vector<Result> run_batch(const std::vector<Scenario>& scenarios, int steps, int retire = -1,
                               int retire_step = -1, kdem::EngineStats* stats = nullptr) {
-  std::vector<kdem::ReplicaSpec> specs;
-  for (const Scenario& s : scenarios) specs.push_back({s.options, s.particles, s.frozen});
-  kdem::Engine e(specs);
+  kdem::Engine e(batch_specs(scenarios));
   const int n = static_cast<int>(scenarios.size());
   std::vector<Result> out(n);
   for (int k = 0; k < steps; ++k) {
@@ -342,9 +347,7 @@ TEST(Replicas, ABatchRestoredFromStatesEqualsEachStateRestoredAlone) {
 }
 
 TEST(Replicas, RetiringBeforeTheFirstStepAndRetiredQueries) {
-  std::vector<kdem::ReplicaSpec> specs;
-  for (const Scenario& s : {frictionless(), frictional()})
-    specs.push_back({s.options, s.particles, s.frozen});
+  const std::vector<kdem::ReplicaSpec> specs = batch_specs({frictionless(), frictional()});
   kdem::Engine e(specs);
   EXPECT_EQ(e.replicas(), 2);
   EXPECT_EQ(e.particle_count(0), static_cast<int>(specs[0].particles.size()));
@@ -374,10 +377,7 @@ TEST(Replicas, AFailingReplicaIsNamed) {
   bad.particles.x[41][1] += 1.1;
   bad.particles.v[40] = {0.0, 300.0, 0.0};
   bad.particles.v[41] = {0.0, -300.0, 0.0};
-  std::vector<kdem::ReplicaSpec> specs;
-  for (const Scenario& s : {frictional(), draining(), bad})
-    specs.push_back({s.options, s.particles, s.frozen});
-  kdem::Engine e(specs);
+  kdem::Engine e(batch_specs({frictional(), draining(), bad}));
   try {
     for (int k = 0; k < 200; ++k) e.step();
     FAIL() << "no error";
@@ -395,10 +395,7 @@ TEST(Replicas, AReplicaStartingOverlappedIsBadInput) {
   // Two spheres 0.3 apart (overlap 0.7 of the radius, the limit is 0.5).
   bad.particles.x[40] = bad.particles.x[41];
   bad.particles.x[40][1] += 0.3;
-  std::vector<kdem::ReplicaSpec> specs;
-  for (const Scenario& s : {frictional(), draining(), bad})
-    specs.push_back({s.options, s.particles, s.frozen});
-  kdem::Engine e(specs);
+  kdem::Engine e(batch_specs({frictional(), draining(), bad}));
   try {
     e.step();
     FAIL() << "no error";
@@ -412,9 +409,7 @@ TEST(Replicas, AReplicaStartingOverlappedIsBadInput) {
 TEST(Replicas, ABatchSharesItsTimestep) {
   Scenario other = frictionless();
   other.options.dt = 2e-4;
-  std::vector<kdem::ReplicaSpec> specs;
-  for (const Scenario& s : {frictional(), other}) specs.push_back({s.options, s.particles, s.frozen});
-  EXPECT_THROW(kdem::Engine e(specs), std::invalid_argument);
+  EXPECT_THROW(kdem::Engine e(batch_specs({frictional(), other})), std::invalid_argument);
 }
 
 }  // namespace

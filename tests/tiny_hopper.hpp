@@ -1,7 +1,8 @@
 // The tiny quasi-2D hopper scene shared by the hopper and stress tests (see the
-// comment at its use in tests/test_hopper.cpp), and the small study of it that
-// tests/test_study.cpp and scripts/compare-backends.sh run (the script reads both
-// raw strings from this file).
+// comment at its use in tests/test_hopper.cpp) and the study fuzzer's base scene
+// (tests/fuzz/fuzz_study.cpp), and the small study of it that tests/test_study.cpp
+// and scripts/compare-backends.sh run (the script reads both raw strings from this
+// file).
 #pragma once
 
 namespace kdem_test {

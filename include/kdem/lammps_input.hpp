@@ -6,6 +6,7 @@
 // checked against Debian's lmp on the same scripts (tests/test_lammps_input.cpp).
 #pragma once
 
+#include <cstddef>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -58,6 +59,9 @@ class Interpreter {
   // Runs one command line, as `if ... then` does with its quoted commands.
   void run_line(const std::string& text, const std::string& file, int line);
   const std::map<std::string, Variable>& variables() const { return variables_; }
+  // At most `lines` lines read from files (jumps and includes count; -1: no limit,
+  // as in LAMMPS), for a caller that must end whatever the script (the fuzzer).
+  void limit_lines(long lines) { line_budget_ = lines; }
 
   // The language's own commands.
   static const std::set<std::string>& language_commands();
@@ -67,6 +71,11 @@ class Interpreter {
   static void check_commands(const std::filesystem::path& script, const std::set<std::string>& known);
 
  private:
+  static constexpr std::size_t kMaxNestedFiles = 16;
+  static void check_file(const std::filesystem::path& script, const std::set<std::string>& known,
+                         std::set<std::string>& checked);
+  std::string nesting_error(const Command& command) const;
+  double evaluate(const std::string& formula, const Command& where) const;
   std::string substitute(const std::string& text, const Command& where) const;
   std::string value_of(const std::string& name, const Command& where) const;
   void run_command(const Command& command);
@@ -79,9 +88,10 @@ class Interpreter {
   ThermoKeyword thermo_;
   std::map<std::string, Variable> variables_;
   std::set<std::string> command_line_variables_;
+  long line_budget_ = -1, lines_run_ = 0;
   bool skip_next_jump_ = false;             // a `next` ran out of values
   std::string jump_label_, jump_file_;      // a `jump` in progress: skip to this label
-  std::vector<std::string> include_stack_;  // the files being read, outermost first
+  std::vector<std::string> include_stack_;  // the files being read, outermost first (nesting_error)
 };
 
 }  // namespace kdem::lammps

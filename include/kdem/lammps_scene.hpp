@@ -10,8 +10,10 @@
 #include <filesystem>
 #include <map>
 #include <optional>
+#include <ostream>
 #include <set>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "kdem/lammps_input.hpp"
@@ -27,6 +29,9 @@ class SceneBuilder {
   // outputs in out_dir. InputError when something it needs is missing.
   std::string scene_toml(long steps, const std::string& out_dir) const;
   static const std::set<std::string>& commands();
+  // What the commands so far did not do that LAMMPS would (output only), each
+  // once: handed over and forgotten.
+  std::vector<std::string> take_notices() { return std::exchange(notices_, {}); }
 
  private:
   struct Wall {
@@ -54,6 +59,24 @@ class SceneBuilder {
   bool integrated_ = false;
   std::string dump_file_;
   long dump_every_ = 0;
+  std::vector<std::string> notices_;
 };
+
+// How `kdem lammps` reads a script: lmp's -var values, the scene's output folder,
+// and a bound on the lines run (Interpreter::limit_lines; -1: none).
+struct ScriptOptions {
+  std::vector<std::pair<std::string, std::vector<std::string>>> variables;
+  std::string out_dir = "lammps-out";
+  long line_limit = -1;
+};
+
+// The kdem scene (TOML text) of a script of the family: every command it can
+// reach checked first, then the script run by the command language (its print
+// lines and the builder's notices to `screen`) up to its one `run N`, which sets
+// the scene's steps.
+// InputError (file, line, command) for anything outside the family, a command
+// after the run, or no run at all.
+std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
+                         std::ostream& screen);
 
 }  // namespace kdem::lammps

@@ -29,7 +29,7 @@ struct ParticleViews {
 
   int capacity() const { return static_cast<int>(x.extent(0)); }
 
-  // wall_columns: 3 per wall that keeps history; rotation: whether torques exist;
+  // wall_columns: kWallShearColumns per wall that keeps history; rotation: whether torques exist;
   // batch: several replicas share the views (a single run stores no replica index).
   void allocate(int n, int wall_columns, bool rotation, const std::string& prefix, bool batch = false) {
     auto alloc = [&](const char* name) {

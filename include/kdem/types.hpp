@@ -39,10 +39,14 @@ struct WallParams {
   bool has_band = false;
   double band_below_y = 0.0;
   double band_mu = 0.0;
-  // First of this wall's three columns in the per-particle wall history; -1 for
-  // a frictionless wall, which keeps no history (set by the engine).
+  // First of this wall's kWallShearColumns columns in the per-particle wall
+  // history; -1 for a frictionless wall, which keeps no history (set by the engine).
   int history_column = -1;
 };
+
+// A wall contact's shear history is a 3-vector: the columns each frictional wall
+// takes in the per-particle wall history.
+constexpr int kWallShearColumns = 3;
 
 // Whether a wall can exert a tangential force (so needs history and spin).
 inline bool wall_is_frictional(const WallParams& w) {

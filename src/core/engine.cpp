@@ -14,6 +14,7 @@
 #include "core/kernels/neighbors.hpp"
 #include "core/kernels/replicas.hpp"
 #include "core/kernels/sums.hpp"
+#include "core/kernels/wall_reach.hpp"
 #include "kdem/compat.hpp"
 #include "kdem/memory.hpp"
 
@@ -93,12 +94,12 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
   for (std::size_t i = 0; i < hp.size(); ++i)
     any_frozen = any_frozen || is_frozen_type(*spec.frozen_types, hp.type[i]);
   rep.features = derive_features(rep.options, any_frozen);
-  // Each frictional wall's shear history (its 3 components) gets its own columns;
+  // Each frictional wall's shear history (a 3-vector) gets its own columns;
   // the batch's column count and the saved state take it from here.
   rep.wall_columns = 0;
   for (int w = 0; w < rep.options.walls.count; ++w) {
     rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? rep.wall_columns : -1;
-    rep.wall_columns += rep.features.wall_friction[w] ? 3 : 0;
+    rep.wall_columns += rep.features.wall_friction[w] ? kWallShearColumns : 0;
   }
   // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
   // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),

@@ -169,10 +169,8 @@ void Engine::restore_replicas(const std::vector<EngineState>& states) {
   for (std::size_t r = 0; r < states.size(); ++r) {
     const EngineState& st = states[r];
     Replica& rep = reps_[r];
-    int columns = 0;  // the replica's own wall history columns, as its single run has them
-    for (int w = 0; w < rep.options.walls.count; ++w)
-      columns += rep.options.walls.wall[w].history_column >= 0 ? 3 : 0;
-    if (static_cast<int>(st.particles.size()) != rep.initial_count || st.wall_columns != columns)
+    // The replica's own wall history columns (make_replica), as its single run has them.
+    if (static_cast<int>(st.particles.size()) != rep.initial_count || st.wall_columns != rep.wall_columns)
       throw std::runtime_error("Engine::restore_replicas: the state of replica " + std::to_string(r) +
                                " does not match it (particle count or walls differ)");
     if (!features_.pair_friction && !st.pair_a.empty())

@@ -88,6 +88,14 @@ const std::set<std::string>& Interpreter::language_commands() {
 }
 
 void Interpreter::check_commands(const std::filesystem::path& script, const std::set<std::string>& known) {
+  std::set<std::string> checked;
+  check_file(script, known, checked);
+}
+
+// Each file once: a script may include itself (a recursion that an `if` ends).
+void Interpreter::check_file(const std::filesystem::path& script, const std::set<std::string>& known,
+                             std::set<std::string>& checked) {
+  if (!checked.insert(std::filesystem::absolute(script).lexically_normal().string()).second) return;
   const auto check = [&](const std::string& name, const std::string& where) {
     if (!language_commands().count(name) && !known.count(name))
       throw InputError(where + ": " + name +
@@ -113,8 +121,10 @@ void Interpreter::check_commands(const std::filesystem::path& script, const std:
         const auto branch = split_words(words[k], where);
         if (!branch.empty()) check(branch[0], where);
       }
-    if (words[0] == "include" && words.size() == 2 && words[1].find('$') == std::string::npos)
-      check_commands(words[1], known);
+    // A file that cannot be read is the include's error when (if) it runs.
+    if (words[0] == "include" && words.size() == 2 && words[1].find('$') == std::string::npos &&
+        std::ifstream(words[1]))
+      check_file(words[1], known, checked);
   }
 }
 
@@ -131,6 +141,15 @@ void Interpreter::define_command_line_variable(const std::string& name,
   command_line_variables_.insert(name);
 }
 
+// A formula's error (or the thermo keyword's) names the line that evaluates it.
+double Interpreter::evaluate(const std::string& formula, const Command& where) const {
+  try {
+    return evaluate_formula(formula, variables_, thermo_);
+  } catch (const InputError& e) {
+    throw InputError(where.where() + ": " + e.what());
+  }
+}
+
 std::string Interpreter::value_of(const std::string& name, const Command& where) const {
   const auto it = variables_.find(name);
   if (it == variables_.end())
@@ -138,7 +157,7 @@ std::string Interpreter::value_of(const std::string& name, const Command& where)
   const Variable& v = it->second;
   switch (v.style) {
     case Variable::Style::Equal:
-      return format_number(evaluate_formula(v.values.at(0), variables_, thermo_), "%.15g");
+      return format_number(evaluate(v.values.at(0), where), "%.15g");
     case Variable::Style::Loop: {
       const std::string n = std::to_string(std::stol(v.values.at(0)) + v.position);
       return v.pad > static_cast<int>(n.size()) ? std::string(v.pad - n.size(), '0') + n : n;
@@ -182,7 +201,7 @@ std::string Interpreter::substitute(const std::string& text, const Command& wher
         format = formula.substr(colon + 1);
         formula.resize(colon);
       }
-      out += format_number(evaluate_formula(formula, variables_, thermo_), format.c_str());
+      out += format_number(evaluate(formula, where), format.c_str());
       i = close;
     } else {
       out += value_of(std::string(1, text[i + 1]), where);
@@ -197,6 +216,9 @@ void Interpreter::run_file(const std::filesystem::path& script) {
   include_stack_.push_back(file.string());
   auto lines = read_lines(file);
   for (std::size_t k = 0; k < lines.size(); ++k) {
+    if (line_budget_ >= 0 && lines_run_++ >= line_budget_)
+      throw InputError(file.string() + ":" + std::to_string(lines[k].first) + ": the script has run " +
+                       std::to_string(line_budget_) + " lines, its limit (a jump that never ends?)");
     run_line(lines[k].second, file.string(), lines[k].first);
     if (!jump_file_.empty()) {  // a jump: read again from the top of the file it names
       file = jump_file_ == "SELF" ? file : std::filesystem::path(jump_file_);
@@ -209,6 +231,17 @@ void Interpreter::run_file(const std::filesystem::path& script) {
   if (!jump_label_.empty())
     throw InputError(file.string() + ": jump to the label " + jump_label_ + ", which the file does not have");
   include_stack_.pop_back();
+}
+
+// LAMMPS 20220106 keeps 16 scripts open at most (input.cpp, "Too many nested
+// levels of input scripts"): an include past that, an unending include cycle
+// among them, is refused the same way, naming the chain.
+std::string Interpreter::nesting_error(const Command& command) const {
+  std::string chain;
+  for (const std::string& file : include_stack_) chain += (chain.empty() ? "" : " -> ") + file;
+  return command.where() + ": include: too many nested levels of input scripts (" +
+         std::to_string(kMaxNestedFiles) + ", LAMMPS' limit; an include that never ends?): " + chain +
+         " -> " + command.words[1];
 }
 
 void Interpreter::run_line(const std::string& text, const std::string& file, int line) {
@@ -240,6 +273,9 @@ void Interpreter::run_command(const Command& command) {
   }
   if (name == "include") {
     if (w.size() != 2) throw InputError(command.where() + ": include takes one file");
+    if (include_stack_.size() >= kMaxNestedFiles) throw InputError(nesting_error(command));
+    if (!std::ifstream(w[1]))
+      throw InputError(command.where() + ": include " + w[1] + ": cannot read the file");
     return run_file(w[1]);
   }
   if (name == "jump") {
@@ -250,6 +286,8 @@ void Interpreter::run_command(const Command& command) {
       return;
     }
     jump_file_ = w[1] == "SELF" || w[1] == command.file ? "SELF" : w[1];
+    if (jump_file_ != "SELF" && !std::ifstream(jump_file_))
+      throw InputError(command.where() + ": jump " + w[1] + ": cannot read the file");
     jump_label_ = w.size() == 3 ? w[2] : "";
     return;
   }
@@ -274,13 +312,22 @@ void Interpreter::define_variable(const Command& command) {
     if (variables_.count(name)) return;
     v.style = Variable::Style::Loop;
     std::vector<std::string> args(w.begin() + 3, w.end());
-    if (!args.empty() && args.back() == "pad") {
-      args.pop_back();
-      v.pad = static_cast<int>(args.back().size());
-    }
-    if (args.size() == 1) args.insert(args.begin(), "1");
-    if (args.size() != 2)
-      throw InputError(command.where() + ": variable " + name + " loop takes N or N1 N2 [pad]");
+    const bool pad = !args.empty() && args.back() == "pad";
+    if (pad) args.pop_back();
+    const bool one = args.size() == 1;
+    if (one) args.insert(args.begin(), "1");
+    // As LAMMPS 20220106: integers, N >= 1, or N1 <= N2 with N2 >= 0 ("Illegal
+    // variable command" otherwise); pad is the width of N (N2) as printed.
+    const auto integer = [](const std::string& a) {
+      const std::size_t sign = a.rfind('-', 0) == 0 ? 1 : 0;
+      return a.size() > sign && a.size() <= 10 &&
+             a.find_first_not_of("0123456789", sign) == std::string::npos;
+    };
+    if (args.size() != 2 || !integer(args[0]) || !integer(args[1]) || std::stol(args[1]) < (one ? 1 : 0) ||
+        std::stol(args[0]) > std::stol(args[1]))
+      throw InputError(command.where() + ": variable " + name +
+                       " loop takes N (N >= 1) or N1 N2 (integers, N1 <= N2, N2 >= 0), then pad if wanted");
+    if (pad) v.pad = static_cast<int>(std::to_string(std::stol(args[1])).size());
     v.values = args;
   } else if (style == "string" || style == "equal") {
     if (w.size() != 4)
@@ -322,7 +369,7 @@ void Interpreter::if_command(const Command& command) {
   const auto& w = command.words;
   if (w.size() < 4 || w[2] != "then")
     throw InputError(command.where() + ": if takes \"condition\" then commands ...");
-  bool chosen = evaluate_formula(substitute(w[1], command), variables_, thermo_) != 0.0;
+  bool chosen = evaluate(substitute(w[1], command), command) != 0.0;
   std::size_t k = 3;
   while (k < w.size()) {
     std::vector<std::string> block;
@@ -337,7 +384,7 @@ void Interpreter::if_command(const Command& command) {
       ++k;
     } else {
       if (k + 1 >= w.size()) throw InputError(command.where() + ": elif needs a condition");
-      chosen = evaluate_formula(substitute(w[k + 1], command), variables_, thermo_) != 0.0;
+      chosen = evaluate(substitute(w[k + 1], command), command) != 0.0;
       k += 2;
     }
   }

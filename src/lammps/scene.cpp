@@ -116,7 +116,10 @@ void SceneBuilder::command(const Command& c) {
     regions_[w[1]] = {w[3], w[4], w[5], w[6], w[7], w[8]};
     return;
   }
-  if (name == "thermo" || name == "thermo_modify") return;  // thermo output: not written yet (docs/lammps.md)
+  if (name == "thermo" || name == "thermo_modify") {  // output only: the run is the same without it
+    notices_.push_back(c.where() + ": " + name + ": kdem lammps writes no thermo output yet; ignored");
+    return;
+  }
   if (name == "dump" || name == "dump_modify") return dump(c);
   refuse(c, "not a command kdem runs (docs/lammps.md lists them)");
 }

@@ -1,28 +1,16 @@
 // libFuzzer target: a study file and its `--set` overrides (load_study_text), as
 // `kdem study STUDY --set ...` reads them: the study keys, the sweep expanded into
 // replicas and every replica's scene checked. Input as fuzz_scene. The study sits
-// in a private folder holding base.toml (a small hopper), so `study.base` can name
+// in a private folder holding base.toml (the tests' tiny hopper), so `study.base` can name
 // a real base scene; any other path it names is read as kdem would read it.
 #include "fuzz_util.hpp"
 #include "kdem/study.hpp"
-
-namespace {
-const char* const kBase = R"([run]
-dt = 1e-4
-[hopper]
-width = 14.0
-height = 16.0
-depth = 1.2
-opening = 5.0
-fill = 400
-[contact]
-kn = 2.0e5
-)";
-}  // namespace
+#include "tiny_hopper.hpp"
 
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
-  kdem_fuzz::write_file(kdem_fuzz::scratch() / "base.toml", reinterpret_cast<const std::uint8_t*>(kBase),
-                        std::char_traits<char>::length(kBase));
+  kdem_fuzz::write_file(kdem_fuzz::scratch() / "base.toml",
+                        reinterpret_cast<const std::uint8_t*>(kdem_test::kTinyHopperScene),
+                        std::char_traits<char>::length(kdem_test::kTinyHopperScene));
   return 0;
 }
 
