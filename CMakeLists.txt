@@ -173,7 +173,7 @@ endif()
 add_subdirectory(src)
 
 add_executable(kdem apps/kdem.cpp)
-target_link_libraries(kdem PRIVATE kdem_study kdem_accuracy kdem_lammps CLI11::CLI11 kdem_warnings)
+target_link_libraries(kdem PRIVATE kdem_study kdem_accuracy kdem_lammps_run CLI11::CLI11 kdem_warnings)
 
 include(GNUInstallDirs)
 install(TARGETS kdem RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

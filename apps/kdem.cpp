@@ -28,6 +28,7 @@
 #include "kdem/compat.hpp"
 #include "kdem/engine.hpp"
 #include "kdem/hopper.hpp"
+#include "kdem/lammps_run.hpp"
 #include "kdem/lammps_scene.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
@@ -194,8 +195,8 @@ int run_scene_command(const CommandLine& cl) {
   return 0;
 }
 
-// `kdem lammps`: the scene the script describes (every command checked first,
-// then the script read up to its one run), run by kdem's engine (docs/lammps.md).
+// `kdem lammps`: the script run on kdem's engine, or with --to-scene the one
+// scene it maps to, printed (docs/lammps.md).
 int run_lammps_command(const CommandLine& cl) {
   if (!cl.lammps_log.empty() && cl.lammps_log != "none")
     throw kdem::InputError("-log " + cl.lammps_log +
@@ -204,14 +205,13 @@ int run_lammps_command(const CommandLine& cl) {
   options.out_dir = std::filesystem::absolute(cl.lammps_out).string();
   for (const auto& v : cl.lammps_vars)
     options.variables.emplace_back(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
-  // With --to-scene, stdout is the scene alone: the script's prints go to stderr.
-  std::ostream& screen = cl.lammps_to_scene ? std::cerr : std::cout;
-  const std::string toml = kdem::lammps::script_scene(cl.lammps_script, options, screen);
-  if (cl.lammps_to_scene) {
-    std::fputs(toml.c_str(), stdout);
+  if (!cl.lammps_to_scene) {
+    kdem::lammps::run_script(cl.lammps_script, options, std::cout);
     return 0;
   }
-  kdem::run_scene(kdem::load_scene_text(toml, cl.lammps_script, {}));
+  // stdout is the scene alone: the script's prints go to stderr.
+  const std::string toml = kdem::lammps::script_scene(cl.lammps_script, options, std::cerr);
+  std::fputs(toml.c_str(), stdout);
   return 0;
 }
 

@@ -23,6 +23,7 @@ MODULES = {
     "hopper": (["hopper"], ["hopper/"], ["core", "analysis"]),
     "study": ([], ["study/study.cpp", "study/plan.cpp", "study/status.cpp", "study/status.hpp"], ["hopper", "study_spec", "cluster"]),
     "accuracy": ([], ["accuracy/accuracy.cpp"], ["hopper", "accuracy_spec"]),
+    "lammps_run": (["lammps_run"], ["lammps_run/"], ["lammps", "core"]),
 }
 
 

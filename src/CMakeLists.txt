@@ -120,6 +120,10 @@ kdem_module(kdem_hopper DEVICE
 kdem_module(kdem_study DEVICE
   SOURCES study/study.cpp study/plan.cpp study/status.cpp
   DEPS kdem_hopper kdem_study_spec kdem_cluster PRIVATE_DEPS nlohmann_json::nlohmann_json)
+# `kdem lammps`: a script's runs on the engine (the host module lammps reads it).
+kdem_module(kdem_lammps_run DEVICE
+  SOURCES lammps_run/script_run.cpp
+  DEPS kdem_lammps kdem_core PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_accuracy DEVICE
   SOURCES accuracy/accuracy.cpp
   DEPS kdem_hopper kdem_accuracy_spec PRIVATE_DEPS nlohmann_json::nlohmann_json Eigen3::Eigen)

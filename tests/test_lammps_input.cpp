@@ -19,19 +19,11 @@ using kdem::lammps::Command;
 using kdem::lammps::Interpreter;
 using kdem_test::CommandResult;
 using kdem_test::have_lammps;
+using kdem_test::marked_lines;
 using kdem_test::read_text;
 using kdem_test::run_command;
 using kdem_test::scratch_dir;
 using kdem_test::write_text;
-
-// The lines of `text` that start with "> " (the scripts mark what they print).
-std::vector<std::string> marked_lines(const std::string& text) {
-  std::vector<std::string> lines;
-  std::istringstream in(text);
-  for (std::string line; std::getline(in, line);)
-    if (line.rfind("> ", 0) == 0) lines.push_back(line);
-  return lines;
-}
 
 double no_thermo(const std::string& keyword) {
   throw kdem::InputError("no thermo keyword " + keyword + " here");
@@ -212,6 +204,10 @@ TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
   EXPECT_EQ(error_of("print ok\ninclude in.missing\n"),
             file + ":2: include in.missing: cannot read the file");
   EXPECT_EQ(error_of("jump in.missing top\n"), file + ":1: jump in.missing: cannot read the file");
+  write_text(dir / "in.part", "print ok\nfix 1 all nve/sphere\n");
+  EXPECT_EQ(error_of("print ok\ninclude " + (dir / "in.part").string() + "\n"),
+            file + ":2: include " + (dir / "in.part").string() + ": " + (dir / "in.part").string() +
+                ":2: fix is not supported");
   for (const char* loop : {"three", "0", "5 2", "1 two", "pad"})
     EXPECT_NE(
         error_of(std::string("variable n loop ") + loop + "\n").find(file + ":1: variable n loop takes N"),

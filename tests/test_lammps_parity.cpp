@@ -483,7 +483,7 @@ TEST(LammpsCommand, TheRunIsTheLastCommandAndToScenePrintsOnlyTheScene) {
   const CommandResult late = run_kdem(dir, "lammps in.late --out late-out", 1);
   EXPECT_EQ(late.exit_code, 2) << late.output;
   EXPECT_NE(late.output.find("in.late:" + std::to_string(1 + std::count(script.begin(), script.end(), '\n')) +
-                             ": fix after the run"),
+                             ": fix late all nve/sphere: after the first run"),
             std::string::npos)
       << late.output;
   EXPECT_FALSE(fs::exists(dir / "late-out")) << "a refused script ran";
@@ -499,7 +499,7 @@ TEST(LammpsCommand, TheRunIsTheLastCommandAndToScenePrintsOnlyTheScene) {
   const std::string screen = read_text(dir / "screen.txt");
   EXPECT_NE(screen.find("hello from the script"), std::string::npos) << screen;
   EXPECT_NE(screen.find("kdem lammps: NOTE: in.scene:"), std::string::npos) << screen;
-  EXPECT_NE(screen.find(": thermo: kdem lammps writes no thermo output yet; ignored"), std::string::npos)
+  EXPECT_NE(screen.find(": run: no thermo output (kdem writes thermo_style custom only"), std::string::npos)
       << screen;
   EXPECT_EQ(read_text(dir / "scene.toml").find("hello"), std::string::npos);
   const CommandResult from_scene = run_kdem(dir, "run scene.toml", 1);

@@ -66,6 +66,16 @@ inline CommandResult run_kdem(const fs::path& dir, const std::string& args, int 
   return run_command("OMP_NUM_THREADS=" + std::to_string(threads) + " '" KDEM_BINARY "' " + args, dir);
 }
 
+// The lines of `text` that start with "> " (the LAMMPS test scripts mark what
+// they print so).
+inline std::vector<std::string> marked_lines(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("> ", 0) == 0) lines.push_back(line);
+  return lines;
+}
+
 inline bool have_lammps() { return std::string(KDEM_LMP).size() > 0 && fs::exists(KDEM_LMP); }
 
 // `lmp -in input` (serial) or with `mpirun -np ranks`.

@@ -98,6 +98,12 @@ class Engine {
   // Builds the list and computes the initial forces (no history update), as
   // LAMMPS' run set-up does. Called once before the first step.
   void setup();
+  // The set-up LAMMPS gives every later `run` of a script: the list rebuilt and the
+  // forces evaluated again at the current positions and full-step velocities (a
+  // step's own were at the half step), with no history increment but the Coulomb
+  // rescale kept. It changes the trajectory (damping and friction see the other
+  // velocity), so a script's runs match LAMMPS' only with it (lammps_run).
+  void setup_next_run();
   // Advances one timestep. Throws SimulationError on a NaN/Inf or excess overlap.
   void step();
   // Checks the state left by the last force evaluation (overlap, non-finite).

@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "kdem/errors.hpp"
+
 namespace kdem::lammps {
 
 // One command of a script: where it is, and its words (quotes removed).
@@ -45,6 +47,12 @@ double evaluate_formula(const std::string& formula, const std::map<std::string, 
                         const ThermoKeyword& thermo);
 
 // LAMMPS' input loop over one script and the files it includes.
+// Interpreter::limit_lines' bound reached: a script that may be fine, only long.
+class LineLimitReached : public InputError {
+ public:
+  using InputError::InputError;
+};
+
 class Interpreter {
  public:
   // The caller's commands (everything but the language's own), each run in order.

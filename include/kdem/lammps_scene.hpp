@@ -7,6 +7,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <filesystem>
 #include <map>
 #include <optional>
@@ -33,8 +34,34 @@ class SceneBuilder {
   // once: handed over and forgotten.
   std::vector<std::string> take_notices() { return std::exchange(notices_, {}); }
 
+  // From the first run on, a command may change only what a running engine can:
+  // a wall removed (unfix), the outlet, thermo output; anything else is refused.
+  // `run` is the first run's command (its notice: thermo output not written).
+  void begin_runs(const Command& run);
+  // Whether atoms of `type` are integrated (fix nve/sphere) and not frozen: kdem
+  // integrates every type it does not freeze, so check_script refuses a type that
+  // is neither (LAMMPS would leave it in place, its mass still in its contacts).
+  bool moves(int type) const;
+  bool frozen(int type) const { return frozen_types_.count(type) > 0; }
+  // The IDs of the wall fixes, in the order of the scene's [[walls]].
+  std::vector<std::string> wall_ids() const;
+  const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
+
+  // thermo N, thermo_style custom ..., thermo_modify norm (lj: yes).
+  struct Thermo {
+    long every = 0;
+    bool custom = false;               // thermo_style custom: the only style kdem writes
+    std::vector<std::string> columns;  // its keywords
+    bool norm = true;
+    std::string float_format = "%12.8g";  // LAMMPS' default; thermo_modify format float
+  };
+  const Thermo& thermo() const { return thermo_; }
+  // The thermo keywords kdem evaluates, in output and in formulas.
+  static const std::set<std::string>& thermo_keywords();
+
  private:
   struct Wall {
+    std::string id;
     char plane = 'x';
     std::string lo, hi;  // "" for NULL
     std::string kn, kt, gamma_n, gamma_t, mu;
@@ -42,7 +69,11 @@ class SceneBuilder {
   std::set<int> group_types(const Command& c, const std::string& group) const;
   void pair_style(const Command& c);
   void fix(const Command& c);
+  void fix_style(const Command& c);
   void dump(const Command& c);
+  void thermo_command(const Command& c);
+  void unfix(const Command& c);
+  void check_while_running(const Command& c) const;
 
   std::filesystem::path dir_;
   std::string data_file_;
@@ -57,9 +88,13 @@ class SceneBuilder {
   std::map<std::string, std::array<std::string, 6>> regions_;
   std::optional<std::string> outlet_below_y_;
   bool integrated_ = false;
+  std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
   std::string dump_file_;
   long dump_every_ = 0;
   std::vector<std::string> notices_;
+  std::map<std::string, std::string> fixes_;  // ID -> style
+  Thermo thermo_;
+  bool running_ = false;
 };
 
 // How `kdem lammps` reads a script: lmp's -var values, the scene's output folder,
@@ -70,12 +105,23 @@ struct ScriptOptions {
   long line_limit = -1;
 };
 
-// The kdem scene (TOML text) of a script of the family: every command it can
-// reach checked first, then the script run by the command language (its print
-// lines and the builder's notices to `screen`) up to its one `run N`, which sets
-// the scene's steps.
-// InputError (file, line, command) for anything outside the family, a command
-// after the run, or no run at all.
+// run N [upto] [pre yes|no] [post yes|no]: the steps it takes from step
+// `current` (InputError at the command otherwise).
+long run_steps(const Command& run, std::int64_t current);
+
+// The checks `kdem lammps` makes before a step runs: every command the script can
+// reach (Interpreter::check_commands), then a dry pass that reads the script with
+// its runs skipped and thermo keywords as 0, so that every command's keywords
+// on the path it takes are checked and the first run's scene is read by kdem's
+// scene reader. InputError (file, line, command) for the first problem.
+void check_script(const std::filesystem::path& script, const ScriptOptions& options);
+
+// The kdem scene (TOML text) of a script of the family with one run
+// (`kdem lammps --to-scene`): every command it can reach checked first, then the
+// script run by the command language (its print lines and the builder's notices
+// to `screen`) up to its `run N`, which sets the scene's steps. InputError (file,
+// line, command) for anything outside the family, a command after the run, a
+// thermo keyword in a formula, or no run at all.
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen);
 

@@ -402,6 +402,13 @@ void Engine::setup() {
   check();
 }
 
+void Engine::setup_next_run() {
+  if (!setup_done_) return setup();
+  rebuild(false);
+  compute_forces(/*update_history=*/false, /*integrate=*/false);
+  check();
+}
+
 void Engine::step() {
   if (!setup_done_) setup();
   const ProfilingRegion region("kdem::step");

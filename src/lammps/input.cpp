@@ -79,6 +79,16 @@ std::string format_number(double value, const char* format) {
   return buffer;
 }
 
+// An error inside an included file, named from the include (where) too, unless
+// it is already the including file's own (an include of itself: the nesting
+// error names the chain).
+std::string included_error(const InputError& e, const std::string& where, const std::string& including,
+                           const std::string& included) {
+  const std::string what = e.what();
+  if (what.rfind(including + ":", 0) == 0) return what;
+  return where + ": include " + included + ": " + what;
+}
+
 }  // namespace
 
 const std::set<std::string>& Interpreter::language_commands() {
@@ -124,7 +134,11 @@ void Interpreter::check_file(const std::filesystem::path& script, const std::set
     // A file that cannot be read is the include's error when (if) it runs.
     if (words[0] == "include" && words.size() == 2 && words[1].find('$') == std::string::npos &&
         std::ifstream(words[1]))
-      check_file(words[1], known, checked);
+      try {
+        check_file(words[1], known, checked);
+      } catch (const InputError& e) {
+        throw InputError(included_error(e, where, script.string(), words[1]));
+      }
   }
 }
 
@@ -217,8 +231,8 @@ void Interpreter::run_file(const std::filesystem::path& script) {
   auto lines = read_lines(file);
   for (std::size_t k = 0; k < lines.size(); ++k) {
     if (line_budget_ >= 0 && lines_run_++ >= line_budget_)
-      throw InputError(file.string() + ":" + std::to_string(lines[k].first) + ": the script has run " +
-                       std::to_string(line_budget_) + " lines, its limit (a jump that never ends?)");
+      throw LineLimitReached(file.string() + ":" + std::to_string(lines[k].first) + ": the script has run " +
+                             std::to_string(line_budget_) + " lines, its limit (a jump that never ends?)");
     run_line(lines[k].second, file.string(), lines[k].first);
     if (!jump_file_.empty()) {  // a jump: read again from the top of the file it names
       file = jump_file_ == "SELF" ? file : std::filesystem::path(jump_file_);
@@ -276,7 +290,13 @@ void Interpreter::run_command(const Command& command) {
     if (include_stack_.size() >= kMaxNestedFiles) throw InputError(nesting_error(command));
     if (!std::ifstream(w[1]))
       throw InputError(command.where() + ": include " + w[1] + ": cannot read the file");
-    return run_file(w[1]);
+    try {
+      return run_file(w[1]);
+    } catch (const LineLimitReached&) {
+      throw;
+    } catch (const InputError& e) {
+      throw InputError(included_error(e, command.where(), command.file, w[1]));
+    }
   }
   if (name == "jump") {
     if (w.size() < 2 || w.size() > 3)

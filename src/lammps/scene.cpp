@@ -1,5 +1,6 @@
 #include "kdem/scene.hpp"
 
+#include <cctype>
 #include <cmath>
 #include <sstream>
 
@@ -36,14 +37,77 @@ double number(const Command& c, const std::string& word) {
   return v;
 }
 
+// One printf conversion of a double (%[flags][width][.precision] e, f or g),
+// checked: it is handed to snprintf.
+std::string float_format(const Command& c, const std::string& format) {
+  std::size_t k = 1;
+  const auto digits = [&] {
+    const std::size_t from = k;
+    while (k < format.size() && k - from < 2 && std::isdigit(static_cast<unsigned char>(format[k]))) ++k;
+  };
+  if (format.empty() || format[0] != '%') refuse(c, "format float takes one %...e, %...f or %...g");
+  while (k < format.size() && std::string("-+ 0#").find(format[k]) != std::string::npos && k < 6) ++k;
+  digits();
+  if (k < format.size() && format[k] == '.') {
+    ++k;
+    digits();
+  }
+  if (k + 1 != format.size() || std::string("eEfgG").find(format[k]) == std::string::npos)
+    refuse(c,
+           "format float takes one %...e, %...f or %...g (flags, width and precision of 2 digits at most)");
+  return format;
+}
+
 }  // namespace
 
 const std::set<std::string>& SceneBuilder::commands() {
   static const std::set<std::string> names = {
-      "units",  "atom_style", "dimension",     "boundary",   "newton",     "comm_modify", "read_data",
-      "group",  "neighbor",   "neigh_modify",  "pair_style", "pair_coeff", "timestep",    "fix",
-      "region", "thermo",     "thermo_modify", "dump",       "dump_modify"};
+      "units",  "atom_style", "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
+      "group",  "neighbor",   "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
+      "region", "thermo",     "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix"};
   return names;
+}
+
+const std::set<std::string>& SceneBuilder::thermo_keywords() {
+  static const std::set<std::string> names = {"step",  "elapsed", "elaplong", "dt",    "time",
+                                              "atoms", "ke",      "pe",       "etotal"};
+  return names;
+}
+
+void SceneBuilder::begin_runs(const Command& run) {
+  running_ = true;
+  if (!thermo_.custom)
+    notices_.push_back(run.where() +
+                       ": run: no thermo output (kdem writes thermo_style custom only: LAMMPS' default style "
+                       "needs the virial for press)");
+}
+
+bool SceneBuilder::moves(int type) const {
+  return !frozen_types_.count(type) && (!integrated_types_ || integrated_types_->count(type));
+}
+
+std::vector<std::string> SceneBuilder::wall_ids() const {
+  std::vector<std::string> ids;
+  for (const Wall& w : walls_) ids.push_back(w.id);
+  return ids;
+}
+
+// Between runs a running engine can lose a wall and gain or lose its outlet; the
+// rest of the set-up is fixed at the first run.
+void SceneBuilder::check_while_running(const Command& c) const {
+  const auto& w = c.words;
+  const std::string& name = w[0];
+  if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region") return;
+  if (name == "fix" && w.size() > 3 && w[3] == "evaporate") return;
+  if (name == "unfix" && w.size() == 2) {
+    const auto it = fixes_.find(w[1]);
+    if (it == fixes_.end() || it->second == "wall/gran" || it->second == "evaporate") return;
+    refuse(c,
+           "after the first run kdem lammps can unfix walls and the outlet only (so far), not " + it->second);
+  }
+  refuse(c,
+         "after the first run kdem lammps changes walls (unfix), the outlet (fix evaporate, unfix) and "
+         "thermo output only (so far)");
 }
 
 std::set<int> SceneBuilder::group_types(const Command& c, const std::string& group) const {
@@ -57,6 +121,7 @@ std::set<int> SceneBuilder::group_types(const Command& c, const std::string& gro
 void SceneBuilder::command(const Command& c) {
   const auto& w = c.words;
   const std::string& name = w[0];
+  if (running_) check_while_running(c);
   if (name == "units")
     return expect_words(c, 2, "units lj"), expect_value(c, 1, "lj", "kdem runs in lj units");
   if (name == "atom_style")
@@ -116,12 +181,77 @@ void SceneBuilder::command(const Command& c) {
     regions_[w[1]] = {w[3], w[4], w[5], w[6], w[7], w[8]};
     return;
   }
-  if (name == "thermo" || name == "thermo_modify") {  // output only: the run is the same without it
-    notices_.push_back(c.where() + ": " + name + ": kdem lammps writes no thermo output yet; ignored");
-    return;
-  }
+  if (name == "thermo" || name == "thermo_style" || name == "thermo_modify") return thermo_command(c);
+  if (name == "unfix") return unfix(c);
   if (name == "dump" || name == "dump_modify") return dump(c);
   refuse(c, "not a command kdem runs (docs/lammps.md lists them)");
+}
+
+void SceneBuilder::thermo_command(const Command& c) {
+  const auto& w = c.words;
+  if (w[0] == "thermo") {
+    expect_words(c, 2, "thermo N");
+    const double every = number(c, w[1]);
+    if (every < 0 || every != std::floor(every) || every > 1e12) refuse(c, "thermo N takes a whole N >= 0");
+    thermo_.every = static_cast<long>(every);
+    return;
+  }
+  if (w[0] == "thermo_style") {
+    if (w.size() < 3 || w[1] != "custom")
+      refuse(c,
+             "kdem writes thermo_style custom only (the default style's press needs the virial, which "
+             "kdem does not compute)");
+    for (std::size_t k = 2; k < w.size(); ++k)
+      if (!thermo_keywords().count(w[k]))
+        refuse(c, "thermo keyword " + w[k] +
+                      " is not one kdem writes (step, elapsed, elaplong, dt, time, atoms, ke, pe, etotal)");
+    thermo_.custom = true;
+    thermo_.columns.assign(w.begin() + 2, w.end());
+    return;
+  }
+  // thermo_modify: lost ignore (kdem's outlet removes atoms on purpose), norm,
+  // flush, format float.
+  for (std::size_t k = 1; k < w.size(); k += 2) {
+    const std::string value = k + 1 < w.size() ? w[k + 1] : "";
+    if (w[k] == "format" && value == "float" && k + 2 < w.size()) {
+      thermo_.float_format = float_format(c, w[k + 2]);
+      ++k;
+      continue;
+    }
+    if (w[k] == "lost" && value == "ignore") continue;
+    if (w[k] == "flush" && (value == "yes" || value == "no")) continue;
+    if (w[k] == "norm" && (value == "yes" || value == "no")) {
+      thermo_.norm = value == "yes";
+      continue;
+    }
+    refuse(c, "kdem takes thermo_modify lost ignore, norm yes|no, flush yes|no and format float FORMAT");
+  }
+}
+
+// unfix ID: the fix's effect goes; walls and the outlet also between runs
+// (check_while_running), as a running engine can drop them.
+void SceneBuilder::unfix(const Command& c) {
+  expect_words(c, 2, "unfix ID");
+  const auto it = fixes_.find(c.words[1]);
+  if (it == fixes_.end()) refuse(c, "no fix " + c.words[1]);
+  const std::string style = it->second;
+  fixes_.erase(it);
+  if (style == "wall/gran") {
+    for (auto w = walls_.begin(); w != walls_.end(); ++w)
+      if (w->id == c.words[1]) {
+        walls_.erase(w);
+        break;
+      }
+  } else if (style == "evaporate") {
+    outlet_below_y_.reset();
+  } else if (style == "gravity") {
+    gravity_ = {0, 0, 0};
+  } else if (style == "nve/sphere") {
+    integrated_ = false;
+    integrated_types_ = std::set<int>{};
+  } else {
+    refuse(c, "kdem cannot unfix " + style + " (its types stay frozen)");
+  }
 }
 
 void SceneBuilder::pair_style(const Command& c) {
@@ -143,6 +273,15 @@ void SceneBuilder::fix(const Command& c) {
   if (w.size() < 4) refuse(c, "fix ID GROUP STYLE ...");
   const std::string& style = w[3];
   const std::set<int> types = group_types(c, w[2]);
+  if (fixes_.count(w[1])) refuse(c, "fix " + w[1] + " exists: kdem does not replace a fix (unfix it first)");
+  fix_style(c);
+  fixes_[w[1]] = style;
+}
+
+void SceneBuilder::fix_style(const Command& c) {
+  const auto& w = c.words;
+  const std::string& style = w[3];
+  const std::set<int> types = group_types(c, w[2]);
   if (style == "freeze") {
     expect_words(c, 4, "fix ID GROUP freeze");
     if (types.empty()) refuse(c, "freezing every atom leaves nothing to run");
@@ -154,6 +293,10 @@ void SceneBuilder::fix(const Command& c) {
     for (int t : types)
       if (frozen_types_.count(t)) refuse(c, "the integrated group holds frozen type " + std::to_string(t));
     integrated_ = true;
+    if (types.empty())
+      integrated_types_.reset();  // the group all
+    else if (integrated_types_)
+      integrated_types_->insert(types.begin(), types.end());
     return;
   }
   if (style == "gravity") {
@@ -173,6 +316,7 @@ void SceneBuilder::fix(const Command& c) {
     const std::string& plane = w[11];
     if (plane != "xplane" && plane != "yplane" && plane != "zplane") refuse(c, "kdem's walls are planes");
     Wall wall;
+    wall.id = w[1];
     wall.plane = plane[0];
     wall.lo = w[12] == "NULL" ? "" : w[12];
     wall.hi = w[13] == "NULL" ? "" : w[13];

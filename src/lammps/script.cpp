@@ -1,10 +1,82 @@
+#include <cstdint>
+#include <sstream>
 #include <string>
 
 #include "kdem/errors.hpp"
+#include "kdem/io.hpp"
 #include "kdem/lammps_input.hpp"
 #include "kdem/lammps_scene.hpp"
+#include "kdem/scene.hpp"
 
 namespace kdem::lammps {
+
+// run N [upto] [pre yes|no] [post yes|no]: the steps to take from `current`.
+// pre and post only choose what LAMMPS prints and re-sets up; kdem's engine
+// carries on the same either way.
+long run_steps(const Command& c, std::int64_t current) {
+  const auto& w = c.words;
+  const auto refuse = [&](const std::string& why) {
+    throw InputError(c.where() + ": run: " + why +
+                     " (kdem takes run N [upto] [pre yes|no] [post yes|no]; no start, stop, every yet)");
+  };
+  if (w.size() < 2 || w[1].empty() || w[1].size() > 12 ||
+      w[1].find_first_not_of("0123456789") != std::string::npos)
+    refuse("N must be a whole number");
+  long n = std::stol(w[1]);
+  for (std::size_t k = 2; k < w.size(); ++k) {
+    if (w[k] == "upto") {
+      if (n < current) refuse("upto " + w[1] + " is below the current step " + std::to_string(current));
+      n -= static_cast<long>(current);
+    } else if ((w[k] == "pre" || w[k] == "post") && k + 1 < w.size() &&
+               (w[k + 1] == "yes" || w[k + 1] == "no")) {
+      ++k;
+    } else {
+      refuse("'" + w[k] + "' is not a keyword kdem reads");
+    }
+  }
+  return n;
+}
+
+// The dry pass reads thermo keywords as 0; a script that loops until the engine
+// says stop may loop for ever here, so the pass ends at its line limit (10^5
+// lines unless options bound it), having checked what it reached.
+void check_script(const std::filesystem::path& script, const ScriptOptions& options) {
+  std::set<std::string> known = SceneBuilder::commands();
+  known.insert("run");
+  Interpreter::check_commands(script, known);
+  SceneBuilder builder(script.parent_path());
+  std::ostringstream screen;
+  bool ran = false;
+  const auto handle = [&](const Command& c) {
+    if (c.words[0] != "run") return builder.command(c);
+    run_steps(c, 0);
+    if (!ran) {
+      try {
+        const Scene scene = load_scene_text(builder.scene_toml(1, options.out_dir), script.string(), {});
+        for (int type : read_lammps_data(scene.particles.data).type)
+          if (!builder.moves(type) && !builder.frozen(type))
+            throw InputError("atom type " + std::to_string(type) +
+                             " is neither integrated (fix nve/sphere) nor frozen (fix freeze): LAMMPS would "
+                             "leave it in place with its mass in its contacts, which kdem does not model; "
+                             "integrate it or freeze it");
+      } catch (const InputError& e) {
+        throw InputError(c.where() + ": " + c.words[0] + " " + (c.words.size() > 1 ? c.words[1] : "") + ": " +
+                         e.what());
+      }
+    }
+    ran = true;
+    builder.begin_runs(c);
+  };
+  Interpreter interpreter(screen, handle, [](const std::string&) { return 0.0; });
+  interpreter.limit_lines(options.line_limit >= 0 ? options.line_limit : 100000);
+  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+  try {
+    interpreter.run_file(script);
+  } catch (const LineLimitReached&) {
+    return;
+  }
+  if (!ran) throw InputError(script.string() + ": the script has no run");
+}
 
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen) {
@@ -16,7 +88,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
   const auto handle = [&](const Command& c) {
     if (!scene.empty())
       throw InputError(c.where() + ": " + c.words[0] +
-                       " after the run: kdem lammps runs a script up to its one run (so far)");
+                       " after the run: a kdem scene is one run (--to-scene maps scripts of one run)");
     if (c.words[0] != "run") {
       builder.command(c);
       for (const std::string& notice : builder.take_notices())
@@ -25,15 +97,18 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
     }
     if (c.words.size() != 2 || c.words[1].empty() || c.words[1].size() > 12 ||
         c.words[1].find_first_not_of("0123456789") != std::string::npos)
-      throw InputError(c.where() + ": kdem lammps takes run N (no upto, start, stop, pre, post, every yet)");
+      throw InputError(c.where() + ": --to-scene takes run N (no upto, pre, post)");
     try {  // what the run lacks is the run's error
       scene = builder.scene_toml(std::stol(c.words[1]), options.out_dir);
     } catch (const InputError& e) {
       throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
     }
+    builder.begin_runs(c);
+    for (const std::string& notice : builder.take_notices())
+      screen << "kdem lammps: NOTE: " << notice << "\n";
   };
   const auto thermo = [](const std::string& k) -> double {
-    throw InputError("thermo keyword " + k + ": kdem lammps does not evaluate thermo keywords yet");
+    throw InputError("thermo keyword " + k + ": a kdem scene is one run, with no value to read before it");
   };
   Interpreter interpreter(screen, handle, thermo);
   interpreter.limit_lines(options.line_limit);

@@ -1,8 +1,8 @@
-// libFuzzer target: a LAMMPS input script as `kdem lammps IN` reads it
-// (lammps::script_scene: the pre-check of every command, LAMMPS' command language,
-// the granular family's commands, the scene they describe), and that scene read
-// by kdem's strict scene reader, as `kdem lammps` then does. Nothing runs on the
-// engine. The script is in.fuzz in a private folder, the working folder while it
+// libFuzzer target: a LAMMPS input script as `kdem lammps IN` checks it before a
+// step runs (lammps::check_script: every command, then the dry pass through
+// LAMMPS' command language, the family's commands and the first run's scene),
+// and as `--to-scene` maps it (lammps::script_scene, then kdem's strict scene
+// reader). Nothing runs on the engine. The script is in.fuzz in a private folder, the working folder while it
 // is read, that also holds scene.data (two spheres), so read_data finds a file; a
 // script may include or jump to in.fuzz itself. Lines run are bounded, as a script
 // may loop for ever.
@@ -31,7 +31,12 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   options.out_dir = "out";
   options.line_limit = 2000;
   std::ostringstream screen;
-  try {
+  try {  // what `kdem lammps IN` checks before a step runs
+    kdem::lammps::check_script(script, options);
+  } catch (const kdem::InputError& e) {
+    kdem_fuzz::check_message(e, script);
+  }
+  try {  // `kdem lammps IN --to-scene`, and the scene read as kdem reads it
     const std::string toml = kdem::lammps::script_scene(script, options, screen);
     (void)kdem::load_scene_text(toml, script, {});
   } catch (const kdem::InputError& e) {

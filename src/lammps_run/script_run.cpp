@@ -1,0 +1,247 @@
+#include <algorithm>
+#include <cstdio>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "core/run_summary.hpp"
+#include "kdem/engine.hpp"
+#include "kdem/errors.hpp"
+#include "kdem/io.hpp"
+#include "kdem/lammps_input.hpp"
+#include "kdem/lammps_run.hpp"
+#include "kdem/run.hpp"
+#include "kdem/scene.hpp"
+#include "kdem/stability.hpp"
+
+namespace fs = std::filesystem;
+
+namespace kdem::lammps {
+
+namespace {
+
+// The thermo column heads LAMMPS prints for the keywords kdem writes.
+std::string thermo_head(const std::string& keyword) {
+  static const std::map<std::string, std::string> heads = {
+      {"step", "Step"}, {"elapsed", "Elapsed"}, {"elaplong", "Elaplong"},
+      {"dt", "Dt"},     {"time", "Time"},       {"atoms", "Atoms"},
+      {"ke", "KinEng"}, {"pe", "PotEng"},       {"etotal", "TotEng"}};
+  return heads.at(keyword);
+}
+
+bool integer_keyword(const std::string& k) {
+  return k == "step" || k == "elapsed" || k == "elaplong" || k == "atoms";
+}
+
+class ScriptRun {
+ public:
+  ScriptRun(const fs::path& script, const ScriptOptions& options, std::ostream& screen)
+      : script_(script), options_(options), screen_(screen), builder_(script.parent_path()) {}
+
+  void command(const Command& c) {
+    if (c.words[0] == "run") return run(c);
+    builder_.command(c);
+    for (const std::string& notice : builder_.take_notices())
+      screen_ << "kdem lammps: NOTE: " << notice << "\n";
+  }
+  double thermo_keyword(const std::string& keyword) const;
+  double thermo_value(const std::string& keyword) const;
+  void finish(const std::string& failure);
+  bool ran() const { return engine_ != nullptr; }
+
+ private:
+  void run(const Command& c);
+  void start(const Command& c);
+  void apply_changes();
+  void step(std::int64_t steps);
+  void write_thermo_line();
+  void dump_if_due();
+
+  fs::path script_;
+  ScriptOptions options_;
+  std::ostream& screen_;
+  SceneBuilder builder_;
+  std::optional<Scene> scene_;
+  std::unique_ptr<Engine> engine_;
+  DumpWriter dump_;
+  std::vector<std::string> wall_ids_;  // the walls at the first run, in the engine's order
+  WallSet walls_;                      // and their parameters
+  std::int64_t run_start_ = 0, first_run_start_ = 0, last_dump_ = -1;
+  long runs_ = 0;
+  int particles_at_setup_ = 0;
+};
+
+double ScriptRun::thermo_keyword(const std::string& k) const {
+  if (!engine_)
+    throw InputError("thermo keyword " + k + " before the first run (LAMMPS has no value for it yet either)");
+  if (!SceneBuilder::thermo_keywords().count(k))
+    throw InputError("thermo keyword " + k +
+                     " is not one kdem evaluates (step, elapsed, elaplong, dt, time, "
+                     "atoms, ke, pe, etotal)");
+  if (k == "elapsed" || k == "elaplong")
+    throw InputError("thermo keyword " + k + " cannot be used between runs (nor can it in LAMMPS)");
+  return thermo_value(k);
+}
+
+// A thermo keyword's value now (thermo output during a run, formulas between).
+double ScriptRun::thermo_value(const std::string& k) const {
+  const std::int64_t step = engine_->current_step();
+  const int atoms = engine_->total_particles();
+  if (k == "step") return static_cast<double>(step);
+  if (k == "elapsed") return static_cast<double>(step - run_start_);
+  if (k == "elaplong") return static_cast<double>(step - first_run_start_);
+  if (k == "dt") return scene_->run.dt;
+  if (k == "time") return static_cast<double>(step) * scene_->run.dt;
+  if (k == "atoms") return atoms;
+  if (k == "pe") return 0.0;  // gran/hertz/history and wall/gran tally no energy
+  // ke (and etotal = ke + pe): LAMMPS' thermo ke is its temperature times dof/2,
+  // so the translational 1/2 m v^2 when the dof 3N - 3 is positive, else 0; per
+  // atom with norm yes (the lj default).
+  double ke = 0.0;
+  if (3 * atoms - 3 > 0) {
+    const HostParticles p = engine_->snapshot(0);
+    for (std::size_t i = 0; i < p.size(); ++i)
+      ke += 0.5 * p.mass[i] * (p.v[i][0] * p.v[i][0] + p.v[i][1] * p.v[i][1] + p.v[i][2] * p.v[i][2]);
+  }
+  return builder_.thermo().norm && atoms > 0 ? ke / atoms : ke;
+}
+
+void ScriptRun::run(const Command& c) {
+  const long steps = run_steps(c, engine_ ? engine_->current_step() : 0);
+  if (!engine_)
+    start(c);
+  else
+    apply_changes();
+  run_start_ = engine_->current_step();
+  ++runs_;
+  const SceneBuilder::Thermo& thermo = builder_.thermo();
+  if (thermo.custom) {
+    std::string head;
+    for (const std::string& k : thermo.columns) head += thermo_head(k) + " ";
+    screen_ << head << "\n";
+  }
+  dump_if_due();
+  write_thermo_line();
+  for (long s = 0; s < steps; ++s) {
+    engine_->step();
+    dump_if_due();
+    const std::int64_t now = engine_->current_step();
+    if ((thermo.every > 0 && now % thermo.every == 0) || s + 1 == steps) write_thermo_line();
+  }
+  engine_->check();
+}
+
+// The first run: the scene the commands set up, the engine, the dump.
+void ScriptRun::start(const Command& c) {
+  try {
+    scene_ = load_scene_text(builder_.scene_toml(1, options_.out_dir), script_.string(), {});
+  } catch (const InputError& e) {
+    throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
+  }
+  const HostParticles particles = read_lammps_data(scene_->particles.data);
+  apply_timestep_policy(*scene_, scene_timestep(*scene_, particles));
+  engine_ = std::make_unique<Engine>(engine_options(*scene_), particles, scene_->particles.frozen_types);
+  try {
+    engine_->setup();
+  } catch (const InputError& e) {
+    throw InputError(scene_->particles.data + ": " + e.what());
+  }
+  particles_at_setup_ = static_cast<int>(particles.size());
+  std::error_code ec;
+  fs::create_directories(scene_->output.dir, ec);
+  if (ec)
+    throw InputError(c.where() + ": the output folder '" + scene_->output.dir +
+                     "' cannot be created: " + ec.message());
+  if (!scene_->output.dump.empty()) dump_.open((fs::path(scene_->output.dir) / scene_->output.dump).string());
+  wall_ids_ = builder_.wall_ids();
+  walls_ = engine_options(*scene_).walls;
+  builder_.begin_runs(c);
+  for (const std::string& notice : builder_.take_notices())
+    screen_ << "kdem lammps: NOTE: " << notice << "\n";
+}
+
+// A later run: the walls unfixed since the first run go (a wall with neither
+// plane never touches, and finish_forces resets its history, as unfix drops
+// LAMMPS' wall history); the outlet as the commands left it; then LAMMPS' run
+// set-up (Engine::setup_next_run).
+void ScriptRun::apply_changes() {
+  const std::vector<std::string> now = builder_.wall_ids();
+  WallSet walls = walls_;
+  for (std::size_t w = 0; w < wall_ids_.size(); ++w)
+    if (std::find(now.begin(), now.end(), wall_ids_[w]) == now.end()) {
+      walls.wall[w].has_lo = false;
+      walls.wall[w].has_hi = false;
+    }
+  engine_->set_walls(0, walls);
+  const auto& outlet = builder_.outlet_below_y();
+  engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+  engine_->setup_next_run();
+}
+
+// Frames at the multiples of dump every, each step once (LAMMPS writes none twice
+// when a run starts where the last one ended).
+void ScriptRun::dump_if_due() {
+  const std::int64_t now = engine_->current_step();
+  if (!dump_.is_open() || now % scene_->output.dump_every != 0 || now == last_dump_) return;
+  engine_->check();  // no frame from a state that the next step would reject
+  dump_.write_frame(now, engine_->snapshot(0));
+  last_dump_ = now;
+}
+
+void ScriptRun::write_thermo_line() {
+  const SceneBuilder::Thermo& thermo = builder_.thermo();
+  if (!thermo.custom) return;
+  std::string line;
+  char field[64];
+  for (const std::string& k : thermo.columns) {
+    const double v = thermo_value(k);
+    if (integer_keyword(k))
+      std::snprintf(field, sizeof field, "%8lld ", static_cast<long long>(v));
+    else
+      std::snprintf(field, sizeof field, (thermo.float_format + " ").c_str(), v);
+    line += field;
+  }
+  screen_ << line << "\n";
+}
+
+void ScriptRun::finish(const std::string& failure) {
+  dump_.close();
+  if (!engine_) return;
+  nlohmann::json summary = summary_header(runtime_info(), *scene_, "lammps script");
+  summary["script"] = script_.string();
+  summary["runs"] = runs_;
+  summary["steps"] = engine_->current_step();
+  summary["particles_initial"] = particles_at_setup_;
+  summary["particles"] = engine_->total_particles();
+  summary["particles_removed"] = engine_->stats().particles_removed;
+  summary["features"] = features_json(*engine_, {"thermo"});
+  add_memory_report(summary, *engine_, particles_at_setup_);
+  summary["status"] = failure.empty() ? "ok" : "failed";
+  if (!failure.empty()) summary["error"] = failure;
+  write_file_atomic((fs::path(scene_->output.dir) / "summary.json").string(), summary.dump(2) + "\n");
+}
+
+}  // namespace
+
+void run_script(const fs::path& script, const ScriptOptions& options, std::ostream& screen) {
+  check_script(script, options);
+  ScriptRun run(script, options, screen);
+  Interpreter interpreter(
+      screen, [&](const Command& c) { run.command(c); },
+      [&](const std::string& k) { return run.thermo_keyword(k); });
+  interpreter.limit_lines(options.line_limit);
+  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+  try {
+    interpreter.run_file(script);
+  } catch (const SimulationError& e) {
+    run.finish(e.what());
+    throw;
+  }
+  run.finish("");
+}
+
+}  // namespace kdem::lammps
