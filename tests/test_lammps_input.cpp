@@ -93,9 +93,17 @@ label again
 print "> k=$k"
 next k
 jump in.script again
+variable gone index 1
+variable gone delete
+jump SELF skip
+print "> never ${gone}"
+label skip
+print "> after the skip"
 )LMP");
   // The second jump reads in.script again from its top: `seed` and `opening`
-  // keep their values, the loop over n is over, and k walks on.
+  // keep their values, the loop over n is over, and k walks on. The last jump
+  // skips lines that name variables gone by then ($n, ${gone}): lines skipped
+  // to a label are not substituted.
   const auto [kdem, lmp] = both(dir, "-var opening 14 -var seed 3");
   EXPECT_GE(kdem.size(), 12u);
   EXPECT_EQ(kdem, lmp);

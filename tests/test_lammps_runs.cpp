@@ -1,8 +1,10 @@
-// A LAMMPS script of several runs (include/kdem/lammps_run.hpp) against Debian's
-// lmp on the same file: a pile settles on a floor in chunks until the thermo
-// keyword ke is below a threshold (the study's settle-until-quiet loop, as
-// written), the floor is unfixed, an outlet added, and the pile drains. The
-// thermo lines, the printed lines and the dump frames are compared.
+// LAMMPS scripts of several runs (include/kdem/lammps_run.hpp) against Debian's
+// lmp on the same file: examples/lammps/in.pile (a pile settles on a floor in
+// chunks until the thermo keyword ke is below a threshold, the study's
+// settle-until-quiet loop as written; the floor is unfixed, an outlet added, and
+// the pile drains), atoms the script makes, examples/lammps/in.hopper, and what
+// is refused. The thermo lines, the printed lines and the dump frames are
+// compared.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -27,8 +29,9 @@ using kdem_test::run_kdem;
 using kdem_test::scratch_dir;
 using kdem_test::write_text;
 
-// Three staggered rows of unit spheres across a quasi-2D box 10.05 wide: tight
-// enough that the settled pile cannot roll for ever.
+// The refusal test's pile: three staggered rows of unit spheres across a
+// quasi-2D box 10.05 wide, from a data file (examples/lammps/in.pile makes the
+// same rows with create_atoms).
 std::string pile_data() {
   std::ostringstream os;
   std::vector<std::array<double, 2>> xy;
@@ -97,11 +100,11 @@ std::vector<std::vector<double>> thermo_rows(const std::string& text, int& heads
   return rows;
 }
 
+// examples/lammps/in.pile, as shipped.
 TEST(LammpsRuns, TheSettleLoopUnfixAndDrainRunAsInLammps) {
   ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
   const fs::path dir = scratch_dir();
-  write_text(dir / "pile.data", pile_data());
-  write_text(dir / "in.pile", kScript);
+  write_text(dir / "in.pile", read_text(fs::path(KDEM_SOURCE_DIR) / "examples" / "lammps" / "in.pile"));
   const CommandResult l =
       run_command(std::string("'") + KDEM_LMP + "' -in in.pile -log none -screen lmp.txt", dir);
   ASSERT_EQ(l.exit_code, 0) << l.output << read_text(dir / "lmp.txt");
@@ -149,6 +152,109 @@ TEST(LammpsRuns, TheSettleLoopUnfixAndDrainRunAsInLammps) {
     EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
         << "frame at step " << frames_l[f].step;
   }
+}
+
+// Atoms the script makes: random ones in a region (LAMMPS' generator and order of
+// trials), a frozen base from a loop of single atoms, overlaps deleted (LAMMPS'
+// order and IDs after it), diameters and densities set (set diameter keeps the
+// mass, as LAMMPS' does). The first frame is the same to the bit; the run after
+// it within the parity tolerance.
+TEST(LammpsRuns, AtomsTheScriptMakesAreTheAtomsLammpsMakes) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.atoms", R"LMP(units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 20 0 30 0 1.2 units box
+create_box 2 box
+region fill block 1 19 3 29 0.55 0.65 units box
+create_atoms 1 random 900 4821 fill
+variable i loop 19
+label base
+create_atoms 2 single $i 0.5 0.6 units box
+next i
+jump SELF base
+pair_style gran/hertz/history 200000 NULL 50 NULL 0.5 0
+pair_coeff * *
+neighbor 0.2 bin
+neigh_modify delay 0 every 1 check yes
+delete_atoms overlap 0.9 all all
+set type 1 density 1.9098593171027443 diameter 0.95
+group mobile type 1
+group base type 2
+fix freeze base freeze
+fix integ mobile nve/sphere
+fix grav mobile gravity 1 vector 0 -1 0
+fix sides mobile wall/gran hertz/history 200000 NULL 50 NULL 0.3 0 xplane 0 20
+fix faces mobile wall/gran hertz/history 200000 NULL 50 NULL 0.3 0 zplane 0 1.2
+timestep 0.0001
+dump d all custom 2500 atoms.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 10000
+)LMP");
+  const CommandResult l =
+      run_command(std::string("'") + KDEM_LMP + "' -in in.atoms -log none -screen none", dir);
+  ASSERT_EQ(l.exit_code, 0) << l.output;
+  const CommandResult k = run_kdem(dir, "lammps in.atoms --out kdem-out", 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output;
+  const auto frames_l = read_dump(dir / "atoms.dump"), frames_k = read_dump(dir / "kdem-out" / "atoms.dump");
+  ASSERT_EQ(frames_l.size(), 5u);
+  ASSERT_EQ(frames_k.size(), frames_l.size());
+  const std::size_t atoms = frames_l[0].atoms.size();
+  EXPECT_GT(atoms, 100u);
+  EXPECT_LT(atoms, 900u + 19u) << "delete_atoms overlap deleted nothing";
+  EXPECT_EQ(frames_k[0].type, frames_l[0].type);
+  EXPECT_EQ(kdem_test::max_relative_difference(frames_k[0], frames_l[0]), 0.0) << "the atoms differ";
+  for (std::size_t f = 1; f < frames_l.size(); ++f)
+    EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
+        << "frame at step " << frames_l[f].step;
+}
+
+// examples/lammps/in.hopper at a small size. The two codes start from the same
+// atoms (the fill, the overlap deletion, the base) and agree to rounding while
+// the fill falls and first piles up: measured, the largest position difference
+// grows from 2e-15 at step 15000 to 2e-11 at 30000, then tenfold every 3000
+// steps, as a dense granular impact amplifies any rounding (LAMMPS against itself
+// with newton on and off parts the same way a little later). So the frames are
+// compared to step 30000, and after it what chaos leaves comparable: the settle
+// step within a few chunks and the spheres left after the drain within a few
+// (bench/lammps_hopper_stats.py compares W over seeds).
+TEST(LammpsRuns, TheExampleHopperRunsAsInLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.hopper", read_text(fs::path(KDEM_SOURCE_DIR) / "examples" / "lammps" / "in.hopper"));
+  const std::string vars =
+      " -var width 14 -var height 20 -var fill 700 -var opening 6 -var drain_steps 40000 -var settle_ke 1e-5"
+      " -var dump_every 3000";
+  const CommandResult l =
+      run_command(std::string("'") + KDEM_LMP + "' -in in.hopper -log none -screen lmp.txt" + vars, dir);
+  ASSERT_EQ(l.exit_code, 0) << l.output << read_text(dir / "lmp.txt");
+  const CommandResult k = run_kdem(dir, "lammps in.hopper --out kdem-out" + vars + " > kdem.txt", 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output << read_text(dir / "kdem.txt");
+  const auto frames_l = read_dump(dir / "hopper.dump"),
+             frames_k = read_dump(dir / "kdem-out" / "hopper.dump");
+  ASSERT_GT(frames_l.size(), 11u);
+  ASSERT_GT(frames_k.size(), 11u);
+  EXPECT_GT(frames_l[0].atoms.size(), 100u);
+  for (std::size_t f = 0; f <= 10; ++f) {
+    ASSERT_EQ(frames_k[f].step, frames_l[f].step);
+    EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
+        << "frame at step " << frames_l[f].step;
+  }
+  const auto printed_l = marked_lines(read_text(dir / "lmp.txt"));
+  const auto printed_k = marked_lines(read_text(dir / "kdem.txt"));
+  ASSERT_EQ(printed_l.size(), 2u);
+  ASSERT_EQ(printed_k.size(), 2u);
+  int settled_l = 0, settled_k = 0, atoms_l = 0, atoms_k = 0, left_l = 0, left_k = 0, at = 0;
+  ASSERT_EQ(std::sscanf(printed_l[0].c_str(), "> settled: step %d, %d atoms", &settled_l, &atoms_l), 2);
+  ASSERT_EQ(std::sscanf(printed_k[0].c_str(), "> settled: step %d, %d atoms", &settled_k, &atoms_k), 2);
+  ASSERT_EQ(std::sscanf(printed_l[1].c_str(), "> drained: step %d, %d atoms", &at, &left_l), 2);
+  ASSERT_EQ(std::sscanf(printed_k[1].c_str(), "> drained: step %d, %d atoms", &at, &left_k), 2);
+  EXPECT_EQ(atoms_k, atoms_l);
+  EXPECT_LE(std::abs(settled_k - settled_l), 30000) << "settled at " << settled_k << ", lmp " << settled_l;
+  EXPECT_LT(left_l, atoms_l) << "nothing drained";
+  EXPECT_LE(std::abs(left_k - left_l), 6) << "left " << left_k << ", lmp " << left_l;
 }
 
 // What the checks find stops the script before its first step; what only the

@@ -17,6 +17,7 @@
 #include <utility>
 #include <vector>
 
+#include "kdem/lammps_atoms.hpp"
 #include "kdem/lammps_input.hpp"
 
 namespace kdem::lammps {
@@ -47,6 +48,13 @@ class SceneBuilder {
   std::vector<std::string> wall_ids() const;
   const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
 
+  // Whether the script makes its atoms (create_box, create_atoms, delete_atoms,
+  // set) rather than read them (read_data); then atoms_data() is the data file
+  // (atom_style sphere) the scene reads, as `atoms.data` in its output folder.
+  bool creates_atoms() const { return box_.has_value(); }
+  std::string atoms_data() const;
+  static constexpr const char* kAtomsFile = "atoms.data";
+
   // thermo N, thermo_style custom ..., thermo_modify norm (lj: yes).
   struct Thermo {
     long every = 0;
@@ -72,6 +80,13 @@ class SceneBuilder {
   void fix_style(const Command& c);
   void dump(const Command& c);
   void thermo_command(const Command& c);
+  void region(const Command& c);
+  Block region_block(const Command& c, const std::string& id) const;
+  void create_box(const Command& c);
+  void create_atoms(const Command& c);
+  void delete_atoms(const Command& c);
+  void set_atoms(const Command& c);
+  void keep_atoms(const std::vector<char>& deleted, bool compress);
   void unfix(const Command& c);
   void check_while_running(const Command& c) const;
 
@@ -85,7 +100,19 @@ class SceneBuilder {
   std::string skin_ = "0.3";  // LAMMPS' lj default
   std::array<double, 3> gravity_{0, 0, 0};
   std::vector<Wall> walls_;
-  std::map<std::string, std::array<std::string, 6>> regions_;
+  std::map<std::string, std::array<std::string, 6>> regions_;  // block faces as written
+  std::map<std::string, bool> region_side_in_;
+  // The atoms a script makes (in LAMMPS' order, with its IDs), in the box of
+  // create_box, with atom_style sphere's defaults: diameter 1, density 1.
+  struct Atom {
+    std::int64_t id = 0;
+    int type = 1;
+    double diameter = 1.0, density = 1.0;
+    Point x{};
+  };
+  std::optional<Block> box_;
+  int atom_types_ = 0;
+  std::vector<Atom> atoms_;
   std::optional<std::string> outlet_below_y_;
   bool integrated_ = false;
   std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
@@ -104,6 +131,10 @@ struct ScriptOptions {
   std::string out_dir = "lammps-out";
   long line_limit = -1;
 };
+
+// The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms.data, the
+// folder made if need be, the file written whole or not at all.
+void write_atoms(const SceneBuilder& builder, const std::string& out_dir);
 
 // run N [upto] [pre yes|no] [post yes|no]: the steps it takes from step
 // `current` (InputError at the command otherwise).

@@ -263,9 +263,12 @@ void Interpreter::run_line(const std::string& text, const std::string& file, int
   command.file = file;
   command.line = line;
   const std::string stripped = strip_comment(text);
-  command.words = split_words(substitute(stripped, command), command.where());
+  // Skipping to the label of a jump: no substitution (as LAMMPS' parse: a variable
+  // the skipped lines name may not exist now).
+  const bool skipping = !jump_label_.empty();
+  command.words = split_words(skipping ? stripped : substitute(stripped, command), command.where());
   if (command.words.empty()) return;
-  if (!jump_label_.empty()) {  // skipping to the label of a jump
+  if (skipping) {
     if (command.words[0] == "label" && command.words.size() > 1 && command.words[1] == jump_label_)
       jump_label_.clear();
     return;

@@ -6,36 +6,16 @@
 
 #include "kdem/errors.hpp"
 #include "kdem/lammps_scene.hpp"
+#include "lammps/scene_words.hpp"
 
 namespace kdem::lammps {
 
 namespace {
 
-[[noreturn]] void refuse(const Command& c, const std::string& why) {
-  std::string line;
-  for (const auto& w : c.words) line += (line.empty() ? "" : " ") + w;
-  throw InputError(c.where() + ": " + line + ": " + why);
-}
-
-void expect_words(const Command& c, std::size_t n, const std::string& form) {
-  if (c.words.size() != n) refuse(c, "kdem takes it as `" + form + "`");
-}
-
-void expect_value(const Command& c, std::size_t at, const std::string& value, const std::string& why) {
-  if (c.words.size() <= at || c.words[at] != value) refuse(c, why);
-}
-
-double number(const Command& c, const std::string& word) {
-  std::size_t used = 0;
-  double v = 0;
-  try {
-    v = std::stod(word, &used);
-  } catch (const std::exception&) {
-    used = 0;
-  }
-  if (used != word.size() || !std::isfinite(v)) refuse(c, "'" + word + "' is not a number");
-  return v;
-}
+using detail::expect_value;
+using detail::expect_words;
+using detail::number;
+using detail::refuse;
 
 // One printf conversion of a double (%[flags][width][.precision] e, f or g),
 // checked: it is handed to snprintf.
@@ -62,9 +42,10 @@ std::string float_format(const Command& c, const std::string& format) {
 
 const std::set<std::string>& SceneBuilder::commands() {
   static const std::set<std::string> names = {
-      "units",  "atom_style", "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
-      "group",  "neighbor",   "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
-      "region", "thermo",     "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix"};
+      "units",      "atom_style",   "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
+      "group",      "neighbor",     "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
+      "region",     "thermo",       "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix",
+      "create_box", "create_atoms", "delete_atoms",  "set"};
   return names;
 }
 
@@ -138,6 +119,8 @@ void SceneBuilder::command(const Command& c) {
            expect_value(c, 2, "yes", "granular pairs need vel yes");
   if (name == "read_data") {
     expect_words(c, 2, "read_data FILE");
+    if (box_ || !data_file_.empty())
+      refuse(c, "kdem lammps takes the atoms of one read_data, or of create_box and create_atoms (not both)");
     data_file_ = (dir_ / w[1]).lexically_normal().string();
     return;
   }
@@ -175,12 +158,11 @@ void SceneBuilder::command(const Command& c) {
   }
   if (name == "timestep") return expect_words(c, 2, "timestep DT"), number(c, w[1]), void(dt_ = w[1]);
   if (name == "fix") return fix(c);
-  if (name == "region") {
-    if (w.size() != 11 || w[2] != "block" || w[9] != "units" || w[10] != "box")
-      refuse(c, "kdem takes block regions in box units: region ID block xlo xhi ylo yhi zlo zhi units box");
-    regions_[w[1]] = {w[3], w[4], w[5], w[6], w[7], w[8]};
-    return;
-  }
+  if (name == "region") return region(c);
+  if (name == "create_box") return create_box(c);
+  if (name == "create_atoms") return create_atoms(c);
+  if (name == "delete_atoms") return delete_atoms(c);
+  if (name == "set") return set_atoms(c);
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify") return thermo_command(c);
   if (name == "unfix") return unfix(c);
   if (name == "dump" || name == "dump_modify") return dump(c);
@@ -371,14 +353,19 @@ void SceneBuilder::dump(const Command& c) {
 }
 
 std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) const {
-  if (data_file_.empty())
-    throw InputError("the script's run has no atoms: kdem lammps needs a read_data first");
+  if (data_file_.empty() && !box_)
+    throw InputError(
+        "the script's run has no atoms: kdem lammps needs a read_data, or create_box and "
+        "create_atoms, first");
+  if (box_ && atoms_.empty()) throw InputError("the script's run has no atoms: its create_atoms made none");
   if (!pair_ || !pair_coeff_)
     throw InputError("the script's run has no pair_style gran/hertz/history and pair_coeff");
   if (!integrated_) throw InputError("the script's run integrates nothing: give fix ID GROUP nve/sphere");
   std::ostringstream os;
   os << "[run]\ndt = " << dt_ << "\nsteps = " << steps << "\nseed = 1\n\n";
-  os << "[particles]\ndata = " << toml_string(data_file_) << "\n";
+  const std::string data =
+      box_ ? (std::filesystem::path(out_dir) / kAtomsFile).lexically_normal().string() : data_file_;
+  os << "[particles]\ndata = " << toml_string(data) << "\n";
   if (!frozen_types_.empty()) {
     os << "frozen_types = [";
     for (auto it = frozen_types_.begin(); it != frozen_types_.end(); ++it)

@@ -1,4 +1,7 @@
+#include <stdlib.h>
+
 #include <cstdint>
+#include <filesystem>
 #include <sstream>
 #include <string>
 
@@ -9,6 +12,34 @@
 #include "kdem/scene.hpp"
 
 namespace kdem::lammps {
+
+namespace {
+
+// A private folder, removed with everything in it when this goes.
+struct ScratchFolder {
+  std::filesystem::path path;
+  ScratchFolder() {
+    std::string tmpl = (std::filesystem::temp_directory_path() / "kdem-lammps.XXXXXX").string();
+    if (!mkdtemp(tmpl.data())) throw InputError("kdem lammps: cannot make a scratch folder in " + tmpl);
+    path = tmpl;
+  }
+  ~ScratchFolder() {
+    std::error_code ec;
+    std::filesystem::remove_all(path, ec);
+  }
+  ScratchFolder(const ScratchFolder&) = delete;
+  ScratchFolder& operator=(const ScratchFolder&) = delete;
+};
+
+}  // namespace
+
+void write_atoms(const SceneBuilder& builder, const std::string& out_dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec) throw InputError("the output folder '" + out_dir + "' cannot be created: " + ec.message());
+  write_file_atomic((std::filesystem::path(out_dir) / SceneBuilder::kAtomsFile).string(),
+                    builder.atoms_data());
+}
 
 // run N [upto] [pre yes|no] [post yes|no]: the steps to take from `current`.
 // pre and post only choose what LAMMPS prints and re-sets up; kdem's engine
@@ -52,7 +83,11 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     run_steps(c, 0);
     if (!ran) {
       try {
-        const Scene scene = load_scene_text(builder.scene_toml(1, options.out_dir), script.string(), {});
+        // Made atoms go to a scratch folder here: the checks write nothing.
+        const ScratchFolder scratch;
+        const std::string dir = builder.creates_atoms() ? scratch.path.string() : options.out_dir;
+        if (builder.creates_atoms()) write_atoms(builder, dir);
+        const Scene scene = load_scene_text(builder.scene_toml(1, dir), script.string(), {});
         for (int type : read_lammps_data(scene.particles.data).type)
           if (!builder.moves(type) && !builder.frozen(type))
             throw InputError("atom type " + std::to_string(type) +
@@ -99,6 +134,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
         c.words[1].find_first_not_of("0123456789") != std::string::npos)
       throw InputError(c.where() + ": --to-scene takes run N (no upto, pre, post)");
     try {  // what the run lacks is the run's error
+      if (builder.creates_atoms()) write_atoms(builder, options.out_dir);
       scene = builder.scene_toml(std::stol(c.words[1]), options.out_dir);
     } catch (const InputError& e) {
       throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());

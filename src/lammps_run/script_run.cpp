@@ -138,6 +138,7 @@ void ScriptRun::run(const Command& c) {
 // The first run: the scene the commands set up, the engine, the dump.
 void ScriptRun::start(const Command& c) {
   try {
+    if (builder_.creates_atoms()) write_atoms(builder_, options_.out_dir);
     scene_ = load_scene_text(builder_.scene_toml(1, options_.out_dir), script_.string(), {});
   } catch (const InputError& e) {
     throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
