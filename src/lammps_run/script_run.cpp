@@ -51,13 +51,11 @@ class ScriptRun {
   double thermo_keyword(const std::string& keyword) const;
   double thermo_value(const std::string& keyword) const;
   void finish(const std::string& failure);
-  bool ran() const { return engine_ != nullptr; }
 
  private:
   void run(const Command& c);
   void start(const Command& c);
   void apply_changes();
-  void step(std::int64_t steps);
   void write_thermo_line();
   void dump_if_due();
 
