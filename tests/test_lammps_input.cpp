@@ -66,9 +66,10 @@ print "> G $(floor(2.7)) $(ceil(2.1)) $(round(2.5)) $(round(-2.5)) $(abs(-3)) $(
 variable x equal v_c*2
 variable s string hello   # a comment after a value
 print '> X ${x} ${s} #not a comment'
+print "> F $(1.5:%10.4e) $(2.25:%.3fabc) $(1/7:% 8.2f)"
 )LMP");
   const auto [kdem, lmp] = both(dir, "");
-  EXPECT_EQ(kdem.size(), 6u);
+  EXPECT_EQ(kdem.size(), 7u);
   EXPECT_EQ(kdem, lmp);
 }
 
@@ -212,6 +213,12 @@ TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
   EXPECT_EQ(error_of("print ok\ninclude in.missing\n"),
             file + ":2: include in.missing: cannot read the file");
   EXPECT_EQ(error_of("jump in.missing top\n"), file + ":1: jump in.missing: cannot read the file");
+  for (const char* format :
+       {"%s", "%5g", "%d", "%.3q", "%n"})  // as lmp refuses them; %s once reached snprintf
+    EXPECT_NE(error_of(std::string("print \"$(1.5:") + format + ")\"\n")
+                  .find("incorrect conversion in format string"),
+              std::string::npos)
+        << format;
   write_text(dir / "in.part", "print ok\nfix 1 all nve/sphere\n");
   EXPECT_EQ(error_of("print ok\ninclude " + (dir / "in.part").string() + "\n"),
             file + ":2: include " + (dir / "in.part").string() + ": " + (dir / "in.part").string() +

@@ -281,6 +281,10 @@ TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
       out.find("in.bad:21: unfix grav: after the first run kdem lammps can unfix walls and the outlet only"),
       std::string::npos)
       << out;
+  out = error_of("group huge type 3e107\nrun 10\n");  // once undefined behaviour (fuzz_lammps)
+  EXPECT_NE(out.find("in.bad:20: group huge type 3e107: '3e107' is not a whole number from 1 to 1000000"),
+            std::string::npos)
+      << out;
   out = error_of("run 100 start 0\n");
   EXPECT_NE(out.find("in.bad:20: run: 'start' is not a keyword kdem reads"), std::string::npos) << out;
   out = error_of("print \"$(elapsed)\"\nrun 10\n");

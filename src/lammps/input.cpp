@@ -73,6 +73,24 @@ std::vector<std::pair<int, std::string>> read_lines(const std::filesystem::path&
   return lines;
 }
 
+// The length of the leading %[0-9 ]*.[0-9]+[efgEFG] of an immediate variable's
+// format, 0 if it has none: LAMMPS' check ("Incorrect conversion in format
+// string"), so that only one double conversion reaches snprintf; the text after
+// it is printed as it stands.
+std::size_t conversion_length(const std::string& format) {
+  std::size_t k = 1;
+  if (format.empty() || format[0] != '%') return 0;
+  while (k < format.size() && k < 12 &&
+         (std::isdigit(static_cast<unsigned char>(format[k])) || format[k] == ' '))
+    ++k;
+  if (k >= format.size() || format[k] != '.') return 0;
+  const std::size_t digits = ++k;
+  while (k < format.size() && k - digits < 3 && std::isdigit(static_cast<unsigned char>(format[k]))) ++k;
+  if (k == digits || k >= format.size() || std::string("efgEFG").find(format[k]) == std::string::npos)
+    return 0;
+  return k + 1;
+}
+
 std::string format_number(double value, const char* format) {
   char buffer[64];
   std::snprintf(buffer, sizeof buffer, format, value);
@@ -215,7 +233,13 @@ std::string Interpreter::substitute(const std::string& text, const Command& wher
         format = formula.substr(colon + 1);
         formula.resize(colon);
       }
-      out += format_number(evaluate(formula, where), format.c_str());
+      const std::size_t conversion = conversion_length(format);
+      if (conversion == 0)
+        throw InputError(where.where() + ": $(...:" + format +
+                         "): incorrect conversion in format string (LAMMPS takes %[width].PRECISION "
+                         "then e, f or g)");
+      out += format_number(evaluate(formula, where), format.substr(0, conversion).c_str()) +
+             format.substr(conversion);
       i = close;
     } else {
       out += value_of(std::string(1, text[i + 1]), where);

@@ -16,6 +16,7 @@ using detail::expect_value;
 using detail::expect_words;
 using detail::number;
 using detail::refuse;
+using detail::whole;
 
 // One printf conversion of a double (%[flags][width][.precision] e, f or g),
 // checked: it is handed to snprintf.
@@ -126,7 +127,8 @@ void SceneBuilder::command(const Command& c) {
   }
   if (name == "group") {
     if (w.size() < 4 || w[2] != "type") refuse(c, "kdem takes groups of atom types: group NAME type T ...");
-    for (std::size_t k = 3; k < w.size(); ++k) groups_[w[1]].insert(static_cast<int>(number(c, w[k])));
+    for (std::size_t k = 3; k < w.size(); ++k)
+      groups_[w[1]].insert(static_cast<int>(whole(c, w[k], 1, 1000000)));
     return;
   }
   if (name == "neighbor") {
@@ -348,7 +350,7 @@ void SceneBuilder::dump(const Command& c) {
   for (std::size_t k = 0; k < sizeof columns / sizeof columns[0]; ++k)
     if (w[6 + k] != columns[k])
       refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
-  dump_every_ = static_cast<long>(number(c, w[4]));
+  dump_every_ = static_cast<long>(whole(c, w[4], 1, 1000000000000));
   dump_file_ = w[5];
 }
 

@@ -16,6 +16,7 @@ using detail::expect_value;
 using detail::expect_words;
 using detail::number;
 using detail::refuse;
+using detail::whole;
 
 namespace {
 
@@ -28,15 +29,6 @@ double face(const Command& c, const std::string& word, bool lo) {
     return lo ? -kBig : kBig;
   }
   return number(c, word);
-}
-
-// A whole number in [lo, hi].
-std::int64_t whole(const Command& c, const std::string& word, std::int64_t lo, std::int64_t hi) {
-  const double v = number(c, word);
-  if (v != std::floor(v) || v < static_cast<double>(lo) || v > static_cast<double>(hi))
-    refuse(c,
-           "'" + word + "' is not a whole number from " + std::to_string(lo) + " to " + std::to_string(hi));
-  return static_cast<std::int64_t>(v);
 }
 
 }  // namespace

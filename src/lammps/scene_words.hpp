@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstdint>
 #include <exception>
 #include <string>
 
@@ -35,6 +36,16 @@ inline double number(const Command& c, const std::string& word) {
   }
   if (used != word.size() || !std::isfinite(v)) refuse(c, "'" + word + "' is not a number");
   return v;
+}
+
+// A whole number in [lo, hi], checked before any cast (a number beyond the
+// integers is a refusal, not undefined behaviour).
+inline std::int64_t whole(const Command& c, const std::string& word, std::int64_t lo, std::int64_t hi) {
+  const double v = number(c, word);
+  if (v != std::floor(v) || v < static_cast<double>(lo) || v > static_cast<double>(hi))
+    refuse(c,
+           "'" + word + "' is not a whole number from " + std::to_string(lo) + " to " + std::to_string(hi));
+  return static_cast<std::int64_t>(v);
 }
 
 }  // namespace kdem::lammps::detail
