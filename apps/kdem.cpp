@@ -115,7 +115,7 @@ struct CommandLine {
   CLI::App* version = nullptr;
   CLI::App* lammps = nullptr;
   std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path, study_shard;
-  std::string lammps_script, lammps_out = "lammps-out", lammps_log;
+  std::string lammps_script, lammps_out = "lammps-out", lammps_log, lammps_echo = "log";
   std::vector<std::vector<std::string>> lammps_vars;
   bool lammps_to_scene = false;
   std::vector<std::string> overrides, accuracy_overrides, study_overrides;
@@ -134,7 +134,11 @@ void add_subcommands(CLI::App& app, CommandLine& cl) {
   cl.lammps
       ->add_option("--var", cl.lammps_vars, "NAME VALUE ...: an index variable, as lmp's -var (also -var)")
       ->expected(2, 1000);
-  cl.lammps->add_option("--log", cl.lammps_log, "as lmp's -log: only `none` so far (also -log)");
+  cl.lammps->add_option(
+      "--log", cl.lammps_log,
+      "as lmp's -log: the log file, or none (default: log.lammps in the output folder; also -log)");
+  cl.lammps->add_option("--echo", cl.lammps_echo,
+                        "as lmp's -echo: none, screen, log (default) or both (also -echo)");
   cl.lammps->add_option("--out", cl.lammps_out, "the folder of the run's outputs (default lammps-out)");
   cl.lammps->add_flag("--to-scene", cl.lammps_to_scene,
                       "print the kdem scene the script's run maps to, run nothing");
@@ -198,11 +202,13 @@ int run_scene_command(const CommandLine& cl) {
 // `kdem lammps`: the script run on kdem's engine, or with --to-scene the one
 // scene it maps to, printed (docs/lammps.md).
 int run_lammps_command(const CommandLine& cl) {
-  if (!cl.lammps_log.empty() && cl.lammps_log != "none")
-    throw kdem::InputError("-log " + cl.lammps_log +
-                           ": kdem lammps writes no LAMMPS log yet (give -log none)");
   kdem::lammps::ScriptOptions options;
   options.out_dir = std::filesystem::absolute(cl.lammps_out).string();
+  // lmp's -log names a file from where it runs, as --out does.
+  options.log_file = cl.lammps_log.empty() || cl.lammps_log == "none"
+                         ? cl.lammps_log
+                         : std::filesystem::absolute(cl.lammps_log).string();
+  options.echo = cl.lammps_echo;
   for (const auto& v : cl.lammps_vars)
     options.variables.emplace_back(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
   if (!cl.lammps_to_scene) {
@@ -300,12 +306,13 @@ int main(int argc, char** argv) {
     return 2;
   }
   SplitArgs args = split_args(argc, argv);
-  // lmp spells its options -var and -log: `kdem lammps` takes those spellings too.
-  static char var_option[] = "--var", log_option[] = "--log";
+  // lmp spells its options -var, -log and -echo: `kdem lammps` takes those spellings too.
+  static char var_option[] = "--var", log_option[] = "--log", echo_option[] = "--echo";
   if (args.kdem.size() > 1 && std::string(args.kdem[1]) == "lammps")
     for (char*& a : args.kdem) {
       if (std::string(a) == "-var") a = var_option;
       if (std::string(a) == "-log") a = log_option;
+      if (std::string(a) == "-echo") a = echo_option;
     }
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   CommandLine cl;

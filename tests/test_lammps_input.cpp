@@ -185,6 +185,85 @@ if "$d < 6" then "next d" "include in.script"
   EXPECT_NE(error.find("in.script -> in.script -> in.script"), std::string::npos) << error;
 }
 
+// A log's lines without LAMMPS' own (its banner, its thread note, its wall time).
+std::string without_lammps_lines(const std::string& text) {
+  std::istringstream in(text);
+  std::string kept;
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("LAMMPS (", 0) != 0 && line.rfind("OMP_NUM_THREADS", 0) != 0 &&
+        line.rfind("  using ", 0) != 0 && line.rfind("Total wall time", 0) != 0)
+      kept += line + "\n";
+  return kept;
+}
+
+// echo (each command as read, then after each substitution, from if branches
+// too, none of a jump's skipped lines), log FILE [append] and log none, print's
+// file, append and screen: screen, logs and files as lmp writes them, byte for
+// byte, with lmp's -echo log (its default) and -echo both.
+TEST(LammpsInput, EchoLogAndPrintWriteWhatLammpsWrites) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir() / "lammps-echo";
+  const std::string script = R"LMP(variable a equal 2
+variable b index x y
+variable d equal $a+${a}*$(v_a*3)   # three substitutions, three echoes
+print "a=$a b=${b}"   # a comment
+print &
+  "continued $(v_a*3)"
+if "$a > 1" then "print yes" "variable e equal $(v_a*2)"
+label top
+variable n loop 2
+print "n=$n"
+next n
+jump SELF top
+echo both
+print "c=$d" screen no
+print "to file" file f.txt
+print "appended" append f.txt screen yes universe yes
+echo screen
+print "screen echo"
+echo none
+print "no echo"
+echo log
+log sub.log
+print "in sub"
+log sub.log append
+print "appended to sub"
+log none
+print "no log"
+)LMP";
+  for (const std::string echo : {"log", "both"}) {
+    const fs::path l = dir / ("lmp-" + echo), k = dir / ("kdem-" + echo);
+    fs::create_directories(l);
+    fs::create_directories(k);
+    write_text(l / "in.script", script);
+    const CommandResult r = run_command(
+        std::string("'") + KDEM_LMP + "' -in in.script -log main.log -screen screen.txt -echo " + echo, l);
+    ASSERT_EQ(r.exit_code, 0) << r.output << read_text(l / "screen.txt");
+    std::ostringstream screen;
+    kdem::lammps::ScriptOutput output(screen, k);
+    output.open_log("main.log", false);
+    Interpreter interpreter(
+        output, [](const Command& c) { ADD_FAILURE() << "unexpected command " << c.words[0]; }, no_thermo);
+    interpreter.set_echo(echo, "-echo");
+    interpreter.run_file(l / "in.script");
+    EXPECT_EQ(screen.str(), without_lammps_lines(read_text(l / "screen.txt"))) << echo;
+    EXPECT_EQ(read_text(k / "main.log"), without_lammps_lines(read_text(l / "main.log"))) << echo;
+    EXPECT_EQ(read_text(k / "sub.log"), read_text(l / "sub.log")) << echo;
+    EXPECT_EQ(read_text(k / "f.txt"), read_text(l / "f.txt")) << echo;
+    EXPECT_EQ(read_text(k / "f.txt"), "to file\nappended\n");
+  }
+  // A dry output (the checks before a run) writes no file.
+  const fs::path dry = dir / "dry";
+  fs::create_directories(dry);
+  std::ostringstream screen;
+  kdem::lammps::ScriptOutput output(screen, dry, true);
+  output.open_log("main.log", false);
+  Interpreter interpreter(
+      output, [](const Command&) {}, no_thermo);
+  interpreter.run_file(dir / "lmp-log" / "in.script");
+  EXPECT_TRUE(fs::is_empty(dry));
+}
+
 TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
   const fs::path dir = scratch_dir() / "lammps-errors";
   fs::create_directories(dir);
@@ -231,6 +310,14 @@ TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
   EXPECT_NE(error_of("print $(ternary(1,2,3))\n").find("ternary() is not a function"), std::string::npos);
   EXPECT_NE(error_of("variable a world 1 2\n").find(file + ":1: variable style 'world'"), std::string::npos);
   EXPECT_NE(error_of("print \"unclosed\n").find(file + ":1: a \" quote is not closed"), std::string::npos);
+  EXPECT_EQ(error_of("echo loud\n"), file + ":1: echo takes none, screen, log or both, not 'loud'");
+  EXPECT_EQ(error_of("log a.log again\n"), file + ":1: log takes a file (then append, if wanted) or none");
+  EXPECT_EQ(error_of("print hi screen maybe\n"), file + ":1: print screen takes yes or no, not 'maybe'");
+  EXPECT_EQ(error_of("print hi file\n"), file + ":1: print's keyword file needs its value");
+  EXPECT_NE(error_of("print hi loud yes\n").find(file + ":1: print keyword 'loud' is not one kdem reads"),
+            std::string::npos);
+  EXPECT_NE(error_of("log /proc/no/such/dir/x.log\n").find(file + ":1: log /proc/no/such/dir/x.log: cannot"),
+            std::string::npos);
 }
 
 }  // namespace

@@ -7,9 +7,11 @@
 // compared.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <set>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -100,13 +102,43 @@ std::vector<std::vector<double>> thermo_rows(const std::string& text, int& heads
   return rows;
 }
 
-// examples/lammps/in.pile, as shipped.
+std::vector<std::string> lines_of(const std::string& text) {
+  std::vector<std::string> lines;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
+}
+
+// A log's lines that are the script's own echoed commands (as read, and as
+// substituted), its prints ("> ...") and its thermo heads: the lines whose first
+// word starts a line of the script, and the "> " and "Step " lines. Thermo rows,
+// whose last digit may differ, are compared apart; LAMMPS' own notes are not
+// kdem's to write.
+std::vector<std::string> script_lines_of_log(const std::string& log, const std::string& script) {
+  std::set<std::string> first_words;
+  for (const std::string& line : lines_of(script)) {
+    std::istringstream words(line);
+    std::string first;
+    if (words >> first && first[0] != '#') first_words.insert(first);
+  }
+  std::vector<std::string> kept;
+  for (const std::string& line : lines_of(log)) {
+    std::istringstream words(line);
+    std::string first;
+    if (!(words >> first) || line[0] == ' ') continue;  // LAMMPS' own notes are indented
+    if (line.rfind("> ", 0) == 0 || line.rfind("Step ", 0) == 0 || first_words.count(first))
+      kept.push_back(line);
+  }
+  return kept;
+}
+
+// examples/lammps/in.pile, as shipped; LAMMPS' log beside kdem's.
 TEST(LammpsRuns, TheSettleLoopUnfixAndDrainRunAsInLammps) {
   ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
   const fs::path dir = scratch_dir();
   write_text(dir / "in.pile", read_text(fs::path(KDEM_SOURCE_DIR) / "examples" / "lammps" / "in.pile"));
   const CommandResult l =
-      run_command(std::string("'") + KDEM_LMP + "' -in in.pile -log none -screen lmp.txt", dir);
+      run_command(std::string("'") + KDEM_LMP + "' -in in.pile -log lmp.log -screen lmp.txt", dir);
   ASSERT_EQ(l.exit_code, 0) << l.output << read_text(dir / "lmp.txt");
   const std::string lmp = read_text(dir / "lmp.txt");
   const CommandResult k = run_kdem(dir, "lammps in.pile --out kdem-out > kdem.txt", 1);
@@ -143,6 +175,18 @@ TEST(LammpsRuns, TheSettleLoopUnfixAndDrainRunAsInLammps) {
   }
   // ke is printed with 8 digits; the trajectories agree far closer (the frames).
   EXPECT_LT(worst, 2e-7);
+
+  // The log (log.lammps in the output folder by default): the echoed commands
+  // (LAMMPS' default echo log: the settle loop's 24 passes, each substitution),
+  // the prints and the thermo tables, as lmp's log has them.
+  const std::string script = read_text(dir / "in.pile");
+  const std::string log_l = read_text(dir / "lmp.log"), log_k = read_text(dir / "kdem-out" / "log.lammps");
+  const auto echoed_l = script_lines_of_log(log_l, script), echoed_k = script_lines_of_log(log_k, script);
+  EXPECT_GT(echoed_l.size(), 24u * 5u);
+  EXPECT_EQ(echoed_k, echoed_l);
+  int log_heads_k = 0;
+  EXPECT_EQ(thermo_rows(log_k, log_heads_k), rows_k);
+  EXPECT_EQ(log_heads_k, heads_l);
 
   const auto frames_l = read_dump(dir / "pile.dump"), frames_k = read_dump(dir / "kdem-out" / "pile.dump");
   ASSERT_EQ(frames_k.size(), frames_l.size());
@@ -255,6 +299,72 @@ TEST(LammpsRuns, TheExampleHopperRunsAsInLammps) {
   EXPECT_LE(std::abs(settled_k - settled_l), 30000) << "settled at " << settled_k << ", lmp " << settled_l;
   EXPECT_LT(left_l, atoms_l) << "nothing drained";
   EXPECT_LE(std::abs(left_k - left_l), 6) << "left " << left_k << ", lmp " << left_l;
+}
+
+// clear between simulations, as a loop over a parameter uses it: LAMMPS deletes
+// the atoms and the settings but keeps the variables. Two simulations of six
+// spheres pushed along a floor by tilted gravity, wall friction 0.02 (they slide) then 0.9 (they roll):
+// each simulation's dump and printed kinetic energy as lmp's, and kdem's
+// second simulation's files beside the first's, not over them.
+TEST(LammpsRuns, ClearStartsANewSimulationAsInLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.clear", R"LMP(variable mu index 0.02 0.9
+label simulation
+clear
+units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 6.05 -2 10 0 1.2 units box
+create_box 1 box
+variable k loop 6
+label atoms
+create_atoms 1 single $(0.5+(v_k-1)*1.002) 0.52 0.6 units box
+next k
+jump SELF atoms
+pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix integ all nve/sphere
+fix grav all gravity 1 vector 0.3 -1 0
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL ${mu} 0 yplane 0 NULL
+dump d all custom 1000 slide-${mu}.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 8000
+print "> mu ${mu}: ke $(ke:%.12e) at step $(step)"
+next mu
+jump SELF simulation
+)LMP");
+  const CommandResult l =
+      run_command(std::string("'") + KDEM_LMP + "' -in in.clear -log none -screen lmp.txt", dir);
+  ASSERT_EQ(l.exit_code, 0) << l.output << read_text(dir / "lmp.txt");
+  const CommandResult k = run_kdem(dir, "lammps in.clear --out kdem-out > kdem.txt", 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output << read_text(dir / "kdem.txt");
+  const auto printed_l = marked_lines(read_text(dir / "lmp.txt"));
+  const auto printed_k = marked_lines(read_text(dir / "kdem.txt"));
+  ASSERT_EQ(printed_l.size(), 2u);
+  ASSERT_EQ(printed_k.size(), 2u);
+  std::array<double, 2> ke_l{}, ke_k{};
+  for (int s = 0; s < 2; ++s) {
+    const char* format = s == 0 ? "> mu 0.02: ke %lf at step 8000" : "> mu 0.9: ke %lf at step 8000";
+    ASSERT_EQ(std::sscanf(printed_l[s].c_str(), format, &ke_l[s]), 1) << printed_l[s];
+    ASSERT_EQ(std::sscanf(printed_k[s].c_str(), format, &ke_k[s]), 1) << printed_k[s];
+    EXPECT_NEAR(ke_k[s], ke_l[s], 1e-8 * ke_l[s]) << printed_k[s];
+  }
+  EXPECT_GT(ke_l[0], 1.2 * ke_l[1]) << "the floor's friction changes nothing: the test tests nothing";
+  for (const char* dump : {"slide-0.02.dump", "slide-0.9.dump"}) {
+    const auto frames_l = read_dump(dir / dump), frames_k = read_dump(dir / "kdem-out" / dump);
+    ASSERT_EQ(frames_l.size(), 9u) << dump;
+    ASSERT_EQ(frames_k.size(), frames_l.size()) << dump;
+    for (std::size_t f = 0; f < frames_l.size(); ++f)
+      EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
+          << dump << " at step " << frames_l[f].step;
+  }
+  for (const char* file : {"summary.json", "summary-2.json", "atoms.data", "atoms-2.data"})
+    EXPECT_TRUE(fs::exists(dir / "kdem-out" / file)) << file;
+  EXPECT_NE(read_text(dir / "kdem-out" / "summary-2.json").find("\"steps\": 8000"), std::string::npos);
 }
 
 // What the checks find stops the script before its first step; what only the

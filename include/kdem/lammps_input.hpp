@@ -1,15 +1,17 @@
 // The command language of LAMMPS input scripts, as `kdem lammps` (issue 27) reads
 // it: lines with `&` continuations and `#` comments, quoted words, `$x`, `${name}`
 // and `$(expression)` substitution, variables (index, loop, string, equal),
-// `next`, `label`, `jump`, `if`, `print`, `include`. Every other command goes to
+// `next`, `label`, `jump`, `if`, `print`, `include`, `echo`, `log`. Every other command goes to
 // the caller's handler, which runs it or refuses it. Host code without Kokkos;
 // checked against Debian's lmp on the same scripts (tests/test_lammps_input.cpp).
 #pragma once
 
 #include <cstddef>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <map>
+#include <memory>
 #include <ostream>
 #include <set>
 #include <string>
@@ -46,6 +48,31 @@ using ThermoKeyword = std::function<double(const std::string& keyword)>;
 double evaluate_formula(const std::string& formula, const std::map<std::string, Variable>& variables,
                         const ThermoKeyword& thermo);
 
+// Where a script's text goes, as LAMMPS sends it: the screen, and the log file
+// while one is open (lmp's -log, the `log` command). A file named relative goes
+// into `files_dir` (the run's output folder) when one is set. A dry output (the
+// checks before a run) opens no file and writes nothing.
+class ScriptOutput {
+ public:
+  explicit ScriptOutput(std::ostream& screen, std::filesystem::path files_dir = {}, bool dry = false);
+  // The log from now on, the one open before closed (InputError if it cannot be opened).
+  void open_log(const std::string& file, bool append);
+  void close_log();
+  // One line, to the screen and the log as asked (the log only while open).
+  void line(const std::string& text, bool to_screen = true, bool to_log = true);
+  // `print ... file/append F`: one line added to F (truncated first unless append).
+  void write_file_line(const std::string& file, const std::string& text, bool append);
+  std::filesystem::path resolve(const std::string& file) const;
+  bool dry() const { return dry_; }
+  std::ostream& screen() { return *screen_; }
+
+ private:
+  std::ostream* screen_;
+  std::filesystem::path files_dir_;
+  bool dry_;
+  std::ofstream log_;
+};
+
 // LAMMPS' input loop over one script and the files it includes.
 // Interpreter::limit_lines' bound reached: a script that may be fine, only long.
 class LineLimitReached : public InputError {
@@ -57,7 +84,13 @@ class Interpreter {
  public:
   // The caller's commands (everything but the language's own), each run in order.
   using Handler = std::function<void(const Command&)>;
+  Interpreter(ScriptOutput& output, Handler handler, ThermoKeyword thermo);
+  // Output to `screen` alone (no log file).
   Interpreter(std::ostream& screen, Handler handler, ThermoKeyword thermo);
+
+  // `echo none|screen|log|both` (LAMMPS' default: log): each command line as read,
+  // then as substituted where that changed it.
+  void set_echo(const std::string& style, const std::string& where);
 
   // `-var NAME VALUE ...` of the command line: an index variable that the
   // script's own `variable NAME index ...` does not replace.
@@ -84,14 +117,19 @@ class Interpreter {
                          std::set<std::string>& checked);
   std::string nesting_error(const Command& command) const;
   double evaluate(const std::string& formula, const Command& where) const;
-  std::string substitute(const std::string& text, const Command& where) const;
+  std::string substitute(const std::string& text, const Command& where, bool echo = false) const;
   std::string value_of(const std::string& name, const Command& where) const;
   void run_command(const Command& command);
   void define_variable(const Command& command);
   void next_variables(const Command& command);
   void if_command(const Command& command);
+  void print_command(const Command& command);
+  void log_command(const Command& command);
+  void echo_line(const std::string& text) const;
 
-  std::ostream& screen_;
+  std::unique_ptr<ScriptOutput> own_output_;  // the screen-only constructor's
+  ScriptOutput& output_;
+  bool echo_screen_ = false, echo_log_ = true;
   Handler handler_;
   ThermoKeyword thermo_;
   std::map<std::string, Variable> variables_;

@@ -54,6 +54,10 @@ class SceneBuilder {
   bool creates_atoms() const { return box_.has_value(); }
   std::string atoms_data() const;
   static constexpr const char* kAtomsFile = "atoms.data";
+  // The name of that file in the output folder (kAtomsFile unless set: a script's
+  // later simulations, after `clear`, name theirs apart).
+  const std::string& atoms_file() const { return atoms_file_; }
+  void set_atoms_file(std::string name) { atoms_file_ = std::move(name); }
 
   // thermo N, thermo_style custom ..., thermo_modify norm (lj: yes).
   struct Thermo {
@@ -113,6 +117,7 @@ class SceneBuilder {
   std::optional<Block> box_;
   int atom_types_ = 0;
   std::vector<Atom> atoms_;
+  std::string atoms_file_ = kAtomsFile;
   std::optional<std::string> outlet_below_y_;
   bool integrated_ = false;
   std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
@@ -124,17 +129,24 @@ class SceneBuilder {
   bool running_ = false;
 };
 
-// How `kdem lammps` reads a script: lmp's -var values, the scene's output folder,
-// and a bound on the lines run (Interpreter::limit_lines; -1: none).
+// How `kdem lammps` reads a script: lmp's -var values, the output folder (where
+// every file the script names relative goes), lmp's -log (empty: log.lammps in
+// the output folder; "none": no log) and -echo, and a bound on the lines run
+// (Interpreter::limit_lines; -1: none).
 struct ScriptOptions {
   std::vector<std::pair<std::string, std::vector<std::string>>> variables;
   std::string out_dir = "lammps-out";
+  std::string log_file;
+  std::string echo = "log";
   long line_limit = -1;
 };
 
-// The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms.data, the
+// The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms_file(), the
 // folder made if need be, the file written whole or not at all.
 void write_atoms(const SceneBuilder& builder, const std::string& out_dir);
+
+// The builder's notices (take_notices), each a line of the script's output.
+void print_notices(SceneBuilder& builder, ScriptOutput& output);
 
 // run N [upto] [pre yes|no] [post yes|no]: the steps it takes from step
 // `current` (InputError at the command otherwise).

@@ -110,8 +110,8 @@ std::string included_error(const InputError& e, const std::string& where, const 
 }  // namespace
 
 const std::set<std::string>& Interpreter::language_commands() {
-  static const std::set<std::string> commands = {"variable", "next",  "label",  "jump",
-                                                 "if",       "print", "include"};
+  static const std::set<std::string> commands = {"variable", "next",    "label", "jump", "if",
+                                                 "print",    "include", "echo",  "log"};
   return commands;
 }
 
@@ -160,8 +160,25 @@ void Interpreter::check_file(const std::filesystem::path& script, const std::set
   }
 }
 
+Interpreter::Interpreter(ScriptOutput& output, Handler handler, ThermoKeyword thermo)
+    : output_(output), handler_(std::move(handler)), thermo_(std::move(thermo)) {}
+
 Interpreter::Interpreter(std::ostream& screen, Handler handler, ThermoKeyword thermo)
-    : screen_(screen), handler_(std::move(handler)), thermo_(std::move(thermo)) {}
+    : own_output_(std::make_unique<ScriptOutput>(screen)),
+      output_(*own_output_),
+      handler_(std::move(handler)),
+      thermo_(std::move(thermo)) {}
+
+void Interpreter::set_echo(const std::string& style, const std::string& where) {
+  if (style != "none" && style != "screen" && style != "log" && style != "both")
+    throw InputError(where + ": echo takes none, screen, log or both, not '" + style + "'");
+  echo_screen_ = style == "screen" || style == "both";
+  echo_log_ = style == "log" || style == "both";
+}
+
+void Interpreter::echo_line(const std::string& text) const {
+  if (echo_screen_ || echo_log_) output_.line(text, echo_screen_, echo_log_);
+}
 
 void Interpreter::define_command_line_variable(const std::string& name,
                                                const std::vector<std::string>& values) {
@@ -201,8 +218,10 @@ std::string Interpreter::value_of(const std::string& name, const Command& where)
   }
 }
 
-// $x, ${name} and $(formula[:format]) outside quotes, as LAMMPS' Input::substitute.
-std::string Interpreter::substitute(const std::string& text, const Command& where) const {
+// $x, ${name} and $(formula[:format]) outside quotes, as LAMMPS' Input::substitute,
+// which (echo) echoes the line after each substitution: the text substituted so
+// far, then the rest as read.
+std::string Interpreter::substitute(const std::string& text, const Command& where, bool echo) const {
   std::string out;
   char quote = 0;
   for (std::size_t i = 0; i < text.size(); ++i) {
@@ -220,6 +239,7 @@ std::string Interpreter::substitute(const std::string& text, const Command& wher
       if (close == std::string::npos) throw InputError(where.where() + ": a ${ is not closed");
       out += value_of(text.substr(i + 2, close - i - 2), where);
       i = close;
+      if (echo) echo_line(out + text.substr(i + 1));
     } else if (text[i + 1] == '(') {
       std::size_t close = i + 2;
       for (int depth = 1; close < text.size(); ++close) {
@@ -241,9 +261,11 @@ std::string Interpreter::substitute(const std::string& text, const Command& wher
       out += format_number(evaluate(formula, where), format.substr(0, conversion).c_str()) +
              format.substr(conversion);
       i = close;
+      if (echo) echo_line(out + text.substr(i + 1));
     } else {
       out += value_of(std::string(1, text[i + 1]), where);
       ++i;
+      if (echo) echo_line(out + text.substr(i + 1));
     }
   }
   return out;
@@ -290,14 +312,18 @@ void Interpreter::run_line(const std::string& text, const std::string& file, int
   // Skipping to the label of a jump: no substitution (as LAMMPS' parse: a variable
   // the skipped lines name may not exist now).
   const bool skipping = !jump_label_.empty();
-  command.words = split_words(skipping ? stripped : substitute(stripped, command), command.where());
-  if (command.words.empty()) return;
   if (skipping) {
-    if (command.words[0] == "label" && command.words.size() > 1 && command.words[1] == jump_label_)
+    command.words = split_words(stripped, command.where());
+    if (!command.words.empty() && command.words[0] == "label" && command.words.size() > 1 &&
+        command.words[1] == jump_label_)
       jump_label_.clear();
     return;
   }
-  run_command(command);
+  // LAMMPS echoes the line as read, then after each substitution.
+  echo_line(text);
+  const std::string substituted = substitute(stripped, command, true);
+  command.words = split_words(substituted, command.where());
+  if (!command.words.empty()) run_command(command);
 }
 
 void Interpreter::run_command(const Command& command) {
@@ -307,10 +333,11 @@ void Interpreter::run_command(const Command& command) {
   if (name == "next") return next_variables(command);
   if (name == "label") return;
   if (name == "if") return if_command(command);
-  if (name == "print") {
-    if (w.size() < 2) throw InputError(command.where() + ": print needs its text");
-    screen_ << substitute(w[1], command) << "\n";
-    return;
+  if (name == "print") return print_command(command);
+  if (name == "log") return log_command(command);
+  if (name == "echo") {
+    if (w.size() != 2) throw InputError(command.where() + ": echo takes one of none, screen, log, both");
+    return set_echo(w[1], command.where());
   }
   if (name == "include") {
     if (w.size() != 2) throw InputError(command.where() + ": include takes one file");
@@ -339,6 +366,61 @@ void Interpreter::run_command(const Command& command) {
     return;
   }
   handler_(command);
+}
+
+// print TEXT [file F | append F] [screen yes|no] [universe yes|no], as LAMMPS'
+// print: screen no keeps the text from the log too.
+void Interpreter::print_command(const Command& command) {
+  const auto& w = command.words;
+  if (w.size() < 2) throw InputError(command.where() + ": print needs its text");
+  std::string file;
+  bool append = false, to_screen = true, to_universe = false;
+  for (std::size_t k = 2; k < w.size(); k += 2) {
+    const auto yes_no = [&] {
+      if (w[k + 1] != "yes" && w[k + 1] != "no")
+        throw InputError(command.where() + ": print " + w[k] + " takes yes or no, not '" + w[k + 1] + "'");
+      return w[k + 1] == "yes";
+    };
+    if (k + 1 >= w.size())
+      throw InputError(command.where() + ": print's keyword " + w[k] + " needs its value");
+    if (w[k] == "file" || w[k] == "append") {
+      file = w[k + 1];
+      append = w[k] == "append";
+    } else if (w[k] == "screen") {
+      to_screen = yes_no();
+    } else if (w[k] == "universe") {
+      to_universe = yes_no();
+    } else {
+      throw InputError(command.where() + ": print keyword '" + w[k] +
+                       "' is not one kdem reads (file, append, screen, universe; a text with spaces is "
+                       "quoted)");
+    }
+  }
+  const std::string text = substitute(w[1], command);
+  if (!file.empty()) try {
+      output_.write_file_line(file, text, append);
+    } catch (const InputError& e) {
+      throw InputError(command.where() + ": " + e.what());
+    }
+  output_.line(text, to_screen, to_screen);
+  // One partition: LAMMPS' universe screen and log are the screen and the log, so
+  // the text goes to each a second time, as lmp writes it.
+  if (to_universe) output_.line(text);
+}
+
+// log FILE [append] | log none: the log from here on.
+void Interpreter::log_command(const Command& command) {
+  const auto& w = command.words;
+  if (w.size() < 2 || w.size() > 3 || (w.size() == 3 && w[2] != "append"))
+    throw InputError(command.where() + ": log takes a file (then append, if wanted) or none");
+  try {
+    if (w[1] == "none")
+      output_.close_log();
+    else
+      output_.open_log(w[1], w.size() == 3);
+  } catch (const InputError& e) {
+    throw InputError(command.where() + ": " + e.what());
+  }
 }
 
 void Interpreter::define_variable(const Command& command) {

@@ -366,7 +366,7 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
   std::ostringstream os;
   os << "[run]\ndt = " << dt_ << "\nsteps = " << steps << "\nseed = 1\n\n";
   const std::string data =
-      box_ ? (std::filesystem::path(out_dir) / kAtomsFile).lexically_normal().string() : data_file_;
+      box_ ? (std::filesystem::path(out_dir) / atoms_file_).lexically_normal().string() : data_file_;
   os << "[particles]\ndata = " << toml_string(data) << "\n";
   if (!frozen_types_.empty()) {
     os << "frozen_types = [";

@@ -33,12 +33,15 @@ struct ScratchFolder {
 
 }  // namespace
 
+void print_notices(SceneBuilder& builder, ScriptOutput& output) {
+  for (const std::string& notice : builder.take_notices()) output.line("kdem lammps: NOTE: " + notice);
+}
+
 void write_atoms(const SceneBuilder& builder, const std::string& out_dir) {
   std::error_code ec;
   std::filesystem::create_directories(out_dir, ec);
   if (ec) throw InputError("the output folder '" + out_dir + "' cannot be created: " + ec.message());
-  write_file_atomic((std::filesystem::path(out_dir) / SceneBuilder::kAtomsFile).string(),
-                    builder.atoms_data());
+  write_file_atomic((std::filesystem::path(out_dir) / builder.atoms_file()).string(), builder.atoms_data());
 }
 
 // run N [upto] [pre yes|no] [post yes|no]: the steps to take from `current`.
@@ -73,12 +76,19 @@ long run_steps(const Command& c, std::int64_t current) {
 // lines unless options bound it), having checked what it reached.
 void check_script(const std::filesystem::path& script, const ScriptOptions& options) {
   std::set<std::string> known = SceneBuilder::commands();
-  known.insert("run");
+  known.insert({"run", "clear"});
   Interpreter::check_commands(script, known);
   SceneBuilder builder(script.parent_path());
   std::ostringstream screen;
-  bool ran = false;
+  ScriptOutput output(screen, {}, true);
+  bool ran = false;  // in this simulation (since the last clear)
   const auto handle = [&](const Command& c) {
+    if (c.words[0] == "clear") {
+      if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
+      builder = SceneBuilder(script.parent_path());
+      ran = false;
+      return;
+    }
     if (c.words[0] != "run") return builder.command(c);
     run_steps(c, 0);
     if (!ran) {
@@ -102,7 +112,8 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     ran = true;
     builder.begin_runs(c);
   };
-  Interpreter interpreter(screen, handle, [](const std::string&) { return 0.0; });
+  Interpreter interpreter(output, handle, [](const std::string&) { return 0.0; });
+  interpreter.set_echo(options.echo, "-echo");
   interpreter.limit_lines(options.line_limit >= 0 ? options.line_limit : 100000);
   for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
   try {
@@ -110,43 +121,46 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
   } catch (const LineLimitReached&) {
     return;
   }
-  if (!ran) throw InputError(script.string() + ": the script has no run");
 }
 
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen) {
   std::set<std::string> known = SceneBuilder::commands();
-  known.insert("run");
+  known.insert({"run", "clear"});
   Interpreter::check_commands(script, known);
   SceneBuilder builder(script.parent_path());
   std::string scene;
+  ScriptOutput output(screen, options.out_dir, true);  // --to-scene writes no file but the atoms
   const auto handle = [&](const Command& c) {
     if (!scene.empty())
       throw InputError(c.where() + ": " + c.words[0] +
                        " after the run: a kdem scene is one run (--to-scene maps scripts of one run)");
-    if (c.words[0] != "run") {
-      builder.command(c);
-      for (const std::string& notice : builder.take_notices())
-        screen << "kdem lammps: NOTE: " << notice << "\n";
+    if (c.words[0] == "clear") {
+      if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
+      builder = SceneBuilder(script.parent_path());
       return;
     }
-    if (c.words.size() != 2 || c.words[1].empty() || c.words[1].size() > 12 ||
-        c.words[1].find_first_not_of("0123456789") != std::string::npos)
-      throw InputError(c.where() + ": --to-scene takes run N (no upto, pre, post)");
+    if (c.words[0] != "run") {
+      builder.command(c);
+      print_notices(builder, output);
+      return;
+    }
+    if (c.words.size() != 2) throw InputError(c.where() + ": --to-scene takes run N (no upto, pre, post)");
+    const long steps = run_steps(c, 0);
     try {  // what the run lacks is the run's error
       if (builder.creates_atoms()) write_atoms(builder, options.out_dir);
-      scene = builder.scene_toml(std::stol(c.words[1]), options.out_dir);
+      scene = builder.scene_toml(steps, options.out_dir);
     } catch (const InputError& e) {
       throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
     }
     builder.begin_runs(c);
-    for (const std::string& notice : builder.take_notices())
-      screen << "kdem lammps: NOTE: " << notice << "\n";
+    print_notices(builder, output);
   };
   const auto thermo = [](const std::string& k) -> double {
     throw InputError("thermo keyword " + k + ": a kdem scene is one run, with no value to read before it");
   };
-  Interpreter interpreter(screen, handle, thermo);
+  Interpreter interpreter(output, handle, thermo);
+  interpreter.set_echo(options.echo, "-echo");
   interpreter.limit_lines(options.line_limit);
   for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
   interpreter.run_file(script);

@@ -37,16 +37,18 @@ bool integer_keyword(const std::string& k) {
   return k == "step" || k == "elapsed" || k == "elaplong" || k == "atoms";
 }
 
+// One script's run: a simulation per `clear` (the first, and one after each
+// clear), each with its own engine.
 class ScriptRun {
  public:
-  ScriptRun(const fs::path& script, const ScriptOptions& options, std::ostream& screen)
-      : script_(script), options_(options), screen_(screen), builder_(script.parent_path()) {}
+  ScriptRun(const fs::path& script, const ScriptOptions& options, ScriptOutput& output)
+      : script_(script), options_(options), output_(output), builder_(script.parent_path()) {}
 
   void command(const Command& c) {
     if (c.words[0] == "run") return run(c);
+    if (c.words[0] == "clear") return clear(c);
     builder_.command(c);
-    for (const std::string& notice : builder_.take_notices())
-      screen_ << "kdem lammps: NOTE: " << notice << "\n";
+    print_notices();
   }
   double thermo_keyword(const std::string& keyword) const;
   double thermo_value(const std::string& keyword) const;
@@ -54,6 +56,11 @@ class ScriptRun {
 
  private:
   void run(const Command& c);
+  void clear(const Command& c);
+  void print_notices() { lammps::print_notices(builder_, output_); }
+  // The files of the simulation after the k-th clear carry "-k+1" (atoms-2.data,
+  // summary-2.json), so that no simulation overwrites another's.
+  std::string simulation_file(const std::string& name) const;
   void start(const Command& c);
   void apply_changes();
   void write_thermo_line();
@@ -61,15 +68,16 @@ class ScriptRun {
 
   fs::path script_;
   ScriptOptions options_;
-  std::ostream& screen_;
+  ScriptOutput& output_;
   SceneBuilder builder_;
   std::optional<Scene> scene_;
   std::unique_ptr<Engine> engine_;
   DumpWriter dump_;
   std::vector<std::string> wall_ids_;  // the walls at the first run, in the engine's order
   WallSet walls_;                      // and their parameters
-  std::int64_t run_start_ = 0, first_run_start_ = 0, last_dump_ = -1;
+  std::int64_t run_start_ = 0, last_dump_ = -1;
   long runs_ = 0;
+  int simulation_ = 1;
   int particles_at_setup_ = 0;
 };
 
@@ -90,8 +98,9 @@ double ScriptRun::thermo_value(const std::string& k) const {
   const std::int64_t step = engine_->current_step();
   const int atoms = engine_->total_particles();
   if (k == "step") return static_cast<double>(step);
-  if (k == "elapsed") return static_cast<double>(step - run_start_);
-  if (k == "elaplong") return static_cast<double>(step - first_run_start_);
+  // elaplong counts from the run's start step too: LAMMPS' beginstep, which only
+  // run's start keyword (not read by kdem) moves away from the first step.
+  if (k == "elapsed" || k == "elaplong") return static_cast<double>(step - run_start_);
   if (k == "dt") return scene_->run.dt;
   if (k == "time") return static_cast<double>(step) * scene_->run.dt;
   if (k == "atoms") return atoms;
@@ -120,7 +129,7 @@ void ScriptRun::run(const Command& c) {
   if (thermo.custom) {
     std::string head;
     for (const std::string& k : thermo.columns) head += thermo_head(k) + " ";
-    screen_ << head << "\n";
+    output_.line(head);
   }
   dump_if_due();
   write_thermo_line();
@@ -159,8 +168,7 @@ void ScriptRun::start(const Command& c) {
   wall_ids_ = builder_.wall_ids();
   walls_ = engine_options(*scene_).walls;
   builder_.begin_runs(c);
-  for (const std::string& notice : builder_.take_notices())
-    screen_ << "kdem lammps: NOTE: " << notice << "\n";
+  print_notices();
 }
 
 // A later run: the walls unfixed since the first run go (a wall with neither
@@ -204,7 +212,7 @@ void ScriptRun::write_thermo_line() {
       std::snprintf(field, sizeof field, (thermo.float_format + " ").c_str(), v);
     line += field;
   }
-  screen_ << line << "\n";
+  output_.line(line);
 }
 
 void ScriptRun::finish(const std::string& failure) {
@@ -221,17 +229,52 @@ void ScriptRun::finish(const std::string& failure) {
   add_memory_report(summary, *engine_, particles_at_setup_);
   summary["status"] = failure.empty() ? "ok" : "failed";
   if (!failure.empty()) summary["error"] = failure;
-  write_file_atomic((fs::path(scene_->output.dir) / "summary.json").string(), summary.dump(2) + "\n");
+  write_file_atomic((fs::path(scene_->output.dir) / simulation_file("summary.json")).string(),
+                    summary.dump(2) + "\n");
+}
+
+std::string ScriptRun::simulation_file(const std::string& name) const {
+  if (simulation_ == 1) return name;
+  const fs::path path(name);
+  return path.stem().string() + "-" + std::to_string(simulation_) + path.extension().string();
+}
+
+// clear: LAMMPS deletes the atoms and every setting but the variables (and the
+// log and echo). The simulation so far is finished (its dump closed, its
+// summary written) and the commands after it set up a new one.
+void ScriptRun::clear(const Command& c) {
+  if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
+  finish("");
+  if (engine_) ++simulation_;
+  engine_.reset();
+  scene_.reset();
+  wall_ids_.clear();
+  walls_ = {};
+  run_start_ = 0;
+  last_dump_ = -1;
+  runs_ = 0;
+  particles_at_setup_ = 0;
+  builder_ = SceneBuilder(script_.parent_path());
+  builder_.set_atoms_file(simulation_file(SceneBuilder::kAtomsFile));
 }
 
 }  // namespace
 
 void run_script(const fs::path& script, const ScriptOptions& options, std::ostream& screen) {
   check_script(script, options);
-  ScriptRun run(script, options, screen);
+  ScriptOutput output(screen, options.out_dir);
+  if (options.log_file != "none") {
+    output.open_log(options.log_file.empty() ? "log.lammps" : options.log_file, false);
+    const RuntimeInfo info = runtime_info();
+    output.line("kdem " + info.kdem_version + " (" + info.backend + ", " + std::to_string(info.threads) +
+                    " thread(s)): kdem lammps " + script.string(),
+                false, true);
+  }
+  ScriptRun run(script, options, output);
   Interpreter interpreter(
-      screen, [&](const Command& c) { run.command(c); },
+      output, [&](const Command& c) { run.command(c); },
       [&](const std::string& k) { return run.thermo_keyword(k); });
+  interpreter.set_echo(options.echo, "-echo");
   interpreter.limit_lines(options.line_limit);
   for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
   try {
