@@ -59,6 +59,9 @@ add_test(NAME Install.PlotScriptsBesideTheBinary
 add_test(NAME Tools.CompareBackendsSameOnOneAndTwoThreads
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/compare_runs_check.sh $<TARGET_FILE:kdem> ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.CompareBackendsSameOnOneAndTwoThreads PROPERTIES TIMEOUT 600)
+# tools/kdem_linings.py: the linings table, each hybrid's verdict, --plot, bad input.
+add_test(NAME Tools.LiningsSayWhichFrictionSetsTheExponent
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/linings_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 # The short kill-and-resume soak (docs/reliability.md): the tiny hopper killed 20
 # times and the tiny batched study 10 times with SIGKILL at random moments and at
 # output writes, resumed each time, and every output compared bit for bit with an
