@@ -254,10 +254,17 @@ TEST(Accuracy, HopperCaseReportsFlowRateAndItsNoise) {
   EXPECT_TRUE(kdem_test::fs::exists(dir / "out" / "hopper" / "dt-0.0002" / "summary.json"));
   const std::string mixed = kdem_test::read_text(dir / "out" / "hopper" / "dt-0.0002-mixed" / "summary.json");
   EXPECT_NE(mixed.find("\"precision\": \"mixed\""), std::string::npos);
-  // The double hopper at the finest dt is the reference itself: its choice is that
-  // dt (zero difference, within any noise), with that run's seconds.
+  // The choice is the largest dt whose flow rate, and that at every smaller dt,
+  // is within its own statistical error of the reference: the finest dt (the
+  // reference itself, zero difference) always is, 4e-4 when its difference is
+  // within its noise (in this small hopper it is on some builds and not on
+  // others: a last-bit change of the masses moved its difference from above its
+  // statistical error to below it).
   const std::string summary = kdem_test::read_text(dir / "out" / "summary.json");
-  EXPECT_NE(summary.find("\"hopper_dt\": 0.0002"), std::string::npos) << summary;
+  const bool coarse_within_noise =
+      err.at({"double", 4e-4, "flow_rate"}) <= err.at({"double", 4e-4, "flow_rate_stat_err"});
+  const std::string chosen = coarse_within_noise ? "\"hopper_dt\": 0.0004" : "\"hopper_dt\": 0.0002";
+  EXPECT_NE(summary.find(chosen), std::string::npos) << chosen << "\n" << summary;
   EXPECT_NE(summary.find("\"recommended_precision\""), std::string::npos);
 }
 

@@ -197,7 +197,8 @@ std::string without_lammps_lines(const std::string& text) {
 }
 
 // echo (each command as read, then after each substitution, from if branches
-// too, none of a jump's skipped lines), log FILE [append] and log none, print's
+// too, none of a jump's skipped lines), triple-quoted text over several lines
+// (a # or a " inside it is text), log FILE [append] and log none, print's
 // file, append and screen: screen, logs and files as lmp writes them, byte for
 // byte, with lmp's -echo log (its default) and -echo both.
 TEST(LammpsInput, EchoLogAndPrintWriteWhatLammpsWrites) {
@@ -215,6 +216,14 @@ variable n loop 2
 print "n=$n"
 next n
 jump SELF top
+print """
+line one $a
+  line two # not a comment
+"""
+print """one line"""
+variable s string """x y"""
+print "s=${s}"
+print """a "quoted" word""" # a comment after it
 echo both
 print "c=$d" screen no
 print "to file" file f.txt

@@ -8,14 +8,18 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
+#include <map>
 #include <set>
 #include <sstream>
 #include <string>
 #include <vector>
 
+#include "kdem/io.hpp"
 #include "test_util.hpp"
 
 namespace {
@@ -100,6 +104,17 @@ std::vector<std::vector<double>> thermo_rows(const std::string& text, int& heads
     if (row.size() == 4 && words.eof()) rows.push_back(row);
   }
   return rows;
+}
+
+// DIR/NAME run by lmp (its screen in lmp.txt) and by kdem lammps (stdout in
+// kdem.txt, outputs in kdem-out): "" when both ran, else what failed.
+std::string run_both(const fs::path& dir, const std::string& name) {
+  const CommandResult l =
+      run_command(std::string("'") + KDEM_LMP + "' -in " + name + " -log none -screen lmp.txt", dir);
+  if (l.exit_code != 0) return "lmp: " + l.output + read_text(dir / "lmp.txt");
+  const CommandResult k = run_kdem(dir, "lammps " + name + " --out kdem-out > kdem.txt", 1);
+  if (k.exit_code != 0) return "kdem: " + k.output + read_text(dir / "kdem.txt");
+  return "";
 }
 
 std::vector<std::string> lines_of(const std::string& text) {
@@ -257,12 +272,13 @@ run 10000
 
 // examples/lammps/in.hopper at a small size. The two codes start from the same
 // atoms (the fill, the overlap deletion, the base) and agree to rounding while
-// the fill falls and first piles up: measured, the largest position difference
-// grows from 2e-15 at step 15000 to 2e-11 at 30000, then tenfold every 3000
-// steps, as a dense granular impact amplifies any rounding (LAMMPS against itself
-// with newton on and off parts the same way a little later). So the frames are
-// compared to step 30000, and after it what chaos leaves comparable: the settle
-// step within a few chunks and the spheres left after the drain within a few
+// the fill falls and first piles up: measured, the frames are the same to the bit
+// to step 15000, and the largest position difference grows from 7e-16 at step
+// 18000 to 2e-11 at 30000, then tenfold every 3000 steps, as a dense granular
+// impact amplifies any rounding (LAMMPS against itself with newton on and off
+// parts the same way a little later). So the frames are compared to step 30000,
+// and after it what chaos leaves comparable: the settle loop ends on its
+// threshold in both codes, and the spheres left after the drain are within a few
 // (bench/lammps_hopper_stats.py compares W over seeds).
 TEST(LammpsRuns, TheExampleHopperRunsAsInLammps) {
   ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
@@ -296,7 +312,17 @@ TEST(LammpsRuns, TheExampleHopperRunsAsInLammps) {
   ASSERT_EQ(std::sscanf(printed_l[1].c_str(), "> drained: step %d, %d atoms", &at, &left_l), 2);
   ASSERT_EQ(std::sscanf(printed_k[1].c_str(), "> drained: step %d, %d atoms", &at, &left_k), 2);
   EXPECT_EQ(atoms_k, atoms_l);
-  EXPECT_LE(std::abs(settled_k - settled_l), 30000) << "settled at " << settled_k << ", lmp " << settled_l;
+  // The settle step after chaos is a heavy-tailed random variable (a rattler
+  // keeps ke above the threshold): measured over 11 seeds, lmp with newton on
+  // and with newton off settle up to 100000 steps apart (seed 7919) and once
+  // 1,750,000 (seed 303: newton off runs to the loop's cap of 2,000,000, newton
+  // on settles at 250,000); kdem against lmp lies inside that spread (-50000 to
+  // +170000, seed 303 aside). So the test asks what holds for every seed: the
+  // loop ends on the threshold, after its first chunk and before its cap, in
+  // both codes.
+  EXPECT_GT(settled_k, 10000);
+  EXPECT_LT(settled_k, 2000000) << "the settle loop ran to its cap";
+  EXPECT_LT(settled_l, 2000000) << "lmp's settle loop ran to its cap: choose another seed";
   EXPECT_LT(left_l, atoms_l) << "nothing drained";
   EXPECT_LE(std::abs(left_k - left_l), 6) << "left " << left_k << ", lmp " << left_l;
 }
@@ -337,11 +363,7 @@ print "> mu ${mu}: ke $(ke:%.12e) at step $(step)"
 next mu
 jump SELF simulation
 )LMP");
-  const CommandResult l =
-      run_command(std::string("'") + KDEM_LMP + "' -in in.clear -log none -screen lmp.txt", dir);
-  ASSERT_EQ(l.exit_code, 0) << l.output << read_text(dir / "lmp.txt");
-  const CommandResult k = run_kdem(dir, "lammps in.clear --out kdem-out > kdem.txt", 1);
-  ASSERT_EQ(k.exit_code, 0) << k.output << read_text(dir / "kdem.txt");
+  ASSERT_EQ(run_both(dir, "in.clear"), "");
   const auto printed_l = marked_lines(read_text(dir / "lmp.txt"));
   const auto printed_k = marked_lines(read_text(dir / "kdem.txt"));
   ASSERT_EQ(printed_l.size(), 2u);
@@ -367,19 +389,211 @@ jump SELF simulation
   EXPECT_NE(read_text(dir / "kdem-out" / "summary-2.json").find("\"steps\": 8000"), std::string::npos);
 }
 
+// kdem lammps on a script it must refuse (in DIR/in.bad): exit 2, its message.
+std::string refusal(const fs::path& dir, const std::string& script) {
+  write_text(dir / "in.bad", script);
+  fs::remove_all(dir / "bad-out");
+  const CommandResult r = run_kdem(dir, "lammps in.bad --out bad-out", 1);
+  EXPECT_EQ(r.exit_code, 2) << r.output;
+  return r.output;
+}
+
+// A quasi-2D box of two atom types, the head of the scripts below.
+const std::string kTwoTypeBox = R"LMP(units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 10.05 -5 20 0 1.2 units box
+create_box 2 box
+)LMP";
+
+// gran/hertz/history and nve/sphere at dt 1e-4, for the scripts below.
+const std::string kContactLaw = R"LMP(pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix integ all nve/sphere
+)LMP";
+
+// The thermo table and printed lines of a script's own lines: "Step ..." heads,
+// rows, "> " prints.
+std::vector<std::string> table_and_prints(const std::string& text) {
+  std::vector<std::string> kept;
+  for (const std::string& line : lines_of(text)) {
+    std::istringstream words(line);
+    bool row = line.rfind(' ', 0) == 0;  // a row: numbers only, right-aligned
+    int count = 0;
+    for (std::string word; row && words >> word; ++count) {
+      char* end = nullptr;
+      std::strtod(word.c_str(), &end);
+      row = *end == '\0';
+    }
+    row = row && count > 0;
+    if (row || line.rfind("Step ", 0) == 0 || line.rfind("> ", 0) == 0) kept.push_back(line);
+  }
+  return kept;
+}
+
+// compute ke and erotate/sphere (of all and of a group), count() and mass() of a
+// group and of a group in a region, v_NAME and c_ID thermo columns, per atom with
+// norm yes and summed with norm no or in a formula (and per atom again after a
+// thermo_style, which sets thermo_modify's options back to their defaults, as
+// LAMMPS'): four spheres land on a floor pushed sideways, so they slide and
+// start to spin; lmp's table and prints, line for line and digit for digit.
+TEST(LammpsRuns, ComputesAndGroupFunctionsAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.computes", kTwoTypeBox + R"LMP(create_atoms 1 single 1 1 0.6 units box
+create_atoms 1 single 3 1 0.6 units box
+create_atoms 2 single 5 1 0.6 units box
+create_atoms 2 single 7 0.5 0.6 units box
+group two type 2
+region low block INF INF INF 0.8 INF INF units box
+)LMP" + kContactLaw + R"LMP(fix grav all gravity 1 vector 0.3 -1 0
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL 0.5 0 yplane 0 NULL
+compute k all ke
+compute r all erotate/sphere
+compute k2 two ke
+compute r2 two erotate/sphere
+variable n equal count(all)
+variable n2 equal count(two,low)
+variable kk equal c_k
+thermo_style custom step atoms ke c_k c_r c_k2 c_r2 v_n v_n2 v_kk
+thermo 2000
+run 6000
+print "> $(c_k:%.15g) $(c_r:%.15g) $(c_k2:%.15g) $(c_r2:%.15g) $(ke:%.15g) $(count(all)) $(count(two,low)) $(mass(two):%.15g) $(mass(all,low):%.15g)"
+uncompute r2
+thermo_style custom step atoms ke c_k c_r c_k2
+thermo_modify norm no
+run 0
+thermo_style custom step atoms ke c_k
+run 0
+)LMP");
+  ASSERT_EQ(run_both(dir, "in.computes"), "");
+  const auto lines_l = table_and_prints(read_text(dir / "lmp.txt"));
+  ASSERT_EQ(lines_l.size(), 10u) << read_text(dir / "lmp.txt");
+  EXPECT_EQ(table_and_prints(read_text(dir / "kdem.txt")), lines_l);
+  // The spheres spin and a group's energy is its own: the columns differ.
+  EXPECT_NE(lines_l[2].find("0.0079694687 0.0079694687 3.9147599e-05 0.0027334809"), std::string::npos)
+      << lines_l[2];
+
+  const std::string head =
+      read_text(dir / "in.computes").substr(0, read_text(dir / "in.computes").find("compute k all"));
+  const auto error_of = [&](const std::string& tail) {
+    const std::string out = refusal(dir, head + tail);
+    EXPECT_FALSE(fs::exists(dir / "bad-out")) << "the refused script ran";
+    return out;
+  };
+  std::string out = error_of("compute t all temp\nrun 10\n");
+  EXPECT_NE(
+      out.find(
+          "in.bad:19: compute t all temp: compute style temp is not one kdem computes (ke, erotate/sphere)"),
+      std::string::npos)
+      << out;
+  out = error_of("thermo_style custom step c_missing\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:20: run 10: thermo_style column c_missing: no compute missing"),
+            std::string::npos)
+      << out;
+  out = error_of("run 10\nprint \"$(count(three))\"\n");
+  EXPECT_NE(out.find("in.bad:20: count(three): no group three"), std::string::npos) << out;
+  out = error_of("thermo_style custom step v_none\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:20: run 10: thermo_style column v_none: no equal-style variable none"),
+            std::string::npos)
+      << out;
+}
+
+// The largest difference between two data files' atoms (matched by id): type,
+// mass, position, velocity, spin; infinity if the ids differ.
+double data_difference(const fs::path& a, const fs::path& b) {
+  const kdem::HostParticles p = kdem::read_lammps_data(a.string()), q = kdem::read_lammps_data(b.string());
+  if (p.size() != q.size()) return INFINITY;
+  std::map<std::int64_t, std::size_t> at;
+  for (std::size_t j = 0; j < q.size(); ++j) at[q.id[j]] = j;
+  double worst = 0.0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const auto it = at.find(p.id[i]);
+    if (it == at.end() || p.type[i] != q.type[it->second]) return INFINITY;
+    const std::size_t j = it->second;
+    worst = std::max(worst, std::abs(p.mass[i] - q.mass[j]));
+    for (int d = 0; d < 3; ++d)
+      worst = std::max({worst, std::abs(p.x[i][d] - q.x[j][d]), std::abs(p.v[i][d] - q.v[j][d]),
+                        std::abs(p.omega[i][d] - q.omega[j][d])});
+  }
+  return worst;
+}
+
+// velocity set (NULL components, sum yes, units box) and zero linear on a group
+// of heavier spheres, write_data before and after the runs, undump between
+// them: the data files are lmp's (the velocities, after zero linear's momentum
+// sums, and the masses of set density to the bit), and no frame follows the undump.
+TEST(LammpsRuns, VelocityWriteDataAndUndumpAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.velocity", kTwoTypeBox + R"LMP(variable k loop 8
+label atoms
+create_atoms $(1+(v_k>4)) single $(0.5+(v_k-1)*1.2) 3 0.6 units box
+next k
+jump SELF atoms
+set type 2 density 2.5
+group two type 2
+)LMP" + kContactLaw + R"LMP(fix grav all gravity 1 vector 0 -1 0
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL 0.5 0 yplane 0 NULL
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+velocity all set 0.7 NULL NULL
+velocity two set 1 2 NULL sum yes units box
+velocity all zero linear
+write_data start.data nocoeff
+dump d all custom 1000 velocity.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 5000
+undump d
+run 2000
+write_data end.data nocoeff
+)LMP");
+  const CommandResult l =
+      run_command(std::string("'") + KDEM_LMP + "' -in in.velocity -log none -screen none", dir);
+  ASSERT_EQ(l.exit_code, 0) << l.output;
+  const CommandResult k = run_kdem(dir, "lammps in.velocity --out kdem-out", 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output;
+  EXPECT_EQ(data_difference(dir / "start.data", dir / "kdem-out" / "start.data"), 0.0);
+  EXPECT_LT(data_difference(dir / "end.data", dir / "kdem-out" / "end.data"), 1e-10);
+  // The set velocities are there: zero linear left the two groups moving apart.
+  const kdem::HostParticles start = kdem::read_lammps_data((dir / "start.data").string());
+  EXPECT_LT(start.v[0][0], -0.1);
+  EXPECT_GT(start.v[7][1], 0.1);
+  const auto frames_l = read_dump(dir / "velocity.dump"),
+             frames_k = read_dump(dir / "kdem-out" / "velocity.dump");
+  ASSERT_EQ(frames_l.size(), 6u);
+  ASSERT_EQ(frames_k.size(), frames_l.size());
+  EXPECT_EQ(frames_k.back().step, 5000);
+
+  const std::string head =
+      read_text(dir / "in.velocity").substr(0, read_text(dir / "in.velocity").find("velocity all"));
+  const auto error_of = [&](const std::string& tail) { return refusal(dir, head + tail); };
+  std::string out = error_of("velocity all create 1.0 4928\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:21: velocity all create 1.0 4928: velocity style create is not one kdem runs"),
+            std::string::npos)
+      << out;
+  out = error_of("run 10\nvelocity all set 0 0 0\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:22: velocity all set 0 0 0: after the first run"), std::string::npos) << out;
+  out = error_of(
+      "dump e all custom 10 e.dump id type x y z vx vy vz omegax omegay omegaz\n"
+      "dump f all custom 10 f.dump id type x y z vx vy vz omegax omegay omegaz\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:22: dump f all custom"), std::string::npos) << out;
+  EXPECT_NE(out.find("kdem writes one dump, and e is defined"), std::string::npos) << out;
+  out = error_of("undump nothing\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:21: undump nothing: no dump nothing"), std::string::npos) << out;
+  out = error_of("run 10\nwrite_data x.data pair ii\n");
+  EXPECT_NE(out.find("in.bad:22: write_data keyword 'pair' is not one kdem reads"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir / "bad-out")) << "the refused script ran";
+}
+
 // What the checks find stops the script before its first step; what only the
 // real pass reaches is refused at its line.
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
   const fs::path dir = scratch_dir();
   write_text(dir / "pile.data", pile_data());
   const std::string head = std::string(kScript).substr(0, std::string(kScript).find("variable ke"));
-  const auto error_of = [&](const std::string& tail) {
-    write_text(dir / "in.bad", head + tail);
-    fs::remove_all(dir / "bad-out");
-    const CommandResult r = run_kdem(dir, "lammps in.bad --out bad-out", 1);
-    EXPECT_EQ(r.exit_code, 2) << r.output;
-    return r.output;
-  };
+  const auto error_of = [&](const std::string& tail) { return refusal(dir, head + tail); };
   // Found by the dry pass: no step has run, nothing is written.
   std::string out = error_of("run 100\ntimestep 0.0002\nrun 100\n");
   EXPECT_NE(out.find("in.bad:21: timestep 0.0002: after the first run kdem lammps changes walls"),

@@ -205,7 +205,14 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
     EXPECT_DOUBLE_EQ(std::stod(cells[0]), k == 1 ? 0.0 : 0.9);
     const double gamma = std::stod(cells[1]), err = std::stod(cells[2]);
     EXPECT_TRUE(std::isfinite(gamma)) << csv[k];
-    EXPECT_GT(gamma, 0.0) << "W must grow with the opening: " << csv[k];
+    // With frictionless walls W grows with the opening even in this 380-sphere
+    // hopper. At mu_W = 0.9 its drains run near clogging (a / d = 4 to 6.5) and
+    // W(a) is noise at this size: measured, 2.10, 4.00, 3.29 at a = 4, 5, 6.5
+    // with one build, and 8.0 (from a 0.15 tau steady window), 3.29, 4.32 after
+    // a last-bit change of the sphere masses, so gamma's sign there is not a
+    // law this scene can show (the seed-size study shows gamma's fall with
+    // mu_W, docs/study.md).
+    if (k == 1) EXPECT_GT(gamma, 0.5) << "W must grow with the opening: " << csv[k];
     EXPECT_GE(err, 0.0);
     EXPECT_EQ(cells[3], "3");
     EXPECT_EQ(cells[4], "1");

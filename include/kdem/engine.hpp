@@ -143,6 +143,10 @@ class Engine {
   // With the replica's own ids and box; bit-identical to a single run's values.
   HostParticles snapshot(int replica) const;
   double kinetic_energy(int replica) const;
+  // LAMMPS' energy computes: the translational and/or rotational energy of the
+  // replica's particles whose type is in `types` (empty: every type), frozen ones
+  // included; summed in id order, so independent of the thread count.
+  double energy(int replica, bool translational, bool rotational, const std::vector<int>& types) const;
   EngineFeatures features(int replica) const;
   const EngineOptions& options(int replica) const;
   // Device id = file id + id_offset(replica) (ids are unique across the batch).

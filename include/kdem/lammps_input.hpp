@@ -38,8 +38,10 @@ struct Variable {
   int pad = 0;                      // loop ... pad: the digits of the last value
 };
 
-// Reads a thermo keyword (`step`, `atoms`, `ke`, ...) for a formula; throws
-// InputError where the caller has none.
+// Reads a value of the simulation for a formula: a thermo keyword (`step`,
+// `atoms`, `ke`, ...), a compute (`c_ID`) or a group function as written
+// (`count(GROUP)`, `count(GROUP,REGION)`, `mass(...)`); throws InputError where
+// the caller has none.
 using ThermoKeyword = std::function<double(const std::string& keyword)>;
 
 // An equal-style formula with LAMMPS' precedence (unary - and ! above ^, ^

@@ -17,6 +17,7 @@
 #include <utility>
 #include <vector>
 
+#include "kdem/io.hpp"
 #include "kdem/lammps_atoms.hpp"
 #include "kdem/lammps_input.hpp"
 
@@ -47,6 +48,18 @@ class SceneBuilder {
   // The IDs of the wall fixes, in the order of the scene's [[walls]].
   std::vector<std::string> wall_ids() const;
   const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
+  // Whether a dump is defined now (undump removes it).
+  bool has_dump() const { return !dump_file_.empty(); }
+
+  // velocity GROUP set ... / zero linear, in the script's order (before the
+  // first run only: apply_velocities gives them to the atoms).
+  struct VelocityChange {
+    std::set<int> types;                       // the group's (empty: all)
+    std::array<std::optional<double>, 3> set;  // set: the components given (NULL: none)
+    bool sum = false;                          // set ... sum yes: added to the velocity
+    bool zero_linear = false;                  // zero linear: the group's centre-of-mass velocity removed
+  };
+  const std::vector<VelocityChange>& velocity_changes() const { return velocities_; }
 
   // Whether the script makes its atoms (create_box, create_atoms, delete_atoms,
   // set) rather than read them (read_data); then atoms_data() is the data file
@@ -66,10 +79,26 @@ class SceneBuilder {
     std::vector<std::string> columns;  // its keywords
     bool norm = true;
     std::string float_format = "%12.8g";  // LAMMPS' default; thermo_modify format float
+    bool flush = false;                   // thermo_modify flush yes: the screen flushed at each line
   };
   const Thermo& thermo() const { return thermo_; }
   // The thermo keywords kdem evaluates, in output and in formulas.
   static const std::set<std::string>& thermo_keywords();
+
+  // An engine value that a formula or thermo column names, as the commands so far
+  // define it: a thermo keyword, c_ID of a compute (its group's translational or
+  // rotational energy), or count(GROUP[,REGION]) or mass(GROUP[,REGION]).
+  // InputError (naming the value) for a compute, group or region that does not exist.
+  struct EngineValue {
+    enum class Kind { Keyword, Translational, Rotational, Count, Mass } kind = Kind::Keyword;
+    std::string text;             // as named
+    std::set<int> types;          // the group's types (empty: every type)
+    std::optional<Block> region;  // count and mass: the region's atoms only
+  };
+  EngineValue engine_value(const std::string& text) const;
+  // At a run: every thermo_style column is a value kdem evaluates, or v_NAME of
+  // an equal-style variable.
+  void check_thermo_columns(const Command& run, const std::map<std::string, Variable>& variables) const;
 
  private:
   struct Wall {
@@ -92,6 +121,8 @@ class SceneBuilder {
   void set_atoms(const Command& c);
   void keep_atoms(const std::vector<char>& deleted, bool compress);
   void unfix(const Command& c);
+  void compute(const Command& c);
+  void velocity(const Command& c);
   void check_while_running(const Command& c) const;
 
   std::filesystem::path dir_;
@@ -121,10 +152,16 @@ class SceneBuilder {
   std::optional<std::string> outlet_below_y_;
   bool integrated_ = false;
   std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
-  std::string dump_file_;
+  std::string dump_id_, dump_file_;
   long dump_every_ = 0;
+  std::vector<VelocityChange> velocities_;
   std::vector<std::string> notices_;
   std::map<std::string, std::string> fixes_;  // ID -> style
+  struct Compute {
+    std::string style;    // ke or erotate/sphere
+    std::set<int> types;  // its group's (empty: all)
+  };
+  std::map<std::string, Compute> computes_;
   Thermo thermo_;
   bool running_ = false;
 };
@@ -144,6 +181,17 @@ struct ScriptOptions {
 // The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms_file(), the
 // folder made if need be, the file written whole or not at all.
 void write_atoms(const SceneBuilder& builder, const std::string& out_dir);
+
+// The velocity commands, in order, applied to atoms in LAMMPS' order (its
+// velocity set and zero linear, to the bit).
+void apply_velocities(const std::vector<SceneBuilder::VelocityChange>& changes, HostParticles& particles);
+
+// The command line's -echo, -var and line bound given to an interpreter
+// (line_limit where options set none; -1: no bound).
+void apply_options(Interpreter& interpreter, const ScriptOptions& options, long line_limit = -1);
+
+// write_data FILE [nocoeff] [nofix]: InputError at the command otherwise.
+void check_write_data(const Command& write_data);
 
 // The builder's notices (take_notices), each a line of the script's output.
 void print_notices(SceneBuilder& builder, ScriptOutput& output);

@@ -620,6 +620,31 @@ double Engine::kinetic_energy(int r) const {
   return kinetic_energy_range(rep.begin, rep.end, rep.id_offset, rep.id_slots, rep.initial_count);
 }
 
+double Engine::energy(int r, bool translational, bool rotational, const std::vector<int>& types) const {
+  const Replica& rep = reps_.at(r);
+  // The group's mask is made again only when the types change (a thermo column
+  // reads the same compute at every line).
+  if (types != impl_->energy_group_types) {
+    const int size = types.empty() ? 0 : *std::max_element(types.begin(), types.end()) + 1;
+    Kokkos::View<std::uint8_t*, Kokkos::HostSpace> mask("kdem::energy_group", size);
+    for (int t : types)
+      if (t >= 0) mask(t) = 1;
+    impl_->energy_group = Kokkos::View<std::uint8_t*, MemSpace>("kdem::energy_group", size);
+    Kokkos::deep_copy(impl_->energy_group, mask);
+    impl_->energy_group_types = types;
+  }
+  if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
+    impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
+  kernels::EnergyParts<MemSpace> parts;
+  parts.translational = translational;
+  parts.rotational = rotational;
+  parts.frozen = true;
+  parts.in_group = impl_->energy_group;
+  return kernels::kinetic_energy_sum<ExecSpace>(impl_->space, impl_->p, rep.begin, rep.end,
+                                                static_cast<int>(rep.id_offset), rep.id_slots,
+                                                rep.initial_count, impl_->ke_by_id, impl_->sum_blocks, parts);
+}
+
 // Particles [begin, end) whose ids lie in [id_offset, id_offset + slots). A
 // replica's call repeats its single run's sum exactly: the same slots, in the same
 // blocks of the same order.

@@ -23,6 +23,9 @@ struct Engine::Impl {
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
   Kokkos::View<double*, MemSpace> sum_blocks;
   Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
+  // Engine::energy's group (by type, 1 if summed) and the types it was made for.
+  Kokkos::View<std::uint8_t*, MemSpace> energy_group;
+  std::vector<int> energy_group_types;
   // Per particle (current order): bit w set while wall w can touch it before the
   // next list build (kernels::mark_wall_reach).
   Kokkos::View<std::uint8_t*, MemSpace> wall_reach;

@@ -36,8 +36,11 @@ void HostParticles::push(std::int64_t id_, int type_, double diameter, double de
                          std::array<double, 3> pos) {
   id.push_back(id_);
   type.push_back(type_);
-  radius.push_back(0.5 * diameter);
-  mass.push_back(density * kPi * diameter * diameter * diameter / 6.0);
+  const double r = 0.5 * diameter;
+  radius.push_back(r);
+  // LAMMPS' atom_style sphere mass, to the bit (atom_vec_sphere.cpp: the density
+  // times 4 pi / 3 r^3, in that order), so that kdem's spheres weigh what lmp's do.
+  mass.push_back(density * (4.0 * kPi / 3.0 * r * r * r));
   x.push_back(pos);
   v.push_back({0, 0, 0});
   omega.push_back({0, 0, 0});
@@ -266,8 +269,8 @@ void write_lammps_data(const std::string& path, const HostParticles& p) {
   std::stable_sort(order.begin(), order.end(),
                    [&](std::size_t a, std::size_t b) { return p.id[a] < p.id[b]; });
   for (std::size_t i : order) {
-    const double d = 2 * p.radius[i];
-    const double density = p.mass[i] / (kPi * d * d * d / 6.0);
+    const double r = p.radius[i], d = 2 * r;
+    const double density = p.mass[i] / (4.0 * kPi / 3.0 * r * r * r);  // as LAMMPS' write_data
     os << p.id[i] << " " << p.type[i] << " " << d << " " << density << " " << p.x[i][0] << " " << p.x[i][1]
        << " " << p.x[i][2] << "\n";
   }

@@ -127,7 +127,17 @@ struct FormulaParser {
     return d;
   }
 
+  // count(GROUP[,REGION]) and mass(GROUP[,REGION]) take IDs, not values: the
+  // caller evaluates them, as it does thermo keywords.
+  double group_function(const std::string& name) {
+    std::string call = name + "(" + identifier();
+    if (take(",")) call += "," + identifier();
+    if (!take(")")) fail(name + "( takes a group ID, then a region ID if wanted, then )");
+    return thermo(call + ")");
+  }
+
   double function(const std::string& name) {
+    if (name == "count" || name == "mass") return group_function(name);
     std::vector<double> args{expression(1)};
     while (take(",")) args.push_back(expression(1));
     if (!take(")")) fail(name + "( is not closed");
@@ -154,7 +164,7 @@ struct FormulaParser {
     if (f == unary_functions.end() && !logarithm)
       fail(name +
            "() is not a function kdem knows (sqrt exp ln log abs sin cos tan asin acos atan atan2 ceil "
-           "floor round)");
+           "floor round; count() and mass() of a group)");
     want(1);
     const double x = args[0];
     if (name == "sqrt") return x < 0 ? fail("sqrt of a negative value"), 0.0 : std::sqrt(x);

@@ -13,35 +13,46 @@ namespace kdem::lammps {
 
 namespace {
 
+// Where the quoted text that opens at line[i] (""", " or ') ends: just past its
+// closing quote, or npos if it is not closed.
+std::size_t quoted_end(const std::string& line, std::size_t i) {
+  const bool triple = line.compare(i, 3, "\"\"\"") == 0;
+  const std::string close = triple ? "\"\"\"" : std::string(1, line[i]);
+  const std::size_t at = line.find(close, i + close.size());
+  return at == std::string::npos ? at : at + close.size();
+}
+
+bool opens_quote(char c) { return c == '"' || c == '\''; }
+
 // The text of a line before a '#' that is outside quotes.
 std::string strip_comment(const std::string& line) {
-  char quote = 0;
   for (std::size_t i = 0; i < line.size(); ++i) {
-    const char c = line[i];
-    if (quote) {
-      if (c == quote) quote = 0;
-    } else if (c == '"' || c == '\'') {
-      quote = c;
-    } else if (c == '#') {
+    if (opens_quote(line[i])) {
+      const std::size_t end = quoted_end(line, i);
+      if (end == std::string::npos) return line;  // split_words names the open quote
+      i = end - 1;
+    } else if (line[i] == '#') {
       return line.substr(0, i);
     }
   }
   return line;
 }
 
-// The words of a line; a quoted word is one word, its quotes removed.
+// The words of a line; a quoted word ("""...""" over several lines, "..." or
+// '...') is one word, its quotes removed.
 std::vector<std::string> split_words(const std::string& line, const std::string& where) {
   std::vector<std::string> words;
   std::size_t i = 0;
   while (i < line.size()) {
     while (i < line.size() && std::isspace(static_cast<unsigned char>(line[i]))) ++i;
     if (i >= line.size()) break;
-    if (line[i] == '"' || line[i] == '\'') {
-      const std::size_t close = line.find(line[i], i + 1);
-      if (close == std::string::npos)
-        throw InputError(where + ": a " + std::string(1, line[i]) + " quote is not closed");
-      words.push_back(line.substr(i + 1, close - i - 1));
-      i = close + 1;
+    if (opens_quote(line[i])) {
+      const std::size_t end = quoted_end(line, i);
+      const std::size_t quote = line.compare(i, 3, "\"\"\"") == 0 ? 3 : 1;
+      if (end == std::string::npos)
+        throw InputError(where + ": a " + line.substr(i, quote) + " quote is not closed");
+      words.push_back(line.substr(i + quote, end - i - 2 * quote));
+      i = end;
       continue;
     }
     const std::size_t start = i;
@@ -51,25 +62,41 @@ std::vector<std::string> split_words(const std::string& line, const std::string&
   return words;
 }
 
-// The script's command lines: `&` at the end of a line joins the next to it.
+std::size_t triple_quotes(const std::string& line) {
+  std::size_t n = 0;
+  for (std::size_t at = line.find("\"\"\""); at != std::string::npos; at = line.find("\"\"\"", at + 3)) ++n;
+  return n;
+}
+
+// The script's command lines: `&` at the end of a line joins the next to it, and
+// an open """ the lines up to its close (their line ends kept), as LAMMPS reads them.
 std::vector<std::pair<int, std::string>> read_lines(const std::filesystem::path& file) {
   std::ifstream in(file);
   if (!in) throw InputError(file.string() + ": cannot read the script");
   std::vector<std::pair<int, std::string>> lines;
   std::string line, joined;
   int number = 0, first = 0;
+  bool pending = false;
   while (std::getline(in, line)) {
     ++number;
-    if (joined.empty()) first = number;
+    if (!pending) first = number;
     const std::size_t last = line.find_last_not_of(" \t\r");
     if (last != std::string::npos && line[last] == '&') {
       joined += line.substr(0, last);
+      pending = true;
       continue;
     }
-    lines.emplace_back(first, joined + line);
+    joined += line;
+    if (triple_quotes(joined) % 2 == 1) {
+      joined += "\n";
+      pending = true;
+      continue;
+    }
+    lines.emplace_back(first, joined);
     joined.clear();
+    pending = false;
   }
-  if (!joined.empty()) lines.emplace_back(first, joined);
+  if (pending) lines.emplace_back(first, joined);
   return lines;
 }
 
@@ -223,14 +250,16 @@ std::string Interpreter::value_of(const std::string& name, const Command& where)
 // far, then the rest as read.
 std::string Interpreter::substitute(const std::string& text, const Command& where, bool echo) const {
   std::string out;
-  char quote = 0;
   for (std::size_t i = 0; i < text.size(); ++i) {
     const char c = text[i];
-    if (quote || c != '$' || i + 1 >= text.size()) {
-      if (quote && c == quote)
-        quote = 0;
-      else if (!quote && (c == '"' || c == '\''))
-        quote = c;
+    if (opens_quote(c)) {  // quoted text is not substituted
+      const std::size_t end = quoted_end(text, i);
+      out += text.substr(i, end == std::string::npos ? std::string::npos : end - i);
+      if (end == std::string::npos) break;
+      i = end - 1;
+      continue;
+    }
+    if (c != '$' || i + 1 >= text.size()) {
       out += c;
       continue;
     }

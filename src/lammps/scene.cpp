@@ -43,10 +43,11 @@ std::string float_format(const Command& c, const std::string& format) {
 
 const std::set<std::string>& SceneBuilder::commands() {
   static const std::set<std::string> names = {
-      "units",      "atom_style",   "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
-      "group",      "neighbor",     "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
-      "region",     "thermo",       "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix",
-      "create_box", "create_atoms", "delete_atoms",  "set"};
+      "units",       "atom_style",   "dimension", "boundary",     "newton",        "comm_modify",
+      "read_data",   "group",        "neighbor",  "neigh_modify", "pair_style",    "pair_coeff",
+      "timestep",    "fix",          "region",    "thermo",       "thermo_modify", "dump",
+      "dump_modify", "thermo_style", "unfix",     "create_box",   "create_atoms",  "delete_atoms",
+      "set",         "compute",      "uncompute", "velocity",     "undump"};
   return names;
 }
 
@@ -79,7 +80,9 @@ std::vector<std::string> SceneBuilder::wall_ids() const {
 void SceneBuilder::check_while_running(const Command& c) const {
   const auto& w = c.words;
   const std::string& name = w[0];
-  if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region") return;
+  if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region" ||
+      name == "compute" || name == "uncompute" || name == "undump")
+    return;
   if (name == "fix" && w.size() > 3 && w[3] == "evaporate") return;
   if (name == "unfix" && w.size() == 2) {
     const auto it = fixes_.find(w[1]);
@@ -167,7 +170,9 @@ void SceneBuilder::command(const Command& c) {
   if (name == "set") return set_atoms(c);
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify") return thermo_command(c);
   if (name == "unfix") return unfix(c);
-  if (name == "dump" || name == "dump_modify") return dump(c);
+  if (name == "compute" || name == "uncompute") return compute(c);
+  if (name == "velocity") return velocity(c);
+  if (name == "dump" || name == "dump_modify" || name == "undump") return dump(c);
   refuse(c, "not a command kdem runs (docs/lammps.md lists them)");
 }
 
@@ -186,9 +191,14 @@ void SceneBuilder::thermo_command(const Command& c) {
              "kdem writes thermo_style custom only (the default style's press needs the virial, which "
              "kdem does not compute)");
     for (std::size_t k = 2; k < w.size(); ++k)
-      if (!thermo_keywords().count(w[k]))
+      if (!thermo_keywords().count(w[k]) && w[k].rfind("c_", 0) != 0 && w[k].rfind("v_", 0) != 0)
         refuse(c, "thermo keyword " + w[k] +
-                      " is not one kdem writes (step, elapsed, elaplong, dt, time, atoms, ke, pe, etotal)");
+                      " is not one kdem writes (step, elapsed, elaplong, dt, time, atoms, ke, pe, etotal, "
+                      "c_ID, v_NAME)");
+    // As LAMMPS: a new thermo style has thermo_modify's defaults again.
+    const long every = thermo_.every;
+    thermo_ = Thermo{};
+    thermo_.every = every;
     thermo_.custom = true;
     thermo_.columns.assign(w.begin() + 2, w.end());
     return;
@@ -203,7 +213,10 @@ void SceneBuilder::thermo_command(const Command& c) {
       continue;
     }
     if (w[k] == "lost" && value == "ignore") continue;
-    if (w[k] == "flush" && (value == "yes" || value == "no")) continue;
+    if (w[k] == "flush" && (value == "yes" || value == "no")) {
+      thermo_.flush = value == "yes";
+      continue;
+    }
     if (w[k] == "norm" && (value == "yes" || value == "no")) {
       thermo_.norm = value == "yes";
       continue;
@@ -335,7 +348,16 @@ void SceneBuilder::fix_style(const Command& c) {
 
 void SceneBuilder::dump(const Command& c) {
   const auto& w = c.words;
+  if (w[0] == "undump") {
+    expect_words(c, 2, "undump ID");
+    if (w[1] != dump_id_ || dump_file_.empty()) refuse(c, "no dump " + w[1]);
+    dump_file_.clear();
+    dump_every_ = 0;
+    return;
+  }
   if (w[0] == "dump_modify") {
+    if (w.size() < 2 || w[1] != dump_id_ || dump_file_.empty())
+      refuse(c, "no dump " + (w.size() > 1 ? w[1] : ""));
     const bool sorted = w.size() >= 4 && w[2] == "sort" && w[3] == "id";
     const bool formatted =
         w.size() == 4 || (w.size() == 7 && w[4] == "format" && w[5] == "float" && w[6] == "%.17g");
@@ -350,8 +372,12 @@ void SceneBuilder::dump(const Command& c) {
   for (std::size_t k = 0; k < sizeof columns / sizeof columns[0]; ++k)
     if (w[6 + k] != columns[k])
       refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
+  if (!dump_file_.empty())
+    refuse(c, "kdem writes one dump, and " + dump_id_ +
+                  " is defined (undump it first, as LAMMPS' dump IDs are unique)");
   dump_every_ = static_cast<long>(whole(c, w[4], 1, 1000000000000));
   dump_file_ = w[5];
+  dump_id_ = w[1];
 }
 
 std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) const {

@@ -104,7 +104,11 @@ void SceneBuilder::create_atoms(const Command& c) {
                          ": create_atoms: the point is not inside the box [lo, hi) (an upper face " +
                          "is outside): no atom made, as LAMMPS makes none");
   } else if (w[2] == "random") {
-    if (w.size() != 6) refuse(c, "kdem takes create_atoms T random N SEED REGION|NULL (no keywords yet)");
+    if (w.size() != 6)
+      refuse(
+          c,
+          "kdem takes create_atoms T random N SEED REGION|NULL, no keywords (Debian's LAMMPS, 29 Sep 2021, "
+          "has no overlap or maxtry either; var, set and units lattice kdem does not read)");
     RandomAtoms spec;
     spec.count = whole(c, w[3], 0, 100000000);
     spec.seed = whole(c, w[4], 1, 2147483646);

@@ -33,6 +33,21 @@ struct ScratchFolder {
 
 }  // namespace
 
+void apply_options(Interpreter& interpreter, const ScriptOptions& options, long line_limit) {
+  interpreter.set_echo(options.echo, "-echo");
+  interpreter.limit_lines(options.line_limit >= 0 ? options.line_limit : line_limit);
+  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+}
+
+void check_write_data(const Command& c) {
+  if (c.words.size() < 2) throw InputError(c.where() + ": write_data takes a file name");
+  for (std::size_t k = 2; k < c.words.size(); ++k)
+    if (c.words[k] != "nocoeff" && c.words[k] != "nofix")
+      throw InputError(
+          c.where() + ": write_data keyword '" + c.words[k] +
+          "' is not one kdem reads (nocoeff, nofix: kdem writes no coefficients or fixes anyway)");
+}
+
 void print_notices(SceneBuilder& builder, ScriptOutput& output) {
   for (const std::string& notice : builder.take_notices()) output.line("kdem lammps: NOTE: " + notice);
 }
@@ -76,12 +91,13 @@ long run_steps(const Command& c, std::int64_t current) {
 // lines unless options bound it), having checked what it reached.
 void check_script(const std::filesystem::path& script, const ScriptOptions& options) {
   std::set<std::string> known = SceneBuilder::commands();
-  known.insert({"run", "clear"});
+  known.insert({"run", "clear", "write_data"});
   Interpreter::check_commands(script, known);
   SceneBuilder builder(script.parent_path());
   std::ostringstream screen;
   ScriptOutput output(screen, {}, true);
-  bool ran = false;  // in this simulation (since the last clear)
+  const Interpreter* interpreter = nullptr;  // for the variables of v_NAME thermo columns
+  bool ran = false;                          // in this simulation (since the last clear)
   const auto handle = [&](const Command& c) {
     if (c.words[0] == "clear") {
       if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
@@ -89,8 +105,10 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
       ran = false;
       return;
     }
+    if (c.words[0] == "write_data") return check_write_data(c);
     if (c.words[0] != "run") return builder.command(c);
     run_steps(c, 0);
+    builder.check_thermo_columns(c, interpreter->variables());
     if (!ran) {
       try {
         // Made atoms go to a scratch folder here: the checks write nothing.
@@ -112,12 +130,14 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     ran = true;
     builder.begin_runs(c);
   };
-  Interpreter interpreter(output, handle, [](const std::string&) { return 0.0; });
-  interpreter.set_echo(options.echo, "-echo");
-  interpreter.limit_lines(options.line_limit >= 0 ? options.line_limit : 100000);
-  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+  // Values of the engine read as 0, but what they name (a compute, a group, a
+  // region) must exist.
+  const auto value = [&](const std::string& k) { return builder.engine_value(k), 0.0; };
+  Interpreter checking(output, handle, value);
+  interpreter = &checking;
+  apply_options(checking, options, 100000);
   try {
-    interpreter.run_file(script);
+    checking.run_file(script);
   } catch (const LineLimitReached&) {
     return;
   }
@@ -126,7 +146,7 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen) {
   std::set<std::string> known = SceneBuilder::commands();
-  known.insert({"run", "clear"});
+  known.insert({"run", "clear", "write_data"});
   Interpreter::check_commands(script, known);
   SceneBuilder builder(script.parent_path());
   std::string scene;
@@ -140,6 +160,14 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
       builder = SceneBuilder(script.parent_path());
       return;
     }
+    if (c.words[0] == "write_data") {
+      output.line("kdem lammps: NOTE: " + c.where() + ": write_data: --to-scene writes no data file");
+      return;
+    }
+    if (c.words[0] == "velocity")
+      throw InputError(c.where() +
+                       ": velocity: a kdem scene reads its velocities from the data file "
+                       "(--to-scene maps scripts whose atoms start as the data file has them)");
     if (c.words[0] != "run") {
       builder.command(c);
       print_notices(builder, output);
@@ -160,9 +188,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
     throw InputError("thermo keyword " + k + ": a kdem scene is one run, with no value to read before it");
   };
   Interpreter interpreter(output, handle, thermo);
-  interpreter.set_echo(options.echo, "-echo");
-  interpreter.limit_lines(options.line_limit);
-  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+  apply_options(interpreter, options);
   interpreter.run_file(script);
   if (scene.empty()) throw InputError(script.string() + ": the script has no run");
   return scene;

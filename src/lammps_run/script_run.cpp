@@ -24,13 +24,15 @@ namespace kdem::lammps {
 
 namespace {
 
-// The thermo column heads LAMMPS prints for the keywords kdem writes.
+// The thermo column heads LAMMPS prints for the keywords kdem writes (c_ID and
+// v_NAME head their columns as written).
 std::string thermo_head(const std::string& keyword) {
   static const std::map<std::string, std::string> heads = {
       {"step", "Step"}, {"elapsed", "Elapsed"}, {"elaplong", "Elaplong"},
       {"dt", "Dt"},     {"time", "Time"},       {"atoms", "Atoms"},
       {"ke", "KinEng"}, {"pe", "PotEng"},       {"etotal", "TotEng"}};
-  return heads.at(keyword);
+  const auto it = heads.find(keyword);
+  return it == heads.end() ? keyword : it->second;
 }
 
 bool integer_keyword(const std::string& k) {
@@ -47,16 +49,22 @@ class ScriptRun {
   void command(const Command& c) {
     if (c.words[0] == "run") return run(c);
     if (c.words[0] == "clear") return clear(c);
+    if (c.words[0] == "write_data") return write_data(c);
     builder_.command(c);
     print_notices();
   }
   double thermo_keyword(const std::string& keyword) const;
-  double thermo_value(const std::string& keyword) const;
   void finish(const std::string& failure);
+  void set_interpreter(const Interpreter& interpreter) { interpreter_ = &interpreter; }
 
  private:
+  double thermo_column(const std::string& column) const;
+  double engine_value(const SceneBuilder::EngineValue& value, bool column) const;
+  double group_sum(const SceneBuilder::EngineValue& value) const;
   void run(const Command& c);
   void clear(const Command& c);
+  void write_data(const Command& c);
+  HostParticles initial_particles(const Command& c);
   void print_notices() { lammps::print_notices(builder_, output_); }
   // The files of the simulation after the k-th clear carry "-k+1" (atoms-2.data,
   // summary-2.json), so that no simulation overwrites another's.
@@ -69,6 +77,7 @@ class ScriptRun {
   fs::path script_;
   ScriptOptions options_;
   ScriptOutput& output_;
+  const Interpreter* interpreter_ = nullptr;  // its variables, for v_NAME columns
   SceneBuilder builder_;
   std::optional<Scene> scene_;
   std::unique_ptr<Engine> engine_;
@@ -81,22 +90,47 @@ class ScriptRun {
   int particles_at_setup_ = 0;
 };
 
+// A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
+// before the first run, nor elapsed and elaplong between runs.
 double ScriptRun::thermo_keyword(const std::string& k) const {
   if (!engine_)
-    throw InputError("thermo keyword " + k + " before the first run (LAMMPS has no value for it yet either)");
-  if (!SceneBuilder::thermo_keywords().count(k))
-    throw InputError("thermo keyword " + k +
-                     " is not one kdem evaluates (step, elapsed, elaplong, dt, time, "
-                     "atoms, ke, pe, etotal)");
+    throw InputError((SceneBuilder::thermo_keywords().count(k) ? "thermo keyword " : "") + k +
+                     " before the first run (kdem has no engine to read it from yet)");
   if (k == "elapsed" || k == "elaplong")
     throw InputError("thermo keyword " + k + " cannot be used between runs (nor can it in LAMMPS)");
-  return thermo_value(k);
+  return engine_value(builder_.engine_value(k), false);
 }
 
-// A thermo keyword's value now (thermo output during a run, formulas between).
-double ScriptRun::thermo_value(const std::string& k) const {
+// A thermo column's value now: v_NAME, or an engine value.
+double ScriptRun::thermo_column(const std::string& column) const {
+  if (column.rfind("v_", 0) != 0) return engine_value(builder_.engine_value(column), true);
+  const auto& variables = interpreter_->variables();
+  return evaluate_formula(variables.at(column.substr(2)).values.at(0), variables,
+                          [this](const std::string& k) { return thermo_keyword(k); });
+}
+
+// An engine value now. LAMMPS' thermo ke is its temperature times dof/2, so the
+// translational 1/2 m v^2 when the dof 3N - 3 is positive, else 0; it and a
+// compute's energy (extensive) are per atom in a thermo column with norm yes
+// (the lj default), and ke is in a formula too; a compute in a formula is the sum.
+double ScriptRun::engine_value(const SceneBuilder::EngineValue& value, bool column) const {
+  using Kind = SceneBuilder::EngineValue::Kind;
   const std::int64_t step = engine_->current_step();
   const int atoms = engine_->total_particles();
+  const std::string& k = value.text;
+  const double per_atom = builder_.thermo().norm && atoms > 0 ? 1.0 / atoms : 1.0;
+  const std::vector<int> types(value.types.begin(), value.types.end());
+  switch (value.kind) {
+    case Kind::Translational:
+      return engine_->energy(0, true, false, types) * (column ? per_atom : 1.0);
+    case Kind::Rotational:
+      return engine_->energy(0, false, true, types) * (column ? per_atom : 1.0);
+    case Kind::Count:
+    case Kind::Mass:
+      return group_sum(value);
+    case Kind::Keyword:
+      break;
+  }
   if (k == "step") return static_cast<double>(step);
   // elaplong counts from the run's start step too: LAMMPS' beginstep, which only
   // run's start keyword (not read by kdem) moves away from the first step.
@@ -105,20 +139,27 @@ double ScriptRun::thermo_value(const std::string& k) const {
   if (k == "time") return static_cast<double>(step) * scene_->run.dt;
   if (k == "atoms") return atoms;
   if (k == "pe") return 0.0;  // gran/hertz/history and wall/gran tally no energy
-  // ke (and etotal = ke + pe): LAMMPS' thermo ke is its temperature times dof/2,
-  // so the translational 1/2 m v^2 when the dof 3N - 3 is positive, else 0; per
-  // atom with norm yes (the lj default).
-  double ke = 0.0;
-  if (3 * atoms - 3 > 0) {
-    const HostParticles p = engine_->snapshot(0);
-    for (std::size_t i = 0; i < p.size(); ++i)
-      ke += 0.5 * p.mass[i] * (p.v[i][0] * p.v[i][0] + p.v[i][1] * p.v[i][1] + p.v[i][2] * p.v[i][2]);
+  // ke and etotal = ke + pe.
+  const double ke = 3 * atoms - 3 > 0 ? engine_->energy(0, true, false, {}) : 0.0;
+  return ke * per_atom;
+}
+
+// count() or mass() of a group (and region): from the atoms on the host, read
+// only when a formula or column asks.
+double ScriptRun::group_sum(const SceneBuilder::EngineValue& value) const {
+  const HostParticles p = engine_->snapshot(0);
+  double sum = 0.0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (!value.types.empty() && !value.types.count(p.type[i])) continue;
+    if (value.region && !block_match(*value.region, p.x[i])) continue;
+    sum += value.kind == SceneBuilder::EngineValue::Kind::Count ? 1.0 : p.mass[i];
   }
-  return builder_.thermo().norm && atoms > 0 ? ke / atoms : ke;
+  return sum;
 }
 
 void ScriptRun::run(const Command& c) {
   const long steps = run_steps(c, engine_ ? engine_->current_step() : 0);
+  builder_.check_thermo_columns(c, interpreter_->variables());
   if (!engine_)
     start(c);
   else
@@ -142,15 +183,33 @@ void ScriptRun::run(const Command& c) {
   engine_->check();
 }
 
-// The first run: the scene the commands set up, the engine, the dump.
-void ScriptRun::start(const Command& c) {
+// The atoms as the commands so far left them: the scene they set up (its data
+// file, or the atoms they made, written), then the velocity commands.
+HostParticles ScriptRun::initial_particles(const Command& c) {
   try {
     if (builder_.creates_atoms()) write_atoms(builder_, options_.out_dir);
     scene_ = load_scene_text(builder_.scene_toml(1, options_.out_dir), script_.string(), {});
   } catch (const InputError& e) {
-    throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
+    throw InputError(c.where() + ": " + c.words[0] + (c.words.size() > 1 ? " " + c.words[1] : "") + ": " +
+                     e.what());
   }
-  const HostParticles particles = read_lammps_data(scene_->particles.data);
+  HostParticles particles = read_lammps_data(scene_->particles.data);
+  apply_velocities(builder_.velocity_changes(), particles);
+  return particles;
+}
+
+// write_data FILE: the atoms now (after a run, the engine's), as LAMMPS' data
+// file of atom_style sphere: rows sorted by id, round-trip decimals.
+void ScriptRun::write_data(const Command& c) {
+  check_write_data(c);
+  const HostParticles particles = engine_ ? engine_->snapshot(0) : initial_particles(c);
+  if (!engine_) scene_.reset();  // the first run reads the scene again, as it then stands
+  write_lammps_data(output_.resolve(c.words[1]).string(), particles);
+}
+
+// The first run: the scene the commands set up, the engine, the dump.
+void ScriptRun::start(const Command& c) {
+  const HostParticles particles = initial_particles(c);
   apply_timestep_policy(*scene_, scene_timestep(*scene_, particles));
   engine_ = std::make_unique<Engine>(engine_options(*scene_), particles, scene_->particles.frozen_types);
   try {
@@ -186,6 +245,7 @@ void ScriptRun::apply_changes() {
   engine_->set_walls(0, walls);
   const auto& outlet = builder_.outlet_below_y();
   engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+  if (!builder_.has_dump()) dump_.close();  // undump
   engine_->setup_next_run();
 }
 
@@ -205,7 +265,7 @@ void ScriptRun::write_thermo_line() {
   std::string line;
   char field[64];
   for (const std::string& k : thermo.columns) {
-    const double v = thermo_value(k);
+    const double v = thermo_column(k);
     if (integer_keyword(k))
       std::snprintf(field, sizeof field, "%8lld ", static_cast<long long>(v));
     else
@@ -213,6 +273,7 @@ void ScriptRun::write_thermo_line() {
     line += field;
   }
   output_.line(line);
+  if (thermo.flush) output_.screen().flush();
 }
 
 void ScriptRun::finish(const std::string& failure) {
@@ -274,9 +335,8 @@ void run_script(const fs::path& script, const ScriptOptions& options, std::ostre
   Interpreter interpreter(
       output, [&](const Command& c) { run.command(c); },
       [&](const std::string& k) { return run.thermo_keyword(k); });
-  interpreter.set_echo(options.echo, "-echo");
-  interpreter.limit_lines(options.line_limit);
-  for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+  run.set_interpreter(interpreter);
+  apply_options(interpreter, options);
   try {
     interpreter.run_file(script);
   } catch (const SimulationError& e) {

@@ -44,45 +44,58 @@ double deterministic_sum(const ExecSpace& space, const char* label, int n, const
   return total;
 }
 
-// Kinetic energy (translational + rotational) of the mobile particles in rows
-// [begin, end) whose ids lie in [id_offset, id_offset + slots). Settling stops on
-// this value, so it must depend neither on the thread count nor on the particles'
-// memory order (which follows list rebuilds, and so differs after a resume): the
-// energies are placed at their ids in `by_id` and summed in id order, in fixed
-// blocks, so a replica's sum repeats its single run's exactly. Very sparse ids
-// (slots > 16 capacity + 2^20) are summed in memory order instead (still
-// independent of the thread count).
+// What an energy sum covers. The settle test sums both parts of the mobile
+// particles; LAMMPS' computes (ke, erotate/sphere) one part of a group's atoms,
+// frozen ones included.
+template <class MemorySpace>
+struct EnergyParts {
+  bool translational = true, rotational = true, frozen = false;
+  Kokkos::View<const std::uint8_t*, MemorySpace> in_group;  // by type, 1 if summed; empty: every type
+};
+
+// The energy of particle i that `parts` covers (0 if it covers none of i).
+template <class MemorySpace>
+struct ParticleEnergy {
+  ParticleViews<MemorySpace> p;
+  EnergyParts<MemorySpace> parts;
+  KOKKOS_INLINE_FUNCTION double operator()(int i) const {
+    if ((p.flags(i) & kFrozen) && !parts.frozen) return 0.0;
+    const int ngroup = static_cast<int>(parts.in_group.extent(0));
+    if (ngroup > 0 && (p.type(i) < 0 || p.type(i) >= ngroup || !parts.in_group(p.type(i)))) return 0.0;
+    const double m = p.mass(i), inertia = 0.4 * m * p.radius(i) * p.radius(i);
+    double e = 0.0;
+    for (int c = 0; c < 3; ++c) {
+      const double t = parts.translational ? m * p.v(i, c) * p.v(i, c) : 0.0;
+      const double r = parts.rotational ? inertia * p.omega(i, c) * p.omega(i, c) : 0.0;
+      e += t + r;
+    }
+    return 0.5 * e;
+  }
+};
+
+// The energy `parts` covers of the particles in rows [begin, end) whose ids lie
+// in [id_offset, id_offset + slots). Settling stops on this value, so it must
+// depend neither on the thread count nor on the particles' memory order (which
+// follows list rebuilds, and so differs after a resume): the energies are placed
+// at their ids in `by_id` and summed in id order, in fixed blocks, so a replica's
+// sum repeats its single run's exactly. Very sparse ids (slots > 16 capacity +
+// 2^20) are summed in memory order instead (still independent of the thread
+// count).
 template <class ExecSpace, class MemorySpace>
 double kinetic_energy_sum(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
                           int id_offset, int slots, int capacity, Kokkos::View<double*, MemorySpace> by_id,
-                          Kokkos::View<double*, MemorySpace>& sum_blocks) {
-  auto v = p.v, w = p.omega;
-  auto mass = p.mass, radius = p.radius;
-  auto flags = p.flags;
-  auto id = p.id;
-  if (static_cast<long>(slots) > 16L * capacity + (1L << 20)) {
+                          Kokkos::View<double*, MemorySpace>& sum_blocks,
+                          const EnergyParts<MemorySpace>& parts = {}) {
+  const ParticleEnergy<MemorySpace> energy{p, parts};
+  if (static_cast<long>(slots) > 16L * capacity + (1L << 20))
     return deterministic_sum<ExecSpace>(
-        space, "kdem::kinetic_energy", end - begin,
-        KOKKOS_LAMBDA(const int k) {
-          const int i = begin + k;
-          if (flags(i) & kFrozen) return 0.0;
-          const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
-          double e = 0.0;
-          for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-          return 0.5 * e;
-        },
+        space, "kdem::kinetic_energy", end - begin, KOKKOS_LAMBDA(const int k) { return energy(begin + k); },
         sum_blocks);
-  }
+  auto id = p.id;
   Kokkos::deep_copy(space, Kokkos::subview(by_id, Kokkos::make_pair(id_offset, id_offset + slots)), 0.0);
   Kokkos::parallel_for(
       "kdem::kinetic_energy_by_id", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
-      KOKKOS_LAMBDA(const int i) {
-        if (flags(i) & kFrozen) return;
-        const double m = mass(i), inertia = 0.4 * m * radius(i) * radius(i);
-        double e = 0.0;
-        for (int c = 0; c < 3; ++c) e += m * v(i, c) * v(i, c) + inertia * w(i, c) * w(i, c);
-        by_id(id(i)) = 0.5 * e;
-      });
+      KOKKOS_LAMBDA(const int i) { by_id(id(i)) = energy(i); });
   return deterministic_sum<ExecSpace>(
       space, "kdem::kinetic_energy", slots, KOKKOS_LAMBDA(const int k) { return by_id(id_offset + k); },
       sum_blocks);
