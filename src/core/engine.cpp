@@ -622,16 +622,17 @@ double Engine::kinetic_energy(int r) const {
 
 double Engine::energy(int r, bool translational, bool rotational, const std::vector<int>& types) const {
   const Replica& rep = reps_.at(r);
-  // The group's mask is made again only when the types change (a thermo column
-  // reads the same compute at every line).
-  if (types != impl_->energy_group_types) {
+  // One mask per group, made the first time it is asked for: thermo lines read
+  // the same computes at every line, and allocate nothing after the first.
+  auto found = impl_->energy_groups.find(types);
+  if (found == impl_->energy_groups.end()) {
     const int size = types.empty() ? 0 : *std::max_element(types.begin(), types.end()) + 1;
     Kokkos::View<std::uint8_t*, Kokkos::HostSpace> mask("kdem::energy_group", size);
     for (int t : types)
       if (t >= 0) mask(t) = 1;
-    impl_->energy_group = Kokkos::View<std::uint8_t*, MemSpace>("kdem::energy_group", size);
-    Kokkos::deep_copy(impl_->energy_group, mask);
-    impl_->energy_group_types = types;
+    Kokkos::View<std::uint8_t*, MemSpace> group("kdem::energy_group", size);
+    Kokkos::deep_copy(group, mask);
+    found = impl_->energy_groups.emplace(types, group).first;
   }
   if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
@@ -639,7 +640,7 @@ double Engine::energy(int r, bool translational, bool rotational, const std::vec
   parts.translational = translational;
   parts.rotational = rotational;
   parts.frozen = true;
-  parts.in_group = impl_->energy_group;
+  parts.in_group = found->second;
   return kernels::kinetic_energy_sum<ExecSpace>(impl_->space, impl_->p, rep.begin, rep.end,
                                                 static_cast<int>(rep.id_offset), rep.id_slots,
                                                 rep.initial_count, impl_->ke_by_id, impl_->sum_blocks, parts);

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <Kokkos_Core.hpp>
+#include <map>
+#include <vector>
 
 #include "core/kernels/history.hpp"
 #include "core/kernels/neighbors.hpp"
@@ -23,9 +25,8 @@ struct Engine::Impl {
   Kokkos::View<double, MemSpace> wall_overlap{"kdem::wall_overlap"};
   Kokkos::View<double*, MemSpace> sum_blocks;
   Kokkos::View<double*, MemSpace> ke_by_id;  // scratch: per-id energies
-  // Engine::energy's group (by type, 1 if summed) and the types it was made for.
-  Kokkos::View<std::uint8_t*, MemSpace> energy_group;
-  std::vector<int> energy_group_types;
+  // Engine::energy's groups: per type list, 1 at each type summed (empty: all).
+  std::map<std::vector<int>, Kokkos::View<std::uint8_t*, MemSpace>> energy_groups;
   // Per particle (current order): bit w set while wall w can touch it before the
   // next list build (kernels::mark_wall_reach).
   Kokkos::View<std::uint8_t*, MemSpace> wall_reach;
