@@ -118,6 +118,8 @@ struct CommandLine {
   std::string lammps_script, lammps_out = "lammps-out", lammps_log, lammps_echo = "log";
   std::vector<std::vector<std::string>> lammps_vars;
   bool lammps_to_scene = false;
+  std::string lammps_resume;
+  std::int64_t lammps_checkpoint_every = 0, lammps_progress_every = 10000;
   std::vector<std::string> overrides, accuracy_overrides, study_overrides;
   bool study_plan = false, study_analyse = false;
 };
@@ -130,7 +132,17 @@ void add_subcommands(CLI::App& app, CommandLine& cl) {
   cl.run->add_option("--resume", cl.resume_dir, "continue the run whose checkpoint is in this output folder");
   cl.lammps =
       app.add_subcommand("lammps", "run a LAMMPS granular input script on kdem's engine (docs/lammps.md)");
-  cl.lammps->add_option("script", cl.lammps_script, "the input script")->required();
+  cl.lammps->add_option("script", cl.lammps_script, "the input script (none with --resume)");
+  cl.lammps->add_option(
+      "--checkpoint-every", cl.lammps_checkpoint_every,
+      "steps between checkpoints (OUT/checkpoint.h5; default 0: only when SIGINT or SIGTERM "
+      "stops the run)");
+  cl.lammps->add_option(
+      "--progress-every", cl.lammps_progress_every,
+      "steps between progress lines on stderr when it is no terminal (default 10000; 0: none)");
+  cl.lammps->add_option(
+      "--resume", cl.lammps_resume,
+      "continue the script whose checkpoint is in this output folder, with its command line");
   cl.lammps
       ->add_option("--var", cl.lammps_vars, "NAME VALUE ...: an index variable, as lmp's -var (also -var)")
       ->expected(2, 1000);
@@ -202,7 +214,22 @@ int run_scene_command(const CommandLine& cl) {
 // `kdem lammps`: the script run on kdem's engine, or with --to-scene the one
 // scene it maps to, printed (docs/lammps.md).
 int run_lammps_command(const CommandLine& cl) {
+  if (!cl.lammps_resume.empty()) {
+    if (!cl.lammps_script.empty() || cl.lammps_to_scene || !cl.lammps_vars.empty() || !cl.lammps_log.empty())
+      throw kdem::InputError(
+          "kdem lammps --resume OUT takes no script, --to-scene, -var or -log: the checkpoint holds the "
+          "command "
+          "line the script ran with");
+    kdem::lammps::resume_script(cl.lammps_resume, std::cout);
+    return 0;
+  }
+  if (cl.lammps_script.empty())
+    throw kdem::InputError("kdem lammps needs a script (kdem lammps IN), or --resume OUT");
+  if (cl.lammps_checkpoint_every < 0 || cl.lammps_progress_every < 0)
+    throw kdem::InputError("--checkpoint-every and --progress-every take a step count >= 0");
   kdem::lammps::ScriptOptions options;
+  options.checkpoint_every = cl.lammps_checkpoint_every;
+  options.progress_every = cl.lammps_progress_every;
   options.out_dir = std::filesystem::absolute(cl.lammps_out).string();
   // lmp's -log names a file from where it runs, as --out does.
   options.log_file = cl.lammps_log.empty() || cl.lammps_log == "none"

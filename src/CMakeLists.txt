@@ -61,7 +61,7 @@ function(kdem_module name kind)
 endfunction()
 
 kdem_module(kdem_io HOST
-  SOURCES io/io.cpp io/h5.cpp io/durable.cpp io/memory.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp
+  SOURCES io/io.cpp io/h5.cpp io/durable.cpp io/memory.cpp io/snapshot.cpp io/progress.cpp io/scripts.cpp io/stop_signal.cpp
   DEPS ${HDF5_C_LIBRARIES} PRIVATE_DEPS ZLIB::ZLIB)
 # The job (MPI ranks or one process), work dealing, file locks and shards:
 # host code; MPI stays private to it (include/kdem/cluster.hpp has no MPI).
@@ -98,7 +98,7 @@ if(KDEM_FUZZ)
   return()
 endif()
 
-set(KDEM_CORE_SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp)
+set(KDEM_CORE_SOURCES core/engine.cpp core/engine_state.cpp core/engine_checks.cpp core/run.cpp core/state_file.cpp)
 set_property(GLOBAL PROPERTY KDEM_CORE_SOURCES ${KDEM_CORE_SOURCES})
 kdem_module(kdem_core DEVICE
   SOURCES ${KDEM_CORE_SOURCES}
@@ -123,7 +123,7 @@ kdem_module(kdem_study DEVICE
   DEPS kdem_hopper kdem_study_spec kdem_cluster PRIVATE_DEPS nlohmann_json::nlohmann_json)
 # `kdem lammps`: a script's runs on the engine (the host module lammps reads it).
 kdem_module(kdem_lammps_run DEVICE
-  SOURCES lammps_run/script_run.cpp
+  SOURCES lammps_run/script_run.cpp lammps_run/script_checkpoint.cpp
   DEPS kdem_lammps kdem_core PRIVATE_DEPS nlohmann_json::nlohmann_json)
 kdem_module(kdem_accuracy DEVICE
   SOURCES accuracy/accuracy.cpp
@@ -135,7 +135,7 @@ kdem_module(kdem_accuracy DEVICE
 # include path, so one that pulls Kokkos in fails too.
 set(KDEM_DEVICE_HEADERS include/kdem/compat.hpp include/kdem/engine.hpp include/kdem/exec_space.hpp
     include/kdem/particles.hpp include/kdem/run.hpp src/core/run_summary.hpp src/hopper/kernels.hpp
-    src/hopper/detail.hpp src/core/engine_impl.hpp)
+    src/hopper/detail.hpp src/core/engine_impl.hpp src/core/state_file.hpp src/lammps_run/script_checkpoint.hpp)
 file(GLOB KDEM_HEADERS CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/include/kdem/*.hpp ${PROJECT_SOURCE_DIR}/src/*/*.hpp
      ${PROJECT_SOURCE_DIR}/src/*/kernels/*.hpp)
 set(KDEM_HOST_HEADER_TUS "")

@@ -212,7 +212,9 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
     // a last-bit change of the sphere masses, so gamma's sign there is not a
     // law this scene can show (the seed-size study shows gamma's fall with
     // mu_W, docs/study.md).
-    if (k == 1) EXPECT_GT(gamma, 0.5) << "W must grow with the opening: " << csv[k];
+    if (k == 1) {
+      EXPECT_GT(gamma, 0.5) << "W must grow with the opening: " << csv[k];
+    }
     EXPECT_GE(err, 0.0);
     EXPECT_EQ(cells[3], "3");
     EXPECT_EQ(cells[4], "1");

@@ -35,4 +35,12 @@ class Interrupted : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// SIGINT and SIGTERM set a flag instead of ending the process, from the first
+// call on, for the rest of it: a signal that lands between two runs (a study's
+// replicas, a script's runs) stays set, so the next run stops at once and says
+// so, not a default handler that ends the process without a word.
+void install_stop_signals();
+// The signal that asked to stop (0: none yet).
+int stop_signal();
+
 }  // namespace kdem

@@ -38,7 +38,12 @@ class DumpWriter {
   DumpWriter& operator=(const DumpWriter&) = delete;
   ~DumpWriter();
   void open(const std::string& path);
+  // A resumed run's dump: the file cut back to `length` bytes (the frames a
+  // checkpoint saw), the next frame appended after them.
+  void open_at(const std::string& path, std::int64_t length);
   bool is_open() const { return file_ != nullptr; }
+  const std::string& path() const { return path_; }
+  std::int64_t length() const;  // the bytes written so far (frames are flushed whole)
   void write_frame(std::int64_t step, const HostParticles& p);
   void close();
 

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -68,11 +69,31 @@ class ScriptOutput {
   bool dry() const { return dry_; }
   std::ostream& screen() { return *screen_; }
 
+  // A resumed script's commands before its checkpoint (replaying): nothing goes
+  // to the screen or to a file, but the log's name is kept for resume().
+  void set_replaying(bool replaying) { replaying_ = replaying; }
+  // Every file written so far (logs, print files) and its length now, the log
+  // flushed first: what a checkpoint records.
+  std::map<std::string, std::int64_t> file_lengths();
+  // Where a replay reaches its checkpoint: each file cut back to its length then
+  // (a shorter one was emptied again since, as the script will again), the log
+  // open again to append; a file under the output folder that `present` (the
+  // files there at the checkpoint) lacks was made after it, so the first line
+  // the script adds to it starts it afresh.
+  void resume(const std::map<std::string, std::int64_t>& lengths, const std::vector<std::string>& present);
+
  private:
+  bool fresh_since_checkpoint(const std::filesystem::path& path);
+
   std::ostream* screen_;
   std::filesystem::path files_dir_;
   bool dry_;
+  bool replaying_ = false;
   std::ofstream log_;
+  std::string log_path_;             // the open log's (empty: none)
+  std::set<std::string> written_;    // every file a line went to
+  std::set<std::string> present_;    // resume(): the files there at the checkpoint
+  std::set<std::string> restarted_;  // and those started afresh since
 };
 
 // LAMMPS' input loop over one script and the files it includes.

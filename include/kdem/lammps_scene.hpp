@@ -176,6 +176,8 @@ struct ScriptOptions {
   std::string log_file;
   std::string echo = "log";
   long line_limit = -1;
+  std::int64_t checkpoint_every = 0;    // steps between checkpoints (0: only when a signal stops the run)
+  std::int64_t progress_every = 10000;  // steps between progress lines when stderr is no terminal (0: none)
 };
 
 // The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms_file(), the

@@ -6,7 +6,6 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <csignal>
 #include <cstdio>
 #include <filesystem>
 #include <functional>
@@ -15,6 +14,7 @@
 
 #include "core/run_summary.hpp"
 #include "hopper/detail.hpp"
+#include "kdem/errors.hpp"
 #include "kdem/memory.hpp"
 #include "kdem/progress.hpp"
 #include "kdem/snapshot.hpp"
@@ -26,9 +26,6 @@ namespace kdem {
 using namespace hopper_detail;
 
 namespace {
-
-volatile std::sig_atomic_t g_stop_signal = 0;
-void on_stop_signal(int sig) { g_stop_signal = sig; }
 
 // Mobile spheres resting in or just above the opening (|x - xc| < a/2,
 // -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped, these
@@ -104,22 +101,6 @@ kernels::StressProbe make_stress_probe(const HopperConfig& h) {
   p.area = h.width * h.depth;
   return p;
 }
-
-// The SIGINT/SIGTERM handlers that set g_stop_signal, installed by the first
-// run of the process and kept for the rest of it: a signal that lands between
-// two runs (a study's replicas, kdem accuracy's ladder) stays set, so the next
-// run stops at once and the caller sees it (stop_requested), not a default
-// handler that ends the process without a word.
-struct StopSignals {
-  StopSignals() {
-    static const bool installed = [] {
-      std::signal(SIGINT, on_stop_signal);
-      std::signal(SIGTERM, on_stop_signal);
-      return true;
-    }();
-    (void)installed;
-  }
-};
 
 // One hopper's protocol on one replica of an engine: fill, settle -> drain ->
 // done with its own thresholds, walls and outlet, its measurements on its own
@@ -572,7 +553,7 @@ class HopperReplica {
 
 }  // namespace
 
-bool stop_requested() { return g_stop_signal != 0; }
+bool stop_requested() { return stop_signal() != 0; }
 
 // Before any sphere is made: the fills' estimated memory against the host's.
 static void check_fill_memory(const std::vector<Scene>& scenes) {
@@ -617,7 +598,7 @@ int run_hopper(const Scene& scene_in, bool resume) {
   if (hp.phase == Phase::Drain) progress.set_phase("drain");
   rep.attach(*engine, 0, &progress);
   if (!resume && !scene.hopper->pile.empty()) rep.start_pile_drain();
-  const StopSignals signals;
+  install_stop_signals();
   const std::int64_t checkpoint_every = scene.output.checkpoint_every;
   const auto start = std::chrono::steady_clock::now();
   while (!rep.done()) {
@@ -653,13 +634,13 @@ int run_hopper(const Scene& scene_in, bool resume) {
       progress.update(step, step * dt, engine->total_particles() - static_cast<int>(hp.base_count),
                       step % scene.run.thermo_every == 0 ? engine->kinetic_energy(0) : 0.0, eta);
     }
-    if (g_stop_signal != 0) {
+    if (stop_signal() != 0) {
       progress.finish();
       rep.checkpoint();
       std::fprintf(stderr,
                    "kdem: stopped by signal %d at step %lld; checkpoint written. Continue with: kdem run "
                    "--resume %s\n",
-                   static_cast<int>(g_stop_signal), static_cast<long long>(step), out.c_str());
+                   stop_signal(), static_cast<long long>(step), out.c_str());
       return 130;
     }
     if (checkpoint_every > 0 && step % checkpoint_every == 0 && !rep.done()) rep.checkpoint();
@@ -791,7 +772,7 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
   std::vector<std::unique_ptr<HopperReplica>> reps;
   const std::unique_ptr<Engine> batch_engine = start_batch(scenes, info, reps);
   Engine& engine = *batch_engine;
-  const StopSignals signals;
+  install_stop_signals();
   const auto start = std::chrono::steady_clock::now();
   double particle_steps = 0;
   std::size_t left = reps.size();
@@ -826,12 +807,12 @@ int run_hopper_batch(const std::vector<Scene>& scenes, BatchStats* stats,
         if (finished) finished(r);
       }
     }
-    if (g_stop_signal != 0 && left > 0) {
+    if (stop_signal() != 0 && left > 0) {
       // No per-replica checkpoints in a batch: the unfinished replicas have
       // written nothing but initial.data and start again from scratch.
       std::fprintf(stderr, "kdem: batch stopped by signal %d at step %lld; %zu of %zu replicas finished\n",
-                   static_cast<int>(g_stop_signal), static_cast<long long>(engine.current_step()),
-                   reps.size() - left, reps.size());
+                   stop_signal(), static_cast<long long>(engine.current_step()), reps.size() - left,
+                   reps.size());
       return 130;
     }
   }

@@ -290,6 +290,23 @@ void DumpWriter::open(const std::string& path) {
   path_ = path;
 }
 
+void DumpWriter::open_at(const std::string& path, std::int64_t length) {
+  close();
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec || static_cast<std::int64_t>(size) < length)
+    throw OutputError(path + ": the dump is shorter than at the checkpoint (" + std::to_string(length) +
+                      " bytes" + (ec ? "; " + ec.message() : "") +
+                      "): it was changed since, so it cannot go on");
+  std::filesystem::resize_file(path, static_cast<std::uintmax_t>(length), ec);
+  if (ec) throw OutputError(path + ": cannot cut the dump back to its checkpoint: " + ec.message());
+  file_ = std::fopen(path.c_str(), "a");
+  if (!file_) throw_output_error(path, "opening the dump file to append", errno);
+  path_ = path;
+}
+
+std::int64_t DumpWriter::length() const { return file_ ? static_cast<std::int64_t>(std::ftell(file_)) : 0; }
+
 void DumpWriter::close() {
   if (file_) std::fclose(file_);
   file_ = nullptr;

@@ -23,20 +23,31 @@ static void make_parent(const std::filesystem::path& file, const std::string& wh
   if (ec) throw InputError(what + " " + file.string() + ": cannot make its folder: " + ec.message());
 }
 
+// The file's name as a checkpoint records it.
+static std::string key(const std::filesystem::path& path) {
+  return std::filesystem::absolute(path).lexically_normal().string();
+}
+
 void ScriptOutput::open_log(const std::string& file, bool append) {
   close_log();
   if (dry_) return;
   const std::filesystem::path path = resolve(file);
+  log_path_ = key(path);
+  written_.insert(log_path_);
+  if (replaying_) return;
   make_parent(path, "log");
-  log_.open(path, append ? std::ios::app : std::ios::trunc);
+  const bool fresh = append && fresh_since_checkpoint(path);
+  log_.open(path, append && !fresh ? std::ios::app : std::ios::trunc);
   if (!log_) throw InputError("log " + path.string() + ": cannot open the file for writing");
 }
 
 void ScriptOutput::close_log() {
   if (log_.is_open()) log_.close();
+  log_path_.clear();
 }
 
 void ScriptOutput::line(const std::string& text, bool to_screen, bool to_log) {
+  if (replaying_) return;
   if (to_screen) *screen_ << text << "\n";
   // A log is read while the run goes on (tail -f), as LAMMPS flushes its own.
   if (to_log && log_.is_open()) log_ << text << std::endl;
@@ -45,10 +56,51 @@ void ScriptOutput::line(const std::string& text, bool to_screen, bool to_log) {
 void ScriptOutput::write_file_line(const std::string& file, const std::string& text, bool append) {
   if (dry_) return;
   const std::filesystem::path path = resolve(file);
+  written_.insert(key(path));
+  if (replaying_) return;
   make_parent(path, "print");
-  std::ofstream out(path, append ? std::ios::app : std::ios::trunc);
+  const bool fresh = append && fresh_since_checkpoint(path);
+  std::ofstream out(path, append && !fresh ? std::ios::app : std::ios::trunc);
   out << text << "\n";
   if (!out) throw InputError("print: cannot write " + path.string());
+}
+
+std::map<std::string, std::int64_t> ScriptOutput::file_lengths() {
+  if (log_.is_open()) log_.flush();
+  std::map<std::string, std::int64_t> lengths;
+  for (const std::string& file : written_) {
+    std::error_code ec;
+    const auto size = std::filesystem::file_size(file, ec);
+    if (!ec) lengths[file] = static_cast<std::int64_t>(size);
+  }
+  return lengths;
+}
+
+void ScriptOutput::resume(const std::map<std::string, std::int64_t>& lengths,
+                          const std::vector<std::string>& present) {
+  for (const auto& [file, length] : lengths) {
+    std::error_code ec;
+    const auto size = std::filesystem::file_size(file, ec);
+    if (!ec && static_cast<std::int64_t>(size) > length) std::filesystem::resize_file(file, length, ec);
+    if (ec) throw OutputError(file + ": cannot cut it back to its length at the checkpoint: " + ec.message());
+  }
+  for (const std::string& file : present) present_.insert(key(file));
+  present_.insert("");  // resumed: fresh_since_checkpoint asks from now on
+  replaying_ = false;
+  if (log_path_.empty()) return;
+  log_.open(log_path_, std::ios::app);
+  if (!log_) throw OutputError("log " + log_path_ + ": cannot open the file again to append");
+}
+
+// A file under the output folder that was not there at the checkpoint was made
+// by the run stopped after it: the resumed run makes it again.
+bool ScriptOutput::fresh_since_checkpoint(const std::filesystem::path& path) {
+  if (present_.empty()) return false;  // not a resumed run
+  const std::string file = key(path);
+  const std::string dir = key(files_dir_);
+  if (file.rfind(dir + "/", 0) != 0 || present_.count(file) || restarted_.count(file)) return false;
+  restarted_.insert(file);
+  return true;
 }
 
 }  // namespace kdem::lammps

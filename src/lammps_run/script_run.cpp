@@ -14,9 +14,11 @@
 #include "kdem/io.hpp"
 #include "kdem/lammps_input.hpp"
 #include "kdem/lammps_run.hpp"
+#include "kdem/progress.hpp"
 #include "kdem/run.hpp"
 #include "kdem/scene.hpp"
 #include "kdem/stability.hpp"
+#include "lammps_run/script_checkpoint.hpp"
 
 namespace fs = std::filesystem;
 
@@ -44,7 +46,16 @@ bool integer_keyword(const std::string& k) {
 class ScriptRun {
  public:
   ScriptRun(const fs::path& script, const ScriptOptions& options, ScriptOutput& output)
-      : script_(script), options_(options), output_(output), builder_(script.parent_path()) {}
+      : script_(script),
+        script_crc_(script_crc(script)),
+        options_(options),
+        output_(output),
+        builder_(script.parent_path()) {}
+  // A resumed run: the commands replay up to the checkpoint's run (resume.hpp).
+  void replay(ScriptCheckpoint checkpoint) {
+    resume_ = std::move(checkpoint);
+    replaying_ = true;
+  }
 
   void command(const Command& c) {
     if (c.words[0] == "run") return run(c);
@@ -54,8 +65,13 @@ class ScriptRun {
     print_notices();
   }
   double thermo_keyword(const std::string& keyword) const;
-  void finish(const std::string& failure);
+  // A thermo keyword a formula of the script reads: journalled for a checkpoint,
+  // or while replaying, the value it had.
+  double formula_keyword(const std::string& keyword);
+  // The summary: status "ok", "failed" or "interrupted".
+  void finish(const std::string& status, const std::string& error = {});
   void set_interpreter(const Interpreter& interpreter) { interpreter_ = &interpreter; }
+  bool replaying() const { return replaying_; }
 
  private:
   double thermo_column(const std::string& column) const;
@@ -71,10 +87,16 @@ class ScriptRun {
   std::string simulation_file(const std::string& name) const;
   void start(const Command& c);
   void apply_changes();
+  WallSet current_walls() const;
+  bool replay_run(const Command& c, std::size_t ordinal, long steps);
+  void resume_engine();
+  void step_run(long steps, std::size_t ordinal);
+  void write_checkpoint();
   void write_thermo_line();
   void dump_if_due();
 
   fs::path script_;
+  std::uint32_t script_crc_;  // of its text when it started (a checkpoint's)
   ScriptOptions options_;
   ScriptOutput& output_;
   const Interpreter* interpreter_ = nullptr;  // its variables, for v_NAME columns
@@ -88,6 +110,11 @@ class ScriptRun {
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
+  ScriptJournal journal_;    // what a checkpoint records
+  bool replaying_ = false;   // a resumed run before its checkpoint's run
+  ScriptCheckpoint resume_;  // the checkpoint it resumes from
+  std::size_t thermo_replayed_ = 0;
+  std::int64_t replay_step_ = 0;  // the step the replayed runs reached
 };
 
 // A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
@@ -158,29 +185,147 @@ double ScriptRun::group_sum(const SceneBuilder::EngineValue& value) const {
 }
 
 void ScriptRun::run(const Command& c) {
-  const long steps = run_steps(c, engine_ ? engine_->current_step() : 0);
+  const std::int64_t now = replaying_ ? replay_step_ : engine_ ? engine_->current_step() : 0;
+  const long steps = run_steps(c, now);
   builder_.check_thermo_columns(c, interpreter_->variables());
   if (!engine_)
     start(c);
   else
     apply_changes();
-  run_start_ = engine_->current_step();
+  run_start_ = now;
   ++runs_;
-  const SceneBuilder::Thermo& thermo = builder_.thermo();
-  if (thermo.custom) {
-    std::string head;
-    for (const std::string& k : thermo.columns) head += thermo_head(k) + " ";
-    output_.line(head);
+  const std::size_t ordinal = journal_.runs.size();
+  journal_.runs.push_back({c.where(), now, now + steps});
+  if (replaying_) {
+    if (replay_run(c, ordinal, steps)) return;  // a run the checkpoint's run follows
+    resume_engine();
+  } else {
+    const SceneBuilder::Thermo& thermo = builder_.thermo();
+    if (thermo.custom) {
+      std::string head;
+      for (const std::string& k : thermo.columns) head += thermo_head(k) + " ";
+      output_.line(head);
+    }
+    dump_if_due();
+    write_thermo_line();
   }
-  dump_if_due();
-  write_thermo_line();
-  for (long s = 0; s < steps; ++s) {
+  step_run(steps, ordinal);
+}
+
+// The run's steps from where the engine stands (a resumed run's checkpoint).
+void ScriptRun::step_run(long steps, std::size_t ordinal) {
+  const SceneBuilder::Thermo& thermo = builder_.thermo();
+  const long first = static_cast<long>(engine_->current_step() - run_start_);
+  // A run shorter than the progress interval ends before its first line would.
+  std::optional<Progress> progress;
+  if (options_.progress_every > 0 && steps >= options_.progress_every) {
+    progress.emplace("run " + std::to_string(ordinal + 1), steps, options_.progress_every);
+    progress->begin_at(first);
+  }
+  for (long s = first; s < steps; ++s) {
     engine_->step();
     dump_if_due();
     const std::int64_t now = engine_->current_step();
     if ((thermo.every > 0 && now % thermo.every == 0) || s + 1 == steps) write_thermo_line();
+    if (progress && progress->wants_update(s + 1))
+      progress->update(s + 1, static_cast<double>(now) * scene_->run.dt, engine_->total_particles(),
+                       engine_->energy(0, true, false, {}));
+    if (stop_signal() != 0) {
+      if (progress) progress->finish();
+      write_checkpoint();
+      throw Interrupted("stopped by signal " + std::to_string(stop_signal()) + " at step " +
+                        std::to_string(now) + " (run " + std::to_string(ordinal + 1) + ", " +
+                        journal_.runs.back().where +
+                        "); checkpoint written. Continue with: kdem lammps --resume " + options_.out_dir);
+    }
+    if (options_.checkpoint_every > 0 && now % options_.checkpoint_every == 0) write_checkpoint();
   }
+  if (progress) progress->finish();
   engine_->check();
+}
+
+// A run while replaying, checked against the checkpoint's journal: true when it
+// is one before the checkpoint's (nothing to step: its last step is the next
+// run's first), false at the checkpoint's own run.
+bool ScriptRun::replay_run(const Command& c, std::size_t ordinal, long steps) {
+  const auto& runs = resume_.journal.runs;
+  const ScriptJournal::RunRecord& now = journal_.runs.back();
+  const ScriptJournal::RunRecord& then = runs.at(ordinal);
+  if (now.where != then.where || now.start != then.start || now.end != then.end)
+    throw InputError(c.where() + ": run " + std::to_string(ordinal + 1) +
+                     " of the script is not the one the " + "checkpoint recorded (" + then.where +
+                     ", steps " + std::to_string(then.start) + " to " + std::to_string(then.end) + "; now " +
+                     std::to_string(now.start) + " to " + std::to_string(now.start + steps) +
+                     "): a file it reads or a -var changed since; run it " +
+                     "again from the start, without --resume");
+  if (ordinal + 1 < runs.size()) {
+    replay_step_ = then.end;
+    return true;
+  }
+  return false;
+}
+
+// The checkpoint's run reached: the engine from its state (with the walls and
+// the outlet the commands have left), the files cut back to the checkpoint,
+// and the output live again.
+void ScriptRun::resume_engine() {
+  if (thermo_replayed_ != resume_.journal.thermo_values.size())
+    throw InputError(journal_.runs.back().where + ": the script read " + std::to_string(thermo_replayed_) +
+                     " thermo values before this run, the checkpoint recorded " +
+                     std::to_string(resume_.journal.thermo_values.size()) +
+                     ": it no longer runs as it did; run it again from the start, without --resume");
+  const EngineState& st = resume_.state;
+  auto engine =
+      std::make_unique<Engine>(engine_options(*scene_), st.particles, scene_->particles.frozen_types);
+  if (runs_ > 1) {  // a later run of the simulation: apply_changes' walls and outlet
+    engine->set_walls(0, current_walls());
+    const auto& outlet = builder_.outlet_below_y();
+    engine->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+  }
+  engine->restore_state(st);
+  engine_ = std::move(engine);
+  last_dump_ = resume_.journal.last_dump;
+  output_.resume(resume_.journal.file_lengths, resume_.journal.files_present);
+  if (!scene_->output.dump.empty() && builder_.has_dump()) {
+    const std::string dump =
+        fs::absolute(fs::path(scene_->output.dir) / scene_->output.dump).lexically_normal();
+    const auto length = resume_.journal.file_lengths.find(dump);
+    dump_.open_at(dump, length == resume_.journal.file_lengths.end() ? 0 : length->second);
+  }
+  replaying_ = false;
+  std::fprintf(stderr, "kdem: resumed at step %lld (run %zu, %s)\n", static_cast<long long>(st.step),
+               journal_.runs.size(), journal_.runs.back().where.c_str());
+}
+
+// OUT/checkpoint.h5: the engine now and the journal a resumed run replays.
+void ScriptRun::write_checkpoint() {
+  ScriptCheckpoint c;
+  c.script = script_;
+  c.folder = fs::current_path();
+  c.script_crc = script_crc_;
+  c.options = options_;
+  c.journal = journal_;
+  c.journal.file_lengths = output_.file_lengths();
+  if (dump_.is_open()) c.journal.file_lengths[fs::absolute(dump_.path()).lexically_normal()] = dump_.length();
+  c.journal.last_dump = last_dump_;
+  c.journal.files_present = files_under(options_.out_dir);
+  c.state = engine_->save_state();
+  write_script_checkpoint(options_.out_dir, c);
+}
+
+double ScriptRun::formula_keyword(const std::string& keyword) {
+  if (replaying_) {
+    const auto& values = resume_.journal.thermo_values;
+    if (thermo_replayed_ >= values.size())
+      throw InputError("the script reads more thermo values before its checkpoint's run than it did (" +
+                       keyword +
+                       "): it no longer runs as it did; run it again from the start, without --resume");
+    journal_.thermo_values.push_back(values[thermo_replayed_]);
+    return values[thermo_replayed_++];
+  }
+  const double v = thermo_keyword(keyword);
+  journal_.thermo_values.push_back(v);
+  return v;
 }
 
 // The atoms as the commands so far left them: the scene they set up (its data
@@ -202,6 +347,7 @@ HostParticles ScriptRun::initial_particles(const Command& c) {
 // file of atom_style sphere: rows sorted by id, round-trip decimals.
 void ScriptRun::write_data(const Command& c) {
   check_write_data(c);
+  if (replaying_) return;  // written before the checkpoint
   const HostParticles particles = engine_ ? engine_->snapshot(0) : initial_particles(c);
   if (!engine_) scene_.reset();  // the first run reads the scene again, as it then stands
   write_lammps_data(output_.resolve(c.words[1]).string(), particles);
@@ -223,7 +369,9 @@ void ScriptRun::start(const Command& c) {
   if (ec)
     throw InputError(c.where() + ": the output folder '" + scene_->output.dir +
                      "' cannot be created: " + ec.message());
-  if (!scene_->output.dump.empty()) dump_.open((fs::path(scene_->output.dir) / scene_->output.dump).string());
+  // A replay opens the dump where it reaches the checkpoint (resume_engine).
+  if (!scene_->output.dump.empty() && !replaying_)
+    dump_.open((fs::path(scene_->output.dir) / scene_->output.dump).string());
   wall_ids_ = builder_.wall_ids();
   walls_ = engine_options(*scene_).walls;
   builder_.begin_runs(c);
@@ -235,6 +383,15 @@ void ScriptRun::start(const Command& c) {
 // LAMMPS' wall history); the outlet as the commands left it; then LAMMPS' run
 // set-up (Engine::setup_next_run).
 void ScriptRun::apply_changes() {
+  engine_->set_walls(0, current_walls());
+  const auto& outlet = builder_.outlet_below_y();
+  engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+  if (!builder_.has_dump()) dump_.close();  // undump
+  engine_->setup_next_run();
+}
+
+// The first run's walls less those unfixed since.
+WallSet ScriptRun::current_walls() const {
   const std::vector<std::string> now = builder_.wall_ids();
   WallSet walls = walls_;
   for (std::size_t w = 0; w < wall_ids_.size(); ++w)
@@ -242,11 +399,7 @@ void ScriptRun::apply_changes() {
       walls.wall[w].has_lo = false;
       walls.wall[w].has_hi = false;
     }
-  engine_->set_walls(0, walls);
-  const auto& outlet = builder_.outlet_below_y();
-  engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
-  if (!builder_.has_dump()) dump_.close();  // undump
-  engine_->setup_next_run();
+  return walls;
 }
 
 // Frames at the multiples of dump every, each step once (LAMMPS writes none twice
@@ -276,9 +429,9 @@ void ScriptRun::write_thermo_line() {
   if (thermo.flush) output_.screen().flush();
 }
 
-void ScriptRun::finish(const std::string& failure) {
+void ScriptRun::finish(const std::string& status, const std::string& error) {
   dump_.close();
-  if (!engine_) return;
+  if (!engine_ || replaying_) return;  // a replayed simulation's summary was written when it ended
   nlohmann::json summary = summary_header(runtime_info(), *scene_, "lammps script");
   summary["script"] = script_.string();
   summary["runs"] = runs_;
@@ -288,8 +441,8 @@ void ScriptRun::finish(const std::string& failure) {
   summary["particles_removed"] = engine_->stats().particles_removed;
   summary["features"] = features_json(*engine_, {"thermo"});
   add_memory_report(summary, *engine_, particles_at_setup_);
-  summary["status"] = failure.empty() ? "ok" : "failed";
-  if (!failure.empty()) summary["error"] = failure;
+  summary["status"] = status;
+  if (!error.empty()) summary["error"] = error;
   write_file_atomic((fs::path(scene_->output.dir) / simulation_file("summary.json")).string(),
                     summary.dump(2) + "\n");
 }
@@ -305,7 +458,7 @@ std::string ScriptRun::simulation_file(const std::string& name) const {
 // summary written) and the commands after it set up a new one.
 void ScriptRun::clear(const Command& c) {
   if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
-  finish("");
+  finish("ok");
   if (engine_) ++simulation_;
   engine_.reset();
   scene_.reset();
@@ -321,9 +474,19 @@ void ScriptRun::clear(const Command& c) {
 
 }  // namespace
 
-void run_script(const fs::path& script, const ScriptOptions& options, std::ostream& screen) {
+namespace {
+
+// The script run from its first line; with a checkpoint, replayed up to it.
+void run_from_start(const fs::path& script, const ScriptOptions& options, std::ostream& screen,
+                    std::optional<ScriptCheckpoint> checkpoint) {
   check_script(script, options);
+  install_stop_signals();
   ScriptOutput output(screen, options.out_dir);
+  ScriptRun run(script, options, output);
+  if (checkpoint) {
+    output.set_replaying(true);
+    run.replay(std::move(*checkpoint));
+  }
   if (options.log_file != "none") {
     output.open_log(options.log_file.empty() ? "log.lammps" : options.log_file, false);
     const RuntimeInfo info = runtime_info();
@@ -331,19 +494,48 @@ void run_script(const fs::path& script, const ScriptOptions& options, std::ostre
                     " thread(s)): kdem lammps " + script.string(),
                 false, true);
   }
-  ScriptRun run(script, options, output);
   Interpreter interpreter(
       output, [&](const Command& c) { run.command(c); },
-      [&](const std::string& k) { return run.thermo_keyword(k); });
+      [&](const std::string& k) { return run.formula_keyword(k); });
   run.set_interpreter(interpreter);
   apply_options(interpreter, options);
   try {
     interpreter.run_file(script);
   } catch (const SimulationError& e) {
-    run.finish(e.what());
+    run.finish("failed", e.what());
+    throw;
+  } catch (const Interrupted& e) {
+    run.finish("interrupted", e.what());
     throw;
   }
-  run.finish("");
+  if (run.replaying())
+    throw InputError(script.string() +
+                     ": the script ended before the run its checkpoint was written in: it no "
+                     "longer runs as it did; run it again from the start, without --resume");
+  run.finish("ok");
+}
+
+}  // namespace
+
+void run_script(const fs::path& script, const ScriptOptions& options, std::ostream& screen) {
+  run_from_start(script, options, screen, std::nullopt);
+}
+
+void resume_script(const fs::path& out_dir, std::ostream& screen) {
+  ScriptCheckpoint checkpoint = read_script_checkpoint(out_dir);
+  const std::string folder = checkpoint.options.out_dir;  // where it lies now
+  const fs::path script = checkpoint.script;
+  const ScriptOptions options = checkpoint.options;
+  // The script names its files, and lines name the script, as from the folder it ran in.
+  std::error_code ec;
+  fs::current_path(checkpoint.folder, ec);
+  if (ec)
+    throw InputError(checkpoint.folder.string() +
+                     ": the folder the script ran in, which a resume runs in too: " + ec.message());
+  std::fprintf(stderr, "kdem: resuming %s (in %s) from %s at step %lld\n", script.c_str(),
+               checkpoint.folder.c_str(), (fs::path(folder) / "checkpoint.h5").c_str(),
+               static_cast<long long>(checkpoint.state.step));
+  run_from_start(script, options, screen, std::move(checkpoint));
 }
 
 }  // namespace kdem::lammps
