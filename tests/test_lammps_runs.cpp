@@ -587,6 +587,120 @@ write_data end.data nocoeff
   EXPECT_FALSE(fs::exists(dir / "bad-out")) << "the refused script ran";
 }
 
+// Groups of regions, and atoms made after a group: a LAMMPS group holds the
+// atoms there when it is made. A floor row (type 1) is grouped by a region and
+// frozen, a row of type 2 is grouped by type; two spheres made after that join
+// neither; a region over the left half then splits type 2 (and takes the late
+// type-1 sphere), and set, velocity and computes act on each group as lmp's do.
+// The dumps print LAMMPS' types, and every row, print and data file is lmp's.
+TEST(LammpsRuns, GroupsOfRegionsHoldTheAtomsThereWhenMadeAsInLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.groups", kTwoTypeBox + R"LMP(variable k loop 8
+label rows
+create_atoms 1 single $(0.5+(v_k-1)*1.0) 0.5 0.6 units box
+create_atoms 2 single $(0.5+(v_k-1)*1.05) 1.55 0.6 units box
+next k
+jump SELF rows
+region bottom block INF INF INF 1.0 INF INF units box
+group base region bottom
+group twos type 2
+create_atoms 1 single 3.0 2.65 0.6 units box
+create_atoms 2 single 5.0 2.65 0.6 units box
+region left block INF 4.0 1.0 INF INF INF units box
+group leftside region left
+region above block INF INF 1.0 INF INF INF units box
+group upper region above
+set group leftside density 2.0
+velocity twos set 0.5 0 0
+velocity leftside set NULL 0.3 NULL sum yes
+pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix frz base freeze
+fix integ upper nve/sphere
+neigh_modify delay 0 every 1 check yes exclude group base base
+fix grav all gravity 1 vector 0 -1 0
+fix sides all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 xplane 0 10.05
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+compute kel leftside ke
+compute ket twos ke
+compute keu upper ke
+thermo 1000
+thermo_style custom step atoms ke c_kel c_ket c_keu
+thermo_modify format float %.15g
+write_data start.data nocoeff
+dump d all custom 1000 groups.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 9000
+print "> count base $(count(base)) twos $(count(twos)) leftside $(count(leftside)) upper $(count(upper))"
+print "> mass leftside $(mass(leftside):%.15g) twos $(mass(twos):%.15g)"
+write_data end.data nocoeff
+)LMP");
+  ASSERT_EQ(run_both(dir, "in.groups"), "");
+  EXPECT_EQ(data_difference(dir / "start.data", dir / "kdem-out" / "start.data"), 0.0);
+  EXPECT_LT(data_difference(dir / "end.data", dir / "kdem-out" / "end.data"), 1e-8);
+  const auto printed_l = marked_lines(read_text(dir / "lmp.txt"));
+  ASSERT_EQ(printed_l.size(), 2u);
+  EXPECT_EQ(printed_l[0], "> count base 8 twos 8 leftside 5 upper 10");
+  EXPECT_EQ(marked_lines(read_text(dir / "kdem.txt")), printed_l);
+  // Every thermo row: the groups' energies (15 digits) are lmp's.
+  const auto rows_l = table_and_prints(read_text(dir / "lmp.txt"));
+  const auto rows_k = table_and_prints(read_text(dir / "kdem.txt"));
+  ASSERT_EQ(rows_k.size(), rows_l.size());
+  ASSERT_GE(rows_l.size(), 11u);
+  for (std::size_t i = 0; i < rows_l.size(); ++i) {
+    std::istringstream a(rows_l[i]), b(rows_k[i]);
+    for (std::string x, y; a >> x && b >> y;) {
+      char *ex = nullptr, *ey = nullptr;
+      const double vx = std::strtod(x.c_str(), &ex), vy = std::strtod(y.c_str(), &ey);
+      if (*ex || *ey)
+        EXPECT_EQ(x, y) << rows_l[i];
+      else
+        EXPECT_NEAR(vy, vx, 1e-9 * std::max(1.0, std::fabs(vx))) << rows_l[i] << " | " << rows_k[i];
+    }
+  }
+  // The dumps: LAMMPS' types (not kdem's split ones), the base frozen.
+  const auto frames_l = read_dump(dir / "groups.dump"),
+             frames_k = read_dump(dir / "kdem-out" / "groups.dump");
+  ASSERT_EQ(frames_l.size(), 10u);
+  ASSERT_EQ(frames_k.size(), frames_l.size());
+  for (std::size_t f = 0; f < frames_l.size(); ++f) {
+    EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
+        << "step " << frames_l[f].step;
+    EXPECT_EQ(frames_k[f].type, frames_l[f].type) << "step " << frames_l[f].step;
+  }
+  for (std::int64_t id = 1; id <= 16; id += 2)  // the floor row (odd ids) has not moved
+    EXPECT_EQ(frames_k.back().atoms.at(id), frames_k.front().atoms.at(id)) << "atom " << id;
+  const std::string data_k = read_text(dir / "kdem-out" / "start.data");
+  EXPECT_NE(data_k.find("2 atom types"), std::string::npos) << data_k.substr(0, 200);
+
+  const std::string head =
+      read_text(dir / "in.groups").substr(0, read_text(dir / "in.groups").find("region bottom"));
+  std::string out =
+      refusal(dir, head + "region none block INF INF 15 INF INF INF units box\ngroup g region none\n");
+  EXPECT_NE(out.find("group g region none: group g: no atom is inside region none"), std::string::npos)
+      << out;
+  out = refusal(dir, head + "group g type 3\n");
+  EXPECT_NE(out.find("group g type 3: type 3 is not one of the box's"), std::string::npos) << out;
+  out = refusal(dir, head + "group g region nowhere\n");
+  EXPECT_NE(out.find("group g region nowhere"), std::string::npos) << out;
+  // What LAMMPS would move and kdem would not: a frozen group integrated, with
+  // gravity after the freeze (it falls in lmp); gravity on part of the moving atoms.
+  const std::string script = read_text(dir / "in.groups");
+  std::string bad = script;
+  bad.replace(bad.find("fix integ upper"), 15, "fix integ all  ");
+  out = refusal(dir, bad);
+  EXPECT_NE(out.find("fix grav comes after the freeze of atom type 1 (some of its atoms: kdem type 1"),
+            std::string::npos)
+      << out;
+  bad = script;
+  bad.replace(bad.find("fix grav all"), 12, "fix grav twos");
+  out = refusal(dir, bad);
+  EXPECT_NE(out.find("fix grav leaves out atom type 1 (some of its atoms: kdem type 3"), std::string::npos)
+      << out;
+}
+
 // What the checks find stops the script before its first step; what only the
 // real pass reaches is refused at its line.
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {

@@ -45,6 +45,11 @@ class SceneBuilder {
   // is neither (LAMMPS would leave it in place, its mass still in its contacts).
   bool moves(int type) const;
   bool frozen(int type) const { return frozen_types_.count(type) > 0; }
+  // Why kdem would not move atoms of `type` as LAMMPS does under the gravity and
+  // wall fixes ("" when it would): kdem applies them to every moving atom and
+  // never moves a frozen one, LAMMPS to their groups, and to a frozen atom that
+  // fix nve/sphere integrates when they come after the freeze.
+  std::string force_gap(int type) const;
   // The IDs of the wall fixes, in the order of the scene's [[walls]].
   std::vector<std::string> wall_ids() const;
   const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
@@ -71,6 +76,16 @@ class SceneBuilder {
   // later simulations, after `clear`, name theirs apart).
   const std::string& atoms_file() const { return atoms_file_; }
   void set_atoms_file(std::string name) { atoms_file_ = std::move(name); }
+
+  // Each atom's kdem type stands for its LAMMPS type and the groups it joined
+  // (scene_groups.cpp): the LAMMPS type of a kdem type, which dumps and data
+  // files print, and the kdem types of a LAMMPS type.
+  int lammps_type(int kdem_type) const;
+  std::set<int> kdem_types(int lammps_type) const;
+  // "atom type T", with which of its atoms where groups split it.
+  std::string type_name(int kdem_type) const;
+  // Whether some LAMMPS type has more than one kdem type (output must map them).
+  bool splits_types() const { return static_cast<int>(lammps_types_.size()) > atom_types_ + 1; }
 
   // thermo N, thermo_style custom ..., thermo_modify norm (lj: yes).
   struct Thermo {
@@ -108,6 +123,11 @@ class SceneBuilder {
     std::string kn, kt, gamma_n, gamma_t, mu;
   };
   std::set<int> group_types(const Command& c, const std::string& group) const;
+  void group(const Command& c);
+  void group_region(const Command& c, const std::string& name, const Block& region);
+  std::vector<std::set<int>*> type_sets();
+  int new_kdem_type(int from, bool joins);
+  int type_for_new_atoms(int lammps_type);
   void pair_style(const Command& c);
   void fix(const Command& c);
   void fix_style(const Command& c);
@@ -147,6 +167,7 @@ class SceneBuilder {
   };
   std::optional<Block> box_;
   int atom_types_ = 0;
+  std::vector<int> lammps_types_;  // of each kdem type 1, 2, ... (create_box; empty with read_data)
   std::vector<Atom> atoms_;
   std::string atoms_file_ = kAtomsFile;
   std::optional<std::string> outlet_below_y_;
@@ -162,6 +183,12 @@ class SceneBuilder {
     std::set<int> types;  // its group's (empty: all)
   };
   std::map<std::string, Compute> computes_;
+  struct ForceFix {
+    std::string id;
+    std::set<int> types;        // its group's (empty: all)
+    bool after_freeze = false;  // defined after a fix freeze
+  };
+  std::vector<ForceFix> force_fixes_;  // gravity and wall/gran
   Thermo thermo_;
   bool running_ = false;
 };

@@ -99,7 +99,7 @@ std::set<int> SceneBuilder::group_types(const Command& c, const std::string& gro
   if (group == "all") return {};
   const auto it = groups_.find(group);
   if (it == groups_.end())
-    refuse(c, "no group " + group + " (kdem knows groups of atom types: group NAME type T ...)");
+    refuse(c, "no group " + group + " (make it first: group NAME type T ..., or group NAME region R)");
   return it->second;
 }
 
@@ -128,12 +128,7 @@ void SceneBuilder::command(const Command& c) {
     data_file_ = (dir_ / w[1]).lexically_normal().string();
     return;
   }
-  if (name == "group") {
-    if (w.size() < 4 || w[2] != "type") refuse(c, "kdem takes groups of atom types: group NAME type T ...");
-    for (std::size_t k = 3; k < w.size(); ++k)
-      groups_[w[1]].insert(static_cast<int>(whole(c, w[k], 1, 1000000)));
-    return;
-  }
+  if (name == "group") return group(c);
   if (name == "neighbor") {
     expect_words(c, 3, "neighbor SKIN bin");
     expect_value(c, 2, "bin", "kdem bins its neighbour lists");
@@ -233,6 +228,9 @@ void SceneBuilder::unfix(const Command& c) {
   if (it == fixes_.end()) refuse(c, "no fix " + c.words[1]);
   const std::string style = it->second;
   fixes_.erase(it);
+  force_fixes_.erase(std::remove_if(force_fixes_.begin(), force_fixes_.end(),
+                                    [&](const ForceFix& f) { return f.id == c.words[1]; }),
+                     force_fixes_.end());
   if (style == "wall/gran") {
     for (auto w = walls_.begin(); w != walls_.end(); ++w)
       if (w->id == c.words[1]) {
@@ -273,6 +271,31 @@ void SceneBuilder::fix(const Command& c) {
   if (fixes_.count(w[1])) refuse(c, "fix " + w[1] + " exists: kdem does not replace a fix (unfix it first)");
   fix_style(c);
   fixes_[w[1]] = style;
+  if (style == "gravity" || style == "wall/gran") {
+    bool after_freeze = false;
+    for (const auto& [id, s] : fixes_) after_freeze = after_freeze || s == "freeze";
+    force_fixes_.push_back({w[1], types, after_freeze});
+  }
+}
+
+std::string SceneBuilder::force_gap(int type) const {
+  const bool integrated = integrated_ && (!integrated_types_ || integrated_types_->count(type));
+  const std::string t = type_name(type);
+  for (const ForceFix& f : force_fixes_) {
+    const bool reaches = f.types.empty() || f.types.count(type);
+    if (moves(type) && !reaches)
+      return "fix " + f.id + " leaves out " + t +
+             ", which moves: kdem applies gravity and walls to every moving atom (give the fix a group that "
+             "holds every moving atom, or all)";
+    if (frozen(type) && integrated && reaches && f.after_freeze)
+      return "fix " + f.id + " comes after the freeze of " + t +
+             ", which fix nve/sphere integrates: LAMMPS adds its force after freeze has zeroed theirs, so "
+             "they "
+             "move, and kdem's frozen atoms never do (define it before the freeze, or integrate only the "
+             "moving "
+             "atoms)";
+  }
+  return "";
 }
 
 void SceneBuilder::fix_style(const Command& c) {

@@ -70,6 +70,8 @@ void SceneBuilder::create_box(const Command& c) {
       refuse(c, "the box needs finite faces, each below its opposite");
   if (!b.side_in) refuse(c, "a box region is side in");
   atom_types_ = static_cast<int>(whole(c, c.words[1], 1, 1000));
+  lammps_types_.assign(1, 0);  // kdem type t is LAMMPS type t until a group splits it
+  for (int t = 1; t <= atom_types_; ++t) lammps_types_.push_back(t);
   box_ = b;
 }
 
@@ -78,13 +80,7 @@ void SceneBuilder::create_atoms(const Command& c) {
   const auto& w = c.words;
   if (!box_) refuse(c, "create_atoms needs create_box first");
   if (w.size() < 3) refuse(c, "kdem takes create_atoms T single X Y Z units box, or T random N SEED REGION");
-  const int type = static_cast<int>(whole(c, w[1], 1, atom_types_));
-  // A LAMMPS group holds the atoms there when it is made; kdem's are types.
-  for (const auto& [group, types] : groups_)
-    if (types.count(type))
-      refuse(c,
-             "group " + group + " was made before these atoms of type " + std::to_string(type) +
-                 ": LAMMPS would leave them out of it, kdem's groups are types (make the group after them)");
+  const int lammps_type = static_cast<int>(whole(c, w[1], 1, atom_types_));
   std::int64_t next = 1;
   for (const Atom& a : atoms_) next = std::max(next, a.id + 1);
   std::vector<Point> made;
@@ -126,6 +122,8 @@ void SceneBuilder::create_atoms(const Command& c) {
   } else {
     refuse(c, "kdem takes create_atoms single and random");
   }
+  // A LAMMPS group holds the atoms there when it is made: these join none made before.
+  const int type = made.empty() ? 0 : type_for_new_atoms(lammps_type);
   for (const Point& x : made) {
     Atom a;
     a.id = next++;
@@ -182,7 +180,7 @@ void SceneBuilder::set_atoms(const Command& c) {
     refuse(c, "kdem takes set type T|group G diameter D|density RHO ...");
   std::set<int> types;
   if (w[1] == "type")
-    types.insert(static_cast<int>(whole(c, w[2], 1, atom_types_)));
+    types = kdem_types(static_cast<int>(whole(c, w[2], 1, atom_types_)));
   else
     types = group_types(c, w[2]);  // empty: all
   for (std::size_t k = 3; k < w.size(); k += 2) {
@@ -207,7 +205,7 @@ std::string SceneBuilder::atoms_data() const {
   std::ostringstream os;
   os << "LAMMPS data file written by kdem lammps (create_box, create_atoms)\n\n"
      << atoms_.size() << " atoms\n"
-     << atom_types_ << " atom types\n\n";
+     << lammps_types_.size() - 1 << " atom types\n\n";  // kdem's types
   char row[256];
   const char* names[3] = {"xlo xhi", "ylo yhi", "zlo zhi"};
   for (int d = 0; d < 3; ++d) {

@@ -116,12 +116,15 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
         const std::string dir = builder.creates_atoms() ? scratch.path.string() : options.out_dir;
         if (builder.creates_atoms()) write_atoms(builder, dir);
         const Scene scene = load_scene_text(builder.scene_toml(1, dir), script.string(), {});
-        for (int type : read_lammps_data(scene.particles.data).type)
+        for (int type : read_lammps_data(scene.particles.data).type) {
           if (!builder.moves(type) && !builder.frozen(type))
-            throw InputError("atom type " + std::to_string(type) +
+            throw InputError(builder.type_name(type) +
                              " is neither integrated (fix nve/sphere) nor frozen (fix freeze): LAMMPS would "
                              "leave it in place with its mass in its contacts, which kdem does not model; "
                              "integrate it or freeze it");
+          const std::string gap = builder.force_gap(type);
+          if (!gap.empty()) throw InputError(gap);
+        }
       } catch (const InputError& e) {
         throw InputError(c.where() + ": " + c.words[0] + " " + (c.words.size() > 1 ? c.words[1] : "") + ": " +
                          e.what());

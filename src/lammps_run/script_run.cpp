@@ -82,6 +82,12 @@ class ScriptRun {
   void write_data(const Command& c);
   HostParticles initial_particles(const Command& c);
   void print_notices() { lammps::print_notices(builder_, output_); }
+  // The particles with their LAMMPS types (a group splits kdem's: scene_groups.cpp).
+  HostParticles lammps_typed(HostParticles p) const {
+    if (builder_.splits_types())
+      for (int& t : p.type) t = builder_.lammps_type(t);
+    return p;
+  }
   // The files of the simulation after the k-th clear carry "-k+1" (atoms-2.data,
   // summary-2.json), so that no simulation overwrites another's.
   std::string simulation_file(const std::string& name) const;
@@ -350,7 +356,7 @@ void ScriptRun::write_data(const Command& c) {
   if (replaying_) return;  // written before the checkpoint
   const HostParticles particles = engine_ ? engine_->snapshot(0) : initial_particles(c);
   if (!engine_) scene_.reset();  // the first run reads the scene again, as it then stands
-  write_lammps_data(output_.resolve(c.words[1]).string(), particles);
+  write_lammps_data(output_.resolve(c.words[1]).string(), lammps_typed(particles));
 }
 
 // The first run: the scene the commands set up, the engine, the dump.
@@ -408,7 +414,7 @@ void ScriptRun::dump_if_due() {
   const std::int64_t now = engine_->current_step();
   if (!dump_.is_open() || now % scene_->output.dump_every != 0 || now == last_dump_) return;
   engine_->check();  // no frame from a state that the next step would reject
-  dump_.write_frame(now, engine_->snapshot(0));
+  dump_.write_frame(now, lammps_typed(engine_->snapshot(0)));
   last_dump_ = now;
 }
 
