@@ -569,8 +569,8 @@ write_data end.data nocoeff
   const std::string head =
       read_text(dir / "in.velocity").substr(0, read_text(dir / "in.velocity").find("velocity all"));
   const auto error_of = [&](const std::string& tail) { return refusal(dir, head + tail); };
-  std::string out = error_of("velocity all create 1.0 4928\nrun 10\n");
-  EXPECT_NE(out.find("in.bad:21: velocity all create 1.0 4928: velocity style create is not one kdem runs"),
+  std::string out = error_of("velocity all scale 1.0\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:21: velocity all scale 1.0: velocity style scale is not one kdem runs"),
             std::string::npos)
       << out;
   out = error_of("run 10\nvelocity all set 0 0 0\nrun 10\n");
@@ -699,6 +699,65 @@ write_data end.data nocoeff
   out = refusal(dir, bad);
   EXPECT_NE(out.find("fix grav leaves out atom type 1 (some of its atoms: kdem type 3"), std::string::npos)
       << out;
+}
+
+// velocity create, as LAMMPS' velocity.cpp: uniform draws of every atom by id
+// (loop all, the default) over sqrt(m), the momentum zeroed, scaled to T by a
+// compute temp of 3N - 3 degrees of freedom; gaussian draws of a group's atoms
+// in order after 100 warm-up draws (loop local) added to the velocities there
+// (sum yes, mom no). Each data file written after one is lmp's to the bit.
+TEST(LammpsRuns, VelocityCreateIsLammpsToTheBit) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string atoms = kTwoTypeBox + R"LMP(variable k loop 12
+label atoms
+create_atoms $(1+(v_k>6)) single $(0.5+((v_k-1)%6)*1.2) $(3+1.5*(v_k>6)) 0.6 units box
+next k
+jump SELF atoms
+set type 2 density 2.5
+group two type 2
+)LMP";
+  write_text(dir / "in.create", atoms + kContactLaw + R"LMP(fix grav all gravity 1 vector 0 -1 0
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL 0.5 0 yplane 0 NULL
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+fix sides all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 xplane 0 10.05
+velocity all create 0.5 4928
+write_data a.data nocoeff
+velocity two create 0.2 111 dist gaussian loop local mom no sum yes
+write_data b.data nocoeff
+velocity all create 1.5 77 dist gaussian rot no units box
+write_data c.data nocoeff
+thermo_style custom step ke
+thermo_modify format float %.15g
+run 0
+print "> ke $(ke:%.15g)"
+run 3000
+write_data d.data nocoeff
+)LMP");
+  ASSERT_EQ(run_both(dir, "in.create"), "");
+  for (const char* file : {"a.data", "b.data", "c.data"})
+    EXPECT_EQ(data_difference(dir / file, dir / "kdem-out" / file), 0.0) << file;
+  EXPECT_LT(data_difference(dir / "d.data", dir / "kdem-out" / "d.data"), 1e-10);
+  const auto printed = marked_lines(read_text(dir / "lmp.txt"));
+  ASSERT_EQ(printed.size(), 1u);
+  EXPECT_EQ(marked_lines(read_text(dir / "kdem.txt")), printed);
+  // The temperature is the one asked for: ke per atom (lj norm) is (3N - 3) T / 2N,
+  // 33 x 1.5 / 24 for the last create's 12 atoms at T = 1.5.
+  EXPECT_EQ(printed[0], "> ke 2.0625");
+  const kdem::HostParticles b = kdem::read_lammps_data((dir / "kdem-out" / "b.data").string());
+  const kdem::HostParticles a = kdem::read_lammps_data((dir / "kdem-out" / "a.data").string());
+  EXPECT_EQ(a.v[0], b.v[0]) << "sum yes on group two changed atom 1 (type 1)";
+  EXPECT_NE(a.v[11], b.v[11]) << "group two got no velocities";
+
+  std::string out = refusal(dir, atoms + "velocity all create 1.0 4928 rot yes\nrun 10\n");
+  EXPECT_NE(out.find("no rot yes, loop geom, temp or bias"), std::string::npos) << out;
+  out = refusal(dir, atoms + "velocity all create 1.0 4928 loop geom\nrun 10\n");
+  EXPECT_NE(out.find("no rot yes, loop geom, temp or bias"), std::string::npos) << out;
+  out = refusal(dir, atoms + "velocity all set 1 0 0\ncreate_atoms 1 single 9 9 0.6 units box\nrun 10\n");
+  EXPECT_NE(out.find("it comes after a velocity command"), std::string::npos) << out;
+  out = refusal(dir, kTwoTypeBox + "create_atoms 1 single 1 1 0.6 units box\nvelocity all create 1.0 5\n" +
+                         kContactLaw + "run 10\n");
+  EXPECT_NE(out.find("velocity create: the group has 1 atom(s)"), std::string::npos) << out;
 }
 
 // What the checks find stops the script before its first step; what only the

@@ -19,9 +19,14 @@ class ParkMiller {
  public:
   explicit ParkMiller(std::int64_t seed);  // InputError unless 0 < seed < 2^31 - 1
   double uniform();                        // in (0, 1)
+  // LAMMPS' RanPark::gaussian: the polar method, a pair of draws per two values
+  // (the second kept for the next call).
+  double gaussian();
 
  private:
   std::int32_t seed_;
+  bool saved_ = false;
+  double second_ = 0.0;
 };
 
 // `region ID block xlo xhi ylo yhi zlo zhi [side in|out]`, in box units. A point

@@ -63,6 +63,14 @@ class SceneBuilder {
     std::array<std::optional<double>, 3> set;  // set: the components given (NULL: none)
     bool sum = false;                          // set ... sum yes: added to the velocity
     bool zero_linear = false;                  // zero linear: the group's centre-of-mass velocity removed
+    // create T SEED: LAMMPS' random velocities at temperature T (dist, mom,
+    // loop all|local and sum as its velocity create has them).
+    struct Create {
+      double temperature = 0.0;
+      std::int64_t seed = 0;
+      bool gaussian = false, zero_momentum = true, loop_local = false;
+    };
+    std::optional<Create> create;
   };
   const std::vector<VelocityChange>& velocity_changes() const { return velocities_; }
 
@@ -143,6 +151,7 @@ class SceneBuilder {
   void unfix(const Command& c);
   void compute(const Command& c);
   void velocity(const Command& c);
+  void velocity_create(const Command& c, VelocityChange change);
   void check_while_running(const Command& c) const;
 
   std::filesystem::path dir_;

@@ -28,6 +28,23 @@ double ParkMiller::uniform() {
   return seed_ * (1.0 / kModulus);
 }
 
+double ParkMiller::gaussian() {
+  if (saved_) {
+    saved_ = false;
+    return second_;
+  }
+  double v1 = 0.0, v2 = 0.0, rsq = 0.0;
+  do {
+    v1 = 2.0 * uniform() - 1.0;
+    v2 = 2.0 * uniform() - 1.0;
+    rsq = v1 * v1 + v2 * v2;
+  } while (rsq >= 1.0 || rsq == 0.0);
+  const double fac = std::sqrt(-2.0 * std::log(rsq) / rsq);
+  second_ = v1 * fac;
+  saved_ = true;
+  return v2 * fac;
+}
+
 bool block_match(const Block& block, const Point& x) {
   bool in = true;
   for (int d = 0; d < 3; ++d) in = in && x[d] >= block.lo[d] && x[d] <= block.hi[d];

@@ -60,6 +60,16 @@ Block SceneBuilder::region_block(const Command& c, const std::string& id) const 
   return b;
 }
 
+// velocity commands act when the first run starts (apply_velocities), on the
+// atoms and masses then; LAMMPS' act at once. So atoms may not change after one.
+static void refuse_after_velocity(const Command& c, bool velocities) {
+  if (velocities)
+    refuse(c,
+           "it comes after a velocity command, which LAMMPS applies at once to the atoms there then "
+           "(their masses and IDs) and kdem when the first run starts: make, delete and set the atoms "
+           "before the velocity commands");
+}
+
 // create_box N REGION: the box is the block's (its faces numbers, side in).
 void SceneBuilder::create_box(const Command& c) {
   expect_words(c, 3, "create_box N REGION");
@@ -79,6 +89,7 @@ void SceneBuilder::create_box(const Command& c) {
 void SceneBuilder::create_atoms(const Command& c) {
   const auto& w = c.words;
   if (!box_) refuse(c, "create_atoms needs create_box first");
+  refuse_after_velocity(c, !velocities_.empty());
   if (w.size() < 3) refuse(c, "kdem takes create_atoms T single X Y Z units box, or T random N SEED REGION");
   const int lammps_type = static_cast<int>(whole(c, w[1], 1, atom_types_));
   std::int64_t next = 1;
@@ -137,6 +148,7 @@ void SceneBuilder::create_atoms(const Command& c) {
 void SceneBuilder::delete_atoms(const Command& c) {
   const auto& w = c.words;
   if (!box_) refuse(c, "kdem deletes atoms that create_atoms made");
+  refuse_after_velocity(c, !velocities_.empty());
   std::size_t options = 0;
   std::vector<Point> x;
   for (const Atom& a : atoms_) x.push_back(a.x);
@@ -176,6 +188,7 @@ void SceneBuilder::keep_atoms(const std::vector<char>& deleted, bool compress) {
 void SceneBuilder::set_atoms(const Command& c) {
   const auto& w = c.words;
   if (!box_) refuse(c, "kdem sets what create_atoms made (a read_data file says its own diameters)");
+  refuse_after_velocity(c, !velocities_.empty());
   if (w.size() < 5 || (w.size() - 3) % 2 != 0 || (w[1] != "type" && w[1] != "group"))
     refuse(c, "kdem takes set type T|group G diameter D|density RHO ...");
   std::set<int> types;

@@ -1,7 +1,9 @@
 // velocity GROUP set / zero linear: recorded by SceneBuilder, applied to the
 // atoms before the first run (apply_velocities) as LAMMPS' velocity.cpp does.
 #include <array>
+#include <cmath>
 #include <optional>
+#include <vector>
 
 #include "kdem/errors.hpp"
 #include "kdem/lammps_scene.hpp"
@@ -29,9 +31,10 @@ void SceneBuilder::velocity(const Command& c) {
     velocities_.push_back(change);
     return;
   }
+  if (w[2] == "create") return velocity_create(c, change);
   if (w[2] != "set" || w.size() < 6)
     refuse(c, "velocity style " + w[2] + " is not one kdem runs (" + forms +
-                  "; no create, scale or ramp: a granular fill starts at rest or at set velocities)");
+                  ", velocity GROUP create T SEED ...; no scale or ramp)");
   for (int d = 0; d < 3; ++d)
     if (w[3 + d] != "NULL") change.set[d] = number(c, w[3 + d]);
   for (std::size_t k = 6; k < w.size(); k += 2) {
@@ -44,28 +47,132 @@ void SceneBuilder::velocity(const Command& c) {
   velocities_.push_back(change);
 }
 
-void apply_velocities(const std::vector<SceneBuilder::VelocityChange>& changes, HostParticles& p) {
-  const auto in_group = [&](const SceneBuilder::VelocityChange& change, std::size_t i) {
-    return change.types.empty() || change.types.count(p.type[i]) > 0;
+// velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no]
+// [loop all|local] [sum yes|no] [units box|lattice].
+void SceneBuilder::velocity_create(const Command& c, VelocityChange change) {
+  const auto& w = c.words;
+  const std::string form =
+      "velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no] [loop all|local] [sum "
+      "yes|no]";
+  if (w.size() < 5 || (w.size() - 5) % 2 != 0) refuse(c, "kdem takes " + form);
+  VelocityChange::Create create;
+  create.temperature = number(c, w[3]);
+  if (!(create.temperature >= 0)) refuse(c, "the temperature must be 0 or above");
+  create.seed = detail::whole(c, w[4], 1, 2147483646);
+  for (std::size_t k = 5; k < w.size(); k += 2) {
+    const std::string &key = w[k], &value = w[k + 1];
+    const bool yes_no = value == "yes" || value == "no";
+    if (key == "dist" && (value == "uniform" || value == "gaussian"))
+      create.gaussian = value == "gaussian";
+    else if (key == "mom" && yes_no)
+      create.zero_momentum = value == "yes";
+    else if (key == "sum" && yes_no)
+      change.sum = value == "yes";
+    else if (key == "loop" && (value == "all" || value == "local"))
+      create.loop_local = value == "local";
+    else if (key == "units" && (value == "box" || value == "lattice"))
+      continue;  // create's velocities are temperatures: no unit
+    else if (key == "rot" && value == "no")
+      continue;
+    else
+      refuse(c, "kdem takes " + form + " (no rot yes, loop geom, temp or bias)");
+  }
+  change.create = create;
+  velocities_.push_back(change);
+}
+
+namespace {
+
+using Change = SceneBuilder::VelocityChange;
+
+bool in_group(const Change& change, const HostParticles& p, std::size_t i) {
+  return change.types.empty() || change.types.count(p.type[i]) > 0;
+}
+
+// LAMMPS' group->mass and group->vcm: sums in atom order, then p / M.
+void zero_linear_momentum(const Change& change, HostParticles& p) {
+  double mass = 0.0;
+  std::array<double, 3> momentum{0, 0, 0};
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i)) {
+      mass += p.mass[i];
+      for (int d = 0; d < 3; ++d) momentum[d] += p.v[i][d] * p.mass[i];
+    }
+  if (mass <= 0.0) return;
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i))
+      for (int d = 0; d < 3; ++d) p.v[i][d] -= momentum[d] / mass;
+}
+
+// LAMMPS' velocity create (velocity.cpp): a draw per atom, of every atom by id
+// (loop all) or of the group's in atom order after 100 warm-up draws (loop
+// local, one rank), over sqrt(m); the group's momentum removed (mom yes); then
+// scaled to T by its compute temp (dof 3N - 3, 1/dof as its tfactor).
+void create_velocities(const Change& change, HostParticles& p) {
+  const Change::Create& create = *change.create;
+  const std::vector<std::array<double, 3>> held = p.v;
+  ParkMiller random(create.seed);
+  const auto draw = [&] {
+    std::array<double, 3> v{};
+    for (double& x : v) x = create.gaussian ? random.gaussian() : random.uniform() - 0.5;
+    return v;
   };
+  const auto assign = [&](std::size_t i, const std::array<double, 3>& v) {
+    const double factor = 1.0 / std::sqrt(p.mass[i]);
+    for (int d = 0; d < 3; ++d) p.v[i][d] = v[d] * factor;
+  };
+  if (create.loop_local) {
+    for (int k = 0; k < 100; ++k) random.uniform();
+    for (std::size_t i = 0; i < p.size(); ++i)
+      if (in_group(change, p, i)) assign(i, draw());
+  } else {
+    std::vector<std::size_t> at(p.size() + 1, p.size());
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      if (p.id[i] < 1 || p.id[i] > static_cast<std::int64_t>(p.size()) || at[p.id[i]] != p.size())
+        throw InputError(
+            "velocity create loop all: the atom IDs must be 1 to N (as LAMMPS asks); use loop local");
+      at[p.id[i]] = i;
+    }
+    for (std::size_t id = 1; id <= p.size(); ++id) {
+      const std::array<double, 3> v = draw();
+      if (in_group(change, p, at[id])) assign(at[id], v);
+    }
+  }
+  if (create.zero_momentum) zero_linear_momentum(change, p);
+  double t = 0.0, atoms = 0.0;
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i)) {
+      t += (p.v[i][0] * p.v[i][0] + p.v[i][1] * p.v[i][1] + p.v[i][2] * p.v[i][2]) * p.mass[i];
+      atoms += 1.0;
+    }
+  const double dof = 3.0 * atoms - 3.0;
+  if (!(dof > 0.0))
+    throw InputError("velocity create: the group has " + std::to_string(static_cast<long>(atoms)) +
+                     " atom(s), and a temperature needs 2 or more (3N - 3 degrees of freedom)");
+  t *= 1.0 / (dof * 1.0);
+  const double factor = std::sqrt(create.temperature / t);
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i))
+      for (int d = 0; d < 3; ++d) {
+        p.v[i][d] *= factor;
+        if (change.sum) p.v[i][d] += held[i][d];
+      }
+}
+
+}  // namespace
+
+void apply_velocities(const std::vector<SceneBuilder::VelocityChange>& changes, HostParticles& p) {
   for (const SceneBuilder::VelocityChange& change : changes) {
     if (change.zero_linear) {
-      // LAMMPS' group->mass and group->vcm: sums in atom order, then p / M.
-      double mass = 0.0;
-      std::array<double, 3> momentum{0, 0, 0};
-      for (std::size_t i = 0; i < p.size(); ++i)
-        if (in_group(change, i)) {
-          mass += p.mass[i];
-          for (int d = 0; d < 3; ++d) momentum[d] += p.v[i][d] * p.mass[i];
-        }
-      if (mass <= 0.0) continue;
-      for (std::size_t i = 0; i < p.size(); ++i)
-        if (in_group(change, i))
-          for (int d = 0; d < 3; ++d) p.v[i][d] -= momentum[d] / mass;
+      zero_linear_momentum(change, p);
+      continue;
+    }
+    if (change.create) {
+      create_velocities(change, p);
       continue;
     }
     for (std::size_t i = 0; i < p.size(); ++i)
-      if (in_group(change, i))
+      if (in_group(change, p, i))
         for (int d = 0; d < 3; ++d)
           if (change.set[d]) p.v[i][d] = change.sum ? p.v[i][d] + *change.set[d] : *change.set[d];
   }
