@@ -591,8 +591,9 @@ write_data end.data nocoeff
 // atoms there when it is made. A floor row (type 1) is grouped by a region and
 // frozen, a row of type 2 is grouped by type; two spheres made after that join
 // neither; a region over the left half then splits type 2 (and takes the late
-// type-1 sphere), and set, velocity and computes act on each group as lmp's do.
-// The dumps print LAMMPS' types, and every row, print and data file is lmp's.
+// type-1 sphere), and set, velocity, computes and count() and mass() (before the
+// run too) act on each group as lmp's do. The dumps print LAMMPS' types, and
+// every row, print and data file is lmp's.
 TEST(LammpsRuns, GroupsOfRegionsHoldTheAtomsThereWhenMadeAsInLammps) {
   ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
   const fs::path dir = scratch_dir();
@@ -611,7 +612,9 @@ region left block INF 4.0 1.0 INF INF INF units box
 group leftside region left
 region above block INF INF 1.0 INF INF INF units box
 group upper region above
+print "> before the run: base $(count(base)) upper $(count(upper)) in left $(count(all,left)) mass $(mass(twos):%.15g)"
 set group leftside density 2.0
+print "> set: mass $(mass(leftside):%.15g) $(mass(all):%.15g) $(mass(upper,left):%.15g)"
 velocity twos set 0.5 0 0
 velocity leftside set NULL 0.3 NULL sum yes
 pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
@@ -641,8 +644,9 @@ write_data end.data nocoeff
   EXPECT_EQ(data_difference(dir / "start.data", dir / "kdem-out" / "start.data"), 0.0);
   EXPECT_LT(data_difference(dir / "end.data", dir / "kdem-out" / "end.data"), 1e-8);
   const auto printed_l = marked_lines(read_text(dir / "lmp.txt"));
-  ASSERT_EQ(printed_l.size(), 2u);
-  EXPECT_EQ(printed_l[0], "> count base 8 twos 8 leftside 5 upper 10");
+  ASSERT_EQ(printed_l.size(), 4u);
+  EXPECT_EQ(printed_l[0], "> before the run: base 8 upper 10 in left 5 mass 4.18879020478639");
+  EXPECT_EQ(printed_l[2], "> count base 8 twos 8 leftside 5 upper 10");
   EXPECT_EQ(marked_lines(read_text(dir / "kdem.txt")), printed_l);
   // Every thermo row: the groups' energies (15 digits) are lmp's.
   const auto rows_l = table_and_prints(read_text(dir / "lmp.txt"));

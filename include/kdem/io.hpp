@@ -52,6 +52,10 @@ class DumpWriter {
   std::string path_;
 };
 
+// LAMMPS' atom_style sphere mass, to the bit (atom_vec_sphere.cpp: the density
+// times 4 pi / 3 r^3, in that order).
+double sphere_mass(double diameter, double density);
+
 // v with `digits` significant digits, as printf's %.*g writes it.
 std::string format_g(double v, int digits = 6);
 

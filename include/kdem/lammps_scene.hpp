@@ -119,6 +119,9 @@ class SceneBuilder {
     std::optional<Block> region;  // count and mass: the region's atoms only
   };
   EngineValue engine_value(const std::string& text) const;
+  // count() or mass() before the first run: of the atoms the commands made, or
+  // of the data file's, in their order (LAMMPS' group->count and group->mass).
+  double atoms_sum(const EngineValue& value) const;
   // At a run: every thermo_style column is a value kdem evaluates, or v_NAME of
   // an equal-style variable.
   void check_thermo_columns(const Command& run, const std::map<std::string, Variable>& variables) const;

@@ -36,11 +36,8 @@ void HostParticles::push(std::int64_t id_, int type_, double diameter, double de
                          std::array<double, 3> pos) {
   id.push_back(id_);
   type.push_back(type_);
-  const double r = 0.5 * diameter;
-  radius.push_back(r);
-  // LAMMPS' atom_style sphere mass, to the bit (atom_vec_sphere.cpp: the density
-  // times 4 pi / 3 r^3, in that order), so that kdem's spheres weigh what lmp's do.
-  mass.push_back(density * (4.0 * kPi / 3.0 * r * r * r));
+  radius.push_back(0.5 * diameter);
+  mass.push_back(sphere_mass(diameter, density));  // kdem's spheres weigh what lmp's do
   x.push_back(pos);
   v.push_back({0, 0, 0});
   omega.push_back({0, 0, 0});
@@ -215,6 +212,11 @@ class DataFileReader {
 }  // namespace
 
 HostParticles read_lammps_data(const std::string& path) { return DataFileReader(path).read(); }
+
+double sphere_mass(double diameter, double density) {
+  const double r = 0.5 * diameter;
+  return density * (4.0 * kPi / 3.0 * r * r * r);
+}
 
 std::string format_g(double v, int digits) {
   char buf[64];

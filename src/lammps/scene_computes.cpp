@@ -70,6 +70,24 @@ SceneBuilder::EngineValue SceneBuilder::engine_value(const std::string& text) co
   return value;
 }
 
+double SceneBuilder::atoms_sum(const EngineValue& value) const {
+  const bool count = value.kind == EngineValue::Kind::Count;
+  double sum = 0.0;
+  const auto add = [&](int type, const Point& x, double mass) {
+    if ((value.types.empty() || value.types.count(type)) && (!value.region || block_match(*value.region, x)))
+      sum += count ? 1.0 : mass;
+  };
+  if (box_) {
+    for (const Atom& a : atoms_) add(a.type, a.x, sphere_mass(a.diameter, a.density));
+  } else if (!data_file_.empty()) {
+    const HostParticles p = read_lammps_data(data_file_);
+    for (std::size_t i = 0; i < p.size(); ++i) add(p.type[i], p.x[i], p.mass[i]);
+  } else {
+    throw InputError(value.text + ": no atoms yet (no read_data or create_box before it)");
+  }
+  return sum;
+}
+
 // The columns of thermo_style custom at a run: keywords, computes that exist,
 // equal-style variables that exist (`variables`).
 void SceneBuilder::check_thermo_columns(const Command& run,

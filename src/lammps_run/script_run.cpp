@@ -74,7 +74,13 @@ class ScriptRun {
   bool replaying() const { return replaying_; }
 
  private:
-  double thermo_column(const std::string& column) const;
+  struct Column {
+    std::string keyword;
+    std::optional<SceneBuilder::EngineValue> value;  // unset: v_NAME
+  };
+  void resolve_columns();
+  double thermo_column(const Column& column) const;
+  double thermo_ke() const;
   double engine_value(const SceneBuilder::EngineValue& value, bool column) const;
   double group_sum(const SceneBuilder::EngineValue& value) const;
   void run(const Command& c);
@@ -116,9 +122,12 @@ class ScriptRun {
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
-  ScriptJournal journal_;    // what a checkpoint records
-  bool replaying_ = false;   // a resumed run before its checkpoint's run
-  ScriptCheckpoint resume_;  // the checkpoint it resumes from
+  std::vector<Column> columns_;            // the run's thermo columns
+  bool in_line_ = false;                   // a thermo line is being written
+  mutable std::optional<double> line_ke_;  // and its ke, read once
+  ScriptJournal journal_;                  // what a checkpoint records
+  bool replaying_ = false;                 // a resumed run before its checkpoint's run
+  ScriptCheckpoint resume_;                // the checkpoint it resumes from
   std::size_t thermo_replayed_ = 0;
   std::int64_t replay_step_ = 0;  // the step the replayed runs reached
 };
@@ -126,6 +135,11 @@ class ScriptRun {
 // A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
 // before the first run, nor elapsed and elaplong between runs.
 double ScriptRun::thermo_keyword(const std::string& k) const {
+  if (!engine_ && !SceneBuilder::thermo_keywords().count(k)) {
+    const SceneBuilder::EngineValue value = builder_.engine_value(k);
+    using Kind = SceneBuilder::EngineValue::Kind;
+    if (value.kind == Kind::Count || value.kind == Kind::Mass) return builder_.atoms_sum(value);
+  }
   if (!engine_)
     throw InputError((SceneBuilder::thermo_keywords().count(k) ? "thermo keyword " : "") + k +
                      " before the first run (kdem has no engine to read it from yet)");
@@ -134,18 +148,36 @@ double ScriptRun::thermo_keyword(const std::string& k) const {
   return engine_value(builder_.engine_value(k), false);
 }
 
+// The run's thermo columns, resolved once (a run changes no compute or group).
+void ScriptRun::resolve_columns() {
+  columns_.clear();
+  for (const std::string& k : builder_.thermo().columns) {
+    Column column{k, std::nullopt};
+    if (k.rfind("v_", 0) != 0) column.value = builder_.engine_value(k);
+    columns_.push_back(std::move(column));
+  }
+}
+
 // A thermo column's value now: v_NAME, or an engine value.
-double ScriptRun::thermo_column(const std::string& column) const {
-  if (column.rfind("v_", 0) != 0) return engine_value(builder_.engine_value(column), true);
+double ScriptRun::thermo_column(const Column& column) const {
+  if (column.value) return engine_value(*column.value, true);
   const auto& variables = interpreter_->variables();
-  return evaluate_formula(variables.at(column.substr(2)).values.at(0), variables,
+  return evaluate_formula(variables.at(column.keyword.substr(2)).values.at(0), variables,
                           [this](const std::string& k) { return thermo_keyword(k); });
 }
 
-// An engine value now. LAMMPS' thermo ke is its temperature times dof/2, so the
-// translational 1/2 m v^2 when the dof 3N - 3 is positive, else 0; it and a
-// compute's energy (extensive) are per atom in a thermo column with norm yes
-// (the lj default), and ke is in a formula too; a compute in a formula is the sum.
+// LAMMPS' thermo ke: its temperature times dof/2, so the translational
+// 1/2 m v^2 when the dof 3N - 3 is positive, else 0; read once per thermo line.
+double ScriptRun::thermo_ke() const {
+  if (line_ke_) return *line_ke_;
+  const double ke = 3 * engine_->total_particles() - 3 > 0 ? engine_->energy(0, true, false, {}) : 0.0;
+  if (in_line_) line_ke_ = ke;
+  return ke;
+}
+
+// An engine value now. ke and a compute's energy (extensive) are per atom in a
+// thermo column with norm yes (the lj default), and ke is in a formula too; a
+// compute in a formula is the sum.
 double ScriptRun::engine_value(const SceneBuilder::EngineValue& value, bool column) const {
   using Kind = SceneBuilder::EngineValue::Kind;
   const std::int64_t step = engine_->current_step();
@@ -171,10 +203,8 @@ double ScriptRun::engine_value(const SceneBuilder::EngineValue& value, bool colu
   if (k == "dt") return scene_->run.dt;
   if (k == "time") return static_cast<double>(step) * scene_->run.dt;
   if (k == "atoms") return atoms;
-  if (k == "pe") return 0.0;  // gran/hertz/history and wall/gran tally no energy
-  // ke and etotal = ke + pe.
-  const double ke = 3 * atoms - 3 > 0 ? engine_->energy(0, true, false, {}) : 0.0;
-  return ke * per_atom;
+  if (k == "pe") return 0.0;      // gran/hertz/history and wall/gran tally no energy
+  return thermo_ke() * per_atom;  // ke, and etotal = ke + pe
 }
 
 // count() or mass() of a group (and region): from the atoms on the host, read
@@ -194,6 +224,7 @@ void ScriptRun::run(const Command& c) {
   const std::int64_t now = replaying_ ? replay_step_ : engine_ ? engine_->current_step() : 0;
   const long steps = run_steps(c, now);
   builder_.check_thermo_columns(c, interpreter_->variables());
+  resolve_columns();
   if (!engine_)
     start(c);
   else
@@ -423,14 +454,17 @@ void ScriptRun::write_thermo_line() {
   if (!thermo.custom) return;
   std::string line;
   char field[64];
-  for (const std::string& k : thermo.columns) {
-    const double v = thermo_column(k);
-    if (integer_keyword(k))
+  in_line_ = true;
+  for (const Column& column : columns_) {
+    const double v = thermo_column(column);
+    if (integer_keyword(column.keyword))
       std::snprintf(field, sizeof field, "%8lld ", static_cast<long long>(v));
     else
       std::snprintf(field, sizeof field, (thermo.float_format + " ").c_str(), v);
     line += field;
   }
+  in_line_ = false;
+  line_ke_.reset();  // the engine moves on
   output_.line(line);
   if (thermo.flush) output_.screen().flush();
 }
