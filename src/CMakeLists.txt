@@ -79,7 +79,7 @@ kdem_module(kdem_scene HOST
 target_include_directories(kdem_scene SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
 # LAMMPS input scripts (`kdem lammps`): atoms, the command language, the scene
 # a script describes. Host code.
-kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/formula.cpp lammps/input.cpp lammps/output.cpp lammps/scene.cpp
+kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/dump.cpp lammps/formula.cpp lammps/input.cpp lammps/output.cpp lammps/scene.cpp
   lammps/scene_atoms.cpp lammps/scene_computes.cpp lammps/scene_groups.cpp lammps/scene_velocity.cpp lammps/script.cpp
   DEPS kdem_scene)
 kdem_module(kdem_analysis HOST

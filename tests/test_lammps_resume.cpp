@@ -23,7 +23,8 @@ using kdem_test::write_text;
 
 // examples/lammps/in.pile (a pile settles in runs of `chunk` steps until quiet,
 // then drains), each settle run's ke appended to chunks.txt, a line appended to
-// late.txt after the drain, the chunk size read from an included file.
+// late.txt after the drain, the chunk size read from an included file, and a
+// second dump in LAMMPS' %g.
 void write_pile_script(const fs::path& dir) {
   std::string script = read_text(fs::path(KDEM_SOURCE_DIR) / "examples/lammps/in.pile");
   const std::string run = "run 1000\n";
@@ -32,6 +33,10 @@ void write_pile_script(const fs::path& dir) {
   script.replace(at, run.size(),
                  "include chunk.in\nrun ${chunk}\nprint \"$(step) $(ke:%.17g)\" append chunks.txt\n");
   script += "print \"drained at $(step)\" append late.txt\n";
+  const std::string modify = "dump_modify d sort id format float %.17g\n";
+  ASSERT_NE(script.find(modify), std::string::npos);
+  script.replace(script.find(modify), modify.size(),
+                 modify + "dump second all custom 700 second.dump id x y\n");
   write_text(dir / "in.pile", script);
   write_text(dir / "chunk.in", "variable chunk equal 1000\n");
 }
@@ -43,7 +48,8 @@ std::int64_t checkpoint_step(const fs::path& file) {
 
 // The files both runs wrote, byte for byte.
 void expect_same_files(const fs::path& a, const fs::path& b) {
-  for (const char* file : {"log.lammps", "pile.dump", "chunks.txt", "late.txt", "atoms.data"}) {
+  for (const char* file :
+       {"log.lammps", "pile.dump", "second.dump", "chunks.txt", "late.txt", "atoms.data"}) {
     ASSERT_TRUE(fs::exists(a / file)) << a / file;
     EXPECT_EQ(read_text(b / file), read_text(a / file)) << file;
   }

@@ -575,11 +575,14 @@ write_data end.data nocoeff
       << out;
   out = error_of("run 10\nvelocity all set 0 0 0\nrun 10\n");
   EXPECT_NE(out.find("in.bad:22: velocity all set 0 0 0: after the first run"), std::string::npos) << out;
-  out = error_of(
-      "dump e all custom 10 e.dump id type x y z vx vy vz omegax omegay omegaz\n"
-      "dump f all custom 10 f.dump id type x y z vx vy vz omegax omegay omegaz\nrun 10\n");
-  EXPECT_NE(out.find("in.bad:22: dump f all custom"), std::string::npos) << out;
-  EXPECT_NE(out.find("kdem writes one dump, and e is defined"), std::string::npos) << out;
+  out = error_of("dump e all custom 10 e.dump id type x\ndump e all custom 10 f.dump id x\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:22: dump e all custom 10 f.dump id x: dump e exists"), std::string::npos) << out;
+  out = error_of("dump e all custom 10 e.dump id type x\ndump f all custom 10 e.dump id x\nrun 10\n");
+  EXPECT_NE(out.find("dump e writes e.dump already"), std::string::npos) << out;
+  out = error_of("dump e all custom 10 e.dump id type fx\nrun 10\n");
+  EXPECT_NE(out.find("dump column 'fx' is not one kdem writes"), std::string::npos) << out;
+  out = error_of("dump e all custom 10 e.dump id x\ndump_modify e format line \"%d %g\"\nrun 10\n");
+  EXPECT_NE(out.find("kdem takes dump_modify ID sort id|off, format float FMT"), std::string::npos) << out;
   out = error_of("undump nothing\nrun 10\n");
   EXPECT_NE(out.find("in.bad:21: undump nothing: no dump nothing"), std::string::npos) << out;
   out = error_of("run 10\nwrite_data x.data pair ii\n");
@@ -635,10 +638,17 @@ thermo_modify format float %.15g
 write_data start.data nocoeff
 dump d all custom 1000 groups.dump id type x y z vx vy vz omegax omegay omegaz
 dump_modify d sort id format float %.17g
+dump lean all custom 3000 lean.dump id type x y diameter
+dump_modify lean sort id
+dump raw base custom 9000 raw.dump id x
 run 9000
 print "> count base $(count(base)) twos $(count(twos)) leftside $(count(leftside)) upper $(count(upper))"
 print "> mass leftside $(mass(leftside):%.15g) twos $(mass(twos):%.15g)"
 write_data end.data nocoeff
+dump late upper custom 500 late.dump id x y vx radius mass
+dump_modify late sort id format float %.10f
+undump d
+run 1000
 )LMP");
   ASSERT_EQ(run_both(dir, "in.groups"), "");
   EXPECT_EQ(data_difference(dir / "start.data", dir / "kdem-out" / "start.data"), 0.0);
@@ -676,6 +686,17 @@ write_data end.data nocoeff
   }
   for (std::int64_t id = 1; id <= 16; id += 2)  // the floor row (odd ids) has not moved
     EXPECT_EQ(frames_k.back().atoms.at(id), frames_k.front().atoms.at(id)) << "atom " << id;
+  // Two more dumps, LAMMPS' text byte for byte: one in LAMMPS' default %g, one of
+  // a group made between runs, with format float (and the first undumped).
+  for (const char* file : {"lean.dump", "late.dump"}) {
+    ASSERT_TRUE(fs::exists(dir / file)) << file;
+    EXPECT_EQ(read_text(dir / "kdem-out" / file), read_text(dir / file)) << file;
+  }
+  EXPECT_EQ(read_dump(dir / "kdem-out" / "groups.dump").size(), 10u) << "frames after its undump";
+  const std::string screen = read_text(dir / "kdem.txt");
+  EXPECT_EQ(screen.find("dump lean: kdem writes"), std::string::npos) << "dump lean is sorted: no note";
+  EXPECT_NE(screen.find("in.groups:47: dump raw: kdem writes its rows sorted by id"), std::string::npos)
+      << screen;
   const std::string data_k = read_text(dir / "kdem-out" / "start.data");
   EXPECT_NE(data_k.find("2 atom types"), std::string::npos) << data_k.substr(0, 200);
 

@@ -45,6 +45,8 @@ class DumpWriter {
   const std::string& path() const { return path_; }
   std::int64_t length() const;  // the bytes written so far (frames are flushed whole)
   void write_frame(std::int64_t step, const HostParticles& p);
+  // A frame formatted by the caller (LAMMPS' dump custom of a script), appended whole.
+  void write_text(const std::string& frame);
   void close();
 
  private:

@@ -53,8 +53,23 @@ class SceneBuilder {
   // The IDs of the wall fixes, in the order of the scene's [[walls]].
   std::vector<std::string> wall_ids() const;
   const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
-  // Whether a dump is defined now (undump removes it).
-  bool has_dump() const { return !dump_file_.empty(); }
+  // dump ID GROUP custom N FILE COLUMNS... with its dump_modify: LAMMPS' text
+  // dump (lammps/dump.cpp writes its frames).
+  struct Dump {
+    std::string id, file;
+    long every = 0;
+    std::set<int> types;               // its group's (empty: all)
+    std::vector<std::string> columns;  // of dump_columns()
+    std::string float_format = "%g";   // LAMMPS' default; dump_modify format float
+    bool sorted = false;               // dump_modify sort id (kdem sorts by id either way)
+    std::string where;                 // its command's file and line
+    bool noted = false;                // note_unsorted_dumps has said so
+  };
+  // A notice for each dump without sort id not noted yet (kdem sorts its rows).
+  void note_unsorted_dumps();
+  // The dumps defined now, in the order they were (undump removes one).
+  const std::vector<Dump>& dumps() const { return dumps_; }
+  static const std::vector<std::string>& dump_columns();
 
   // velocity GROUP set ... / zero linear, in the script's order (before the
   // first run only: apply_velocities gives them to the atoms).
@@ -185,8 +200,9 @@ class SceneBuilder {
   std::optional<std::string> outlet_below_y_;
   bool integrated_ = false;
   std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
-  std::string dump_id_, dump_file_;
-  long dump_every_ = 0;
+  std::vector<Dump> dumps_;
+  Dump* find_dump(const Command& c, const std::string& id);
+  void dump_modify(const Command& c);
   std::vector<VelocityChange> velocities_;
   std::vector<std::string> notices_;
   std::map<std::string, std::string> fixes_;  // ID -> style
@@ -222,6 +238,11 @@ struct ScriptOptions {
 // The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms_file(), the
 // folder made if need be, the file written whole or not at all.
 void write_atoms(const SceneBuilder& builder, const std::string& out_dir);
+
+// One frame of `dump` at `step` (LAMMPS' dump custom text; rows sorted by id,
+// LAMMPS' types): the particles of the dump's group.
+std::string lammps_dump_frame(const SceneBuilder::Dump& dump, std::int64_t step, const HostParticles& p,
+                              const SceneBuilder& builder);
 
 // The velocity commands, in order, applied to atoms in LAMMPS' order (its
 // velocity set and zero linear, to the bit).

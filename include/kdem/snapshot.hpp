@@ -13,7 +13,12 @@
 
 namespace kdem {
 
-// Formats one LAMMPS dump frame (rows sorted by id, %.17g).
+// A LAMMPS dump frame's header, as its dump_custom.cpp writes it: the step, the
+// atom count, p's box in %-1.16e, then "ITEM: ATOMS " and the column names.
+std::string dump_frame_header(std::int64_t step, std::size_t atoms, const HostParticles& box,
+                              const std::string& columns);
+
+// Formats one LAMMPS dump frame (rows sorted by id, %.17g; the box as LAMMPS' %-1.16e).
 std::string format_dump_frame(std::int64_t step, const HostParticles& p);
 
 // What a checkpoint records of a run's particle series, so that a resumed run can

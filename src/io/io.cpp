@@ -315,9 +315,12 @@ void DumpWriter::close() {
 }
 
 void DumpWriter::write_frame(std::int64_t step, const HostParticles& p) {
+  if (file_) write_text(format_dump_frame(step, p));
+}
+
+void DumpWriter::write_text(const std::string& frame) {
   if (!file_) return;
-  const std::string buf = format_dump_frame(step, p);
-  if (std::fwrite(buf.data(), 1, buf.size(), file_) != buf.size() || std::fflush(file_) != 0)
+  if (std::fwrite(frame.data(), 1, frame.size(), file_) != frame.size() || std::fflush(file_) != 0)
     throw_output_error(path_, "appending a frame to the dump file", errno);
 }
 

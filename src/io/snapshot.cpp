@@ -14,6 +14,21 @@ namespace fs = std::filesystem;
 
 namespace kdem {
 
+std::string dump_frame_header(std::int64_t step, std::size_t atoms, const HostParticles& box,
+                              const std::string& columns) {
+  std::string text;
+  char tmp[256];
+  std::snprintf(tmp, sizeof tmp,
+                "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
+                static_cast<long long>(step), atoms);
+  text += tmp;
+  for (int d = 0; d < 3; ++d) {
+    std::snprintf(tmp, sizeof tmp, "%-1.16e %-1.16e\n", box.box_lo[d], box.box_hi[d]);
+    text += tmp;
+  }
+  return text + "ITEM: ATOMS " + columns + "\n";
+}
+
 std::string format_dump_frame(std::int64_t step, const HostParticles& p) {
   std::vector<std::size_t> order(p.size());
   std::iota(order.begin(), order.end(), 0);
@@ -21,15 +36,7 @@ std::string format_dump_frame(std::int64_t step, const HostParticles& p) {
   std::string buf;
   buf.reserve(256 + p.size() * 220);
   char tmp[512];
-  std::snprintf(tmp, sizeof tmp,
-                "ITEM: TIMESTEP\n%lld\nITEM: NUMBER OF ATOMS\n%zu\nITEM: BOX BOUNDS ff ff ff\n",
-                static_cast<long long>(step), p.size());
-  buf += tmp;
-  for (int d = 0; d < 3; ++d) {
-    std::snprintf(tmp, sizeof tmp, "%.17g %.17g\n", p.box_lo[d], p.box_hi[d]);
-    buf += tmp;
-  }
-  buf += "ITEM: ATOMS id type x y z vx vy vz omegax omegay omegaz\n";
+  buf += dump_frame_header(step, p.size(), p, "id type x y z vx vy vz omegax omegay omegaz");
   for (std::size_t k : order) {
     std::snprintf(tmp, sizeof tmp, "%lld %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\n",
                   static_cast<long long>(p.id[k]), p.type[k], p.x[k][0], p.x[k][1], p.x[k][2], p.v[k][0],

@@ -81,7 +81,7 @@ void SceneBuilder::check_while_running(const Command& c) const {
   const auto& w = c.words;
   const std::string& name = w[0];
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region" ||
-      name == "compute" || name == "uncompute" || name == "undump")
+      name == "compute" || name == "uncompute" || name == "dump" || name == "dump_modify" || name == "undump")
     return;
   if (name == "fix" && w.size() > 3 && w[3] == "evaporate") return;
   if (name == "unfix" && w.size() == 2) {
@@ -91,8 +91,8 @@ void SceneBuilder::check_while_running(const Command& c) const {
            "after the first run kdem lammps can unfix walls and the outlet only (so far), not " + it->second);
   }
   refuse(c,
-         "after the first run kdem lammps changes walls (unfix), the outlet (fix evaporate, unfix) and "
-         "thermo output only (so far)");
+         "after the first run kdem lammps changes walls (unfix), the outlet (fix evaporate, unfix), "
+         "dumps and thermo output only (so far)");
 }
 
 std::set<int> SceneBuilder::group_types(const Command& c, const std::string& group) const {
@@ -369,38 +369,79 @@ void SceneBuilder::fix_style(const Command& c) {
          "fix style " + style + " is not one kdem has (freeze, nve/sphere, gravity, wall/gran, evaporate)");
 }
 
+const std::vector<std::string>& SceneBuilder::dump_columns() {
+  static const std::vector<std::string> columns = {"id",     "type",   "x",        "y",      "z",
+                                                   "vx",     "vy",     "vz",       "omegax", "omegay",
+                                                   "omegaz", "radius", "diameter", "mass"};
+  return columns;
+}
+
+SceneBuilder::Dump* SceneBuilder::find_dump(const Command& c, const std::string& id) {
+  for (Dump& d : dumps_)
+    if (d.id == id) return &d;
+  refuse(c, "no dump " + id);
+}
+
+// dump ID GROUP custom N FILE COLUMNS... | undump ID | dump_modify ID ...
 void SceneBuilder::dump(const Command& c) {
   const auto& w = c.words;
   if (w[0] == "undump") {
     expect_words(c, 2, "undump ID");
-    if (w[1] != dump_id_ || dump_file_.empty()) refuse(c, "no dump " + w[1]);
-    dump_file_.clear();
-    dump_every_ = 0;
+    const Dump* d = find_dump(c, w[1]);
+    dumps_.erase(dumps_.begin() + (d - dumps_.data()));
     return;
   }
-  if (w[0] == "dump_modify") {
-    if (w.size() < 2 || w[1] != dump_id_ || dump_file_.empty())
-      refuse(c, "no dump " + (w.size() > 1 ? w[1] : ""));
-    const bool sorted = w.size() >= 4 && w[2] == "sort" && w[3] == "id";
-    const bool formatted =
-        w.size() == 4 || (w.size() == 7 && w[4] == "format" && w[5] == "float" && w[6] == "%.17g");
-    if (!sorted || !formatted)
-      refuse(c, "kdem's dump is sorted by id with round-trip floats: dump_modify ID sort id");
-    return;
+  if (w[0] == "dump_modify") return dump_modify(c);
+  const std::string form =
+      "dump ID GROUP custom N FILE COLUMNS (of id type x y z vx vy vz omegax omegay "
+      "omegaz radius diameter mass)";
+  if (w.size() < 7 || w[3] != "custom") refuse(c, "kdem takes " + form);
+  for (const Dump& d : dumps_)
+    if (d.id == w[1]) refuse(c, "dump " + w[1] + " exists (LAMMPS' dump IDs are unique: undump it first)");
+  Dump d;
+  d.id = w[1];
+  d.types = group_types(c, w[2]);
+  d.every = static_cast<long>(whole(c, w[4], 1, 1000000000000));
+  d.file = w[5];
+  for (const Dump& other : dumps_)
+    if (other.file == d.file) refuse(c, "dump " + other.id + " writes " + d.file + " already");
+  for (std::size_t k = 6; k < w.size(); ++k) {
+    const auto& known = dump_columns();
+    if (std::find(known.begin(), known.end(), w[k]) == known.end())
+      refuse(c, "dump column '" + w[k] + "' is not one kdem writes (" + form + ")");
+    d.columns.push_back(w[k]);
   }
-  static const char* const columns[] = {"id", "type", "x",      "y",      "z",     "vx",
-                                        "vy", "vz",   "omegax", "omegay", "omegaz"};
-  if (w.size() != 6 + sizeof columns / sizeof columns[0] || w[2] != "all" || w[3] != "custom")
-    refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
-  for (std::size_t k = 0; k < sizeof columns / sizeof columns[0]; ++k)
-    if (w[6 + k] != columns[k])
-      refuse(c, "kdem's dump is dump ID all custom N FILE id type x y z vx vy vz omegax omegay omegaz");
-  if (!dump_file_.empty())
-    refuse(c, "kdem writes one dump, and " + dump_id_ +
-                  " is defined (undump it first, as LAMMPS' dump IDs are unique)");
-  dump_every_ = static_cast<long>(whole(c, w[4], 1, 1000000000000));
-  dump_file_ = w[5];
-  dump_id_ = w[1];
+  d.where = c.where();
+  dumps_.push_back(d);
+}
+
+void SceneBuilder::note_unsorted_dumps() {
+  for (Dump& d : dumps_)
+    if (!d.sorted && !d.noted) {
+      d.noted = true;
+      notices_.push_back(
+          d.where + ": dump " + d.id +
+          ": kdem writes its rows sorted by id (LAMMPS' own order, without dump_modify sort id, "
+          "is its atoms' order in memory, which no other code repeats)");
+    }
+}
+
+// dump_modify ID sort id|off, format float FMT (float_format's).
+void SceneBuilder::dump_modify(const Command& c) {
+  const auto& w = c.words;
+  if (w.size() < 4) refuse(c, "kdem takes dump_modify ID sort id|off, format float FMT");
+  Dump& d = *find_dump(c, w[1]);
+  for (std::size_t k = 2; k < w.size();) {
+    if (w[k] == "sort" && k + 1 < w.size() && (w[k + 1] == "id" || w[k + 1] == "off")) {
+      d.sorted = w[k + 1] == "id";
+      k += 2;
+    } else if (w[k] == "format" && k + 2 < w.size() && w[k + 1] == "float") {
+      d.float_format = float_format(c, w[k + 2]);
+      k += 3;
+    } else {
+      refuse(c, "kdem takes dump_modify ID sort id|off, format float FMT (not " + w[k] + ")");
+    }
+  }
 }
 
 std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) const {
@@ -440,8 +481,8 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
   if (outlet_below_y_) os << "[outlet]\nbelow_y = " << *outlet_below_y_ << "\n\n";
   os << "[neighbor]\nskin = " << skin_ << "\nrebuild_every = 0\n\n";
   os << "[output]\ndir = " << toml_string(out_dir) << "\n";
-  if (!dump_file_.empty())
-    os << "dump = " << toml_string(dump_file_) << "\ndump_every = " << dump_every_ << "\n";
+  if (!dumps_.empty())  // kdem run writes its own columns (id type x y z vx vy vz omega)
+    os << "dump = " << toml_string(dumps_.front().file) << "\ndump_every = " << dumps_.front().every << "\n";
   return os.str();
 }
 

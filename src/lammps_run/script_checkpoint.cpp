@@ -66,7 +66,8 @@ nlohmann::json journal_json(const ScriptJournal& jr, const fs::path& out_dir) {
   for (const auto& [file, length] : jr.file_lengths) lengths[name_in(out_dir, file)] = length;
   std::vector<std::string> present;
   for (const std::string& file : jr.files_present) present.push_back(name_in(out_dir, file));
-  return {{"runs", runs}, {"file_lengths", lengths}, {"files_present", present}, {"last_dump", jr.last_dump}};
+  return {
+      {"runs", runs}, {"file_lengths", lengths}, {"files_present", present}, {"last_dumps", jr.last_dumps}};
 }
 
 ScriptJournal journal_from(const nlohmann::json& j, const fs::path& out_dir) {
@@ -78,7 +79,7 @@ ScriptJournal journal_from(const nlohmann::json& j, const fs::path& out_dir) {
     jr.file_lengths[path_of(out_dir, name)] = length;
   for (const std::string& name : j.at("files_present").get<std::vector<std::string>>())
     jr.files_present.push_back(path_of(out_dir, name));
-  jr.last_dump = j.at("last_dump").get<std::int64_t>();
+  jr.last_dumps = j.at("last_dumps").get<std::map<std::string, std::int64_t>>();
   return jr;
 }
 

@@ -33,7 +33,7 @@ struct ScriptJournal {
   // Every file under the output folder at the checkpoint: a file the script
   // appends to later and that is not among them was made after the checkpoint.
   std::vector<std::string> files_present;
-  std::int64_t last_dump = -1;  // the step of the dump's last frame (-1: none)
+  std::map<std::string, std::int64_t> last_dumps;  // each open dump's last frame's step (-1: none)
 };
 
 struct ScriptCheckpoint {

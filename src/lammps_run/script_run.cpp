@@ -106,6 +106,11 @@ class ScriptRun {
   void write_checkpoint();
   void write_thermo_line();
   void dump_if_due();
+  void sync_dumps();
+  const SceneBuilder::Dump* builder_dump(const std::string& id) const;
+  std::string dump_path(const SceneBuilder::Dump& dump) const {
+    return fs::absolute(output_.resolve(dump.file)).lexically_normal().string();
+  }
 
   fs::path script_;
   std::uint32_t script_crc_;  // of its text when it started (a checkpoint's)
@@ -115,10 +120,16 @@ class ScriptRun {
   SceneBuilder builder_;
   std::optional<Scene> scene_;
   std::unique_ptr<Engine> engine_;
-  DumpWriter dump_;
+  // The dumps open now, as the builder's (sync_dumps), with their last frame's step.
+  struct OpenDump {
+    std::string id;
+    DumpWriter writer;
+    std::int64_t last = -1;
+  };
+  std::vector<std::unique_ptr<OpenDump>> dumps_;
   std::vector<std::string> wall_ids_;  // the walls at the first run, in the engine's order
   WallSet walls_;                      // and their parameters
-  std::int64_t run_start_ = 0, last_dump_ = -1;
+  std::int64_t run_start_ = 0;
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
@@ -224,6 +235,8 @@ void ScriptRun::run(const Command& c) {
   const std::int64_t now = replaying_ ? replay_step_ : engine_ ? engine_->current_step() : 0;
   const long steps = run_steps(c, now);
   builder_.check_thermo_columns(c, interpreter_->variables());
+  builder_.note_unsorted_dumps();
+  print_notices();
   resolve_columns();
   if (!engine_)
     start(c);
@@ -321,13 +334,13 @@ void ScriptRun::resume_engine() {
   }
   engine->restore_state(st);
   engine_ = std::move(engine);
-  last_dump_ = resume_.journal.last_dump;
   output_.resume(resume_.journal.file_lengths, resume_.journal.files_present);
-  if (!scene_->output.dump.empty() && builder_.has_dump()) {
-    const std::string dump =
-        fs::absolute(fs::path(scene_->output.dir) / scene_->output.dump).lexically_normal();
-    const auto length = resume_.journal.file_lengths.find(dump);
-    dump_.open_at(dump, length == resume_.journal.file_lengths.end() ? 0 : length->second);
+  const auto& lengths = resume_.journal.file_lengths;
+  for (auto& open : dumps_) {
+    const std::string path = dump_path(*builder_dump(open->id));
+    open->writer.open_at(path, lengths.count(path) ? lengths.at(path) : 0);
+    const auto last = resume_.journal.last_dumps.find(open->id);
+    open->last = last == resume_.journal.last_dumps.end() ? -1 : last->second;
   }
   replaying_ = false;
   std::fprintf(stderr, "kdem: resumed at step %lld (run %zu, %s)\n", static_cast<long long>(st.step),
@@ -343,8 +356,10 @@ void ScriptRun::write_checkpoint() {
   c.options = options_;
   c.journal = journal_;
   c.journal.file_lengths = output_.file_lengths();
-  if (dump_.is_open()) c.journal.file_lengths[fs::absolute(dump_.path()).lexically_normal()] = dump_.length();
-  c.journal.last_dump = last_dump_;
+  for (const auto& open : dumps_) {
+    c.journal.file_lengths[open->writer.path()] = open->writer.length();
+    c.journal.last_dumps[open->id] = open->last;
+  }
   c.journal.files_present = files_under(options_.out_dir);
   c.state = engine_->save_state();
   write_script_checkpoint(options_.out_dir, c);
@@ -406,9 +421,7 @@ void ScriptRun::start(const Command& c) {
   if (ec)
     throw InputError(c.where() + ": the output folder '" + scene_->output.dir +
                      "' cannot be created: " + ec.message());
-  // A replay opens the dump where it reaches the checkpoint (resume_engine).
-  if (!scene_->output.dump.empty() && !replaying_)
-    dump_.open((fs::path(scene_->output.dir) / scene_->output.dump).string());
+  sync_dumps();
   wall_ids_ = builder_.wall_ids();
   walls_ = engine_options(*scene_).walls;
   builder_.begin_runs(c);
@@ -423,7 +436,7 @@ void ScriptRun::apply_changes() {
   engine_->set_walls(0, current_walls());
   const auto& outlet = builder_.outlet_below_y();
   engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
-  if (!builder_.has_dump()) dump_.close();  // undump
+  sync_dumps();
   engine_->setup_next_run();
 }
 
@@ -439,14 +452,45 @@ WallSet ScriptRun::current_walls() const {
   return walls;
 }
 
-// Frames at the multiples of dump every, each step once (LAMMPS writes none twice
-// when a run starts where the last one ended).
+// The dumps as the commands left them: an undumped one closed (its frames
+// stay), a new one opened (while replaying, opened by resume_engine instead).
+void ScriptRun::sync_dumps() {
+  const auto& defined = builder_.dumps();
+  dumps_.erase(std::remove_if(dumps_.begin(), dumps_.end(),
+                              [&](const std::unique_ptr<OpenDump>& open) { return !builder_dump(open->id); }),
+               dumps_.end());
+  for (const SceneBuilder::Dump& d : defined) {
+    bool open = false;
+    for (const auto& o : dumps_) open = open || o->id == d.id;
+    if (open) continue;
+    auto o = std::make_unique<OpenDump>();
+    o->id = d.id;
+    if (!replaying_) o->writer.open(dump_path(d));
+    dumps_.push_back(std::move(o));
+  }
+}
+
+const SceneBuilder::Dump* ScriptRun::builder_dump(const std::string& id) const {
+  for (const SceneBuilder::Dump& d : builder_.dumps())
+    if (d.id == id) return &d;
+  return nullptr;
+}
+
+// Frames at the multiples of each dump's every, each step once (LAMMPS writes
+// none twice when a run starts where the last one ended).
 void ScriptRun::dump_if_due() {
   const std::int64_t now = engine_->current_step();
-  if (!dump_.is_open() || now % scene_->output.dump_every != 0 || now == last_dump_) return;
-  engine_->check();  // no frame from a state that the next step would reject
-  dump_.write_frame(now, lammps_typed(engine_->snapshot(0)));
-  last_dump_ = now;
+  std::optional<HostParticles> particles;
+  for (auto& open : dumps_) {
+    const SceneBuilder::Dump& d = *builder_dump(open->id);
+    if (now % d.every != 0 || now == open->last) continue;
+    if (!particles) {
+      engine_->check();  // no frame from a state that the next step would reject
+      particles = engine_->snapshot(0);
+    }
+    open->writer.write_text(lammps_dump_frame(d, now, *particles, builder_));
+    open->last = now;
+  }
 }
 
 void ScriptRun::write_thermo_line() {
@@ -470,7 +514,7 @@ void ScriptRun::write_thermo_line() {
 }
 
 void ScriptRun::finish(const std::string& status, const std::string& error) {
-  dump_.close();
+  dumps_.clear();                      // closed, their frames written
   if (!engine_ || replaying_) return;  // a replayed simulation's summary was written when it ended
   nlohmann::json summary = summary_header(runtime_info(), *scene_, "lammps script");
   summary["script"] = script_.string();
@@ -505,7 +549,6 @@ void ScriptRun::clear(const Command& c) {
   wall_ids_.clear();
   walls_ = {};
   run_start_ = 0;
-  last_dump_ = -1;
   runs_ = 0;
   particles_at_setup_ = 0;
   builder_ = SceneBuilder(script_.parent_path());
