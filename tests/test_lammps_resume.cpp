@@ -127,6 +127,54 @@ TEST(LammpsResume, SigintStopsTheScriptWithACheckpointAndResumeFinishesIt) {
   expect_same_files(dir / "U", dir / "S");
 }
 
+// A checkpoint in the second simulation of a script that `clear`s between
+// them: the first simulation is replayed (its steps from 0 again after the
+// clear) and the second resumed mid-run; both dumps and the log are the
+// unbroken run's.
+TEST(LammpsResume, AScriptResumesAfterAClear) {
+  const fs::path dir = scratch_dir();
+  write_text(dir / "in.clear", R"LMP(variable mu index 0.02 0.9
+label simulation
+clear
+units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 6.05 -2 10 0 1.2 units box
+create_box 1 box
+variable k loop 6
+label atoms
+create_atoms 1 single $(0.5+(v_k-1)*1.002) 0.52 0.6 units box
+next k
+jump SELF atoms
+pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix integ all nve/sphere
+fix grav all gravity 1 vector 0.3 -1 0
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL ${mu} 0 yplane 0 NULL
+dump d all custom 1000 slide-${mu}.dump id type x y z vx vy vz
+thermo 1000
+thermo_style custom step ke
+run 4000
+print "> mu ${mu}: ke $(ke:%.12e)"
+run 4000
+next mu
+jump SELF simulation
+)LMP");
+  const auto a = run_kdem(dir, "lammps in.clear --out A --checkpoint-every 3000 > A.txt");
+  ASSERT_EQ(a.exit_code, 0) << a.output << read_text(dir / "A.txt");
+  // The last checkpoint: step 6000 of the second simulation, in its second run.
+  ASSERT_EQ(checkpoint_step(dir / "A" / "checkpoint.h5"), 6000);
+  fs::copy(dir / "A", dir / "B", fs::copy_options::recursive);
+  const auto b = run_kdem(dir, "lammps --resume B > B.txt");
+  ASSERT_EQ(b.exit_code, 0) << b.output << read_text(dir / "B.txt");
+  EXPECT_NE(b.output.find("resumed at step 6000 (run 4,"), std::string::npos) << b.output;
+  for (const char* file : {"log.lammps", "slide-0.02.dump", "slide-0.9.dump", "summary.json", "atoms-2.data"})
+    EXPECT_EQ(read_text(dir / "B" / file), read_text(dir / "A" / file)) << file;
+}
+
 // What cannot be resumed is refused (exit 2) and names why, before a step runs.
 TEST(LammpsResume, AScriptThatNoLongerRunsAsItDidIsRefused) {
   const fs::path dir = scratch_dir();

@@ -549,6 +549,7 @@ void ScriptRun::clear(const Command& c) {
   wall_ids_.clear();
   walls_ = {};
   run_start_ = 0;
+  replay_step_ = 0;  // a new simulation's steps start at 0
   runs_ = 0;
   particles_at_setup_ = 0;
   builder_ = SceneBuilder(script_.parent_path());
