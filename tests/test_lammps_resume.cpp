@@ -133,28 +133,8 @@ TEST(LammpsResume, SigintStopsTheScriptWithACheckpointAndResumeFinishesIt) {
 // unbroken run's.
 TEST(LammpsResume, AScriptResumesAfterAClear) {
   const fs::path dir = scratch_dir();
-  write_text(dir / "in.clear", R"LMP(variable mu index 0.02 0.9
-label simulation
-clear
-units lj
-atom_style sphere
-boundary f f f
-comm_modify vel yes
-region box block 0 6.05 -2 10 0 1.2 units box
-create_box 1 box
-variable k loop 6
-label atoms
-create_atoms 1 single $(0.5+(v_k-1)*1.002) 0.52 0.6 units box
-next k
-jump SELF atoms
-pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
-pair_coeff * *
-timestep 0.0001
-fix integ all nve/sphere
-fix grav all gravity 1 vector 0.3 -1 0
-fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
-fix floor all wall/gran hertz/history 200000 NULL 2000 NULL ${mu} 0 yplane 0 NULL
-dump d all custom 1000 slide-${mu}.dump id type x y z vx vy vz
+  write_text(dir / "in.clear",
+             kdem_test::kTwoSimulations + R"LMP(dump d all custom 1000 slide-${mu}.dump id type x y z vx vy vz
 thermo 1000
 thermo_style custom step ke
 run 4000

@@ -66,6 +66,32 @@ inline CommandResult run_kdem(const fs::path& dir, const std::string& args, int 
   return run_command("OMP_NUM_THREADS=" + std::to_string(threads) + " '" KDEM_BINARY "' " + args, dir);
 }
 
+// The head of a LAMMPS script of two simulations, `clear` between them: six
+// spheres on a floor of friction ${mu} (0.02, then 0.9), pushed sideways; the
+// caller adds its outputs, runs, then `next mu` and `jump SELF simulation`.
+inline const std::string kTwoSimulations = R"LMP(variable mu index 0.02 0.9
+label simulation
+clear
+units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 6.05 -2 10 0 1.2 units box
+create_box 1 box
+variable k loop 6
+label atoms
+create_atoms 1 single $(0.5+(v_k-1)*1.002) 0.52 0.6 units box
+next k
+jump SELF atoms
+pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix integ all nve/sphere
+fix grav all gravity 1 vector 0.3 -1 0
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL ${mu} 0 yplane 0 NULL
+)LMP";
+
 // The lines of `text` that start with "> " (the LAMMPS test scripts mark what
 // they print so).
 inline std::vector<std::string> marked_lines(const std::string& text) {

@@ -89,6 +89,7 @@ class ScriptOutput {
   std::filesystem::path files_dir_;
   bool dry_;
   bool replaying_ = false;
+  bool resumed_ = false;  // resume() has run: fresh_since_checkpoint asks
   std::ofstream log_;
   std::string log_path_;             // the open log's (empty: none)
   std::set<std::string> written_;    // every file a line went to

@@ -85,7 +85,7 @@ void ScriptOutput::resume(const std::map<std::string, std::int64_t>& lengths,
     if (ec) throw OutputError(file + ": cannot cut it back to its length at the checkpoint: " + ec.message());
   }
   for (const std::string& file : present) present_.insert(key(file));
-  present_.insert("");  // resumed: fresh_since_checkpoint asks from now on
+  resumed_ = true;
   replaying_ = false;
   if (log_path_.empty()) return;
   log_.open(log_path_, std::ios::app);
@@ -95,7 +95,7 @@ void ScriptOutput::resume(const std::map<std::string, std::int64_t>& lengths,
 // A file under the output folder that was not there at the checkpoint was made
 // by the run stopped after it: the resumed run makes it again.
 bool ScriptOutput::fresh_since_checkpoint(const std::filesystem::path& path) {
-  if (present_.empty()) return false;  // not a resumed run
+  if (!resumed_) return false;
   const std::string file = key(path);
   const std::string dir = key(files_dir_);
   if (file.rfind(dir + "/", 0) != 0 || present_.count(file) || restarted_.count(file)) return false;

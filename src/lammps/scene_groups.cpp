@@ -107,7 +107,7 @@ void SceneBuilder::group_region(const Command& c, const std::string& name, const
     const int split = new_kdem_type(type, true);
     for (Atom& a : atoms_)
       if (a.type == type && block_match(region, a.x)) a.type = split;
-    groups_[name].insert(split);
+    group.insert(split);
   }
 }
 

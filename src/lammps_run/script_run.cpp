@@ -51,7 +51,7 @@ class ScriptRun {
         options_(options),
         output_(output),
         builder_(script.parent_path()) {}
-  // A resumed run: the commands replay up to the checkpoint's run (resume.hpp).
+  // A resumed run: the commands replay up to the checkpoint's run (script_checkpoint.hpp).
   void replay(ScriptCheckpoint checkpoint) {
     resume_ = std::move(checkpoint);
     replaying_ = true;
@@ -123,6 +123,7 @@ class ScriptRun {
   // The dumps open now, as the builder's (sync_dumps), with their last frame's step.
   struct OpenDump {
     std::string id;
+    long every = 1;  // its interval (dump_modify cannot change it)
     DumpWriter writer;
     std::int64_t last = -1;
   };
@@ -139,8 +140,7 @@ class ScriptRun {
   ScriptJournal journal_;                  // what a checkpoint records
   bool replaying_ = false;                 // a resumed run before its checkpoint's run
   ScriptCheckpoint resume_;                // the checkpoint it resumes from
-  std::size_t thermo_replayed_ = 0;
-  std::int64_t replay_step_ = 0;  // the step the replayed runs reached
+  std::int64_t replay_step_ = 0;           // the step the replayed runs reached
 };
 
 // A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
@@ -319,8 +319,9 @@ bool ScriptRun::replay_run(const Command& c, std::size_t ordinal, long steps) {
 // the outlet the commands have left), the files cut back to the checkpoint,
 // and the output live again.
 void ScriptRun::resume_engine() {
-  if (thermo_replayed_ != resume_.journal.thermo_values.size())
-    throw InputError(journal_.runs.back().where + ": the script read " + std::to_string(thermo_replayed_) +
+  if (journal_.thermo_values.size() != resume_.journal.thermo_values.size())
+    throw InputError(journal_.runs.back().where + ": the script read " +
+                     std::to_string(journal_.thermo_values.size()) +
                      " thermo values before this run, the checkpoint recorded " +
                      std::to_string(resume_.journal.thermo_values.size()) +
                      ": it no longer runs as it did; run it again from the start, without --resume");
@@ -368,12 +369,13 @@ void ScriptRun::write_checkpoint() {
 double ScriptRun::formula_keyword(const std::string& keyword) {
   if (replaying_) {
     const auto& values = resume_.journal.thermo_values;
-    if (thermo_replayed_ >= values.size())
+    const std::size_t next = journal_.thermo_values.size();  // the values replayed so far
+    if (next >= values.size())
       throw InputError("the script reads more thermo values before its checkpoint's run than it did (" +
                        keyword +
                        "): it no longer runs as it did; run it again from the start, without --resume");
-    journal_.thermo_values.push_back(values[thermo_replayed_]);
-    return values[thermo_replayed_++];
+    journal_.thermo_values.push_back(values[next]);
+    return values[next];
   }
   const double v = thermo_keyword(keyword);
   journal_.thermo_values.push_back(v);
@@ -465,6 +467,7 @@ void ScriptRun::sync_dumps() {
     if (open) continue;
     auto o = std::make_unique<OpenDump>();
     o->id = d.id;
+    o->every = d.every;
     if (!replaying_) o->writer.open(dump_path(d));
     dumps_.push_back(std::move(o));
   }
@@ -482,8 +485,8 @@ void ScriptRun::dump_if_due() {
   const std::int64_t now = engine_->current_step();
   std::optional<HostParticles> particles;
   for (auto& open : dumps_) {
+    if (now % open->every != 0 || now == open->last) continue;
     const SceneBuilder::Dump& d = *builder_dump(open->id);
-    if (now % d.every != 0 || now == open->last) continue;
     if (!particles) {
       engine_->check();  // no frame from a state that the next step would reject
       particles = engine_->snapshot(0);
