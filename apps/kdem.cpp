@@ -215,11 +215,16 @@ int run_scene_command(const CommandLine& cl) {
 // scene it maps to, printed (docs/lammps.md).
 int run_lammps_command(const CommandLine& cl) {
   if (!cl.lammps_resume.empty()) {
-    if (!cl.lammps_script.empty() || cl.lammps_to_scene || !cl.lammps_vars.empty() || !cl.lammps_log.empty())
+    bool other = !cl.lammps_script.empty();
+    for (const char* option :
+         {"--to-scene", "--var", "--log", "--echo", "--out", "--checkpoint-every", "--progress-every"})
+      other = other || cl.lammps->count(option) > 0;
+    if (other)
       throw kdem::InputError(
-          "kdem lammps --resume OUT takes no script, --to-scene, -var or -log: the checkpoint holds the "
-          "command "
-          "line the script ran with");
+          "kdem lammps --resume OUT takes no script and no other option (-var, -log, -echo, --out, "
+          "--checkpoint-every, --progress-every, --to-scene): the checkpoint holds the command line the "
+          "script "
+          "ran with");
     kdem::lammps::resume_script(cl.lammps_resume, std::cout);
     return 0;
   }

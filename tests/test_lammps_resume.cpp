@@ -172,7 +172,9 @@ TEST(LammpsResume, AScriptThatNoLongerRunsAsItDidIsRefused) {
     EXPECT_EQ(read_text(dir / "B" / "log.lammps"), log) << args << ": the log was touched";
   };
   refused("--resume B in.pile", "takes no script");
-  refused("--resume B -var drain_steps 10", "takes no script");
+  refused("--resume B -var drain_steps 10", "takes no script and no other option");
+  refused("--resume B --out C", "takes no script and no other option");
+  refused("--resume B --checkpoint-every 10", "takes no script and no other option");
   refused("--resume " + (dir / "none").string(), "no checkpoint there");
   // The included chunk size changed: the first run is no longer the one recorded.
   write_text(dir / "chunk.in", "variable chunk equal 900\n");
