@@ -590,6 +590,8 @@ jump SELF rows
 region bottom block INF INF INF 1.0 INF INF units box
 group base region bottom
 group twos type 2
+dump early twos custom 3000 early.dump id type x y
+dump_modify early sort id
 create_atoms 1 single 3.0 2.65 0.6 units box
 create_atoms 2 single 5.0 2.65 0.6 units box
 region left block INF 4.0 1.0 INF INF INF units box
@@ -667,16 +669,17 @@ run 1000
   }
   for (std::int64_t id = 1; id <= 16; id += 2)  // the floor row (odd ids) has not moved
     EXPECT_EQ(frames_k.back().atoms.at(id), frames_k.front().atoms.at(id)) << "atom " << id;
-  // Two more dumps, LAMMPS' text byte for byte: one in LAMMPS' default %g, one of
-  // a group made between runs, with format float (and the first undumped).
-  for (const char* file : {"lean.dump", "late.dump"}) {
+  // Three more dumps, LAMMPS' text byte for byte: one in LAMMPS' default %g, one
+  // of a group made between runs, with format float (and the first undumped), and
+  // one of a group whose type a later group splits (and made atoms leave out).
+  for (const char* file : {"lean.dump", "late.dump", "early.dump"}) {
     ASSERT_TRUE(fs::exists(dir / file)) << file;
     EXPECT_EQ(read_text(dir / "kdem-out" / file), read_text(dir / file)) << file;
   }
   EXPECT_EQ(read_dump(dir / "kdem-out" / "groups.dump").size(), 10u) << "frames after its undump";
   const std::string screen = read_text(dir / "kdem.txt");
   EXPECT_EQ(screen.find("dump lean: kdem writes"), std::string::npos) << "dump lean is sorted: no note";
-  EXPECT_NE(screen.find("in.groups:47: dump raw: kdem writes its rows sorted by id"), std::string::npos)
+  EXPECT_NE(screen.find("in.groups:49: dump raw: kdem writes its rows sorted by id"), std::string::npos)
       << screen;
   const std::string data_k = read_text(dir / "kdem-out" / "start.data");
   EXPECT_NE(data_k.find("2 atom types"), std::string::npos) << data_k.substr(0, 200);
@@ -768,6 +771,83 @@ write_data d.data nocoeff
 
 // What the checks find stops the script before its first step; what only the
 // real pass reaches is refused at its line.
+// kdem's outlet removes every mobile atom below it and keeps frozen ones;
+// LAMMPS' evaporate deletes at most N a step of its group's atoms, frozen ones
+// too. Where the two would differ kdem refuses the script (exit 2, before a
+// step where the dry pass sees it) or stops the run (exit 3, at the step).
+TEST(LammpsRuns, TheOutletIsRefusedWhereItWouldNotDeleteWhatEvaporateDoes) {
+  const fs::path dir = scratch_dir();
+  // Two falling atoms side by side, of types 1 and 2, cross y = -2 in one step.
+  const std::string atoms = kTwoTypeBox +
+                            "create_atoms 1 single 2 1 0.6 units box\n"
+                            "create_atoms 2 single 6 1 0.6 units box\n";
+  const std::string head = atoms + kContactLaw +
+                           "fix grav all gravity 1 vector 0 -1 0\n"
+                           "group one type 1\n"
+                           "velocity all set 0 -10 0\n"
+                           "region out block INF INF INF -2 INF INF units box\n";
+  std::string out = refusal(dir, head + "fix evap one evaporate 1 100 out 7\nrun 4000\n");
+  EXPECT_NE(out.find("in.bad:18: run 4000: fix evap (in.bad:17) leaves out atom type 2, which moves: kdem's "
+                     "outlet removes every moving atom below y = -2"),
+            std::string::npos)
+      << out;
+  EXPECT_FALSE(fs::exists(dir / "bad-out")) << "the refused script ran";
+  out = refusal(dir, head + "run 10\nfix evap one evaporate 1 100 out 7\nrun 4000\n");
+  EXPECT_NE(out.find("in.bad:18: fix evap: fix evap (in.bad:18) leaves out atom type 2"), std::string::npos)
+      << out;
+  // A frozen atom below the outlet: LAMMPS' evaporate of group all deletes it.
+  const std::string frozen = kTwoTypeBox +
+                             "create_atoms 1 single 2 1 0.6 units box\n"
+                             "create_atoms 2 single 6 -3 0.6 units box\n" +
+                             kContactLaw +
+                             "fix grav all gravity 1 vector 0 -1 0\n"
+                             "group two type 2\n"
+                             "fix hold two freeze\n"
+                             "region out block INF INF INF -2 INF INF units box\n";
+  out = refusal(dir, frozen + "fix evap all evaporate 1 100 out 7\nrun 100\n");
+  EXPECT_NE(
+      out.find("in.bad:18: run 100: fix evap (in.bad:17) holds frozen atoms of atom type 2 below y = -2"),
+      std::string::npos)
+      << out;
+  // Leaving the frozen atom out of the group, the script runs: both codes keep it.
+  write_text(dir / "in.ok", frozen + "group one type 1\nfix evap one evaporate 1 100 out 7\nrun 100\n");
+  CommandResult ok = run_kdem(dir, "lammps in.ok --out ok-out", 1);
+  EXPECT_EQ(ok.exit_code, 0) << ok.output;
+
+  // N = 1 while both atoms enter in one step: LAMMPS deletes one of them, kdem
+  // would take both, so the run stops at that step.
+  write_text(dir / "in.most", head + "fix evap all evaporate 1 1 out 7\nrun 4000\n");
+  const CommandResult most = run_kdem(dir, "lammps in.most --out most-out", 1);
+  EXPECT_EQ(most.exit_code, 3) << most.output;
+  EXPECT_NE(
+      most.output.find("fix evap (in.most:17): 2 atoms entered its region at step 2957, more than its N = 1"),
+      std::string::npos)
+      << most.output;
+  EXPECT_NE(read_text(dir / "most-out" / "summary.json").find("\"failed\""), std::string::npos);
+  write_text(dir / "in.lmp", head +
+                                 "fix evap all evaporate 1 1 out 7\nthermo_modify lost ignore\nrun 2957\n" +
+                                 "print \"> left $(atoms)\"\nrun 1\nprint \"> left $(atoms)\"\n");
+  const CommandResult lmp = run_command(std::string("'") + KDEM_LMP + "' -in in.lmp -log none", dir);
+  EXPECT_NE(lmp.output.find("> left 1\n"), std::string::npos) << "LAMMPS deletes one at step 2957\n"
+                                                              << lmp.output;
+  EXPECT_NE(lmp.output.find("> left 0\n"), std::string::npos) << "and the other at 2958\n" << lmp.output;
+  // With N = 2 both go, as in LAMMPS.
+  write_text(dir / "in.ok", head + "fix evap all evaporate 1 2 out 7\nrun 4000\nprint \"> left $(atoms)\"\n");
+  ok = run_kdem(dir, "lammps in.ok --out ok-out", 1);
+  EXPECT_EQ(ok.exit_code, 0) << ok.output;
+  EXPECT_NE(ok.output.find("> left 0"), std::string::npos) << ok.output;
+  // A kdem scene has no such stop: --to-scene asks for N of at least the atoms.
+  write_text(dir / "in.scene", atoms + kContactLaw + "fix grav all gravity 1 vector 0 -1 0\n" +
+                                   "region out block INF INF INF -2 INF INF units box\n"
+                                   "fix evap all evaporate 1 1 out 7\nrun 4000\n");
+  const CommandResult scene = run_kdem(dir, "lammps in.scene --to-scene > scene.toml", 1);
+  EXPECT_EQ(scene.exit_code, 2) << scene.output;
+  EXPECT_NE(scene.output.find("in.scene:16: run 4000: fix evap (in.scene:15) deletes at most N = 1 atoms a "
+                              "step, fewer than the 2 atoms"),
+            std::string::npos)
+      << scene.output;
+}
+
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
   const fs::path dir = scratch_dir();
   write_text(dir / "pile.data", pile_data());

@@ -52,7 +52,20 @@ class SceneBuilder {
   std::string force_gap(int type) const;
   // The IDs of the wall fixes, in the order of the scene's [[walls]].
   std::vector<std::string> wall_ids() const;
-  const std::optional<std::string>& outlet_below_y() const { return outlet_below_y_; }
+  // fix ID GROUP evaporate 1 N REGION SEED: kdem's outlet, which removes every
+  // mobile atom below the region's top face at the step it gets there.
+  struct Outlet {
+    std::string id, where;  // the fix and its command's file and line
+    std::string below_y;    // the region's top face, as written
+    std::set<int> types;    // its group's (empty: all)
+    long max_per_step = 0;  // N: LAMMPS deletes at most N a step, chosen at random
+  };
+  const std::optional<Outlet>& outlet() const { return outlet_; }
+  // Why kdem's outlet would not remove what LAMMPS' evaporate does with these
+  // atoms ("" when it would): the fix's group leaves out a moving type (kdem's
+  // outlet takes every mobile atom), or holds a frozen atom inside the region
+  // (LAMMPS deletes it; kdem's frozen atoms stay, and never move).
+  std::string outlet_gap(const HostParticles& atoms) const;
   // dump ID GROUP custom N FILE COLUMNS... with its dump_modify: LAMMPS' text
   // dump (lammps/dump.cpp writes its frames).
   struct Dump {
@@ -197,7 +210,7 @@ class SceneBuilder {
   std::vector<int> lammps_types_;  // of each kdem type 1, 2, ... (create_box; empty with read_data)
   std::vector<Atom> atoms_;
   std::string atoms_file_ = kAtomsFile;
-  std::optional<std::string> outlet_below_y_;
+  std::optional<Outlet> outlet_;
   bool integrated_ = false;
   std::optional<std::set<int>> integrated_types_ = std::set<int>{};  // unset: every type (group all)
   std::vector<Dump> dumps_;

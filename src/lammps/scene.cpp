@@ -2,6 +2,7 @@
 
 #include <cctype>
 #include <cmath>
+#include <limits>
 #include <sstream>
 
 #include "kdem/errors.hpp"
@@ -238,7 +239,7 @@ void SceneBuilder::unfix(const Command& c) {
         break;
       }
   } else if (style == "evaporate") {
-    outlet_below_y_.reset();
+    outlet_.reset();
   } else if (style == "gravity") {
     gravity_ = {0, 0, 0};
   } else if (style == "nve/sphere") {
@@ -294,6 +295,26 @@ std::string SceneBuilder::force_gap(int type) const {
              "move, and kdem's frozen atoms never do (define it before the freeze, or integrate only the "
              "moving "
              "atoms)";
+  }
+  return "";
+}
+
+std::string SceneBuilder::outlet_gap(const HostParticles& atoms) const {
+  if (!outlet_) return "";
+  const Outlet& o = *outlet_;
+  const double below_y = std::stod(o.below_y);
+  for (std::size_t i = 0; i < atoms.size(); ++i) {
+    const int type = atoms.type[i];
+    const bool held = o.types.empty() || o.types.count(type);
+    if (moves(type) && !held)
+      return "fix " + o.id + " (" + o.where + ") leaves out " + type_name(type) +
+             ", which moves: kdem's outlet removes every moving atom below y = " + o.below_y +
+             " (give the fix a group that holds every moving atom, or all)";
+    if (frozen(type) && held && atoms.x[i][1] < below_y)
+      return "fix " + o.id + " (" + o.where + ") holds frozen atoms of " + type_name(type) +
+             " below y = " + o.below_y +
+             ": LAMMPS deletes them, kdem's outlet keeps frozen atoms (leave the frozen atoms out of its "
+             "group, or lower the region)";
   }
   return "";
 }
@@ -362,7 +383,8 @@ void SceneBuilder::fix_style(const Command& c) {
       refuse(c,
              "kdem's outlet is everything below a height: region ID block INF INF INF Y INF INF units box");
     number(c, b[3]);
-    outlet_below_y_ = b[3];
+    const long most = static_cast<long>(whole(c, w[5], 1, std::numeric_limits<int>::max()));
+    outlet_ = Outlet{w[1], c.where(), b[3], types, most};
     return;
   }
   refuse(c,
@@ -478,7 +500,7 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
     os << "mu = " << w.mu << "\nkn = " << w.kn << "\n" << (w.kt.empty() ? "" : "kt = " + w.kt + "\n");
     os << "gamma_n = " << w.gamma_n << "\ngamma_t = " << w.gamma_t << "\n\n";
   }
-  if (outlet_below_y_) os << "[outlet]\nbelow_y = " << *outlet_below_y_ << "\n\n";
+  if (outlet_) os << "[outlet]\nbelow_y = " << outlet_->below_y << "\n\n";
   os << "[neighbor]\nskin = " << skin_ << "\nrebuild_every = 0\n\n";
   os << "[output]\ndir = " << toml_string(out_dir) << "\n";
   if (!dumps_.empty())  // kdem run writes its own columns (id type x y z vx vy vz omega)

@@ -45,6 +45,8 @@ std::vector<std::set<int>*> SceneBuilder::type_sets() {
   for (auto& v : velocities_) sets.push_back(&v.types);
   for (auto& [id, compute] : computes_) sets.push_back(&compute.types);
   for (auto& f : force_fixes_) sets.push_back(&f.types);
+  for (auto& d : dumps_) sets.push_back(&d.types);
+  if (outlet_) sets.push_back(&outlet_->types);
   return sets;
 }
 

@@ -98,6 +98,11 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
   ScriptOutput output(screen, {}, true);
   const Interpreter* interpreter = nullptr;  // for the variables of v_NAME thermo columns
   bool ran = false;                          // in this simulation (since the last clear)
+  HostParticles atoms;                       // its atoms at the first run (the frozen ones stay there)
+  const auto check_outlet = [&](const Command& c) {
+    const std::string gap = builder.outlet_gap(atoms);
+    if (!gap.empty()) throw InputError(c.where() + ": " + c.words[0] + " " + c.words[1] + ": " + gap);
+  };
   const auto handle = [&](const Command& c) {
     if (c.words[0] == "clear") {
       if (c.words.size() != 1) throw InputError(c.where() + ": clear takes no arguments");
@@ -106,7 +111,11 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
       return;
     }
     if (c.words[0] == "write_data") return check_write_data(c);
-    if (c.words[0] != "run") return builder.command(c);
+    if (c.words[0] != "run") {
+      builder.command(c);
+      if (ran && c.words[0] == "fix") check_outlet(c);
+      return;
+    }
     run_steps(c, 0);
     builder.check_thermo_columns(c, interpreter->variables());
     if (!ran) {
@@ -116,7 +125,10 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
         const std::string dir = builder.creates_atoms() ? scratch.path.string() : options.out_dir;
         if (builder.creates_atoms()) write_atoms(builder, dir);
         const Scene scene = load_scene_text(builder.scene_toml(1, dir), script.string(), {});
-        for (int type : read_lammps_data(scene.particles.data).type) {
+        atoms = read_lammps_data(scene.particles.data);
+        const std::string outlet = builder.outlet_gap(atoms);
+        if (!outlet.empty()) throw InputError(outlet);
+        for (int type : atoms.type) {
           if (!builder.moves(type) && !builder.frozen(type))
             throw InputError(builder.type_name(type) +
                              " is neither integrated (fix nve/sphere) nor frozen (fix freeze): LAMMPS would "
@@ -145,6 +157,29 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     return;
   }
 }
+
+namespace {
+
+// A kdem scene's outlet removes every mobile atom below it, LAMMPS' evaporate at
+// most N a step: the same only with N no less than the atoms (the run of a
+// script stops where a step takes more, ScriptRun::check_outlet_count; a scene
+// has no such check).
+void check_scene_outlet(const SceneBuilder& builder, const Scene& scene) {
+  const auto& outlet = builder.outlet();
+  if (!outlet) return;
+  const HostParticles atoms = read_lammps_data(scene.particles.data);
+  const std::string gap = builder.outlet_gap(atoms);
+  if (!gap.empty()) throw InputError(gap);
+  if (outlet->max_per_step < static_cast<long>(atoms.size()))
+    throw InputError(
+        "fix " + outlet->id + " (" + outlet->where +
+        ") deletes at most N = " + std::to_string(outlet->max_per_step) + " atoms a step, fewer than the " +
+        std::to_string(atoms.size()) +
+        " atoms: a kdem scene's outlet removes every one below it (give N at least the atom "
+        "count, or run the script with kdem lammps, which stops where a step takes more than N)");
+}
+
+}  // namespace
 
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen) {
@@ -181,6 +216,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
     try {  // what the run lacks is the run's error
       if (builder.creates_atoms()) write_atoms(builder, options.out_dir);
       scene = builder.scene_toml(steps, options.out_dir);
+      check_scene_outlet(builder, load_scene_text(scene, script.string(), {}));
     } catch (const InputError& e) {
       throw InputError(c.where() + ": run " + c.words[1] + ": " + e.what());
     }

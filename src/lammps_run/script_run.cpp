@@ -98,11 +98,13 @@ class ScriptRun {
   // summary-2.json), so that no simulation overwrites another's.
   std::string simulation_file(const std::string& name) const;
   void start(const Command& c);
-  void apply_changes();
+  void apply_changes(const Command& run);
+  void check_outlet(const Command& run, const HostParticles& atoms);
   WallSet current_walls() const;
   bool replay_run(const Command& c, std::size_t ordinal, long steps);
   void resume_engine();
   void step_run(long steps, std::size_t ordinal);
+  void check_outlet_count(const SceneBuilder::Outlet& outlet, std::int64_t& removed) const;
   void write_checkpoint();
   void write_thermo_line();
   void dump_if_due();
@@ -141,6 +143,7 @@ class ScriptRun {
   bool replaying_ = false;                 // a resumed run before its checkpoint's run
   ScriptCheckpoint resume_;                // the checkpoint it resumes from
   std::int64_t replay_step_ = 0;           // the step the replayed runs reached
+  std::string outlet_checked_;             // the fix evaporate check_outlet passed (where + ID)
 };
 
 // A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
@@ -241,7 +244,7 @@ void ScriptRun::run(const Command& c) {
   if (!engine_)
     start(c);
   else
-    apply_changes();
+    apply_changes(c);
   run_start_ = now;
   ++runs_;
   const std::size_t ordinal = journal_.runs.size();
@@ -272,8 +275,11 @@ void ScriptRun::step_run(long steps, std::size_t ordinal) {
     progress.emplace("run " + std::to_string(ordinal + 1), steps, options_.progress_every);
     progress->begin_at(first);
   }
+  const auto& outlet = builder_.outlet();
+  std::int64_t removed = engine_->particles_removed(0);
   for (long s = first; s < steps; ++s) {
     engine_->step();
+    if (outlet) check_outlet_count(*outlet, removed);
     dump_if_due();
     const std::int64_t now = engine_->current_step();
     if ((thermo.every > 0 && now % thermo.every == 0) || s + 1 == steps) write_thermo_line();
@@ -292,6 +298,21 @@ void ScriptRun::step_run(long steps, std::size_t ordinal) {
   }
   if (progress) progress->finish();
   engine_->check();
+}
+
+// LAMMPS' evaporate deletes at most N atoms a step, chosen at random; kdem's
+// outlet every one that got below it. A step that took more than N stops the
+// run (`removed`: the count before the step, then after it).
+void ScriptRun::check_outlet_count(const SceneBuilder::Outlet& outlet, std::int64_t& removed) const {
+  const std::int64_t now = engine_->particles_removed(0);
+  const std::int64_t taken = now - removed;
+  removed = now;
+  if (taken <= outlet.max_per_step) return;
+  throw SimulationError("fix " + outlet.id + " (" + outlet.where + "): " + std::to_string(taken) +
+                        " atoms entered its region at step " + std::to_string(engine_->current_step()) +
+                        ", more than its N = " + std::to_string(outlet.max_per_step) +
+                        ": LAMMPS deletes at most N a step, chosen at random, kdem's outlet every one; "
+                        "give N at least the atoms that can enter in a step (the atom count always is)");
 }
 
 // A run while replaying, checked against the checkpoint's journal: true when it
@@ -330,8 +351,8 @@ void ScriptRun::resume_engine() {
       std::make_unique<Engine>(engine_options(*scene_), st.particles, scene_->particles.frozen_types);
   if (runs_ > 1) {  // a later run of the simulation: apply_changes' walls and outlet
     engine->set_walls(0, current_walls());
-    const auto& outlet = builder_.outlet_below_y();
-    engine->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+    const auto& outlet = builder_.outlet();
+    engine->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
   }
   engine->restore_state(st);
   engine_ = std::move(engine);
@@ -410,6 +431,8 @@ void ScriptRun::write_data(const Command& c) {
 // The first run: the scene the commands set up, the engine, the dump.
 void ScriptRun::start(const Command& c) {
   const HostParticles particles = initial_particles(c);
+  outlet_checked_.clear();
+  check_outlet(c, particles);
   apply_timestep_policy(*scene_, scene_timestep(*scene_, particles));
   engine_ = std::make_unique<Engine>(engine_options(*scene_), particles, scene_->particles.frozen_types);
   try {
@@ -430,14 +453,26 @@ void ScriptRun::start(const Command& c) {
   print_notices();
 }
 
+// The outlet as the commands left it against the atoms (SceneBuilder::
+// outlet_gap), once per fix evaporate: the dry pass checked the path it took
+// (check_script), the run may take another.
+void ScriptRun::check_outlet(const Command& run, const HostParticles& atoms) {
+  const auto& outlet = builder_.outlet();
+  if (!outlet) return;
+  const std::string gap = builder_.outlet_gap(atoms);
+  if (!gap.empty()) throw InputError(run.where() + ": run " + run.words[1] + ": " + gap);
+  outlet_checked_ = outlet->where + outlet->id;
+}
+
 // A later run: the walls unfixed since the first run go (a wall with neither
 // plane never touches, and finish_forces resets its history, as unfix drops
 // LAMMPS' wall history); the outlet as the commands left it; then LAMMPS' run
 // set-up (Engine::setup_next_run).
-void ScriptRun::apply_changes() {
+void ScriptRun::apply_changes(const Command& run) {
   engine_->set_walls(0, current_walls());
-  const auto& outlet = builder_.outlet_below_y();
-  engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(*outlet) : 0.0);
+  const auto& outlet = builder_.outlet();
+  engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
+  if (outlet && outlet->where + outlet->id != outlet_checked_) check_outlet(run, engine_->snapshot(0));
   sync_dumps();
   engine_->setup_next_run();
 }
