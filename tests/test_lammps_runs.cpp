@@ -848,6 +848,35 @@ TEST(LammpsRuns, TheOutletIsRefusedWhereItWouldNotDeleteWhatEvaporateDoes) {
       << scene.output;
 }
 
+// An atom that leaves the box through a fixed face: LAMMPS loses it at its next
+// neighbour-list build (an error, or a deletion with thermo_modify lost ignore);
+// kdem, which keeps every atom, stops the run at its own next build (exit 3).
+TEST(LammpsRuns, AnAtomLeavingTheBoxStopsTheRun) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string script = kTwoTypeBox +
+                             "create_atoms 1 single 2 1 0.6 units box\n"
+                             "create_atoms 2 single 6 1 0.6 units box\n" +
+                             kContactLaw +
+                             "group two type 2\n"
+                             "velocity two set 0 100 0\n"
+                             "thermo 500\nthermo_style custom step atoms\n";
+  write_text(dir / "in.lost", script + "thermo_modify lost ignore\nrun 2500\nprint \"> left $(atoms)\"\n");
+  const CommandResult lmp = run_command(std::string("'") + KDEM_LMP + "' -in in.lost -log none", dir);
+  EXPECT_EQ(lmp.exit_code, 0) << lmp.output;
+  EXPECT_NE(lmp.output.find("> left 1\n"), std::string::npos) << "lmp deletes the lost atom\n" << lmp.output;
+  write_text(dir / "in.error", script + "run 2500\n");
+  const CommandResult error = run_command(std::string("'") + KDEM_LMP + "' -in in.error -log none", dir);
+  EXPECT_NE(error.output.find("Lost atoms: original 2 current 1"), std::string::npos) << error.output;
+  for (const char* name : {"in.lost", "in.error"}) {
+    const CommandResult k = run_kdem(dir, std::string("lammps ") + name + " --out kdem-out", 1);
+    EXPECT_EQ(k.exit_code, 3) << k.output;
+    EXPECT_NE(k.output.find("atom 2 is outside the box (y = 20."), std::string::npos) << k.output;
+    EXPECT_NE(k.output.find("the box's -5 to 20) at step 19"), std::string::npos) << k.output;
+    EXPECT_NE(read_text(dir / "kdem-out" / "summary.json").find("\"failed\""), std::string::npos);
+  }
+}
+
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
   const fs::path dir = scratch_dir();
   write_text(dir / "pile.data", pile_data());

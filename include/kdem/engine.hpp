@@ -162,6 +162,10 @@ class Engine {
   // Particles in the engine, over every replica (a single run: its particles).
   int total_particles() const;
   const EngineStats& stats() const { return stats_; }
+  // The bounding box of the particles' centres at the last list build, over
+  // every replica: {lo x, lo y, lo z, hi x, hi y, hi z} (read by the build's
+  // binning anyway, so free to ask).
+  const std::array<double, 6>& bounds_at_build() const { return bounds_at_build_; }
   // The feature set now: the variants chosen at set-up, with the current walls and
   // outlet (a hopper removes its floor and opens its outlet between phases). For a
   // batch, the union over its replicas (what chose the kernels); features(r) is
@@ -191,6 +195,7 @@ class Engine {
   std::unique_ptr<Impl> impl_;
   std::vector<Replica> reps_;
   EngineStats stats_;
+  std::array<double, 6> bounds_at_build_{};
   EngineFeatures features_;  // the union over replicas: picks the kernel variant
   std::int64_t step_ = 0;
   bool setup_done_ = false;

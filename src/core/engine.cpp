@@ -313,6 +313,7 @@ void Engine::rebuild(bool remove_outlet, bool history_in_map) {
     purge_retired_ = false;
   }
   const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.space, m.p);
+  bounds_at_build_ = {box.lo[0], box.lo[1], box.lo[2], box.hi[0], box.hi[1], box.hi[2]};
   const kernels::BinGrid grid =
       kernels::make_grid(box, m.cell_width, kernels::bin_budget(m.p.count), replicas());
   kernels::bin_sort_order<ExecSpace>(m.space, m.p, grid, m.bins);

@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <map>
 #include <memory>
@@ -105,6 +106,7 @@ class ScriptRun {
   void resume_engine();
   void step_run(long steps, std::size_t ordinal);
   void check_outlet_count(const SceneBuilder::Outlet& outlet, std::int64_t& removed) const;
+  void check_box() const;
   void write_checkpoint();
   void write_thermo_line();
   void dump_if_due();
@@ -136,14 +138,15 @@ class ScriptRun {
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
-  std::vector<Column> columns_;            // the run's thermo columns
-  bool in_line_ = false;                   // a thermo line is being written
-  mutable std::optional<double> line_ke_;  // and its ke, read once
-  ScriptJournal journal_;                  // what a checkpoint records
-  bool replaying_ = false;                 // a resumed run before its checkpoint's run
-  ScriptCheckpoint resume_;                // the checkpoint it resumes from
-  std::int64_t replay_step_ = 0;           // the step the replayed runs reached
-  std::string outlet_checked_;             // the fix evaporate check_outlet passed (where + ID)
+  std::vector<Column> columns_;                // the run's thermo columns
+  bool in_line_ = false;                       // a thermo line is being written
+  mutable std::optional<double> line_ke_;      // and its ke, read once
+  ScriptJournal journal_;                      // what a checkpoint records
+  bool replaying_ = false;                     // a resumed run before its checkpoint's run
+  ScriptCheckpoint resume_;                    // the checkpoint it resumes from
+  std::int64_t replay_step_ = 0;               // the step the replayed runs reached
+  std::string outlet_checked_;                 // the fix evaporate check_outlet passed (where + ID)
+  std::array<double, 3> box_lo_{}, box_hi_{};  // the simulation's box (create_box or the data file's)
 };
 
 // A value a formula names (Interpreter's ThermoKeyword): LAMMPS has none
@@ -277,9 +280,15 @@ void ScriptRun::step_run(long steps, std::size_t ordinal) {
   }
   const auto& outlet = builder_.outlet();
   std::int64_t removed = engine_->particles_removed(0);
+  std::int64_t builds = engine_->stats().list_builds;
+  check_box();
   for (long s = first; s < steps; ++s) {
     engine_->step();
     if (outlet) check_outlet_count(*outlet, removed);
+    if (engine_->stats().list_builds != builds) {
+      builds = engine_->stats().list_builds;
+      check_box();
+    }
     dump_if_due();
     const std::int64_t now = engine_->current_step();
     if ((thermo.every > 0 && now % thermo.every == 0) || s + 1 == steps) write_thermo_line();
@@ -313,6 +322,32 @@ void ScriptRun::check_outlet_count(const SceneBuilder::Outlet& outlet, std::int6
                         ", more than its N = " + std::to_string(outlet.max_per_step) +
                         ": LAMMPS deletes at most N a step, chosen at random, kdem's outlet every one; "
                         "give N at least the atoms that can enter in a step (the atom count always is)");
+}
+
+// LAMMPS loses an atom whose centre has left the box through a fixed (f) face at
+// its next neighbour-list build (then an error at the next thermo line, or with
+// thermo_modify lost ignore a silent deletion). kdem keeps every atom, so a run
+// stops at the list build whose bounds show one outside: [lo, hi) as LAMMPS'
+// exchange has it.
+void ScriptRun::check_box() const {
+  const std::array<double, 6>& b = engine_->bounds_at_build();
+  bool inside = true;
+  for (int d = 0; d < 3; ++d) inside = inside && b[d] >= box_lo_[d] && b[3 + d] < box_hi_[d];
+  if (inside) return;
+  const HostParticles p = engine_->snapshot(0);
+  for (std::size_t i = 0; i < p.size(); ++i)
+    for (int d = 0; d < 3; ++d) {
+      if (p.x[i][d] >= box_lo_[d] && p.x[i][d] < box_hi_[d]) continue;
+      char where[200];
+      std::snprintf(where, sizeof where, "%c = %.17g, the box's %.17g to %.17g", "xyz"[d], p.x[i][d],
+                    box_lo_[d], box_hi_[d]);
+      throw SimulationError(
+          "atom " + std::to_string(p.id[i]) + " is outside the box (" + where + ") at step " +
+          std::to_string(engine_->current_step()) +
+          ": LAMMPS loses an atom that leaves a fixed (f) boundary at its next neighbour-list build (an "
+          "error at the next thermo line, or with thermo_modify lost ignore a deletion), which kdem does "
+          "not model; make the box hold the atoms (a larger box, walls, or an outlet region inside it)");
+    }
 }
 
 // A run while replaying, checked against the checkpoint's journal: true when it
@@ -356,6 +391,8 @@ void ScriptRun::resume_engine() {
   }
   engine->restore_state(st);
   engine_ = std::move(engine);
+  box_lo_ = st.particles.box_lo;
+  box_hi_ = st.particles.box_hi;
   output_.resume(resume_.journal.file_lengths, resume_.journal.files_present);
   const auto& lengths = resume_.journal.file_lengths;
   for (auto& open : dumps_) {
@@ -431,6 +468,8 @@ void ScriptRun::write_data(const Command& c) {
 // The first run: the scene the commands set up, the engine, the dump.
 void ScriptRun::start(const Command& c) {
   const HostParticles particles = initial_particles(c);
+  box_lo_ = particles.box_lo;
+  box_hi_ = particles.box_hi;
   outlet_checked_.clear();
   check_outlet(c, particles);
   apply_timestep_policy(*scene_, scene_timestep(*scene_, particles));
