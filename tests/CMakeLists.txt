@@ -71,6 +71,15 @@ add_test(NAME Soak.KilledAtRandomAndResumedEqualsTheUninterruptedRun
 set_tests_properties(Soak.KilledAtRandomAndResumedEqualsTheUninterruptedRun
                      PROPERTIES TIMEOUT 900 SKIP_RETURN_CODE 77
                      ENVIRONMENT "KDEM_SOAK_PYTHON=${KDEM_PYTHON};OMP_NUM_THREADS=1")
+# The example hopper (examples/lammps/in.hopper) through lmp and kdem lammps over
+# 5 seeds: the two codes' flow rates W by Welch's t-test at 95%
+# (bench/lammps_hopper_stats.py, docs/lammps.md).
+add_test(NAME LammpsHopper.FlowRateOverSeedsIsOneDistributionWithLammps
+         COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/bench/lammps_hopper_stats.py $<TARGET_FILE:kdem>
+                 --lmp ${KDEM_LMP} --seeds 4821 5171 6203 7919 11 --var width 14 --var height 20 --var fill 700
+                 --var opening 6 --var drain_steps 100000 --var settle_ke 1e-5
+                 --out ${CMAKE_CURRENT_BINARY_DIR}/lammps-hopper-stats)
+set_tests_properties(LammpsHopper.FlowRateOverSeedsIsOneDistributionWithLammps PROPERTIES TIMEOUT 900)
 # The module rule (docs/architecture.md): every include stays within a module and
 # the modules it links.
 add_test(NAME Architecture.ModulesIncludeOnlyWhatTheyLink COMMAND ${KDEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-modules.py)

@@ -703,6 +703,10 @@ run 1000
   EXPECT_NE(out.find("fix grav comes after the freeze of atom type 1 (some of its atoms: kdem type 1"),
             std::string::npos)
       << out;
+  bad = script;  // LAMMPS would leave out the moving atoms' contacts with each other
+  bad.replace(bad.find("exclude group base base"), 23, "exclude group twos twos");
+  out = refusal(dir, bad);
+  EXPECT_NE(out.find("neigh_modify exclude group twos twos holds atom type 2"), std::string::npos) << out;
   bad = script;
   bad.replace(bad.find("fix grav all"), 12, "fix grav twos");
   out = refusal(dir, bad);

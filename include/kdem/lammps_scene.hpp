@@ -46,9 +46,10 @@ class SceneBuilder {
   bool moves(int type) const;
   bool frozen(int type) const { return frozen_types_.count(type) > 0; }
   // Why kdem would not move atoms of `type` as LAMMPS does under the gravity and
-  // wall fixes ("" when it would): kdem applies them to every moving atom and
-  // never moves a frozen one, LAMMPS to their groups, and to a frozen atom that
-  // fix nve/sphere integrates when they come after the freeze.
+  // wall fixes and the neighbour exclusions ("" when it would): kdem applies the
+  // fixes to every moving atom and never moves a frozen one, LAMMPS to their
+  // groups, and to a frozen atom that fix nve/sphere integrates when they come
+  // after the freeze; kdem excludes no contact of a moving atom.
   std::string force_gap(int type) const;
   // The IDs of the wall fixes, in the order of the scene's [[walls]].
   std::vector<std::string> wall_ids() const;
@@ -230,6 +231,11 @@ class SceneBuilder {
     bool after_freeze = false;  // defined after a fix freeze
   };
   std::vector<ForceFix> force_fixes_;  // gravity and wall/gran
+  struct Excluded {
+    std::string group;
+    std::set<int> types;  // its types (empty: all)
+  };
+  std::optional<Excluded> excluded_;  // neigh_modify exclude group G G
   Thermo thermo_;
   bool running_ = false;
 };

@@ -147,6 +147,7 @@ void SceneBuilder::command(const Command& c) {
       refuse(c, "kdem takes it as `" + form + "`");
     if (w.size() == 11 && (w[7] != "exclude" || w[8] != "group" || w[9] != w[10]))
       refuse(c, "kdem takes it as `" + form + "`");
+    if (w.size() == 11) excluded_ = Excluded{w[9], group_types(c, w[9])};
     return;
   }
   if (name == "pair_style") return pair_style(c);
@@ -282,6 +283,10 @@ void SceneBuilder::fix(const Command& c) {
 std::string SceneBuilder::force_gap(int type) const {
   const bool integrated = integrated_ && (!integrated_types_ || integrated_types_->count(type));
   const std::string t = type_name(type);
+  if (excluded_ && moves(type) && (excluded_->types.empty() || excluded_->types.count(type)))
+    return "neigh_modify exclude group " + excluded_->group + " " + excluded_->group + " holds " + t +
+           ", which moves: LAMMPS leaves out the contacts between the group's atoms, kdem computes every "
+           "contact of a moving atom (exclude a frozen group only)";
   for (const ForceFix& f : force_fixes_) {
     const bool reaches = f.types.empty() || f.types.count(type);
     if (moves(type) && !reaches)

@@ -47,6 +47,7 @@ std::vector<std::set<int>*> SceneBuilder::type_sets() {
   for (auto& f : force_fixes_) sets.push_back(&f.types);
   for (auto& d : dumps_) sets.push_back(&d.types);
   if (outlet_) sets.push_back(&outlet_->types);
+  if (excluded_) sets.push_back(&excluded_->types);
   return sets;
 }
 
