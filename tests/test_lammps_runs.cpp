@@ -881,6 +881,69 @@ TEST(LammpsRuns, AnAtomLeavingTheBoxStopsTheRun) {
   }
 }
 
+// dump custom's fx fy fz tqx tqy tqz: each atom's force and torque at the end of
+// the step, after every fix's post_force (gravity and walls added, freeze's
+// atoms zeroed), as lmp writes them. A row of frozen atoms under ten falling
+// ones, gravity tilted so that friction spins them.
+TEST(LammpsRuns, ForceAndTorqueDumpsAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string atoms = kTwoTypeBox + R"LMP(variable k loop 10
+label row
+create_atoms 2 single $(0.5+(v_k-1)*1.0) 0.5 0.6 units box
+create_atoms 1 single $(0.6+(v_k-1)*0.98) $(1.6+0.3*(v_k%3)) 0.6 units box
+next k
+jump SELF row
+)LMP";
+  const std::string forces =
+      "fix grav all gravity 1 vector 0.2 -1 0\n"
+      "fix sides all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 xplane 0 10.05\n"
+      "fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2\n";
+  const std::string freeze = "group two type 2\nfix frz two freeze\n";
+  const std::string dump =
+      "dump f all custom 3000 forces.dump id type fx fy fz tqx tqy tqz\n"
+      "dump_modify f sort id format float %.17g\n";
+  write_text(dir / "in.forces", atoms + kContactLaw + forces + freeze + dump + "run 30000\n");
+  ASSERT_EQ(run_both(dir, "in.forces"), "");
+  const auto frames_l = read_dump(dir / "forces.dump"),
+             frames_k = read_dump(dir / "kdem-out" / "forces.dump");
+  ASSERT_EQ(frames_l.size(), 11u);
+  ASSERT_EQ(frames_k.size(), frames_l.size());
+  double largest_torque = 0.0;
+  for (std::size_t f = 0; f < frames_l.size(); ++f) {
+    // read_dump's first six columns are here fx fy fz tqx tqy tqz.
+    EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8)
+        << "step " << frames_l[f].step;
+    EXPECT_EQ(frames_k[f].type, frames_l[f].type);
+    for (const auto& [id, v] : frames_l[f].atoms) {
+      largest_torque = std::max(largest_torque, std::fabs(v[5]));
+      if (frames_l[f].type.at(id) == 2)
+        for (int c = 0; c < 6; ++c) EXPECT_EQ(frames_k[f].atoms.at(id)[c], 0.0) << "frozen atom " << id;
+    }
+  }
+  EXPECT_GT(largest_torque, 0.1) << "no friction torque to compare";
+  // A gravity fix after the freeze adds m g to the frozen atoms' f in LAMMPS;
+  // kdem's frozen atoms carry none, so their forces are refused in a dump.
+  // (Only the moving atoms integrated: else that gravity is refused anyway.)
+  std::string law = "group one type 1\n" + kContactLaw;
+  law.replace(law.find("fix integ all"), 13, "fix integ one");
+  const std::string out = refusal(dir, atoms + law + freeze + forces + dump + "run 100\n");
+  EXPECT_NE(out.find("in.bad:25: run 100: dump f (in.bad:23) writes forces, and fix grav comes after the "
+                     "freeze of atom type 2"),
+            std::string::npos)
+      << out;
+  const std::string later = refusal(dir, atoms + law + freeze + forces + "run 100\n" + dump + "run 100\n");
+  EXPECT_NE(later.find("in.bad:24: dump f all custom 3000 forces.dump id type fx fy fz tqx tqy tqz: dump f "
+                       "(in.bad:24) writes forces"),
+            std::string::npos)
+      << later;
+  // Without the frozen atoms in the dump, their forces are not asked for.
+  std::string moving = atoms + law + freeze + forces + dump + "run 100\n";
+  moving.replace(moving.find("dump f all"), 10, "dump f one");
+  write_text(dir / "in.moving", moving);
+  EXPECT_EQ(run_kdem(dir, "lammps in.moving --out moving-out", 1).exit_code, 0);
+}
+
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
   const fs::path dir = scratch_dir();
   write_text(dir / "pile.data", pile_data());

@@ -142,6 +142,9 @@ class Engine {
   std::int64_t particles_removed(int replica) const;
   // With the replica's own ids and box; bit-identical to a single run's values.
   HostParticles snapshot(int replica) const;
+  // The forces and torques of the step just taken, row for row as snapshot(r):
+  // pairs, walls and gravity summed, zero on a frozen particle.
+  HostForces forces(int replica) const;
   double kinetic_energy(int replica) const;
   // LAMMPS' energy computes: the translational and/or rotational energy of the
   // replica's particles whose type is in `types` (empty: every type), frozen ones

@@ -20,6 +20,12 @@ struct HostParticles {
   void push(std::int64_t id_, int type_, double diameter, double density, std::array<double, 3> pos);
 };
 
+// Each particle's force and torque after the last step (LAMMPS' f and torque
+// after every fix's post_force), row for row as a snapshot of the same state.
+struct HostForces {
+  std::vector<std::array<double, 3>> force, torque;
+};
+
 // Reads a LAMMPS data file written for atom_style sphere: header counts and box,
 // "Atoms" rows `id type diameter density x y z [extra columns ignored]` and optional
 // "Velocities" rows `id vx vy vz wx wy wz`. Throws InputError with file:line.

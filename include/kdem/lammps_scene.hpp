@@ -78,6 +78,8 @@ class SceneBuilder {
     bool sorted = false;               // dump_modify sort id (kdem sorts by id either way)
     std::string where;                 // its command's file and line
     bool noted = false;                // note_unsorted_dumps has said so
+    // Whether it has a force or torque column (fx fy fz tqx tqy tqz).
+    bool loads() const;
   };
   // A notice for each dump without sort id not noted yet (kdem sorts its rows).
   void note_unsorted_dumps();
@@ -185,6 +187,7 @@ class SceneBuilder {
   void velocity(const Command& c);
   void velocity_create(const Command& c, VelocityChange change);
   void check_while_running(const Command& c) const;
+  void check_loads(const Command& c, const Dump& dump) const;
 
   std::filesystem::path dir_;
   std::string data_file_;
@@ -259,9 +262,10 @@ struct ScriptOptions {
 void write_atoms(const SceneBuilder& builder, const std::string& out_dir);
 
 // One frame of `dump` at `step` (LAMMPS' dump custom text; rows sorted by id,
-// LAMMPS' types): the particles of the dump's group.
+// LAMMPS' types): the particles of the dump's group; `forces` (row for row as p)
+// for a dump with force or torque columns (Dump::loads), else unread.
 std::string lammps_dump_frame(const SceneBuilder::Dump& dump, std::int64_t step, const HostParticles& p,
-                              const SceneBuilder& builder);
+                              const HostForces* forces, const SceneBuilder& builder);
 
 // The velocity commands, in order, applied to atoms in LAMMPS' order (its
 // velocity set and zero linear, to the bit).

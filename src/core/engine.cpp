@@ -616,6 +616,23 @@ HostParticles Engine::snapshot_range(int begin, int end, std::int64_t id_offset,
   return out;
 }
 
+HostForces Engine::forces(int r) const {
+  const Replica& rep = reps_.at(r);
+  const auto& p = impl_->p;
+  HostForces out;
+  out.force.resize(rep.end - rep.begin);
+  out.torque.resize(rep.end - rep.begin);
+  for (int c = 0; c < 3; ++c) {
+    auto f = host_rows(p.force, rep.begin, rep.end, c);
+    auto t = host_rows(p.torque, rep.begin, rep.end, c);
+    for (int i = 0; i < rep.end - rep.begin; ++i) {
+      out.force[i][c] = f(i);
+      out.torque[i][c] = t(i);
+    }
+  }
+  return out;
+}
+
 double Engine::kinetic_energy(int r) const {
   const Replica& rep = reps_.at(r);
   return kinetic_energy_range(rep.begin, rep.end, rep.id_offset, rep.id_slots, rep.initial_count);

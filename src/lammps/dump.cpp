@@ -14,7 +14,8 @@ namespace kdem::lammps {
 namespace {
 
 // The value of `column` for particle i (its LAMMPS type for "type").
-double column_value(const std::string& column, const HostParticles& p, std::size_t i, const SceneBuilder& b) {
+double column_value(const std::string& column, const HostParticles& p, const HostForces* f, std::size_t i,
+                    const SceneBuilder& b) {
   if (column == "id") return static_cast<double>(p.id[i]);
   if (column == "type") return b.lammps_type(p.type[i]);
   if (column == "radius") return p.radius[i];
@@ -26,13 +27,16 @@ double column_value(const std::string& column, const HostParticles& p, std::size
       const auto& v = k < 3 ? p.x[i] : k < 6 ? p.v[i] : p.omega[i];
       return v[k % 3];
     }
+  static const char* const loads[] = {"fx", "fy", "fz", "tqx", "tqy", "tqz"};
+  for (int k = 0; k < 6; ++k)
+    if (column == loads[k]) return (k < 3 ? f->force[i] : f->torque[i])[k % 3];
   return 0.0;  // dump_columns() holds no other
 }
 
 }  // namespace
 
 std::string lammps_dump_frame(const SceneBuilder::Dump& dump, std::int64_t step, const HostParticles& p,
-                              const SceneBuilder& builder) {
+                              const HostForces* forces, const SceneBuilder& builder) {
   std::vector<std::size_t> rows;
   for (std::size_t i = 0; i < p.size(); ++i)
     if (dump.types.empty() || dump.types.count(p.type[i])) rows.push_back(i);
@@ -44,7 +48,7 @@ std::string lammps_dump_frame(const SceneBuilder::Dump& dump, std::int64_t step,
   for (std::size_t i : rows) {
     for (std::size_t k = 0; k < dump.columns.size(); ++k) {
       const std::string& c = dump.columns[k];
-      const double v = column_value(c, p, i, builder);
+      const double v = column_value(c, p, forces, i, builder);
       if (c == "id" || c == "type")
         std::snprintf(field, sizeof field, "%lld", static_cast<long long>(v));
       else

@@ -1,5 +1,6 @@
 #include "kdem/scene.hpp"
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <limits>
@@ -60,6 +61,7 @@ const std::set<std::string>& SceneBuilder::thermo_keywords() {
 
 void SceneBuilder::begin_runs(const Command& run) {
   running_ = true;
+  for (const Dump& d : dumps_) check_loads(run, d);
   if (!thermo_.custom)
     notices_.push_back(run.where() +
                        ": run: no thermo output (kdem writes thermo_style custom only: LAMMPS' default style "
@@ -397,10 +399,33 @@ void SceneBuilder::fix_style(const Command& c) {
 }
 
 const std::vector<std::string>& SceneBuilder::dump_columns() {
-  static const std::vector<std::string> columns = {"id",     "type",   "x",        "y",      "z",
-                                                   "vx",     "vy",     "vz",       "omegax", "omegay",
-                                                   "omegaz", "radius", "diameter", "mass"};
+  static const std::vector<std::string> columns = {
+      "id",     "type",   "x",        "y",    "z",  "vx", "vy", "vz",  "omegax", "omegay",
+      "omegaz", "radius", "diameter", "mass", "fx", "fy", "fz", "tqx", "tqy",    "tqz"};
   return columns;
+}
+
+bool SceneBuilder::Dump::loads() const {
+  static const std::set<std::string> loads = {"fx", "fy", "fz", "tqx", "tqy", "tqz"};
+  return std::any_of(columns.begin(), columns.end(), [](const std::string& c) { return loads.count(c) > 0; });
+}
+
+// LAMMPS' freeze zeroes its atoms' force and torque in post_force, in fix
+// order: a gravity or wall fix after it adds its force to the frozen atoms' f,
+// while kdem's frozen atoms carry none. A dump of their forces would differ.
+void SceneBuilder::check_loads(const Command& c, const Dump& d) const {
+  if (!d.loads()) return;
+  for (int t : frozen_types_) {
+    if (!d.types.empty() && !d.types.count(t)) continue;
+    for (const ForceFix& f : force_fixes_)
+      if (f.after_freeze && (f.types.empty() || f.types.count(t)))
+        refuse(c,
+               "dump " + d.id + " (" + d.where + ") writes forces, and fix " + f.id +
+                   " comes after the freeze of " + type_name(t) +
+                   ": LAMMPS adds its force to the frozen atoms' f after freeze zeroed it, kdem's frozen "
+                   "atoms carry none (define the fix before the freeze, give it the moving atoms' group, or "
+                   "leave the frozen atoms out of the dump)");
+  }
 }
 
 SceneBuilder::Dump* SceneBuilder::find_dump(const Command& c, const std::string& id) {
@@ -421,7 +446,7 @@ void SceneBuilder::dump(const Command& c) {
   if (w[0] == "dump_modify") return dump_modify(c);
   const std::string form =
       "dump ID GROUP custom N FILE COLUMNS (of id type x y z vx vy vz omegax omegay "
-      "omegaz radius diameter mass)";
+      "omegaz radius diameter mass fx fy fz tqx tqy tqz)";
   if (w.size() < 7 || w[3] != "custom") refuse(c, "kdem takes " + form);
   for (const Dump& d : dumps_)
     if (d.id == w[1]) refuse(c, "dump " + w[1] + " exists (LAMMPS' dump IDs are unique: undump it first)");
@@ -439,6 +464,7 @@ void SceneBuilder::dump(const Command& c) {
     d.columns.push_back(w[k]);
   }
   d.where = c.where();
+  if (running_) check_loads(c, d);
   dumps_.push_back(d);
 }
 

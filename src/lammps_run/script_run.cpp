@@ -558,6 +558,7 @@ const SceneBuilder::Dump* ScriptRun::builder_dump(const std::string& id) const {
 void ScriptRun::dump_if_due() {
   const std::int64_t now = engine_->current_step();
   std::optional<HostParticles> particles;
+  std::optional<HostForces> forces;
   for (auto& open : dumps_) {
     if (now % open->every != 0 || now == open->last) continue;
     const SceneBuilder::Dump& d = *builder_dump(open->id);
@@ -565,7 +566,8 @@ void ScriptRun::dump_if_due() {
       engine_->check();  // no frame from a state that the next step would reject
       particles = engine_->snapshot(0);
     }
-    open->writer.write_text(lammps_dump_frame(d, now, *particles, builder_));
+    if (d.loads() && !forces) forces = engine_->forces(0);
+    open->writer.write_text(lammps_dump_frame(d, now, *particles, forces ? &*forces : nullptr, builder_));
     open->last = now;
   }
 }
