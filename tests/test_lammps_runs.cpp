@@ -560,8 +560,8 @@ write_data end.data nocoeff
   EXPECT_NE(out.find("in.bad:22: dump e all custom 10 f.dump id x: dump e exists"), std::string::npos) << out;
   out = error_of("dump e all custom 10 e.dump id type x\ndump f all custom 10 e.dump id x\nrun 10\n");
   EXPECT_NE(out.find("dump e writes e.dump already"), std::string::npos) << out;
-  out = error_of("dump e all custom 10 e.dump id type fx\nrun 10\n");
-  EXPECT_NE(out.find("dump column 'fx' is not one kdem writes"), std::string::npos) << out;
+  out = error_of("dump e all custom 10 e.dump id type xu\nrun 10\n");
+  EXPECT_NE(out.find("dump column 'xu' is not one kdem writes"), std::string::npos) << out;
   out = error_of("dump e all custom 10 e.dump id x\ndump_modify e format line \"%d %g\"\nrun 10\n");
   EXPECT_NE(out.find("kdem takes dump_modify ID sort id|off, format float FMT"), std::string::npos) << out;
   out = error_of("undump nothing\nrun 10\n");
