@@ -738,6 +738,10 @@ velocity all create 0.5 4928
 write_data a.data nocoeff
 velocity two create 0.2 111 dist gaussian loop local mom no sum yes
 write_data b.data nocoeff
+velocity all create 0.7 99 loop geom
+write_data g1.data nocoeff
+velocity two create 0.3 12345 dist gaussian loop geom mom no
+write_data g2.data nocoeff
 velocity all create 1.5 77 dist gaussian rot no units box
 write_data c.data nocoeff
 thermo_style custom step ke
@@ -748,7 +752,7 @@ run 3000
 write_data d.data nocoeff
 )LMP");
   ASSERT_EQ(run_both(dir, "in.create"), "");
-  for (const char* file : {"a.data", "b.data", "c.data"})
+  for (const char* file : {"a.data", "b.data", "g1.data", "g2.data", "c.data"})
     EXPECT_EQ(data_difference(dir / file, dir / "kdem-out" / file), 0.0) << file;
   EXPECT_LT(data_difference(dir / "d.data", dir / "kdem-out" / "d.data"), 1e-10);
   const auto printed = marked_lines(read_text(dir / "lmp.txt"));
@@ -763,9 +767,7 @@ write_data d.data nocoeff
   EXPECT_NE(a.v[11], b.v[11]) << "group two got no velocities";
 
   std::string out = refusal(dir, atoms + "velocity all create 1.0 4928 rot yes\nrun 10\n");
-  EXPECT_NE(out.find("no rot yes, loop geom, temp or bias"), std::string::npos) << out;
-  out = refusal(dir, atoms + "velocity all create 1.0 4928 loop geom\nrun 10\n");
-  EXPECT_NE(out.find("no rot yes, loop geom, temp or bias"), std::string::npos) << out;
+  EXPECT_NE(out.find("no rot yes, temp or bias"), std::string::npos) << out;
   out = refusal(dir, atoms + "velocity all set 1 0 0\ncreate_atoms 1 single 9 9 0.6 units box\nrun 10\n");
   EXPECT_NE(out.find("it comes after a velocity command"), std::string::npos) << out;
   out = refusal(dir, kTwoTypeBox + "create_atoms 1 single 1 1 0.6 units box\nvelocity all create 1.0 5\n" +
@@ -773,8 +775,6 @@ write_data d.data nocoeff
   EXPECT_NE(out.find("velocity create: the group has 1 atom(s)"), std::string::npos) << out;
 }
 
-// What the checks find stops the script before its first step; what only the
-// real pass reaches is refused at its line.
 // kdem's outlet removes every mobile atom below it and keeps frozen ones;
 // LAMMPS' evaporate deletes at most N a step of its group's atoms, frozen ones
 // too. Where the two would differ kdem refuses the script (exit 2, before a
@@ -944,6 +944,8 @@ jump SELF row
   EXPECT_EQ(run_kdem(dir, "lammps in.moving --out moving-out", 1).exit_code, 0);
 }
 
+// What the checks find stops the script before its first step; what only the
+// real pass reaches is refused at its line.
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
   const fs::path dir = scratch_dir();
   write_text(dir / "pile.data", pile_data());

@@ -22,6 +22,10 @@ class ParkMiller {
   // LAMMPS' RanPark::gaussian: the polar method, a pair of draws per two values
   // (the second kept for the next call).
   double gaussian();
+  // LAMMPS' RanPark::reset(seed, coord), which velocity loop geom calls per atom:
+  // the seed from a Jenkins one-at-a-time hash of the bytes of `base` and of the
+  // three coordinates (as chars, signed as on x86), then 5 warm-up draws.
+  void reset(std::int32_t base, const Point& x);
 
  private:
   std::int32_t seed_;

@@ -95,11 +95,13 @@ class SceneBuilder {
     bool sum = false;                          // set ... sum yes: added to the velocity
     bool zero_linear = false;                  // zero linear: the group's centre-of-mass velocity removed
     // create T SEED: LAMMPS' random velocities at temperature T (dist, mom,
-    // loop all|local and sum as its velocity create has them).
+    // loop all|local|geom and sum as its velocity create has them).
     struct Create {
+      enum class Loop { All, Local, Geom };
       double temperature = 0.0;
       std::int64_t seed = 0;
-      bool gaussian = false, zero_momentum = true, loop_local = false;
+      bool gaussian = false, zero_momentum = true;
+      Loop loop = Loop::All;
     };
     std::optional<Create> create;
   };

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <string>
 #include <unordered_map>
 
@@ -43,6 +44,26 @@ double ParkMiller::gaussian() {
   second_ = v1 * fac;
   saved_ = true;
   return v2 * fac;
+}
+
+void ParkMiller::reset(std::int32_t base, const Point& x) {
+  unsigned char bytes[sizeof base + sizeof x];
+  std::memcpy(bytes, &base, sizeof base);
+  std::memcpy(bytes + sizeof base, x.data(), sizeof x);
+  std::uint32_t hash = 0;
+  for (const unsigned char b : bytes) {
+    // LAMMPS adds each byte as a (signed, on x86) char.
+    hash += static_cast<std::uint32_t>(static_cast<std::int32_t>(static_cast<signed char>(b)));
+    hash += hash << 10;
+    hash ^= hash >> 6;
+  }
+  hash += hash << 3;
+  hash ^= hash >> 11;
+  hash += hash << 15;
+  seed_ = static_cast<std::int32_t>(hash & 0x7ffffffu);  // 27 bits, as LAMMPS keeps them
+  if (seed_ == 0) seed_ = 1;
+  for (int warm = 0; warm < 5; ++warm) uniform();
+  saved_ = false;
 }
 
 bool block_match(const Block& block, const Point& x) {

@@ -48,12 +48,12 @@ void SceneBuilder::velocity(const Command& c) {
 }
 
 // velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no]
-// [loop all|local] [sum yes|no] [units box|lattice].
+// [loop all|local|geom] [sum yes|no] [units box|lattice].
 void SceneBuilder::velocity_create(const Command& c, VelocityChange change) {
   const auto& w = c.words;
   const std::string form =
-      "velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no] [loop all|local] [sum "
-      "yes|no]";
+      "velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no] [loop all|local|geom] "
+      "[sum yes|no]";
   if (w.size() < 5 || (w.size() - 5) % 2 != 0) refuse(c, "kdem takes " + form);
   VelocityChange::Create create;
   create.temperature = number(c, w[3]);
@@ -68,14 +68,16 @@ void SceneBuilder::velocity_create(const Command& c, VelocityChange change) {
       create.zero_momentum = value == "yes";
     else if (key == "sum" && yes_no)
       change.sum = value == "yes";
-    else if (key == "loop" && (value == "all" || value == "local"))
-      create.loop_local = value == "local";
+    else if (key == "loop" && (value == "all" || value == "local" || value == "geom"))
+      create.loop = value == "all"     ? VelocityChange::Create::Loop::All
+                    : value == "local" ? VelocityChange::Create::Loop::Local
+                                       : VelocityChange::Create::Loop::Geom;
     else if (key == "units" && (value == "box" || value == "lattice"))
       continue;  // create's velocities are temperatures: no unit
     else if (key == "rot" && value == "no")
       continue;
     else
-      refuse(c, "kdem takes " + form + " (no rot yes, loop geom, temp or bias)");
+      refuse(c, "kdem takes " + form + " (no rot yes, temp or bias)");
   }
   change.create = create;
   velocities_.push_back(change);
@@ -105,8 +107,9 @@ void zero_linear_momentum(const Change& change, HostParticles& p) {
 }
 
 // LAMMPS' velocity create (velocity.cpp): a draw per atom, of every atom by id
-// (loop all) or of the group's in atom order after 100 warm-up draws (loop
-// local, one rank), over sqrt(m); the group's momentum removed (mom yes); then
+// (loop all), of the group's in atom order after 100 warm-up draws (loop local,
+// one rank), or of each of the group's from a generator reset by its position
+// (loop geom), over sqrt(m); the group's momentum removed (mom yes); then
 // scaled to T by its compute temp (dof 3N - 3, 1/dof as its tfactor).
 void create_velocities(const Change& change, HostParticles& p) {
   const Change::Create& create = *change.create;
@@ -121,10 +124,17 @@ void create_velocities(const Change& change, HostParticles& p) {
     const double factor = 1.0 / std::sqrt(p.mass[i]);
     for (int d = 0; d < 3; ++d) p.v[i][d] = v[d] * factor;
   };
-  if (create.loop_local) {
+  using Loop = Change::Create::Loop;
+  if (create.loop == Loop::Local) {
     for (int k = 0; k < 100; ++k) random.uniform();
     for (std::size_t i = 0; i < p.size(); ++i)
       if (in_group(change, p, i)) assign(i, draw());
+  } else if (create.loop == Loop::Geom) {
+    for (std::size_t i = 0; i < p.size(); ++i)
+      if (in_group(change, p, i)) {
+        random.reset(static_cast<std::int32_t>(create.seed), p.x[i]);
+        assign(i, draw());
+      }
   } else {
     std::vector<std::size_t> at(p.size() + 1, p.size());
     for (std::size_t i = 0; i < p.size(); ++i) {
