@@ -659,9 +659,9 @@ double Engine::energy(int r, bool translational, bool rotational, const std::vec
   parts.rotational = rotational;
   parts.frozen = true;
   parts.in_group = found->second;
-  return kernels::kinetic_energy_sum<ExecSpace>(impl_->space, impl_->p, rep.begin, rep.end,
-                                                static_cast<int>(rep.id_offset), rep.id_slots,
-                                                rep.initial_count, impl_->ke_by_id, impl_->sum_blocks, parts);
+  return kernels::energy_sum<ExecSpace>(impl_->space, impl_->p, rep.begin, rep.end,
+                                        static_cast<int>(rep.id_offset), rep.id_slots, rep.initial_count,
+                                        impl_->ke_by_id, impl_->sum_blocks, parts);
 }
 
 // Particles [begin, end) whose ids lie in [id_offset, id_offset + slots). A
@@ -671,9 +671,8 @@ double Engine::kinetic_energy_range(int begin, int end, std::int64_t id_offset, 
                                     int capacity) const {
   if (static_cast<int>(impl_->ke_by_id.extent(0)) < impl_->id_slots)
     impl_->ke_by_id = Kokkos::View<double*, MemSpace>("kdem::ke_by_id", impl_->id_slots);
-  return kernels::kinetic_energy_sum<ExecSpace>(impl_->space, impl_->p, begin, end,
-                                                static_cast<int>(id_offset), slots, capacity, impl_->ke_by_id,
-                                                impl_->sum_blocks);
+  return kernels::energy_sum<ExecSpace>(impl_->space, impl_->p, begin, end, static_cast<int>(id_offset),
+                                        slots, capacity, impl_->ke_by_id, impl_->sum_blocks);
 }
 
 }  // namespace kdem

@@ -82,10 +82,10 @@ struct ParticleEnergy {
 // 2^20) are summed in memory order instead (still independent of the thread
 // count).
 template <class ExecSpace, class MemorySpace>
-double kinetic_energy_sum(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
-                          int id_offset, int slots, int capacity, Kokkos::View<double*, MemorySpace> by_id,
-                          Kokkos::View<double*, MemorySpace>& sum_blocks,
-                          const EnergyParts<MemorySpace>& parts = {}) {
+double energy_sum(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
+                  int id_offset, int slots, int capacity, Kokkos::View<double*, MemorySpace> by_id,
+                  Kokkos::View<double*, MemorySpace>& sum_blocks,
+                  const EnergyParts<MemorySpace>& parts = {}) {
   const ParticleEnergy<MemorySpace> energy{p, parts};
   if (static_cast<long>(slots) > 16L * capacity + (1L << 20))
     return deterministic_sum<ExecSpace>(
