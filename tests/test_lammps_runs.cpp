@@ -742,6 +742,11 @@ velocity all create 0.7 99 loop geom
 write_data g1.data nocoeff
 velocity two create 0.3 12345 dist gaussian loop geom mom no
 write_data g2.data nocoeff
+velocity all create 0.9 555 dist gaussian rot yes
+write_data r1.data nocoeff
+velocity two set 0.3 -0.2 0.1 sum yes
+velocity all zero angular
+write_data r2.data nocoeff
 velocity all create 1.5 77 dist gaussian rot no units box
 write_data c.data nocoeff
 thermo_style custom step ke
@@ -752,7 +757,7 @@ run 3000
 write_data d.data nocoeff
 )LMP");
   ASSERT_EQ(run_both(dir, "in.create"), "");
-  for (const char* file : {"a.data", "b.data", "g1.data", "g2.data", "c.data"})
+  for (const char* file : {"a.data", "b.data", "g1.data", "g2.data", "r1.data", "r2.data", "c.data"})
     EXPECT_EQ(data_difference(dir / file, dir / "kdem-out" / file), 0.0) << file;
   EXPECT_LT(data_difference(dir / "d.data", dir / "kdem-out" / "d.data"), 1e-10);
   const auto printed = marked_lines(read_text(dir / "lmp.txt"));
@@ -766,8 +771,15 @@ write_data d.data nocoeff
   EXPECT_EQ(a.v[0], b.v[0]) << "sum yes on group two changed atom 1 (type 1)";
   EXPECT_NE(a.v[11], b.v[11]) << "group two got no velocities";
 
-  std::string out = refusal(dir, atoms + "velocity all create 1.0 4928 rot yes\nrun 10\n");
-  EXPECT_NE(out.find("no rot yes, temp or bias"), std::string::npos) << out;
+  std::string out = refusal(dir, atoms + "velocity all create 1.0 4928 temp t\nrun 10\n");
+  EXPECT_NE(out.find("(no temp or bias)"), std::string::npos) << out;
+  // Group two is a row of atoms: its inertia tensor is singular, where LAMMPS
+  // turns to an eigen-decomposition.
+  out =
+      refusal(dir, atoms + "velocity two set 0 1 0\nvelocity two zero angular\n" + kContactLaw + "run 10\n");
+  EXPECT_NE(out.find("velocity zero angular / rot yes: the group's inertia tensor has determinant"),
+            std::string::npos)
+      << out;
   out = refusal(dir, atoms + "velocity all set 1 0 0\ncreate_atoms 1 single 9 9 0.6 units box\nrun 10\n");
   EXPECT_NE(out.find("it comes after a velocity command"), std::string::npos) << out;
   out = refusal(dir, kTwoTypeBox + "create_atoms 1 single 1 1 0.6 units box\nvelocity all create 1.0 5\n" +

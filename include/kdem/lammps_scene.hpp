@@ -94,13 +94,14 @@ class SceneBuilder {
     std::array<std::optional<double>, 3> set;  // set: the components given (NULL: none)
     bool sum = false;                          // set ... sum yes: added to the velocity
     bool zero_linear = false;                  // zero linear: the group's centre-of-mass velocity removed
+    bool zero_angular = false;                 // zero angular: its rotation about the centre of mass removed
     // create T SEED: LAMMPS' random velocities at temperature T (dist, mom,
     // loop all|local|geom and sum as its velocity create has them).
     struct Create {
       enum class Loop { All, Local, Geom };
       double temperature = 0.0;
       std::int64_t seed = 0;
-      bool gaussian = false, zero_momentum = true;
+      bool gaussian = false, zero_momentum = true, zero_rotation = false;
       Loop loop = Loop::All;
     };
     std::optional<Create> create;

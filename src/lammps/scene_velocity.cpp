@@ -1,5 +1,6 @@
-// velocity GROUP set / zero linear: recorded by SceneBuilder, applied to the
-// atoms before the first run (apply_velocities) as LAMMPS' velocity.cpp does.
+// velocity GROUP set / zero linear|angular / create: recorded by SceneBuilder,
+// applied to the atoms before the first run (apply_velocities) as LAMMPS'
+// velocity.cpp does.
 #include <array>
 #include <cmath>
 #include <optional>
@@ -15,19 +16,20 @@ using detail::number;
 using detail::refuse;
 
 // velocity GROUP set VX VY VZ [sum yes|no] [units box|lattice] | velocity GROUP
-// zero linear. units lattice (the default) scales by the lattice spacing, 1 for
+// zero linear|angular. units lattice (the default) scales by the lattice spacing, 1 for
 // LAMMPS' default lattice (none 1.0): kdem has no other lattice.
 void SceneBuilder::velocity(const Command& c) {
   const auto& w = c.words;
   const std::string forms =
-      "velocity GROUP set VX VY VZ [sum yes|no] [units box|lattice], velocity GROUP zero linear";
+      "velocity GROUP set VX VY VZ [sum yes|no] [units box|lattice], velocity GROUP zero linear|angular";
   if (w.size() < 3) refuse(c, "kdem takes " + forms);
   VelocityChange change;
   change.types = group_types(c, w[1]);
   if (w[2] == "zero") {
-    if (w.size() != 4 || w[3] != "linear")
-      refuse(c, "kdem zeroes the linear momentum only (velocity GROUP zero linear)");
-    change.zero_linear = true;
+    if (w.size() != 4 || (w[3] != "linear" && w[3] != "angular"))
+      refuse(c, "kdem takes velocity GROUP zero linear|angular (no keywords)");
+    change.zero_linear = w[3] == "linear";
+    change.zero_angular = w[3] == "angular";
     velocities_.push_back(change);
     return;
   }
@@ -52,7 +54,7 @@ void SceneBuilder::velocity(const Command& c) {
 void SceneBuilder::velocity_create(const Command& c, VelocityChange change) {
   const auto& w = c.words;
   const std::string form =
-      "velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot no] [loop all|local|geom] "
+      "velocity GROUP create T SEED [dist uniform|gaussian] [mom yes|no] [rot yes|no] [loop all|local|geom] "
       "[sum yes|no]";
   if (w.size() < 5 || (w.size() - 5) % 2 != 0) refuse(c, "kdem takes " + form);
   VelocityChange::Create create;
@@ -74,10 +76,10 @@ void SceneBuilder::velocity_create(const Command& c, VelocityChange change) {
                                        : VelocityChange::Create::Loop::Geom;
     else if (key == "units" && (value == "box" || value == "lattice"))
       continue;  // create's velocities are temperatures: no unit
-    else if (key == "rot" && value == "no")
-      continue;
+    else if (key == "rot" && yes_no)
+      create.zero_rotation = value == "yes";
     else
-      refuse(c, "kdem takes " + form + " (no rot yes, temp or bias)");
+      refuse(c, "kdem takes " + form + " (no temp or bias)");
   }
   change.create = create;
   velocities_.push_back(change);
@@ -104,6 +106,70 @@ void zero_linear_momentum(const Change& change, HostParticles& p) {
   for (std::size_t i = 0; i < p.size(); ++i)
     if (in_group(change, p, i))
       for (int d = 0; d < 3; ++d) p.v[i][d] -= momentum[d] / mass;
+}
+
+// LAMMPS' velocity zero angular and create's rot yes (velocity.cpp
+// zero_rotation): the group's angular velocity about its centre of mass, from
+// its angular momentum and the inertia tensor of its atoms as points (group.cpp
+// xcm, angmom, inertia, omega: sums in atom order, the tensor inverted by its
+// cofactors), taken out of every atom's velocity. LAMMPS falls back to an
+// eigen-decomposition where the determinant is 1e-6 or less (atoms on a line);
+// kdem does not repeat that and refuses.
+void zero_angular_momentum(const Change& change, HostParticles& p) {
+  double mass = 0.0;
+  std::array<double, 3> cm{0, 0, 0}, angmom{0, 0, 0};
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i)) mass += p.mass[i];
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i))
+      for (int d = 0; d < 3; ++d) cm[d] += p.x[i][d] * p.mass[i];
+  if (mass > 0.0)
+    for (double& c : cm) c /= mass;
+  double in[3][3] = {};
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (!in_group(change, p, i)) continue;
+    const double dx = p.x[i][0] - cm[0], dy = p.x[i][1] - cm[1], dz = p.x[i][2] - cm[2], m = p.mass[i];
+    const auto& v = p.v[i];
+    angmom[0] += m * (dy * v[2] - dz * v[1]);
+    angmom[1] += m * (dz * v[0] - dx * v[2]);
+    angmom[2] += m * (dx * v[1] - dy * v[0]);
+    in[0][0] += m * (dy * dy + dz * dz);
+    in[1][1] += m * (dx * dx + dz * dz);
+    in[2][2] += m * (dx * dx + dy * dy);
+    in[0][1] -= m * dx * dy;
+    in[1][2] -= m * dy * dz;
+    in[0][2] -= m * dx * dz;
+  }
+  in[1][0] = in[0][1];
+  in[2][1] = in[1][2];
+  in[2][0] = in[0][2];
+  const double det = in[0][0] * in[1][1] * in[2][2] + in[0][1] * in[1][2] * in[2][0] +
+                     in[0][2] * in[1][0] * in[2][1] - in[0][0] * in[1][2] * in[2][1] -
+                     in[0][1] * in[1][0] * in[2][2] - in[2][0] * in[1][1] * in[0][2];
+  if (!(det > 1.0e-6))
+    throw InputError("velocity zero angular / rot yes: the group's inertia tensor has determinant " +
+                     std::to_string(det) +
+                     ", not above LAMMPS' 1e-6 (its atoms lie on a line or nearly): LAMMPS then solves by "
+                     "an eigen-decomposition, which kdem does not repeat");
+  double inv[3][3] = {
+      {in[1][1] * in[2][2] - in[1][2] * in[2][1], -(in[0][1] * in[2][2] - in[0][2] * in[2][1]),
+       in[0][1] * in[1][2] - in[0][2] * in[1][1]},
+      {-(in[1][0] * in[2][2] - in[1][2] * in[2][0]), in[0][0] * in[2][2] - in[0][2] * in[2][0],
+       -(in[0][0] * in[1][2] - in[0][2] * in[1][0])},
+      {in[1][0] * in[2][1] - in[1][1] * in[2][0], -(in[0][0] * in[2][1] - in[0][1] * in[2][0]),
+       in[0][0] * in[1][1] - in[0][1] * in[1][0]}};
+  std::array<double, 3> w{};
+  for (int r = 0; r < 3; ++r) {
+    for (double& x : inv[r]) x /= det;
+    w[r] = inv[r][0] * angmom[0] + inv[r][1] * angmom[1] + inv[r][2] * angmom[2];
+  }
+  for (std::size_t i = 0; i < p.size(); ++i)
+    if (in_group(change, p, i)) {
+      const double dx = p.x[i][0] - cm[0], dy = p.x[i][1] - cm[1], dz = p.x[i][2] - cm[2];
+      p.v[i][0] -= w[1] * dz - w[2] * dy;
+      p.v[i][1] -= w[2] * dx - w[0] * dz;
+      p.v[i][2] -= w[0] * dy - w[1] * dx;
+    }
 }
 
 // LAMMPS' velocity create (velocity.cpp): a draw per atom, of every atom by id
@@ -149,6 +215,7 @@ void create_velocities(const Change& change, HostParticles& p) {
     }
   }
   if (create.zero_momentum) zero_linear_momentum(change, p);
+  if (create.zero_rotation) zero_angular_momentum(change, p);
   double t = 0.0, atoms = 0.0;
   for (std::size_t i = 0; i < p.size(); ++i)
     if (in_group(change, p, i)) {
@@ -175,6 +242,10 @@ void apply_velocities(const std::vector<SceneBuilder::VelocityChange>& changes, 
   for (const SceneBuilder::VelocityChange& change : changes) {
     if (change.zero_linear) {
       zero_linear_momentum(change, p);
+      continue;
+    }
+    if (change.zero_angular) {
+      zero_angular_momentum(change, p);
       continue;
     }
     if (change.create) {
