@@ -31,6 +31,25 @@ struct ScratchFolder {
   ScratchFolder& operator=(const ScratchFolder&) = delete;
 };
 
+// A kdem scene's outlet removes every mobile atom below it, LAMMPS' evaporate at
+// most N a step: the same only with N no less than the atoms (the run of a
+// script stops where a step takes more, ScriptRun::check_outlet_count; a scene
+// has no such check).
+void check_scene_outlet(const SceneBuilder& builder, const Scene& scene) {
+  const auto& outlet = builder.outlet();
+  if (!outlet) return;
+  const HostParticles atoms = read_lammps_data(scene.particles.data);
+  const std::string gap = builder.outlet_gap(atoms);
+  if (!gap.empty()) throw InputError(gap);
+  if (outlet->max_per_step < static_cast<long>(atoms.size()))
+    throw InputError(
+        "fix " + outlet->id + " (" + outlet->where +
+        ") deletes at most N = " + std::to_string(outlet->max_per_step) + " atoms a step, fewer than the " +
+        std::to_string(atoms.size()) +
+        " atoms: a kdem scene's outlet removes every one below it (give N at least the atom "
+        "count, or run the script with kdem lammps, which stops where a step takes more than N)");
+}
+
 }  // namespace
 
 void apply_options(Interpreter& interpreter, const ScriptOptions& options, long line_limit) {
@@ -157,29 +176,6 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     return;
   }
 }
-
-namespace {
-
-// A kdem scene's outlet removes every mobile atom below it, LAMMPS' evaporate at
-// most N a step: the same only with N no less than the atoms (the run of a
-// script stops where a step takes more, ScriptRun::check_outlet_count; a scene
-// has no such check).
-void check_scene_outlet(const SceneBuilder& builder, const Scene& scene) {
-  const auto& outlet = builder.outlet();
-  if (!outlet) return;
-  const HostParticles atoms = read_lammps_data(scene.particles.data);
-  const std::string gap = builder.outlet_gap(atoms);
-  if (!gap.empty()) throw InputError(gap);
-  if (outlet->max_per_step < static_cast<long>(atoms.size()))
-    throw InputError(
-        "fix " + outlet->id + " (" + outlet->where +
-        ") deletes at most N = " + std::to_string(outlet->max_per_step) + " atoms a step, fewer than the " +
-        std::to_string(atoms.size()) +
-        " atoms: a kdem scene's outlet removes every one below it (give N at least the atom "
-        "count, or run the script with kdem lammps, which stops where a step takes more than N)");
-}
-
-}  // namespace
 
 std::string script_scene(const std::filesystem::path& script, const ScriptOptions& options,
                          std::ostream& screen) {
