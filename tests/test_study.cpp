@@ -443,6 +443,14 @@ TEST(StudyGrows, AddedOpeningsRunOnlyTheirDrainsAndTheOldOutputsAreKept) {
   for (const auto& [file, bytes] : kept) EXPECT_EQ(read_text(dir / file), bytes) << file;
   const auto& rerun = grown.replicas[1];
   EXPECT_EQ(json::parse(read_text(dir / rerun.scene.output.dir / "replica.json"))["status"], "done");
+
+  // The finished study copied whole to another folder (its records name the
+  // old one): nothing runs again there.
+  fs::copy(dir / "S", dir / "T", fs::copy_options::recursive);
+  const CommandResult moved = run_kdem(dir, "study study.toml --set output.dir=T");
+  ASSERT_EQ(moved.exit_code, 0) << moved.output;
+  EXPECT_NE(moved.output.find("6 already finished, 0 to run"), std::string::npos) << moved.output;
+  EXPECT_EQ(moved.output.find("[study] pile "), std::string::npos) << "no pile settles again\n" << moved.output;
 }
 
 }  // namespace

@@ -109,7 +109,9 @@ std::string recorded_status(const StudyReplica& rep) {
   try {
     if (!fs::exists(dir / "replica.json")) return "";
     const nlohmann::json j = read_json(dir / "replica.json");  // read once for both questions
-    if (j.at("overrides") != nlohmann::json(rep.overrides) ||
+    // A study folder moved or copied whole keeps its records: their paths name
+    // where it was, the folder's place now names the replica.
+    if (!same_but_study_paths(j.at("overrides"), rep.overrides) ||
         j.value("base_text", std::string()) != rep.scene.text)
       return "";
     const std::string status = j.at("status").get<std::string>();
