@@ -119,15 +119,16 @@ def run_rung(kdem, work, replicas, args):
     particles = sum(s["particles_initial"] for s in summaries)
     if replicas == 1:
         s = summaries[0]
-        rate, steps = s["particle_steps_per_second"], s["steps"]
+        rate, steps, builds = s["particle_steps_per_second"], s["steps"], s["list_builds"]
         if s.get("pile"):  # a drain from a pile counts the pile's settle steps too
             steps -= int(round(s["settle_time"] / s["dt"]))
     else:
         if len(batches) != 1 or batches[0]["replicas"] != replicas:
             sys.exit("expected one batch of %d replicas, got %s" % (replicas, json.dumps(batches)))
         rate, steps = batches[0]["particle_steps_per_second"], batches[0]["steps"]
+        builds = batches[0]["list_builds"]
     return {"replicas": replicas, "particles": particles, "steps": steps, "particle_steps_per_second": rate,
-            "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
+            "list_builds": builds, "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
 
 
 def main():
@@ -151,14 +152,15 @@ def main():
     work = os.path.abspath(args.work)
     os.makedirs(work, exist_ok=True)
     rows = []
-    print("%9s %10s %7s %14s %9s %9s" % ("replicas", "particles", "steps", "p-steps/s", "vs R=1", "wall s"))
+    print("%9s %10s %7s %12s %14s %9s %9s" % ("replicas", "particles", "steps", "list builds", "p-steps/s", "vs R=1",
+                                             "wall s"))
     for r in counts:
         row = run_rung(kdem, work, r, args)
         rows.append(row)
         first = rows[0]["particle_steps_per_second"]
-        print("%9d %10d %7d %14.4g %9.2f %9.1f" % (r, row["particles"], row["steps"], row["particle_steps_per_second"],
-                                                    row["particle_steps_per_second"] / first if first > 0 else 0,
-                                                    row["command_seconds"]), flush=True)
+        print("%9d %10d %7d %12d %14.4g %9.2f %9.1f" %
+              (r, row["particles"], row["steps"], row["list_builds"], row["particle_steps_per_second"],
+               row["particle_steps_per_second"] / first if first > 0 else 0, row["command_seconds"]), flush=True)
     print("backend %s, device %s" % (rows[0]["backend"], rows[0]["device"]))
     if args.json:
         with open(args.json, "w") as f:

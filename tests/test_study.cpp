@@ -265,6 +265,33 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   EXPECT_NE(third.output.find("6 already finished, 0 to run"), std::string::npos) << third.output;
 }
 
+// On a host backend the auto batch size runs alone a replica bound for more
+// than 4096 particles per thread (its fill and base spheres; docs/study.md
+// "Execution: batches"); one bound for fewer shares a batch.
+TEST(StudyRun, OnAHostBackendReplicasThatFillTheThreadsRunAlone) {
+  const fs::path dir = study_dir();
+  const CommandResult big = run_kdem(dir, "study study.toml --set hopper.fill=40000 --set output.dir=BIG");
+  ASSERT_EQ(big.exit_code, 0) << big.output;
+  const json sb = json::parse(read_text(dir / "BIG" / "study.json"));
+  const std::string backend = sb["backend"];
+  if (backend != "OpenMP" && backend != "Serial" && backend != "Threads") GTEST_SKIP() << backend;
+  const int threads = sb["threads"];
+  ASSERT_LT(threads * 4096, 40000) << "a fill of 40000 is not above the bound at this thread count";
+  EXPECT_EQ(sb["execution"]["replicas_alone"], 6) << sb["execution"]["units"].dump();
+  EXPECT_EQ(sb["execution"]["batches"].size(), 0u);
+
+  for (const int fill : {threads * 4096 + 1, threads * 4096 - 100}) {  // the tiny hopper has 16 base spheres
+    const std::string out = "F" + std::to_string(fill);
+    const CommandResult r = run_kdem(
+        dir, "study study.toml --set hopper.fill=" + std::to_string(fill) + " --set output.dir=" + out);
+    ASSERT_EQ(r.exit_code, 0) << r.output;
+    const json ex = json::parse(read_text(dir / out / "study.json"))["execution"];
+    const bool alone = fill > threads * 4096;
+    EXPECT_EQ(ex["replicas_alone"], alone ? 6 : 0) << fill << " " << ex["units"].dump();
+    EXPECT_EQ(ex["batches"].size(), alone ? 0u : 1u) << fill << " " << ex["units"].dump();
+  }
+}
+
 // study.share_settle (the default): the replicas that differ only in the opening
 // drain one pile, settled once; share_settle = false gives every replica its own
 // settle. --plan prints the cost before anything runs, and the run records the
@@ -450,7 +477,8 @@ TEST(StudyGrows, AddedOpeningsRunOnlyTheirDrainsAndTheOldOutputsAreKept) {
   const CommandResult moved = run_kdem(dir, "study study.toml --set output.dir=T");
   ASSERT_EQ(moved.exit_code, 0) << moved.output;
   EXPECT_NE(moved.output.find("6 already finished, 0 to run"), std::string::npos) << moved.output;
-  EXPECT_EQ(moved.output.find("[study] pile "), std::string::npos) << "no pile settles again\n" << moved.output;
+  EXPECT_EQ(moved.output.find("[study] pile "), std::string::npos) << "no pile settles again\n"
+                                                                   << moved.output;
 }
 
 }  // namespace

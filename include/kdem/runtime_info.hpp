@@ -12,6 +12,7 @@ struct RuntimeInfo {
   std::string backend;
   std::string kokkos_version;
   int threads = 1;
+  bool host_backend = true;  // Serial or OpenMP: the particles' views in host memory
   std::string device;        // the GPU's name and compute capability, or the CPU's model name
   std::string architecture;  // host: native or portable; device: the Kokkos GPU architecture
 };

@@ -75,6 +75,7 @@ RuntimeInfo build_info() {
   info.backend = ExecSpace::name();
   info.kokkos_version = compat::kokkos_version_string();
   info.threads = 0;
+  info.host_backend = Kokkos::SpaceAccessibility<Kokkos::HostSpace, MemSpace>::accessible;
   info.architecture = std::string("host ") + KDEM_HOST_ARCH;
   if (const char* gpu = kokkos_gpu_arch()) info.architecture += std::string(", device ") + gpu;
   return info;

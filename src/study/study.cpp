@@ -335,9 +335,30 @@ std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
   return groups;
 }
 
-// A group cut into batches: of study.batch_size; or (batch_size 0) as few as fit
-// batch_memory_mb, but at least one per rank, so that every rank of a job has a
-// batch; the sizes then differ by at most one.
+// On a host backend a replica bound for more particles than this per thread
+// (replica_particles_bound) runs alone (auto batch size). A batch shares one neighbour list that any
+// replica moving half the skin rebuilds for all, so where one replica keeps the
+// threads busy batching costs: bench/ensemble_ladder.py on 2 threads ran
+// seed-size drains (45,000 filled, 10^4 kept) at 0.84x of alone in batches of 2
+// and 0.70x in batches of 8. Smaller replicas gain from the shared launches:
+// 8 hoppers of 300 ran 5x faster as one batch, studies/quick.toml's 24 of 3000
+// 2.7x (bench/README.md, docs/study.md).
+constexpr double kHostAloneParticlesPerThread = 4096.0;
+
+// Replicas per batch: those that fit batch_memory_mb; 1 on a host backend for
+// replicas that fill its threads alone.
+std::size_t auto_batch_cap(const Study& st, const std::vector<const StudyReplica*>& members) {
+  double worst = 1;
+  for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
+  const RuntimeInfo info = runtime_info();
+  if (info.host_backend && worst > std::max(1, info.threads) * kHostAloneParticlesPerThread) return 1;
+  const double fit = static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
+  return static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
+}
+
+// A group cut into batches: of study.batch_size; or (batch_size 0) as few as
+// auto_batch_cap allows, but at least one per rank, so that every rank of a job
+// has a batch; the sizes then differ by at most one.
 std::vector<std::vector<const StudyReplica*>> split_batches(const Study& st,
                                                             const std::vector<const StudyReplica*>& members,
                                                             int ranks) {
@@ -346,10 +367,7 @@ std::vector<std::vector<const StudyReplica*>> split_batches(const Study& st,
   if (st.batch_size > 0) {
     count = (n + static_cast<std::size_t>(st.batch_size) - 1) / static_cast<std::size_t>(st.batch_size);
   } else {
-    double worst = 1;
-    for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
-    const double fit = static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
-    const std::size_t cap = static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
+    const std::size_t cap = auto_batch_cap(st, members);
     count = std::max((n + cap - 1) / cap, std::min(n, static_cast<std::size_t>(std::max(1, ranks))));
   }
   std::vector<std::vector<const StudyReplica*>> out;
