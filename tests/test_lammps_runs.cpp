@@ -787,6 +787,55 @@ write_data d.data nocoeff
   EXPECT_NE(out.find("velocity create: the group has 1 atom(s)"), std::string::npos) << out;
 }
 
+// create_atoms' keywords: units lattice (the default; LAMMPS' default lattice
+// none 1.0 makes it box units), and var with set x|y|z, which keeps a random
+// trial only where an equal-style formula of internal variables set to its
+// coordinates is non-zero (a disc here; single atoms are not tested, as in
+// LAMMPS), the internal variables keeping the last trial's. The data file and
+// the printed values are lmp's to the bit.
+TEST(LammpsRuns, CreateAtomsVarSetAndUnitsAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string head = kTwoTypeBox + R"LMP(variable xx internal 0.0
+variable yy internal 0.0
+variable below equal "v_xx < v_yy"
+)LMP";
+  write_text(dir / "in.create", head + R"LMP(create_atoms 1 single 1 2 0.6
+create_atoms 1 single 3 2 0.6 units lattice var below set x xx set y yy
+print "> ${xx} ${yy}"
+create_atoms 2 random 20 4321 NULL var below set x xx set y yy
+print "> ${xx} ${yy}"
+variable disc equal "(v_xx-5)^2+(v_yy-7)^2 < 9"
+region top block INF INF 5 INF INF INF units box
+create_atoms 2 random 25 99 top var disc set y yy set x xx units box
+print "> ${xx} ${yy}"
+)LMP" + kContactLaw + "write_data a.data nocoeff\n");
+  ASSERT_EQ(run_both(dir, "in.create"), "");
+  EXPECT_EQ(data_difference(dir / "a.data", dir / "kdem-out" / "a.data"), 0.0);
+  const auto printed = marked_lines(read_text(dir / "lmp.txt"));
+  ASSERT_EQ(printed.size(), 3u);
+  EXPECT_EQ(printed[0], "> 0 0") << "a single atom is not tested";
+  EXPECT_EQ(marked_lines(read_text(dir / "kdem.txt")), printed);
+  const kdem::HostParticles a = kdem::read_lammps_data((dir / "kdem-out" / "a.data").string());
+  ASSERT_EQ(a.size(), 47u);
+  for (std::size_t i = 2; i < 22; ++i) EXPECT_LT(a.x[i][0], a.x[i][1]) << i;
+  for (std::size_t i = 22; i < 47; ++i)
+    EXPECT_LT(std::pow(a.x[i][0] - 5, 2) + std::pow(a.x[i][1] - 7, 2), 9.0) << i;
+
+  std::string out =
+      refusal(dir, head + "create_atoms 1 random 5 7 NULL var below\n" + kContactLaw + "run 1\n");
+  EXPECT_NE(out.find("var and set come together"), std::string::npos) << out;
+  out =
+      refusal(dir, head + "create_atoms 1 random 5 7 NULL var below set x below\n" + kContactLaw + "run 1\n");
+  EXPECT_NE(out.find("below is not an internal-style variable"), std::string::npos) << out;
+  out = refusal(dir, head + "create_atoms 1 random 5 7 NULL var xx set x xx\n" + kContactLaw + "run 1\n");
+  EXPECT_NE(out.find("xx is not an equal-style variable"), std::string::npos) << out;
+  out = refusal(dir, head + "create_atoms 1 random 5 7 NULL overlap 1.0\n" + kContactLaw + "run 1\n");
+  EXPECT_NE(out.find("create_atoms keyword 'overlap 1.0' is not one kdem reads"), std::string::npos) << out;
+  out = refusal(dir, head + "variable zz internal 1.0.0\n");
+  EXPECT_NE(out.find("internal: '1.0.0' is not a number"), std::string::npos) << out;
+}
+
 // kdem's outlet removes every mobile atom below it and keeps frozen ones;
 // LAMMPS' evaporate deletes at most N a step of its group's atoms, frozen ones
 // too. Where the two would differ kdem refuses the script (exit 2, before a
@@ -929,8 +978,9 @@ jump SELF row
     EXPECT_EQ(frames_k[f].type, frames_l[f].type);
     for (const auto& [id, v] : frames_l[f].atoms) {
       largest_torque = std::max(largest_torque, std::fabs(v[5]));
-      if (frames_l[f].type.at(id) == 2)
+      if (frames_l[f].type.at(id) == 2) {
         for (int c = 0; c < 6; ++c) EXPECT_EQ(frames_k[f].atoms.at(id)[c], 0.0) << "frozen atom " << id;
+      }
     }
   }
   EXPECT_GT(largest_torque, 0.1) << "no friction torque to compare";

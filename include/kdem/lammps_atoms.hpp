@@ -7,6 +7,7 @@
 #include <array>
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 namespace kdem::lammps {
@@ -53,6 +54,7 @@ struct RandomAtoms {
   const Block* region = nullptr;  // NULL: the whole box
   int dimension = 3;
   int max_tries = 1000;
+  std::function<bool(const Point&)> accept;  // create_atoms ... var: a trial kept only if true (unset: all)
 };
 std::vector<Point> create_atoms_random(const RandomAtoms& spec);
 

@@ -1,9 +1,9 @@
 // The command language of LAMMPS input scripts, as `kdem lammps` (issue 27) reads
 // it: lines with `&` continuations and `#` comments, quoted words, `$x`, `${name}`
 // and `$(expression)` substitution, variables (index, loop, string, equal),
-// `next`, `label`, `jump`, `if`, `print`, `include`, `echo`, `log`. Every other command goes to
-// the caller's handler, which runs it or refuses it. Host code without Kokkos;
-// checked against Debian's lmp on the same scripts (tests/test_lammps_input.cpp).
+// (and internal), `next`, `label`, `jump`, `if`, `print`, `include`, `echo`, `log`. Every other command goes
+// to the caller's handler, which runs it or refuses it. Host code without Kokkos; checked against Debian's
+// lmp on the same scripts (tests/test_lammps_input.cpp).
 #pragma once
 
 #include <cstddef>
@@ -31,10 +31,12 @@ struct Command {
 };
 
 // A variable: index and loop walk through their values (`next`), string holds
-// text, equal holds a formula evaluated each time it is read.
+// text, equal holds a formula evaluated each time it is read, internal a number
+// that a command sets (create_atoms ... set x NAME).
 struct Variable {
-  enum class Style { Index, Loop, String, Equal } style = Style::Index;
-  std::vector<std::string> values;  // index: the values; loop: first and last; string, equal: one
+  enum class Style { Index, Loop, String, Equal, Internal } style = Style::Index;
+  std::vector<std::string> values;  // index: the values; loop: first and last; string, equal, internal
+                                    // (the number as %.17g: exact): one
   long position = 0;                // index and loop: the current value
   int pad = 0;                      // loop ... pad: the digits of the last value
 };
@@ -124,6 +126,9 @@ class Interpreter {
   // Runs one command line, as `if ... then` does with its quoted commands.
   void run_line(const std::string& text, const std::string& file, int line);
   const std::map<std::string, Variable>& variables() const { return variables_; }
+  // An internal-style variable's value, as a command sets it (InputError, naming
+  // `where`, if NAME is not one).
+  void set_internal(const std::string& name, double value, const std::string& where);
   // At most `lines` lines read from files (jumps and includes count; -1: no limit,
   // as in LAMMPS), for a caller that must end whatever the script (the fuzzer).
   void limit_lines(long lines) { line_budget_ = lines; }

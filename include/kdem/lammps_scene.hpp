@@ -26,8 +26,9 @@ namespace kdem::lammps {
 class SceneBuilder {
  public:
   explicit SceneBuilder(std::filesystem::path script_dir) : dir_(std::move(script_dir)) {}
-  // One command of the family (everything but the language's own).
-  void command(const Command& c);
+  // One command of the family (everything but the language's own), with the
+  // interpreter's variables (create_atoms ... var and set read and set them).
+  void command(const Command& c, Interpreter& interpreter);
   // The scene of what the commands so far set up, running `steps` steps with its
   // outputs in out_dir. InputError when something it needs is missing.
   std::string scene_toml(long steps, const std::string& out_dir) const;
@@ -181,7 +182,7 @@ class SceneBuilder {
   void region(const Command& c);
   Block region_block(const Command& c, const std::string& id) const;
   void create_box(const Command& c);
-  void create_atoms(const Command& c);
+  void create_atoms(const Command& c, Interpreter& interpreter);
   void delete_atoms(const Command& c);
   void set_atoms(const Command& c);
   void keep_atoms(const std::vector<char>& deleted, bool compress);

@@ -92,6 +92,7 @@ std::vector<Point> create_atoms_random(const RandomAtoms& spec) {
       for (int d = 0; d < 3; ++d) x[d] = lo[d] + random.uniform() * (hi[d] - lo[d]);
       if (spec.dimension == 2) x[2] = zmid;
       if (spec.region && !block_match(*spec.region, x)) continue;
+      if (spec.accept && !spec.accept(x)) continue;
       atoms.push_back(x);
       break;
     }

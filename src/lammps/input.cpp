@@ -3,6 +3,7 @@
 // to the caller's handler.
 #include <cctype>
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <utility>
 
@@ -240,6 +241,8 @@ std::string Interpreter::value_of(const std::string& name, const Command& where)
     }
     case Variable::Style::Index:
       return v.values.at(static_cast<std::size_t>(v.position));
+    case Variable::Style::Internal:  // LAMMPS prints an internal variable's number as %.15g
+      return format_number(std::strtod(v.values.at(0).c_str(), nullptr), "%.15g");
     default:
       return v.values.at(0);
   }
@@ -487,6 +490,15 @@ void Interpreter::define_variable(const Command& command) {
                        " loop takes N (N >= 1) or N1 N2 (integers, N1 <= N2, N2 >= 0), then pad if wanted");
     if (pad) v.pad = static_cast<int>(std::to_string(std::stol(args[1])).size());
     v.values = args;
+  } else if (style == "internal") {
+    if (w.size() != 4)
+      throw InputError(command.where() + ": variable " + name + " internal takes one number");
+    char* end = nullptr;
+    const double value = std::strtod(w[3].c_str(), &end);
+    if (end == w[3].c_str() || *end != '\0')
+      throw InputError(command.where() + ": variable " + name + " internal: '" + w[3] + "' is not a number");
+    v.style = Variable::Style::Internal;
+    v.values = {format_number(value, "%.17g")};
   } else if (style == "string" || style == "equal") {
     if (w.size() != 4)
       throw InputError(command.where() + ": variable " + name + " " + style +
@@ -495,10 +507,18 @@ void Interpreter::define_variable(const Command& command) {
     v.values = {w[3]};
   } else {
     throw InputError(command.where() + ": variable style '" + style +
-                     "' is not one kdem knows (index, loop, string, equal, delete)");
+                     "' is not one kdem knows (index, loop, string, equal, internal, delete)");
   }
   if (v.values.empty()) throw InputError(command.where() + ": variable " + name + " has no value");
   variables_[name] = v;
+}
+
+void Interpreter::set_internal(const std::string& name, double value, const std::string& where) {
+  const auto it = variables_.find(name);
+  if (it == variables_.end() || it->second.style != Variable::Style::Internal)
+    throw InputError(where + ": " + name + " is not an internal-style variable (variable " + name +
+                     " internal 0.0 makes one)");
+  it->second.values = {format_number(value, "%.17g")};
 }
 
 // `next A B ...`: every variable steps on; once one has run out, all of them are

@@ -106,7 +106,7 @@ std::set<int> SceneBuilder::group_types(const Command& c, const std::string& gro
   return it->second;
 }
 
-void SceneBuilder::command(const Command& c) {
+void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
   const auto& w = c.words;
   const std::string& name = w[0];
   if (running_) check_while_running(c);
@@ -164,7 +164,7 @@ void SceneBuilder::command(const Command& c) {
   if (name == "fix") return fix(c);
   if (name == "region") return region(c);
   if (name == "create_box") return create_box(c);
-  if (name == "create_atoms") return create_atoms(c);
+  if (name == "create_atoms") return create_atoms(c, interpreter);
   if (name == "delete_atoms") return delete_atoms(c);
   if (name == "set") return set_atoms(c);
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify") return thermo_command(c);

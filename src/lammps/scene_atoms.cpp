@@ -2,7 +2,9 @@
 // delete_atoms (overlap, region) and set, with LAMMPS' placement, order and IDs
 // (include/kdem/lammps_atoms.hpp), written as the data file the scene reads.
 #include <algorithm>
+#include <array>
 #include <cstdio>
+#include <functional>
 #include <limits>
 #include <sstream>
 
@@ -29,6 +31,64 @@ double face(const Command& c, const std::string& word, bool lo) {
     return lo ? -kBig : kBig;
   }
   return number(c, word);
+}
+
+// create_atoms' keywords that kdem reads: units box|lattice (one here: LAMMPS'
+// default lattice is none 1.0, and kdem reads no lattice command), var NAME and
+// set x|y|z NAME (an equal-style test of internal-style coordinates).
+struct CreateKeywords {
+  std::string var;
+  std::array<std::string, 3> set;  // x, y, z: the internal variable each sets ("" none)
+};
+
+CreateKeywords create_keywords(const Command& c, std::size_t from, const Interpreter& interpreter) {
+  const auto& w = c.words;
+  const std::string known = "units box|lattice, var NAME, set x|y|z NAME";
+  CreateKeywords k;
+  for (std::size_t i = from; i < w.size(); i += 2) {
+    if (i + 1 >= w.size())
+      refuse(c, "create_atoms keyword " + w[i] + " needs a value (kdem reads " + known + ")");
+    if (w[i] == "units" && (w[i + 1] == "box" || w[i + 1] == "lattice")) continue;
+    if (w[i] == "var") {
+      k.var = w[i + 1];
+    } else if (w[i] == "set" && i + 2 < w.size() && (w[i + 1] == "x" || w[i + 1] == "y" || w[i + 1] == "z")) {
+      k.set[static_cast<std::size_t>(w[i + 1][0] - 'x')] = w[i + 2];
+      ++i;
+    } else {
+      refuse(c, "create_atoms keyword '" + w[i] + " " + w[i + 1] + "' is not one kdem reads (" + known +
+                    "; Debian's LAMMPS, 29 Sep 2021, has no overlap or maxtry)");
+    }
+  }
+  const bool any_set = !k.set[0].empty() || !k.set[1].empty() || !k.set[2].empty();
+  if (k.var.empty() != !any_set)
+    refuse(c, "create_atoms: var and set come together (LAMMPS: \"Incomplete use of variables\")");
+  const auto& vars = interpreter.variables();
+  const auto style_of = [&](const std::string& name, Variable::Style style, const char* what) {
+    const auto it = vars.find(name);
+    if (it == vars.end() || it->second.style != style)
+      refuse(c, "create_atoms: " + name + " is not an " + what + "-style variable (LAMMPS: \"Variable for " +
+                    "create_atoms is invalid style\")");
+  };
+  if (!k.var.empty()) style_of(k.var, Variable::Style::Equal, "equal");
+  for (const std::string& name : k.set)
+    if (!name.empty()) style_of(name, Variable::Style::Internal, "internal");
+  return k;
+}
+
+// The var test of a random trial, as LAMMPS' vartest: the internal variables
+// set to its coordinates (they keep the last trial's), the formula non-zero.
+std::function<bool(const Point&)> create_test(const Command& c, const CreateKeywords& k,
+                                              Interpreter& interpreter) {
+  if (k.var.empty()) return {};
+  return [&c, k, &interpreter](const Point& x) {
+    for (std::size_t d = 0; d < 3; ++d)
+      if (!k.set[d].empty()) interpreter.set_internal(k.set[d], x[d], c.where());
+    const auto no_thermo = [&c](const std::string& keyword) -> double {
+      refuse(c, "create_atoms var: the formula reads " + keyword + ", which kdem gives it only during a run");
+      return 0.0;
+    };
+    return evaluate_formula("v_" + k.var, interpreter.variables(), no_thermo) != 0.0;
+  };
 }
 
 }  // namespace
@@ -85,19 +145,20 @@ void SceneBuilder::create_box(const Command& c) {
   box_ = b;
 }
 
-// create_atoms T single X Y Z units box | create_atoms T random N SEED REGION|NULL
-void SceneBuilder::create_atoms(const Command& c) {
+// create_atoms T single X Y Z [keywords] | create_atoms T random N SEED REGION|NULL
+// [keywords] (create_keywords). LAMMPS tests var on random trials only.
+void SceneBuilder::create_atoms(const Command& c, Interpreter& interpreter) {
   const auto& w = c.words;
   if (!box_) refuse(c, "create_atoms needs create_box first");
   refuse_after_velocity(c, !velocities_.empty());
-  if (w.size() < 3) refuse(c, "kdem takes create_atoms T single X Y Z units box, or T random N SEED REGION");
+  if (w.size() < 3) refuse(c, "kdem takes create_atoms T single X Y Z, or T random N SEED REGION");
   const int lammps_type = static_cast<int>(whole(c, w[1], 1, atom_types_));
   std::int64_t next = 1;
   for (const Atom& a : atoms_) next = std::max(next, a.id + 1);
   std::vector<Point> made;
   if (w[2] == "single") {
-    if (w.size() != 8 || w[6] != "units" || w[7] != "box")
-      refuse(c, "kdem takes create_atoms T single X Y Z units box (box units; lj has no lattice by default)");
+    if (w.size() < 6) refuse(c, "kdem takes create_atoms T single X Y Z [units box|lattice]");
+    create_keywords(c, 6, interpreter);
     const Point x{number(c, w[3]), number(c, w[4]), number(c, w[5])};
     // LAMMPS makes the atom only inside [lo, hi) of the box (one rank's
     // sub-domain), silently otherwise ("Created 0 atoms"): an atom on an upper
@@ -111,15 +172,13 @@ void SceneBuilder::create_atoms(const Command& c) {
                          ": create_atoms: the point is not inside the box [lo, hi) (an upper face " +
                          "is outside): no atom made, as LAMMPS makes none");
   } else if (w[2] == "random") {
-    if (w.size() != 6)
-      refuse(
-          c,
-          "kdem takes create_atoms T random N SEED REGION|NULL, no keywords (Debian's LAMMPS, 29 Sep 2021, "
-          "has no overlap or maxtry either; var, set and units lattice kdem does not read)");
+    if (w.size() < 6) refuse(c, "kdem takes create_atoms T random N SEED REGION|NULL [keywords]");
+    const CreateKeywords keywords = create_keywords(c, 6, interpreter);
     RandomAtoms spec;
     spec.count = whole(c, w[3], 0, 100000000);
     spec.seed = whole(c, w[4], 1, 2147483646);
     spec.box = *box_;
+    spec.accept = create_test(c, keywords, interpreter);
     Block region;
     if (w[5] != "NULL") {
       region = region_block(c, w[5]);

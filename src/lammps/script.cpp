@@ -115,9 +115,9 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
   SceneBuilder builder(script.parent_path());
   std::ostringstream screen;
   ScriptOutput output(screen, {}, true);
-  const Interpreter* interpreter = nullptr;  // for the variables of v_NAME thermo columns
-  bool ran = false;                          // in this simulation (since the last clear)
-  HostParticles atoms;                       // its atoms at the first run (the frozen ones stay there)
+  Interpreter* interpreter = nullptr;  // its variables: v_NAME thermo columns, create_atoms var
+  bool ran = false;                    // in this simulation (since the last clear)
+  HostParticles atoms;                 // its atoms at the first run (the frozen ones stay there)
   const auto check_outlet = [&](const Command& c) {
     const std::string gap = builder.outlet_gap(atoms);
     if (!gap.empty()) throw InputError(c.where() + ": " + c.words[0] + " " + c.words[1] + ": " + gap);
@@ -131,7 +131,7 @@ void check_script(const std::filesystem::path& script, const ScriptOptions& opti
     }
     if (c.words[0] == "write_data") return check_write_data(c);
     if (c.words[0] != "run") {
-      builder.command(c);
+      builder.command(c, *interpreter);
       if (ran && c.words[0] == "fix") check_outlet(c);
       return;
     }
@@ -183,6 +183,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
   known.insert({"run", "clear", "write_data"});
   Interpreter::check_commands(script, known);
   SceneBuilder builder(script.parent_path());
+  Interpreter* interpreter = nullptr;  // its variables, for create_atoms var
   std::string scene;
   ScriptOutput output(screen, options.out_dir, true);  // --to-scene writes no file but the atoms
   const auto handle = [&](const Command& c) {
@@ -203,7 +204,7 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
                        ": velocity: a kdem scene reads its velocities from the data file "
                        "(--to-scene maps scripts whose atoms start as the data file has them)");
     if (c.words[0] != "run") {
-      builder.command(c);
+      builder.command(c, *interpreter);
       print_notices(builder, output);
       return;
     }
@@ -222,9 +223,10 @@ std::string script_scene(const std::filesystem::path& script, const ScriptOption
   const auto thermo = [](const std::string& k) -> double {
     throw InputError("thermo keyword " + k + ": a kdem scene is one run, with no value to read before it");
   };
-  Interpreter interpreter(output, handle, thermo);
-  apply_options(interpreter, options);
-  interpreter.run_file(script);
+  Interpreter to_scene(output, handle, thermo);
+  interpreter = &to_scene;
+  apply_options(to_scene, options);
+  to_scene.run_file(script);
   if (scene.empty()) throw InputError(script.string() + ": the script has no run");
   return scene;
 }

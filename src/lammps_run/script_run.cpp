@@ -62,7 +62,7 @@ class ScriptRun {
     if (c.words[0] == "run") return run(c);
     if (c.words[0] == "clear") return clear(c);
     if (c.words[0] == "write_data") return write_data(c);
-    builder_.command(c);
+    builder_.command(c, *interpreter_);
     print_notices();
   }
   double thermo_keyword(const std::string& keyword) const;
@@ -71,7 +71,7 @@ class ScriptRun {
   double formula_keyword(const std::string& keyword);
   // The summary: status "ok", "failed" or "interrupted".
   void finish(const std::string& status, const std::string& error = {});
-  void set_interpreter(const Interpreter& interpreter) { interpreter_ = &interpreter; }
+  void set_interpreter(Interpreter& interpreter) { interpreter_ = &interpreter; }
   bool replaying() const { return replaying_; }
 
  private:
@@ -120,7 +120,7 @@ class ScriptRun {
   std::uint32_t script_crc_;  // of its text when it started (a checkpoint's)
   ScriptOptions options_;
   ScriptOutput& output_;
-  const Interpreter* interpreter_ = nullptr;  // its variables, for v_NAME columns
+  Interpreter* interpreter_ = nullptr;  // its variables, for v_NAME columns and create_atoms var
   SceneBuilder builder_;
   std::optional<Scene> scene_;
   std::unique_ptr<Engine> engine_;
