@@ -117,6 +117,7 @@ struct CommandLine {
   std::string scene_path, resume_dir, plot_dir, accuracy_path, study_path, study_shard;
   std::string lammps_script, lammps_out = "lammps-out", lammps_log, lammps_echo = "log";
   std::vector<std::vector<std::string>> lammps_vars;
+  std::vector<std::string> lammps_partition;
   bool lammps_to_scene = false;
   std::string lammps_resume;
   std::int64_t lammps_checkpoint_every = 0, lammps_progress_every = 10000;
@@ -149,6 +150,11 @@ void add_subcommands(CLI::App& app, CommandLine& cl) {
   cl.lammps->add_option(
       "--log", cl.lammps_log,
       "as lmp's -log: the log file, or none (default: log.lammps in the output folder; also -log)");
+  cl.lammps
+      ->add_option("--partition", cl.lammps_partition,
+                   "as lmp's -partition: M partitions (MxP), run one after another, partition K in "
+                   "OUT/partition-K with its world variables (also -partition, -p)")
+      ->expected(1, 1000);
   cl.lammps->add_option("--echo", cl.lammps_echo,
                         "as lmp's -echo: none, screen, log (default) or both (also -echo)");
   cl.lammps->add_option("--out", cl.lammps_out, "the folder of the run's outputs (default lammps-out)");
@@ -216,12 +222,13 @@ int run_scene_command(const CommandLine& cl) {
 int run_lammps_command(const CommandLine& cl) {
   if (!cl.lammps_resume.empty()) {
     bool other = !cl.lammps_script.empty();
-    for (const char* option :
-         {"--to-scene", "--var", "--log", "--echo", "--out", "--checkpoint-every", "--progress-every"})
+    for (const char* option : {"--to-scene", "--var", "--log", "--echo", "--out", "--checkpoint-every",
+                               "--progress-every", "--partition"})
       other = other || cl.lammps->count(option) > 0;
     if (other)
       throw kdem::InputError(
-          "kdem lammps --resume OUT takes no script and no other option (-var, -log, -echo, --out, "
+          "kdem lammps --resume OUT takes no script and no other option (-var, -log, -echo, -partition, "
+          "--out, "
           "--checkpoint-every, --progress-every, --to-scene): the checkpoint holds the command line the "
           "script "
           "ran with");
@@ -243,6 +250,11 @@ int run_lammps_command(const CommandLine& cl) {
   options.echo = cl.lammps_echo;
   for (const auto& v : cl.lammps_vars)
     options.variables.emplace_back(v.at(0), std::vector<std::string>(v.begin() + 1, v.end()));
+  if (!cl.lammps_partition.empty()) options.partitions = kdem::lammps::partition_count(cl.lammps_partition);
+  if (cl.lammps_to_scene && options.partitions > 1)
+    throw kdem::InputError(
+        "--to-scene maps one simulation: run it without -partition (a world variable's "
+        "value by -var instead)");
   if (!cl.lammps_to_scene) {
     kdem::lammps::run_script(cl.lammps_script, options, std::cout);
     return 0;
@@ -338,13 +350,15 @@ int main(int argc, char** argv) {
     return 2;
   }
   SplitArgs args = split_args(argc, argv);
-  // lmp spells its options -var, -log and -echo: `kdem lammps` takes those spellings too.
-  static char var_option[] = "--var", log_option[] = "--log", echo_option[] = "--echo";
+  // lmp spells its options -var, -log, -echo and -partition (-p): `kdem lammps` takes those spellings too.
+  static char var_option[] = "--var", log_option[] = "--log", echo_option[] = "--echo",
+              partition_option[] = "--partition";
   if (args.kdem.size() > 1 && std::string(args.kdem[1]) == "lammps")
     for (char*& a : args.kdem) {
       if (std::string(a) == "-var") a = var_option;
       if (std::string(a) == "-log") a = log_option;
       if (std::string(a) == "-echo") a = echo_option;
+      if (std::string(a) == "-partition" || std::string(a) == "-p") a = partition_option;
     }
   CLI::App app{"kdem: discrete-element simulation of granular flow (Kokkos)"};
   CommandLine cl;

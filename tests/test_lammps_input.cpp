@@ -100,13 +100,25 @@ jump SELF skip
 print "> never ${gone}"
 label skip
 print "> after the skip"
+variable u universe alpha beta
+variable w uloop 2
+variable one world solo
+label world
+print "> u=$u w=$w ${one}"
+next u w
+jump SELF world
+partition yes 1 print "> partition 1 only"
+partition no 1 print "> never here"
+partition yes *1 print "> 1 is in *1"
 )LMP");
+  // With one partition universe and uloop walk as index and loop, a world
+  // variable has one value and `partition yes 1` is this one.
   // The second jump reads in.script again from its top: `seed` and `opening`
   // keep their values, the loop over n is over, and k walks on. The last jump
   // skips lines that name variables gone by then ($n, ${gone}): lines skipped
   // to a label are not substituted.
   const auto [kdem, lmp] = both(dir, "-var opening 14 -var seed 3");
-  EXPECT_GE(kdem.size(), 12u);
+  EXPECT_GE(kdem.size(), 16u);
   EXPECT_EQ(kdem, lmp);
 }
 
@@ -317,7 +329,14 @@ TEST(LammpsInput, ErrorsNameTheFileTheLineAndWhat) {
         std::string::npos)
         << loop;
   EXPECT_NE(error_of("print $(ternary(1,2,3))\n").find("ternary() is not a function"), std::string::npos);
-  EXPECT_NE(error_of("variable a world 1 2\n").find(file + ":1: variable style 'world'"), std::string::npos);
+  EXPECT_NE(error_of("variable a atom x\n").find(file + ":1: variable style 'atom'"), std::string::npos);
+  EXPECT_NE(
+      error_of("variable a world 1 2\n").find(file + ":1: variable a world has 2 value(s), one for each"),
+      std::string::npos);
+  EXPECT_NE(error_of("partition maybe 1 print hi\n").find(file + ":1: partition takes yes or no"),
+            std::string::npos);
+  EXPECT_NE(error_of("partition yes 0 print hi\n").find(file + ":1: partition 0: partitions count from 1"),
+            std::string::npos);
   EXPECT_NE(error_of("print \"unclosed\n").find(file + ":1: a \" quote is not closed"), std::string::npos);
   EXPECT_EQ(error_of("echo loud\n"), file + ":1: echo takes none, screen, log or both, not 'loud'");
   EXPECT_EQ(error_of("log a.log again\n"), file + ":1: log takes a file (then append, if wanted) or none");

@@ -14,6 +14,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
 #include <string>
@@ -34,6 +35,7 @@ using kdem_test::run_command;
 using kdem_test::run_kdem;
 using kdem_test::scratch_dir;
 using kdem_test::write_text;
+using json = nlohmann::json;
 
 // The refusal test's pile: three staggered rows of unit spheres across a
 // quasi-2D box 10.05 wide, from a data file (examples/lammps/in.pile makes the
@@ -834,6 +836,98 @@ print "> ${xx} ${yy}"
   EXPECT_NE(out.find("create_atoms keyword 'overlap 1.0' is not one kdem reads"), std::string::npos) << out;
   out = refusal(dir, head + "variable zz internal 1.0.0\n");
   EXPECT_NE(out.find("internal: '1.0.0' is not a number"), std::string::npos) << out;
+}
+
+// lmp -partition 2x1: the script once per partition, each with its world
+// variable's value (a wall friction here: the row slides, then rolls) and
+// `partition yes|no N` commands; kdem runs them one after another, partition K
+// in OUT/partition-K with LAMMPS' log.lammps.K and screen.K. Each partition's
+// prints, thermo rows and dump are lmp's (the rows and frames to the parity
+// tolerance). A resume runs only the partitions not done.
+TEST(LammpsRuns, PartitionsRunTheScriptOncePerWorldAsInLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  if (std::string(KDEM_MPIEXEC).empty())
+    GTEST_SKIP() << "no MPI launcher for lmp -partition (kdem built without MPI)";
+  const fs::path dir = scratch_dir();
+  const std::string script = kTwoTypeBox + R"LMP(variable mu world 0.02 0.9
+variable k loop 6
+label row
+create_atoms 1 single $(0.5+(v_k-1)*1.2) 0.5 0.6 units box
+next k
+jump SELF row
+)LMP" + kContactLaw + R"LMP(fix grav all gravity 1 vector 0.5 -1 0
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL ${mu} 0 yplane 0 NULL
+fix faces all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 zplane 0 1.2
+partition yes 2 print "> the second partition, mu ${mu}"
+partition no 2* print "> not the second, mu ${mu}"
+thermo 500
+thermo_style custom step atoms ke time
+dump d all custom 1000 dump.${mu} id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id
+run 3000
+print "> ke $(ke:%.12g) mu ${mu}"
+)LMP";
+  write_text(dir / "in.world", script);
+  const CommandResult l = run_command(std::string("OMP_NUM_THREADS=1 '") + KDEM_MPIEXEC +
+                                          "' --allow-run-as-root --oversubscribe -np 2 '" + KDEM_LMP +
+                                          "' -partition 2x1 -in in.world",
+                                      dir);
+  ASSERT_EQ(l.exit_code, 0) << l.output;
+  const CommandResult k = run_kdem(dir, "lammps in.world -partition 2x1 --out kdem-out", 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output;
+  const std::array<std::string, 2> mu = {"0.02", "0.9"};
+  std::array<std::string, 2> kdem_dumps;
+  for (int p = 0; p < 2; ++p) {
+    const std::string n = std::to_string(p);
+    const fs::path out = dir / "kdem-out" / ("partition-" + n);
+    const std::string log_l = read_text(dir / ("log.lammps." + n)),
+                      log_k = read_text(out / ("log.lammps." + n));
+    const auto printed = marked_lines(log_l);
+    ASSERT_EQ(printed.size(), 2u) << log_l;
+    EXPECT_EQ(printed[0], p == 1 ? "> the second partition, mu 0.9" : "> not the second, mu 0.02");
+    EXPECT_EQ(marked_lines(log_k), printed) << "partition " << p;
+    EXPECT_EQ(marked_lines(read_text(out / ("screen." + n))), marked_lines(read_text(dir / ("screen." + n))));
+    int heads_l = 0, heads_k = 0;
+    const auto rows_l = thermo_rows(log_l, heads_l), rows_k = thermo_rows(log_k, heads_k);
+    ASSERT_EQ(rows_l.size(), 7u);
+    ASSERT_EQ(rows_k.size(), rows_l.size());
+    for (std::size_t r = 0; r < rows_l.size(); ++r)
+      EXPECT_NEAR(rows_k[r][2], rows_l[r][2], 1e-7 * std::abs(rows_l[r][2]) + 1e-15) << "partition " << p;
+    const auto frames_l = read_dump(dir / ("dump." + mu[p])), frames_k = read_dump(out / ("dump." + mu[p]));
+    ASSERT_EQ(frames_l.size(), 4u);
+    ASSERT_EQ(frames_k.size(), frames_l.size());
+    for (std::size_t f = 0; f < frames_l.size(); ++f)
+      EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], frames_l[f]), 1e-8) << "partition " << p;
+    kdem_dumps[p] = read_text(out / ("dump." + mu[p]));
+  }
+  EXPECT_NE(kdem_dumps[0], kdem_dumps[1]) << "both partitions ran one wall friction";
+
+  // Partition 1 lost: the resume runs it alone, to the same bytes.
+  fs::remove_all(dir / "kdem-out" / "partition-1");
+  json record = json::parse(read_text(dir / "kdem-out" / "partitions.json"));
+  record["done"] = json::array({0});
+  write_text(dir / "kdem-out" / "partitions.json", record.dump());
+  const fs::path dump0 = dir / "kdem-out" / "partition-0" / "dump.0.02";
+  const auto stamp0 = fs::last_write_time(dump0);
+  const CommandResult again = run_kdem(dir, "lammps --resume kdem-out", 1);
+  ASSERT_EQ(again.exit_code, 0) << again.output;
+  EXPECT_EQ(again.output.find("partition 0 ("), std::string::npos) << again.output;
+  EXPECT_EQ(read_text(dir / "kdem-out" / "partition-1" / "dump.0.9"), kdem_dumps[1]);
+  EXPECT_EQ(fs::last_write_time(dump0), stamp0);
+
+  const std::string body = script.substr(script.find("variable k loop"));
+  std::string out = refusal(dir, kTwoTypeBox + "variable mu world 0.1 0.2 0.3\n" + body);
+  EXPECT_NE(out.find("world has 3 value(s), one for each of the 1 partition(s)"), std::string::npos) << out;
+  write_text(dir / "in.bad", kTwoTypeBox + "variable a universe 1 2 3\n" + body);
+  const CommandResult universe = run_kdem(dir, "lammps in.bad -partition 2x1 --out bad-out", 1);
+  EXPECT_EQ(universe.exit_code, 2);
+  EXPECT_NE(universe.output.find("universe over 2 partitions"), std::string::npos) << universe.output;
+  const CommandResult bad = run_kdem(dir, "lammps in.world -partition 0x1 --out bad-out", 1);
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.output.find("-partition 0x1: lmp's partitions are MxP"), std::string::npos) << bad.output;
+  const CommandResult scene = run_kdem(dir, "lammps in.world -partition 2x1 --to-scene", 1);
+  EXPECT_EQ(scene.exit_code, 2);
+  EXPECT_NE(scene.output.find("--to-scene maps one simulation"), std::string::npos) << scene.output;
 }
 
 // kdem's outlet removes every mobile atom below it and keeps frozen ones;

@@ -118,6 +118,10 @@ class Interpreter {
   // then as substituted where that changed it.
   void set_echo(const std::string& style, const std::string& where);
 
+  // lmp's -partition: this interpreter runs partition `index` (0-based) of
+  // `count`; world variables take its value, and `partition yes|no N` asks it.
+  void set_partition(int index, int count);
+
   // `-var NAME VALUE ...` of the command line: an index variable that the
   // script's own `variable NAME index ...` does not replace.
   void define_command_line_variable(const std::string& name, const std::vector<std::string>& values);
@@ -154,6 +158,7 @@ class Interpreter {
   void if_command(const Command& command);
   void print_command(const Command& command);
   void log_command(const Command& command);
+  void partition_command(const Command& command);
   void echo_line(const std::string& text) const;
 
   std::unique_ptr<ScriptOutput> own_output_;  // the screen-only constructor's
@@ -164,6 +169,7 @@ class Interpreter {
   std::map<std::string, Variable> variables_;
   std::set<std::string> command_line_variables_;
   long line_budget_ = -1, lines_run_ = 0;
+  int partition_ = 0, partitions_ = 1;
   bool skip_next_jump_ = false;             // a `next` ran out of values
   std::string jump_label_, jump_file_;      // a `jump` in progress: skip to this label
   std::vector<std::string> include_stack_;  // the files being read, outermost first (nesting_error)

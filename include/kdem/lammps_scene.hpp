@@ -259,6 +259,8 @@ struct ScriptOptions {
   long line_limit = -1;
   std::int64_t checkpoint_every = 0;    // steps between checkpoints (0: only when a signal stops the run)
   std::int64_t progress_every = 10000;  // steps between progress lines when stderr is no terminal (0: none)
+  int partitions = 1;                   // lmp's -partition: how many
+  int partition = 0;                    // and which one this run is (0-based)
 };
 
 // The atoms a script made (SceneBuilder::atoms_data) as OUT_DIR/atoms_file(), the
@@ -274,6 +276,11 @@ std::string lammps_dump_frame(const SceneBuilder::Dump& dump, std::int64_t step,
 // The velocity commands, in order, applied to atoms in LAMMPS' order (its
 // velocity set and zero linear, to the bit).
 void apply_velocities(const std::vector<SceneBuilder::VelocityChange>& changes, HostParticles& particles);
+
+// lmp's -partition words (M x P, or P: one partition of P processes, each word)
+// as the number of partitions; P is LAMMPS' processes, kdem's partitions each
+// run on one engine. InputError for anything else.
+int partition_count(const std::vector<std::string>& words);
 
 // The command line's -echo, -var and line bound given to an interpreter
 // (line_limit where options set none; -1: no bound).

@@ -139,7 +139,7 @@ std::string included_error(const InputError& e, const std::string& where, const 
 
 const std::set<std::string>& Interpreter::language_commands() {
   static const std::set<std::string> commands = {"variable", "next",    "label", "jump", "if",
-                                                 "print",    "include", "echo",  "log"};
+                                                 "print",    "include", "echo",  "log",  "partition"};
   return commands;
 }
 
@@ -177,6 +177,8 @@ void Interpreter::check_file(const std::filesystem::path& script, const std::set
         const auto branch = split_words(words[k], where);
         if (!branch.empty()) check(branch[0], where);
       }
+    if (words[0] == "partition" && words.size() > 3 && words[3].find('$') == std::string::npos)
+      check(words[3], where);
     // A file that cannot be read is the include's error when (if) it runs.
     if (words[0] == "include" && words.size() == 2 && words[1].find('$') == std::string::npos &&
         std::ifstream(words[1]))
@@ -367,6 +369,7 @@ void Interpreter::run_command(const Command& command) {
   if (name == "if") return if_command(command);
   if (name == "print") return print_command(command);
   if (name == "log") return log_command(command);
+  if (name == "partition") return partition_command(command);
   if (name == "echo") {
     if (w.size() != 2) throw InputError(command.where() + ": echo takes one of none, screen, log, both");
     return set_echo(w[1], command.where());
@@ -465,11 +468,28 @@ void Interpreter::define_variable(const Command& command) {
     return;
   }
   Variable v;
-  if (style == "index") {
+  // One partition: LAMMPS' universe and uloop are index and loop. Over several,
+  // their values are dealt to the partitions as they ask, which kdem (one
+  // partition after another) does not repeat.
+  if ((style == "universe" || style == "uloop") && partitions_ > 1)
+    throw InputError(command.where() + ": variable " + name + " " + style + " over " +
+                     std::to_string(partitions_) +
+                     " partitions: kdem runs the partitions one after another and does not deal out their "
+                     "values; give one value per partition with a world variable");
+  if (style == "world") {
+    if (variables_.count(name)) return;  // LAMMPS keeps a world variable it has
+    if (static_cast<int>(w.size()) - 3 != partitions_)
+      throw InputError(command.where() + ": variable " + name + " world has " + std::to_string(w.size() - 3) +
+                       " value(s), one for each of the " + std::to_string(partitions_) +
+                       " partition(s) (-partition) is needed (LAMMPS: \"World variable count doesn't match # "
+                       "of partitions\")");
+    v.style = Variable::Style::String;  // the partition's value: next cannot step it, as in LAMMPS
+    v.values = {w[3 + static_cast<std::size_t>(partition_)]};
+  } else if (style == "index" || style == "universe") {
     if (variables_.count(name)) return;  // LAMMPS keeps an index variable it has (-var ones included)
     v.style = Variable::Style::Index;
     v.values.assign(w.begin() + 3, w.end());
-  } else if (style == "loop") {
+  } else if (style == "loop" || style == "uloop") {
     if (variables_.count(name)) return;
     v.style = Variable::Style::Loop;
     std::vector<std::string> args(w.begin() + 3, w.end());
@@ -507,10 +527,47 @@ void Interpreter::define_variable(const Command& command) {
     v.values = {w[3]};
   } else {
     throw InputError(command.where() + ": variable style '" + style +
-                     "' is not one kdem knows (index, loop, string, equal, internal, delete)");
+                     "' is not one kdem knows (index, loop, string, equal, internal, world, universe, uloop, "
+                     "delete)");
   }
   if (v.values.empty()) throw InputError(command.where() + ": variable " + name + " has no value");
   variables_[name] = v;
+}
+
+void Interpreter::set_partition(int index, int count) {
+  if (count < 1 || index < 0 || index >= count)
+    throw InputError("partition " + std::to_string(index) + " of " + std::to_string(count) +
+                     ": no such partition");
+  partition_ = index;
+  partitions_ = count;
+}
+
+// partition yes|no N COMMAND ...: the command where partition N (1-based: I,
+// I*J, *J or I*) is (yes) or is not (no) this one, as LAMMPS' partition command.
+void Interpreter::partition_command(const Command& command) {
+  const auto& w = command.words;
+  if (w.size() < 4 || (w[1] != "yes" && w[1] != "no"))
+    throw InputError(command.where() +
+                     ": partition takes yes or no, the partitions (N, I*J, *J, I*), a command");
+  const std::string& range = w[2];
+  const std::size_t star = range.find('*');
+  const auto bound = [&](const std::string& text, long fallback) {
+    if (text.empty()) return fallback;
+    if (text.find_first_not_of("0123456789") != std::string::npos || text.size() > 9)
+      throw InputError(command.where() + ": partition " + range + ": not a partition number or range");
+    return std::stol(text);
+  };
+  const long lo = star == std::string::npos ? bound(range, 0) : bound(range.substr(0, star), 1);
+  const long hi = star == std::string::npos ? lo : bound(range.substr(star + 1), partitions_);
+  if (lo < 1) throw InputError(command.where() + ": partition " + range + ": partitions count from 1");
+  const bool here = partition_ + 1 >= lo && partition_ + 1 <= hi;
+  if (here != (w[1] == "yes")) return;
+  std::string line;
+  for (std::size_t k = 3; k < w.size(); ++k) {
+    const bool quote = w[k].find_first_of(" \t") != std::string::npos || w[k].empty();
+    line += (k > 3 ? " " : "") + (quote ? "\"" + w[k] + "\"" : w[k]);
+  }
+  run_line(line, command.file, command.line);
 }
 
 void Interpreter::set_internal(const std::string& name, double value, const std::string& where) {

@@ -54,8 +54,28 @@ void check_scene_outlet(const SceneBuilder& builder, const Scene& scene) {
 
 void apply_options(Interpreter& interpreter, const ScriptOptions& options, long line_limit) {
   interpreter.set_echo(options.echo, "-echo");
+  interpreter.set_partition(options.partition, options.partitions);
   interpreter.limit_lines(options.line_limit >= 0 ? options.line_limit : line_limit);
   for (const auto& [name, values] : options.variables) interpreter.define_command_line_variable(name, values);
+}
+
+int partition_count(const std::vector<std::string>& words) {
+  const auto positive = [](const std::string& text) {
+    if (text.empty() || text.size() > 6 || text.find_first_not_of("0123456789") != std::string::npos)
+      return 0;
+    return std::stoi(text);
+  };
+  int count = 0;
+  for (const std::string& w : words) {
+    const std::size_t x = w.find('x');
+    const int m = x == std::string::npos ? 1 : positive(w.substr(0, x));
+    const int p = positive(x == std::string::npos ? w : w.substr(x + 1));
+    if (m < 1 || p < 1 || count + m > 100000)
+      throw InputError("-partition " + w + ": lmp's partitions are MxP (M partitions of P processes) or P");
+    count += m;
+  }
+  if (count < 1) throw InputError("-partition: give MxP, e.g. -partition 4x1");
+  return count;
 }
 
 void check_write_data(const Command& c) {

@@ -24,29 +24,6 @@ std::uint32_t text_crc(const fs::path& file) {
   return file_crc32(file.string(), 0, size);
 }
 
-nlohmann::json options_json(const ScriptOptions& o) {
-  nlohmann::json vars = nlohmann::json::array();
-  for (const auto& [name, values] : o.variables) vars.push_back({{"name", name}, {"values", values}});
-  return {{"variables", vars},
-          {"out_dir", o.out_dir},
-          {"log_file", o.log_file},
-          {"echo", o.echo},
-          {"checkpoint_every", o.checkpoint_every},
-          {"progress_every", o.progress_every}};
-}
-
-ScriptOptions options_from(const nlohmann::json& j) {
-  ScriptOptions o;
-  for (const auto& v : j.at("variables"))
-    o.variables.emplace_back(v.at("name").get<std::string>(), v.at("values").get<std::vector<std::string>>());
-  o.out_dir = j.at("out_dir").get<std::string>();
-  o.log_file = j.at("log_file").get<std::string>();
-  o.echo = j.at("echo").get<std::string>();
-  o.checkpoint_every = j.at("checkpoint_every").get<std::int64_t>();
-  o.progress_every = j.at("progress_every").get<std::int64_t>();
-  return o;
-}
-
 // A file under the output folder by its name there (the folder may be moved or
 // copied, and resumed where it lies), any other by its absolute path.
 std::string name_in(const fs::path& out_dir, const std::string& file) {
@@ -85,6 +62,33 @@ ScriptJournal journal_from(const nlohmann::json& j, const fs::path& out_dir) {
 
 }  // namespace
 
+nlohmann::json script_options_json(const ScriptOptions& o) {
+  nlohmann::json vars = nlohmann::json::array();
+  for (const auto& [name, values] : o.variables) vars.push_back({{"name", name}, {"values", values}});
+  return {{"variables", vars},
+          {"out_dir", o.out_dir},
+          {"log_file", o.log_file},
+          {"echo", o.echo},
+          {"checkpoint_every", o.checkpoint_every},
+          {"progress_every", o.progress_every},
+          {"partitions", o.partitions},
+          {"partition", o.partition}};
+}
+
+ScriptOptions script_options_from(const nlohmann::json& j) {
+  ScriptOptions o;
+  for (const auto& v : j.at("variables"))
+    o.variables.emplace_back(v.at("name").get<std::string>(), v.at("values").get<std::vector<std::string>>());
+  o.out_dir = j.at("out_dir").get<std::string>();
+  o.log_file = j.at("log_file").get<std::string>();
+  o.echo = j.at("echo").get<std::string>();
+  o.checkpoint_every = j.at("checkpoint_every").get<std::int64_t>();
+  o.progress_every = j.at("progress_every").get<std::int64_t>();
+  o.partitions = j.value("partitions", 1);  // checkpoints before -partition have one
+  o.partition = j.value("partition", 0);
+  return o;
+}
+
 std::vector<std::string> files_under(const fs::path& dir) {
   std::vector<std::string> files;
   std::error_code ec;
@@ -98,7 +102,7 @@ void write_script_checkpoint(const fs::path& out_dir, const ScriptCheckpoint& c)
   const nlohmann::json record = {{"script", c.script.string()},
                                  {"folder", c.folder.string()},
                                  {"script_crc", c.script_crc},
-                                 {"options", options_json(c.options)},
+                                 {"options", script_options_json(c.options)},
                                  {"journal", journal_json(c.journal, out_dir)}};
   const fs::path next = out_dir / "checkpoint.new.h5";
   h5::write_sealed(
@@ -132,7 +136,7 @@ ScriptCheckpoint read_script_checkpoint(const fs::path& out_dir) {
     c.script = record.at("script").get<std::string>();
     c.folder = record.at("folder").get<std::string>();
     c.script_crc = record.at("script_crc").get<std::uint32_t>();
-    c.options = options_from(record.at("options"));
+    c.options = script_options_from(record.at("options"));
     c.journal = journal_from(record.at("journal"), out_dir);
     c.options.out_dir = fs::absolute(out_dir).lexically_normal().string();  // where it lies now
     c.journal.thermo_values = f.read_double("/thermo_values");

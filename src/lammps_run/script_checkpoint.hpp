@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -53,6 +54,11 @@ void write_script_checkpoint(const std::filesystem::path& out_dir, const ScriptC
 // is; files outside it keep their paths): InputError when it is missing, damaged or not a
 // script's checkpoint, or when the script's text is not the one that ran.
 ScriptCheckpoint read_script_checkpoint(const std::filesystem::path& out_dir);
+
+// The command line's options as a checkpoint (and a partitioned run's
+// partitions.json) records them, and back.
+nlohmann::json script_options_json(const ScriptOptions& options);
+ScriptOptions script_options_from(const nlohmann::json& record);
 
 // CRC-32 of the script's text (InputError when it cannot be read).
 std::uint32_t script_crc(const std::filesystem::path& script);

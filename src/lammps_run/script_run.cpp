@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <array>
 #include <cstdio>
+#include <fstream>
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -678,13 +679,88 @@ void run_from_start(const fs::path& script, const ScriptOptions& options, std::o
   run.finish("ok");
 }
 
+// lmp's -partition M: partition K's options, its files in OUT/partition-K, its
+// log named as LAMMPS names a partition's (log.lammps.K, or -log FILE's FILE.K).
+ScriptOptions partition_options(const ScriptOptions& options, int k) {
+  ScriptOptions o = options;
+  o.partition = k;
+  o.out_dir = (fs::path(options.out_dir) / ("partition-" + std::to_string(k))).string();
+  const std::string suffix = "." + std::to_string(k);
+  if (options.log_file != "none")
+    o.log_file = (options.log_file.empty() ? "log.lammps" : options.log_file) + suffix;
+  return o;
+}
+
+// OUT/partitions.json: the script, the folder it ran in, the command line and
+// the partitions that have ended, rewritten whole after each.
+void write_partitions(const fs::path& script, const fs::path& folder, const ScriptOptions& options,
+                      const std::vector<int>& done) {
+  const nlohmann::json j = {{"script", script.string()},
+                            {"folder", folder.string()},
+                            {"options", script_options_json(options)},
+                            {"done", done}};
+  write_file_atomic((fs::path(options.out_dir) / "partitions.json").string(), j.dump(2) + "\n");
+}
+
+// The partitions one after another, as LAMMPS' independent worlds: partition K's
+// screen is OUT/partition-K/screen.K (LAMMPS' screen.K); `screen` (the
+// universe's) says which runs. A resume skips those done, continues the one
+// with a checkpoint and runs the rest from their first line.
+void run_partitions(const fs::path& script, const fs::path& folder, const ScriptOptions& options,
+                    std::ostream& screen, std::vector<int> done) {
+  screen << "kdem lammps: running on " << options.partitions << " partitions, one after another\n";
+  for (int k = 0; k < options.partitions; ++k) {
+    if (std::find(done.begin(), done.end(), k) != done.end()) continue;
+    const ScriptOptions o = partition_options(options, k);
+    fs::create_directories(o.out_dir);
+    const fs::path screen_file = fs::path(o.out_dir) / ("screen." + std::to_string(k));
+    const bool resuming = fs::exists(fs::path(o.out_dir) / "checkpoint.h5");
+    std::ofstream partition_screen(screen_file, resuming ? std::ios::app : std::ios::trunc);
+    if (!partition_screen) throw InputError(screen_file.string() + ": cannot write the partition's screen");
+    screen << "kdem lammps: partition " << k << " (" << o.out_dir << ")" << (resuming ? ", resumed" : "")
+           << "\n"
+           << std::flush;
+    if (resuming)
+      resume_script(o.out_dir, partition_screen);
+    else
+      run_from_start(script, o, partition_screen, std::nullopt);
+    done.push_back(k);
+    write_partitions(script, folder, options, done);
+  }
+}
+
 }  // namespace
 
 void run_script(const fs::path& script, const ScriptOptions& options, std::ostream& screen) {
-  run_from_start(script, options, screen, std::nullopt);
+  if (options.partitions == 1) return run_from_start(script, options, screen, std::nullopt);
+  fs::create_directories(options.out_dir);
+  write_partitions(script, fs::current_path(), options, {});
+  run_partitions(script, fs::current_path(), options, screen, {});
 }
 
 void resume_script(const fs::path& out_dir, std::ostream& screen) {
+  if (!fs::exists(out_dir / "checkpoint.h5") && fs::exists(out_dir / "partitions.json")) {
+    ScriptOptions options;
+    fs::path folder, script;
+    std::vector<int> done;
+    try {
+      const auto j = nlohmann::json::parse(read_text_file((out_dir / "partitions.json").string()));
+      options = script_options_from(j.at("options"));
+      folder = j.at("folder").get<std::string>();
+      script = j.at("script").get<std::string>();
+      done = j.at("done").get<std::vector<int>>();
+    } catch (const std::exception& e) {
+      throw InputError((out_dir / "partitions.json").string() +
+                       ": not a partitioned run's record: " + e.what());
+    }
+    options.out_dir = fs::absolute(out_dir).lexically_normal().string();  // where it lies now
+    std::error_code ec;
+    fs::current_path(folder, ec);
+    if (ec)
+      throw InputError(folder.string() +
+                       ": the folder the script ran in, which a resume runs in too: " + ec.message());
+    return run_partitions(script, folder, options, screen, done);
+  }
   ScriptCheckpoint checkpoint = read_script_checkpoint(out_dir);
   const std::string folder = checkpoint.options.out_dir;  // where it lies now
   const fs::path script = checkpoint.script;
