@@ -94,6 +94,8 @@ TEST_F(BadInput, OverrideErrorsNameTheKey) {
       {"missing data", "--set particles.data=nothere.data", "nothere.data"},
       {"bad skin", "--set neighbor.skin=0", "neighbor.skin"},
       {"bad overlap limit", "--set safety.max_overlap_fraction=2", "safety.max_overlap_fraction"},
+      {"frozen type not an int", "--set particles.frozen_types=[1e10]", "at most 10^6"},
+      {"frozen type not whole", "--set particles.frozen_types=[1.5]", "positive integer types"},
       // Keys a particle run would ignore are errors (hopper scenes only).
       {"checkpoint in a particle run", "--set output.checkpoint_every=100", "output.checkpoint_every"},
       {"snapshots in a particle run", "--set output.snapshots_h5=true", "output.snapshots_h5"},

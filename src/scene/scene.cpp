@@ -330,7 +330,8 @@ void read_particles(const toml::table* table, const std::string& path, const fs:
   if (data.is_relative()) data = base_dir / data;
   scene.particles.data = data.lexically_normal().string();
   for (double t : r.numbers("frozen_types")) {
-    if (t != std::floor(t) || t < 1) r.fail("frozen_types", "must hold positive integer types");
+    if (t != std::floor(t) || t < 1 || t > 1000000)
+      r.fail("frozen_types", "must hold positive integer types (at most 10^6)");
     scene.particles.frozen_types.push_back(static_cast<int>(t));
   }
   r.finish();
