@@ -20,12 +20,14 @@
 #         one seed-size drain, REPLICA (default mu_wall0.9_opening14.0_seed1, a = 14) from its
 #         shared pile, rerun here by this build;
 #       - the ensemble ladder on the CPU (bench/ensemble_ladder.py, 1, 4, 16 replicas).
-#     Prints the size of what travels (at most 64 MiB with the working tree).
+#     Packs the kit into build-BACKEND/device-check.tar.xz, the one path to carry,
+#     and prints the size of what travels (at most 64 MiB with the working tree).
 #
 #   bash scripts/device-check.sh [BACKEND] run OUT
-#     On the GPU machine, from the repository root with build-BACKEND/device-check
-#     carried. In at most 8 minutes: the GPU and driver; kdem version; the GPU
-#     kernel and replica suites; the GPU's replica batch against the CPU's; the
+#     On the GPU machine, from the repository root with
+#     build-BACKEND/device-check.tar.xz carried (unpacked there first). In at
+#     most 8 minutes: the GPU and driver; kdem version; the GPU kernel and
+#     replica suites; the GPU's replica batch against the CPU's; the
 #     CPU-against-GPU comparison of every output; the ensemble ladder (1, 4, 16,
 #     64, 256 replicas); the seed-size drain, timed and compared. Writes
 #     OUT/report.md (and the logs beside it); exit 0 when every check passed.
@@ -76,12 +78,35 @@ prepare() {
     chmod +x "$kit/bin/$(basename "$f")"
   done
   prepare_reference "$@"
-  local tree kit_bytes
+  pack_kit
+}
+
+# The kit travels as one xz archive (the HIP kit's 59 MiB of binaries and
+# libraries pack into 17), beside the working tree, within the 64 MiB that travel.
+pack_kit() {
+  local tree kit_bytes packed
+  rm -f "$kit.tar.xz"
+  tar -C "$root/$gpu_tree" -cf - device-check | xz -T2 -6 > "$kit.tar.xz.part" || die "cannot pack $kit"
+  mv "$kit.tar.xz.part" "$kit.tar.xz"
   tree=$(cd "$root" && git ls-files -co --exclude-standard -z | du -cb --files0-from=- 2>/dev/null | tail -1 | cut -f1)
   kit_bytes=$(du -sb "$kit" | cut -f1)
-  echo "device-check: $gpu_tree/device-check holds $((kit_bytes / 1048576)) MiB, the working tree $((tree / 1048576)) MiB:" \
-    "$(((kit_bytes + tree) / 1048576)) MiB travel (limit 64)"
-  [ $((kit_bytes + tree)) -le $((64 * 1048576)) ] || die "too large to travel"
+  packed=$(stat -c %s "$kit.tar.xz")
+  echo "device-check: $gpu_tree/device-check holds $((kit_bytes / 1048576)) MiB, packed into" \
+    "$gpu_tree/device-check.tar.xz: $((packed / 1048576)) MiB; with the working tree's $((tree / 1048576)) MiB," \
+    "$(((packed + tree) / 1048576)) MiB travel (limit 64)"
+  [ $((packed + tree)) -le $((64 * 1048576)) ] || die "too large to travel"
+}
+
+# On the GPU machine: the carried archive unpacked in place (a kit already there
+# from an earlier call is kept when it is the archive's).
+unpack_kit() {
+  [ -f "$kit.tar.xz" ] || return 0
+  if [ -f "$kit/packed-from" ] && [ "$(cat "$kit/packed-from")" = "$(cksum < "$kit.tar.xz")" ]; then return 0; fi
+  rm -rf "$kit"
+  # python3's tarfile, for a machine without xz (the run half needs python3 anyway)
+  python3 -c 'import sys, tarfile; tarfile.open(sys.argv[1]).extractall(sys.argv[2])' "$kit.tar.xz" "$root/$gpu_tree" ||
+    die "cannot unpack $kit.tar.xz"
+  cksum < "$kit.tar.xz" > "$kit/packed-from"
 }
 
 # The CPU half's reference outputs (and the seed drain's inputs) in the kit: the
@@ -169,7 +194,8 @@ gpu_run() {
   local deadline=$((SECONDS + ${KDEM_DEVICE_CHECK_SECONDS:-480}))  # 8 minutes in all
   # limit CAP: seconds for the next stage, at most CAP and what is left (at least 1)
   limit() { local l=$((deadline - SECONDS)); [ "$l" -gt "$1" ] && l=$1; [ "$l" -lt 1 ] && l=1; echo "$l"; }
-  [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 $backend prepare' on the build machine and carry $gpu_tree/device-check"
+  unpack_kit
+  [ -x "$kit/bin/kdem" ] || die "no $kit/bin/kdem: run '$0 $backend prepare' on the build machine and carry $gpu_tree/device-check.tar.xz"
   mkdir -p "$out"
   local report=$out/report.md
   step() { echo "- $1: $2" >> "$report"; echo "device-check: $1: $2"; }
