@@ -110,9 +110,11 @@ jump SELF world
 partition yes 1 print "> partition 1 only"
 partition no 1 print "> never here"
 partition yes *1 print "> 1 is in *1"
+partition   yes 1   print '> quoted "words" and   spaces'
 )LMP");
   // With one partition universe and uloop walk as index and loop, a world
-  // variable has one value and `partition yes 1` is this one.
+  // variable has one value and `partition yes 1` is this one, which runs the
+  // rest of its line as written (quotes within quotes kept).
   // The second jump reads in.script again from its top: `seed` and `opening`
   // keep their values, the loop over n is over, and k walks on. The last jump
   // skips lines that name variables gone by then ($n, ${gone}): lines skipped

@@ -27,6 +27,7 @@ struct Command {
   std::string file;
   int line = 0;
   std::vector<std::string> words;
+  std::string text;  // the line as split into words: comment stripped, variables substituted
   std::string where() const { return file + ":" + std::to_string(line); }
 };
 

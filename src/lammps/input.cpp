@@ -355,8 +355,8 @@ void Interpreter::run_line(const std::string& text, const std::string& file, int
   }
   // LAMMPS echoes the line as read, then after each substitution.
   echo_line(text);
-  const std::string substituted = substitute(stripped, command, true);
-  command.words = split_words(substituted, command.where());
+  command.text = substitute(stripped, command, true);
+  command.words = split_words(command.text, command.where());
   if (!command.words.empty()) run_command(command);
 }
 
@@ -562,12 +562,12 @@ void Interpreter::partition_command(const Command& command) {
   if (lo < 1) throw InputError(command.where() + ": partition " + range + ": partitions count from 1");
   const bool here = partition_ + 1 >= lo && partition_ + 1 <= hi;
   if (here != (w[1] == "yes")) return;
-  std::string line;
-  for (std::size_t k = 3; k < w.size(); ++k) {
-    const bool quote = w[k].find_first_of(" \t") != std::string::npos || w[k].empty();
-    line += (k > 3 ? " " : "") + (quote ? "\"" + w[k] + "\"" : w[k]);
-  }
-  run_line(line, command.file, command.line);
+  // The rest of the line from its fourth word, as LAMMPS runs it: quotes and all.
+  const char* blank = " \t\r\n\f";
+  std::size_t at = 0;
+  for (int k = 0; k < 3; ++k)
+    at = command.text.find_first_of(blank, command.text.find_first_not_of(blank, at));
+  run_line(command.text.substr(command.text.find_first_not_of(blank, at)), command.file, command.line);
 }
 
 void Interpreter::set_internal(const std::string& name, double value, const std::string& where) {

@@ -738,39 +738,48 @@ void run_script(const fs::path& script, const ScriptOptions& options, std::ostre
   run_partitions(script, fs::current_path(), options, screen, {});
 }
 
-void resume_script(const fs::path& out_dir, std::ostream& screen) {
-  if (!fs::exists(out_dir / "checkpoint.h5") && fs::exists(out_dir / "partitions.json")) {
-    ScriptOptions options;
-    fs::path folder, script;
-    std::vector<int> done;
-    try {
-      const auto j = nlohmann::json::parse(read_text_file((out_dir / "partitions.json").string()));
-      options = script_options_from(j.at("options"));
-      folder = j.at("folder").get<std::string>();
-      script = j.at("script").get<std::string>();
-      done = j.at("done").get<std::vector<int>>();
-    } catch (const std::exception& e) {
-      throw InputError((out_dir / "partitions.json").string() +
-                       ": not a partitioned run's record: " + e.what());
-    }
-    options.out_dir = fs::absolute(out_dir).lexically_normal().string();  // where it lies now
-    std::error_code ec;
-    fs::current_path(folder, ec);
-    if (ec)
-      throw InputError(folder.string() +
-                       ": the folder the script ran in, which a resume runs in too: " + ec.message());
-    return run_partitions(script, folder, options, screen, done);
+namespace {
+
+// The script names its files, and lines name the script, as from the folder it
+// ran in: a resume runs there too.
+void enter_run_folder(const fs::path& folder) {
+  std::error_code ec;
+  fs::current_path(folder, ec);
+  if (ec)
+    throw InputError(folder.string() +
+                     ": the folder the script ran in, which a resume runs in too: " + ec.message());
+}
+
+// A partitioned run (OUT/partitions.json) resumed: the partitions not done.
+void resume_partitions(const fs::path& out_dir, std::ostream& screen) {
+  ScriptOptions options;
+  fs::path folder, script;
+  std::vector<int> done;
+  try {
+    const auto j = nlohmann::json::parse(read_text_file((out_dir / "partitions.json").string()));
+    options = script_options_from(j.at("options"));
+    folder = j.at("folder").get<std::string>();
+    script = j.at("script").get<std::string>();
+    done = j.at("done").get<std::vector<int>>();
+  } catch (const std::exception& e) {
+    throw InputError((out_dir / "partitions.json").string() +
+                     ": not a partitioned run's record: " + e.what());
   }
+  options.out_dir = fs::absolute(out_dir).lexically_normal().string();  // where it lies now
+  enter_run_folder(folder);
+  run_partitions(script, folder, options, screen, done);
+}
+
+}  // namespace
+
+void resume_script(const fs::path& out_dir, std::ostream& screen) {
+  if (!fs::exists(out_dir / "checkpoint.h5") && fs::exists(out_dir / "partitions.json"))
+    return resume_partitions(out_dir, screen);
   ScriptCheckpoint checkpoint = read_script_checkpoint(out_dir);
   const std::string folder = checkpoint.options.out_dir;  // where it lies now
   const fs::path script = checkpoint.script;
   const ScriptOptions options = checkpoint.options;
-  // The script names its files, and lines name the script, as from the folder it ran in.
-  std::error_code ec;
-  fs::current_path(checkpoint.folder, ec);
-  if (ec)
-    throw InputError(checkpoint.folder.string() +
-                     ": the folder the script ran in, which a resume runs in too: " + ec.message());
+  enter_run_folder(checkpoint.folder);
   std::fprintf(stderr, "kdem: resuming %s (in %s) from %s at step %lld\n", script.c_str(),
                checkpoint.folder.c_str(), (fs::path(folder) / "checkpoint.h5").c_str(),
                static_cast<long long>(checkpoint.state.step));

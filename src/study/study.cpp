@@ -347,10 +347,10 @@ constexpr double kHostAloneParticlesPerThread = 4096.0;
 
 // Replicas per batch: those that fit batch_memory_mb; 1 on a host backend for
 // replicas that fill its threads alone.
-std::size_t auto_batch_cap(const Study& st, const std::vector<const StudyReplica*>& members) {
+std::size_t auto_batch_cap(const Study& st, const std::vector<const StudyReplica*>& members,
+                           const RuntimeInfo& info) {
   double worst = 1;
   for (const StudyReplica* rep : members) worst = std::max(worst, replica_particles_bound(rep->scene));
-  const RuntimeInfo info = runtime_info();
   if (info.host_backend && worst > std::max(1, info.threads) * kHostAloneParticlesPerThread) return 1;
   const double fit = static_cast<double>(st.batch_memory_mb) * 1048576.0 / (worst * kBatchBytesPerParticle);
   return static_cast<std::size_t>(std::max(1.0, std::floor(fit)));
@@ -361,13 +361,13 @@ std::size_t auto_batch_cap(const Study& st, const std::vector<const StudyReplica
 // has a batch; the sizes then differ by at most one.
 std::vector<std::vector<const StudyReplica*>> split_batches(const Study& st,
                                                             const std::vector<const StudyReplica*>& members,
-                                                            int ranks) {
+                                                            int ranks, const RuntimeInfo& info) {
   const std::size_t n = members.size();
   std::size_t count = 0;
   if (st.batch_size > 0) {
     count = (n + static_cast<std::size_t>(st.batch_size) - 1) / static_cast<std::size_t>(st.batch_size);
   } else {
-    const std::size_t cap = auto_batch_cap(st, members);
+    const std::size_t cap = auto_batch_cap(st, members, info);
     count = std::max((n + cap - 1) / cap, std::min(n, static_cast<std::size_t>(std::max(1, ranks))));
   }
   std::vector<std::vector<const StudyReplica*>> out;
@@ -386,7 +386,9 @@ std::vector<std::vector<const StudyReplica*>> split_batches(const Study& st,
 // then the replicas with a checkpoint (interrupted alone) and those of
 // batch_size 1 alone, then the others in batches that share dt and skin and
 // either fill their hoppers or drain piles (a batch restores each replica's pile).
-StudyWork plan_units(const Study& st, const std::vector<const StudyReplica*>& todo, int ranks) {
+// `info` (read once per plan): the backend and threads that auto batch sizes.
+StudyWork plan_units(const Study& st, const std::vector<const StudyReplica*>& todo, int ranks,
+                     const RuntimeInfo& info) {
   StudyWork w;
   std::map<int, int> pile_unit;  // pile -> its unit
   for (const StudyReplica* rep : todo)
@@ -414,7 +416,7 @@ StudyWork plan_units(const Study& st, const std::vector<const StudyReplica*>& to
       add({"alone", -1, {rep->index}, hopper_timestep(rep->scene)});
   }
   for (const auto& [key, members] : batch_groups(fresh))
-    for (const auto& batch : split_batches(st, members, ranks)) {
+    for (const auto& batch : split_batches(st, members, ranks, info)) {
       StudyUnit u{
           batch.size() == 1 ? "alone" : "batch", -1, {}, std::get<0>(key)};  // one alone keeps checkpoints
       for (const StudyReplica* rep : batch) u.replicas.push_back(rep->index);
@@ -647,7 +649,7 @@ std::string prepare_study_run(const Study& st, const Job& job, const StudyRunOpt
         plan["particle_steps"].get<double>(), plan["wall_seconds"].get<double>() / 3600.0,
         plan["replicas_done"].get<int>(), st.replicas.size(), plan["piles_done"].get<int>(), st.piles.size());
   to_run = todo.size();
-  const StudyWork work = plan_units(st, todo, job.size() - (job.root_works() ? 0 : 1));
+  const StudyWork work = plan_units(st, todo, job.size() - (job.root_works() ? 0 : 1), runtime_info());
   nlohmann::json units = nlohmann::json::array();
   for (const StudyUnit& u : work.units) units.push_back(unit_json(u));
   return nlohmann::json{{"units", units}, {"needs", work.needs}, {"replicas", st.replicas.size()}}.dump();
