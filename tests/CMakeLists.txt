@@ -62,6 +62,11 @@ set_tests_properties(Tools.CompareBackendsSameOnOneAndTwoThreads PROPERTIES TIME
 # tools/kdem_linings.py: the linings table, each hybrid's verdict, --plot, bad input.
 add_test(NAME Tools.LiningsSayWhichFrictionSetsTheExponent
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/linings_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+# tools/kdem_band_height.py: the band's share of the flow rate per opening, the
+# gammas beside the uniform linings, --plot, bad input (77: skipped without h5py).
+add_test(NAME Tools.BandHeightSaysHowMuchOfTheBandsEffect
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/band_height_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+set_tests_properties(Tools.BandHeightSaysHowMuchOfTheBandsEffect PROPERTIES SKIP_RETURN_CODE 77)
 # The short kill-and-resume soak (docs/reliability.md): the tiny hopper killed 20
 # times and the tiny batched study 10 times with SIGKILL at random moments and at
 # output writes, resumed each time, and every output compared bit for bit with an
