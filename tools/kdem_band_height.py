@@ -162,7 +162,8 @@ def plot(keys, table, band_mu, bulk_mu, out):
     bx.legend(fontsize=8)
     bx.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out + ".part", dpi=110, format="png")  # then renamed: no half-written figure
+    os.replace(out + ".part", out)
 
 
 def main(argv):

@@ -84,7 +84,8 @@ def plot(rows, out):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out, dpi=120)
+    fig.savefig(out + ".part", dpi=120, format="png")  # then renamed: no half-written figure
+    os.replace(out + ".part", out)
 
 
 def main(argv):
