@@ -13,7 +13,7 @@ MODULES = {
     "scene": (["scene", "types", "stability"], ["scene/"], ["io"]),
     "cluster": (["cluster"], ["cluster/"], ["io"]),
     "lammps": (["lammps_atoms", "lammps_input", "lammps_scene"], ["lammps/"], ["scene"]),
-    "analysis": (["analysis", "fits", "stress"], ["analysis/"], ["scene"]),
+    "analysis": (["analysis", "fits", "seed_errors", "stress"], ["analysis/"], ["scene"]),
     "study_spec": (["study"], ["study/study_spec.cpp", "study/study_analysis.cpp", "study/study_names.hpp",
                     "study/run_h5.hpp"],
                    ["scene", "analysis"]),

@@ -83,7 +83,7 @@ kdem_module(kdem_lammps HOST SOURCES lammps/atoms.cpp lammps/dump.cpp lammps/for
   lammps/scene_atoms.cpp lammps/scene_computes.cpp lammps/scene_groups.cpp lammps/scene_velocity.cpp lammps/script.cpp
   DEPS kdem_scene)
 kdem_module(kdem_analysis HOST
-  SOURCES analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp
+  SOURCES analysis/analysis.cpp analysis/fits.cpp analysis/seed_errors.cpp analysis/stress.cpp
   DEPS kdem_scene PRIVATE_DEPS Eigen3::Eigen)
 kdem_module(kdem_study_spec HOST
   SOURCES study/study_spec.cpp study/study_analysis.cpp

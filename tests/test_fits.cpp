@@ -5,12 +5,15 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <functional>
 #include <random>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "kdem/fits.hpp"
+#include "kdem/seed_errors.hpp"
 
 namespace {
 
@@ -323,6 +326,146 @@ TEST(FitsBadInput, Throws) {
     EXPECT_NE(std::string(e.what()).find("fit_beverloo: needs at least 3 points"), std::string::npos)
         << e.what();
   }
+}
+
+}  // namespace
+
+// Errors with few seeds (kdem/seed_errors.hpp): the error model of seed means on
+// made-up series worked by hand, and the resampling check on made-up 10-seed
+// studies whose true scatter is known.
+namespace {
+
+using kdem::CoverageCheck;
+using kdem::ErrorModel;
+using kdem::PointErrors;
+using Rows = std::vector<std::vector<double>>;
+
+// Two seeds that agree exactly at one point: the plain error there is 0 (which
+// would weigh that point infinitely, or leave the fit unweighted); the pooled one
+// is the series' scatter at that point's own scale. By hand: deviations in units
+// of u are (1, -1)/1, (0, 0)/2, (2, -2)/2 -> r^2 = (2 + 0 + 2) / 3 dof = 4/3.
+TEST(SeedErrors, TwoSeedsThatAgreeStillHaveTheSeriesScatter) {
+  const Rows values = {{9, 11}, {20, 20}, {28, 32}};
+  const Rows own = {{1, 1}, {2, 2}, {2, 2}};
+  const PointErrors pe = kdem::pooled_point_errors(values, own, true);
+  EXPECT_EQ(pe.dof, 3);
+  EXPECT_NEAR(pe.ratio, std::sqrt(4.0 / 3.0), 1e-14);
+  EXPECT_DOUBLE_EQ(pe.sem[1], 0.0);
+  EXPECT_NEAR(pe.err[0], 1.0 * std::sqrt(4.0 / 3.0 / 2.0), 1e-14);
+  EXPECT_NEAR(pe.err[1], 2.0 * std::sqrt(4.0 / 3.0 / 2.0), 1e-14);
+  EXPECT_NEAR(pe.err[2], 2.0 * std::sqrt(4.0 / 3.0 / 2.0), 1e-14);
+  EXPECT_DOUBLE_EQ(pe.mean[2], 30.0);
+  // The plain errors are unusable as weights; the pooled ones are.
+  EXPECT_TRUE(kdem::weights_or_none(pe.sem).empty());
+  EXPECT_EQ(kdem::weights_or_none(pe.err).size(), 3u);
+}
+
+// Seeds that scatter less than the runs' own errors cannot be trusted below them
+// (a run's value scatters at least by its own error): r is floored at 1. Scales
+// that are only a shape (the packing's snapshot scatter) are not a floor.
+TEST(SeedErrors, OwnErrorsFloorTheScatterAndShapesDoNot) {
+  const Rows values = {{10, 10.2}, {20, 20.2}};
+  const Rows own = {{1, 1}, {3, 1}};  // point 1: rms sqrt(5)
+  const PointErrors floored = kdem::pooled_point_errors(values, own, true);
+  EXPECT_LT(floored.ratio, 1.0);
+  EXPECT_NEAR(floored.err[0], 1.0 / std::sqrt(2.0), 1e-14);
+  EXPECT_NEAR(floored.err[1], std::sqrt(5.0) / std::sqrt(2.0), 1e-14);
+  const PointErrors shape = kdem::pooled_point_errors(values, own, false);
+  EXPECT_NEAR(shape.err[0], shape.ratio / std::sqrt(2.0), 1e-14);
+  // Without scales the relative scatter is pooled: 0.1/10.1 and 0.1/20.1 per seed.
+  const PointErrors rel = kdem::pooled_point_errors(values, {}, true);
+  const double r2 = 2 * (std::pow(0.1 / 10.1, 2) + std::pow(0.1 / 20.1, 2)) / 2;
+  EXPECT_NEAR(rel.ratio, std::sqrt(r2), 1e-14);
+  EXPECT_NEAR(rel.err[1], 20.1 * std::sqrt(r2 / 2), 1e-12);
+}
+
+// One seed per point says nothing of the seed scatter: no weights (the fits are
+// then unweighted), whatever the runs' own errors. Points with more seeds than
+// others get the pooled scatter over sqrt(their own n).
+TEST(SeedErrors, OneSeedGivesNoWeightsAndUnevenSeedsDivideByTheirOwnCount) {
+  const PointErrors one = kdem::pooled_point_errors({{5}, {7}}, {{1}, {1}}, true);
+  EXPECT_EQ(one.dof, 0);
+  EXPECT_TRUE(std::isnan(one.ratio));
+  EXPECT_TRUE(kdem::weights_or_none(one.err).empty());
+  const PointErrors uneven = kdem::pooled_point_errors({{5}, {6, 8, 10}}, {{1}, {1, 1, 1}}, true);
+  EXPECT_EQ(uneven.dof, 2);
+  EXPECT_NEAR(uneven.ratio, 2.0, 1e-14);  // deviations -2, 0, 2 over 2 dof: r^2 = 8 / 2
+  EXPECT_NEAR(uneven.err[0], 2.0, 1e-14);
+  EXPECT_NEAR(uneven.err[1], 2.0 / std::sqrt(3.0), 1e-14);
+}
+
+TEST(SeedErrors, BadInputNamesThePoint) {
+  auto message = [](const Rows& v, const Rows& u) {
+    try {
+      kdem::pooled_point_errors(v, u, true);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_NE(message({{1}, {}}, {}).find("point 1 has no values"), std::string::npos);
+  EXPECT_NE(message({{1, NAN}}, {}).find("point 0"), std::string::npos);
+  EXPECT_NE(message({{1, 2}}, {{1}}).find("2 values but 1 scales"), std::string::npos);
+  EXPECT_NE(message({{1, 2}}, {{1, 0}}).find("finite and > 0"), std::string::npos);
+  EXPECT_NE(message({{0, 0}}, {}).find("mean 0"), std::string::npos);
+  EXPECT_NE(message({{1}}, {{1}, {1}}).find("scales for 2"), std::string::npos);
+  const kdem::SeriesFit fit = [](const std::vector<double>& y, const std::vector<double>& e) {
+    return kdem::fit_power_law({1, 2, 3}, y, e);
+  };
+  EXPECT_THROW(kdem::seed_coverage({{1, 2}, {2, 3}, {3, 4}}, {}, true, fit, "gamma", 2),
+               std::invalid_argument);
+  EXPECT_THROW(kdem::seed_coverage({{1, 2, 3}, {2, 3}, {3, 4, 5}}, {}, true, fit, "gamma", 2),
+               std::invalid_argument);
+}
+
+// Made-up 10-seed studies of W = C (a - d)^gamma at the seed-size study's nine
+// openings: each drain reports an own error of 3% of W, and its value scatters
+// from seed to seed by twice that (the pile adds its own variance), so the right
+// point error of a 2-seed mean is 6% W / sqrt(2). Over every pair of seeds of 40
+// such studies (1800 pair fits), the pooled model must hold gamma about as often
+// as right errors do (74% for pairs of 10 seeds, a little less for errors
+// estimated from 9 dof), and the plain 2-seed standard errors must hold it
+// clearly less often: one chance agreement makes its point dominate.
+TEST(SeedCoverage, PooledErrorsHoldTheTenSeedExponentAndTwoSeedSemsDoNot) {
+  const std::vector<double> amd = {5, 7, 9, 11, 13, 15, 17, 19, 21};
+  const kdem::SeriesFit fit = [&](const std::vector<double>& y, const std::vector<double>& e) {
+    return kdem::fit_power_law(amd, y, e);
+  };
+  std::mt19937_64 rng(20261224);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  int pairs = 0, held[3] = {0, 0, 0}, held2[3] = {0, 0, 0};
+  for (int study = 0; study < 40; ++study) {
+    Rows values(amd.size()), own(amd.size());
+    for (std::size_t j = 0; j < amd.size(); ++j) {
+      const double w = 0.8 * std::pow(amd[j], 1.4);
+      for (int s = 0; s < 10; ++s) {
+        values[j].push_back(w * (1 + 0.06 * n01(rng)));
+        own[j].push_back(0.03 * w);
+      }
+    }
+    const CoverageCheck c = kdem::seed_coverage(values, own, true, fit, "gamma", 2);
+    ASSERT_EQ(c.models.size(), 3u);
+    EXPECT_EQ(c.models[1].model, ErrorModel::Pooled);
+    for (int m = 0; m < 3; ++m) {
+      EXPECT_EQ(c.models[m].subsets, 45);
+      held[m] += c.models[m].held_1;
+      held2[m] += c.models[m].held_2;
+    }
+    pairs += 45;
+  }
+  const double sem = double(held[0]) / pairs, pooled = double(held[1]) / pairs;
+  const double unweighted = double(held[2]) / pairs;
+  EXPECT_GT(pooled, 0.64) << "pooled errors too small";
+  EXPECT_LT(pooled, 0.84) << "pooled errors too large";
+  EXPECT_GT(double(held2[1]) / pairs, 0.93);
+  EXPECT_LT(sem, pooled - 0.1) << "sem " << sem << " pooled " << pooled;
+  // The unweighted fit estimates its scatter from its 7 residual dof: close to right.
+  EXPECT_GT(unweighted, 0.6);
+  RecordProperty("held_sem", std::to_string(sem));
+  RecordProperty("held_pooled", std::to_string(pooled));
+  RecordProperty("held_unweighted", std::to_string(unweighted));
+  std::printf("held within 1 error: sem %.3f, pooled %.3f, unweighted %.3f (%d pairs)\n", sem, pooled,
+              unweighted, pairs);
 }
 
 }  // namespace

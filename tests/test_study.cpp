@@ -188,20 +188,21 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   for (const char* f : {"exponents.csv", "fits.md", "study.h5", "study.json"})
     EXPECT_TRUE(fs::exists(out / f)) << f;
   // The seed paper's figures (docs/paper-figures.md) and the study's own.
-  for (const char* f : {"fill_a14.png", "fill_mu0.png", "dndt.png", "flow_rate.png", "flow_rate_gs.png",
-                        "packing.png", "exit_scatter.png", "exit_profiles.png", "exit_collapse.png",
-                        "collapse.png", "velocity_fields.png", "velocity_deviation.png", "centreline.png"})
+  for (const char* f :
+       {"fill_a14.png", "fill_mu0.png", "dndt.png", "flow_rate.png", "flow_rate_gs.png", "packing.png",
+        "packing_boxes.png", "exit_speed.png", "exit_scatter.png", "exit_profiles.png", "exit_collapse.png",
+        "collapse.png", "velocity_fields.png", "velocity_deviation.png", "centreline.png"})
     EXPECT_TRUE(fs::exists(out / f)) << f << "\n" << r.output;
 
   // exponents.csv: the header and one row per wall friction, 3 openings, 1 seed.
   const auto csv = lines_of(out / "exponents.csv");
   ASSERT_EQ(csv.size(), 3u);
-  EXPECT_EQ(csv[0], "mu_wall,gamma,gamma_err,n_openings,n_seeds");
+  EXPECT_EQ(csv[0], "mu_wall,gamma,gamma_err,n_openings,n_seeds,gamma_unweighted,gamma_unweighted_err");
   for (int k = 1; k <= 2; ++k) {
     std::stringstream ss(csv[k]);
     std::vector<std::string> cells;
     for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
-    ASSERT_EQ(cells.size(), 5u) << csv[k];
+    ASSERT_EQ(cells.size(), 7u) << csv[k];
     EXPECT_DOUBLE_EQ(std::stod(cells[0]), k == 1 ? 0.0 : 0.9);
     const double gamma = std::stod(cells[1]), err = std::stod(cells[2]);
     EXPECT_TRUE(std::isfinite(gamma)) << csv[k];
@@ -218,6 +219,10 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
     EXPECT_GE(err, 0.0);
     EXPECT_EQ(cells[3], "3");
     EXPECT_EQ(cells[4], "1");
+    // One seed says nothing of the seed scatter: the headline fit is the
+    // unweighted one then, to the bit.
+    EXPECT_EQ(cells[5], cells[1]) << csv[k];
+    EXPECT_EQ(cells[6], cells[2]) << csv[k];
   }
 
   // The 6 drains of the 2 shared piles ran as one batch (docs/study.md "Execution").

@@ -18,6 +18,11 @@ each one answers):
                           power law with gamma +- its error per series
   packing.png             packing fraction at the opening against a, standard deviation
                           over time (pooled over seeds) as bars, B (1 - C exp(-a/L)) with L
+  packing_boxes.png       both packing boxes against a, one panel per series: the opening box
+                          (-d/2 <= y < d/2) and the box on the base's top (d/2 <= y < 3d/2),
+                          pooled errors as bars, each box's B (1 - C exp(-a/L))
+  exit_speed.png          the mean speed of the spheres in the opening box against a, over the
+                          whole opening (left) and within d/2 of its centre line (right)
   exit_profiles.png       h = v^2/2g against x for every opening (one panel per series), with
                           the seed-to-seed standard deviation as bars
   exit_collapse.png       the same against x/a (left) and h/a against x/a (right), with the
@@ -357,14 +362,14 @@ def draw_fill(ax, runs, colour, label):
 
 
 def rate_word(s, a, runs):
-    """'W = m ± e' at opening a: the mean and SEM over seeds (study.h5), or with one seed
-    the replica's batch-means error."""
+    """'W = m ± e' at opening a: the mean over seeds and its pooled error (study.h5), or
+    with one seed the replica's batch-means error."""
     i = list(s["opening"][()]).index(a)
-    w, sem, n = float(s["flow_rate"][i]), float(s["flow_rate_sem"][i]), int(s["seeds"][i])
+    w, err, n = float(s["flow_rate"][i]), float(point_errors(s)[i]), int(s["seeds"][i])
     if not w > 0:
         return "no W (the drain never reached its steady window)"
     if n > 1:
-        return "W = %.3g ± %.2g (SEM, %d seeds)" % (w, sem, n)
+        return "W = %.3g ± %.2g (%s, %d seeds)" % (w, err, "pooled" if "flow_rate_err" in s else "SEM", n)
     err = float(runs[0].run()["flow"].get("rate_err", np.nan)) if runs else np.nan
     return "W = %.3g ± %.2g (batch means, 1 seed)" % (w, err)
 
@@ -515,11 +520,17 @@ def plain_log_axes(ax):
             axis.set_minor_formatter(matplotlib.ticker.LogFormatter(labelOnlyBase=False, minor_thresholds=(2, 1.0)))
 
 
+def point_errors(s):
+    """The per-opening errors the fits were weighted with: the pooled model's
+    (flow_rate_err, docs/study-fits.md) or, in an older study.h5, the SEM."""
+    return s["flow_rate_err"][()] if "flow_rate_err" in s else s["flow_rate_sem"][()]
+
+
 def measured_rates(s):
-    """(a - d, W, SEM) of the series' openings with a measured flow rate (W > 0; a drain
-    that never reached its steady window has W = 0 in study.h5)."""
+    """(a - d, W, error) of the series' openings with a measured flow rate (W > 0; a
+    drain that never reached its steady window has W = 0 in study.h5)."""
     d = float(s.attrs["diameter"])
-    w, sem = s["flow_rate"][()], s["flow_rate_sem"][()]
+    w, sem = s["flow_rate"][()], point_errors(s)
     ok = w > 0
     return s["opening"][()][ok] - d, w[ok], sem[ok]
 
@@ -607,10 +618,7 @@ def packing(st):
             "no fit (%s)" % fit_note(g)
         ax.errorbar(a + dodge(st, i), s["packing_fraction"][()], yerr=np.nan_to_num(sd), fmt="o", color=c,
                     capsize=2, label="%s: %s" % (series_name(s), word))
-        if converged(g):
-            p = fit_params(g)
-            xs = np.linspace(a.min(), a.max(), 100)
-            ax.plot(xs, p["B"] * (1 - p["C"] * np.exp(-xs / p["L"])), "-", color=c)
+        janda_line(ax, g, a, "-", c)
     ax.set_xlabel("opening a (d)")
     ax.set_ylabel("packing fraction at the opening")
     ax.set_title("Packing fraction (mean over seeds of each drain's time mean); line: B (1 - C exp(-a/L))\n"
@@ -618,6 +626,61 @@ def packing(st):
                  "series offset sideways by 1% of the opening range", fontsize=9)
     outside_legend(ax)
     save(fig, st.out, "packing.png")
+
+
+def janda_line(ax, g, a, style, colour):
+    if converged(g):
+        p = fit_params(g)
+        xs = np.linspace(a.min(), a.max(), 100)
+        ax.plot(xs, p["B"] * (1 - p["C"] * np.exp(-xs / p["L"])), style, color=colour)
+
+
+def janda_word(g):
+    return "L = %.3g ± %.2g" % (fit_params(g)["L"], float(g.attrs["L_err"])) if converged(g) else "no fit"
+
+
+def packing_boxes(st):
+    if not any("packing_fraction_above" in s and np.isfinite(s["packing_fraction_above"][()]).any()
+               for s in st.series):
+        raise Skip("no packing fraction above the base in study.h5 (runs of a kdem before 2026-12-24?)")
+    fig, axes = plt.subplots(1, len(st.series), figsize=(3.6 * len(st.series), 4), squeeze=False,
+                             constrained_layout=True, sharey=True)
+    for ax, s in zip(axes[0], st.series):
+        a = s["opening"][()]
+        for key, fit, colour, name in (("packing_fraction", "packing_fit", "C0", "-d/2 <= y < d/2"),
+                                       ("packing_fraction_above", "packing_above_fit", "C3", "d/2 <= y < 3d/2")):
+            err = s[key + "_err"][()] if key + "_err" in s else s[key + "_sem"][()]
+            ax.errorbar(a, s[key][()], yerr=np.nan_to_num(err), fmt="o", color=colour, capsize=2,
+                        label="%s: %s" % (name, janda_word(s[fit])))
+            janda_line(ax, s[fit], a, "-", colour)
+        ax.set_title(series_name(s), fontsize=9)
+        ax.set_xlabel("opening a (d)")
+        ax.legend(fontsize=7)
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("packing fraction in a box a wide, d high")
+    fig.suptitle("Packing at the opening: level with the base spheres, and on the base's top "
+                 "(mean over seeds ± pooled error)", fontsize=9)
+    save(fig, st.out, "packing_boxes.png")
+
+
+def exit_speed(st):
+    if not any("exit_speed" in s and np.isfinite(s["exit_speed"][()]).any() for s in st.series):
+        raise Skip("no exit speed in study.h5 (runs of a kdem before 2026-12-24?)")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), constrained_layout=True, sharey=True)
+    for i, s in enumerate(st.series):
+        c = colours()[i % 10]
+        a = s["opening"][()]
+        for ax, key in zip(axes, ("exit_speed", "exit_speed_centre")):
+            ax.errorbar(a + dodge(st, i), s[key][()], yerr=np.nan_to_num(s[key + "_err"][()]), fmt="o-",
+                        color=c, capsize=2, label=series_name(s))
+    axes[0].set_title("mean |v| over the opening box", fontsize=9)
+    axes[1].set_title("mean |v| within d/2 of the centre line", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("opening a (d)")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("exit speed (d / tau)")
+    axes[1].legend(fontsize=8)
+    save(fig, st.out, "exit_speed.png")
 
 
 # ---------------------------------------------------------------- exit profiles
@@ -972,8 +1035,8 @@ def exit_scatter(st):
     save(fig, st.out, "exit_scatter.png")
 
 
-FIGURES = (fill_a14, fill_mu0, dndt, flow_rate, flow_rate_gs, packing, exit_scatter, exit_profiles, exit_collapse,
-           collapse, velocity_fields, velocity_deviation, centreline, stress)
+FIGURES = (fill_a14, fill_mu0, dndt, flow_rate, flow_rate_gs, packing, packing_boxes, exit_speed, exit_scatter,
+           exit_profiles, exit_collapse, collapse, velocity_fields, velocity_deviation, centreline, stress)
 
 
 def remove_stale(out, name):

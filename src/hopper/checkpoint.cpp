@@ -25,16 +25,19 @@ namespace {
 // --- checkpoints -------------------------------------------------------------
 
 constexpr const char* kCheckpointKind = "kdem hopper checkpoint";  // the file's /kind
-// 2: sealed, with the series record; 3: with the exit samples. A format-2
-// checkpoint of a run still settling has no exit samples to lose, so it is read.
-constexpr std::int64_t kCheckpointFormat = 3;
-constexpr std::int64_t kSettleOnlyFormat = 2;
+// 2: sealed, with the series record; 3: with the exit samples; 4: with the exit
+// speeds and the packing box above the base. A format-2 or -3 checkpoint of a run
+// still settling has no drain measurements to lose, so it is read.
+constexpr std::int64_t kCheckpointFormat = 4;
+constexpr std::int64_t kOldestSettleFormat = 2;
 // The generations, newest name first: the last, one being made the last (a kill
 // between two renames leaves it), the one before.
 const char* const kGenerations[] = {"checkpoint.h5", "checkpoint.new.h5", "checkpoint.prev.h5"};
 
-const char* kAccNames[] = {"exit_count",   "exit_h",    "field_count",    "field_vx",       "field_vy",
-                           "centre_count", "centre_vy", "stress_contact", "stress_kinetic", "stress_mass"};
+const char* kAccNames[] = {"exit_count",     "exit_h",       "field_count", "field_vx",
+                           "field_vy",       "centre_count", "centre_vy",   "stress_contact",
+                           "stress_kinetic", "stress_mass",  "exit_speed"};
+constexpr std::size_t kAccNamesBeforeFormat4 = 10;  // exit_speed came with format 4
 
 // The scene a state belongs to: its text, path and --set overrides.
 void write_scene_record(h5::File& f, const Scene& scene) {
@@ -150,6 +153,7 @@ void write_progress(h5::File& f, const HopperProgress& hp) {
   f.write("/progress/n", hp.n);
   f.write("/progress/pack_t", hp.pack_t);
   f.write("/progress/pack_phi", hp.pack_phi);
+  f.write("/progress/pack_phi_above", hp.pack_phi_above);
   f.write("/progress/exit_sample_x", hp.exit_sample_x);
   f.write("/progress/exit_sample_h", hp.exit_sample_h);
   f.attr("/progress", "exit_samples_dropped", hp.exit_samples_dropped);
@@ -164,14 +168,15 @@ std::int64_t generation_step_unmemoised(const fs::path& file, std::string& why) 
     if (f.attr_string("/", "kind") != kCheckpointKind) return why = "it is not a kdem hopper checkpoint", -1;
     const std::int64_t format = f.attr_int("/", "format");
     const bool settling = f.attr_int("/progress", "phase") == static_cast<std::int64_t>(Phase::Settle);
-    if (format == kSettleOnlyFormat && !settling)
-      return why =
-                 "its format is 2 (an older kdem) and it was taken while draining, without the exit "
-                 "samples this kdem records: the run starts again",
+    if (format >= kOldestSettleFormat && format < kCheckpointFormat && !settling)
+      return why = "its format is " + std::to_string(format) +
+                   " (an older kdem) and it was taken while draining, without the drain measurements "
+                   "this kdem records (exit samples from 3, exit speeds and the packing box above the "
+                   "base from 4): the run starts again",
              -1;
-    if (format != kCheckpointFormat && format != kSettleOnlyFormat)
+    if (format < kOldestSettleFormat || format > kCheckpointFormat)
       return why = "its format is " + std::to_string(format) + ", this kdem reads " +
-                   std::to_string(kCheckpointFormat) + " (and 2 while settling)",
+                   std::to_string(kCheckpointFormat) + " (and 2 to 3 while settling)",
              -1;
     return f.attr_int("/", "step");
   } catch (const std::runtime_error& e) {
@@ -287,7 +292,9 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
   hp.n = f.read_double("/progress/n");
   hp.pack_t = f.read_double("/progress/pack_t");
   hp.pack_phi = f.read_double("/progress/pack_phi");
-  if (f.attr_int("/", "format") >= 3) {
+  const std::int64_t format = f.attr_int("/", "format");
+  if (format >= 4) hp.pack_phi_above = f.read_double("/progress/pack_phi_above");
+  if (format >= 3) {
     hp.exit_sample_x = f.read_double("/progress/exit_sample_x");
     hp.exit_sample_h = f.read_double("/progress/exit_sample_h");
     hp.exit_samples_dropped = f.attr_int("/progress", "exit_samples_dropped");
@@ -295,7 +302,13 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
       throw std::runtime_error("/progress: exit samples x and h differ in length");
   }
   acc.clear();
-  for (const char* name : kAccNames) acc.push_back(f.read_int(std::string("/acc/") + name));
+  for (const char* name : kAccNames) {
+    if (acc.size() >= kAccNamesBeforeFormat4 && format < 4) {  // settling: nothing summed yet
+      acc.push_back(std::vector<std::int64_t>(acc[kAccExitCount].size(), 0));
+      continue;
+    }
+    acc.push_back(f.read_int(std::string("/acc/") + name));
+  }
   series = read_series_record(f);
   return read_engine_state(f);
 }

@@ -46,7 +46,8 @@ struct HopperProgress {
   std::string end_reason;
   std::vector<double> settle_t, settle_ke_series;  // mean KE per sphere while settling
   std::vector<double> t, n;                        // N(t)
-  std::vector<double> pack_t, pack_phi;            // packing fraction samples
+  std::vector<double> pack_t, pack_phi;            // packing fraction samples (the opening box)
+  std::vector<double> pack_phi_above;              // ... of the box one diameter high above the base
   std::int64_t flow_samples = 0;                   // samples in the accumulators
   std::int64_t stress_samples = 0;                 // samples in the stress accumulators
   std::vector<double> stress_surface;              // free-surface height of each stress sample
@@ -85,12 +86,13 @@ enum : std::size_t {
   kAccCentreVy,
   kAccStressContact,
   kAccStressKinetic,
-  kAccStressMass
+  kAccStressMass,
+  kAccExitSpeed
 };
 
 inline std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
-  return {a.exit_count,   a.exit_h,    a.field_count, a.field_vx, a.field_vy,
-          a.centre_count, a.centre_vy, s.contact,     s.kinetic,  s.mass};
+  return {a.exit_count, a.exit_h,  a.field_count, a.field_vx, a.field_vy,  a.centre_count,
+          a.centre_vy,  s.contact, s.kinetic,     s.mass,     a.exit_speed};
 }
 
 // --- fill.cpp -----------------------------------------------------------------
@@ -154,6 +156,9 @@ struct StressProfile {
 struct HopperResults {
   FlowFit fit;
   double phi_mean = NAN, phi_std = NAN;
+  double phi_above_mean = NAN, phi_above_std = NAN;  // the box r <= y < r + d
+  double exit_speed = NAN, exit_speed_centre = NAN;  // mean |v| in the opening box: all, |x| < d/2
+  std::vector<double> exit_v;                        // mean |v| per exit bin
   std::vector<double> dndt, fill_fraction;
   std::vector<double> exit_x, exit_h, exit_n;  // x from the opening centre, h = v^2 / 2g
   std::vector<double> exit_h_sd;               // standard deviation of h per bin, over the exit samples

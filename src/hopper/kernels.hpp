@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "core/kernels/sums.hpp"
+#include "kdem/compat.hpp"
 #include "kdem/particles.hpp"
 
 namespace kdem {
@@ -16,10 +17,11 @@ namespace kernels {
 
 // Geometry of the hopper measurements (docs/hopper.md).
 struct HopperProbe {
-  double xc;                  // centre of the opening
-  double half_open;           // a / 2
-  double box_lo_y, box_hi_y;  // the opening box in y
-  double exit_bin;            // x-bin width of exit profiles
+  double xc;                      // centre of the opening
+  double half_open;               // a / 2
+  double box_lo_y, box_hi_y;      // the opening box in y
+  double above_lo_y, above_hi_y;  // the packing box one diameter high on the base's top
+  double exit_bin;                // x-bin width of exit profiles
   int exit_bins;
   double cell;             // velocity-field cell side
   int field_nx, field_ny;  // cells over 0 <= x < width, 0 <= y < field_height
@@ -30,12 +32,13 @@ struct HopperProbe {
 template <class MemorySpace>
 struct FlowAccumulators {
   using acc_view = Kokkos::View<long long*, MemorySpace>;
-  acc_view exit_count, exit_h;               // per x-bin at the opening
+  acc_view exit_count, exit_h, exit_speed;   // per x-bin at the opening (exit_speed: sum of |v|)
   acc_view field_count, field_vx, field_vy;  // per cell (row-major, x fastest)
   acc_view centre_count, centre_vy;          // per 1x1 cell along the centre line
   void allocate(const HopperProbe& p) {
     exit_count = acc_view("kdem::exit_count", p.exit_bins);
     exit_h = acc_view("kdem::exit_h", p.exit_bins);
+    exit_speed = acc_view("kdem::exit_speed", p.exit_bins);
     const int cells = p.field_nx * p.field_ny;
     field_count = acc_view("kdem::field_count", cells);
     field_vx = acc_view("kdem::field_vx", cells);
@@ -63,8 +66,10 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
         if (py >= pr.box_lo_y && py < pr.box_hi_y && rel >= 0 && rel < 2 * pr.half_open) {
           int b = static_cast<int>(rel / pr.exit_bin);
           if (b >= pr.exit_bins) b = pr.exit_bins - 1;
+          const double v2 = vx * vx + vy * vy + vz * vz;
           Kokkos::atomic_add(&a.exit_count(b), 1LL);
-          Kokkos::atomic_add(&a.exit_h(b), to_fixed((vx * vx + vy * vy + vz * vz) / (2.0 * pr.g)));
+          Kokkos::atomic_add(&a.exit_h(b), to_fixed(v2 / (2.0 * pr.g)));
+          Kokkos::atomic_add(&a.exit_speed(b), to_fixed(compat::sqrt(v2)));
         }
         if (px >= 0 && py >= 0) {
           const int cx = static_cast<int>(px / pr.cell), cy = static_cast<int>(py / pr.cell);
@@ -115,12 +120,12 @@ int collect_exit_samples(const ExecSpace& space, const ParticleViews<MemorySpace
   return total;
 }
 
-// Volume of mobile spheres inside the opening box (centre within the box's
-// width; the part of each sphere inside the box's height exactly), fixed point,
-// over particles [begin, end).
+// Volume of mobile spheres inside a box of the opening's width between heights
+// lo_y and hi_y (centre within the box's width; the part of each sphere inside
+// the box's height exactly), fixed point, over particles [begin, end).
 template <class ExecSpace, class MemorySpace>
 long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin,
-                               int end, const HopperProbe& probe) {
+                               int end, const HopperProbe& probe, double lo_y, double hi_y) {
   auto x = p.x;
   auto radius = p.radius;
   auto flags = p.flags;
@@ -133,8 +138,8 @@ long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<Memor
         const double dx = x(i, 0) - pr.xc;
         if (dx * dx >= pr.half_open * pr.half_open) return;
         const double r = radius(i);
-        const double u0 = (pr.box_lo_y - x(i, 1)) > -r ? (pr.box_lo_y - x(i, 1)) : -r;
-        const double u1 = (pr.box_hi_y - x(i, 1)) < r ? (pr.box_hi_y - x(i, 1)) : r;
+        const double u0 = (lo_y - x(i, 1)) > -r ? (lo_y - x(i, 1)) : -r;
+        const double u1 = (hi_y - x(i, 1)) < r ? (hi_y - x(i, 1)) : r;
         if (u1 <= u0) return;
         const double pi = 3.14159265358979323846;
         const double vol = pi * (r * r * (u1 - u0) - (u1 * u1 * u1 - u0 * u0 * u0) / 3.0);

@@ -83,6 +83,8 @@ kernels::HopperProbe make_probe(const HopperConfig& h, double g) {
   p.half_open = 0.5 * h.opening;
   p.box_lo_y = -0.5 * h.diameter;
   p.box_hi_y = 0.5 * h.diameter;
+  p.above_lo_y = 0.5 * h.diameter;  // the base spheres' top
+  p.above_hi_y = 1.5 * h.diameter;
   p.exit_bin = h.exit_bin;
   p.exit_bins = std::max(1, static_cast<int>(std::ceil(h.opening / h.exit_bin - 1e-9)));
   p.cell = h.field_cell;
@@ -516,11 +518,16 @@ class HopperReplica {
         if (h.exit_samples > 0) record_exit_samples(begin, end);
       }
       if (h.packing_every > 0 && ds % h.packing_every == 0) {
-        const long long vol = kernels::opening_volume_fixed<ExecSpace>(
-            engine_->execution_space(), engine_->device_particles(), begin, end, probe_);
+        const auto& space = engine_->execution_space();
+        const auto& particles = engine_->device_particles();
+        const long long vol = kernels::opening_volume_fixed<ExecSpace>(space, particles, begin, end, probe_,
+                                                                       probe_.box_lo_y, probe_.box_hi_y);
+        const long long above = kernels::opening_volume_fixed<ExecSpace>(
+            space, particles, begin, end, probe_, probe_.above_lo_y, probe_.above_hi_y);
+        const double box = h.opening * h.diameter * h.depth;
         hp_.pack_t.push_back(ds * dt_);
-        hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale /
-                               (h.opening * h.diameter * h.depth));
+        hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / box);
+        hp_.pack_phi_above.push_back(static_cast<double>(above) / kernels::kFixedScale / box);
       }
       if (h.stress_every > 0 && ds % h.stress_every == 0) {
         kernels::accumulate_stress<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin,

@@ -108,14 +108,33 @@ void write_stress(h5::File& f, const kernels::StressProbe& pr, const HopperProgr
   f.write("/stress/surface_y", hp.stress_surface);
 }
 
-void packing_stats(const std::vector<double>& phi, HopperResults& r) {
+// The mean and sample standard deviation of packing samples (NaN when none).
+void packing_stats(const std::vector<double>& phi, double& mean, double& sd) {
   if (phi.empty()) return;
-  r.phi_mean = 0;
-  for (double v : phi) r.phi_mean += v;
-  r.phi_mean /= phi.size();
+  mean = 0;
+  for (double v : phi) mean += v;
+  mean /= phi.size();
   double var = 0;
-  for (double v : phi) var += (v - r.phi_mean) * (v - r.phi_mean);
-  r.phi_std = phi.size() > 1 ? std::sqrt(var / (phi.size() - 1)) : 0.0;
+  for (double v : phi) var += (v - mean) * (v - mean);
+  sd = phi.size() > 1 ? std::sqrt(var / (phi.size() - 1)) : 0.0;
+}
+
+// The exit speed: mean |v| per bin, over the whole opening box, and over the bins
+// whose centre lies within half a diameter of the opening's centre line.
+void exit_speeds(const std::vector<std::vector<std::int64_t>>& acc, double diameter, HopperResults& r) {
+  std::int64_t n = 0, n_centre = 0, sum = 0, sum_centre = 0;
+  for (std::size_t b = 0; b < r.exit_x.size(); ++b) {
+    const std::int64_t c = acc[kAccExitCount][b], s = acc[kAccExitSpeed][b];
+    r.exit_v.push_back(fixed_mean(s, c));
+    n += c;
+    sum += s;
+    if (std::abs(r.exit_x[b]) < 0.5 * diameter) {
+      n_centre += c;
+      sum_centre += s;
+    }
+  }
+  r.exit_speed = fixed_mean(sum, n);
+  r.exit_speed_centre = fixed_mean(sum_centre, n_centre);
 }
 
 // The centre line's v_y per 1x1 cell and a_y = v_y dv_y/dy by central differences.
@@ -224,11 +243,20 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.write("/packing/phi", hp.pack_phi);
   f.attr("/packing", "mean", r.phi_mean);
   f.attr("/packing", "std", r.phi_std);
+  f.write("/packing/phi_above", hp.pack_phi_above);
+  f.attr("/packing", "mean_above", r.phi_above_mean);
+  f.attr("/packing", "std_above", r.phi_above_std);
+  f.attr("/packing", "description",
+         std::string("phi: the opening box -d/2 <= y < d/2 (level with the base spheres); phi_above: the box "
+                     "d/2 <= y < 3d/2 on the base's top; both a wide, the opening's"));
   f.group("/exit");
   f.write("/exit/x", r.exit_x);
   f.write("/exit/h", r.exit_h);
   f.write("/exit/count", r.exit_n);
   f.write("/exit/h_sd", r.exit_h_sd);
+  f.write("/exit/speed", r.exit_v);
+  f.attr("/exit", "mean_speed", r.exit_speed);
+  f.attr("/exit", "mean_speed_centre", r.exit_speed_centre);
   f.write("/exit/samples_x", hp.exit_sample_x);
   f.write("/exit/samples_h", hp.exit_sample_h);
   f.attr("/exit", "samples_dropped", hp.exit_samples_dropped);
@@ -336,7 +364,8 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
   HopperResults r;
   r.fit = fit_flow_rate(hp.t, hp.n, static_cast<double>(hp.n0), h.steady_from, h.steady_to,
                         static_cast<int>(h.flow_rate_batches), h.steady_after);
-  packing_stats(hp.pack_phi, r);
+  packing_stats(hp.pack_phi, r.phi_mean, r.phi_std);
+  packing_stats(hp.pack_phi_above, r.phi_above_mean, r.phi_above_std);
   r.dndt = central_derivative(hp.t, hp.n);
   r.fill_fraction.resize(hp.n.size());
   for (std::size_t i = 0; i < r.fill_fraction.size(); ++i)
@@ -347,6 +376,7 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
     r.exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
   }
   r.exit_h_sd = exit_bin_sd(pr, hp.exit_sample_x, hp.exit_sample_h);
+  exit_speeds(acc, h.diameter, r);
   r.field = analyse_field(pr, h.opening, acc[kAccFieldCount], acc[kAccFieldVx], acc[kAccFieldVy]);
   centreline(pr, acc, r);
   r.stress_on = h.stress_every > 0;
@@ -405,6 +435,10 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
   j["packing_fraction_outlet"] = num(r.phi_mean);
   j["packing_fraction_outlet_std"] = num(r.phi_std);
   j["packing_samples"] = hp.pack_phi.size();
+  j["packing_fraction_above"] = num(r.phi_above_mean);
+  j["packing_fraction_above_std"] = num(r.phi_above_std);
+  j["exit_speed"] = num(r.exit_speed);
+  j["exit_speed_centre"] = num(r.exit_speed_centre);
   j["clogged"] = hp.end_reason == "clogged";
   j["end_reason"] = hp.end_reason;
   if (r.stress_on) {

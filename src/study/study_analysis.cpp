@@ -21,6 +21,7 @@
 #include "kdem/h5.hpp"
 #include "kdem/io.hpp"
 #include "kdem/scripts.hpp"
+#include "kdem/seed_errors.hpp"
 #include "kdem/study.hpp"
 #include "study/run_h5.hpp"
 #include "study/study_names.hpp"
@@ -38,6 +39,8 @@ struct ReplicaResult {
   bool ok = false;
   std::string status;
   double w = 0, w_err = 0, phi = NAN, phi_std = NAN, wall_seconds = 0, particle_steps_per_second = 0;
+  double phi_above = NAN, phi_above_std = NAN, exit_speed = NAN,
+         exit_speed_centre = NAN;  // kdem 2026-12-24 on
   double particle_steps = 0;
   std::string end_reason;
   bool clogged = false;
@@ -124,6 +127,10 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   r.w_err = num("flow_rate_err");
   r.phi = num("packing_fraction_outlet");
   r.phi_std = num("packing_fraction_outlet_std");
+  r.phi_above = num("packing_fraction_above");
+  r.phi_above_std = num("packing_fraction_above_std");
+  r.exit_speed = num("exit_speed");
+  r.exit_speed_centre = num("exit_speed_centre");
   r.wall_seconds = num("wall_seconds");
   r.particle_steps_per_second = num("particle_steps_per_second");
   r.particle_steps = r.wall_seconds * r.particle_steps_per_second;
@@ -146,6 +153,7 @@ struct Point {
   std::vector<const ReplicaResult*> runs;  // finished replicas of this point
   double opening = 0, mu_wall = 0;
   MeanSem w, phi;
+  double w_err = 0, phi_err = 0;                   // the pooled model's errors (Series' w_errors, phi_errors)
   std::vector<double> exit_x, exit_h, exit_h_err;  // count-weighted mean over seeds
   std::vector<double> exit_h_sd;                   // seed-to-seed standard deviation per bin
   std::vector<double> field_speed, field_count;    // count-weighted mean speed, summed counts
@@ -268,17 +276,19 @@ struct Series {
   std::vector<Point*> points;                                 // sorted by opening
   double mu_wall = 0, diameter = 1;
   int n_seeds = 0;
-  FitResult power, beverloo, packing;
+  // The pooled error model per point (seed_errors.hpp): W, the two packing boxes,
+  // the exit speed over the opening and on its centre line.
+  PointErrors w_errors, phi_errors, phi_above_errors, speed_errors, speed_centre_errors;
+  std::string w_scale, phi_scale;  // what the pooled scatter is measured in
+  FitResult power, beverloo, packing, power_unweighted, packing_unweighted, packing_above,
+      packing_above_unweighted;
   ProfileCollapse collapse_x, collapse_xh;
-  std::string power_note, beverloo_note, packing_note, collapse_note;
+  double collapse_x_unweighted = NAN, collapse_xh_unweighted = NAN;  // the residual variances
+  std::string bin_errors;                                            // how the collapse's bins were weighted
+  std::string power_note, beverloo_note, packing_note, collapse_note, power_unweighted_note,
+      packing_unweighted_note, packing_above_note, packing_above_unweighted_note;
+  std::vector<CoverageCheck> coverage;  // the resampling check (3 or more seeds at every opening)
 };
-
-// Errors usable as weights: all positive, else none (an unweighted fit).
-std::vector<double> weights_or_none(const std::vector<double>& err) {
-  for (double e : err)
-    if (!(e > 0) || !std::isfinite(e)) return {};
-  return err;
-}
 
 template <class Fit>
 void try_fit(Fit fit, FitResult& out, std::string& note) {
@@ -359,66 +369,222 @@ void group_series(StudyAnalysis& a) {
   }
 }
 
-// The series' flow laws: power law and Beverloo on W(a), the packing fit on
-// phi(a) when every opening has a packing fraction.
+// A per-run measurement: its value and its scale (the run's own error, a number
+// proportional to its scatter, or NaN for none).
+struct Measure {
+  double (*value)(const ReplicaResult&);
+  double (*scale)(const ReplicaResult&);
+  bool own_errors;  // the scales are the runs' own errors: a floor (seed_errors.hpp)
+};
+const Measure kFlowRate{[](const ReplicaResult& r) { return r.w; },
+                        [](const ReplicaResult& r) { return r.w_err; }, true};
+const Measure kPacking{[](const ReplicaResult& r) { return r.phi; },
+                       [](const ReplicaResult& r) { return r.phi_std; }, false};
+const Measure kPackingAbove{[](const ReplicaResult& r) { return r.phi_above; },
+                            [](const ReplicaResult& r) { return r.phi_above_std; }, false};
+double no_scale(const ReplicaResult&) { return NAN; }  // the relative scatter is pooled
+const Measure kExitSpeed{[](const ReplicaResult& r) { return r.exit_speed; }, no_scale, false};
+const Measure kExitSpeedCentre{[](const ReplicaResult& r) { return r.exit_speed_centre; }, no_scale, false};
+
+using RunTable = std::vector<std::vector<const ReplicaResult*>>;  // runs per point
+
+// The runs of each point whose measurement is finite; empty unless every point has one.
+RunTable runs_with(const RunTable& runs, const Measure& m) {
+  RunTable out;
+  for (const auto& point : runs) {
+    out.emplace_back();
+    for (const auto* r : point)
+      if (std::isfinite(m.value(*r))) out.back().push_back(r);
+    if (out.back().empty()) return {};
+  }
+  return out;
+}
+
+// The measurement's values and scales per point; no scales (the relative scatter
+// is pooled) when some run has no usable one.
+struct RunValues {
+  std::vector<std::vector<double>> values, scales;
+};
+RunValues run_values(const RunTable& runs, const Measure& m) {
+  RunValues v;
+  bool usable = true;
+  for (const auto& point : runs) {
+    std::vector<double> x, u;
+    for (const ReplicaResult* r : point) {
+      x.push_back(m.value(*r));
+      u.push_back(m.scale(*r));
+      usable = usable && u.back() > 0 && std::isfinite(u.back());
+    }
+    v.values.push_back(x);
+    v.scales.push_back(u);
+  }
+  if (!usable) v.scales.clear();
+  return v;
+}
+
+RunTable point_runs(const Series& s) {
+  RunTable runs;
+  for (const Point* p : s.points) runs.push_back(p->runs);
+  return runs;
+}
+
+// The pooled point errors of a measurement over the series (empty when some point
+// has no run with it, or it cannot be pooled), and what its scatter was measured in.
+PointErrors series_errors(const Series& s, const Measure& m, std::string* scale_name = nullptr) {
+  const RunTable runs = runs_with(point_runs(s), m);
+  if (runs.empty()) return {};
+  const RunValues v = run_values(runs, m);
+  if (scale_name)
+    *scale_name = !v.scales.empty() ? (m.own_errors ? "runs' own errors, floored at 1" : "runs' own scatter")
+                                    : "relative";
+  try {
+    return pooled_point_errors(v.values, v.scales, m.own_errors);
+  } catch (const std::invalid_argument&) {  // a zero mean: no relative scatter
+    return {};
+  }
+}
+
+// The runs of the seeds that every point of the series has with measurement m,
+// per point in seed order (empty when fewer than 3 are common: nothing to resample).
+RunTable common_seed_runs(const Series& s, const Measure& m) {
+  const RunTable runs = runs_with(point_runs(s), m);
+  std::map<std::uint64_t, std::size_t> seen;
+  for (const auto& point : runs)
+    for (const auto* r : point) ++seen[r->rep->scene.run.seed];
+  RunTable out(runs.size());
+  for (std::size_t j = 0; j < runs.size(); ++j)
+    for (const auto* r : runs[j])
+      if (seen[r->rep->scene.run.seed] == runs.size()) out[j].push_back(r);  // runs are in seed order
+  if (out.empty() || out.front().size() < 3) return {};
+  return out;
+}
+
+// The resampling check of docs/study-fits.md "Errors with few seeds": the series'
+// fit over every pair of its seeds against the fit over all of them.
+void check_seed_coverage(Series& s, const Measure& m, const SeriesFit& fit, const std::string& param) {
+  const RunTable runs = common_seed_runs(s, m);
+  if (runs.empty()) return;
+  const RunValues v = run_values(runs, m);
+  try {
+    s.coverage.push_back(seed_coverage(v.values, v.scales, m.own_errors, fit, param, 2));
+  } catch (const std::invalid_argument&) {  // a zero mean: no relative scatter, no check
+  }
+}
+
+// The packing fit of one box, weighted by the pooled errors and unweighted.
+void fit_packing_box(const std::vector<double>& a, const PointErrors& pe, FitResult& pooled,
+                     std::string& pooled_note, FitResult& unweighted, std::string& unweighted_note) {
+  if (pe.mean.size() != a.size()) {
+    pooled_note = unweighted_note = "not fitted: packing fraction missing for some openings";
+    return;
+  }
+  try_fit([&] { return fit_packing(a, pe.mean, weights_or_none(pe.err)); }, pooled, pooled_note);
+  try_fit([&] { return fit_packing(a, pe.mean, {}); }, unweighted, unweighted_note);
+}
+
+// The series' flow laws: power law (weighted with the pooled point errors, and
+// unweighted) and Beverloo on W(a), the packing fits of both boxes on phi(a),
+// the exit speeds' errors; then the resampling check of gamma and L.
 void fit_flow_laws(Series& s) {
   std::sort(s.points.begin(), s.points.end(),
             [](const Point* a, const Point* b) { return a->opening < b->opening; });
   s.n_seeds = 0;
-  std::vector<double> a, amd, w, werr, phi, phierr;
+  std::vector<double> a, amd;
   for (const Point* p : s.points) {
     s.n_seeds = s.n_seeds == 0 ? p->w.n : std::min(s.n_seeds, p->w.n);
     a.push_back(p->opening);
     amd.push_back(p->opening - s.diameter);
-    w.push_back(p->w.mean);
-    werr.push_back(p->w.sem);
-    if (p->phi.n > 0) {
-      phi.push_back(p->phi.mean);
-      phierr.push_back(p->phi.sem);
-    }
   }
-  try_fit([&] { return fit_power_law(amd, w, weights_or_none(werr)); }, s.power, s.power_note);
-  try_fit([&] { return fit_beverloo(a, w, weights_or_none(werr), s.diameter); }, s.beverloo, s.beverloo_note);
-  if (phi.size() == a.size())
-    try_fit([&] { return fit_packing(a, phi, weights_or_none(phierr)); }, s.packing, s.packing_note);
-  else
-    s.packing_note = "not fitted: packing fraction missing for some openings";
+  s.w_errors = series_errors(s, kFlowRate, &s.w_scale);
+  s.phi_errors = series_errors(s, kPacking, &s.phi_scale);
+  s.phi_above_errors = series_errors(s, kPackingAbove);
+  s.speed_errors = series_errors(s, kExitSpeed);
+  s.speed_centre_errors = series_errors(s, kExitSpeedCentre);
+  for (std::size_t j = 0; j < s.points.size(); ++j) {
+    Point& p = *s.points[j];
+    p.w_err = s.w_errors.err.empty() ? NAN : s.w_errors.err[j];
+    p.phi_err = s.phi_errors.err.empty() ? NAN : s.phi_errors.err[j];
+  }
+  const std::vector<double> werr = weights_or_none(s.w_errors.err);
+  const std::vector<double>& wm = s.w_errors.mean;
+  try_fit([&] { return fit_power_law(amd, wm, werr); }, s.power, s.power_note);
+  try_fit([&] { return fit_power_law(amd, wm, {}); }, s.power_unweighted, s.power_unweighted_note);
+  try_fit([&] { return fit_beverloo(a, wm, werr, s.diameter); }, s.beverloo, s.beverloo_note);
+  fit_packing_box(a, s.phi_errors, s.packing, s.packing_note, s.packing_unweighted,
+                  s.packing_unweighted_note);
+  fit_packing_box(a, s.phi_above_errors, s.packing_above, s.packing_above_note, s.packing_above_unweighted,
+                  s.packing_above_unweighted_note);
+  check_seed_coverage(
+      s, kFlowRate, [&](const auto& y, const auto& e) { return fit_power_law(amd, y, e); }, "gamma");
+  check_seed_coverage(
+      s, kPacking, [&](const auto& y, const auto& e) { return fit_packing(a, y, e); }, "L");
 }
 
 // The series' exit profiles collapsed against x/a, and against x/a with h/a.
+// The exit bins' errors for the collapse: the pooled model over every bin of
+// every opening of the series, each run's bin scaled by h / sqrt(count) (the shape
+// of a bin mean's error), so that two seeds agreeing in one bin do not weigh it
+// infinitely. Empty (an unweighted collapse) with one seed or an unusable scale.
+std::vector<std::vector<double>> exit_bin_errors(const Series& s, std::string& how) {
+  std::vector<std::vector<double>> values, scales;
+  for (const Point* p : s.points)
+    for (std::size_t b = 0; b < p->exit_x.size(); ++b) {
+      if (!std::isfinite(p->exit_h[b])) continue;
+      values.emplace_back();
+      scales.emplace_back();
+      for (const auto* r : p->runs)
+        if (r->exit_h.size() == p->exit_x.size() && r->exit_n[b] > 0) {
+          values.back().push_back(r->exit_h[b]);
+          scales.back().push_back(std::abs(r->exit_h[b]) / std::sqrt(r->exit_n[b]));
+        }
+    }
+  how = "unweighted: one seed";
+  PointErrors pe;
+  try {
+    pe = pooled_point_errors(values, scales, false);
+  } catch (const std::invalid_argument& e) {
+    how = std::string("unweighted: ") + e.what();
+    return {};
+  }
+  if (pe.dof == 0 || weights_or_none(pe.err).empty()) return {};
+  how = "pooled bin errors (ratio " + fmt(pe.ratio, 3) + ", dof " + std::to_string(pe.dof) + ")";
+  std::vector<std::vector<double>> out;
+  std::size_t k = 0;
+  for (const Point* p : s.points) {
+    std::vector<double> he;
+    for (std::size_t b = 0; b < p->exit_x.size(); ++b)
+      if (std::isfinite(p->exit_h[b])) he.push_back(pe.err[k++]);
+    if (!he.empty()) out.push_back(he);
+  }
+  return out;
+}
+
+// The series' exit profiles collapsed against x/a, and against x/a with h/a:
+// weighted by the pooled bin errors, and the unweighted residual variance beside.
 void collapse_profiles(Series& s) {
   std::vector<double> openings;
-  std::vector<std::vector<double>> xs, hs, herrs;
+  std::vector<std::vector<double>> xs, hs;
   for (const Point* p : s.points) {
-    std::vector<double> x, h, he;
+    std::vector<double> x, h;
     for (std::size_t b = 0; b < p->exit_x.size(); ++b)
       if (std::isfinite(p->exit_h[b])) {
         x.push_back(p->exit_x[b]);
         h.push_back(p->exit_h[b]);
-        he.push_back(p->exit_h_err[b]);
       }
     if (x.empty()) continue;
     openings.push_back(p->opening);
     xs.push_back(x);
     hs.push_back(h);
-    herrs.push_back(he);
   }
-  // Per-bin errors from a handful of seeds are themselves so uncertain that a
-  // near-zero one takes over a weighted fit: weight only with at least
-  // kMinSeedsForBinWeights seeds at every opening and an error in every bin;
-  // otherwise fit unweighted (the quality is then the residual variance).
-  constexpr int kMinSeedsForBinWeights = 5;
-  bool all_err = s.n_seeds >= kMinSeedsForBinWeights;
-  for (const auto& he : herrs)
-    for (double e : he) all_err = all_err && e > 0;
-  if (!all_err)
-    for (auto& he : herrs) he.clear();
+  const std::vector<std::vector<double>> herrs = exit_bin_errors(s, s.bin_errors);
   // Named by scale_h in the outputs even when not fitted (no exit profiles).
   s.collapse_xh.scale_h = true;
   try {
     if (openings.size() < 1) throw std::invalid_argument("no exit profiles");
     s.collapse_x = collapse_exit_profiles(openings, xs, hs, herrs, false);
     s.collapse_xh = collapse_exit_profiles(openings, xs, hs, herrs, true);
+    s.collapse_x_unweighted = collapse_exit_profiles(openings, xs, hs, {}, false).quality;
+    s.collapse_xh_unweighted = collapse_exit_profiles(openings, xs, hs, {}, true).quality;
   } catch (const std::exception& e) {
     s.collapse_note = std::string("not fitted: ") + e.what();
   }
@@ -427,7 +593,7 @@ void collapse_profiles(Series& s) {
 // exponents.csv: gamma per series, with the series' other axes as columns.
 void write_exponents_csv(const fs::path& out, const StudyAnalysis& a) {
   std::ostringstream csv;
-  csv << "mu_wall,gamma,gamma_err,n_openings,n_seeds";
+  csv << "mu_wall,gamma,gamma_err,n_openings,n_seeds,gamma_unweighted,gamma_unweighted_err";
   std::vector<std::string> extra;
   if (!a.series_order.empty())
     for (const auto& [axis, v] : a.series.at(a.series_order.front()).settings)
@@ -436,10 +602,12 @@ void write_exponents_csv(const fs::path& out, const StudyAnalysis& a) {
   csv << "\n";
   for (const std::string& sk : a.series_order) {
     const Series& s = a.series.at(sk);
-    const bool ok = !s.power.params.empty();
+    const bool ok = !s.power.params.empty(), uok = !s.power_unweighted.params.empty();
     char buf[256];
-    std::snprintf(buf, sizeof buf, ",%.17g,%.17g,%d,%d", ok ? s.power.param("gamma") : NAN,
-                  ok ? s.power.error("gamma") : NAN, ok ? s.power.points : 0, s.n_seeds);
+    std::snprintf(buf, sizeof buf, ",%.17g,%.17g,%d,%d,%.17g,%.17g", ok ? s.power.param("gamma") : NAN,
+                  ok ? s.power.error("gamma") : NAN, ok ? s.power.points : 0, s.n_seeds,
+                  uok ? s.power_unweighted.param("gamma") : NAN,
+                  uok ? s.power_unweighted.error("gamma") : NAN);
     csv << shortest_double(s.mu_wall) << buf;
     for (const auto& e : extra)
       for (const auto& [axis, v] : s.settings)
@@ -457,27 +625,102 @@ std::string point_label(const Point& p) {
   return label;
 }
 
+// "mean ± error", or the mean alone where no error is known (one seed: 0).
+std::string value_cell(double mean, double err) {
+  return err > 0 ? fmt(mean) + " ± " + fmt(err, 2) : fmt(mean);
+}
+
+// The row name of a fit weighted by the pooled errors: unweighted where the
+// series had no seed scatter to pool.
+std::string pooled_fit_name(const FitResult& f) {
+  return f.weighted || f.params.empty() ? "pooled" : "pooled: unweighted (one seed)";
+}
+
 std::string mean_cell(const MeanSem& m) { return m.n ? fmt(m.mean) + " ± " + fmt(m.sem, 2) : "-"; }
 
 void md_points_table(std::ostringstream& md, const StudyAnalysis& a) {
-  md << "## Flow rate per sweep point (mean ± standard error over seeds)\n\n";
-  md << "| point | a | seeds | W (spheres/tau) | packing fraction |\n|---|---|---|---|---|\n";
+  md << "## Flow rate per sweep point (mean over seeds ± the pooled error; the plain standard error "
+        "beside)\n\n";
+  md << "| point | a | seeds | W (spheres/tau) | W: sem over seeds | packing fraction | phi: sem over seeds "
+        "|\n|---|---|---|---|---|---|---|\n";
   for (const std::string& pk : a.point_order) {
     const Point& p = a.points.at(pk);
-    md << "| " << point_label(p) << " | " << fmt(p.opening) << " | " << p.w.n << " | " << fmt(p.w.mean)
-       << " ± " << fmt(p.w.sem, 2) << " | " << mean_cell(p.phi) << " |\n";
+    md << "| " << point_label(p) << " | " << fmt(p.opening) << " | " << p.w.n << " | "
+       << value_cell(p.w.mean, p.w_err) << " | " << fmt(p.w.sem, 2) << " | "
+       << (p.phi.n ? value_cell(p.phi.mean, p.phi_err) : "-") << " | " << (p.phi.n ? fmt(p.phi.sem, 2) : "-")
+       << " |\n";
+  }
+  md << "\n## Point errors: the seed scatter pooled over each series (docs/study-fits.md)\n\n"
+        "| series | W measured in | W ratio r | dof | phi measured in | phi ratio r | dof |\n"
+        "|---|---|---|---|---|---|---|\n";
+  for (const std::string& sk : a.series_order) {
+    const Series& s = a.series.at(sk);
+    md << "| " << s.label << " | " << s.w_scale << " | " << fmt(s.w_errors.ratio, 3) << " | "
+       << s.w_errors.dof << " | " << (s.phi_scale.empty() ? "-" : s.phi_scale) << " | "
+       << fmt(s.phi_errors.ratio, 3) << " | " << s.phi_errors.dof << " |\n";
+  }
+}
+
+// The Janda fit of one packing box per series, weighted by the pooled errors and
+// unweighted, with phi's change from the smallest opening to the largest.
+void md_packing_table(std::ostringstream& md, const StudyAnalysis& a, bool above) {
+  md << (above ? "\n## Packing fraction in the box on the base's top (d/2 <= y < 3d/2), phi = B (1 - C "
+                 "exp(-a/L))\n\n"
+               : "\n## Packing fraction phi = B (1 - C exp(-a/L)) (the opening box, -d/2 <= y < d/2)\n\n")
+     << "| series | fit | B | C | L | reduced chi2 | phi at the smallest -> largest opening | note "
+        "|\n|---|---|---|---|---|---|---|---|\n";
+  for (const std::string& sk : a.series_order) {
+    const Series& s = a.series.at(sk);
+    const PointErrors& pe = above ? s.phi_above_errors : s.phi_errors;
+    std::string change = "-";
+    if (pe.mean.size() >= 2)
+      change = fmt(pe.mean.front()) + " -> " + fmt(pe.mean.back()) + " (" +
+               (pe.mean.back() >= pe.mean.front() ? "+" : "") + fmt(pe.mean.back() - pe.mean.front(), 3) +
+               ")";
+    const FitResult* fits[2] = {above ? &s.packing_above : &s.packing,
+                                above ? &s.packing_above_unweighted : &s.packing_unweighted};
+    const std::string* notes[2] = {above ? &s.packing_above_note : &s.packing_note,
+                                   above ? &s.packing_above_unweighted_note : &s.packing_unweighted_note};
+    for (int k = 0; k < 2; ++k)
+      md << "| " << s.label << " | " << (k == 0 ? pooled_fit_name(*fits[k]) : "unweighted") << " | "
+         << fit_cell(*fits[k], "B") << " | " << fit_cell(*fits[k], "C") << " | " << fit_cell(*fits[k], "L")
+         << " | " << (k == 0 ? fmt(fits[k]->reduced_chi2(), 3) : "-") << " | " << (k == 0 ? change : "")
+         << " | " << *notes[k] << " |\n";
+  }
+}
+
+// The exit speed against the opening: mean |v| of the spheres in the opening box,
+// over the whole opening and within d/2 of its centre line (mean over seeds ±
+// the pooled relative error).
+void md_exit_speed_table(std::ostringstream& md, const StudyAnalysis& a) {
+  md << "\n## Exit speed against opening (mean |v| in the opening box; mean over seeds ± pooled error)\n\n"
+        "| series | a | seeds | exit speed | centre-line exit speed (|x| < d/2) |\n|---|---|---|---|---|\n";
+  for (const std::string& sk : a.series_order) {
+    const Series& s = a.series.at(sk);
+    auto cell = [](const PointErrors& pe, std::size_t j) {
+      return j < pe.mean.size() ? value_cell(pe.mean[j], pe.err[j]) : std::string("-");
+    };
+    for (std::size_t j = 0; j < s.points.size(); ++j)
+      md << "| " << s.label << " | " << fmt(s.points[j]->opening) << " | " << s.points[j]->w.n << " | "
+         << cell(s.speed_errors, j) << " | " << cell(s.speed_centre_errors, j) << " |\n";
   }
 }
 
 void md_fit_tables(std::ostringstream& md, const StudyAnalysis& a) {
-  md << "\n## Power law W = C (a - d)^gamma\n\n| series | gamma | C | openings | seeds | reduced chi2 | "
-        "note |\n"
-        "|---|---|---|---|---|---|---|\n";
+  md << "\n## Power law W = C (a - d)^gamma\n\n"
+        "pooled: weighted by the pooled point errors (the headline); unweighted: least squares of log W "
+        "on log(a - d), errors from the residuals.\n\n"
+        "| series | fit | gamma | C | openings | seeds | reduced chi2 | note |\n"
+        "|---|---|---|---|---|---|---|---|\n";
   for (const std::string& sk : a.series_order) {
     const Series& s = a.series.at(sk);
-    md << "| " << s.label << " | " << fit_cell(s.power, "gamma") << " | " << fit_cell(s.power, "C") << " | "
-       << s.power.points << " | " << s.n_seeds << " | " << fmt(s.power.reduced_chi2(), 3) << " | "
-       << s.power_note << " |\n";
+    for (const auto* f : {&s.power, &s.power_unweighted}) {
+      const bool pooled = f == &s.power;
+      md << "| " << s.label << " | " << (pooled ? pooled_fit_name(*f) : "unweighted") << " | "
+         << fit_cell(*f, "gamma") << " | " << fit_cell(*f, "C") << " | " << f->points << " | " << s.n_seeds
+         << " | " << (pooled ? fmt(f->reduced_chi2(), 3) : "-") << " | "
+         << (pooled ? s.power_note : s.power_unweighted_note) << " |\n";
+    }
   }
   md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note "
         "|\n|---|---|---|---|---|\n";
@@ -486,14 +729,8 @@ void md_fit_tables(std::ostringstream& md, const StudyAnalysis& a) {
     md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k")
        << " | " << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
   }
-  md << "\n## Packing fraction phi = B (1 - C exp(-a/L))\n\n| series | B | C | L | reduced chi2 | note |\n"
-        "|---|---|---|---|---|---|\n";
-  for (const std::string& sk : a.series_order) {
-    const Series& s = a.series.at(sk);
-    md << "| " << s.label << " | " << fit_cell(s.packing, "B") << " | " << fit_cell(s.packing, "C") << " | "
-       << fit_cell(s.packing, "L") << " | " << fmt(s.packing.reduced_chi2(), 3) << " | " << s.packing_note
-       << " |\n";
-  }
+  md_packing_table(md, a, false);
+  md_packing_table(md, a, true);
 }
 
 void md_stress_table(std::ostringstream& md, const StudyAnalysis& a) {
@@ -511,8 +748,8 @@ void md_stress_table(std::ostringstream& md, const StudyAnalysis& a) {
 void md_collapse_table(std::ostringstream& md, const StudyAnalysis& a) {
   md << "\n## Exit profiles collapsed (X = x/a; H = h or h/a)\n\n"
         "| series | scaling | parabola p0, p1, p2 | A (1 - B exp(-C (|X| - 1))): A, B, C | collapse "
-        "quality | note |\n"
-        "|---|---|---|---|---|---|\n";
+        "quality | unweighted residual variance | bins weighted | note |\n"
+        "|---|---|---|---|---|---|---|---|\n";
   for (const std::string& sk : a.series_order) {
     const Series& s = a.series.at(sk);
     for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
@@ -522,9 +759,29 @@ void md_collapse_table(std::ostringstream& md, const StudyAnalysis& a) {
       md << " | ";
       for (std::size_t i = 0; i < c->exponential.params.size(); ++i)
         md << (i ? ", " : "") << fmt(c->exponential.params[i]);
-      md << " | " << fmt(c->quality, 3) << " | " << s.collapse_note << " |\n";
+      md << " | " << fmt(c->quality, 3) << " | "
+         << fmt(c->scale_h ? s.collapse_xh_unweighted : s.collapse_x_unweighted, 3) << " | " << s.bin_errors
+         << " | " << s.collapse_note << " |\n";
     }
   }
+}
+
+void md_coverage_table(std::ostringstream& md, const StudyAnalysis& a) {
+  bool any = false;
+  for (const std::string& sk : a.series_order) any = any || !a.series.at(sk).coverage.empty();
+  if (!any) return;
+  md << "\n## Error models against the seeds: fits over every pair of seeds (docs/study-fits.md)\n\n"
+        "Held: |p_2 - p_all| within 1 (2) of the pair fit's errors; p_all is the fit over all seeds with "
+        "pooled errors. Right errors hold about 1/sqrt(1 - 2/S) sigma's share (74% at S = 10).\n\n"
+        "| series | parameter | seeds | p_all | model | pairs | held within 1 error | within 2 | median "
+        "error |\n|---|---|---|---|---|---|---|---|---|\n";
+  for (const std::string& sk : a.series_order)
+    for (const CoverageCheck& c : a.series.at(sk).coverage)
+      for (const Coverage& m : c.models)
+        md << "| " << a.series.at(sk).label << " | " << c.param << " | " << c.seeds << " | "
+           << fmt(c.reference) << " ± " << fmt(c.reference_error, 2) << " | " << error_model_name(m.model)
+           << " | " << m.subsets << " | " << fmt(100.0 * m.held_1 / std::max(1, m.subsets), 3) << "% | "
+           << fmt(100.0 * m.held_2 / std::max(1, m.subsets), 3) << "% | " << fmt(m.median_error, 3) << " |\n";
 }
 
 // fits.md: the tables of docs/study-fits.md.
@@ -540,8 +797,10 @@ void write_fits_md(const Study& st, const fs::path& out, const StudyAnalysis& a)
   md << ".\n\n";
   md_points_table(md, a);
   md_fit_tables(md, a);
+  md_exit_speed_table(md, a);
   md_stress_table(md, a);
   md_collapse_table(md, a);
+  md_coverage_table(md, a);
   write_file_atomic((out / "fits.md").string(), md.str());
 }
 
@@ -611,6 +870,35 @@ void write_point_h5(h5::File& f, const std::string& pg, const Point& p) {
   }
 }
 
+// study.h5 <series>/<name> and <name>_err: a measurement's seed means and pooled
+// errors per opening (NaN where the series has none).
+void write_point_errors_h5(h5::File& f, const std::string& g, const std::string& name, const PointErrors& pe,
+                           std::size_t points) {
+  const bool have = pe.mean.size() == points;
+  f.write(g + "/" + name, have ? pe.mean : std::vector<double>(points, NAN));
+  f.write(g + "/" + name + "_err", have ? pe.err : std::vector<double>(points, NAN));
+}
+
+// study.h5 <series>/coverage/<param>/<model>: the resampling check's counts.
+void write_coverage_h5(h5::File& f, const std::string& g, const Series& s) {
+  for (const CoverageCheck& c : s.coverage) {
+    const std::string cg = g + "/coverage/" + c.param;
+    f.group(cg);
+    f.attr(cg, "seeds", static_cast<std::int64_t>(c.seeds));
+    f.attr(cg, "k", static_cast<std::int64_t>(c.k));
+    f.attr(cg, "reference", c.reference);
+    f.attr(cg, "reference_err", c.reference_error);
+    for (const Coverage& m : c.models) {
+      const std::string mg = cg + "/" + error_model_name(m.model);
+      f.group(mg);
+      f.attr(mg, "subsets", static_cast<std::int64_t>(m.subsets));
+      f.attr(mg, "held_1", static_cast<std::int64_t>(m.held_1));
+      f.attr(mg, "held_2", static_cast<std::int64_t>(m.held_2));
+      f.attr(mg, "median_error", m.median_error);
+    }
+  }
+}
+
 // study.h5 /series/<si>: the series' W(a), phi(a), fits, collapses and points.
 void write_series_h5(h5::File& f, const std::string& g, const Series& s) {
   f.group(g);
@@ -618,24 +906,41 @@ void write_series_h5(h5::File& f, const std::string& g, const Series& s) {
   f.attr(g, "mu_wall", s.mu_wall);
   f.attr(g, "diameter", s.diameter);
   f.attr(g, "n_seeds", static_cast<std::int64_t>(s.n_seeds));
-  std::vector<double> a, w, werr, phi, phierr, n;
+  std::vector<double> a, w, werr, wpooled, phi, phierr, phipooled, n;
   for (const Point* p : s.points) {
     a.push_back(p->opening);
     w.push_back(p->w.mean);
     werr.push_back(p->w.sem);
+    wpooled.push_back(p->w_err);
     phi.push_back(p->phi.n ? p->phi.mean : NAN);
     phierr.push_back(p->phi.n ? p->phi.sem : NAN);
+    phipooled.push_back(p->phi.n ? p->phi_err : NAN);
     n.push_back(p->w.n);
   }
   f.write(g + "/opening", a);
   f.write(g + "/flow_rate", w);
   f.write(g + "/flow_rate_sem", werr);
+  f.write(g + "/flow_rate_err", wpooled);
+  f.attr(g, "flow_rate_ratio", s.w_errors.ratio);
+  f.attr(g, "flow_rate_dof", static_cast<std::int64_t>(s.w_errors.dof));
   f.write(g + "/packing_fraction", phi);
   f.write(g + "/packing_fraction_sem", phierr);
+  f.write(g + "/packing_fraction_err", phipooled);
+  f.attr(g, "packing_fraction_ratio", s.phi_errors.ratio);
+  f.attr(g, "packing_fraction_dof", static_cast<std::int64_t>(s.phi_errors.dof));
   f.write(g + "/seeds", n);
   write_fit_attrs(f, g + "/power_law", s.power, s.power_note);
+  write_fit_attrs(f, g + "/power_law_unweighted", s.power_unweighted, s.power_unweighted_note);
   write_fit_attrs(f, g + "/beverloo", s.beverloo, s.beverloo_note);
   write_fit_attrs(f, g + "/packing_fit", s.packing, s.packing_note);
+  write_fit_attrs(f, g + "/packing_fit_unweighted", s.packing_unweighted, s.packing_unweighted_note);
+  write_fit_attrs(f, g + "/packing_above_fit", s.packing_above, s.packing_above_note);
+  write_fit_attrs(f, g + "/packing_above_fit_unweighted", s.packing_above_unweighted,
+                  s.packing_above_unweighted_note);
+  write_point_errors_h5(f, g, "packing_fraction_above", s.phi_above_errors, s.points.size());
+  write_point_errors_h5(f, g, "exit_speed", s.speed_errors, s.points.size());
+  write_point_errors_h5(f, g, "exit_speed_centre", s.speed_centre_errors, s.points.size());
+  write_coverage_h5(f, g, s);
   for (const ProfileCollapse* c : {&s.collapse_x, &s.collapse_xh}) {
     const std::string cg = g + (c->scale_h ? "/collapse_xh" : "/collapse_x");
     f.group(cg);
@@ -644,6 +949,8 @@ void write_series_h5(h5::File& f, const std::string& g, const Series& s) {
     std::vector<double> oi(c->opening_index.begin(), c->opening_index.end());
     f.write(cg + "/opening_index", oi);
     f.attr(cg, "quality", c->quality);
+    f.attr(cg, "quality_unweighted", c->scale_h ? s.collapse_xh_unweighted : s.collapse_x_unweighted);
+    f.attr(cg, "bin_errors", s.bin_errors);
     write_fit_attrs(f, cg + "/parabola", c->parabola, s.collapse_note);
     write_fit_attrs(f, cg + "/exponential", c->exponential, s.collapse_note);
   }
@@ -720,6 +1027,11 @@ void write_study_json(const Study& st, const fs::path& out, const StudyAnalysis&
     e["mu_wall"] = s.mu_wall;
     e["n_seeds"] = s.n_seeds;
     e["power_law"] = fit_json(s.power, s.power_note);
+    e["power_law_unweighted"] = fit_json(s.power_unweighted, s.power_unweighted_note);
+    e["packing_unweighted"] = fit_json(s.packing_unweighted, s.packing_unweighted_note);
+    e["packing_above"] = fit_json(s.packing_above, s.packing_above_note);
+    e["packing_above_unweighted"] = fit_json(s.packing_above_unweighted, s.packing_above_unweighted_note);
+    e["flow_rate_error_ratio"] = s.w_errors.ratio;
     e["beverloo"] = fit_json(s.beverloo, s.beverloo_note);
     e["packing"] = fit_json(s.packing, s.packing_note);
     ser.push_back(e);
