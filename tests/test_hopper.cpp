@@ -104,7 +104,7 @@ kdem::HopperConfig tiny_config() {
 
 // Reads the progress of a checkpoint; false if it cannot be opened.
 struct CheckpointInfo {
-  std::int64_t step = -1, phase = -1, flow_samples = -1, particles = -1;
+  std::int64_t step = -1, phase = -1, flow_samples = -1, particles = -1, track_samples = -1;
 };
 bool read_checkpoint_info(const fs::path& file, CheckpointInfo& info) {
   if (!fs::exists(file)) return false;
@@ -113,6 +113,7 @@ bool read_checkpoint_info(const fs::path& file, CheckpointInfo& info) {
     info.step = f.attr_int("/", "step");
     info.phase = f.attr_int("/progress", "phase");
     info.flow_samples = f.attr_int("/progress", "flow_samples");
+    info.track_samples = f.attr_int("/progress", "track_samples");
     info.particles = static_cast<std::int64_t>(f.read_int("/state/id").size());
     return true;
   } catch (const std::exception&) {
@@ -683,7 +684,8 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
   ASSERT_FALSE(fs::exists(dir / "A" / "checkpoint.h5")) << "a finished run removes its checkpoint";
 
   // B: periodic checkpoints; SIGKILL once a checkpoint from inside the steady
-  // window (drain, accumulators in use) is on disk; resume.
+  // window (drain, accumulators in use, tracked positions of 3 samples in the
+  // ring: a Lagrangian a_y already summed) is on disk; resume.
   {
     const pid_t pid = spawn_kdem(
         dir, {"run", "scene.toml", "--set", "output.dir=\"B\"", "--set", "output.checkpoint_every=500"}, 1,
@@ -692,7 +694,11 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
     int status = 0;
     CheckpointInfo info;
     const bool ready = wait_until(
-        pid, [&] { return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.flow_samples > 0; },
+        pid,
+        [&] {
+          return read_checkpoint_info(dir / "B" / "checkpoint.h5", info) && info.flow_samples > 0 &&
+                 info.track_samples >= 3;
+        },
         240, status);
     if (!ready)
       FAIL() << "run B ended (status " << status << ") before a checkpoint in the steady window:\n"
@@ -757,6 +763,58 @@ TEST(HopperResume, KillAndInterruptResumeBitIdentical) {
   EXPECT_GT(s["flow_fit_points"].get<int>(), 10);
   kdem::h5::File f((dir / "A" / "run.h5").string(), kdem::h5::File::Mode::Read);
   EXPECT_GT(f.attr_int("/field", "samples"), 0);
+  double tracked = 0;
+  for (double n : f.read_double("/centreline/count_lagrangian")) tracked += n;
+  EXPECT_GT(tracked, 0) << "no Lagrangian a_y summed";
+}
+
+// The Lagrangian centre line (docs/hopper.md) is the seed paper's finite
+// difference of positions: computed here again from a dump written at every
+// tracked sample, (y(t+T) - 2 y(t) + y(t-T)) / T^2 of each mobile sphere present
+// at all three frames whose middle frame lies in the centre column, binned by
+// its middle height, over the triples inside the steady window.
+TEST(HopperCentreLine, LagrangianIsTheFiniteDifferenceOfTheDumpedPositions) {
+  const fs::path dir = tiny_dir();
+  const auto r = kdem_cmd(dir,
+                          "run scene.toml --set hopper.track_every=500 --set output.dump='\"traj.dump\"' "
+                          "--set output.dump_every=500");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  kdem::h5::File f((dir / "out" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  const auto ay = f.read_double("/centreline/ay_lagrangian"),
+             n = f.read_double("/centreline/count_lagrangian");
+  const double T = f.attr_double("/centreline", "track_interval");
+  ASSERT_DOUBLE_EQ(T, 0.05);
+  const json s = read_json(dir / "out" / "summary.json");
+  const auto window = s["flow_fit_window"].get<std::vector<double>>();
+  const auto drain_start = static_cast<std::int64_t>(std::llround(s["settle_time"].get<double>() / 1e-4));
+  const auto frames = kdem_test::read_dump(dir / "out" / "traj.dump");
+  const double xc = 7.0;  // width / 2
+  std::vector<double> count(ay.size(), 0.0), sum(ay.size(), 0.0);
+  for (std::size_t k = 1; k + 1 < frames.size(); ++k) {
+    const auto &a = frames[k - 1], &b = frames[k], &c = frames[k + 1];
+    const double ta = (a.step - drain_start) * 1e-4, tc = (c.step - drain_start) * 1e-4;
+    if (b.step - a.step != 500 || c.step - b.step != 500 || ta < window[0] - 1e-9 || tc > window[1] + 1e-9)
+      continue;
+    for (const auto& [id, row] : b.atoms) {
+      if (b.type.at(id) != 1 || !a.atoms.count(id) || !c.atoms.count(id)) continue;
+      const double xm = row[0], ym = row[1];
+      if ((xm - xc) * (xm - xc) >= 0.25 || ym < 0 || ym >= static_cast<double>(ay.size())) continue;
+      const auto cell = static_cast<std::size_t>(ym);
+      count[cell] += 1;
+      sum[cell] += (c.atoms.at(id)[1] - 2 * ym + a.atoms.at(id)[1]) / (T * T);
+    }
+  }
+  double total = 0;
+  for (std::size_t cell = 0; cell < ay.size(); ++cell) {
+    EXPECT_EQ(n[cell], count[cell]) << "cell " << cell;
+    total += count[cell];
+    if (count[cell] > 0) {
+      EXPECT_NEAR(ay[cell], sum[cell] / count[cell], 1e-6) << "cell " << cell;
+    }
+  }
+  EXPECT_GT(total, 50) << "too few tracked spheres to test anything";
+  // Near the opening the spheres accelerate downwards (a_y < 0 within a few d).
+  EXPECT_LT(ay[0], 0.0);
 }
 
 // ================================================================================

@@ -188,10 +188,10 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   for (const char* f : {"exponents.csv", "fits.md", "study.h5", "study.json"})
     EXPECT_TRUE(fs::exists(out / f)) << f;
   // The seed paper's figures (docs/paper-figures.md) and the study's own.
-  for (const char* f :
-       {"fill_a14.png", "fill_mu0.png", "dndt.png", "flow_rate.png", "flow_rate_gs.png", "packing.png",
-        "packing_boxes.png", "exit_speed.png", "exit_scatter.png", "exit_profiles.png", "exit_collapse.png",
-        "collapse.png", "velocity_fields.png", "velocity_deviation.png", "centreline.png"})
+  for (const char* f : {"fill_a14.png", "fill_mu0.png", "dndt.png", "flow_rate.png", "flow_rate_gs.png",
+                        "packing.png", "packing_boxes.png", "exit_speed.png", "exit_scatter.png",
+                        "exit_profiles.png", "exit_collapse.png", "collapse.png", "velocity_fields.png",
+                        "velocity_deviation.png", "centreline.png", "centreline_methods.png"})
     EXPECT_TRUE(fs::exists(out / f)) << f << "\n" << r.output;
 
   // exponents.csv: the header and one row per wall friction, 3 openings, 1 seed.

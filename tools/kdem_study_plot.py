@@ -37,6 +37,9 @@ each one answers):
   velocity_deviation.png  arrows of the velocity minus the mean flow of its height (row),
                           lower half of the measured pile, two openings, every series
   centreline.png          a_y = v_y dv_y/dy along the centre line against y
+  centreline_methods.png  a_y along the centre line both ways (v_y dv_y/dy of the cell means,
+                          and the tracked spheres' finite differences of positions,
+                          hopper.track_every apart) at the opening nearest 14 and the largest
   stress.png              sigma_yy during the drain against height (when the runs measured it)
 A figure that cannot be made from what the study holds (one opening, no mu_W = 0 series,
 no stress, a failed replica, ...) is skipped with the reason on stderr; the others are
@@ -995,6 +998,35 @@ def centreline(st):
                        "a_y = v_y dv_y/dy (g)", "centreline.png", title=", centre line |x - w/2| < 0.5")
 
 
+def centreline_methods(st):
+    """a_y along the centre line both ways, one panel per series: v_y dv_y/dy of the cell
+    means (solid) and the tracked spheres' finite differences of positions (dashed), at
+    the opening nearest 14 and the largest."""
+    if not any_finite(st, "centre_ay_lagrangian"):
+        raise Skip("no Lagrangian centre line in study.h5 (hopper.track_every = 0, or runs of a kdem "
+                   "before 2026-12-24)")
+    fig, axes = panel_grid(len(st.series))
+    openings = st.openings()
+    show = sorted({nearest(openings, 14.0), openings[-1]})
+    for ax, s in zip(axes, st.series):
+        pts = s["points"]
+        for k in sorted(pts.keys(), key=int):
+            p = pts[k]
+            a = float(p.attrs["opening"])
+            if a not in show or "centre_ay_lagrangian" not in p:
+                continue
+            c = st.opening_colour(a)
+            ax.plot(p["centre_y"][()], p["centre_ay"][()], "-", color=c, label="a = %g, v dv/dy" % a)
+            ax.plot(p["centre_y"][()], p["centre_ay_lagrangian"][()], "--", color=c,
+                    label="a = %g, tracked spheres" % a)
+        ax.axhline(-1.0, color="0.6", lw=0.8, ls=":")
+        ax.set_xlabel("height above the base, y (d)")
+        ax.set_ylabel("a_y (g)")
+        ax.set_title(series_name(s) + ", centre line |x - w/2| < 0.5", fontsize=9)
+        ax.legend(fontsize=6)
+    save(fig, st.out, "centreline_methods.png")
+
+
 def stress(st):
     if not any("stress_y" in s["points"][k] for s in st.series for k in s["points"].keys()):
         raise Skip("the runs did not measure the stress (hopper.stress_every = 0)")
@@ -1036,7 +1068,8 @@ def exit_scatter(st):
 
 
 FIGURES = (fill_a14, fill_mu0, dndt, flow_rate, flow_rate_gs, packing, packing_boxes, exit_speed, exit_scatter,
-           exit_profiles, exit_collapse, collapse, velocity_fields, velocity_deviation, centreline, stress)
+           exit_profiles, exit_collapse, collapse, velocity_fields, velocity_deviation, centreline, centreline_methods,
+           stress)
 
 
 def remove_stale(out, name):

@@ -154,6 +154,8 @@ class Engine {
   const EngineOptions& options(int replica) const;
   // Device id = file id + id_offset(replica) (ids are unique across the batch).
   std::int64_t id_offset(int replica) const;
+  // One more than the largest file id of the replica's particles.
+  int id_slots(int replica) const;
   // Replica r's particles are device_particles() rows [first, second): valid
   // after every step (the ranges change only at list builds). A single run's
   // range is all particles. Measurement kernels take it to see one replica only.

@@ -98,6 +98,7 @@ struct HopperConfig {
   std::int64_t sample_every = 1000;     // N(t) interval (steps)
   std::int64_t packing_every = 10000;   // packing-fraction samples (steps)
   std::int64_t field_every = 100;       // velocity / exit samples (steps)
+  std::int64_t track_every = 1000;      // tracked positions for the Lagrangian centre line (steps; 0: off)
   double field_cell = 1.0;              // coarse-graining cell side (0.25 or 1)
   double field_height = 60.0;           // the lower hopper: 0 <= y < field_height
   double exit_bin = 0.25;

@@ -493,6 +493,7 @@ std::int64_t Engine::particles_removed(int r) const { return reps_.at(r).removed
 const EngineOptions& Engine::options(int r) const { return reps_.at(r).options; }
 
 std::int64_t Engine::id_offset(int r) const { return reps_.at(r).id_offset; }
+int Engine::id_slots(int r) const { return reps_.at(r).id_slots; }
 
 std::pair<int, int> Engine::replica_range(int r) const {
   // A single run's bookkeeping range is only refreshed at list builds; its

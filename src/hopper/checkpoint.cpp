@@ -36,8 +36,9 @@ const char* const kGenerations[] = {"checkpoint.h5", "checkpoint.new.h5", "check
 
 const char* kAccNames[] = {"exit_count",     "exit_h",       "field_count", "field_vx",
                            "field_vy",       "centre_count", "centre_vy",   "stress_contact",
-                           "stress_kinetic", "stress_mass",  "exit_speed"};
-constexpr std::size_t kAccNamesBeforeFormat4 = 10;  // exit_speed came with format 4
+                           "stress_kinetic", "stress_mass",  "exit_speed",  "centre_lag_count",
+                           "centre_lag_ay"};
+constexpr std::size_t kAccNamesBeforeFormat4 = 10;  // the rest came with format 4
 
 // The scene a state belongs to: its text, path and --set overrides.
 void write_scene_record(h5::File& f, const Scene& scene) {
@@ -154,6 +155,10 @@ void write_progress(h5::File& f, const HopperProgress& hp) {
   f.write("/progress/pack_t", hp.pack_t);
   f.write("/progress/pack_phi", hp.pack_phi);
   f.write("/progress/pack_phi_above", hp.pack_phi_above);
+  f.attr("/progress", "track_samples", hp.track_samples);
+  f.write("/progress/track_x", hp.track_x, 3);
+  f.write("/progress/track_y", hp.track_y, 3);
+  f.write("/progress/track_stamp", hp.track_stamp, 3);
   f.write("/progress/exit_sample_x", hp.exit_sample_x);
   f.write("/progress/exit_sample_h", hp.exit_sample_h);
   f.attr("/progress", "exit_samples_dropped", hp.exit_samples_dropped);
@@ -293,7 +298,15 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
   hp.pack_t = f.read_double("/progress/pack_t");
   hp.pack_phi = f.read_double("/progress/pack_phi");
   const std::int64_t format = f.attr_int("/", "format");
-  if (format >= 4) hp.pack_phi_above = f.read_double("/progress/pack_phi_above");
+  if (format >= 4) {
+    hp.pack_phi_above = f.read_double("/progress/pack_phi_above");
+    hp.track_samples = f.attr_int("/progress", "track_samples");
+    hp.track_x = f.read_double("/progress/track_x");
+    hp.track_y = f.read_double("/progress/track_y");
+    hp.track_stamp = f.read_int("/progress/track_stamp");
+    if (hp.track_y.size() != hp.track_x.size() || hp.track_stamp.size() != hp.track_x.size())
+      throw std::runtime_error("/progress: the tracked positions x, y and stamps differ in length");
+  }
   if (format >= 3) {
     hp.exit_sample_x = f.read_double("/progress/exit_sample_x");
     hp.exit_sample_h = f.read_double("/progress/exit_sample_h");

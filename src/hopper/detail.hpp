@@ -56,6 +56,12 @@ struct HopperProgress {
   // centre and h = v^2 / 2g, each sample's spheres sorted by (x, h).
   std::vector<double> exit_sample_x, exit_sample_h;
   std::int64_t exit_samples_dropped = 0;  // spheres of the samples dropped
+  // The Lagrangian centre line (kernels::track_centre_line): samples taken, and
+  // the host copy of the device ring (x, y, stamp per id, 3 columns) that a
+  // checkpoint carries; empty when the run has not tracked.
+  std::int64_t track_samples = 0;
+  std::vector<double> track_x, track_y;
+  std::vector<std::int64_t> track_stamp;
 };
 
 using Acc = kernels::FlowAccumulators<MemSpace>;
@@ -87,12 +93,15 @@ enum : std::size_t {
   kAccStressContact,
   kAccStressKinetic,
   kAccStressMass,
-  kAccExitSpeed
+  kAccExitSpeed,
+  kAccCentreLagCount,
+  kAccCentreLagAy
 };
 
 inline std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
-  return {a.exit_count, a.exit_h,  a.field_count, a.field_vx, a.field_vy,  a.centre_count,
-          a.centre_vy,  s.contact, s.kinetic,     s.mass,     a.exit_speed};
+  return {a.exit_count,   a.exit_h,           a.field_count,  a.field_vx, a.field_vy,
+          a.centre_count, a.centre_vy,        s.contact,      s.kinetic,  s.mass,
+          a.exit_speed,   a.centre_lag_count, a.centre_lag_ay};
 }
 
 // --- fill.cpp -----------------------------------------------------------------
@@ -164,6 +173,7 @@ struct HopperResults {
   std::vector<double> exit_h_sd;               // standard deviation of h per bin, over the exit samples
   FieldResult field;
   std::vector<double> centre_y, centre_vy, centre_ay, centre_n;
+  std::vector<double> centre_ay_lag, centre_n_lag;  // tracked spheres' finite differences (track_every)
   bool stress_on = false;
   StressProfile stress;
   int particles_now = 0;

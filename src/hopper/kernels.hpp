@@ -35,6 +35,7 @@ struct FlowAccumulators {
   acc_view exit_count, exit_h, exit_speed;   // per x-bin at the opening (exit_speed: sum of |v|)
   acc_view field_count, field_vx, field_vy;  // per cell (row-major, x fastest)
   acc_view centre_count, centre_vy;          // per 1x1 cell along the centre line
+  acc_view centre_lag_count, centre_lag_ay;  // ... tracked spheres' a_y (track_centre_line)
   void allocate(const HopperProbe& p) {
     exit_count = acc_view("kdem::exit_count", p.exit_bins);
     exit_h = acc_view("kdem::exit_h", p.exit_bins);
@@ -45,6 +46,8 @@ struct FlowAccumulators {
     field_vy = acc_view("kdem::field_vy", cells);
     centre_count = acc_view("kdem::centre_count", p.centre_ny);
     centre_vy = acc_view("kdem::centre_vy", p.centre_ny);
+    centre_lag_count = acc_view("kdem::centre_lag_count", p.centre_ny);
+    centre_lag_ay = acc_view("kdem::centre_lag_ay", p.centre_ny);
   }
 };
 
@@ -147,6 +150,65 @@ long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<Memor
       },
       total);
   return total;
+}
+
+// --- the Lagrangian centre line: tracked positions track_every steps apart ------
+
+// The last three position samples of every particle of a replica, by file id
+// (so that a particle is found again after list builds reorder the views): x, y
+// and the sample number that wrote them (-1: none), row id, column sample % 3.
+template <class MemorySpace>
+struct TrackRing {
+  Kokkos::View<double*[3], Kokkos::LayoutRight, MemorySpace> x, y;
+  Kokkos::View<std::int64_t* [3], Kokkos::LayoutRight, MemorySpace> stamp;
+  void allocate(int slots) {
+    x = decltype(x)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_x"), slots);
+    y = decltype(y)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_y"), slots);
+    stamp = decltype(stamp)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_stamp"), slots);
+    Kokkos::deep_copy(stamp, std::int64_t(-1));
+  }
+};
+
+// Sample number k of the tracked positions over particles [begin, end): each
+// mobile particle present at samples k - 2, k - 1 and k whose middle position lies
+// in the centre column |x - xc| < 1/2, 0 <= y < centre_ny adds
+// a_y = (y_k - 2 y_(k-1) + y_(k-2)) / dt_sample^2 to the cell of y_(k-1) (the
+// paper's finite differences of positions) in acc.centre_lag_*; then sample k is
+// recorded. Each
+// particle touches only its own id's row, and the sums are integer atomics: the
+// same for any thread count and particle order.
+template <class ExecSpace, class MemorySpace>
+void track_centre_line(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
+                       int id_offset, const HopperProbe& probe, const TrackRing<MemorySpace>& ring,
+                       const FlowAccumulators<MemorySpace>& acc, std::int64_t k, double dt_sample) {
+  auto x = p.x;
+  auto id = p.id;
+  auto flags = p.flags;
+  const TrackRing<MemorySpace> t = ring;
+  const FlowAccumulators<MemorySpace> a = acc;
+  const HopperProbe pr = probe;
+  const int slots = static_cast<int>(ring.stamp.extent(0));
+  const int now = static_cast<int>(k % 3), mid = static_cast<int>((k + 2) % 3),
+            old = static_cast<int>((k + 1) % 3);
+  const double inv_dt2 = 1.0 / (dt_sample * dt_sample);
+  Kokkos::parallel_for(
+      "kdem::track_centre_line", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
+      KOKKOS_LAMBDA(const int i) {
+        if (flags(i) & kFrozen) return;
+        const int row = id(i) - id_offset;
+        if (row < 0 || row >= slots) return;
+        const double ym = t.y(row, mid), xm = t.x(row, mid);
+        // k >= 2: "no sample" is stamp -1, which is k - 2 at k = 1.
+        if (k >= 2 && t.stamp(row, mid) == k - 1 && t.stamp(row, old) == k - 2 &&
+            (xm - pr.xc) * (xm - pr.xc) < 0.25 && ym >= 0 && ym < pr.centre_ny) {
+          const int cy = static_cast<int>(ym);
+          Kokkos::atomic_add(&a.centre_lag_count(cy), 1LL);
+          Kokkos::atomic_add(&a.centre_lag_ay(cy), to_fixed((x(i, 1) - 2.0 * ym + t.y(row, old)) * inv_dt2));
+        }
+        t.x(row, now) = x(i, 0);
+        t.y(row, now) = x(i, 1);
+        t.stamp(row, now) = k;
+      });
 }
 
 // --- coarse-grained stress in horizontal slabs (docs/hopper.md, "Stress") ------

@@ -282,7 +282,50 @@ class HopperReplica {
     if (step % scene_.output.dump_every == 0) write_snapshot(step);  // dump_every > 0: the parser
   }
 
-  void checkpoint() { write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_, series_->record()); }
+  void checkpoint() {
+    if (track_.stamp.extent(0) > 0) {  // the ring travels in the progress record
+      hp_.track_x = ring_to_host(track_.x);
+      hp_.track_y = ring_to_host(track_.y);
+      hp_.track_stamp = ring_to_host(track_.stamp);
+    }
+    write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_, series_->record());
+  }
+
+  template <class View>
+  static std::vector<typename View::value_type> ring_to_host(const View& v) {
+    auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
+    return std::vector<typename View::value_type>(h.data(), h.data() + h.size());
+  }
+  template <class View>
+  static void ring_from_host(const View& v, const std::vector<typename View::value_type>& data) {
+    auto h = Kokkos::create_mirror_view(v);
+    std::copy(data.begin(), data.end(), h.data());
+    Kokkos::deep_copy(v, h);
+  }
+
+  // One sample of the tracked positions (kernels::track_centre_line). The ring is
+  // allocated for the replica's ids at the first sample, or restored from the
+  // checkpoint a resumed run read.
+  void track_sample(int begin, int end) {
+    const HopperConfig& h = *scene_.hopper;
+    if (track_.stamp.extent(0) == 0) {
+      const int slots = engine_->id_slots(r_);
+      track_.allocate(slots);
+      if (!hp_.track_x.empty()) {
+        if (hp_.track_x.size() != 3 * static_cast<std::size_t>(slots))
+          throw InputError(out_.string() + ": the checkpoint's tracked positions are for " +
+                           std::to_string(hp_.track_x.size() / 3) + " ids, the scene has " +
+                           std::to_string(slots) + "; start the run again without --resume");
+        ring_from_host(track_.x, hp_.track_x);
+        ring_from_host(track_.y, hp_.track_y);
+        ring_from_host(track_.stamp, hp_.track_stamp);
+      }
+    }
+    kernels::track_centre_line<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin, end,
+                                          static_cast<int>(engine_->id_offset(r_)), probe_, track_, acc_,
+                                          hp_.track_samples, h.track_every * dt_);
+    hp_.track_samples += 1;
+  }
 
   // The finished run's outputs (run.h5, summary.json; the checkpoint removed)
   // and its summary on stdout. `wall` is the seconds its engine has run.
@@ -348,6 +391,7 @@ class HopperReplica {
   ExitBuf::HostMirror exit_host_;  // ... and their host copy
   kernels::StressProbe stress_probe_;
   StressAcc stress_acc_;
+  kernels::TrackRing<MemSpace> track_;  // allocated at the first tracked sample (track_sample())
   std::int64_t settle_cap_ = 0, fall_steps_ = 0, settle_window_steps_ = 0, clog_steps_ = 0, drain_cap_ = 0;
   bool resumed_ = false;
   Engine* engine_ = nullptr;
@@ -517,6 +561,7 @@ class HopperReplica {
         hp_.flow_samples += 1;
         if (h.exit_samples > 0) record_exit_samples(begin, end);
       }
+      if (h.track_every > 0 && ds % h.track_every == 0) track_sample(begin, end);
       if (h.packing_every > 0 && ds % h.packing_every == 0) {
         const auto& space = engine_->execution_space();
         const auto& particles = engine_->device_particles();

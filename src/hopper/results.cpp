@@ -137,13 +137,16 @@ void exit_speeds(const std::vector<std::vector<std::int64_t>>& acc, double diame
   r.exit_speed_centre = fixed_mean(sum_centre, n_centre);
 }
 
-// The centre line's v_y per 1x1 cell and a_y = v_y dv_y/dy by central differences.
+// The centre line's v_y per 1x1 cell and a_y = v_y dv_y/dy by central differences
+// (Eulerian), and the tracked spheres' mean a_y per cell (Lagrangian).
 void centreline(const kernels::HopperProbe& pr, const std::vector<std::vector<std::int64_t>>& acc,
                 HopperResults& r) {
   for (int y = 0; y < pr.centre_ny; ++y) {
     r.centre_y.push_back(y + 0.5);
     r.centre_vy.push_back(fixed_mean(acc[kAccCentreVy][y], acc[kAccCentreCount][y]));
     r.centre_n.push_back(static_cast<double>(acc[kAccCentreCount][y]));
+    r.centre_ay_lag.push_back(fixed_mean(acc[kAccCentreLagAy][y], acc[kAccCentreLagCount][y]));
+    r.centre_n_lag.push_back(static_cast<double>(acc[kAccCentreLagCount][y]));
   }
   for (int y = 0; y < pr.centre_ny; ++y) {
     const int lo = std::max(0, y - 1), hi = std::min(pr.centre_ny - 1, y + 1);
@@ -207,6 +210,7 @@ void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& in
   f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
   f.attr("/parameters", "sample_every", h.sample_every);
   f.attr("/parameters", "packing_every", h.packing_every);
+  f.attr("/parameters", "track_every", h.track_every);
   f.attr("/parameters", "field_every", h.field_every);
   f.attr("/parameters", "stress_every", h.stress_every);
   f.attr("/parameters", "stress_slab", h.stress_slab);
@@ -285,6 +289,14 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.write("/centreline/vy", r.centre_vy);
   f.write("/centreline/ay", r.centre_ay);
   f.write("/centreline/count", r.centre_n);
+  f.write("/centreline/ay_lagrangian", r.centre_ay_lag);
+  f.write("/centreline/count_lagrangian", r.centre_n_lag);
+  f.attr("/centreline", "track_interval", static_cast<double>(h.track_every) * scene.run.dt);
+  f.attr("/centreline", "track_samples", hp.track_samples);
+  f.attr("/centreline", "description",
+         std::string("|x - width/2| < 1/2, 1x1 cells: ay = vy dvy/dy of the cell means (Eulerian); "
+                     "ay_lagrangian = the mean (y(t+T) - 2 y(t) + y(t-T)) / T^2 of spheres tracked by id, "
+                     "binned by y(t), T = track_interval (the seed paper's finite differences)"));
   if (r.stress_on) write_stress(f, spr, hp, r.stress);
 }
 

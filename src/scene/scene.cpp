@@ -246,6 +246,7 @@ void read_hopper_keys(TableReader& r, HopperConfig& h) {
   h.sample_every = r.integer("sample_every", h.sample_every);
   h.packing_every = r.integer("packing_every", h.packing_every);
   h.field_every = r.integer("field_every", h.field_every);
+  h.track_every = r.integer("track_every", h.track_every);
   h.field_cell = r.number("field_cell", h.field_cell);
   h.field_height = r.number("field_height", h.field_height);
   h.exit_bin = r.number("exit_bin", h.exit_bin);
@@ -299,6 +300,7 @@ void check_hopper(TableReader& r, const HopperConfig& h) {
   // 0 switches a diagnostic off (it is then neither computed nor written).
   for (auto [key, v] : {std::pair<const char*, std::int64_t>{"packing_every", h.packing_every},
                         {"field_every", h.field_every},
+                        {"track_every", h.track_every},
                         {"exit_samples", h.exit_samples},
                         {"stress_every", h.stress_every}})
     if (v < 0) r.fail(key, "must be >= 0 (0: off)");

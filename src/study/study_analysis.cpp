@@ -49,6 +49,7 @@ struct ReplicaResult {
   std::int64_t field_nx = 0, field_ny = 0;
   double field_cell = 0;
   std::vector<double> centre_y, centre_ay, centre_n;
+  std::vector<double> centre_ay_lag, centre_n_lag;  // tracked spheres (empty: a kdem before them)
   // Slab stress (when the run measured it): y and sigma_yy contact + kinetic.
   std::vector<double> stress_y, stress_yy;
   double janssen_S = NAN, janssen_lambda = NAN;
@@ -76,6 +77,10 @@ void read_run_h5(const std::string& path, const std::string& replica, ReplicaRes
     r.centre_y = f.read_double("/centreline/y");
     r.centre_ay = f.read_double("/centreline/ay");
     r.centre_n = f.read_double("/centreline/count");
+    if (f.exists("/centreline/ay_lagrangian")) {
+      r.centre_ay_lag = f.read_double("/centreline/ay_lagrangian");
+      r.centre_n_lag = f.read_double("/centreline/count_lagrangian");
+    }
     if (f.exists("/stress/y") && f.attr_int("/stress", "samples") > 0) {
       r.stress_y = f.read_double("/stress/y");
       const auto contact = f.read_double("/stress/contact"), kinetic = f.read_double("/stress/kinetic");
@@ -105,6 +110,9 @@ void read_run_h5(const std::string& path, const std::string& replica, ReplicaRes
     bad(path + ": /field/speed must hold nx * ny values (attributes nx, ny of /field)");
   if (r.centre_ay.size() != r.centre_y.size() || r.centre_n.size() != r.centre_y.size())
     bad(path + ": /centreline/ay and /centreline/count must have as many values as /centreline/y");
+  if (!r.centre_ay_lag.empty() &&
+      (r.centre_ay_lag.size() != r.centre_y.size() || r.centre_n_lag.size() != r.centre_y.size()))
+    bad(path + ": /centreline/ay_lagrangian and count_lagrangian must have as many values as /centreline/y");
 }
 
 ReplicaResult read_replica(const StudyReplica& rep) {
@@ -161,6 +169,7 @@ struct Point {
   std::int64_t field_nx = 0, field_ny = 0;
   double field_cell = 0;
   std::vector<double> centre_y, centre_ay;
+  std::vector<double> centre_ay_lag;        // count-weighted over the seeds' tracked spheres (empty: none)
   std::vector<double> stress_y, stress_yy;  // seed mean of sigma_yy per slab
   MeanSem janssen_S, janssen_lambda;        // over the seeds whose fit converged
 };
@@ -221,19 +230,30 @@ void average_field(Point& p) {
                                   static_cast<int>(p.field_ny), p.field_cell, p.opening);
 }
 
-// Centre-line acceleration: the count-weighted mean per bin.
-void average_centreline(Point& p) {
-  p.centre_y = p.runs.front()->centre_y;
-  p.centre_ay.assign(p.centre_y.size(), 0.0);
-  for (std::size_t c = 0; c < p.centre_y.size(); ++c) {
+// The count-weighted mean over seeds per bin of a per-run centre-line profile
+// (runs whose profile does not match the first's are left out).
+std::vector<double> centre_mean(const Point& p, std::vector<double> ReplicaResult::*ay,
+                                std::vector<double> ReplicaResult::*count) {
+  std::vector<double> out(p.centre_y.size(), 0.0);
+  for (std::size_t c = 0; c < out.size(); ++c) {
     double sum = 0, n = 0;
     for (const auto* r : p.runs)
-      if (r->centre_ay.size() == p.centre_y.size() && r->centre_n[c] > 0 && std::isfinite(r->centre_ay[c])) {
-        sum += r->centre_ay[c] * r->centre_n[c];
-        n += r->centre_n[c];
+      if ((r->*ay).size() == out.size() && (r->*count)[c] > 0 && std::isfinite((r->*ay)[c])) {
+        sum += (r->*ay)[c] * (r->*count)[c];
+        n += (r->*count)[c];
       }
-    p.centre_ay[c] = n > 0 ? sum / n : NAN;
+    out[c] = n > 0 ? sum / n : NAN;
   }
+  return out;
+}
+
+// Centre-line acceleration, Eulerian and Lagrangian: the count-weighted mean per bin.
+void average_centreline(Point& p) {
+  p.centre_y = p.runs.front()->centre_y;
+  p.centre_ay = centre_mean(p, &ReplicaResult::centre_ay, &ReplicaResult::centre_n);
+  bool tracked = false;
+  for (const auto* r : p.runs) tracked = tracked || !r->centre_ay_lag.empty();
+  if (tracked) p.centre_ay_lag = centre_mean(p, &ReplicaResult::centre_ay_lag, &ReplicaResult::centre_n_lag);
 }
 
 // Slab stress: the seed mean of sigma_yy per slab, and the Janssen parameters
@@ -706,6 +726,36 @@ void md_exit_speed_table(std::ostringstream& md, const StudyAnalysis& a) {
   }
 }
 
+// The centre-line acceleration at the exit, both ways: the lowest cell (0 <= y < 1)
+// and the mean of the three lowest, per point (only when the runs tracked).
+void md_centreline_table(std::ostringstream& md, const StudyAnalysis& a) {
+  bool any = false;
+  for (const std::string& pk : a.point_order) any = any || !a.points.at(pk).centre_ay_lag.empty();
+  if (!any) return;
+  md << "\n## Centre-line acceleration at the exit (g): Eulerian v_y dv_y/dy against the tracked spheres' "
+        "finite differences (docs/hopper.md)\n\n"
+        "| point | a | Eulerian, 0 <= y < 1 | Lagrangian, 0 <= y < 1 | Eulerian, 0 <= y < 3 | Lagrangian, 0 "
+        "<= y "
+        "< 3 |\n|---|---|---|---|---|---|\n";
+  auto low = [](const std::vector<double>& v, std::size_t cells) {
+    double s = 0;
+    std::size_t n = 0;
+    for (std::size_t c = 0; c < std::min(cells, v.size()); ++c)
+      if (std::isfinite(v[c])) {
+        s += v[c];
+        ++n;
+      }
+    return n == std::min(cells, v.size()) && n > 0 ? s / n : NAN;
+  };
+  for (const std::string& pk : a.point_order) {
+    const Point& p = a.points.at(pk);
+    if (p.centre_ay_lag.empty()) continue;
+    md << "| " << point_label(p) << " | " << fmt(p.opening) << " | " << fmt(low(p.centre_ay, 1), 3) << " | "
+       << fmt(low(p.centre_ay_lag, 1), 3) << " | " << fmt(low(p.centre_ay, 3), 3) << " | "
+       << fmt(low(p.centre_ay_lag, 3), 3) << " |\n";
+  }
+}
+
 void md_fit_tables(std::ostringstream& md, const StudyAnalysis& a) {
   md << "\n## Power law W = C (a - d)^gamma\n\n"
         "pooled: weighted by the pooled point errors (the headline); unweighted: least squares of log W "
@@ -798,6 +848,7 @@ void write_fits_md(const Study& st, const fs::path& out, const StudyAnalysis& a)
   md_points_table(md, a);
   md_fit_tables(md, a);
   md_exit_speed_table(md, a);
+  md_centreline_table(md, a);
   md_stress_table(md, a);
   md_collapse_table(md, a);
   md_coverage_table(md, a);
@@ -860,6 +911,7 @@ void write_point_h5(h5::File& f, const std::string& pg, const Point& p) {
   f.attr(pg, "field_cell", p.field_cell);
   f.write(pg + "/centre_y", p.centre_y);
   f.write(pg + "/centre_ay", p.centre_ay);
+  if (!p.centre_ay_lag.empty()) f.write(pg + "/centre_ay_lagrangian", p.centre_ay_lag);
   if (!p.stress_y.empty()) {
     f.write(pg + "/stress_y", p.stress_y);
     f.write(pg + "/stress_yy", p.stress_yy);
