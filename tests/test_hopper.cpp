@@ -815,6 +815,21 @@ TEST(HopperCentreLine, LagrangianIsTheFiniteDifferenceOfTheDumpedPositions) {
   EXPECT_GT(total, 50) << "too few tracked spheres to test anything";
   // Near the opening the spheres accelerate downwards (a_y < 0 within a few d).
   EXPECT_LT(ay[0], 0.0);
+  EXPECT_NE(s["features"]["diagnostics"].dump().find("centreline_tracked"), std::string::npos);
+
+  // 0 turns it off: neither computed nor written; a negative interval is refused.
+  const auto off = kdem_cmd(dir,
+                            "run scene.toml --set hopper.track_every=0 --set hopper.drain_max_time=1 --set "
+                            "output.dir='\"off\"'");
+  ASSERT_EQ(off.exit_code, 0) << off.output;
+  kdem::h5::File g((dir / "off" / "run.h5").string(), kdem::h5::File::Mode::Read);
+  EXPECT_FALSE(g.exists("/centreline/ay_lagrangian"));
+  EXPECT_EQ(
+      read_json(dir / "off" / "summary.json")["features"]["diagnostics"].dump().find("centreline_tracked"),
+      std::string::npos);
+  const auto bad = kdem_cmd(dir, "run scene.toml --set hopper.track_every=-1");
+  EXPECT_EQ(bad.exit_code, 2) << bad.output;
+  EXPECT_NE(bad.output.find("track_every"), std::string::npos) << bad.output;
 }
 
 // ================================================================================

@@ -289,10 +289,12 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.write("/centreline/vy", r.centre_vy);
   f.write("/centreline/ay", r.centre_ay);
   f.write("/centreline/count", r.centre_n);
-  f.write("/centreline/ay_lagrangian", r.centre_ay_lag);
-  f.write("/centreline/count_lagrangian", r.centre_n_lag);
-  f.attr("/centreline", "track_interval", static_cast<double>(h.track_every) * scene.run.dt);
-  f.attr("/centreline", "track_samples", hp.track_samples);
+  if (h.track_every > 0) {  // 0: off, neither computed nor written
+    f.write("/centreline/ay_lagrangian", r.centre_ay_lag);
+    f.write("/centreline/count_lagrangian", r.centre_n_lag);
+    f.attr("/centreline", "track_interval", static_cast<double>(h.track_every) * scene.run.dt);
+    f.attr("/centreline", "track_samples", hp.track_samples);
+  }
   f.attr("/centreline", "description",
          std::string("|x - width/2| < 1/2, 1x1 cells: ay = vy dvy/dy of the cell means (Eulerian); "
                      "ay_lagrangian = the mean (y(t+T) - 2 y(t) + y(t-T)) / T^2 of spheres tracked by id, "
@@ -473,6 +475,7 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
     diagnostics.push_back("velocity_field");
     diagnostics.push_back("centreline_acceleration");
   }
+  if (h.track_every > 0) diagnostics.push_back("centreline_tracked");
   if (r.stress_on) diagnostics.push_back("stress");
   if (!scene.output.dump.empty()) diagnostics.push_back("dump");
   j["features"] = features_json(engine, diagnostics, replica);
