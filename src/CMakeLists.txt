@@ -26,7 +26,7 @@ set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_
 # GCC 12 warns inside its own AVX-512 intrinsics, and inside Eigen's FullPivLU,
 # when Eigen is used. In a HIP build hipcc (clang, which knows no such option)
 # compiles the Kokkos sources among these and GCC the host ones.
-set_source_files_properties(analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp study/study_analysis.cpp
+set_source_files_properties(analysis/analysis.cpp analysis/fits.cpp analysis/stress.cpp study/study_analysis.cpp study/study_report.cpp
                             PROPERTIES COMPILE_OPTIONS -Wno-maybe-uninitialized)
 if(NOT Kokkos_ENABLE_HIP)
   set_source_files_properties(accuracy/accuracy.cpp study/study.cpp PROPERTIES COMPILE_OPTIONS
@@ -86,7 +86,7 @@ kdem_module(kdem_analysis HOST
   SOURCES analysis/analysis.cpp analysis/fits.cpp analysis/seed_errors.cpp analysis/stress.cpp
   DEPS kdem_scene PRIVATE_DEPS Eigen3::Eigen)
 kdem_module(kdem_study_spec HOST
-  SOURCES study/study_spec.cpp study/study_analysis.cpp
+  SOURCES study/study_spec.cpp study/study_analysis.cpp study/study_report.cpp
   DEPS kdem_scene kdem_analysis PRIVATE_DEPS nlohmann_json::nlohmann_json)
 target_include_directories(kdem_study_spec SYSTEM PRIVATE ${TOMLPP_INCLUDE_DIR})
 kdem_module(kdem_accuracy_spec HOST
