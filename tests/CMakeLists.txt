@@ -67,6 +67,11 @@ add_test(NAME Tools.LiningsSayWhichFrictionSetsTheExponent
 add_test(NAME Tools.BandHeightSaysHowMuchOfTheBandsEffect
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/band_height_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.BandHeightSaysHowMuchOfTheBandsEffect PROPERTIES SKIP_RETURN_CODE 77)
+# tools/kdem_refit_points.py: the power law of a fits.md points table refitted
+# with the error models of docs/study-fits.md (77: skipped without numpy).
+add_test(NAME Tools.RefitPointsWithThePooledErrors
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/refit_points_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+set_tests_properties(Tools.RefitPointsWithThePooledErrors PROPERTIES SKIP_RETURN_CODE 77)
 # The short kill-and-resume soak (docs/reliability.md): the tiny hopper killed 20
 # times and the tiny batched study 10 times with SIGKILL at random moments and at
 # output writes, resumed each time, and every output compared bit for bit with an
