@@ -3,6 +3,7 @@
 // redoing finished replicas; the analysis outputs.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <map>
@@ -268,6 +269,71 @@ TEST(StudyRun, ReplicasEqualSingleRunsAndTheAnalysisIsWritten) {
   EXPECT_EQ(read_text(out / "exponents.csv"), before);
   const CommandResult third = run_kdem(dir, "study study.toml");
   EXPECT_NE(third.output.find("6 already finished, 0 to run"), std::string::npos) << third.output;
+}
+
+// A made-up study through the analysis' interface (docs/study-fits.md "Errors
+// with few seeds"): the tiny study at 3 seeds, then every seed's W at a = 5 set
+// to one value in the summaries (three seeds that agree exactly: a standard
+// error of 0), analysed again. That point still gets the series' pooled error,
+// which is checked against the formula from the replicas' own values and errors;
+// the weighted and unweighted fits stand side by side; the resampling check
+// fits all 3 pairs of seeds.
+TEST(StudyRun, SeedsThatAgreeStillGetThePooledError) {
+  const fs::path dir = study_dir();
+  const std::string sets = "--set study.seeds=3 --set 'sweep.hopper.mu_wall=[0.0]'";
+  ASSERT_EQ(run_kdem(dir, "study study.toml " + sets).exit_code, 0);
+  const kdem::Study st =
+      kdem::load_study((dir / "study.toml").string(), {"study.seeds=3", "sweep.hopper.mu_wall=[0.0]"});
+  ASSERT_EQ(st.replicas.size(), 9u);
+  double agreed = -1;
+  for (const auto& rep : st.replicas) {
+    if (rep.scene.hopper->opening != 5.0) continue;
+    const fs::path file = dir / rep.scene.output.dir / "summary.json";
+    json j = json::parse(read_text(file));
+    if (agreed < 0) agreed = j["flow_rate"].get<double>();
+    j["flow_rate"] = agreed;
+    std::ofstream(file) << j.dump(2);
+  }
+  const CommandResult r = run_kdem(dir, "study study.toml " + sets + " --analyse");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  kdem::h5::File h((dir / "S" / "study.h5").string(), kdem::h5::File::Mode::Read);
+  const auto open = h.read_double("/series/0/opening"), mean = h.read_double("/series/0/flow_rate");
+  const auto sem = h.read_double("/series/0/flow_rate_sem"), err = h.read_double("/series/0/flow_rate_err");
+  ASSERT_EQ(open.size(), 3u);
+  EXPECT_EQ(open[1], 5.0);
+  EXPECT_EQ(sem[1], 0.0) << "the three seeds agree at a = 5";
+  // The pooled error by hand from /replicas: u_j the rms of the drains' own
+  // errors, r^2 = sum ((W - m_j) / u_j)^2 / dof, err_j = u_j sqrt(max(r^2, 1) / 3).
+  const auto ra = h.read_double("/replicas/opening"), rw = h.read_double("/replicas/flow_rate");
+  const auto re = h.read_double("/replicas/flow_rate_err");
+  double ss = 0;
+  std::vector<double> u(3, 0.0);
+  for (std::size_t j = 0; j < 3; ++j) {
+    for (std::size_t i = 0; i < ra.size(); ++i)
+      if (ra[i] == open[j]) u[j] += re[i] * re[i] / 3;
+    u[j] = std::sqrt(u[j]);
+    for (std::size_t i = 0; i < ra.size(); ++i)
+      if (ra[i] == open[j]) ss += (rw[i] - mean[j]) * (rw[i] - mean[j]) / (u[j] * u[j]);
+  }
+  const double r2 = std::max(ss / 6, 1.0);
+  for (std::size_t j = 0; j < 3; ++j) {
+    ASSERT_GT(u[j], 0) << "a drain without its own error";
+    EXPECT_NEAR(err[j], u[j] * std::sqrt(r2 / 3), 1e-12 * u[j]) << "a = " << open[j];
+  }
+  EXPECT_GT(err[1], 0.0);
+  EXPECT_NEAR(h.attr_double("/series/0", "flow_rate_ratio") * h.attr_double("/series/0", "flow_rate_ratio"),
+              ss / 6, 1e-9 * std::max(1.0, ss / 6));
+  // Both fits, the resampling check over the 3 pairs of seeds, in every output.
+  const std::string md = read_text(dir / "S" / "fits.md");
+  EXPECT_NE(md.find("| mu_wall=0.0 | pooled | "), std::string::npos) << md;
+  EXPECT_NE(md.find("| mu_wall=0.0 | unweighted | "), std::string::npos) << md;
+  EXPECT_NE(md.find("| mu_wall=0.0 | gamma | 3 | "), std::string::npos) << md;
+  EXPECT_EQ(h.attr_int("/series/0/coverage/gamma/pooled", "subsets"), 3);
+  EXPECT_EQ(h.attr_int("/series/0/power_law", "points"), 3);
+  EXPECT_TRUE(h.exists("/series/0/power_law_unweighted"));
+  const auto csv = lines_of(dir / "S" / "exponents.csv");
+  ASSERT_EQ(csv.size(), 2u);
+  EXPECT_NE(csv[1].find(",3,3,"), std::string::npos) << csv[1] << ": 3 openings, 3 seeds";
 }
 
 // On a host backend the auto batch size runs alone a replica bound for more

@@ -386,7 +386,11 @@ RunTable common_seed_runs(const Series& s, const Measure& m) {
   RunTable out(runs.size());
   for (std::size_t j = 0; j < runs.size(); ++j)
     for (const auto* r : runs[j])
-      if (seen[r->rep->scene.run.seed] == runs.size()) out[j].push_back(r);  // runs are in seed order
+      if (seen[r->rep->scene.run.seed] == runs.size()) out[j].push_back(r);
+  for (auto& point : out)  // column s is one seed at every opening (the pile it drained)
+    std::sort(point.begin(), point.end(), [](const ReplicaResult* a, const ReplicaResult* b) {
+      return a->rep->scene.run.seed < b->rep->scene.run.seed;
+    });
   if (out.empty() || out.front().size() < 3) return {};
   return out;
 }
@@ -398,7 +402,8 @@ void check_seed_coverage(Series& s, const Measure& m, const SeriesFit& fit, cons
   if (runs.empty()) return;
   const RunValues v = run_values(runs, m);
   try {
-    s.coverage.push_back(seed_coverage(v.values, v.scales, m.own_errors, fit, param, 2));
+    CoverageCheck c = seed_coverage(v.values, v.scales, m.own_errors, fit, param, 2);
+    if (std::isfinite(c.reference)) s.coverage.push_back(std::move(c));  // no all-seed fit: nothing to hold
   } catch (const std::invalid_argument&) {  // a zero mean: no relative scatter, no check
   }
 }

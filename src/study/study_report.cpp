@@ -250,7 +250,8 @@ void md_coverage_table(std::ostringstream& md, const StudyAnalysis& a) {
   if (!any) return;
   md << "\n## Error models against the seeds: fits over every pair of seeds (docs/study-fits.md)\n\n"
         "Held: |p_2 - p_all| within 1 (2) of the pair fit's errors; p_all is the fit over all seeds with "
-        "pooled errors. Right errors hold about 1/sqrt(1 - 2/S) sigma's share (74% at S = 10).\n\n"
+        "pooled errors. Right errors hold it in P(|Z| < 1/sqrt(1 - 2/S)) of the pairs (74% at S = 10, 92% at "
+        "S = 3).\n\n"
         "| series | parameter | seeds | p_all | model | pairs | held within 1 error | within 2 | median "
         "error |\n|---|---|---|---|---|---|---|---|---|\n";
   for (const std::string& sk : a.series_order)
