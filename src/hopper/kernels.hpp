@@ -174,9 +174,8 @@ struct TrackRing {
 // in the centre column |x - xc| < 1/2, 0 <= y < centre_ny adds
 // a_y = (y_k - 2 y_(k-1) + y_(k-2)) / dt_sample^2 to the cell of y_(k-1) (the
 // paper's finite differences of positions) in acc.centre_lag_*; then sample k is
-// recorded. Each
-// particle touches only its own id's row, and the sums are integer atomics: the
-// same for any thread count and particle order.
+// recorded. Each particle touches only its own id's row, and the sums are
+// integer atomics: the same for any thread count and particle order.
 template <class ExecSpace, class MemorySpace>
 void track_centre_line(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
                        int id_offset, const HopperProbe& probe, const TrackRing<MemorySpace>& ring,
@@ -197,13 +196,15 @@ void track_centre_line(const ExecSpace& space, const ParticleViews<MemorySpace>&
         if (flags(i) & kFrozen) return;
         const int row = id(i) - id_offset;
         if (row < 0 || row >= slots) return;
-        const double ym = t.y(row, mid), xm = t.x(row, mid);
         // k >= 2: "no sample" is stamp -1, which is k - 2 at k = 1.
-        if (k >= 2 && t.stamp(row, mid) == k - 1 && t.stamp(row, old) == k - 2 &&
-            (xm - pr.xc) * (xm - pr.xc) < 0.25 && ym >= 0 && ym < pr.centre_ny) {
-          const int cy = static_cast<int>(ym);
-          Kokkos::atomic_add(&a.centre_lag_count(cy), 1LL);
-          Kokkos::atomic_add(&a.centre_lag_ay(cy), to_fixed((x(i, 1) - 2.0 * ym + t.y(row, old)) * inv_dt2));
+        if (k >= 2 && t.stamp(row, mid) == k - 1 && t.stamp(row, old) == k - 2) {
+          const double ym = t.y(row, mid), xm = t.x(row, mid);
+          if ((xm - pr.xc) * (xm - pr.xc) < 0.25 && ym >= 0 && ym < pr.centre_ny) {
+            const int cy = static_cast<int>(ym);
+            Kokkos::atomic_add(&a.centre_lag_count(cy), 1LL);
+            Kokkos::atomic_add(&a.centre_lag_ay(cy),
+                               to_fixed((x(i, 1) - 2.0 * ym + t.y(row, old)) * inv_dt2));
+          }
         }
         t.x(row, now) = x(i, 0);
         t.y(row, now) = x(i, 1);

@@ -250,7 +250,10 @@ class HopperReplica {
     r_ = r;
     progress_ = progress;
     step_offset_ = step_offset;
-    if (hp_.phase == Phase::Drain) open_outlet();
+    if (hp_.phase == Phase::Drain) {
+      open_outlet();
+      prepare_tracking();
+    }
     if (series_) return;  // a new engine for the drain from the pile: outputs stay open
     series_ = std::make_unique<ParticleSeries>(
         out_, scene_.output.dump.empty() ? fs::path() : out_ / scene_.output.dump,
@@ -303,24 +306,25 @@ class HopperReplica {
     Kokkos::deep_copy(v, h);
   }
 
-  // One sample of the tracked positions (kernels::track_centre_line). The ring is
-  // allocated for the replica's ids at the first sample, or restored from the
-  // checkpoint a resumed run read.
+  // The ring of tracked positions, allocated for the replica's ids when the drain
+  // starts (or a drain is resumed, from the checkpoint's copy), outside the steps.
+  void prepare_tracking() {
+    if (scene_.hopper->track_every <= 0 || track_.stamp.extent(0) > 0) return;
+    const int slots = engine_->id_slots(r_);
+    track_.allocate(slots);
+    if (hp_.track_x.empty()) return;
+    if (hp_.track_x.size() != 3 * static_cast<std::size_t>(slots))
+      throw InputError(out_.string() + ": the checkpoint's tracked positions are for " +
+                       std::to_string(hp_.track_x.size() / 3) + " ids, the scene has " +
+                       std::to_string(slots) + "; start the run again without --resume");
+    ring_from_host(track_.x, hp_.track_x);
+    ring_from_host(track_.y, hp_.track_y);
+    ring_from_host(track_.stamp, hp_.track_stamp);
+  }
+
+  // One sample of the tracked positions (kernels::track_centre_line).
   void track_sample(int begin, int end) {
     const HopperConfig& h = *scene_.hopper;
-    if (track_.stamp.extent(0) == 0) {
-      const int slots = engine_->id_slots(r_);
-      track_.allocate(slots);
-      if (!hp_.track_x.empty()) {
-        if (hp_.track_x.size() != 3 * static_cast<std::size_t>(slots))
-          throw InputError(out_.string() + ": the checkpoint's tracked positions are for " +
-                           std::to_string(hp_.track_x.size() / 3) + " ids, the scene has " +
-                           std::to_string(slots) + "; start the run again without --resume");
-        ring_from_host(track_.x, hp_.track_x);
-        ring_from_host(track_.y, hp_.track_y);
-        ring_from_host(track_.stamp, hp_.track_stamp);
-      }
-    }
     kernels::track_centre_line<ExecSpace>(engine_->execution_space(), engine_->device_particles(), begin, end,
                                           static_cast<int>(engine_->id_offset(r_)), probe_, track_, acc_,
                                           hp_.track_samples, h.track_every * dt_);
@@ -469,6 +473,7 @@ class HopperReplica {
     hp_.phase = Phase::Drain;
     hp_.drain_start = step;
     open_outlet();
+    prepare_tracking();
     if (h.settle_quench) engine_->quench(r_);
     hp_.n0 = particles() - hp_.base_count;
     hp_.last_count = hp_.n0;
