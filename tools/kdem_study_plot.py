@@ -14,7 +14,7 @@ each one answers):
                           (mean over seeds, with a running mean over 1 tau)
   flow_rate.png           W (spheres/tau) against a - d on log-log axes, power-law fit per
                           series (solid) and Beverloo fit (dashed)
-  flow_rate_gs.png        W in g/s against a - d on log-log axes, SEM bars over seeds,
+  flow_rate_gs.png        W in g/s against a - d on log-log axes, pooled-error bars,
                           power law with gamma +- its error per series
   packing.png             packing fraction at the opening against a, standard deviation
                           over time (pooled over seeds) as bars, B (1 - C exp(-a/L)) with L
@@ -544,7 +544,7 @@ def require_rates(series):
 
 
 def draw_rates(ax, s, c, factor, label):
-    """The series' W (times factor) with SEM bars and, when fitted, its power law."""
+    """The series' W (times factor) with its point errors as bars and, when fitted, its power law."""
     x, w, sem = measured_rates(s)
     ax.errorbar(x, factor * w, yerr=factor * sem, fmt="o", color=c, capsize=2, label=label)
     if converged(s["power_law"]) and len(x):
@@ -568,7 +568,8 @@ def flow_rate(st):
     plain_log_axes(ax)
     ax.set_xlabel("a - d (d)")
     ax.set_ylabel("W (spheres / tau)")
-    ax.set_title("Flow rate: power law (solid), Beverloo (dashed); bars: SEM over seeds", fontsize=9)
+    ax.set_title("Flow rate: power law (solid), Beverloo (dashed); bars: the pooled errors of the seed means",
+                 fontsize=9)
     outside_legend(ax)
     save(fig, st.out, "flow_rate.png")
 
@@ -585,8 +586,8 @@ def flow_rate_gs(st):
     plain_log_axes(ax)
     ax.set_xlabel("a - d (sphere diameters; d = %g mm)" % (phys["diameter_m"] * 1e3))
     ax.set_ylabel("mass flow rate W (g / s)")
-    ax.set_title("W = C (a - d)^gamma; bars: SEM over seeds\n1 sphere/tau = %.4g g/s (steel, rho = %g g/cm^3, "
-                 "g = %g m/s^2)" % (factor, phys["density_g_cm3"], phys["g_m_s2"]), fontsize=9)
+    ax.set_title("W = C (a - d)^gamma; bars: pooled errors of the seed means\n1 sphere/tau = %.4g g/s (steel, "
+                 "rho = %g g/cm^3, g = %g m/s^2)" % (factor, phys["density_g_cm3"], phys["g_m_s2"]), fontsize=9)
     outside_legend(ax)
     save(fig, st.out, "flow_rate_gs.png")
 
