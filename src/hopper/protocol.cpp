@@ -308,15 +308,18 @@ class HopperReplica {
 
   // The ring of tracked positions, allocated for the replica's ids when the drain
   // starts (or a drain is resumed, from the checkpoint's copy), outside the steps.
+  // A resumed engine may hold fewer ids than the drain started with (the sphere
+  // of the largest id may have left), so the ring keeps the checkpoint's rows.
   void prepare_tracking() {
     if (scene_.hopper->track_every <= 0 || track_.stamp.extent(0) > 0) return;
-    const int slots = engine_->id_slots(r_);
-    track_.allocate(slots);
-    if (hp_.track_x.empty()) return;
-    if (hp_.track_x.size() != 3 * static_cast<std::size_t>(slots))
+    const std::size_t saved = hp_.track_x.size() / 3;
+    const int present = engine_->id_slots(r_);
+    if (saved > 0 && (hp_.track_x.size() % 3 != 0 || saved < static_cast<std::size_t>(present)))
       throw InputError(out_.string() + ": the checkpoint's tracked positions are for " +
-                       std::to_string(hp_.track_x.size() / 3) + " ids, the scene has " +
-                       std::to_string(slots) + "; start the run again without --resume");
+                       std::to_string(saved) + " ids, the particles have ids up to " +
+                       std::to_string(present - 1) + "; start the run again without --resume");
+    track_.allocate(saved > 0 ? static_cast<int>(saved) : present);
+    if (saved == 0) return;
     ring_from_host(track_.x, hp_.track_x);
     ring_from_host(track_.y, hp_.track_y);
     ring_from_host(track_.stamp, hp_.track_stamp);
