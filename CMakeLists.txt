@@ -173,6 +173,7 @@ endif()
 add_subdirectory(src)
 
 add_executable(kdem apps/kdem.cpp)
+add_subdirectory(bench)
 target_link_libraries(kdem PRIVATE kdem_study kdem_accuracy kdem_lammps_run CLI11::CLI11 kdem_warnings)
 
 include(GNUInstallDirs)

@@ -30,6 +30,14 @@ summary.json particle_steps_per_second. Standard library only.
 
 Prints one row per R: particles, steps, particle-steps/s, the ratio to R = 1,
 and the wall time of the whole study command; --json writes the rows.
+
+With --counts LIB (build/bench/libkdem_counts.so, bench/tools/kdem_counts.cpp)
+each rung runs with that Kokkos Tools library loaded and a second table gives,
+per R, what a step asks of the host: the kernel launches of an engine step
+without and with a list build, and per step of the whole loop (the engine and
+the hopper driver between steps) the launches, the fences and the copies
+(device-to-host apart). Counts, not times: the library's callbacks slow the run,
+so do not read the throughput of a counted ladder.
 """
 
 import argparse
@@ -98,6 +106,9 @@ def run_rung(kdem, work, replicas, args):
         else:
             f.write(FILL_STUDY.format(base=base, replicas=replicas, time=args.time))
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads))
+    if args.counts:
+        env.update(KOKKOS_PROFILE_LIBRARY=args.counts, KOKKOS_TOOLS_LIBS=args.counts,
+                   KDEM_COUNTS_OUT=os.path.join(rung, "counts.json"))
     cmd = [kdem, "study", "study.toml"]
     for kv in args.scene_set:
         cmd += ["--set", "scene." + kv]
@@ -127,8 +138,30 @@ def run_rung(kdem, work, replicas, args):
             sys.exit("expected one batch of %d replicas, got %s" % (replicas, json.dumps(batches)))
         rate, steps = batches[0]["particle_steps_per_second"], batches[0]["steps"]
         builds = batches[0]["list_builds"]
-    return {"replicas": replicas, "particles": particles, "steps": steps, "particle_steps_per_second": rate,
-            "list_builds": builds, "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
+    row = {"replicas": replicas, "particles": particles, "steps": steps, "particle_steps_per_second": rate,
+           "list_builds": builds, "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
+    if args.counts:
+        row["counts"] = step_counts(os.path.join(rung, "counts.json"))
+    return row
+
+
+def step_counts(path):
+    """Per-step means from kdem_counts' JSON: engine steps without and with a list build, and whole steps."""
+    with open(path) as f:
+        c = json.load(f)
+
+    def per_step(kind, key):
+        return c[kind][key] / c[kind]["steps"] if c[kind]["steps"] else 0.0
+
+    whole = {k: c["steps"][k] + c["rebuild_steps"][k] for k in ("steps", "launches", "fences", "copies_device_to_host")}
+    copies = sum(c[kind][k] for kind in ("steps", "rebuild_steps")
+                 for k in ("copies_device_to_host", "copies_host_to_device", "copies_device", "copies_host"))
+    n = max(whole["steps"], 1)
+    return {"engine_launches": per_step("engine_steps", "launches"),
+            "engine_rebuild_launches": per_step("engine_rebuild_steps", "launches"),
+            "rebuild_steps": c["rebuild_steps"]["steps"], "steps": whole["steps"],
+            "launches": whole["launches"] / n, "fences": whole["fences"] / n,
+            "copies": copies / n, "copies_device_to_host": whole["copies_device_to_host"] / n}
 
 
 def main():
@@ -142,8 +175,14 @@ def main():
                     help="a scene key for every replica (kdem study --set scene.KEY=VALUE)")
     ap.add_argument("--threads", type=int, default=2, help="OMP_NUM_THREADS (CPU builds)")
     ap.add_argument("--json", help="write the rows to this file")
+    ap.add_argument("--counts", metavar="LIB", help="count launches, fences and copies per step with this "
+                    "Kokkos Tools library (build/bench/libkdem_counts.so)")
     args = ap.parse_args()
     kdem = os.path.abspath(args.kdem)
+    if args.counts:
+        args.counts = os.path.abspath(args.counts)
+        if not os.path.exists(args.counts):
+            sys.exit("no counting library at %s (cmake --build build --target kdem_counts)" % args.counts)
     if not os.path.exists(kdem):
         sys.exit("no kdem binary at %s (build it, or pass --kdem)" % kdem)
     counts = [int(x) for x in args.replicas.split(",") if x.strip()]
@@ -162,6 +201,16 @@ def main():
               (r, row["particles"], row["steps"], row["list_builds"], row["particle_steps_per_second"],
                row["particle_steps_per_second"] / first if first > 0 else 0, row["command_seconds"]), flush=True)
     print("backend %s, device %s" % (rows[0]["backend"], rows[0]["device"]))
+    if args.counts:
+        print("\nper step (counts): engine launches without / with a list build; whole loop: launches, fences, copies "
+              "(device-to-host)")
+        print("%9s %8s %8s %8s %9s %8s %8s %14s" % ("replicas", "engine", "rebuild", "builds", "steps", "launches",
+                                                   "fences", "copies (d2h)"))
+        for row in rows:
+            k = row["counts"]
+            print("%9d %8.2f %8.2f %8d %9d %8.3f %8.3f %7.3f (%.3f)" %
+                  (row["replicas"], k["engine_launches"], k["engine_rebuild_launches"], k["rebuild_steps"], k["steps"],
+                   k["launches"], k["fences"], k["copies"], k["copies_device_to_host"]))
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"time_tau": args.time, "pile": args.pile, "scene_set": args.scene_set, "threads": args.threads,

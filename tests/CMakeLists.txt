@@ -72,6 +72,11 @@ set_tests_properties(Tools.BandHeightSaysHowMuchOfTheBandsEffect PROPERTIES SKIP
 add_test(NAME Tools.RefitPointsWithThePooledErrors
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/refit_points_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.RefitPointsWithThePooledErrors PROPERTIES SKIP_RETURN_CODE 77)
+# What a step asks of the host (docs/performance.md): the launches and copies of a
+# step alone and in a batch of 8, counted by bench/tools/kdem_counts.cpp.
+add_test(NAME Counts.AStepLaunchesItsKernelsAndCopiesNothing
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/step_counts_check.sh ${PROJECT_SOURCE_DIR} $<TARGET_FILE:kdem>
+                 $<TARGET_FILE:kdem_counts> ${KDEM_PYTHON})
 # The short kill-and-resume soak (docs/reliability.md): the tiny hopper killed 20
 # times and the tiny batched study 10 times with SIGKILL at random moments and at
 # output writes, resumed each time, and every output compared bit for bit with an

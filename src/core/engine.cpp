@@ -376,7 +376,7 @@ void Engine::compute_forces(bool update_history, bool integrate) {
   // union of its replicas': the specialised kernels equal the general ones to
   // the bit, so a replica's result does not depend on its batch mates) and the
   // way the kernels read the scene parameters.
-  if (batch()) Kokkos::deep_copy(m.space, m.replica_overlap, 0.0);
+  if (batch()) kernels::reset_replica_overlap<ExecSpace>(m.space, m.replica_overlap);
   auto run = [&](auto variant) {
     with_scene(batch(), m.batch_scene(), reps_[0].options, false,
                [&](const auto& scene) { forces(variant, scene); });

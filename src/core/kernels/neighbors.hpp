@@ -106,18 +106,27 @@ struct BinStorage {
 };
 
 // Exclusive scan of `values` in place over [0, n]; values(n) is treated as 0 and
-// receives the total, which is returned.
+// receives the total. Nothing comes back to the host (on a GPU a scan that
+// returns its total waits for it): read values(n) where the host needs it.
 template <class ExecSpace, class View>
-int exclusive_scan_in_place(const ExecSpace& space, const char* label, View values, int n) {
-  int total = 0;
+void exclusive_scan_in_place(const ExecSpace& space, const char* label, View values, int n) {
   Kokkos::parallel_scan(
       label, Kokkos::RangePolicy<ExecSpace>(space, 0, n + 1),
       KOKKOS_LAMBDA(const int i, int& update, const bool final) {
         const int c = i < n ? values(i) : 0;
         if (final) values(i) = update;
         update += c;
-      },
-      total);
+      });
+}
+
+// The same, with the total read back (one round trip: only where the host sizes
+// something by it).
+template <class ExecSpace, class View>
+int exclusive_scan_total(const ExecSpace& space, const char* label, View values, int n) {
+  exclusive_scan_in_place<ExecSpace>(space, label, values, n);
+  int total = 0;
+  Kokkos::deep_copy(space, total, Kokkos::subview(values, n));
+  space.fence();
   return total;
 }
 
@@ -285,7 +294,7 @@ void build_pair_list(const ExecSpace& space, const ParticleViews<MemorySpace>& p
         for_each_partner(i, [&](int) { ++c; });
         offsets(i) = c;
       });
-  const int pairs = exclusive_scan_in_place<ExecSpace>(space, "kdem::pair_scan", offsets, n);
+  const int pairs = exclusive_scan_total<ExecSpace>(space, "kdem::pair_scan", offsets, n);
   if (list.pair_capacity() < pairs) {
     const int cap = pairs + pairs / 2 + 64;
     list.owner = int_view(alloc("kdem::pair_owner"), cap);

@@ -50,6 +50,16 @@ struct BatchScene {
   }
 };
 
+// Sets every replica's overlap slot to zero before a force pass (a labelled
+// kernel, not a deep_copy: a fill is counted as a copy by Kokkos Tools on some
+// backends, and the per-step counts are guarded by tests/step_counts_check.sh).
+template <class ExecSpace, class MemorySpace>
+void reset_replica_overlap(const ExecSpace& space, Kokkos::View<double*, MemorySpace> overlap) {
+  Kokkos::parallel_for(
+      "kdem::replica_overlap_reset", Kokkos::RangePolicy<ExecSpace>(space, 0, overlap.extent(0)),
+      KOKKOS_LAMBDA(const int r) { overlap(r) = 0.0; });
+}
+
 // begin(r) = the first particle of replica r after the replica-major bin sort
 // (r = 0..replicas; begin(replicas) is the end of the last one).
 template <class ExecSpace, class MemorySpace>
