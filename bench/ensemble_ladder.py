@@ -28,8 +28,12 @@ summary.json particle_steps_per_second. Standard library only.
     python3 bench/ensemble_ladder.py --kdem build-cuda/kdem --pile piles/p0006_mu_wall0.9_seed1/settled.h5 \
         --scene-set hopper.mu_wall=0.9 --time 1.0 --json ladder.json
 
-Prints one row per R: particles, steps, particle-steps/s, the ratio to R = 1,
-and the wall time of the whole study command; --json writes the rows.
+Prints one row per R: particles, steps, the list builds (the batch's build
+events; R = 1: the replica's), each replica's own list builds (mean; a drain's
+less its pile's, read from settled.h5 with h5py), particle-steps/s, the ratio to
+R = 1, and the wall time of the whole study command; --json writes the rows.
+`--replicas 1,8,32,fit --memory-mb MB` adds the rung of as many replicas as MB
+of device memory holds by kdem study's batch memory rule (at most --fit-cap).
 
 With --counts LIB (build/bench/libkdem_counts.so, bench/tools/kdem_counts.cpp)
 each rung runs with that Kokkos Tools library loaded and a second table gives,
@@ -49,6 +53,9 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+# The most particles a rung's replica holds, as kdem study bounds it for its batch
+# memory rule: the seed hopper's fill of 45,000 and its 50 base spheres.
+SEED_PARTICLES_BOUND = 45050
 ROOT = os.path.dirname(HERE)
 
 FILL_STUDY = """[study]
@@ -128,6 +135,8 @@ def run_rung(kdem, work, replicas, args):
         with open(os.path.join(replica_root, d, "summary.json")) as f:
             summaries.append(json.load(f))
     particles = sum(s["particles_initial"] for s in summaries)
+    # Each replica's own list builds (a drain's count starts from its pile's).
+    replica_builds = sum(s["list_builds"] for s in summaries) / len(summaries) - pile_builds(args.pile)
     if replicas == 1:
         s = summaries[0]
         rate, steps, builds = s["particle_steps_per_second"], s["steps"], s["list_builds"]
@@ -139,10 +148,45 @@ def run_rung(kdem, work, replicas, args):
         rate, steps = batches[0]["particle_steps_per_second"], batches[0]["steps"]
         builds = batches[0]["list_builds"]
     row = {"replicas": replicas, "particles": particles, "steps": steps, "particle_steps_per_second": rate,
-           "list_builds": builds, "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
+           "list_builds": builds, "replica_list_builds": replica_builds, "command_seconds": wall, "backend": study.get("backend"), "device": study.get("device")}
     if args.counts:
         row["counts"] = step_counts(os.path.join(rung, "counts.json"))
     return row
+
+
+def pile_builds(pile):
+    """The list builds a pile's settled state carries (its attribute list_builds; 0 without a pile)."""
+    if not pile:
+        return 0
+    try:
+        import h5py  # Debian's python3-h5py
+    except ImportError:
+        print("(no h5py: each replica's list builds include its pile's)", file=sys.stderr)
+        return 0
+    with h5py.File(pile, "r") as f:
+        return int(f.attrs.get("list_builds", 0))
+
+
+def fitting_replicas(memory_mb, particles):
+    """Replicas of `particles` each that fit memory_mb by the study's batch memory rule (kdem study's
+    auto batch size: 1536 bytes per particle, src/study/study.cpp kBatchBytesPerParticle)."""
+    return max(1, int(memory_mb * 1048576.0 // (particles * 1536.0)))
+
+
+def replica_counts(text, memory_mb, particles, cap):
+    """--replicas: counts, and "fit" for as many as memory_mb holds (at most cap)."""
+    counts = []
+    for x in text.split(","):
+        x = x.strip()
+        if x == "fit":
+            if memory_mb is None:
+                sys.exit("--replicas fit needs --memory-mb (the device's free memory)")
+            counts.append(min(cap, fitting_replicas(memory_mb, particles)))
+        elif x:
+            counts.append(int(x))
+    if not counts or min(counts) < 1:
+        sys.exit("--replicas: a list of positive counts (or fit), e.g. 1,8,32,fit")
+    return sorted(set(counts))
 
 
 def step_counts(path):
@@ -168,7 +212,10 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--kdem", default=os.path.join(ROOT, "build", "kdem"))
     ap.add_argument("--work", default=os.path.join(ROOT, "build-bench", "ladder"))
-    ap.add_argument("--replicas", default="1,4,16,64,256", help="comma-separated replica counts")
+    ap.add_argument("--replicas", default="1,4,16,64,256",
+                    help="comma-separated replica counts; fit: as many as --memory-mb holds by the study's rule")
+    ap.add_argument("--memory-mb", type=float, help="free device memory (MiB) for the fit rung")
+    ap.add_argument("--fit-cap", type=int, default=512, help="at most this many replicas on the fit rung (its time)")
     ap.add_argument("--time", type=float, default=0.5, help="drain (with --pile) or settle time per replica (tau)")
     ap.add_argument("--pile", help="a settled seed-size pile (settled.h5) for every replica to drain")
     ap.add_argument("--scene-set", action="append", default=[], metavar="KEY=VALUE",
@@ -185,20 +232,23 @@ def main():
             sys.exit("no counting library at %s (cmake --build build --target kdem_counts)" % args.counts)
     if not os.path.exists(kdem):
         sys.exit("no kdem binary at %s (build it, or pass --kdem)" % kdem)
-    counts = [int(x) for x in args.replicas.split(",") if x.strip()]
-    if not counts or min(counts) < 1:
-        sys.exit("--replicas: a list of positive counts, e.g. 1,4,16")
+    counts = replica_counts(args.replicas, args.memory_mb, SEED_PARTICLES_BOUND, args.fit_cap)
+    if args.memory_mb is not None:
+        fit = fitting_replicas(args.memory_mb, SEED_PARTICLES_BOUND)
+        print("fit rung: %d replicas of up to %d particles fit %.0f MiB (study rule); running %d" %
+              (fit, SEED_PARTICLES_BOUND, args.memory_mb, min(fit, args.fit_cap)))
     work = os.path.abspath(args.work)
     os.makedirs(work, exist_ok=True)
     rows = []
-    print("%9s %10s %7s %12s %14s %9s %9s" % ("replicas", "particles", "steps", "list builds", "p-steps/s", "vs R=1",
-                                             "wall s"))
+    print("%9s %10s %7s %12s %10s %14s %9s %9s" % ("replicas", "particles", "steps", "list builds", "per rep.",
+                                                  "p-steps/s", "vs R=1", "wall s"))
     for r in counts:
         row = run_rung(kdem, work, r, args)
         rows.append(row)
         first = rows[0]["particle_steps_per_second"]
-        print("%9d %10d %7d %12d %14.4g %9.2f %9.1f" %
-              (r, row["particles"], row["steps"], row["list_builds"], row["particle_steps_per_second"],
+        print("%9d %10d %7d %12d %10.1f %14.4g %9.2f %9.1f" %
+              (r, row["particles"], row["steps"], row["list_builds"], row["replica_list_builds"],
+               row["particle_steps_per_second"],
                row["particle_steps_per_second"] / first if first > 0 else 0, row["command_seconds"]), flush=True)
     print("backend %s, device %s" % (rows[0]["backend"], rows[0]["device"]))
     if args.counts:

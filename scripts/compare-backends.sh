@@ -29,15 +29,9 @@ for p in "${KDEM_PYTHON:-}" /usr/bin/python3 python3; do
   [ -n "$p" ] && "$p" -c 'import h5py, numpy' 2>/dev/null && { python=$p; break; }
 done
 [ -n "$python" ] || { echo "compare-backends: no python3 with h5py and numpy (Debian: python3-h5py)" >&2; exit 2; }
-raw_string() {
-  "$python" -c 'import re, sys; print(re.search(sys.argv[2] + r" = R\"\((.*?)\)\";", open(sys.argv[1]).read(), re.S).group(1), end="")' \
-    "$root/tests/tiny_hopper.hpp" "$1"
-}
 run_in() {  # run_in FOLDER ARGS...: kdem ARGS in FOLDER (holding base.toml and study.toml)
   local dir=$1; shift
-  mkdir -p "$dir"
-  raw_string kTinyHopperScene > "$dir/base.toml"
-  raw_string kTinyStudy > "$dir/study.toml"
+  bash "$root/scripts/tiny-scenes.sh" "$python" "$dir"
   local t0=$SECONDS
   (cd "$dir" && "$kdem" "$@" > kdem.log 2>&1) || { echo "compare-backends: kdem $* failed in $dir:"; tail -5 "$dir/kdem.log"; exit 1; }
   echo "compare-backends: $(basename "$dir"): kdem $1 in $((SECONDS - t0)) s"

@@ -28,8 +28,9 @@
 #     build-BACKEND/device-check.tar.xz carried (unpacked there first). In at
 #     most 8 minutes: the GPU and driver; kdem version; the GPU kernel and
 #     replica suites; the GPU's replica batch against the CPU's; the
-#     CPU-against-GPU comparison of every output; the ensemble ladder (1, 4, 16,
-#     64, 256 replicas); the seed-size drain, timed and compared. Writes
+#     CPU-against-GPU comparison of every output; the ensemble ladder (1, 8, 32
+#     seed-size drains and as many as the GPU's free memory holds by kdem study's
+#     batch memory rule, at most 256); the seed-size drain, timed and compared. Writes
 #     OUT/report.md (and the logs beside it); exit 0 when every check passed.
 set -uo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -189,6 +190,16 @@ ladder_pile_args() {
   done
 }
 
+# The GPU's free memory in MiB (nvidia-smi or rocm-smi), empty when neither says.
+gpu_free_mb() {
+  if [ $backend = cuda ]; then
+    nvidia-smi --query-gpu=memory.free --format=csv,noheader,nounits 2>/dev/null | head -1 | tr -dc '0-9'
+  else
+    rocm-smi --showmeminfo vram --csv 2>/dev/null |
+      awk -F, 'NR == 2 && $2 + 0 > 0 && $3 + 0 > 0 { printf "%d", ($2 - $3) / 1048576 }'
+  fi
+}
+
 gpu_run() {
   local out=$1 failed=0 start=$SECONDS
   local deadline=$((SECONDS + ${KDEM_DEVICE_CHECK_SECONDS:-480}))  # 8 minutes in all
@@ -242,7 +253,14 @@ gpu_run() {
   fi
   cp "$out/compare-run/compare.txt" "$out/compare.txt" 2>/dev/null
   rm -rf "$out/compare-run"
-  if timeout "$(limit 120)" python3 "$root/bench/ensemble_ladder.py" --kdem "$kit/bin/kdem" --time $ladder_time \
+  # The ensemble rung: 1, 8 and 32 seed-size drains, and as many as the GPU's free
+  # memory holds by the study's batch memory rule (at most 256, for the time).
+  local free_mb
+  free_mb=$(gpu_free_mb)
+  local fit=()
+  [ -n "$free_mb" ] && fit=(--memory-mb "$free_mb" --fit-cap 256)
+  if timeout "$(limit 150)" python3 "$root/bench/ensemble_ladder.py" --kdem "$kit/bin/kdem" --time $ladder_time \
+    --replicas "1,8,32${free_mb:+,fit}" ${fit[@]+"${fit[@]}"} \
     $(ladder_pile_args) --work /tmp/kdem-ladder --json "$out/ladder-gpu.json" > "$out/ladder.log" 2>&1; then
     step "ensemble ladder" "done (ladder.log)"
     { echo; echo '```'; cat "$out/ladder.log"; echo '```'; } >> "$report"

@@ -6,8 +6,9 @@
 #   - an engine step without a list build launches exactly the step's kernels
 #     (initial_integrate, pair_forces, finish_forces; a batch also zeroes its
 #     per-replica overlaps) and copies nothing;
-#   - a step with a list build launches each rebuild kernel once per build and
-#     makes at most a fixed number of copies (the history map's, the bounds');
+#   - a step with a list build launches each rebuild kernel once per build (one
+#     launch for all the replicas it rebuilds) and makes at most a fixed number
+#     of copies (the history map's, the bounds', the build's plan and report);
 #   - the driver (the hopper protocol: measurements, progress) adds launches or
 #     copies to at most 1 step in 40: a per-step copy cannot hide in it.
 # Usage: step_counts_check.sh SOURCE_DIR KDEM COUNTS_LIBRARY PYTHON
@@ -20,12 +21,7 @@ dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
 fail() { echo "step_counts_check: $*"; exit 1; }
 [ -f "$lib" ] || fail "no counting library at $lib"
-raw_string() {
-  "$python" -c 'import re, sys; print(re.search(sys.argv[2] + r" = R\"\((.*?)\)\";", open(sys.argv[1]).read(), re.S).group(1), end="")' \
-    "$src/tests/tiny_hopper.hpp" "$1"
-}
-raw_string kTinyHopperScene > "$dir/base.toml"
-raw_string kTinyStudy > "$dir/study.toml"
+bash "$src/scripts/tiny-scenes.sh" "$python" "$dir" || fail "could not write the tiny scenes"
 export OMP_NUM_THREADS=2
 counted() {  # counted OUT ARGS...: kdem ARGS in $dir with the counting library loaded
   local out=$1; shift
@@ -45,17 +41,20 @@ STEP = {"reduce kdem::initial_integrate", "reduce kdem::pair_forces", "reduce kd
 BATCH_STEP = STEP | {"for kdem::replica_overlap_reset"}
 # Each once per list build (a failed history insert retries history_save).
 REBUILD = {
-    "reduce kdem::particle_bounds", "for kdem::bin_count", "for kdem::bin_copy_count", "scan kdem::bin_scan",
-    "for kdem::bin_cursor", "for kdem::bin_fill", "for kdem::bin_sort_within", "for kdem::gather_particles",
-    "for kdem::mark_build_position", "for kdem::wall_reach", "for kdem::pair_count", "scan kdem::pair_scan",
-    "for kdem::pair_fill", "for kdem::gather_init", "for kdem::gather_count", "scan kdem::gather_scan",
-    "for kdem::gather_own", "for kdem::gather_partner", "for kdem::gather_sort", "for kdem::gather_codes",
-    "for kdem::history_save", "for kdem::history_restore",
+    "for kdem::history_save", "for kdem::replica_bounds", "for kdem::bin_count", "for kdem::bin_copy_count",
+    "scan kdem::bin_scan", "for kdem::bin_cursor", "for kdem::bin_fill", "for kdem::bin_sort_within",
+    "for kdem::replica_ends", "for kdem::gather_particles", "for kdem::gather_back", "for kdem::mark_build_position",
+    "for kdem::wall_reach", "for kdem::pair_count", "scan kdem::pair_scan", "for kdem::pair_totals",
+    "for kdem::pair_fill", "for kdem::pair_slack", "for kdem::gather_init", "for kdem::gather_count",
+    "scan kdem::gather_scan", "for kdem::gather_own", "for kdem::gather_partner", "for kdem::gather_sort",
+    "for kdem::gather_codes", "for kdem::history_restore", "for kdem::rebuild_plan_reset",
 }
-REBUILD_BATCH = REBUILD | {"for kdem::replica_ranges"}
-# Outlet removal: the compaction scan and its gather.
-REMOVAL = {"scan kdem::outlet_compact"}
-COPIES_PER_BUILD = 8
+REBUILD_BATCH = REBUILD
+# A segment resize (kernels/segments.hpp, relayout_pairs): at most once per build.
+RESIZE = {"for kdem::relayout_inert", "for kdem::relayout_pairs", "for kdem::relayout_gather", "for kdem::relayout_rows"}
+# Per build: the bounds and the report read back, the plan, members and grids
+# sent, and the history map's clears and failed_insert().
+COPIES_PER_BUILD = 10
 
 errors = []
 
@@ -86,21 +85,24 @@ def check(name, path, step_labels, rebuild_labels):
         if label in step_labels:
             if count != builds:
                 errors.append(f"{name}: {label} ran {count} times in {builds} rebuild steps")
-        elif label.startswith("for Kokkos::") or label in REMOVAL:
-            continue  # the history map's clears, the bins' fill; the outlet's compaction
-        elif label in ("for kdem::history_save", "for kdem::gather_particles"):
-            # history_save retries a failed insert; an outlet removal gathers once more.
+        elif label.startswith("for Kokkos::"):
+            continue  # the history map's clears, the bins' fill
+        elif label in RESIZE:
+            if count > builds:
+                errors.append(f"{name}: {label} ran {count} times in {builds} builds, want at most once per build")
+        elif label == "for kdem::history_save":
+            # history_save retries a failed insert.
             if count < builds or count > 2 * builds:
                 errors.append(f"{name}: history_save ran {count} times in {builds} builds")
         elif label not in rebuild_labels:
             errors.append(f"{name}: a list build launched {label} ({count} in {builds} builds), not a rebuild kernel")
-        elif count != builds and label not in REBUILD_BATCH - REBUILD:
+        elif count != builds:
             errors.append(f"{name}: {label} ran {count} times in {builds} builds, want once per build")
-        elif count > builds:
-            errors.append(f"{name}: {label} ran {count} times in {builds} builds, want at most once per build")
     rcopies = sum(rebuild[k] for k in ("copies_device_to_host", "copies_host_to_device", "copies_device", "copies_host"))
-    if rcopies > COPIES_PER_BUILD * builds:
-        errors.append(f"{name}: {rcopies} copies in {builds} rebuild steps (at most {COPIES_PER_BUILD} per build)")
+    resizes = rl.get("for kdem::relayout_rows", 0)  # each sends the new segment starts
+    if rcopies > COPIES_PER_BUILD * builds + resizes:
+        errors.append(f"{name}: {rcopies} copies in {builds} rebuild steps and {resizes} resizes "
+                      f"(at most {COPIES_PER_BUILD} per build and 1 per resize)")
     # The whole loop: the driver's work lands on few steps.
     busy = plain["steps"] - sum(plain["steps_by_signature"].get(k, 0) for k in kinds)
     copying = plain["steps"] - plain["steps_by_copies"].get("0", 0)

@@ -6,16 +6,20 @@
 //    batch, including two identical replicas occupying the same coordinates;
 //  - per-replica wall and outlet changes mid-run;
 //  - retiring one replica mid-run leaves the others unaffected;
-//  - a failing replica is named in the error; a batch rejects mixed dt.
+//  - a failing replica is named in the error; a batch rejects mixed dt;
+//  - each replica's rows and pair segment hold exactly its own pairs (a brute-force
+//    search at its build positions), the rest of the segment inert.
 // Built once per backend of the Kokkos build (test_replicas_<Backend>); the batch
 // of the first test must also be the same on every backend (Backends.*).
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <Kokkos_Core.hpp>
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <numeric>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -102,10 +106,22 @@ void apply_changes(const Scenario& s, int step, Apply&& apply) {
     if (c.step == step) apply(c);
 }
 
+// Each replica's scene changes due before step `step`, on its replica of e.
+void apply_batch_changes(const std::vector<Scenario>& scenarios, kdem::Engine& e, int step) {
+  for (int r = 0; r < static_cast<int>(scenarios.size()); ++r)
+    apply_changes(scenarios[r], step, [&](const Change& c) {
+      if (c.walls)
+        e.set_walls(r, c.wall_set);
+      else
+        e.set_outlet(r, c.outlet, c.below_y);
+    });
+}
+
 struct Result {
   kdem::HostParticles state;  // sorted by id
   std::vector<double> kinetic;
   std::int64_t removed = 0;
+  std::int64_t builds = 0;  // the replica's own list builds
   int count = 0;
 };
 
@@ -145,6 +161,8 @@ Result run_single(const Scenario& s, int steps) {
   }
   r.state = sorted_by_id(e.snapshot(0));
   r.removed = e.stats().particles_removed;
+  r.builds = e.list_builds(0);
+  EXPECT_EQ(r.builds, e.stats().list_builds);
   r.count = e.total_particles();
   return r;
 }
@@ -165,13 +183,7 @@ std::vector<Result> run_batch(const std::vector<Scenario>& scenarios, int steps,
   std::vector<Result> out(n);
   for (int k = 0; k < steps; ++k) {
     if (k == retire_step) e.retire(retire);
-    for (int r = 0; r < n; ++r)
-      apply_changes(scenarios[r], k, [&](const Change& c) {
-        if (c.walls)
-          e.set_walls(r, c.wall_set);
-        else
-          e.set_outlet(r, c.outlet, c.below_y);
-      });
+    apply_batch_changes(scenarios, e, k);
     e.step();
     if ((k + 1) % kKineticEvery == 0)
       for (int r = 0; r < n; ++r) out[r].kinetic.push_back(e.kinetic_energy(r));
@@ -179,6 +191,7 @@ std::vector<Result> run_batch(const std::vector<Scenario>& scenarios, int steps,
   for (int r = 0; r < n; ++r) {
     out[r].state = sorted_by_id(e.snapshot(r));
     out[r].removed = e.particles_removed(r);
+    out[r].builds = e.list_builds(r);
     out[r].count = e.particle_count(r);
   }
   if (stats) *stats = e.stats();
@@ -191,6 +204,8 @@ void expect_same(const Result& batch, const Result& single, const std::string& w
   SCOPED_TRACE(what);
   EXPECT_EQ(batch.count, single.count);
   EXPECT_EQ(batch.removed, single.removed);
+  // Each replica rebuilds on its own trigger and schedule only (issue 38).
+  EXPECT_EQ(batch.builds, single.builds);
   ASSERT_EQ(batch.state.size(), single.state.size());
   int mismatches = 0;
   std::int64_t first = -1;
@@ -249,11 +264,14 @@ TEST(Replicas, EachReplicaEqualsItsSingleRun) {
     expect_same(batch[r], single, "replica " + std::to_string(r));
   }
   // The scenes did what they are meant to: the outlets removed spheres, and the
-  // batch rebuilt its list more often than any single run.
+  // replicas rebuilt at different steps (so the batch built more often than any one).
   EXPECT_GT(batch[0].removed, 0);
   EXPECT_GT(batch[1].removed, 5);
   EXPECT_EQ(batch[2].removed, 0);
   EXPECT_EQ(stats.particles_removed, batch[0].removed + batch[1].removed + batch[3].removed);
+  std::int64_t most = 0;
+  for (const Result& r : batch) most = std::max(most, r.builds);
+  EXPECT_GT(stats.list_builds, most);
   // Friction made a difference (the comparisons are not vacuous).
   EXPECT_NE(batch[0].kinetic.back(), batch[2].kinetic.back());
   // The child process of OneThreadGivesTheSameBatch: hand the batch back.
@@ -302,6 +320,105 @@ TEST(Replicas, RetiringOneLeavesTheOthersBitIdentical) {
   EXPECT_EQ(batch[1].count, 0);
   EXPECT_EQ(batch[1].state.size(), 0u);
   EXPECT_EQ(batch[1].kinetic.back(), 0.0);
+}
+
+template <class View>
+auto on_host(const View& v) {
+  return Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
+}
+
+// Replica r's pairs in the engine's list (kernels/segments.hpp) against a brute
+// force search over its live rows at their positions of its last build: each row
+// [offsets(i), offsets(i + 1)) holds the pairs within Ri + Rj + skin of it with a
+// later row of the same replica, not both frozen, each once, with the reduced
+// radius and mass of the law; its gather row holds exactly its pairs sorted by
+// partner id. Every other slot below list.pairs is inert (the sentinel of its
+// block with itself), and every row of the block past the live ones is dead.
+void expect_segments_hold_their_pairs(const kdem::Engine& e, double skin) {
+  const auto& dp = e.device_particles();
+  const auto& dl = e.device_pairs();
+  const auto x = on_host(dp.x_at_build);
+  const auto radius = on_host(dp.radius);
+  const auto mass = on_host(dp.mass);
+  const auto id = on_host(dp.id);
+  const auto flags = on_host(dp.flags);
+  const auto offsets = on_host(dl.offsets), owner = on_host(dl.owner), partner = on_host(dl.partner);
+  const auto reduced = on_host(dl.reduced);
+  const auto g_offsets = on_host(dl.gather_offsets);
+  const auto gather = on_host(dl.gather);
+  std::vector<bool> claimed(static_cast<std::size_t>(dl.pairs), false);
+  for (int r = 0; r < e.replicas(); ++r) {
+    SCOPED_TRACE("replica " + std::to_string(r));
+    const auto [b, end] = e.replica_range(r);
+    const int block_end = r + 1 < e.replicas() ? e.replica_range(r + 1).first : dp.count;
+    for (int i = end; i < block_end; ++i)
+      EXPECT_EQ(flags(i), kdem::kFrozen | kdem::kGone) << "dead row " << i;
+    std::set<std::pair<int, int>> expected, listed;
+    std::vector<std::multiset<std::int64_t>> partners_of(end - b);
+    for (int i = b; i < end; ++i)
+      for (int j = i + 1; j < end; ++j) {
+        double d2 = 0;
+        for (int c = 0; c < 3; ++c) d2 += (x(i, c) - x(j, c)) * (x(i, c) - x(j, c));
+        const double cut = radius(i) + radius(j) + skin;
+        if (d2 <= cut * cut && !((flags(i) & kdem::kFrozen) && (flags(j) & kdem::kFrozen))) {
+          expected.insert({i, j});
+          partners_of[i - b].insert(id(j));
+          partners_of[j - b].insert(id(i));
+        }
+      }
+    for (int i = b; i < end; ++i)
+      for (int k = offsets(i); k < offsets(i + 1); ++k) {
+        ASSERT_LT(k, dl.pairs);
+        claimed[k] = true;
+        EXPECT_EQ(owner(k), i);
+        EXPECT_TRUE(listed.insert({i, partner(k)}).second) << "pair listed twice";
+        const int j = partner(k);
+        const bool fi = flags(i) & kdem::kFrozen, fj = flags(j) & kdem::kFrozen;
+        EXPECT_EQ(reduced(k, 0), radius(i) * radius(j) / (radius(i) + radius(j))) << "pair " << k;
+        EXPECT_EQ(reduced(k, 1), fi ? mass(j) : (fj ? mass(i) : mass(i) * mass(j) / (mass(i) + mass(j))));
+      }
+    if (end > b) {
+      EXPECT_GT(expected.size(), static_cast<std::size_t>(end - b)) << "several pairs per sphere";
+    }
+    EXPECT_EQ(listed, expected);
+    for (int i = b; i < end; ++i) {
+      std::multiset<std::int64_t> seen;
+      for (int q = g_offsets(i); q < g_offsets(i + 1); ++q) {
+        seen.insert(static_cast<std::int64_t>(gather(q) >> 32));
+        if (q > g_offsets(i)) {
+          EXPECT_LT(gather(q - 1), gather(q)) << "gather row " << i << " not sorted";
+        }
+        const int code = static_cast<int>(gather(q) & 0xffffffffu), pair = code / 2;
+        EXPECT_EQ(code % 2 == 0 ? owner(pair) : partner(pair), i) << "gather entry of another particle";
+      }
+      EXPECT_EQ(seen, partners_of[i - b]) << "gather row of particle " << i;
+    }
+  }
+  int inert_bad = 0;
+  for (int k = 0; k < dl.pairs; ++k)
+    if (!claimed[k]) inert_bad += owner(k) != partner(k) || radius(owner(k)) != 0.0;
+  EXPECT_EQ(inert_bad, 0) << "slots outside every live row must be inert";
+}
+
+// The segments after set-up (every replica built) and after replicas rebuilt on
+// their own triggers, an outlet emptied rows and one replica was retired.
+TEST(Replicas, EachSegmentHoldsItsReplicasPairs) {
+  const std::vector<Scenario> scenarios = study();
+  kdem::Engine e(batch_specs(scenarios));
+  e.setup();
+  {
+    SCOPED_TRACE("after set-up");
+    expect_segments_hold_their_pairs(e, scenarios[0].options.skin);
+  }
+  for (int k = 0; k < 2500; ++k) {
+    if (k == 1800) e.retire(2);
+    apply_batch_changes(scenarios, e, k);
+    e.step();
+  }
+  EXPECT_GT(e.particles_removed(0), 0) << "the outlet must have emptied rows";
+  EXPECT_NE(e.list_builds(0), e.list_builds(1)) << "the replicas must rebuild on their own triggers";
+  SCOPED_TRACE("after 2500 steps");
+  expect_segments_hold_their_pairs(e, scenarios[0].options.skin);
 }
 
 // Each replica continued from a saved single-run state (as a study's drains from

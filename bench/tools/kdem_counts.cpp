@@ -81,12 +81,11 @@ struct StepClass {
 };
 
 struct State {
-  bool in_step_region = false;  // inside Engine::step now
-  bool stepping = false;        // a first step has begun
-  bool rebuilt = false;         // the current step rebuilt its list
-  int depth_of_step = -1;       // region depth of "kdem::step"
-  int depth = 0;
-  std::vector<std::string> regions;
+  bool in_step_region = false;       // inside Engine::step now
+  bool stepping = false;             // a first step has begun
+  bool rebuilt = false;              // the current step rebuilt its list
+  std::size_t depth_of_step = 0;     // regions open outside "kdem::step"
+  std::vector<std::string> regions;  // the open regions, innermost last
   Counts step, engine, outside;
   StepClass plain, rebuild, plain_engine, rebuild_engine;
   std::uint64_t next_id = 0;
@@ -122,23 +121,19 @@ void launch(const char* kind, const char* name, std::uint64_t* id) {
   record([&](Counts& c) { c.launches[key] += 1; });
 }
 
-nlohmann::json to_json(const std::map<std::int64_t, std::int64_t>& hist) {
-  nlohmann::json out = nlohmann::json::object();
-  for (const auto& kv : hist) out[std::to_string(kv.first)] = kv.second;
-  return out;
-}
+std::string key_text(const std::string& key) { return key; }
+std::string key_text(std::int64_t key) { return std::to_string(key); }
 
-nlohmann::json signatures_json(const std::map<std::string, std::int64_t>& signatures) {
+// A count map as a JSON object (number keys as text).
+template <class Key>
+nlohmann::json to_json(const std::map<Key, std::int64_t>& counts) {
   nlohmann::json out = nlohmann::json::object();
-  for (const auto& kv : signatures) out[kv.first] = kv.second;
+  for (const auto& kv : counts) out[key_text(kv.first)] = kv.second;
   return out;
 }
 
 nlohmann::json to_json(const StepClass& k) {
   const Counts& c = k.sum;
-  nlohmann::json launches = nlohmann::json::object(), copies = nlohmann::json::object();
-  for (const auto& kv : c.launches) launches[kv.first] = kv.second;
-  for (const auto& kv : c.copies_by_view) copies[kv.first] = kv.second;
   return {{"steps", k.steps},
           {"launches", c.total_launches()},
           {"fences", c.fences},
@@ -147,13 +142,13 @@ nlohmann::json to_json(const StepClass& k) {
           {"copies_device", c.copies_device},
           {"copies_host", c.copies_host},
           {"bytes_device_to_host", c.bytes_device_to_host},
-          {"launches_by_label", launches},
-          {"copies_by_view", copies},
+          {"launches_by_label", to_json(c.launches)},
+          {"copies_by_view", to_json(c.copies_by_view)},
           {"steps_by_launches", to_json(k.launches_hist)},
           {"steps_by_fences", to_json(k.fences_hist)},
           {"steps_by_copies_device_to_host", to_json(k.d2h_hist)},
           {"steps_by_copies", to_json(k.copies_hist)},
-          {"steps_by_signature", signatures_json(k.signatures)}};
+          {"steps_by_signature", to_json(k.signatures)}};
 }
 
 }  // namespace
@@ -209,19 +204,17 @@ void kokkosp_push_profile_region(const char* name) {
     finish_step();
     s.stepping = true;
     s.in_step_region = true;
-    s.depth_of_step = s.depth;
+    s.depth_of_step = s.regions.size();
   } else if (std::strcmp(name, "kdem::rebuild") == 0 && s.in_step_region) {
     s.rebuilt = true;
   }
-  s.depth += 1;
   s.regions.emplace_back(name);
 }
 
 void kokkosp_pop_profile_region() {
   State& s = state();
-  s.depth -= 1;
   if (!s.regions.empty()) s.regions.pop_back();
-  if (s.in_step_region && s.depth == s.depth_of_step) s.in_step_region = false;
+  if (s.in_step_region && s.regions.size() == s.depth_of_step) s.in_step_region = false;
 }
 
 void kokkosp_finalize_library() {

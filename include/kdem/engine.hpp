@@ -18,6 +18,11 @@
 
 namespace kdem {
 
+namespace kernels {
+template <class MemorySpace>
+struct RebuildSet;
+}  // namespace kernels
+
 struct EngineOptions {
   double dt = 1e-4;
   double skin = 0.2;
@@ -89,7 +94,8 @@ class Engine {
  public:
   Engine(const EngineOptions& options, const HostParticles& particles, const std::vector<int>& frozen_types);
   // A batch: every replica must have the same dt and skin (a batch advances with
-  // one timestep and one neighbour list); everything else may differ.
+  // one timestep; each replica rebuilds its own list segment at its own
+  // triggers, kernels/segments.hpp); everything else may differ.
   explicit Engine(const std::vector<ReplicaSpec>& replicas);
   ~Engine();
   Engine(const Engine&) = delete;
@@ -138,6 +144,9 @@ class Engine {
   void retire(int replica);
   bool retired(int replica) const;
   int particle_count(int replica) const;
+  // The replica's own list builds (each replica rebuilds alone; a single run's
+  // are the engine's).
+  std::int64_t list_builds(int replica) const;
   // Mobile particles removed through the replica's outlet.
   std::int64_t particles_removed(int replica) const;
   // With the replica's own ids and box; bit-identical to a single run's values.
@@ -192,7 +201,12 @@ class Engine {
     int initial_count = 0;  // particles at set-up
     // Bounds for the resolution guard (see resolution()).
     double stiffness = 0.0, damping = 0.0;
-    int begin = 0, end = 0;  // its particles' index range (contiguous after every list build)
+    // Its rows: [begin, end) its particles, then dead rows up to its block's end,
+    // initial_count + 1 rows after begin (kernels/segments.hpp).
+    int begin = 0, end = 0;
+    int pairs = 0;  // pairs in its list segment
+    std::int64_t list_builds = 0;
+    std::array<double, 6> box_at_build{0, 0, 0, 0, 0, 0};
     std::int64_t removed = 0;
     bool retired = false;
   };
@@ -204,7 +218,6 @@ class Engine {
   EngineFeatures features_;  // the union over replicas: picks the kernel variant
   std::int64_t step_ = 0;
   bool setup_done_ = false;
-  bool purge_retired_ = false;  // a retired replica still has particles in the views
 
   struct SceneRef {
     const EngineOptions* options;
@@ -219,10 +232,18 @@ class Engine {
   void upload_particles(const std::vector<SceneRef>& specs);
   bool batch() const { return reps_.size() > 1; }
   void upload_params();
-  void rebuild(bool remove_outlet, bool history_in_map = false);
-  void update_ranges(int cells_per_replica);
+  // The list build of the replicas with kRebuild in `plan` (bits per replica:
+  // kernels/segments.hpp); whole_plan() is every replica.
+  void rebuild(const std::vector<int>& plan, bool history_in_map = false);
+  std::vector<int> whole_plan() const;
+  void allocate_segments(int rows);
+  void sort_members(const std::vector<int>& members, int lo, int hi);
+  void build_member_lists(const std::vector<int>& members, int lo, int hi);
+  bool segments_need_resizing(const std::vector<int>& members) const;
+  void resize_segments();
+  std::array<double, 6> union_of_build_boxes() const;
   void compute_forces(bool update_history, bool integrate);
-  void update_wall_reach();
+  void update_wall_reach(const kernels::RebuildSet<MemSpace>& set);
   void load_history_map(const EngineState& state);
   // Overlap and resolution guards: `batch_max` is the largest overlap over the
   // batch; each replica is checked against its own limits.

@@ -7,7 +7,9 @@
 namespace kdem {
 
 // Per-particle flag bits.
-enum ParticleFlag : std::uint32_t { kFrozen = 1u };
+// kGone: a dead row of a replica's block (its particle left; kernels/segments.hpp),
+// always with kFrozen, so every per-particle kernel passes over it.
+enum ParticleFlag : std::uint32_t { kFrozen = 1u, kGone = 2u };
 
 // Hertz-history contact law parameters (LAMMPS gran/hertz/history semantics).
 // The arithmetic of each contact's geometry and force (run.precision):

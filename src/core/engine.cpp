@@ -7,7 +7,6 @@
 #include <type_traits>
 
 #include "core/engine_impl.hpp"
-#include "core/kernels/compact.hpp"
 #include "core/kernels/forces.hpp"
 #include "core/kernels/history.hpp"
 #include "core/kernels/integrate.hpp"
@@ -176,9 +175,11 @@ void Engine::init(const std::vector<SceneRef>& specs) {
     features_.outlet = features_.outlet || rep.features.outlet;
     features_.specialized = features_.specialized && rep.features.specialized;
     features_.precision = rep.features.precision;  // the same in every replica (checked above)
+    // Its block of rows: its particles, then one sentinel row that is always
+    // dead (kernels/segments.hpp).
     rep.begin = n;
-    n += rep.initial_count;
-    rep.end = n;
+    rep.end = n + rep.initial_count;
+    n += rep.initial_count + 1;
   }
   if (nrep == 1) features_ = reps_[0].features;
   check_engine_memory(n);
@@ -194,6 +195,7 @@ void Engine::init(const std::vector<SceneRef>& specs) {
   impl_->id_slots = static_cast<int>(next_offset);
   if (features_.pair_friction)
     impl_->history = kernels::HistoryMap<ExecSpace, MemSpace>(static_cast<std::uint32_t>(4 * n + 1024));
+  allocate_segments(n);
   Kokkos::deep_copy(impl_->pair_overlap, 0.0);
   Kokkos::deep_copy(impl_->wall_overlap, 0.0);
   if (batch()) {
@@ -222,6 +224,15 @@ void Engine::upload_particles(const std::vector<SceneRef>& specs) {
   auto flags = Kokkos::create_mirror_view(p.flags);
   for (std::size_t r = 0; r < specs.size(); ++r) {
     const HostParticles& hp = *specs[r].particles;
+    // The sentinel: radius 0 (never in contact), mass 1, dead.
+    const int sentinel = reps_[r].end;
+    for (int c = 0; c < 3; ++c) x(sentinel, c) = v(sentinel, c) = w(sentinel, c) = 0.0;
+    radius(sentinel) = 0.0;
+    mass(sentinel) = 1.0;
+    id(sentinel) = -1;
+    type(sentinel) = 0;
+    if (batch()) replica(sentinel) = static_cast<int>(r);
+    flags(sentinel) = kFrozen | kGone;
     for (int k = 0; k < reps_[r].initial_count; ++k) {
       const int i = reps_[r].begin + k;
       for (int c = 0; c < 3; ++c) {
@@ -285,80 +296,238 @@ void Engine::upload_params() {
 
 Engine::~Engine() = default;
 
-int Engine::total_particles() const { return impl_->p.count; }
-
-void Engine::rebuild(bool remove_outlet, bool history_in_map) {
-  const ProfilingRegion region("kdem::rebuild");
-  auto& m = *impl_;
-  const bool friction = features_.pair_friction;
-  if (!history_in_map && friction) {
-    if (m.list.pairs > 0)
-      kernels::save_history<ExecSpace>(m.space, m.p, m.list, m.history);
-    else
-      m.history.clear();
-  }
-  if (remove_outlet || purge_retired_) {
-    m.bins.reserve(1, m.p.count);
-    const int before = m.p.count;
-    int leaving_retired = 0;  // not counted as removed through an outlet
-    for (const Replica& rep : reps_)
-      if (rep.retired) leaving_retired += rep.end - rep.begin;
-    const int kept =
-        with_scene(batch(), m.batch_scene(), reps_[0].options, reps_[0].retired, [&](const auto& scene) {
-          return kernels::keep_order<ExecSpace>(m.space, m.p, scene, remove_outlet, m.bins.order);
-        });
-    kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, kept);
-    std::swap(m.p, m.scratch);
-    stats_.particles_removed += before - kept - leaving_retired;
-    purge_retired_ = false;
-  }
-  const kernels::Box box = kernels::particle_bounds<ExecSpace>(m.space, m.p);
-  bounds_at_build_ = {box.lo[0], box.lo[1], box.lo[2], box.hi[0], box.hi[1], box.hi[2]};
-  const kernels::BinGrid grid =
-      kernels::make_grid(box, m.cell_width, kernels::bin_budget(m.p.count), replicas());
-  kernels::bin_sort_order<ExecSpace>(m.space, m.p, grid, m.bins);
-  kernels::gather_particles<ExecSpace>(m.space, m.p, m.scratch, m.bins.order, m.p.count);
-  std::swap(m.p, m.scratch);
-  update_ranges(grid.cells());
-  kernels::mark_build_positions<ExecSpace>(m.space, m.p);
-  update_wall_reach();
-  kernels::build_pair_list<ExecSpace>(m.space, m.p, grid, m.bins, reps_[0].options.skin, friction, m.list);
-  if (friction) kernels::restore_history<ExecSpace>(m.space, m.p, m.list, m.history);
-  stats_.list_builds += 1;
-  stats_.pairs = m.list.pairs;
+int Engine::total_particles() const {
+  int n = 0;
+  for (const Replica& rep : reps_) n += rep.end - rep.begin;
+  return n;
 }
 
-// After the sort by replica-major cell key each replica's particles are one
-// index range, bounded by the bin offsets at the replica blocks.
-void Engine::update_ranges(int cells) {
+std::int64_t Engine::list_builds(int r) const { return reps_.at(r).list_builds; }
+
+namespace {
+// The per-slot views of `list` at `slots` slots (the row arrays are kept).
+// Frictionless pairs keep no shear and make no torque: those views stay empty.
+void allocate_pair_slots(PairList<MemSpace>& list, int slots, bool pair_friction) {
+  using int_view = Kokkos::View<int*, MemSpace>;
+  using vec3_view = PairList<MemSpace>::vec3_view;
+  auto alloc = [](const char* label) {
+    return Kokkos::view_alloc(Kokkos::WithoutInitializing, std::string(label));
+  };
+  const int friction_slots = pair_friction ? slots : 0;
+  list.owner = int_view(alloc("kdem::pair_owner"), slots);
+  list.partner = int_view(alloc("kdem::pair_partner"), slots);
+  list.shear = vec3_view(alloc("kdem::pair_shear"), friction_slots);
+  list.force_terms = vec3_view(alloc("kdem::pair_force_terms"), slots);
+  list.torque_terms = vec3_view(alloc("kdem::pair_torque_terms"), friction_slots);
+  list.touch = Kokkos::View<std::uint8_t*, MemSpace>(alloc("kdem::pair_touch"), slots);
+  list.reduced = Kokkos::View<double* [2], Kokkos::LayoutRight, MemSpace>(alloc("kdem::pair_reduced"), slots);
+  list.gather = Kokkos::View<std::uint64_t*, MemSpace>(alloc("kdem::gather"), 2 * slots);
+  list.gather_code = int_view(alloc("kdem::gather_code"), 2 * slots);
+}
+}  // namespace
+
+// The per-replica blocks on the device, and the list's row arrays (rows + 1).
+void Engine::allocate_segments(int rows) {
   auto& m = *impl_;
   const int nrep = replicas();
-  std::vector<int> count(nrep);
-  for (int r = 0; r < nrep; ++r) count[r] = reps_[r].end - reps_[r].begin;
-  if (!batch()) {
-    reps_[0].begin = 0;
-    reps_[0].end = m.p.count;
-  } else {
-    kernels::replica_begins<ExecSpace>(m.space, m.bins.offset, m.replica_begin, nrep, cells);
-    auto host = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.replica_begin);
-    for (int r = 0; r < nrep; ++r) {
-      reps_[r].begin = host(r);
-      reps_[r].end = host(r + 1);
-    }
+  auto ints = [](const char* label, int size) {
+    return Kokkos::View<int*, MemSpace>(std::string(label), size);
+  };
+  m.plan = ints("kdem::rebuild_plan", nrep);
+  m.all_plan = ints("kdem::rebuild_all", nrep);
+  Kokkos::deep_copy(m.all_plan, kernels::kRebuild);
+  m.row_base = ints("kdem::row_base", nrep + 1);
+  m.row_end = ints("kdem::row_end", nrep);
+  m.row_end_next = ints("kdem::row_end_next", nrep);
+  m.pair_base = ints("kdem::pair_base", nrep + 1);
+  m.pair_base_host.assign(static_cast<std::size_t>(nrep) + 1, 0);
+  m.seg_pairs = ints("kdem::segment_pairs", nrep);
+  m.members = ints("kdem::build_members", nrep);
+  m.key_base = ints("kdem::key_base", nrep);
+  m.grids = Kokkos::View<kernels::BinGrid*, MemSpace>("kdem::replica_grids", nrep);
+  m.member_box = Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace>("kdem::replica_box", nrep);
+  m.report = Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace>("kdem::build_report", nrep);
+  m.row_scan = ints("kdem::row_scan", rows + 1);
+  auto base = Kokkos::create_mirror_view(m.row_base);
+  auto end = Kokkos::create_mirror_view(m.row_end);
+  for (int r = 0; r < nrep; ++r) {
+    base(r) = reps_[r].begin;
+    end(r) = reps_[r].end;
   }
-  for (int r = 0; r < nrep; ++r)
-    if (!reps_[r].retired) reps_[r].removed += count[r] - (reps_[r].end - reps_[r].begin);
+  base(nrep) = rows;
+  Kokkos::deep_copy(m.row_base, base);
+  Kokkos::deep_copy(m.row_end, end);
+  m.list.offsets = ints("kdem::pair_offsets", rows + 1);
+  m.list.gather_offsets = ints("kdem::gather_offsets", rows + 1);
+  m.list.gather_cursor = ints("kdem::gather_cursor", rows + 1);
 }
 
-// Which walls each particle can meet before the next list build, from its
-// position at the build (the walls of its own replica).
-void Engine::update_wall_reach() {
+// The list build of the replicas with kRebuild in `plan` (kernels/segments.hpp):
+// each member's particles sorted within its rows (those leaving through its
+// outlet with kRemoveOutlet, or all of a retired one, dropped), its pairs and
+// gather list rebuilt in its segment, its history carried over by id. The other
+// replicas are not touched. history_in_map: the map already holds the members'
+// shear (a restore).
+void Engine::rebuild(const std::vector<int>& plan, bool history_in_map) {
+  const ProfilingRegion region("kdem::rebuild");
+  auto& m = *impl_;
+  std::vector<int> members;
+  for (int r = 0; r < replicas(); ++r)
+    if (plan[r] & kernels::kRebuild) members.push_back(r);
+  if (members.empty()) return;
+  const int lo = reps_[members.front()].begin, hi = reps_[members.back()].end + 1;
+  auto plan_host = Kokkos::create_mirror_view(m.plan);
+  auto members_host = Kokkos::create_mirror_view(m.members);
+  for (int r = 0; r < replicas(); ++r) plan_host(r) = plan[r];
+  for (std::size_t k = 0; k < members.size(); ++k) members_host(k) = members[k];
+  Kokkos::deep_copy(m.space, m.plan, plan_host);
+  Kokkos::deep_copy(m.space, m.members, members_host);
+  const bool friction = features_.pair_friction;
+  if (friction && !history_in_map)
+    kernels::save_history<ExecSpace>(m.space, m.p, m.list, m.rebuild_set(m.plan, lo, hi), m.history);
+  sort_members(members, lo, hi);
+  const kernels::RebuildSet<MemSpace> set = m.rebuild_set(m.plan, lo, hi);
+  kernels::mark_build_positions<ExecSpace>(m.space, m.p, set);
+  update_wall_reach(set);
+  build_member_lists(members, lo, hi);
+  if (friction)
+    kernels::restore_history<ExecSpace>(m.space, m.p, m.list, m.rebuild_set(m.plan, lo, hi), m.history);
+  kernels::reset_plan<ExecSpace>(m.space, m.plan);
+  stats_.list_builds += 1;
+  stats_.pairs = 0;
+  for (int r : members) reps_[r].list_builds += 1;
+  for (const Replica& rep : reps_) stats_.pairs += rep.pairs;
+}
+
+// Sorts each member's live particles by cell within its rows (kernels/segments.hpp),
+// the leaving ones last and then dead; the members' ends on the device and the
+// bounds at the build on the host.
+void Engine::sort_members(const std::vector<int>& members, int lo, int hi) {
+  auto& m = *impl_;
+  const kernels::RebuildSet<MemSpace> set = m.rebuild_set(m.plan, lo, hi);
+  kernels::member_bounds<ExecSpace>(m.space, m.p, set, m.members, static_cast<int>(members.size()),
+                                    m.member_box);
+  auto box = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.member_box);
+  auto grids = Kokkos::create_mirror_view(m.grids);
+  auto key_base = Kokkos::create_mirror_view(m.key_base);
+  int bins = 0;
+  for (int r : members) {
+    Replica& rep = reps_[r];
+    kernels::Box b;
+    for (int d = 0; d < 3; ++d) {
+      b.lo[d] = box(r, d);
+      b.hi[d] = box(r, 3 + d);
+      rep.box_at_build[d] = b.lo[d];
+      rep.box_at_build[3 + d] = b.hi[d];
+    }
+    const int count = rep.end - rep.begin;
+    const long budget = batch() ? std::max<long>(8L * count, 4096L) : kernels::bin_budget(count);
+    grids(r) = kernels::make_grid(b, m.cell_width, budget);
+    key_base(r) = bins;
+    bins += grids(r).cells() + 1;  // and the key of those leaving
+  }
+  Kokkos::deep_copy(m.space, m.grids, grids);
+  Kokkos::deep_copy(m.space, m.key_base, key_base);
+  m.member_grids = kernels::MemberGrids<MemSpace>{m.grids, m.key_base, bins};
+  with_scene(batch(), m.batch_scene(), reps_[0].options, reps_[0].retired, [&](const auto& scene) {
+    kernels::member_sort_order<ExecSpace>(m.space, m.p, scene, set, m.member_grids, m.bins);
+  });
+  kernels::member_gather<ExecSpace>(m.space, m.p, m.scratch, set, m.member_grids, m.bins, m.row_end_next);
+  std::swap(m.row_end, m.row_end_next);
+  bounds_at_build_ = union_of_build_boxes();
+}
+
+// The members' pair lists and gather lists in their segments, the segments
+// resized first (relayout_pairs) when a member outgrew its own or the list holds
+// much more slack than pairs.
+void Engine::build_member_lists(const std::vector<int>& members, int lo, int hi) {
+  auto& m = *impl_;
+  const double skin = reps_[0].options.skin;
+  auto stencil = [&]() {
+    return kernels::MemberStencil<MemSpace>{
+        m.p.x, m.p.radius, m.p.flags, m.bins.offset, m.rebuild_set(m.plan, lo, hi), m.member_grids, skin};
+  };
+  kernels::member_pair_count<ExecSpace>(m.space, stencil(), m.row_scan, m.seg_pairs, m.report);
+  auto report = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.report);
+  for (int r : members) {
+    Replica& rep = reps_[r];
+    const int end = report(r, 0);
+    if (!rep.retired) {
+      rep.removed += rep.end - end;
+      stats_.particles_removed += rep.end - end;
+    }
+    rep.end = end;
+    rep.pairs = report(r, 1);
+  }
+  if (segments_need_resizing(members)) resize_segments();
+  kernels::member_pair_fill<ExecSpace>(m.space, m.p, stencil(), m.row_scan, features_.pair_friction, m.list);
+  const int k_lo = m.pair_base_host[members.front()], k_hi = m.pair_base_host[members.back() + 1];
+  kernels::member_slack_inert<ExecSpace>(m.space, m.rebuild_set(m.plan, lo, hi), m.list, k_lo, k_hi);
+  kernels::member_gather_list<ExecSpace>(m.space, m.p, m.rebuild_set(m.plan, lo, hi), m.row_scan, k_lo, k_hi,
+                                         m.list);
+  m.list.pairs = m.pair_base_host[replicas() - 1] + reps_.back().pairs;
+}
+
+bool Engine::segments_need_resizing(const std::vector<int>& members) const {
+  const auto& base = impl_->pair_base_host;
+  for (int r : members)
+    if (reps_[r].pairs > base[r + 1] - base[r]) return true;
+  long pairs = 0;
+  for (const Replica& rep : reps_) pairs += rep.pairs;
+  return base.back() > 2 * pairs + 4096L * replicas();
+}
+
+// New segment capacities for every replica (its pairs and an eighth, the last
+// segment half again: its slack is past the loop's end), the list reallocated
+// and the other replicas' pairs moved into it.
+void Engine::resize_segments() {
+  auto& m = *impl_;
+  const int nrep = replicas();
+  std::vector<int> base(static_cast<std::size_t>(nrep) + 1, 0);
+  for (int r = 0; r < nrep; ++r) {
+    const int pairs = reps_[r].pairs;
+    base[r + 1] = base[r] + pairs + (r + 1 == nrep ? pairs / 2 : pairs / 8) + 64;
+  }
+  const int slots = base[nrep];
+  PairList<MemSpace> next = m.list;  // the row arrays stay
+  allocate_pair_slots(next, slots, features_.pair_friction);
+  Kokkos::View<int*, MemSpace> next_base("kdem::pair_base", nrep + 1);
+  auto host = Kokkos::create_mirror_view(next_base);
+  for (int r = 0; r <= nrep; ++r) host(r) = base[r];
+  Kokkos::deep_copy(m.space, next_base, host);
+  // The moved replicas: every replica but the members.
+  kernels::relayout_pairs<ExecSpace>(m.space, m.rebuild_set(m.plan, 0, m.p.count), m.list, m.list.pairs,
+                                     next_base, slots, m.p.count, next);
+  m.list = next;
+  m.pair_base = next_base;
+  m.pair_base_host = base;
+}
+
+// Which walls each particle of the set's members can meet before the next list
+// build, from its position at its replica's last build (the walls of its own replica).
+void Engine::update_wall_reach(const kernels::RebuildSet<MemSpace>& set) {
   auto& m = *impl_;
   const double skin = reps_[0].options.skin;
   with_scene(batch(), m.batch_scene(), reps_[0].options, false, [&](const auto& scene) {
-    kernels::mark_wall_reach<ExecSpace>(m.space, m.p, scene, skin, m.wall_reach);
+    kernels::mark_wall_reach<ExecSpace>(m.space, m.p, scene, set, skin, m.wall_reach);
   });
 }
+
+std::array<double, 6> Engine::union_of_build_boxes() const {
+  std::array<double, 6> u{0, 0, 0, 0, 0, 0};
+  bool any = false;
+  for (const Replica& rep : reps_) {
+    if (rep.end == rep.begin) continue;
+    for (int d = 0; d < 3; ++d) {
+      u[d] = any ? std::min(u[d], rep.box_at_build[d]) : rep.box_at_build[d];
+      u[3 + d] = any ? std::max(u[3 + d], rep.box_at_build[3 + d]) : rep.box_at_build[3 + d];
+    }
+    any = true;
+  }
+  return u;
+}
+
+std::vector<int> Engine::whole_plan() const { return std::vector<int>(reps_.size(), kernels::kRebuild); }
 
 void Engine::compute_forces(bool update_history, bool integrate) {
   const ProfilingRegion region("kdem::forces");
@@ -397,7 +566,7 @@ void Engine::compute_forces(bool update_history, bool integrate) {
 }
 
 void Engine::setup() {
-  rebuild(false);
+  rebuild(whole_plan());
   compute_forces(/*update_history=*/false, /*integrate=*/false);
   setup_done_ = true;
   check();
@@ -405,7 +574,7 @@ void Engine::setup() {
 
 void Engine::setup_next_run() {
   if (!setup_done_) return setup();
-  rebuild(false);
+  rebuild(whole_plan());
   compute_forces(/*update_history=*/false, /*integrate=*/false);
   check();
 }
@@ -415,11 +584,13 @@ void Engine::step() {
   const ProfilingRegion region("kdem::step");
   auto& m = *impl_;
   const double dt = reps_[0].options.dt;
+  const double trigger = 0.5 * reps_[0].options.skin, trigger2 = trigger * trigger;
   auto integrate = [&](const auto& scene) {
-    return features_.rotation ? kernels::initial_integrate<ExecSpace, true>(m.space, m.p, dt, scene,
-                                                                            m.pair_overlap, m.wall_overlap)
-                              : kernels::initial_integrate<ExecSpace, false>(m.space, m.p, dt, scene,
-                                                                             m.pair_overlap, m.wall_overlap);
+    return features_.rotation
+               ? kernels::initial_integrate<ExecSpace, true>(m.space, m.p, dt, scene, m.pair_overlap,
+                                                             m.wall_overlap, trigger2, m.plan)
+               : kernels::initial_integrate<ExecSpace, false>(m.space, m.p, dt, scene, m.pair_overlap,
+                                                              m.wall_overlap, trigger2, m.plan);
   };
   kernels::StepStatus status;
   {
@@ -429,16 +600,25 @@ void Engine::step() {
   check_overlap(status.max_overlap, true);
   ++step_;
   if (status.non_finite > 0) fail_non_finite(step_);
-  // Batch-wide: one replica's trigger rebuilds every replica's list, which
-  // changes no trajectory (results do not depend on the rebuild schedule).
-  const double trigger = 0.5 * reps_[0].options.skin;
+  // Each replica rebuilds on its own trigger (the kernel marked it in the plan)
+  // or schedule; the others keep their lists.
+  const bool triggered = status.max_disp2 > trigger2 || status.below_outlet > 0;
   bool scheduled = false;
   for (const Replica& rep : reps_)
     scheduled = scheduled || (rep.options.rebuild_every > 0 && step_ % rep.options.rebuild_every == 0);
-  if (status.below_outlet > 0)
-    rebuild(true);
-  else if (status.max_disp2 > trigger * trigger || scheduled)
-    rebuild(false);
+  if (triggered || scheduled) {
+    std::vector<int> plan(reps_.size(), 0);
+    if (triggered && batch()) {
+      auto marked = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.plan);
+      for (int r = 0; r < replicas(); ++r) plan[r] = marked(r);
+    } else if (triggered) {
+      plan[0] = kernels::kRebuild | (status.below_outlet > 0 ? kernels::kRemoveOutlet : 0);
+    }
+    for (int r = 0; r < replicas(); ++r)
+      if (reps_[r].options.rebuild_every > 0 && step_ % reps_[r].options.rebuild_every == 0)
+        plan[r] |= kernels::kRebuild;
+    rebuild(plan);
+  }
   compute_forces(/*update_history=*/true, /*integrate=*/true);
 }
 
@@ -463,7 +643,7 @@ void Engine::set_walls(int r, const WallSet& walls) {
   rep.options.walls = next;
   upload_params();
   // The reach of the moved walls (before set-up, set-up's list build marks it).
-  if (setup_done_) update_wall_reach();
+  if (setup_done_) update_wall_reach(impl_->rebuild_set(impl_->all_plan, 0, impl_->p.count));
 }
 
 void Engine::set_outlet(int r, bool enabled, double below_y) {
@@ -477,11 +657,14 @@ void Engine::retire(int r) {
   Replica& rep = reps_.at(r);
   if (rep.retired) return;
   rep.retired = true;
-  purge_retired_ = true;
   upload_params();
-  // A list build between steps changes no trajectory (as on a restore); before
-  // set-up, set-up's own build removes them.
-  if (setup_done_) rebuild(false);
+  // Its own list build between steps removes them (the others are not touched);
+  // before set-up, set-up's own build does.
+  if (setup_done_) {
+    std::vector<int> plan(reps_.size(), 0);
+    plan[r] = kernels::kRebuild;
+    rebuild(plan);
+  }
 }
 
 bool Engine::retired(int r) const { return reps_.at(r).retired; }
@@ -496,9 +679,6 @@ std::int64_t Engine::id_offset(int r) const { return reps_.at(r).id_offset; }
 int Engine::id_slots(int r) const { return reps_.at(r).id_slots; }
 
 std::pair<int, int> Engine::replica_range(int r) const {
-  // A single run's bookkeeping range is only refreshed at list builds; its
-  // particles are always all rows.
-  if (!batch()) return {0, impl_->p.count};
   const Replica& rep = reps_.at(r);
   return {rep.begin, rep.end};
 }

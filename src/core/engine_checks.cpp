@@ -40,11 +40,13 @@ void Engine::check() {
   Kokkos::deep_copy(po, m.pair_overlap);
   Kokkos::deep_copy(wo, m.wall_overlap);
   check_overlap(std::max(po, wo), false);
-  const HostParticles s = snapshot_range(0, m.p.count, 0, reps_[0]);  // every replica
-  for (std::size_t i = 0; i < s.size(); ++i)
-    for (int c = 0; c < 3; ++c)
-      if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
-        fail_non_finite(step_);
+  for (const Replica& rep : reps_) {
+    const HostParticles s = snapshot_range(rep.begin, rep.end, 0, rep);
+    for (std::size_t i = 0; i < s.size(); ++i)
+      for (int c = 0; c < 3; ++c)
+        if (!std::isfinite(s.x[i][c]) || !std::isfinite(s.v[i][c]) || !std::isfinite(s.omega[i][c]))
+          fail_non_finite(step_);
+  }
 }
 
 namespace {

@@ -10,6 +10,7 @@
 #include "core/kernels/history.hpp"
 #include "core/kernels/neighbors.hpp"
 #include "core/kernels/replicas.hpp"
+#include "core/kernels/segments.hpp"
 #include "kdem/engine.hpp"
 
 namespace kdem {
@@ -38,7 +39,37 @@ struct Engine::Impl {
   Kokkos::View<double*, MemSpace> replica_overlap;
   Kokkos::View<int*, MemSpace> replica_begin;  // scratch: R + 1 range starts
 
+  // Row blocks and pair segments per replica (kernels/segments.hpp); the host
+  // keeps the same numbers in Engine::reps_ and pair_base_host.
+  Kokkos::View<int*, MemSpace> plan;      // the next build's members (kRebuild, kRemoveOutlet)
+  Kokkos::View<int*, MemSpace> all_plan;  // every replica a member: the whole engine
+  Kokkos::View<int*, MemSpace> row_base;  // nrep + 1
+  Kokkos::View<int*, MemSpace> row_end, row_end_next;
+  Kokkos::View<int*, MemSpace> pair_base;  // nrep + 1
+  std::vector<int> pair_base_host;
+  Kokkos::View<int*, MemSpace> seg_pairs;  // per replica: live pairs
+  Kokkos::View<int*, MemSpace> members;    // scratch: the build's members
+  Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace> member_box;
+  Kokkos::View<kernels::BinGrid*, MemSpace> grids;
+  Kokkos::View<int*, MemSpace> key_base;
+  Kokkos::View<int*, MemSpace> row_scan;  // rows + 1
+  Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace> report;
+  kernels::MemberGrids<MemSpace> member_grids;  // of the build in progress
+
   kernels::BatchScene<MemSpace> batch_scene() const { return {params, p.replica, replica_overlap}; }
+  kernels::RebuildSet<MemSpace> rebuild_set(const Kokkos::View<int*, MemSpace>& which, int lo, int hi) const {
+    kernels::RebuildSet<MemSpace> s;
+    s.plan = which;
+    s.base = row_base;
+    s.end = row_end;
+    s.pair_base = pair_base;
+    s.pairs = seg_pairs;
+    s.replica = p.replica;
+    s.lo = lo;
+    s.hi = hi;
+    s.replicas = static_cast<int>(row_end.extent(0));
+    return s;
+  }
 };
 
 // A named Kokkos profiling region for its lifetime (a phase of the step, seen

@@ -57,8 +57,8 @@ EngineState Engine::save_state() const {
   st.step = step_;
   st.list_builds = stats_.list_builds;
   st.particles_removed = stats_.particles_removed;
-  st.particles = snapshot_range(0, p.count, 0, reps_[0]);
-  const int n = p.count;
+  st.particles = snapshot_range(reps_[0].begin, reps_[0].end, 0, reps_[0]);
+  const int n = reps_[0].end - reps_[0].begin;
   auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
   auto torque = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.torque);
   auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
@@ -109,6 +109,7 @@ struct StateMirrors {
         flags(Kokkos::create_mirror_view(p.flags)),
         wall_shear(Kokkos::create_mirror_view(p.wall_shear)) {
     Kokkos::deep_copy(wall_shear, 0.0);  // columns a replica does not use stay zero
+    Kokkos::deep_copy(flags, p.flags);   // dead rows keep theirs
   }
   // The state's particles into rows [begin, begin + its count).
   void fill(const EngineState& st, int begin, bool rotation) {
@@ -139,7 +140,7 @@ void Engine::restore_state(const EngineState& st) {
   if (batch()) throw std::logic_error("Engine::restore_state: a batch restores with restore_replicas");
   auto& p = impl_->p;
   const int n = static_cast<int>(st.particles.size());
-  if (n != p.count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
+  if (n != reps_[0].initial_count || st.wall_columns != static_cast<int>(p.wall_shear.extent(1)))
     throw std::runtime_error("checkpoint does not match the engine (particle count or walls differ)");
   StateMirrors<ParticleViews<MemSpace>> rows(p);
   rows.fill(st, 0, features_.rotation);
@@ -149,11 +150,12 @@ void Engine::restore_state(const EngineState& st) {
     throw std::runtime_error("checkpoint has pair shear history but the scene's pairs are frictionless");
   if (features_.pair_friction) load_history_map(st);
   step_ = st.step;
-  rebuild(false, /*history_in_map=*/true);
+  rebuild(whole_plan(), /*history_in_map=*/true);
   // The rebuild above is the restore's own; the statistics continue the run's.
   stats_.list_builds = st.list_builds;
   stats_.particles_removed = st.particles_removed;
   reps_[0].removed = st.particles_removed;
+  reps_[0].list_builds = st.list_builds;
   setup_done_ = true;
 }
 
@@ -188,8 +190,10 @@ void Engine::restore_replicas(const std::vector<EngineState>& states) {
   rows.upload(p);
   if (features_.pair_friction) load_history_map(pairs);
   step_ = 0;
-  rebuild(false, /*history_in_map=*/true);
+  rebuild(whole_plan(), /*history_in_map=*/true);
   stats_.list_builds = 0;  // the batch's own list builds from here
+  // Each replica's own continue its state's, as they would alone.
+  for (std::size_t r = 0; r < states.size(); ++r) reps_[r].list_builds = states[r].list_builds;
   setup_done_ = true;
 }
 

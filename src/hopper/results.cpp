@@ -467,7 +467,7 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
   j["drain_time"] = hp.t.empty() ? 0.0 : hp.t.back();
   j["wall_seconds"] = wall_seconds;
   j["particle_steps_per_second"] = wall_seconds > 0 ? particle_steps / wall_seconds : 0.0;
-  j["list_builds"] = engine.stats().list_builds;
+  j["list_builds"] = engine.list_builds(replica);  // its own, alone or in a batch
   std::vector<std::string> diagnostics = {"flow_rate"};
   if (h.packing_every > 0) diagnostics.push_back("packing_fraction");
   if (h.field_every > 0) {

@@ -336,13 +336,13 @@ std::vector<std::pair<BatchKey, std::vector<const StudyReplica*>>> batch_groups(
 }
 
 // On a host backend a replica bound for more particles than this per thread
-// (replica_particles_bound) runs alone (auto batch size). A batch shares one neighbour list that any
-// replica moving half the skin rebuilds for all, so where one replica keeps the
-// threads busy batching costs: bench/ensemble_ladder.py on 2 threads ran
-// seed-size drains (45,000 filled, 10^4 kept) at 0.84x of alone in batches of 2
-// and 0.70x in batches of 8. Smaller replicas gain from the shared launches:
-// 8 hoppers of 300 ran 5x faster as one batch, studies/quick.toml's 24 of 3000
-// 2.7x (bench/README.md, docs/study.md).
+// (replica_particles_bound) runs alone (auto batch size): where one replica keeps
+// the threads busy, batching costs. Measured with bench/ensemble_ladder.py on 2
+// threads, seed-size drains (45,000 filled, 10^4 kept) over 2 tau: batches of 8
+// and 18 at 0.86x and 0.80x of alone with each replica rebuilding alone (issue
+// 38; 0.79x and 0.65x when one list was rebuilt for all). Smaller replicas gain
+// from the shared launches: 8 hoppers of 300 ran 5x faster as one batch,
+// studies/quick.toml's 24 of 3000 2.7x (bench/README.md, docs/study.md).
 constexpr double kHostAloneParticlesPerThread = 4096.0;
 
 // Replicas per batch: those that fit batch_memory_mb; 1 on a host backend for

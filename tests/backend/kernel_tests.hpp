@@ -1,9 +1,11 @@
 // Engine kernels on one backend (Cabana's harness: tests/CMakeLists.txt compiles
 // this file once per execution space the Kokkos build has, with
-// KDEM_TEST_EXECSPACE and KDEM_TEST_BACKEND set): the half pair list against a
-// brute-force search, the CSR row sort against std::sort, and the contact
-// history's save/restore across a reorder of the particles, with a hash map too
-// small at first (the failed_insert() rehash-and-retry path).
+// KDEM_TEST_EXECSPACE and KDEM_TEST_BACKEND set): the CSR row sort against
+// std::sort, the plane distance against sqrt, and the contact history's
+// save/restore of a build's members across a reorder of their particles, with a
+// hash map too small at first (the failed_insert() rehash-and-retry path). The
+// list builds themselves are checked against a brute-force search through the
+// engine on each backend (test_replicas.cpp: Replicas.EachSegmentHoldsItsReplicasPairs).
 #include <gtest/gtest.h>
 
 #include <Kokkos_Core.hpp>
@@ -12,13 +14,13 @@
 #include <cstdint>
 #include <map>
 #include <random>
-#include <set>
+#include <string>
 #include <utility>
 #include <vector>
 
 #include "core/kernels/contact_law.hpp"
 #include "core/kernels/history.hpp"
-#include "core/kernels/neighbors.hpp"
+#include "core/kernels/segments.hpp"
 #include "kdem/particles.hpp"
 
 #define KDEM_CAT_(a, b) a##b
@@ -87,119 +89,10 @@ Views upload(const HostSpheres& s) {
   return p;
 }
 
-HostSpheres download(const Views& p) {
-  auto x = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.x);
-  auto radius = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.radius);
-  auto mass = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.mass);
-  auto id = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.id);
-  auto flags = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.flags);
-  HostSpheres s;
-  for (int i = 0; i < p.count; ++i) {
-    s.x.push_back(x(i, 0));
-    s.y.push_back(x(i, 1));
-    s.z.push_back(x(i, 2));
-    s.r.push_back(radius(i));
-    s.m.push_back(mass(i));
-    s.id.push_back(id(i));
-    s.flags.push_back(flags(i));
-  }
-  return s;
-}
-
-// As the engine's list build: sort the particles by cell (into `sorted`), then
-// build the half list over the sorted order.
-struct BuiltList {
-  Views sorted;
-  kdem::PairList<Mem> list;
-};
-
-BuiltList sort_and_build(const Views& p, double skin) {
-  const kdem::kernels::Box box = kdem::kernels::particle_bounds<Exec>(Exec(), p);
-  const kdem::kernels::BinGrid grid = kdem::kernels::make_grid(box, 2 * 0.6 + skin, 1L << 16);
-  kdem::kernels::BinStorage<Mem> bins;
-  kdem::kernels::bin_sort_order<Exec>(Exec(), p, grid, bins);
-  BuiltList b;
-  b.sorted.allocate(p.count, 0, true, "test::sorted::");
-  kdem::kernels::gather_particles<Exec>(Exec(), p, b.sorted, bins.order, p.count);
-  kdem::kernels::build_pair_list<Exec>(Exec(), b.sorted, grid, bins, skin, true, b.list);
-  return b;
-}
-
 template <class View>
 std::vector<typename View::non_const_value_type> host_vector(const View& v, std::size_t n) {
   auto h = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), v);
   return std::vector<typename View::non_const_value_type>(h.data(), h.data() + n);
-}
-
-// k -> n - 1 - k: the particles in reverse order.
-Kokkos::View<int*, Mem> reverse_order(int n) {
-  Kokkos::View<int*, Mem> order(Kokkos::view_alloc(Kokkos::WithoutInitializing, "test::reversed"), n);
-  Kokkos::parallel_for(
-      "test::reverse", Kokkos::RangePolicy<Exec>(0, n), KOKKOS_LAMBDA(const int k) { order(k) = n - 1 - k; });
-  return order;
-}
-
-// The pair list holds exactly the pairs within Ri + Rj + skin that are not both
-// frozen, each once, in the row of its lower index; each particle's gather row
-// holds exactly its pairs, sorted by partner id.
-KDEM_BACKEND_TEST(PairListMatchesBruteForce) {
-  const double skin = 0.3;
-  const BuiltList b = sort_and_build(upload(random_spheres(600, 11)), skin);
-  const HostSpheres s = download(b.sorted);
-  const int n = static_cast<int>(s.size());
-  std::set<std::pair<int, int>> expected;  // (lower index, higher index) in the sorted order
-  for (int i = 0; i < n; ++i)
-    for (int j = i + 1; j < n; ++j) {
-      const double dx = s.x[i] - s.x[j], dy = s.y[i] - s.y[j], dz = s.z[i] - s.z[j];
-      const double cut = s.r[i] + s.r[j] + skin;
-      if (dx * dx + dy * dy + dz * dz <= cut * cut &&
-          !((s.flags[i] & kdem::kFrozen) && (s.flags[j] & kdem::kFrozen)))
-        expected.insert({i, j});
-    }
-  ASSERT_GT(expected.size(), static_cast<std::size_t>(n)) << "the scene must have several pairs per sphere";
-  const auto offsets = host_vector(b.list.offsets, n + 1);
-  const auto partner = host_vector(b.list.partner, b.list.pairs);
-  const auto owner = host_vector(b.list.owner, b.list.pairs);
-  std::set<std::pair<int, int>> listed;
-  for (int i = 0; i < n; ++i)
-    for (int k = offsets[i]; k < offsets[i + 1]; ++k) {
-      EXPECT_EQ(owner[k], i);
-      EXPECT_GT(partner[k], i) << "a half list row holds partners j > i";
-      EXPECT_TRUE(listed.insert({i, partner[k]}).second) << "pair listed twice";
-    }
-  EXPECT_EQ(b.list.pairs, static_cast<int>(expected.size()));
-  EXPECT_EQ(listed, expected);
-  // Each pair's reduced radius and mass, stored at the build, are exactly what the
-  // law computed per contact before (and LAMMPS computes): frozen partners count
-  // with the mobile one's mass.
-  auto reduced = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), b.list.reduced);
-  for (int k = 0; k < b.list.pairs; ++k) {
-    const int i = owner[k], j = partner[k];
-    const bool fi = s.flags[i] & kdem::kFrozen, fj = s.flags[j] & kdem::kFrozen;
-    EXPECT_EQ(reduced(k, 0), s.r[i] * s.r[j] / (s.r[i] + s.r[j])) << "pair " << k;
-    EXPECT_EQ(reduced(k, 1), fi ? s.m[j] : (fj ? s.m[i] : s.m[i] * s.m[j] / (s.m[i] + s.m[j])))
-        << "pair " << k;
-  }
-
-  const auto g_offsets = host_vector(b.list.gather_offsets, n + 1);
-  const auto gather = host_vector(b.list.gather, 2 * b.list.pairs);
-  std::vector<std::multiset<int>> partners_of(n);
-  for (const auto& [i, j] : expected) {
-    partners_of[i].insert(s.id[j]);
-    partners_of[j].insert(s.id[i]);
-  }
-  for (int i = 0; i < n; ++i) {
-    std::multiset<int> seen;
-    for (int q = g_offsets[i]; q < g_offsets[i + 1]; ++q) {
-      seen.insert(static_cast<int>(gather[q] >> 32));
-      if (q > g_offsets[i]) {
-        EXPECT_LT(gather[q - 1], gather[q]) << "gather row " << i << " not sorted";
-      }
-      const int code = static_cast<int>(gather[q] & 0xffffffffu), pair = code / 2, side = code % 2;
-      EXPECT_EQ(side == 0 ? owner[pair] : partner[pair], i) << "gather entry of another particle";
-    }
-    EXPECT_EQ(seen, partners_of[i]) << "gather row of particle " << i;
-  }
 }
 
 // The wall law takes |dist| for LAMMPS' sqrt(dist^2): the two must agree to the bit
@@ -259,62 +152,139 @@ KDEM_BACKEND_TEST(RowSortSortsEveryRow) {
   }
 }
 
-// The shear of every touching pair survives save_history, a reorder of the
-// particles (reversed, so many pairs change their row owner and the sign of
-// their orientation) and restore_history: each pair gets its shear back with
-// the sign of its new orientation, and pairs without shear get zero and
-// touch = 0. The map starts far too small: the save rehashes and retries.
-KDEM_BACKEND_TEST(HistorySurvivesAReorder) {
+// A half list of the spheres by brute force, rows [begin, end) of a block each
+// with its partners j > i of the same block within Ri + Rj + skin (CSR over all
+// rows; the rows of every block in turn).
+struct HostList {
+  std::vector<int> offsets{0}, partner;
+};
+
+HostList brute_force_list(const HostSpheres& s, const std::vector<int>& block_base, double skin) {
+  HostList l;
+  for (std::size_t b = 0; b + 1 < block_base.size(); ++b)
+    for (int i = block_base[b]; i < block_base[b + 1]; ++i) {
+      for (int j = i + 1; j < block_base[b + 1]; ++j) {
+        const double dx = s.x[i] - s.x[j], dy = s.y[i] - s.y[j], dz = s.z[i] - s.z[j];
+        const double cut = s.r[i] + s.r[j] + skin;
+        if (dx * dx + dy * dy + dz * dz <= cut * cut) l.partner.push_back(j);
+      }
+      l.offsets.push_back(static_cast<int>(l.partner.size()));
+    }
+  return l;
+}
+
+template <class T>
+Kokkos::View<T*, Mem> device_vector(const std::vector<T>& v, const char* label) {
+  Kokkos::View<T*, Mem> d(std::string(label), v.size());
+  Kokkos::deep_copy(d,
+                    Kokkos::View<const T*, Kokkos::HostSpace, Kokkos::MemoryUnmanaged>(v.data(), v.size()));
+  return d;
+}
+
+kdem::PairList<Mem> upload_list(const HostList& l, const std::vector<std::array<double, 3>>& shear) {
+  kdem::PairList<Mem> list;
+  list.offsets = device_vector(l.offsets, "test::offsets");
+  list.partner = device_vector(l.partner, "test::partner");
+  list.pairs = static_cast<int>(l.partner.size());
+  list.shear = kdem::PairList<Mem>::vec3_view("test::shear", list.pairs);
+  list.touch = Kokkos::View<std::uint8_t*, Mem>("test::touch", list.pairs);
+  auto h = Kokkos::create_mirror_view(list.shear);
+  for (int k = 0; k < list.pairs; ++k)
+    for (int d = 0; d < 3; ++d) h(k, d) = shear[k][d];
+  Kokkos::deep_copy(list.shear, h);
+  return list;
+}
+
+// Two replicas of rows [0, n) and [n, 2n) (each block a sphere set; no sentinel
+// rows: the history kernels read only the live rows), replica 0 the build's member.
+struct TwoReplicas {
+  kdem::kernels::RebuildSet<Mem> set;
+  std::vector<int> base;
+};
+
+TwoReplicas two_replicas(int n) {
+  TwoReplicas t;
+  t.base = {0, n, 2 * n};
+  std::vector<int> replica_of_row(2 * n);
+  for (int i = 0; i < 2 * n; ++i) replica_of_row[i] = i < n ? 0 : 1;
+  t.set.plan = device_vector(std::vector<int>{kdem::kernels::kRebuild, 0}, "test::plan");
+  t.set.base = device_vector(t.base, "test::base");
+  t.set.end = device_vector(std::vector<int>{n, 2 * n}, "test::end");
+  t.set.replica = device_vector(replica_of_row, "test::replica");
+  t.set.lo = 0;
+  t.set.hi = 2 * n;
+  t.set.replicas = 2;
+  return t;
+}
+
+// Shear oriented from the row's sphere to its partner (ids a -> c); every third
+// pair none.
+std::array<double, 3> shear_of(int k, int a, int c) {
+  return k % 3 == 0 ? std::array<double, 3>{0, 0, 0}
+                    : std::array<double, 3>{1e-3 * a, -1e-3 * c, 1e-6 * (a + c)};
+}
+
+// The shear of every touching pair of the member survives save_history, a
+// reorder of its rows (reversed, so many pairs change their row owner and the
+// sign of their orientation) and restore_history: each pair gets its shear back
+// with the sign of its new orientation, pairs without shear get zero and touch =
+// 0. The other replica's shear is neither saved nor touched. The map starts far
+// too small: the save rehashes and retries.
+KDEM_BACKEND_TEST(HistoryOfABuildsMembersSurvivesAReorder) {
   const double skin = 0.3;
-  const BuiltList first = sort_and_build(upload(random_spheres(500, 3)), skin);
-  const int n = first.sorted.count, pairs = first.list.pairs;
-  const auto id = host_vector(first.sorted.id, n);
-  const auto owner = host_vector(first.list.owner, pairs);
-  const auto partner = host_vector(first.list.partner, pairs);
-  // Shear oriented from the row owner to its partner; every third pair none.
-  auto shear = Kokkos::create_mirror_view(first.list.shear);
-  std::map<std::pair<int, int>, std::array<double, 3>> stored;  // (id i, id j) oriented i -> j
-  for (int k = 0; k < pairs; ++k) {
-    const int a = id[owner[k]], c = id[partner[k]];
-    const std::array<double, 3> s = k % 3 == 0 ? std::array<double, 3>{0, 0, 0}
-                                               : std::array<double, 3>{1e-3 * a, -1e-3 * c, 1e-6 * (a + c)};
-    for (int d = 0; d < 3; ++d) shear(k, d) = s[d];
-    if (k % 3 != 0) stored[{a, c}] = s;
+  const int n = 500;
+  HostSpheres s = random_spheres(n, 3), other = random_spheres(n, 4);
+  for (std::size_t i = 0; i < other.size(); ++i) {  // ids unique across the two
+    s.x.push_back(other.x[i]), s.y.push_back(other.y[i]), s.z.push_back(other.z[i]);
+    s.r.push_back(other.r[i]), s.m.push_back(other.m[i]), s.flags.push_back(other.flags[i]);
+    s.id.push_back(other.id[i] + n);
   }
-  Kokkos::deep_copy(first.list.shear, shear);
+  const TwoReplicas t = two_replicas(n);
+  const HostList first = brute_force_list(s, t.base, skin);
+  std::vector<std::array<double, 3>> shear;
+  std::map<std::pair<int, int>, std::array<double, 3>> stored;  // replica 0: (id i, id j) oriented i -> j
+  for (int i = 0; i < 2 * n; ++i)
+    for (int k = first.offsets[i]; k < first.offsets[i + 1]; ++k) {
+      const int a = s.id[i], c = s.id[first.partner[k]];
+      shear.push_back(shear_of(k, a, c));
+      if (k % 3 != 0 && i < n) stored[{a, c}] = shear.back();
+    }
+  const Views p = upload(s);
   kdem::kernels::HistoryMap<Exec, Mem> map(16);
-  kdem::kernels::save_history<Exec>(Exec(), first.sorted, first.list, map);
-  EXPECT_EQ(map.size(), static_cast<std::uint32_t>(stored.size()));
+  kdem::kernels::save_history<Exec>(Exec(), p, upload_list(first, shear), t.set, map);
+  EXPECT_EQ(map.size(), static_cast<std::uint32_t>(stored.size())) << "replica 0's touching pairs only";
   EXPECT_GT(map.capacity(), 16u) << "the save should have rehashed";
 
-  Views flipped;
-  flipped.allocate(n, 0, true, "test::flipped::");
-  kdem::kernels::gather_particles<Exec>(Exec(), first.sorted, flipped, reverse_order(n), n);
-  BuiltList second = sort_and_build(flipped, skin);
-  kdem::kernels::restore_history<Exec>(Exec(), second.sorted, second.list, map);
-  const int pairs2 = second.list.pairs;
-  EXPECT_EQ(pairs2, pairs) << "the same spheres have the same pairs";
-  const auto id2 = host_vector(second.sorted.id, n);
-  const auto owner2 = host_vector(second.list.owner, pairs2);
-  const auto partner2 = host_vector(second.list.partner, pairs2);
-  const auto touch2 = host_vector(second.list.touch, pairs2);
-  auto shear2 = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), second.list.shear);
+  HostSpheres flipped = s;  // replica 0's rows reversed
+  for (auto* v : {&flipped.x, &flipped.y, &flipped.z, &flipped.r, &flipped.m})
+    std::reverse(v->begin(), v->begin() + n);
+  std::reverse(flipped.id.begin(), flipped.id.begin() + n);
+  std::reverse(flipped.flags.begin(), flipped.flags.begin() + n);
+  const HostList second = brute_force_list(flipped, t.base, skin);
+  ASSERT_EQ(second.partner.size(), first.partner.size()) << "the same spheres have the same pairs";
+  const std::array<double, 3> marker{7.0, 8.0, 9.0};  // replica 1's shear in the new list
+  std::vector<std::array<double, 3>> before(second.partner.size(), marker);
+  const kdem::PairList<Mem> list = upload_list(second, before);
+  kdem::kernels::restore_history<Exec>(Exec(), upload(flipped), list, t.set, map);
+  const auto touch = host_vector(list.touch, list.pairs);
+  auto shear2 = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), list.shear);
   int restored = 0;
-  for (int k = 0; k < pairs2; ++k) {
-    const int a = id2[owner2[k]], c = id2[partner2[k]];
-    std::array<double, 3> want{0, 0, 0};
-    bool touching = false;
-    if (auto it = stored.find({a, c}); it != stored.end()) {
-      want = it->second;
-      touching = true;
-    } else if (auto rev = stored.find({c, a}); rev != stored.end()) {
-      for (int d = 0; d < 3; ++d) want[d] = -rev->second[d];  // the other orientation
-      touching = true;
+  for (int i = 0; i < 2 * n; ++i)
+    for (int k = second.offsets[i]; k < second.offsets[i + 1]; ++k) {
+      const int a = flipped.id[i], c = flipped.id[second.partner[k]];
+      std::array<double, 3> want = i < n ? std::array<double, 3>{0, 0, 0} : marker;
+      bool touching = false;
+      if (auto it = stored.find({a, c}); it != stored.end()) {
+        want = it->second;
+        touching = true;
+      } else if (auto rev = stored.find({c, a}); rev != stored.end()) {
+        for (int d = 0; d < 3; ++d) want[d] = -rev->second[d];  // the other orientation
+        touching = true;
+      }
+      for (int d = 0; d < 3; ++d) EXPECT_EQ(shear2(k, d), want[d]) << "pair " << a << "-" << c;
+      EXPECT_EQ(touch[k], touching ? 1 : 0) << (i < n ? "a member's pair" : "replica 1 is not a member");
+      restored += touching;
     }
-    for (int d = 0; d < 3; ++d) EXPECT_EQ(shear2(k, d), want[d]) << "pair " << a << "-" << c;
-    EXPECT_EQ(touch2[k], touching ? 1 : 0);
-    restored += touching;
-  }
   EXPECT_EQ(restored, static_cast<int>(stored.size()));
 }
 

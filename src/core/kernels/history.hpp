@@ -8,6 +8,7 @@
 #include <cstdint>
 
 #include "core/kernels/replicas.hpp"
+#include "core/kernels/segments.hpp"
 #include "kdem/particles.hpp"
 
 namespace kdem {
@@ -28,20 +29,24 @@ KOKKOS_INLINE_FUNCTION std::uint64_t pair_key(int id_a, int id_b) {
   return (lo << 32) | hi;
 }
 
-// Stores every touching pair's shear (non-zero) in `map`. Grows the map and
-// retries when an insert fails (failed_insert()).
+// Stores the shear (non-zero) of every pair of the live rows of a build's
+// members in `map` (the other replicas keep their lists, and their shear in
+// them). Grows the map and retries when an insert fails (failed_insert()).
 template <class ExecSpace, class MemorySpace>
 void save_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
-                  const PairList<MemorySpace>& list, HistoryMap<ExecSpace, MemorySpace>& map) {
+                  const PairList<MemorySpace>& list, const RebuildSet<MemorySpace>& set,
+                  HistoryMap<ExecSpace, MemorySpace>& map) {
   auto id = p.id;
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
-  const int n = p.count;
+  const RebuildSet<MemorySpace> s = set;
   for (;;) {  // until every insert fits
     map.clear();
     auto m = map;
     Kokkos::parallel_for(
-        "kdem::history_save", Kokkos::RangePolicy<ExecSpace>(space, 0, n), KOKKOS_LAMBDA(const int i) {
+        "kdem::history_save", Kokkos::RangePolicy<ExecSpace>(space, set.lo, set.hi),
+        KOKKOS_LAMBDA(const int i) {
+          if (s.live_member(i) < 0) return;
           for (int k = offsets(i); k < offsets(i + 1); ++k) {
             const double s0 = shear(k, 0), s1 = shear(k, 1), s2 = shear(k, 2);
             if (s0 == 0.0 && s1 == 0.0 && s2 == 0.0) continue;
@@ -59,19 +64,22 @@ void save_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
   }
 }
 
-// Sets each pair's shear from `map` (zero for pairs not in it), and marks pairs
-// with a stored shear as touching so that a pair which separated during the
-// rebuild step still gets its shear reset.
+// Each pair of the members' live rows gets its shear from `map` (oriented to
+// its row owner) and touch 1, or zero shear and touch 0 when the map has none.
 template <class ExecSpace, class MemorySpace>
 void restore_history(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
-                     const PairList<MemorySpace>& list, const HistoryMap<ExecSpace, MemorySpace>& map) {
+                     const PairList<MemorySpace>& list, const RebuildSet<MemorySpace>& set,
+                     const HistoryMap<ExecSpace, MemorySpace>& map) {
   auto id = p.id;
   auto offsets = list.offsets, partner = list.partner;
   auto shear = list.shear;
   auto touch = list.touch;
   auto m = map;
+  const RebuildSet<MemorySpace> s = set;
   Kokkos::parallel_for(
-      "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::history_restore", Kokkos::RangePolicy<ExecSpace>(space, set.lo, set.hi),
+      KOKKOS_LAMBDA(const int i) {
+        if (s.live_member(i) < 0) return;
         for (int k = offsets(i); k < offsets(i + 1); ++k) {
           const int j = partner(k);
           const auto slot = m.find(pair_key(id(i), id(j)));

@@ -18,10 +18,15 @@ namespace kernels {
 // Rotation = false: no torque can arise, so spins stay as they are.
 // The outlet is the particle's replica's (Scene: kernels/replicas.hpp); the status
 // is batch-wide.
+// Each replica's own list-build triggers go to plan(r) (kernels/segments.hpp:
+// kRebuild once a particle moved more than sqrt(trigger2) since the replica's
+// last build, kRemoveOutlet with a particle below its outlet), written only when
+// set, so a step without a trigger stores nothing.
 template <class ExecSpace, bool Rotation, class Scene, class MemorySpace>
 StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemorySpace>& p, double dt,
                              const Scene& scene, Kokkos::View<double, MemorySpace> pair_overlap,
-                             Kokkos::View<double, MemorySpace> wall_overlap) {
+                             Kokkos::View<double, MemorySpace> wall_overlap, double trigger2,
+                             Kokkos::View<int*, MemorySpace> plan) {
   auto x = p.x, v = p.v, omega = p.omega, force = p.force, torque = p.torque;
   auto x_at_build = p.x_at_build;
   auto radius = p.radius, mass = p.mass;
@@ -56,8 +61,12 @@ StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemoryS
           return;
         }
         if (d2 > s.max_disp2) s.max_disp2 = d2;
+        if (d2 > trigger2) Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 1);  // kRebuild
         const ReplicaParams& rp = scene(i);
-        if (rp.outlet && x(i, 1) < rp.outlet_below_y) s.below_outlet += 1;
+        if (rp.outlet && x(i, 1) < rp.outlet_below_y) {
+          s.below_outlet += 1;
+          Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 3);  // kRebuild | kRemoveOutlet
+        }
       },
       StepStatusReducer(status));
   return status;

@@ -28,6 +28,8 @@ struct ReplicaParams {
 struct OneScene {
   ReplicaParams params;
   KOKKOS_INLINE_FUNCTION const ReplicaParams& operator()(int) const { return params; }
+  // scene.replica(i): particle i's replica (in a BatchScene, its per-particle view).
+  KOKKOS_INLINE_FUNCTION int replica(int) const { return 0; }
   // A single run reads its overlap from the kernels' own max reductions.
   KOKKOS_INLINE_FUNCTION void record_overlap(int, double) const {}
 };
@@ -58,16 +60,6 @@ void reset_replica_overlap(const ExecSpace& space, Kokkos::View<double*, MemoryS
   Kokkos::parallel_for(
       "kdem::replica_overlap_reset", Kokkos::RangePolicy<ExecSpace>(space, 0, overlap.extent(0)),
       KOKKOS_LAMBDA(const int r) { overlap(r) = 0.0; });
-}
-
-// begin(r) = the first particle of replica r after the replica-major bin sort
-// (r = 0..replicas; begin(replicas) is the end of the last one).
-template <class ExecSpace, class MemorySpace>
-void replica_begins(const ExecSpace& space, Kokkos::View<int*, MemorySpace> bin_offset,
-                    Kokkos::View<int*, MemorySpace> begin, int replicas, int cells_per_replica) {
-  Kokkos::parallel_for(
-      "kdem::replica_ranges", Kokkos::RangePolicy<ExecSpace>(space, 0, replicas + 1),
-      KOKKOS_LAMBDA(const int r) { begin(r) = bin_offset(r * cells_per_replica); });
 }
 
 }  // namespace kernels

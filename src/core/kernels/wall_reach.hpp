@@ -8,6 +8,7 @@
 
 #include "core/kernels/contact_law.hpp"
 #include "core/kernels/replicas.hpp"
+#include "core/kernels/segments.hpp"
 #include "kdem/compat.hpp"
 #include "kdem/particles.hpp"
 
@@ -23,15 +24,19 @@ namespace kernels {
 // The side walls of a hopper are near a few per cent of its spheres.
 static_assert(kMaxWalls <= 8, "the wall reach is a byte per particle");
 
+// Rows: the live rows of the set's members.
 template <class ExecSpace, class Scene, class MemorySpace>
 void mark_wall_reach(const ExecSpace& space, const ParticleViews<MemorySpace>& p, const Scene& scene,
-                     double skin, Kokkos::View<std::uint8_t*, MemorySpace> wall_reach) {
+                     const RebuildSet<MemorySpace>& set, double skin,
+                     Kokkos::View<std::uint8_t*, MemorySpace> wall_reach) {
+  const RebuildSet<MemorySpace> rows = set;
   auto x_at_build = p.x_at_build;
   auto radius = p.radius;
   auto wall_shear = p.wall_shear;
   const double slack = 0.5 * skin * (1.0 + 1e-6) + 1e-9;
   Kokkos::parallel_for(
-      "kdem::wall_reach", Kokkos::RangePolicy<ExecSpace>(space, 0, p.count), KOKKOS_LAMBDA(const int i) {
+      "kdem::wall_reach", Kokkos::RangePolicy<ExecSpace>(space, set.lo, set.hi), KOKKOS_LAMBDA(const int i) {
+        if (rows.live_member(i) < 0) return;
         const WallSet& ws = scene(i).walls;
         unsigned bits = 0;
         for (int w = 0; w < ws.count; ++w) {
