@@ -54,8 +54,9 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # The most particles a rung's replica holds, as kdem study bounds it for its batch
-# memory rule: the seed hopper's fill of 45,000 and its 50 base spheres.
-SEED_PARTICLES_BOUND = 45050
+# memory rule: the seed hopper's fill of 45,000 and the base of the rungs'
+# smallest opening (12 d: 142 spheres).
+SEED_PARTICLES_BOUND = 45142
 ROOT = os.path.dirname(HERE)
 
 FILL_STUDY = """[study]

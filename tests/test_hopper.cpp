@@ -161,14 +161,15 @@ void expect_valid_fill(const kdem::HopperConfig& h, const kdem::HopperBuild& b) 
   std::set<std::int64_t> ids(p.id.begin(), p.id.end());
   EXPECT_EQ(ids.size(), p.size());
   std::vector<double> base_x;
+  std::set<double> base_z;
   std::vector<std::size_t> mobile;
   for (std::size_t i = 0; i < p.size(); ++i) {
     EXPECT_DOUBLE_EQ(p.radius[i], r) << i;
     if (static_cast<int>(i) < b.base_count) {
       ASSERT_EQ(p.type[i], 2) << "base sphere " << i;
       EXPECT_EQ(p.x[i][1], 0.0) << "base sphere " << i << " is not at y = 0";
-      EXPECT_DOUBLE_EQ(p.x[i][2], 0.5 * h.depth) << "base sphere " << i;
-      base_x.push_back(p.x[i][0]);
+      base_z.insert(p.x[i][2]);
+      if (p.x[i][2] == *base_z.begin()) base_x.push_back(p.x[i][0]);  // the first row's
     } else {
       ASSERT_EQ(p.type[i], 1) << "fill sphere " << i;
       mobile.push_back(i);
@@ -192,6 +193,19 @@ void expect_valid_fill(const kdem::HopperConfig& h, const kdem::HopperBuild& b) 
   for (std::size_t k = 1; k < base_x.size(); ++k) {
     if (base_x[k - 1] == left) continue;  // the opening
     EXPECT_NEAR(base_x[k] - base_x[k - 1], h.base_spacing, 1e-9) << "base spacing at x=" << base_x[k];
+  }
+  // The rows across the depth: one centred row while a second would not fit
+  // base_spacing apart, else from r to depth - r at most base_spacing apart; every
+  // row the same.
+  EXPECT_EQ(base_x.size() * base_z.size(), static_cast<std::size_t>(b.base_count)) << "rows differ";
+  if (h.depth - d <= h.base_spacing) {
+    EXPECT_EQ(base_z.size(), 1u);
+    EXPECT_DOUBLE_EQ(*base_z.begin(), 0.5 * h.depth);
+  } else {
+    EXPECT_DOUBLE_EQ(*base_z.begin(), r);
+    EXPECT_DOUBLE_EQ(*base_z.rbegin(), h.depth - r);
+    for (auto z = std::next(base_z.begin()); z != base_z.end(); ++z)
+      EXPECT_LE(*z - *std::prev(z), h.base_spacing + 1e-12) << "rows too far apart at z=" << *z;
   }
   EXPECT_LE(base_x.front(), h.base_spacing + 1e-9) << "the base does not reach the side wall x = 0";
   EXPECT_GE(base_x.back(), h.width - h.base_spacing - 1e-9)
@@ -230,6 +244,33 @@ TEST(HopperFill, GeometryAndNoOverlap) {
   h.base_spacing = 0.5;
   SCOPED_TRACE("16 x 20, base spacing 0.5");
   expect_valid_fill(h, kdem::build_hopper(h, 3));
+}
+
+// No sphere can pass the base outside the opening, at any depth: a sphere
+// centred in the base plane y = 0 anywhere between the walls (x, z in [r, width -
+// r] x [r, depth - r]) outside the opening's clear gap overlaps a base sphere.
+TEST(HopperFill, TheBaseHasNoGapAtAnyDepth) {
+  for (double depth : {1.2, 1.25, 2.0, 3.0, 5.0, 8.0}) {
+    kdem::HopperConfig h = tiny_config();
+    h.depth = depth;
+    SCOPED_TRACE("depth " + std::to_string(depth));
+    const kdem::HopperBuild b = kdem::build_hopper(h, 7);
+    expect_valid_fill(h, b);
+    const double r = 0.5 * h.diameter, xc = 0.5 * h.width;
+    int open = 0;
+    for (double x = r; x <= h.width - r; x += 0.05)
+      for (double z = r; z <= h.depth - r + 1e-12; z += 0.05) {
+        if (std::abs(x - xc) < 0.5 * h.opening) continue;  // the opening
+        double nearest = 1e300;
+        for (int i = 0; i < b.base_count; ++i) {
+          const double dx = x - b.particles.x[i][0], dz = z - b.particles.x[i][2];
+          nearest = std::min(nearest, dx * dx + dz * dz);
+        }
+        if (nearest >= 4 * r * r && open++ < 3)
+          ADD_FAILURE() << "a sphere passes the base at x=" << x << " z=" << z;
+      }
+    EXPECT_EQ(open, 0);
+  }
 }
 
 TEST(HopperFill, ReproducibleFromTheSeed) {

@@ -203,8 +203,6 @@ void Engine::init(const std::vector<SceneRef>& specs) {
         Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::replica_params"), nrep);
     impl_->params_host = Kokkos::create_mirror_view(impl_->params);
     impl_->replica_overlap = Kokkos::View<double*, MemSpace>("kdem::replica_overlap", nrep);
-    impl_->replica_begin = Kokkos::View<int*, MemSpace>(
-        Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::replica_begin"), nrep + 1);
     upload_params();
   }
 }
@@ -305,6 +303,16 @@ int Engine::total_particles() const {
 std::int64_t Engine::list_builds(int r) const { return reps_.at(r).list_builds; }
 
 namespace {
+// The device view's values in its host mirror, allocated once; on a host
+// backend the mirror is the view itself and nothing is copied (as
+// create_mirror_view_and_copy, which allocated a mirror per call on a GPU).
+template <class HostView, class DeviceView>
+void read_back(const ExecSpace& space, const HostView& host, const DeviceView& device) {
+  if (host.data() == device.data()) return;
+  Kokkos::deep_copy(space, host, device);
+  space.fence();
+}
+
 // The per-slot views of `list` at `slots` slots (the row arrays are kept).
 // Frictionless pairs keep no shear and make no torque: those views stay empty.
 void allocate_pair_slots(PairList<MemSpace>& list, int slots, bool pair_friction) {
@@ -347,6 +355,14 @@ void Engine::allocate_segments(int rows) {
   m.grids = Kokkos::View<kernels::BinGrid*, MemSpace>("kdem::replica_grids", nrep);
   m.member_box = Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace>("kdem::replica_box", nrep);
   m.report = Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace>("kdem::build_report", nrep);
+  // Host copies of a build's inputs and outputs, allocated once (no host
+  // allocation per list build on a GPU).
+  m.plan_host = Kokkos::create_mirror_view(m.plan);
+  m.members_host = Kokkos::create_mirror_view(m.members);
+  m.grids_host = Kokkos::create_mirror_view(m.grids);
+  m.key_base_host = Kokkos::create_mirror_view(m.key_base);
+  m.member_box_host = Kokkos::create_mirror_view(m.member_box);
+  m.report_host = Kokkos::create_mirror_view(m.report);
   m.row_scan = ints("kdem::row_scan", rows + 1);
   auto base = Kokkos::create_mirror_view(m.row_base);
   auto end = Kokkos::create_mirror_view(m.row_end);
@@ -376,8 +392,8 @@ void Engine::rebuild(const std::vector<int>& plan, bool history_in_map) {
     if (plan[r] & kernels::kRebuild) members.push_back(r);
   if (members.empty()) return;
   const int lo = reps_[members.front()].begin, hi = reps_[members.back()].end + 1;
-  auto plan_host = Kokkos::create_mirror_view(m.plan);
-  auto members_host = Kokkos::create_mirror_view(m.members);
+  const auto& plan_host = m.plan_host;
+  const auto& members_host = m.members_host;
   for (int r = 0; r < replicas(); ++r) plan_host(r) = plan[r];
   for (std::size_t k = 0; k < members.size(); ++k) members_host(k) = members[k];
   Kokkos::deep_copy(m.space, m.plan, plan_host);
@@ -407,9 +423,10 @@ void Engine::sort_members(const std::vector<int>& members, int lo, int hi) {
   const kernels::RebuildSet<MemSpace> set = m.rebuild_set(m.plan, lo, hi);
   kernels::member_bounds<ExecSpace>(m.space, m.p, set, m.members, static_cast<int>(members.size()),
                                     m.member_box);
-  auto box = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.member_box);
-  auto grids = Kokkos::create_mirror_view(m.grids);
-  auto key_base = Kokkos::create_mirror_view(m.key_base);
+  read_back(m.space, m.member_box_host, m.member_box);
+  const auto& box = m.member_box_host;
+  const auto& grids = m.grids_host;
+  const auto& key_base = m.key_base_host;
   int bins = 0;
   for (int r : members) {
     Replica& rep = reps_[r];
@@ -448,7 +465,8 @@ void Engine::build_member_lists(const std::vector<int>& members, int lo, int hi)
         m.p.x, m.p.radius, m.p.flags, m.bins.offset, m.rebuild_set(m.plan, lo, hi), m.member_grids, skin};
   };
   kernels::member_pair_count<ExecSpace>(m.space, stencil(), m.row_scan, m.seg_pairs, m.report);
-  auto report = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.report);
+  read_back(m.space, m.report_host, m.report);
+  const auto& report = m.report_host;
   for (int r : members) {
     Replica& rep = reps_[r];
     const int end = report(r, 0);
@@ -609,7 +627,8 @@ void Engine::step() {
   if (triggered || scheduled) {
     std::vector<int> plan(reps_.size(), 0);
     if (triggered && batch()) {
-      auto marked = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), m.plan);
+      read_back(m.space, m.plan_host, m.plan);
+      const auto& marked = m.plan_host;
       for (int r = 0; r < replicas(); ++r) plan[r] = marked(r);
     } else if (triggered) {
       plan[0] = kernels::kRebuild | (status.below_outlet > 0 ? kernels::kRemoveOutlet : 0);
@@ -747,7 +766,7 @@ std::size_t Engine::memory_bytes() const {
   bytes += view_bytes(m.bins.count) + view_bytes(m.bins.offset) + view_bytes(m.bins.cursor) +
            view_bytes(m.bins.order);
   bytes += view_bytes(m.sum_blocks) + view_bytes(m.ke_by_id);
-  bytes += view_bytes(m.params) + view_bytes(m.replica_overlap) + view_bytes(m.replica_begin);
+  bytes += view_bytes(m.params) + view_bytes(m.replica_overlap);
   // UnorderedMap: keys, values, a next index and the hash head per slot, plus
   // its occupancy bitset (about one bit per slot).
   if (features_.pair_friction)

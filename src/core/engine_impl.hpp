@@ -37,7 +37,6 @@ struct Engine::Impl {
   Kokkos::View<kernels::ReplicaParams*, MemSpace> params;
   Kokkos::View<kernels::ReplicaParams*, MemSpace>::HostMirror params_host;
   Kokkos::View<double*, MemSpace> replica_overlap;
-  Kokkos::View<int*, MemSpace> replica_begin;  // scratch: R + 1 range starts
 
   // Row blocks and pair segments per replica (kernels/segments.hpp); the host
   // keeps the same numbers in Engine::reps_ and pair_base_host.
@@ -55,6 +54,11 @@ struct Engine::Impl {
   Kokkos::View<int*, MemSpace> row_scan;  // rows + 1
   Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace> report;
   kernels::MemberGrids<MemSpace> member_grids;  // of the build in progress
+  // Their host copies (allocated with them).
+  Kokkos::View<int*, MemSpace>::HostMirror plan_host, members_host, key_base_host;
+  Kokkos::View<kernels::BinGrid*, MemSpace>::HostMirror grids_host;
+  Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace>::HostMirror member_box_host;
+  Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace>::HostMirror report_host;
 
   kernels::BatchScene<MemSpace> batch_scene() const { return {params, p.replica, replica_overlap}; }
   kernels::RebuildSet<MemSpace> rebuild_set(const Kokkos::View<int*, MemSpace>& which, int lo, int hi) const {

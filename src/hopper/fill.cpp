@@ -10,7 +10,20 @@ namespace kdem {
 
 namespace hopper_detail {
 
-// Frozen base spheres (type 2) centred at y = 0, z = depth / 2, spaced
+// The z of each row of base spheres: one row at depth / 2 while a second would
+// not fit base_spacing apart (the quasi-2D slot: a sphere cannot pass between
+// that row and a wall), else rows from r to depth - r at most base_spacing
+// apart, so that a deep hopper's base is a plate with no gap at its walls.
+std::vector<double> base_rows(const HopperConfig& h) {
+  const double r = 0.5 * h.diameter, span = h.depth - h.diameter;
+  if (span <= h.base_spacing) return {0.5 * h.depth};
+  const int gaps = static_cast<int>(std::ceil(span / h.base_spacing - 1e-9));
+  std::vector<double> zs;
+  for (int k = 0; k <= gaps; ++k) zs.push_back(k == gaps ? h.depth - r : r + span * k / gaps);
+  return zs;
+}
+
+// Frozen base spheres (type 2) at y = 0, in the rows of base_rows, spaced
 // base_spacing outwards from the opening; the spheres flanking the opening are
 // centred at xc +- (a/2 + r), so the clear gap between them is exactly a.
 int add_base(HostParticles& p, const HopperConfig& h, std::int64_t next_id) {
@@ -21,8 +34,10 @@ int add_base(HostParticles& p, const HopperConfig& h, std::int64_t next_id) {
     xs.push_back(xc + off);
   }
   std::sort(xs.begin(), xs.end());
-  for (double x : xs) p.push(next_id++, kBaseType, h.diameter, h.density, {x, 0.0, 0.5 * h.depth});
-  return static_cast<int>(xs.size());
+  const std::vector<double> zs = base_rows(h);
+  for (double z : zs)
+    for (double x : xs) p.push(next_id++, kBaseType, h.diameter, h.density, {x, 0.0, z});
+  return static_cast<int>(xs.size() * zs.size());
 }
 
 // The box (for dumps and LAMMPS data files) encloses every sphere with a margin:

@@ -155,10 +155,10 @@ nlohmann::json actual_cost(const Study& st) {
 constexpr double kBatchBytesPerParticle = 1536.0;
 
 // Particles of a replica at set-up, at most: the fill before overlap deletion
-// plus the base spheres.
+// plus the base spheres (every row of a deep base).
 double replica_particles_bound(const Scene& scene) {
   const HopperConfig& h = *scene.hopper;
-  return static_cast<double>(h.fill) + h.width / h.base_spacing + 2.0;
+  return static_cast<double>(h.fill) + hopper_base_count(h);
 }
 
 // One work unit of a study run, as rank 0 deals it: a pile to settle, a

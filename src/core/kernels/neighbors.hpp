@@ -113,22 +113,26 @@ int exclusive_scan_total(const ExecSpace& space, const char* label, View values,
   return total;
 }
 
-// Insertion sort of each CSR row (rows are short: a few entries).
+// Insertion sort of entries [b, e) (a CSR row: short, a few entries).
+template <class EntryView>
+KOKKOS_INLINE_FUNCTION void insertion_sort_row(const EntryView& entries, int b, int e) {
+  for (int a = b + 1; a < e; ++a) {
+    const auto v = entries(a);
+    int k = a - 1;
+    while (k >= b && entries(k) > v) {
+      entries(k + 1) = entries(k);
+      --k;
+    }
+    entries(k + 1) = v;
+  }
+}
+
+// Sorts each CSR row.
 template <class ExecSpace, class OffsetView, class EntryView>
 void sort_rows(const ExecSpace& space, const char* label, OffsetView offsets, EntryView entries, int rows) {
   Kokkos::parallel_for(
-      label, Kokkos::RangePolicy<ExecSpace>(space, 0, rows), KOKKOS_LAMBDA(const int r) {
-        const int b = offsets(r), e = offsets(r + 1);
-        for (int a = b + 1; a < e; ++a) {
-          const auto v = entries(a);
-          int k = a - 1;
-          while (k >= b && entries(k) > v) {
-            entries(k + 1) = entries(k);
-            --k;
-          }
-          entries(k + 1) = v;
-        }
-      });
+      label, Kokkos::RangePolicy<ExecSpace>(space, 0, rows),
+      KOKKOS_LAMBDA(const int r) { insertion_sort_row(entries, offsets(r), offsets(r + 1)); });
 }
 
 // Gather-list entry: sorts by partner id; decodes to the pair and the side.

@@ -439,17 +439,7 @@ void member_gather_list(const ExecSpace& space, const ParticleViews<MemorySpace>
       });
   Kokkos::parallel_for(
       "kdem::gather_sort", rows, KOKKOS_LAMBDA(const int i) {
-        if (s.live_member(i) < 0) return;
-        const int b = g_offsets(i), e = g_offsets(i + 1);
-        for (int a = b + 1; a < e; ++a) {
-          const auto v = gather(a);
-          int k = a - 1;
-          while (k >= b && gather(k) > v) {
-            gather(k + 1) = gather(k);
-            --k;
-          }
-          gather(k + 1) = v;
-        }
+        if (s.live_member(i) >= 0) insertion_sort_row(gather, g_offsets(i), g_offsets(i + 1));
       });
   Kokkos::parallel_for(
       "kdem::gather_codes", Kokkos::RangePolicy<ExecSpace>(space, 2 * k_lo, 2 * k_hi),
