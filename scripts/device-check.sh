@@ -19,7 +19,9 @@
 #       - with SEED_STUDY_DIR (a finished kdem study of studies/seed-size.toml):
 #         one seed-size drain, REPLICA (default mu_wall0.9_opening14.0_seed1, a = 14) from its
 #         shared pile, rerun here by this build;
-#       - the ensemble ladder on the CPU (bench/ensemble_ladder.py, 1, 4, 16 replicas).
+#       - the ensemble ladder on the CPU (bench/ensemble_ladder.py, 1, 4, 16 replicas);
+#       - the 3D silo rung: scenes/silo-3d.toml (about 76,000 spheres with its
+#         base) filled, settled for 0.4 tau and drained for 0.2 tau.
 #     Packs the kit into build-BACKEND/device-check.tar.xz, the one path to carry,
 #     and prints the size of what travels (at most 64 MiB with the working tree).
 #
@@ -30,7 +32,8 @@
 #     replica suites; the GPU's replica batch against the CPU's; the
 #     CPU-against-GPU comparison of every output; the ensemble ladder (1, 8, 32
 #     seed-size drains and as many as the GPU's free memory holds by kdem study's
-#     batch memory rule, at most 256); the seed-size drain, timed and compared. Writes
+#     batch memory rule, at most 256); the 3D silo rung, timed and compared; the
+#     seed-size drain, timed and compared. Writes
 #     OUT/report.md (and the logs beside it); exit 0 when every check passed.
 set -uo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -135,6 +138,8 @@ prepare_reference() {
   cmp "$kit/reference/backend-state/OpenMP.txt" "$kit/reference/backend-state/Serial.txt" ||
     die "the CPU backends disagree on the replica batch"
   if [ -n "$seed_study" ]; then prepare_seed_drain "$seed_study" "$replica"; fi
+  echo "== CPU reference: the 3D silo rung =="
+  run_silo "$root/build/kdem" "$kit/reference/silo" || die "the 3D silo rung failed on the CPU ($kit/reference/silo.log)"
   echo "== CPU ensemble ladder =="
   /usr/bin/python3 "$root/bench/ensemble_ladder.py" --kdem "$root/build/kdem" --replicas 1,4,16 --time $ladder_time \
     $(ladder_pile_args) --work "$root/build-bench/ladder-cpu" --json "$kit/reference/ladder-cpu.json" || exit 1
@@ -168,6 +173,16 @@ open(os.path.join(kit, "name.txt"), "w").write(rep["name"] + "\n")
 PY
   echo "== CPU reference: seed-size drain $(cat "$kit/seed/name.txt") (minutes on 2 cores) =="
   run_seed_drain "$root/build/kdem" "$kit/reference/seed" || die "the seed-size drain failed on the CPU"
+}
+
+# run_silo KDEM OUT_DIR [SECONDS]: the 3D silo rung, run from the kit's folder with
+# a relative scene path (the path is in the outputs), killed after SECONDS if given.
+run_silo() {
+  local kdem=$1 out=$2 limit=${3:-0}
+  rm -rf "$out"
+  (cd "$kit" && OMP_NUM_THREADS=${OMP_NUM_THREADS:-2} timeout "$limit" "$kdem" run ../../scenes/silo-3d.toml \
+    --set hopper.settle_max_time=0.4 --set hopper.drain_max_time=0.2 --set output.dir="\"$out\"" \
+    --set output.checkpoint_every=0) > "$out.log" 2>&1 && rm -f "$out/initial.data"  # 7 MB, not compared
 }
 
 # run_seed_drain KDEM OUT_DIR [SECONDS]: the drain, in the kit's seed/ folder with
@@ -267,20 +282,27 @@ gpu_run() {
   else
     step "ensemble ladder" "FAILED or timed out (ladder.log)"; failed=1
   fi
-  if [ -f "$kit/seed/settled.h5" ]; then
-    local t0=$SECONDS
-    if run_seed_drain "$kit/bin/kdem" /tmp/kdem-seed "$(limit 120)"; then
-      cp /tmp/kdem-seed.log "$out/seed.log"
-      step "seed-size drain $(cat "$kit/seed/name.txt")" "$((SECONDS - t0)) s; $(grep -m1 'particle-steps/s' /tmp/kdem-seed.log | sed 's/^ *//')"
-      if python3 "$root/scripts/compare_runs.py" "$kit/reference/seed" /tmp/kdem-seed > "$out/seed-compare.log" 2>&1; then
-        step "seed-size drain against the CPU" "$(tail -1 "$out/seed-compare.log")"
+  # timed_rung NAME LABEL RUNNER SECONDS: RUNNER (run_silo or run_seed_drain) by
+  # the GPU build into /tmp/kdem-NAME, timed, then its outputs against the CPU's
+  # (reference/NAME).
+  timed_rung() {
+    local name=$1 label=$2 runner=$3 t0=$SECONDS
+    if "$runner" "$kit/bin/kdem" "/tmp/kdem-$name" "$(limit "$4")"; then
+      cp "/tmp/kdem-$name.log" "$out/$name.log"
+      step "$label" "$((SECONDS - t0)) s; $(grep -m1 'particle-steps/s' "/tmp/kdem-$name.log" | sed 's/^ *//')"
+      if python3 "$root/scripts/compare_runs.py" "$kit/reference/$name" "/tmp/kdem-$name" > "$out/$name-compare.log" 2>&1; then
+        step "$label against the CPU" "$(tail -1 "$out/$name-compare.log")"
       else
-        step "seed-size drain against the CPU" "DIFFERS ($(tail -1 "$out/seed-compare.log"); seed-compare.log)"; failed=1
+        step "$label against the CPU" "DIFFERS ($(tail -1 "$out/$name-compare.log"); $name-compare.log)"; failed=1
       fi
     else
-      cp /tmp/kdem-seed.log "$out/seed.log" 2>/dev/null
-      step "seed-size drain" "FAILED or timed out (seed.log)"; failed=1
+      cp "/tmp/kdem-$name.log" "$out/$name.log" 2>/dev/null
+      step "$label" "FAILED or timed out ($name.log)"; failed=1
     fi
+  }
+  timed_rung silo "3D silo rung" run_silo 90
+  if [ -f "$kit/seed/settled.h5" ]; then
+    timed_rung seed "seed-size drain $(cat "$kit/seed/name.txt")" run_seed_drain 120
   else
     step "seed-size drain" "not carried (prepare without a seed study)"
   fi

@@ -163,6 +163,23 @@ TEST(Beverloo, RecoversParameters) {
   expect_params(kdem::fit_beverloo(a, w2, {}, 2.0), {1.7, 1.4}, 1e-8);
 }
 
+// The circular orifice's law: W = W0 (D - k d)^(5/2), recovered from exact and
+// noisy data (the check_model cases), d again only through k d; a 3/2 fit of the
+// same points is not it, and another exponent is refused.
+TEST(Beverloo, RecoversTheFiveHalvesLawOfAnOrifice) {
+  const auto fit = [](const std::vector<double>& a, const std::vector<double>& w,
+                      const std::vector<double>& e) { return kdem::fit_beverloo(a, w, e, 1.0, 2.5); };
+  check_model(
+      fit, range(4, 10, 1), [](double a) { return 0.9 * std::pow(a - 1.4, 2.5); },
+      [](double w) { return 0.02 * w; }, {0.9, 1.4}, 1e-8);
+  const std::vector<double> a = range(4, 10, 1);
+  const std::vector<double> w2 = sample(a, [](double v) { return 0.9 * std::pow(v - 1.4 * 0.5, 2.5); });
+  expect_params(kdem::fit_beverloo(a, w2, {}, 0.5, 2.5), {0.9, 1.4}, 1e-8);
+  const FitResult three_halves = kdem::fit_beverloo(a, w2, {}, 0.5);
+  EXPECT_GT(three_halves.reduced_chi2(), 1e-6) << "a 3/2 law fits 5/2 data exactly";
+  EXPECT_THROW(kdem::fit_beverloo(a, w2, {}, 0.5, 2.0), std::invalid_argument);
+}
+
 TEST(Beverloo, UndeterminedFitIsReportedNotNaN) {
   // No flow at any opening: W0 = 0 fits, and k is then undetermined.
   const FitResult f = kdem::fit_beverloo({6, 8, 10, 12}, {0, 0, 0, 0}, {}, 1.0);

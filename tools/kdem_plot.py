@@ -84,7 +84,9 @@ def main(out):
     with h5py.File(path, "r") as f:
         par = dict(f["parameters"].attrs)
         a = par["opening"]
-        title = f"a = {a:g}, mu_W = {par['mu_wall']:g}, seed {int(par['seed'])}"
+        orifice = par.get("orifice", "slot")
+        circle = (orifice.decode() if isinstance(orifice, bytes) else str(orifice)) == "circle"
+        title = f"{'D' if circle else 'a'} = {a:g}, mu_W = {par['mu_wall']:g}, seed {int(par['seed'])}"
         t = f["timeseries/t"][:]
         n = f["timeseries/N"][:]
         frac = f["timeseries/fill_fraction"][:]
@@ -125,7 +127,7 @@ def main(out):
         h = f["exit/h"][:]
         sd = f["exit/h_sd"][:] if "h_sd" in f["exit"] else None
         ax.errorbar(x, h, yerr=sd, fmt="o-", ms=3, capsize=2, elinewidth=0.8)
-        ax.set_xlabel("x - x_c (d)")
+        ax.set_xlabel("r, distance from the orifice's axis (d)" if circle else "x - x_c (d)")
         ax.set_ylabel("h = v^2 / 2g (d)")
         ax.set_title("exit profile, " + title + (" (bars: standard deviation)" if sd is not None else ""))
         save(fig, "exit_profile.png")

@@ -724,8 +724,10 @@ def per_opening_panels(st, xkey, ykey, xlabel, ylabel, name, errkey=None, title=
 def exit_profiles(st):
     n = min((int(np.min(s["seeds"][()])) for s in st.series if len(s["seeds"])), default=0)
     bars = ", bars: SD over seeds" if n > 1 else ", 1 seed: no bars"
-    per_opening_panels(st, "exit_x", "exit_h", "x from the opening centre (d)", "h = v^2 / 2g (d)",
-                       "exit_profiles.png", errkey="exit_h_sd", title=bars)
+    circle = any(str(s.attrs.get("orifice", "slot")) in ("circle", "b'circle'") for s in st.series)
+    xlabel = "r, distance from the orifice's axis (d)" if circle else "x from the opening centre (d)"
+    per_opening_panels(st, "exit_x", "exit_h", xlabel, "h = v^2 / 2g (d)", "exit_profiles.png", errkey="exit_h_sd",
+                       title=bars)
 
 
 def collapse_openings(s):

@@ -40,12 +40,13 @@ struct FitResult {
 FitResult fit_power_law(const std::vector<double>& a_minus_d, const std::vector<double>& w,
                         const std::vector<double>& w_err);
 
-// Beverloo: W = W0 (a - k d)^(3/2), nonlinear weighted least squares, started from
-// the weighted line W^(2/3) = W0^(2/3) (a - k d) (exact for the model). Parameter
-// values with a - k d <= 0 at any opening are outside the model and never accepted.
-// Params: W0, k.
+// Beverloo: W = W0 (a - k d)^n, n = 3/2 for a slot of width a (the default) or
+// 5/2 for a circular orifice of diameter a, nonlinear weighted least squares,
+// started from the weighted line W^(1/n) = W0^(1/n) (a - k d) (exact for the
+// model). Parameter values with a - k d <= 0 at any opening are outside the model
+// and never accepted. Params: W0, k.
 FitResult fit_beverloo(const std::vector<double>& a, const std::vector<double>& w,
-                       const std::vector<double>& w_err, double d);
+                       const std::vector<double>& w_err, double d, double exponent = 1.5);
 
 // Packing fraction at the opening: phi = B (1 - C exp(-a / L)), L > 0. Params: B, C, L.
 FitResult fit_packing(const std::vector<double>& a, const std::vector<double>& phi,

@@ -60,11 +60,18 @@ struct OutputConfig {
 
 // A quasi-2D hopper built, filled, settled and drained by kdem itself
 // (docs/hopper.md). Lengths in sphere diameters, y vertical, z the thin depth.
+// The outlet in the frozen base: a slot across the whole depth (the quasi-2D
+// hopper) or a circular orifice on the vertical axis x = width/2, z = depth/2
+// (a 3D silo).
+enum class Orifice { Slot, Circle };
+inline const char* orifice_name(Orifice o) { return o == Orifice::Circle ? "circle" : "slot"; }
+
 struct HopperConfig {
+  Orifice orifice = Orifice::Slot;
   double width = 48.0;
   double height = 460.0;
   double depth = 1.2;
-  double opening = 14.0;
+  double opening = 14.0;      // slot width a, or orifice diameter D
   std::int64_t fill = 45000;  // spheres inserted before overlap deletion
   double diameter = 1.0;
   double density = 1.9098593171027443;  // 6/pi: mass 1 for d = 1

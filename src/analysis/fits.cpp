@@ -377,15 +377,20 @@ FitResult fit_power_law(const std::vector<double>& a_minus_d, const std::vector<
 }
 
 FitResult fit_beverloo(const std::vector<double>& a, const std::vector<double>& w,
-                       const std::vector<double>& w_err, double d) {
+                       const std::vector<double>& w_err, double d, double exponent) {
   const char* fn = "fit_beverloo";
   const FitData data = prepare(fn, a, "a", w, "w", w_err, "w_err", 2);
   if (!(d > 0) || !std::isfinite(d)) bad_input(fn, "d must be finite and > 0, got " + num(d));
+  if (exponent != 1.5 && exponent != 2.5)
+    bad_input(fn, "the exponent must be 1.5 (a slot) or 2.5 (a circular orifice), got " + num(exponent));
+  const bool slot = exponent == 1.5;
+  // u^exponent as root(u) times whole powers (the slot's u * sqrt(u) as before).
+  const auto power = [slot](double u, double root) { return slot ? u * root : u * u * root; };
   const Sigmas& sig = data.sig;
   const VectorXd &ea = data.x, &ew = data.y;
   const double a_min = ea.minCoeff();
 
-  // Start: the line W^(2/3) = W0^(2/3) a - W0^(2/3) k d through the points with W > 0
+  // Start: the line W^(1/n) = W0^(1/n) a - W0^(1/n) k d through the points with W > 0
   // (sigma propagated to first order), which is exact for data on the model.
   double k = 1.5;
   {
@@ -393,8 +398,13 @@ FitResult fit_beverloo(const std::vector<double>& a, const std::vector<double>& 
     for (std::size_t i = 0; i < a.size(); ++i) {
       if (w[i] <= 0) continue;
       xs.push_back(a[i]);
-      ys.push_back(std::cbrt(w[i] * w[i]));
-      ss.push_back(sig.weighted ? 2.0 / 3.0 * w_err[i] / std::cbrt(w[i]) : 1.0);
+      if (slot) {
+        ys.push_back(std::cbrt(w[i] * w[i]));
+        ss.push_back(sig.weighted ? 2.0 / 3.0 * w_err[i] / std::cbrt(w[i]) : 1.0);
+      } else {
+        ys.push_back(std::pow(w[i], 0.4));
+        ss.push_back(sig.weighted ? 0.4 * w_err[i] * std::pow(w[i], -0.6) : 1.0);
+      }
     }
     if (xs.size() >= 2) {
       MatrixXd A(xs.size(), 2);
@@ -407,18 +417,19 @@ FitResult fit_beverloo(const std::vector<double>& a, const std::vector<double>& 
   // Keep the start inside the model (every a - k d > 0), then W0 is linear:
   // the weighted least-squares W0 for that k.
   if (!(a_min - k * d > 0)) k = (a_min - 0.5 * d) / d;
-  const VectorXd g = (ea.array() - k * d).unaryExpr([](double u) { return u * std::sqrt(u); }).matrix();
+  const VectorXd g =
+      (ea.array() - k * d).unaryExpr([&](double u) { return power(u, std::sqrt(u)); }).matrix();
   const VectorXd wt = sig.s.cwiseInverse().cwiseAbs2();
   const double w0 = (wt.array() * ew.array() * g.array()).sum() / (wt.array() * g.array().square()).sum();
 
-  const Model model = [d](const VectorXd& p, double x, double* f, double* grad) {
+  const Model model = [d, slot, power](const VectorXd& p, double x, double* f, double* grad) {
     const double u = x - p(1) * d;
     if (!(u > 0)) return false;
     const double root = std::sqrt(u);
-    *f = p(0) * u * root;
+    *f = p(0) * power(u, root);
     if (grad) {
-      grad[0] = u * root;
-      grad[1] = -1.5 * p(0) * root * d;
+      grad[0] = power(u, root);
+      grad[1] = slot ? -1.5 * p(0) * root * d : -2.5 * p(0) * u * root * d;
     }
     return true;
   };

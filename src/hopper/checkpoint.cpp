@@ -156,8 +156,10 @@ void write_progress(h5::File& f, const HopperProgress& hp) {
   f.write("/progress/pack_phi", hp.pack_phi);
   f.write("/progress/pack_phi_above", hp.pack_phi_above);
   f.attr("/progress", "track_samples", hp.track_samples);
+  f.attr("/progress", "bulk_packing", hp.bulk_packing);
   f.write("/progress/track_x", hp.track_x, 3);
   f.write("/progress/track_y", hp.track_y, 3);
+  if (!hp.track_z.empty()) f.write("/progress/track_z", hp.track_z, 3);  // the orifice's column
   f.write("/progress/track_stamp", hp.track_stamp, 3);
   f.write("/progress/exit_sample_x", hp.exit_sample_x);
   f.write("/progress/exit_sample_h", hp.exit_sample_h);
@@ -303,6 +305,10 @@ EngineState read_checkpoint(const fs::path& file, HopperProgress& hp,
     hp.track_samples = f.attr_int("/progress", "track_samples");
     hp.track_x = f.read_double("/progress/track_x");
     hp.track_y = f.read_double("/progress/track_y");
+    if (f.exists("/progress/track_z")) hp.track_z = f.read_double("/progress/track_z");
+    // Checkpoints of a kdem before 2026-12-25 have none: NAN (not measured).
+    hp.bulk_packing =
+        f.has_attr("/progress", "bulk_packing") ? f.attr_double("/progress", "bulk_packing") : NAN;
     hp.track_stamp = f.read_int("/progress/track_stamp");
     if (hp.track_y.size() != hp.track_x.size() || hp.track_stamp.size() != hp.track_x.size())
       throw std::runtime_error("/progress: the tracked positions x, y and stamps differ in length");

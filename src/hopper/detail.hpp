@@ -60,8 +60,9 @@ struct HopperProgress {
   // the host copy of the device ring (x, y, stamp per id, 3 columns) that a
   // checkpoint carries; empty when the run has not tracked.
   std::int64_t track_samples = 0;
-  std::vector<double> track_x, track_y;
+  std::vector<double> track_x, track_y, track_z;  // track_z: the orifice only
   std::vector<std::int64_t> track_stamp;
+  double bulk_packing = NAN;  // the pile's body when the drain starts (bulk_packing())
 };
 
 using Acc = kernels::FlowAccumulators<MemSpace>;
@@ -105,6 +106,20 @@ inline std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
 }
 
 // --- fill.cpp -----------------------------------------------------------------
+
+// Whether a centre at (x, z) lies over the outlet: |x - width/2| < a/2 across
+// the slot, or within D/2 of the orifice's axis.
+inline bool over_outlet(const HopperConfig& h, double x, double z) {
+  const double dx = x - 0.5 * h.width, dz = z - 0.5 * h.depth;
+  if (h.orifice == Orifice::Circle) return dx * dx + dz * dz < 0.25 * h.opening * h.opening;
+  return std::fabs(dx) < 0.5 * h.opening;
+}
+// The packing box's volume: one diameter high over the outlet (a x d x depth,
+// or a disc pi D^2 / 4 x d).
+inline double outlet_box_volume(const HopperConfig& h) {
+  if (h.orifice == Orifice::Circle) return 0.25 * 3.14159265358979323846 * h.opening * h.opening * h.diameter;
+  return h.opening * h.diameter * h.depth;
+}
 
 // Appends the frozen base (type 2, ids from next_id) with its centred opening;
 // returns how many spheres it has.
@@ -181,6 +196,11 @@ struct HopperResults {
   double settle_time = 0;
 };
 
+// The packing fraction of a pile's body (Beverloo's rho_b = phi_b rho): the
+// spheres' volume inside a box clear of the base, the walls and the free
+// surface, at the start of the drain (the pile at rest). NAN where the pile is too
+// shallow for such a box (docs/hopper.md, "Bulk packing").
+double bulk_packing(const HostParticles& s, const HopperConfig& h);
 // The free surface of the stress accumulators' mass profile (one sample).
 double sample_surface(const kernels::StressProbe& pr, const StressAcc& a);
 HopperResults hopper_results(const Scene& scene, const Engine& engine, int replica, const HopperProgress& hp,

@@ -18,16 +18,43 @@ namespace kernels {
 // Geometry of the hopper measurements (docs/hopper.md).
 struct HopperProbe {
   double xc;                      // centre of the opening
-  double half_open;               // a / 2
+  double zc;                      // ... in z (the circular orifice's axis)
+  double half_open;               // a / 2 (the orifice: D / 2)
+  int circle;                     // 1: a circular orifice on the axis (xc, zc); 0: the slot
   double box_lo_y, box_hi_y;      // the opening box in y
   double above_lo_y, above_hi_y;  // the packing box one diameter high on the base's top
-  double exit_bin;                // x-bin width of exit profiles
+  double exit_bin;                // bin width of exit profiles (x across the slot, radius in the orifice)
   int exit_bins;
   double cell;             // velocity-field cell side
   int field_nx, field_ny;  // cells over 0 <= x < width, 0 <= y < field_height
   int centre_ny;           // 1x1 cells along the centre line, 0 <= y < centre_ny
   double g;                // |gravity|
 };
+
+// Whether a sphere centred at (px, pz) is over the outlet, and where across it:
+// u = x from the slot's left edge (0 <= u < a), or the distance from the
+// orifice's axis (0 <= u < D/2).
+KOKKOS_INLINE_FUNCTION bool over_outlet(const HopperProbe& pr, double px, double pz, double& u) {
+  if (pr.circle) {
+    const double dx = px - pr.xc, dz = pz - pr.zc;
+    u = compat::sqrt(dx * dx + dz * dz);
+    return u < pr.half_open;
+  }
+  u = px - (pr.xc - pr.half_open);
+  return u >= 0 && u < 2 * pr.half_open;
+}
+
+// The centre line's column: |x - xc| < 1/2 (through the slot's whole depth),
+// and |z - zc| < 1/2 about the orifice's axis.
+KOKKOS_INLINE_FUNCTION bool in_centre_column(const HopperProbe& pr, double px, double pz) {
+  return (px - pr.xc) * (px - pr.xc) < 0.25 && (!pr.circle || (pz - pr.zc) * (pz - pr.zc) < 0.25);
+}
+
+// The velocity field's cells span the slot's whole depth; in a silo, the slab
+// |z - zc| < 1/2 through the axis (a vertical section of the axisymmetric flow).
+KOKKOS_INLINE_FUNCTION bool in_field_section(const HopperProbe& pr, double pz) {
+  return !pr.circle || (pz - pr.zc) * (pz - pr.zc) < 0.25;
+}
 
 template <class MemorySpace>
 struct FlowAccumulators {
@@ -63,10 +90,10 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
   Kokkos::parallel_for(
       "kdem::accumulate_flow", Kokkos::RangePolicy<ExecSpace>(space, begin, end), KOKKOS_LAMBDA(const int i) {
         if (flags(i) & kFrozen) return;
-        const double px = x(i, 0), py = x(i, 1);
+        const double px = x(i, 0), py = x(i, 1), pz = x(i, 2);
         const double vx = v(i, 0), vy = v(i, 1), vz = v(i, 2);
-        const double rel = px - (pr.xc - pr.half_open);
-        if (py >= pr.box_lo_y && py < pr.box_hi_y && rel >= 0 && rel < 2 * pr.half_open) {
+        double rel;
+        if (py >= pr.box_lo_y && py < pr.box_hi_y && over_outlet(pr, px, pz, rel)) {
           int b = static_cast<int>(rel / pr.exit_bin);
           if (b >= pr.exit_bins) b = pr.exit_bins - 1;
           const double v2 = vx * vx + vy * vy + vz * vz;
@@ -74,7 +101,7 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
           Kokkos::atomic_add(&a.exit_h(b), to_fixed(v2 / (2.0 * pr.g)));
           Kokkos::atomic_add(&a.exit_speed(b), to_fixed(compat::sqrt(v2)));
         }
-        if (px >= 0 && py >= 0) {
+        if (px >= 0 && py >= 0 && in_field_section(pr, pz)) {
           const int cx = static_cast<int>(px / pr.cell), cy = static_cast<int>(py / pr.cell);
           if (cx < pr.field_nx && cy < pr.field_ny) {
             const int c = cy * pr.field_nx + cx;
@@ -83,7 +110,7 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
             Kokkos::atomic_add(&a.field_vy(c), to_fixed(vy));
           }
         }
-        if (py >= 0 && (px - pr.xc) * (px - pr.xc) < 0.25) {
+        if (py >= 0 && in_centre_column(pr, px, pz)) {
           const int cy = static_cast<int>(py);
           if (cy < pr.centre_ny) {
             Kokkos::atomic_add(&a.centre_count(cy), 1LL);
@@ -94,9 +121,9 @@ void accumulate_flow(const ExecSpace& space, const ParticleViews<MemorySpace>& p
 }
 
 // The exit samples: every mobile sphere in the opening box now, as (x from the
-// opening's centre, h = v^2 / 2g), written to out in particle order by one
-// count-scan-fill pass over particles [begin, end). Returns how many spheres
-// are in the box; those past out's extent are counted but not written.
+// opening's centre, or the distance from the orifice's axis; h = v^2 / 2g), written to out in particle order
+// by one count-scan-fill pass over particles [begin, end). Returns how many spheres are in the box; those
+// past out's extent are counted but not written.
 template <class ExecSpace, class MemorySpace>
 int collect_exit_samples(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin, int end,
                          const HopperProbe& probe, const Kokkos::View<double* [2], MemorySpace>& out) {
@@ -110,11 +137,12 @@ int collect_exit_samples(const ExecSpace& space, const ParticleViews<MemorySpace
       "kdem::collect_exit_samples", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
       KOKKOS_LAMBDA(const int i, int& offset, const bool final) {
         if (flags(i) & kFrozen) return;
-        const double rel = x(i, 0) - (pr.xc - pr.half_open);
-        if (!(x(i, 1) >= pr.box_lo_y && x(i, 1) < pr.box_hi_y && rel >= 0 && rel < 2 * pr.half_open)) return;
+        double rel;
+        if (!(x(i, 1) >= pr.box_lo_y && x(i, 1) < pr.box_hi_y && over_outlet(pr, x(i, 0), x(i, 2), rel)))
+          return;
         if (final && offset < capacity) {
           const double vx = v(i, 0), vy = v(i, 1), vz = v(i, 2);
-          rec(offset, 0) = rel - pr.half_open;
+          rec(offset, 0) = pr.circle ? rel : rel - pr.half_open;
           rec(offset, 1) = (vx * vx + vy * vy + vz * vz) / (2.0 * pr.g);
         }
         offset += 1;
@@ -123,9 +151,10 @@ int collect_exit_samples(const ExecSpace& space, const ParticleViews<MemorySpace
   return total;
 }
 
-// Volume of mobile spheres inside a box of the opening's width between heights
-// lo_y and hi_y (centre within the box's width; the part of each sphere inside
-// the box's height exactly), fixed point, over particles [begin, end).
+// Volume of mobile spheres inside a box of the opening's width (the orifice: a
+// disc of its diameter) between heights lo_y and hi_y (centre within the box's
+// width or disc; the part of each sphere inside the box's height exactly),
+// fixed point, over particles [begin, end).
 template <class ExecSpace, class MemorySpace>
 long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<MemorySpace>& p, int begin,
                                int end, const HopperProbe& probe, double lo_y, double hi_y) {
@@ -138,8 +167,8 @@ long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<Memor
       "kdem::opening_volume", Kokkos::RangePolicy<ExecSpace>(space, begin, end),
       KOKKOS_LAMBDA(const int i, long long& sum) {
         if (flags(i) & kFrozen) return;
-        const double dx = x(i, 0) - pr.xc;
-        if (dx * dx >= pr.half_open * pr.half_open) return;
+        const double dx = x(i, 0) - pr.xc, dz = pr.circle ? x(i, 2) - pr.zc : 0.0;
+        if (dx * dx + dz * dz >= pr.half_open * pr.half_open) return;
         const double r = radius(i);
         const double u0 = (lo_y - x(i, 1)) > -r ? (lo_y - x(i, 1)) : -r;
         const double u1 = (hi_y - x(i, 1)) < r ? (hi_y - x(i, 1)) : r;
@@ -155,15 +184,17 @@ long long opening_volume_fixed(const ExecSpace& space, const ParticleViews<Memor
 // --- the Lagrangian centre line: tracked positions track_every steps apart ------
 
 // The last three position samples of every particle of a replica, by file id
-// (so that a particle is found again after list builds reorder the views): x, y
-// and the sample number that wrote them (-1: none), row id, column sample % 3.
+// (so that a particle is found again after list builds reorder the views): x, y,
+// z (only for the orifice, whose column is bounded in z) and the sample number
+// that wrote them (-1: none), row id, column sample % 3.
 template <class MemorySpace>
 struct TrackRing {
-  Kokkos::View<double*[3], Kokkos::LayoutRight, MemorySpace> x, y;
+  Kokkos::View<double*[3], Kokkos::LayoutRight, MemorySpace> x, y, z;
   Kokkos::View<std::int64_t* [3], Kokkos::LayoutRight, MemorySpace> stamp;
-  void allocate(int slots) {
+  void allocate(int slots, bool with_z) {
     x = decltype(x)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_x"), slots);
     y = decltype(y)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_y"), slots);
+    z = decltype(z)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_z"), with_z ? slots : 0);
     stamp = decltype(stamp)(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::track_stamp"), slots);
     Kokkos::deep_copy(stamp, std::int64_t(-1));
   }
@@ -171,7 +202,7 @@ struct TrackRing {
 
 // Sample number k of the tracked positions over particles [begin, end): each
 // mobile particle present at samples k - 2, k - 1 and k whose middle position lies
-// in the centre column |x - xc| < 1/2, 0 <= y < centre_ny adds
+// in the centre column (in_centre_column), 0 <= y < centre_ny adds
 // a_y = (y_k - 2 y_(k-1) + y_(k-2)) / dt_sample^2 to the cell of y_(k-1) (the
 // paper's finite differences of positions) in acc.centre_lag_*; then sample k is
 // recorded. Each particle touches only its own id's row, and the sums are
@@ -198,8 +229,8 @@ void track_centre_line(const ExecSpace& space, const ParticleViews<MemorySpace>&
         if (row < 0 || row >= slots) return;
         // k >= 2: "no sample" is stamp -1, which is k - 2 at k = 1.
         if (k >= 2 && t.stamp(row, mid) == k - 1 && t.stamp(row, old) == k - 2) {
-          const double ym = t.y(row, mid), xm = t.x(row, mid);
-          if ((xm - pr.xc) * (xm - pr.xc) < 0.25 && ym >= 0 && ym < pr.centre_ny) {
+          const double ym = t.y(row, mid), xm = t.x(row, mid), zm = pr.circle ? t.z(row, mid) : 0.0;
+          if (in_centre_column(pr, xm, zm) && ym >= 0 && ym < pr.centre_ny) {
             const int cy = static_cast<int>(ym);
             Kokkos::atomic_add(&a.centre_lag_count(cy), 1LL);
             Kokkos::atomic_add(&a.centre_lag_ay(cy),
@@ -208,6 +239,7 @@ void track_centre_line(const ExecSpace& space, const ParticleViews<MemorySpace>&
         }
         t.x(row, now) = x(i, 0);
         t.y(row, now) = x(i, 1);
+        if (pr.circle) t.z(row, now) = x(i, 2);
         t.stamp(row, now) = k;
       });
 }

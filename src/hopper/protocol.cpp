@@ -27,17 +27,17 @@ using namespace hopper_detail;
 
 namespace {
 
-// Mobile spheres resting in or just above the opening (|x - xc| < a/2,
-// -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped, these
-// are an arch (a clog); without them the hopper has drained down to its stagnant
-// zones. A sphere falling through the opening is not resting.
+// Mobile spheres resting in or just above the opening (|x - xc| < a/2, or
+// within D/2 of the orifice's axis; -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped,
+// these are an arch (a clog); without them the hopper has drained down to its stagnant zones. A sphere
+// falling through the opening is not resting.
 int spheres_over_opening(const HostParticles& s, const HopperConfig& h, double g) {
   const double slow = 0.1 * std::sqrt(g * h.diameter);
   int count = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
     const double speed2 = s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2];
-    if (s.type[i] == kMobileType && std::fabs(s.x[i][0] - 0.5 * h.width) < 0.5 * h.opening &&
-        s.x[i][1] >= -0.5 * h.diameter && s.x[i][1] < 2 * h.diameter && speed2 < slow * slow)
+    if (s.type[i] == kMobileType && over_outlet(h, s.x[i][0], s.x[i][2]) && s.x[i][1] >= -0.5 * h.diameter &&
+        s.x[i][1] < 2 * h.diameter && speed2 < slow * slow)
       ++count;
   }
   return count;
@@ -80,13 +80,16 @@ WallSet hopper_walls(const HopperConfig& h, const ContactParams& contact, bool w
 kernels::HopperProbe make_probe(const HopperConfig& h, double g) {
   kernels::HopperProbe p;
   p.xc = 0.5 * h.width;
+  p.zc = 0.5 * h.depth;
   p.half_open = 0.5 * h.opening;
+  p.circle = h.orifice == Orifice::Circle ? 1 : 0;
   p.box_lo_y = -0.5 * h.diameter;
   p.box_hi_y = 0.5 * h.diameter;
   p.above_lo_y = 0.5 * h.diameter;  // the base spheres' top
   p.above_hi_y = 1.5 * h.diameter;
   p.exit_bin = h.exit_bin;
-  p.exit_bins = std::max(1, static_cast<int>(std::ceil(h.opening / h.exit_bin - 1e-9)));
+  const double across = p.circle ? p.half_open : h.opening;  // the exit profile's extent
+  p.exit_bins = std::max(1, static_cast<int>(std::ceil(across / h.exit_bin - 1e-9)));
   p.cell = h.field_cell;
   p.field_nx = std::max(1, static_cast<int>(std::ceil(h.width / h.field_cell - 1e-9)));
   p.field_ny = std::max(1, static_cast<int>(std::ceil(h.field_height / h.field_cell - 1e-9)));
@@ -289,6 +292,7 @@ class HopperReplica {
     if (track_.stamp.extent(0) > 0) {  // the ring travels in the progress record
       hp_.track_x = ring_to_host(track_.x);
       hp_.track_y = ring_to_host(track_.y);
+      hp_.track_z = ring_to_host(track_.z);  // empty for the slot
       hp_.track_stamp = ring_to_host(track_.stamp);
     }
     write_checkpoint(out_, scene_, *engine_, hp_, acc_, stress_acc_, series_->record());
@@ -318,10 +322,16 @@ class HopperReplica {
       throw InputError(out_.string() + ": the checkpoint's tracked positions are for " +
                        std::to_string(saved) + " ids, the particles have ids up to " +
                        std::to_string(present - 1) + "; start the run again without --resume");
-    track_.allocate(saved > 0 ? static_cast<int>(saved) : present);
+    const bool with_z = scene_.hopper->orifice == Orifice::Circle;
+    if (saved > 0 && with_z && hp_.track_z.size() != hp_.track_x.size())
+      throw InputError(out_.string() +
+                       ": the checkpoint holds no tracked z for the orifice's centre line; start "
+                       "the run again without --resume");
+    track_.allocate(saved > 0 ? static_cast<int>(saved) : present, with_z);
     if (saved == 0) return;
     ring_from_host(track_.x, hp_.track_x);
     ring_from_host(track_.y, hp_.track_y);
+    if (with_z) ring_from_host(track_.z, hp_.track_z);
     ring_from_host(track_.stamp, hp_.track_stamp);
   }
 
@@ -479,6 +489,7 @@ class HopperReplica {
     prepare_tracking();
     if (h.settle_quench) engine_->quench(r_);
     hp_.n0 = particles() - hp_.base_count;
+    hp_.bulk_packing = bulk_packing(engine_->snapshot(r_), h);
     hp_.last_count = hp_.n0;
     hp_.last_removal = step;
     hp_.t.push_back(0.0);
@@ -495,11 +506,12 @@ class HopperReplica {
   }
 
   // Room for one flow sample's spheres in the opening box (x from its centre, h):
-  // four times what a box of a x d x depth holds at any packing of d spheres.
+  // four times what a box of a x d x depth (a D x d x D box around the orifice)
+  // holds at any packing of d spheres.
   void allocate_exit_samples(const HopperConfig& h) {
     if (h.exit_samples <= 0 || h.field_every <= 0) return;
     const double per_row = std::ceil(h.opening / h.diameter) + 2,
-                 per_depth = std::ceil(h.depth / h.diameter) + 2;
+                 per_depth = std::ceil((h.orifice == Orifice::Circle ? h.opening : h.depth) / h.diameter) + 2;
     exit_buf_ = ExitBuf(Kokkos::view_alloc(Kokkos::WithoutInitializing, "kdem::exit_samples"),
                         static_cast<std::size_t>(4 * per_row * per_depth));
     exit_host_ = Kokkos::create_mirror_view(exit_buf_);
@@ -577,7 +589,7 @@ class HopperReplica {
                                                                        probe_.box_lo_y, probe_.box_hi_y);
         const long long above = kernels::opening_volume_fixed<ExecSpace>(
             space, particles, begin, end, probe_, probe_.above_lo_y, probe_.above_hi_y);
-        const double box = h.opening * h.diameter * h.depth;
+        const double box = outlet_box_volume(h);
         hp_.pack_t.push_back(ds * dt_);
         hp_.pack_phi.push_back(static_cast<double>(vol) / kernels::kFixedScale / box);
         hp_.pack_phi_above.push_back(static_cast<double>(above) / kernels::kFixedScale / box);

@@ -206,6 +206,7 @@ void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& in
                                                    {"physical_density_g_cm3", scene.physical.density_g_cm3},
                                                    {"physical_g_m_s2", scene.physical.g_m_s2}};
   for (const auto& [k, v] : params) f.attr("/parameters", k, v);
+  f.attr("/parameters", "orifice", std::string(orifice_name(h.orifice)));
   f.attr("/parameters", "fill", h.fill);
   f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
   f.attr("/parameters", "sample_every", h.sample_every);
@@ -250,9 +251,11 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.write("/packing/phi_above", hp.pack_phi_above);
   f.attr("/packing", "mean_above", r.phi_above_mean);
   f.attr("/packing", "std_above", r.phi_above_std);
+  f.attr("/packing", "bulk", hp.bulk_packing);
   f.attr("/packing", "description",
          std::string("phi: the opening box -d/2 <= y < d/2 (level with the base spheres); phi_above: the box "
-                     "d/2 <= y < 3d/2 on the base's top; both a wide, the opening's"));
+                     "d/2 <= y < 3d/2 on the base's top; both a wide, the opening's") +
+             (h.orifice == Orifice::Circle ? " (the orifice: discs of its diameter D)" : ""));
   f.group("/exit");
   f.write("/exit/x", r.exit_x);
   f.write("/exit/h", r.exit_h);
@@ -266,9 +269,12 @@ void write_run_measurements(h5::File& f, const Scene& scene, const HopperProgres
   f.attr("/exit", "samples_dropped", hp.exit_samples_dropped);
   f.attr("/exit", "samples_max", h.exit_samples);
   f.attr("/exit", "description",
-         std::string("h = v^2/2g of spheres in the opening box, by x from the opening centre; samples_x, "
-                     "samples_h: every sphere in the box at every flow sample (h_sd: their standard "
-                     "deviation per bin)"));
+         std::string(
+             h.orifice == Orifice::Circle
+                 ? "h = v^2/2g of spheres in the opening disc, by x = the distance from the orifice's axis; "
+                 : "h = v^2/2g of spheres in the opening box, by x from the opening centre; ") +
+             "samples_x, samples_h: every sphere in the box at every flow sample (h_sd: their standard "
+             "deviation per bin)");
   f.group("/field");
   f.attr("/field", "cell", pr.cell);
   f.attr("/field", "nx", static_cast<std::int64_t>(pr.field_nx));
@@ -353,15 +359,44 @@ double sample_surface(const kernels::StressProbe& pr, const StressAcc& a) {
   return surface_height(mass, pr.y0, pr.h);
 }
 
+double bulk_packing(const HostParticles& s, const HopperConfig& h) {
+  const double d = h.diameter;
+  std::vector<double> ys;
+  for (std::size_t i = 0; i < s.size(); ++i)
+    if (s.type[i] == kMobileType) ys.push_back(s.x[i][1]);
+  if (ys.size() < 50) return NAN;
+  // The free surface: the height below which 98% of the centres lie (a few
+  // spheres rest loose on top of a settled pile); the box stays 2 d below it, 4 d
+  // above the base (whose flat layer orders the spheres next to it), 2 d from the
+  // side walls and, where the hopper is deep enough, from the front and back.
+  std::sort(ys.begin(), ys.end());
+  const double surface = ys[static_cast<std::size_t>(0.98 * (ys.size() - 1))];
+  const double y_lo = 4 * d, y_hi = surface - 2 * d;
+  const double x_lo = 2 * d, x_hi = h.width - 2 * d;
+  const bool deep = h.depth > 6 * d;
+  const double z_lo = deep ? 2 * d : 0.0, z_hi = deep ? h.depth - 2 * d : h.depth;
+  if (!(y_hi > y_lo + d) || !(x_hi > x_lo)) return NAN;
+  const double pi = 3.14159265358979323846;
+  double volume = 0;
+  for (std::size_t i = 0; i < s.size(); ++i) {
+    const auto& c = s.x[i];
+    if (s.type[i] != kMobileType || c[0] < x_lo || c[0] >= x_hi || c[2] < z_lo || c[2] >= z_hi) continue;
+    const double r = s.radius[i];
+    const double u0 = std::max(y_lo - c[1], -r), u1 = std::min(y_hi - c[1], r);
+    if (u1 > u0) volume += pi * (r * r * (u1 - u0) - (u1 * u1 * u1 - u0 * u0 * u0) / 3.0);
+  }
+  return volume / ((x_hi - x_lo) * (y_hi - y_lo) * (z_hi - z_lo));
+}
+
 // The standard deviation of h in each exit bin over the exit samples (NaN where
 // a bin has fewer than two), the spread that kdem plot draws as bars.
 std::vector<double> exit_bin_sd(const kernels::HopperProbe& pr, const std::vector<double>& x,
                                 const std::vector<double>& h) {
   const auto bins = static_cast<std::size_t>(pr.exit_bins);
+  const double from = pr.circle ? 0.0 : pr.half_open;  // the samples' x from the centre, or the radius
   std::vector<double> n(bins, 0.0), sum(bins, 0.0), sum2(bins, 0.0), sd(bins, std::nan(""));
   for (std::size_t k = 0; k < x.size(); ++k) {
-    const auto b =
-        std::min(bins - 1, static_cast<std::size_t>(std::max(0.0, (x[k] + pr.half_open) / pr.exit_bin)));
+    const auto b = std::min(bins - 1, static_cast<std::size_t>(std::max(0.0, (x[k] + from) / pr.exit_bin)));
     n[b] += 1;
     sum[b] += h[k];
     sum2[b] += h[k] * h[k];
@@ -385,7 +420,7 @@ HopperResults hopper_results(const Scene& scene, const Engine& engine, int repli
   for (std::size_t i = 0; i < r.fill_fraction.size(); ++i)
     r.fill_fraction[i] = hp.n0 > 0 ? hp.n[i] / static_cast<double>(hp.n0) : 0.0;
   for (int b = 0; b < pr.exit_bins; ++b) {
-    r.exit_x.push_back(-pr.half_open + (b + 0.5) * pr.exit_bin);
+    r.exit_x.push_back(pr.circle ? (b + 0.5) * pr.exit_bin : -pr.half_open + (b + 0.5) * pr.exit_bin);
     r.exit_h.push_back(fixed_mean(acc[kAccExitH][b], acc[kAccExitCount][b]));
     r.exit_n.push_back(static_cast<double>(acc[kAccExitCount][b]));
   }
@@ -423,6 +458,7 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
   j["contact_time"] = est.contact_time;
   j["stable_dt"] = est.stable_dt;
   j["opening"] = h.opening;
+  j["orifice"] = orifice_name(h.orifice);
   j["mu_wall"] = h.mu_wall;
   j["steps"] = steps;
   j["particles"] = r.particles_now;
@@ -450,6 +486,7 @@ void write_hopper_summary(const fs::path& out, const Scene& scene, const Timeste
   j["packing_fraction_outlet_std"] = num(r.phi_std);
   j["packing_samples"] = hp.pack_phi.size();
   j["packing_fraction_above"] = num(r.phi_above_mean);
+  j["bulk_packing"] = num(hp.bulk_packing);
   j["packing_fraction_above_std"] = num(r.phi_above_std);
   j["exit_speed"] = num(r.exit_speed);
   j["exit_speed_centre"] = num(r.exit_speed_centre);

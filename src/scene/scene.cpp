@@ -4,6 +4,7 @@
 
 #include <toml++/toml.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -216,6 +217,13 @@ void read_run(const toml::table* table, const std::string& path, Scene& scene) {
 }
 
 void read_hopper_keys(TableReader& r, HopperConfig& h) {
+  const std::string orifice = r.string("orifice", h.orifice == Orifice::Circle ? "circle" : "slot");
+  if (orifice == "slot")
+    h.orifice = Orifice::Slot;
+  else if (orifice == "circle")
+    h.orifice = Orifice::Circle;
+  else
+    r.fail("orifice", "must be \"slot\" (across the depth) or \"circle\" (a round orifice on the axis)");
   h.width = r.number("width", h.width);
   h.height = r.number("height", h.height);
   h.depth = r.number("depth", h.depth);
@@ -284,8 +292,13 @@ void check_hopper(TableReader& r, const HopperConfig& h) {
   // A pile (settled without the base, not drained) has no opening: each scene
   // that drains it checks its own.
   const bool pile = h.settle_only && !h.settle_base;
-  if (!pile && !(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
+  if (!pile && h.orifice == Orifice::Slot && !(h.opening > 0 && h.opening < h.width - 2 * h.diameter))
     r.fail("opening", "must be > 0 and leave at least one diameter of base on each side of the width");
+  if (!pile && h.orifice == Orifice::Circle &&
+      !(h.opening > 0 && h.opening < std::min(h.width, h.depth) - 2 * h.diameter))
+    r.fail("opening",
+           "must be > 0 and leave at least one diameter of base between the circular orifice and every wall "
+           "(opening < min(width, depth) - 2 diameters)");
   if (h.fill < 1) r.fail("fill", "must be >= 1");
   if (!(h.drain_stop_fraction >= 0 && h.drain_stop_fraction < 1))
     r.fail("drain_stop_fraction", "must be in [0, 1)");

@@ -47,6 +47,12 @@ constexpr double kOutflowFano = 0.3;
 // The wall friction that sets W: the bulk's (mu_wall); a band at the opening
 // (band_mu) is the open question the hybrid study answers, so it is not assumed.
 double estimated_flow_rate(const HopperConfig& h) {
+  // A circular orifice far from the walls: Beverloo's W = C rho_b sqrt(g)
+  // (D - k d)^(5/2) with C = 0.58, k = 1.5 and phi_b = 0.6, in spheres per tau
+  // (the tests' small silo drains at 1.1 times it).
+  if (h.orifice == Orifice::Circle)
+    return 0.58 * 0.6 * 6.0 / 3.14159265358979323846 *
+           std::pow(std::max(h.opening - 1.5 * h.diameter, 0.5 * h.diameter) / h.diameter, 2.5);
   const double mu = std::max(0.0, h.mu_wall);
   const std::size_t n = sizeof kFlowLaw / sizeof kFlowLaw[0];
   FlowLawPoint p = kFlowLaw[n - 1];

@@ -119,6 +119,7 @@ ReplicaResult read_replica(const StudyReplica& rep) {
   r.phi_std = num("packing_fraction_outlet_std");
   r.phi_above = num("packing_fraction_above");
   r.phi_above_std = num("packing_fraction_above_std");
+  r.bulk_phi = num("bulk_packing");
   r.exit_speed = num("exit_speed");
   r.exit_speed_centre = num("exit_speed_centre");
   r.wall_seconds = num("wall_seconds");
@@ -296,6 +297,10 @@ void group_series(StudyAnalysis& a) {
       if (s.label.empty()) s.label = "all";
       s.mu_wall = rep.scene.hopper->mu_wall;
       s.diameter = rep.scene.hopper->diameter;
+      s.orifice = rep.scene.hopper->orifice;
+      s.g = std::sqrt(rep.scene.gravity[0] * rep.scene.gravity[0] +
+                      rep.scene.gravity[1] * rep.scene.gravity[1] +
+                      rep.scene.gravity[2] * rep.scene.gravity[2]);
     }
     a.series[key].points.push_back(&p);
   }
@@ -419,6 +424,21 @@ void fit_packing_box(const std::vector<double>& a, const PointErrors& pe, FitRes
   try_fit([&] { return fit_packing(a, pe.mean, {}); }, unweighted, unweighted_note);
 }
 
+// The orifice's Beverloo constant from W0 and the runs' bulk packing, its error
+// from both relative errors in quadrature (the packing's: its seed-to-seed sem).
+void beverloo_constant(Series& s) {
+  std::vector<double> phis;
+  for (const Point* p : s.points)
+    for (const ReplicaResult* r : p->runs)
+      if (std::isfinite(r->bulk_phi)) phis.push_back(r->bulk_phi);
+  if (phis.empty() || s.beverloo.params.empty() || !(s.g > 0)) return;
+  s.bulk_phi = mean_sem(phis);
+  const double w0 = s.beverloo.param("W0"), w0_err = s.beverloo.error("W0"), d = s.diameter;
+  const double pi = 3.14159265358979323846;
+  s.beverloo_C = w0 * pi * d * d * d / (6.0 * s.bulk_phi.mean * std::sqrt(s.g));
+  s.beverloo_C_err = std::abs(s.beverloo_C) * std::hypot(w0_err / w0, s.bulk_phi.sem / s.bulk_phi.mean);
+}
+
 // The series' flow laws: power law (weighted with the pooled point errors, and
 // unweighted) and Beverloo on W(a), the packing fits of both boxes on phi(a),
 // the exit speeds' errors; then the resampling check of gamma and L.
@@ -446,7 +466,10 @@ void fit_flow_laws(Series& s) {
   const std::vector<double>& wm = s.w_errors.mean;
   try_fit([&] { return fit_power_law(amd, wm, werr); }, s.power, s.power_note);
   try_fit([&] { return fit_power_law(amd, wm, {}); }, s.power_unweighted, s.power_unweighted_note);
-  try_fit([&] { return fit_beverloo(a, wm, werr, s.diameter); }, s.beverloo, s.beverloo_note);
+  const bool circle = s.orifice == Orifice::Circle;
+  try_fit([&] { return fit_beverloo(a, wm, werr, s.diameter, circle ? 2.5 : 1.5); }, s.beverloo,
+          s.beverloo_note);
+  if (circle) beverloo_constant(s);
   fit_packing_box(a, s.phi_errors, s.packing, s.packing_note, s.packing_unweighted,
                   s.packing_unweighted_note);
   fit_packing_box(a, s.phi_above_errors, s.packing_above, s.packing_above_note, s.packing_above_unweighted,

@@ -27,6 +27,7 @@ struct ReplicaResult {
   double w = 0, w_err = 0, phi = NAN, phi_std = NAN, wall_seconds = 0, particle_steps_per_second = 0;
   double phi_above = NAN, phi_above_std = NAN, exit_speed = NAN,
          exit_speed_centre = NAN;  // kdem 2026-12-24 on
+  double bulk_phi = NAN;           // the pile's body at the drain start (kdem 2026-12-25 on)
   double particle_steps = 0;
   std::string end_reason;
   bool clogged = false;
@@ -62,8 +63,13 @@ struct Series {
   std::string label;                                          // e.g. "mu_wall=0.3"
   std::vector<std::pair<std::string, std::string>> settings;  // the series' axes
   std::vector<Point*> points;                                 // sorted by opening
-  double mu_wall = 0, diameter = 1;
+  double mu_wall = 0, diameter = 1, g = 1;
+  Orifice orifice = Orifice::Slot;  // Beverloo's exponent: 3/2 for the slot, 5/2 for the orifice
   int n_seeds = 0;
+  // The circular orifice: the bulk packing over the series' runs and Beverloo's
+  // constant C = W0 pi d^3 / (6 phi_b sqrt(g)) (W = C rho_b sqrt(g) (D - k d)^(5/2)).
+  MeanSem bulk_phi;
+  double beverloo_C = NAN, beverloo_C_err = NAN;
   // The pooled error model per point (seed_errors.hpp): W, the two packing boxes,
   // the exit speed over the opening and on its centre line.
   PointErrors w_errors, phi_errors, phi_above_errors, speed_errors, speed_centre_errors;

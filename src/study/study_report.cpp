@@ -154,6 +154,33 @@ void md_exit_speed_table(std::ostringstream& md, const StudyAnalysis& a) {
   }
 }
 
+// Beverloo's law per series: the slot's (3/2) and, for circular orifices, the
+// 5/2 law with the bulk packing and Beverloo's constant C.
+void md_beverloo_tables(std::ostringstream& md, const StudyAnalysis& a) {
+  for (const Orifice kind : {Orifice::Slot, Orifice::Circle}) {
+    std::vector<const Series*> of_kind;
+    for (const std::string& sk : a.series_order)
+      if (a.series.at(sk).orifice == kind) of_kind.push_back(&a.series.at(sk));
+    if (of_kind.empty()) continue;
+    if (kind == Orifice::Slot) {
+      md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note "
+            "|\n|---|---|---|---|---|\n";
+      for (const Series* s : of_kind)
+        md << "| " << s->label << " | " << fit_cell(s->beverloo, "W0") << " | " << fit_cell(s->beverloo, "k")
+           << " | " << fmt(s->beverloo.reduced_chi2(), 3) << " | " << s->beverloo_note << " |\n";
+      continue;
+    }
+    md << "\n## Beverloo W = W0 (D - k d)^(5/2), circular orifice: C = W0 pi d^3 / (6 phi_b sqrt(g)), "
+          "i.e. W = C rho_b sqrt(g) (D - k d)^(5/2) in mass\n\n| series | W0 | k | phi_b (bulk, runs) | C | "
+          "reduced chi2 | note |\n|---|---|---|---|---|---|---|\n";
+    for (const Series* s : of_kind)
+      md << "| " << s->label << " | " << fit_cell(s->beverloo, "W0") << " | " << fit_cell(s->beverloo, "k")
+         << " | " << mean_cell(s->bulk_phi) << " (" << s->bulk_phi.n << ") | "
+         << (std::isfinite(s->beverloo_C) ? fmt(s->beverloo_C) + " ± " + fmt(s->beverloo_C_err, 2) : "-")
+         << " | " << fmt(s->beverloo.reduced_chi2(), 3) << " | " << s->beverloo_note << " |\n";
+  }
+}
+
 // The centre-line acceleration at the exit, both ways: the lowest cell (0 <= y < 1)
 // and the mean of the three lowest, per point (only when the runs tracked).
 void md_centreline_table(std::ostringstream& md, const StudyAnalysis& a) {
@@ -200,13 +227,7 @@ void md_fit_tables(std::ostringstream& md, const StudyAnalysis& a) {
          << (pooled ? s.power_note : s.power_unweighted_note) << " |\n";
     }
   }
-  md << "\n## Beverloo W = W0 (a - k d)^(3/2)\n\n| series | W0 | k | reduced chi2 | note "
-        "|\n|---|---|---|---|---|\n";
-  for (const std::string& sk : a.series_order) {
-    const Series& s = a.series.at(sk);
-    md << "| " << s.label << " | " << fit_cell(s.beverloo, "W0") << " | " << fit_cell(s.beverloo, "k")
-       << " | " << fmt(s.beverloo.reduced_chi2(), 3) << " | " << s.beverloo_note << " |\n";
-  }
+  md_beverloo_tables(md, a);
   md_packing_table(md, a, false);
   md_packing_table(md, a, true);
 }
@@ -413,6 +434,14 @@ void write_series_h5(h5::File& f, const std::string& g, const Series& s) {
   write_fit_attrs(f, g + "/power_law", s.power, s.power_note);
   write_fit_attrs(f, g + "/power_law_unweighted", s.power_unweighted, s.power_unweighted_note);
   write_fit_attrs(f, g + "/beverloo", s.beverloo, s.beverloo_note);
+  if (s.orifice == Orifice::Circle) {
+    f.attr(g, "orifice", std::string(orifice_name(s.orifice)));
+    f.attr(g + "/beverloo", "exponent", 2.5);
+    f.attr(g, "bulk_packing", s.bulk_phi.n ? s.bulk_phi.mean : NAN);
+    f.attr(g, "bulk_packing_sem", s.bulk_phi.n ? s.bulk_phi.sem : NAN);
+    f.attr(g + "/beverloo", "C", s.beverloo_C);
+    f.attr(g + "/beverloo", "C_err", s.beverloo_C_err);
+  }
   write_fit_attrs(f, g + "/packing_fit", s.packing, s.packing_note);
   write_fit_attrs(f, g + "/packing_fit_unweighted", s.packing_unweighted, s.packing_unweighted_note);
   write_fit_attrs(f, g + "/packing_above_fit", s.packing_above, s.packing_above_note);
@@ -514,6 +543,14 @@ void write_study_json(const Study& st, const fs::path& out, const StudyAnalysis&
     e["packing_above_unweighted"] = fit_json(s.packing_above_unweighted, s.packing_above_unweighted_note);
     e["flow_rate_error_ratio"] = s.w_errors.ratio;
     e["beverloo"] = fit_json(s.beverloo, s.beverloo_note);
+    if (s.orifice == Orifice::Circle) {
+      e["orifice"] = orifice_name(s.orifice);
+      e["beverloo"]["exponent"] = 2.5;
+      e["beverloo"]["C"] = std::isfinite(s.beverloo_C) ? nlohmann::json(s.beverloo_C) : nlohmann::json();
+      e["beverloo"]["C_err"] =
+          std::isfinite(s.beverloo_C_err) ? nlohmann::json(s.beverloo_C_err) : nlohmann::json();
+      e["bulk_packing"] = s.bulk_phi.n ? nlohmann::json(s.bulk_phi.mean) : nlohmann::json();
+    }
     e["packing"] = fit_json(s.packing, s.packing_note);
     ser.push_back(e);
   }
