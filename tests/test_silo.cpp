@@ -305,4 +305,58 @@ TEST_F(SiloInput, ASmallSiloDrainsThroughItsOrifice) {
   EXPECT_FALSE(lag.empty());
 }
 
+// The study's Beverloo fit of an orifice series is the 5/2 law, and Beverloo's C
+// comes from the runs' bulk packing, one value per seed (the drains of a shared
+// pile all measure that pile). A tiny silo study (3 diameters, 2 seeds, shared
+// piles) is run, its summaries are rewritten with W = 0.9 (D - 1.4)^(5/2) and
+// the bulk packings 0.60 (seed 1) and 0.62 (seed 2), and analysed again.
+TEST_F(SiloInput, TheStudyFitsBeverloosFiveHalvesLawAndC) {
+  kdem_test::write_text(dir / "study.toml", R"([study]
+name = "tiny-silo"
+base = "scene.toml"
+seeds = 2
+share_settle = true
+[scene.run]
+dt = 4e-4
+[scene.hopper]
+orifice = "circle"
+width = 9.0
+depth = 9.0
+height = 14.0
+fill = 3000
+base_spacing = 0.5
+settle_ke = 1e-3
+settle_max_time = 8.0
+drain_max_time = 3.0
+field_every = 0
+[sweep.hopper]
+opening = [4.0, 5.0, 6.0]
+[output]
+dir = "S"
+)");
+  ASSERT_EQ(kdem_test::kdem_in(dir, "study study.toml", 2, 900).exit_code, 0);
+  for (const fs::path& rep : fs::directory_iterator(dir / "S" / "replicas")) {
+    json j = kdem_test::read_json(rep / "summary.json");
+    const double a = j["opening"].get<double>();
+    j["flow_rate"] = 0.9 * std::pow(a - 1.4, 2.5);
+    j["flow_rate_err"] = 0.01 * j["flow_rate"].get<double>();
+    j["bulk_packing"] = rep.filename().string().find("seed1") != std::string::npos ? 0.60 : 0.62;
+    std::ofstream(rep / "summary.json") << j.dump(2);
+  }
+  const auto r = kdem_test::kdem_in(dir, "study study.toml --analyse", 2, 300);
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  kdem::h5::File h((dir / "S" / "study.h5").string(), kdem::h5::File::Mode::Read);
+  EXPECT_EQ(h.attr_string("/series/0", "orifice"), "circle");
+  EXPECT_EQ(h.attr_double("/series/0/beverloo", "exponent"), 2.5);
+  EXPECT_NEAR(h.attr_double("/series/0/beverloo", "W0"), 0.9, 1e-6);
+  EXPECT_NEAR(h.attr_double("/series/0/beverloo", "k"), 1.4, 1e-6);
+  EXPECT_NEAR(h.attr_double("/series/0", "bulk_packing"), 0.61, 1e-12);
+  EXPECT_NEAR(h.attr_double("/series/0", "bulk_packing_sem"), 0.01, 1e-12) << "two seeds, not six runs";
+  const double g = 1.0, c = 0.9 * 3.14159265358979323846 / (6 * 0.61 * std::sqrt(g));
+  EXPECT_NEAR(h.attr_double("/series/0/beverloo", "C"), c, 1e-6 * c);
+  const std::string md = kdem_test::read_text(dir / "S" / "fits.md");
+  EXPECT_NE(md.find("(D - k d)^(5/2), circular orifice"), std::string::npos) << md;
+  EXPECT_EQ(md.find("(a - k d)^(3/2)"), std::string::npos) << "no slot series, no slot table";
+}
+
 }  // namespace

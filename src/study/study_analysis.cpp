@@ -425,12 +425,16 @@ void fit_packing_box(const std::vector<double>& a, const PointErrors& pe, FitRes
 }
 
 // The orifice's Beverloo constant from W0 and the runs' bulk packing, its error
-// from both relative errors in quadrature (the packing's: its seed-to-seed sem).
+// from both relative errors in quadrature. The packing is one value per seed
+// (the mean over that seed's runs: the drains of a shared pile all measure the
+// pile, so runs are not independent samples of it), its error the seeds' sem.
 void beverloo_constant(Series& s) {
-  std::vector<double> phis;
+  std::map<std::uint64_t, std::vector<double>> by_seed;
   for (const Point* p : s.points)
     for (const ReplicaResult* r : p->runs)
-      if (std::isfinite(r->bulk_phi)) phis.push_back(r->bulk_phi);
+      if (std::isfinite(r->bulk_phi)) by_seed[r->rep->scene.run.seed].push_back(r->bulk_phi);
+  std::vector<double> phis;
+  for (const auto& [seed, values] : by_seed) phis.push_back(mean_sem(values).mean);
   if (phis.empty() || s.beverloo.params.empty() || !(s.g > 0)) return;
   s.bulk_phi = mean_sem(phis);
   const double w0 = s.beverloo.param("W0"), w0_err = s.beverloo.error("W0"), d = s.diameter;

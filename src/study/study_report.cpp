@@ -171,7 +171,7 @@ void md_beverloo_tables(std::ostringstream& md, const StudyAnalysis& a) {
       continue;
     }
     md << "\n## Beverloo W = W0 (D - k d)^(5/2), circular orifice: C = W0 pi d^3 / (6 phi_b sqrt(g)), "
-          "i.e. W = C rho_b sqrt(g) (D - k d)^(5/2) in mass\n\n| series | W0 | k | phi_b (bulk, runs) | C | "
+          "i.e. W = C rho_b sqrt(g) (D - k d)^(5/2) in mass\n\n| series | W0 | k | phi_b (bulk, seeds) | C | "
           "reduced chi2 | note |\n|---|---|---|---|---|---|---|\n";
     for (const Series* s : of_kind)
       md << "| " << s->label << " | " << fit_cell(s->beverloo, "W0") << " | " << fit_cell(s->beverloo, "k")
