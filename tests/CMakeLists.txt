@@ -67,6 +67,11 @@ add_test(NAME Tools.LiningsSayWhichFrictionSetsTheExponent
 add_test(NAME Tools.BandHeightSaysHowMuchOfTheBandsEffect
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/band_height_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.BandHeightSaysHowMuchOfTheBandsEffect PROPERTIES SKIP_RETURN_CODE 77)
+# tools/kdem_depth.py: the depth at which wall friction stops setting gamma, W per
+# unit depth, --plot, bad input (77: skipped without h5py).
+add_test(NAME Tools.DepthSaysWhereTheFrictionDependenceEnds
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/depth_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+set_tests_properties(Tools.DepthSaysWhereTheFrictionDependenceEnds PROPERTIES SKIP_RETURN_CODE 77)
 # tools/kdem_refit_points.py: the power law of a fits.md points table refitted
 # with the error models of docs/study-fits.md (77: skipped without numpy).
 add_test(NAME Tools.RefitPointsWithThePooledErrors
