@@ -72,6 +72,11 @@ set_tests_properties(Tools.BandHeightSaysHowMuchOfTheBandsEffect PROPERTIES SKIP
 add_test(NAME Tools.DepthSaysWhereTheFrictionDependenceEnds
          COMMAND bash ${PROJECT_SOURCE_DIR}/tests/depth_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
 set_tests_properties(Tools.DepthSaysWhereTheFrictionDependenceEnds PROPERTIES SKIP_RETURN_CODE 77)
+# tools/kdem_silo_view.py: the 3D cutaway of a silo run, bad input (77: skipped
+# without h5py or matplotlib).
+add_test(NAME Tools.SiloViewDrawsTheCutaway
+         COMMAND bash ${PROJECT_SOURCE_DIR}/tests/silo_view_check.sh ${PROJECT_SOURCE_DIR} ${KDEM_PYTHON})
+set_tests_properties(Tools.SiloViewDrawsTheCutaway PROPERTIES SKIP_RETURN_CODE 77)
 # tools/kdem_refit_points.py: the power law of a fits.md points table refitted
 # with the error models of docs/study-fits.md (77: skipped without numpy).
 add_test(NAME Tools.RefitPointsWithThePooledErrors
