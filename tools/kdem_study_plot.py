@@ -724,7 +724,7 @@ def per_opening_panels(st, xkey, ykey, xlabel, ylabel, name, errkey=None, title=
 def exit_profiles(st):
     n = min((int(np.min(s["seeds"][()])) for s in st.series if len(s["seeds"])), default=0)
     bars = ", bars: SD over seeds" if n > 1 else ", 1 seed: no bars"
-    circle = any(str(s.attrs.get("orifice", "slot")) in ("circle", "b'circle'") for s in st.series)
+    circle = any(is_orifice(s) for s in st.series)
     xlabel = "r, distance from the orifice's axis (d)" if circle else "x from the opening centre (d)"
     per_opening_panels(st, "exit_x", "exit_h", xlabel, "h = v^2 / 2g (d)", "exit_profiles.png", errkey="exit_h_sd",
                        title=bars)
@@ -760,12 +760,18 @@ def draw_collapse(ax, st, s, name):
     ax.legend(fontsize=6)
 
 
+def is_orifice(s):
+    """Whether series s drains through a circular orifice (its exit x is the radius r, its a the diameter D)."""
+    return text(s.attrs.get("orifice", "slot")) == "circle"
+
+
 def collapse_labels(ax, s, name):
     scaled_h = name == "collapse_xh"
-    ax.set_xlabel("x / a")
-    ax.set_ylabel("h / a" if scaled_h else "h = v^2 / 2g (d)")
-    ax.set_title("%s, %s, quality %.3g" % (series_name(s), "x/a and h/a" if scaled_h else "x/a only",
-                                           float(s[name].attrs["quality"])), fontsize=8)
+    x, a = ("r", "D") if is_orifice(s) else ("x", "a")
+    ax.set_xlabel("%s / %s" % (x, a))
+    ax.set_ylabel("h / %s" % a if scaled_h else "h = v^2 / 2g (d)")
+    ax.set_title("%s, %s, quality %.3g" % (series_name(s), "%s/%s and h/%s" % (x, a, a) if scaled_h else
+                                           "%s/%s only" % (x, a), float(s[name].attrs["quality"])), fontsize=8)
 
 
 def require_collapse(series):
