@@ -6,6 +6,8 @@
 
 namespace kdem {
 
+inline constexpr double kPi = 3.14159265358979323846;
+
 // Per-particle flag bits.
 // kGone: a dead row of a replica's block (its particle left; kernels/segments.hpp),
 // always with kFrozen, so every per-particle kernel passes over it.

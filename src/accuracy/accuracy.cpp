@@ -29,7 +29,6 @@ namespace fs = std::filesystem;
 namespace kdem {
 namespace {
 
-constexpr double kPi = 3.14159265358979323846;
 constexpr double kUnitDensity = 6.0 / kPi;  // m = 1 for d = 1
 const double kNaN = std::numeric_limits<double>::quiet_NaN();
 

@@ -107,17 +107,10 @@ inline std::vector<Acc::acc_view> acc_list(const Acc& a, const StressAcc& s) {
 
 // --- fill.cpp -----------------------------------------------------------------
 
-// Whether a centre at (x, z) lies over the outlet: |x - width/2| < a/2 across
-// the slot, or within D/2 of the orifice's axis.
-inline bool over_outlet(const HopperConfig& h, double x, double z) {
-  const double dx = x - 0.5 * h.width, dz = z - 0.5 * h.depth;
-  if (h.orifice == Orifice::Circle) return dx * dx + dz * dz < 0.25 * h.opening * h.opening;
-  return std::fabs(dx) < 0.5 * h.opening;
-}
 // The packing box's volume: one diameter high over the outlet (a x d x depth,
 // or a disc pi D^2 / 4 x d).
 inline double outlet_box_volume(const HopperConfig& h) {
-  if (h.orifice == Orifice::Circle) return 0.25 * 3.14159265358979323846 * h.opening * h.opening * h.diameter;
+  if (h.orifice == Orifice::Circle) return 0.25 * kPi * h.opening * h.opening * h.diameter;
   return h.opening * h.diameter * h.depth;
 }
 

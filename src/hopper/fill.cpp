@@ -58,11 +58,11 @@ std::vector<double> lattice_line(double c, double s, double lo, double hi) {
 // D/2 + r from the axis (no sphere of the base reaches into the orifice).
 int add_circle_base(HostParticles& p, const HopperConfig& h, std::int64_t next_id) {
   const double r = 0.5 * h.diameter, xc = 0.5 * h.width, zc = 0.5 * h.depth;
-  const double ring = 0.5 * h.opening + r, pi = 3.14159265358979323846;
-  const int around = std::max(8, static_cast<int>(std::ceil(2 * pi * ring / h.base_spacing - 1e-9)));
+  const double ring = 0.5 * h.opening + r;
+  const int around = std::max(8, static_cast<int>(std::ceil(2 * kPi * ring / h.base_spacing - 1e-9)));
   int count = 0;
   for (int k = 0; k < around; ++k) {
-    const double phi = 2 * pi * k / around;
+    const double phi = 2 * kPi * k / around;
     p.push(next_id++, kBaseType, h.diameter, h.density,
            {xc + ring * std::cos(phi), 0.0, zc + ring * std::sin(phi)});
     ++count;

@@ -31,13 +31,15 @@ namespace {
 // within D/2 of the orifice's axis; -r <= y < 2d, speed below 0.1 sqrt(g d)): when the outflow has stopped,
 // these are an arch (a clog); without them the hopper has drained down to its stagnant zones. A sphere
 // falling through the opening is not resting.
-int spheres_over_opening(const HostParticles& s, const HopperConfig& h, double g) {
+int spheres_over_opening(const HostParticles& s, const HopperConfig& h, const kernels::HopperProbe& probe,
+                         double g) {
   const double slow = 0.1 * std::sqrt(g * h.diameter);
   int count = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
     const double speed2 = s.v[i][0] * s.v[i][0] + s.v[i][1] * s.v[i][1] + s.v[i][2] * s.v[i][2];
-    if (s.type[i] == kMobileType && over_outlet(h, s.x[i][0], s.x[i][2]) && s.x[i][1] >= -0.5 * h.diameter &&
-        s.x[i][1] < 2 * h.diameter && speed2 < slow * slow)
+    double across;
+    if (s.type[i] == kMobileType && kernels::over_outlet(probe, s.x[i][0], s.x[i][2], across) &&
+        s.x[i][1] >= -0.5 * h.diameter && s.x[i][1] < 2 * h.diameter && speed2 < slow * slow)
       ++count;
   }
   return count;
@@ -607,7 +609,7 @@ class HopperReplica {
     else if (frac < h.drain_stop_fraction)
       reason = "stop_fraction";
     else if (step - hp_.last_removal >= clog_steps_)
-      reason = spheres_over_opening(engine_->snapshot(r_), h, g_) > 0 ? "clogged" : "stalled";
+      reason = spheres_over_opening(engine_->snapshot(r_), h, probe_, g_) > 0 ? "clogged" : "stalled";
     else if (ds >= drain_cap_)
       reason = "drain_max_time";
     else if (h.flow_rate_rel_err > 0 && ds % h.sample_every == 0 && flow_rate_known())

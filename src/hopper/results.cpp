@@ -376,14 +376,13 @@ double bulk_packing(const HostParticles& s, const HopperConfig& h) {
   const bool deep = h.depth > 6 * d;
   const double z_lo = deep ? 2 * d : 0.0, z_hi = deep ? h.depth - 2 * d : h.depth;
   if (!(y_hi > y_lo + d) || !(x_hi > x_lo)) return NAN;
-  const double pi = 3.14159265358979323846;
   double volume = 0;
   for (std::size_t i = 0; i < s.size(); ++i) {
     const auto& c = s.x[i];
     if (s.type[i] != kMobileType || c[0] < x_lo || c[0] >= x_hi || c[2] < z_lo || c[2] >= z_hi) continue;
     const double r = s.radius[i];
     const double u0 = std::max(y_lo - c[1], -r), u1 = std::min(y_hi - c[1], r);
-    if (u1 > u0) volume += pi * (r * r * (u1 - u0) - (u1 * u1 * u1 - u0 * u0 * u0) / 3.0);
+    if (u1 > u0) volume += kPi * (r * r * (u1 - u0) - (u1 * u1 * u1 - u0 * u0 * u0) / 3.0);
   }
   return volume / ((x_hi - x_lo) * (y_hi - y_lo) * (z_hi - z_lo));
 }

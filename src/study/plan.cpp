@@ -51,7 +51,7 @@ double estimated_flow_rate(const HopperConfig& h) {
   // (D - k d)^(5/2) with C = 0.58, k = 1.5 and phi_b = 0.6, in spheres per tau
   // (the tests' small silo drains at 1.1 times it).
   if (h.orifice == Orifice::Circle)
-    return 0.58 * 0.6 * 6.0 / 3.14159265358979323846 *
+    return 0.58 * 0.6 * 6.0 / kPi *
            std::pow(std::max(h.opening - 1.5 * h.diameter, 0.5 * h.diameter) / h.diameter, 2.5);
   const double mu = std::max(0.0, h.mu_wall);
   const std::size_t n = sizeof kFlowLaw / sizeof kFlowLaw[0];

@@ -438,8 +438,7 @@ void beverloo_constant(Series& s) {
   if (phis.empty() || s.beverloo.params.empty() || !(s.g > 0)) return;
   s.bulk_phi = mean_sem(phis);
   const double w0 = s.beverloo.param("W0"), w0_err = s.beverloo.error("W0"), d = s.diameter;
-  const double pi = 3.14159265358979323846;
-  s.beverloo_C = w0 * pi * d * d * d / (6.0 * s.bulk_phi.mean * std::sqrt(s.g));
+  s.beverloo_C = w0 * kPi * d * d * d / (6.0 * s.bulk_phi.mean * std::sqrt(s.g));
   s.beverloo_C_err = std::abs(s.beverloo_C) * std::hypot(w0_err / w0, s.bulk_phi.sem / s.bulk_phi.mean);
 }
 
