@@ -15,11 +15,12 @@
 #include "kdem/errors.hpp"
 #include "kdem/memory.hpp"
 #include "kdem/snapshot.hpp"  // format_dump_frame
-#include "kdem/types.hpp"
 
 namespace kdem {
 
 namespace {
+// LAMMPS' MY_PI (io links no module: kdem::kPi of kdem/types.hpp is the scene's).
+constexpr double kPi = 3.14159265358979323846;
 
 std::string trim_comment(const std::string& line) {
   std::string s = line.substr(0, line.find('#'));
