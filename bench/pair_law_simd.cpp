@@ -46,7 +46,7 @@ __attribute__((always_inline)) inline ContactForce<double> law(const P& p, int i
   g.wsum[0] = ri * p.wx[i] + rj * p.wx[j];
   g.wsum[1] = ri * p.wy[i] + rj * p.wy[j];
   g.wsum[2] = ri * p.wz[i] + rj * p.wz[j];
-  return hertz_history(c, dt, true, g, s);
+  return frictional_contact(c, dt, true, g, s);
 }
 
 // VEC: every lane evaluates and selects (vectorisable); else kdem's branch.

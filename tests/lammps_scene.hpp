@@ -39,6 +39,7 @@ struct Wall {
   double mu = 0.5;
   // Per-wall overrides of the [contact] values (unset: inherit).
   std::optional<double> kn, kt, gamma_n, gamma_t;
+  std::optional<std::string> law;  // unset: the pair's law
   Wall(char plane_, std::optional<double> lo_, std::optional<double> hi_, double mu_)
       : plane(plane_), lo(lo_), hi(hi_), mu(mu_) {}
 };
@@ -49,6 +50,7 @@ struct Spec {
   double dt = 1e-4;
   long steps = 1000;
   long dump_every = 100;
+  std::string law = "hertz/history";  // LAMMPS' gran/LAW: hertz/history, hooke/history, hooke
   double kn = 2.0e5;
   std::optional<double> kt;  // unset: LAMMPS NULL / kdem default (2/7 kn)
   double gamma_n = 50.0;
@@ -85,13 +87,14 @@ inline std::string kdem_scene(const Spec& s) {
   os << "[run]\ndt = " << num(s.dt) << "\nsteps = " << s.steps << "\nseed = 1\n\n";
   os << "[particles]\ndata = \"scene.data\"\n";
   if (s.frozen_base) os << "frozen_types = [2]\n";
-  os << "\n[contact]\nkn = " << num(s.kn) << "\n";
+  os << "\n[contact]\nlaw = \"" << s.law << "\"\nkn = " << num(s.kn) << "\n";
   if (s.kt) os << "kt = " << num(*s.kt) << "\n";
   os << "gamma_n = " << num(s.gamma_n) << "\ngamma_t = " << num(s.gamma_t) << "\nmu = " << num(s.mu)
      << "\n\n";
   os << "[gravity]\ng = [" << num(s.g[0]) << ", " << num(s.g[1]) << ", " << num(s.g[2]) << "]\n\n";
   for (const Wall& w : s.walls) {
     os << "[[walls]]\nplane = \"" << w.plane << "\"\n";
+    if (w.law) os << "law = \"" << *w.law << "\"\n";
     if (w.lo) os << "lo = " << num(*w.lo) << "\n";
     if (w.hi) os << "hi = " << num(*w.hi) << "\n";
     os << "mu = " << num(w.mu) << "\n";
@@ -123,7 +126,7 @@ inline std::string lammps_input(const Spec& s) {
   if (s.frozen_base) os << "group base type 2\n";
   os << "neighbor " << num(s.skin) << " bin\n"
      << "neigh_modify delay 0 every 1 check yes" << (s.frozen_base ? " exclude group base base" : "") << "\n"
-     << "pair_style gran/hertz/history " << lammps_coeffs(s.kn, s.kt, s.gamma_n, s.gamma_t, s.mu) << "\n"
+     << "pair_style gran/" << s.law << " " << lammps_coeffs(s.kn, s.kt, s.gamma_n, s.gamma_t, s.mu) << "\n"
      << "pair_coeff * *\n"
      << "timestep " << num(s.dt) << "\n";
   if (s.frozen_base) os << "fix freeze base freeze\n";
@@ -138,7 +141,7 @@ inline std::string lammps_input(const Spec& s) {
     // kdem's wall kt: the wall's own, else [contact].kt when given, else 2/7 of the
     // wall's kn (LAMMPS NULL).
     std::optional<double> kt = w.kt ? w.kt : s.kt;
-    os << "fix wall" << k++ << " mobile wall/gran hertz/history "
+    os << "fix wall" << k++ << " mobile wall/gran " << w.law.value_or(s.law) << " "
        << lammps_coeffs(kn, kt, w.gamma_n.value_or(s.gamma_n), w.gamma_t.value_or(s.gamma_t), w.mu) << " "
        << w.plane << "plane " << (w.lo ? num(*w.lo) : "NULL") << " " << (w.hi ? num(*w.hi) : "NULL") << "\n";
   }

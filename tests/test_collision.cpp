@@ -155,6 +155,50 @@ TEST(Collision, KdemMatchesReference) {
     }
 }
 
+// LAMMPS' Hooke law (gran/hooke/history, mu = 0): meff delta'' = -kn delta - meff
+// gamma_n delta', a damped oscillator solved exactly. The contact lasts half a
+// damped period, t_c = pi / w_d with w_d = sqrt(kn / meff - gamma_n^2 / 4), at any
+// impact speed (Hertz' shortens with speed), and e = exp(-gamma_n t_c / 2). kdem
+// within the Verlet bound above, (w dt)^2 / 16 on e, plus the ends of the
+// contact: a linear spring's damping force does not vanish with the overlap, so
+// the step in which the contact starts (ends) applies meff gamma_n v over a whole
+// step where the contact held for a fraction of it, an impulse error of at most
+// gamma_n dt / 2 times the speed then: |e_kdem - e| <= gamma_n dt (1 + e) / 2. Its
+// sign follows where the ends fall between steps (measured: -1.1e-3 at dt 1e-4,
+// +7.3e-4 at dt / 2), so each dt is checked against its own bound. The duration
+// within 2 dt.
+TEST(Collision, HookeMatchesTheDampedOscillator) {
+  const double kn = 2.0e4;
+  for (double dt : {1e-4, 5e-5})
+    for (double gamma_n : {0.0, 40.0})
+      for (double v : {0.1, 1.0, 10.0}) {
+        kdem::ContactParams c;
+        c.law = kdem::ContactLaw::HookeHistory;
+        c.kn = kn;
+        c.kt = kn * 2.0 / 7.0;
+        c.gamma_n = gamma_n;
+        c.gamma_t = 0.0;
+        c.mu = 0.0;
+        const kdem::EngineCollision k = kdem::engine_collision(c, v, dt);
+        const double meff = k.mass1 * k.mass2 / (k.mass1 + k.mass2);
+        const double wd = std::sqrt(kn / meff - 0.25 * gamma_n * gamma_n);
+        const double tc = kPi / wd, e = std::exp(-0.5 * gamma_n * tc);
+        const double tol_e = restitution_tolerance(dt, tc) + 0.5 * gamma_n * dt * (1.0 + e);
+        std::printf(
+            "Hooke dt=%g gamma_n=%g v=%g: e kdem %.10f exact %.10f (diff %.2e, tol %.2e); tc kdem %.6f "
+            "exact %.6f\n",
+            dt, gamma_n, v, k.restitution, e, k.restitution - e, tol_e, k.duration, tc);
+        EXPECT_NEAR(k.restitution, e, tol_e) << "v=" << v << " gamma_n=" << gamma_n << " dt=" << dt;
+        EXPECT_NEAR(k.duration, tc, 2.0 * dt) << "v=" << v << " gamma_n=" << gamma_n << " dt=" << dt;
+        if (gamma_n > 0) {
+          EXPECT_LT(e, 1.0 - 50.0 * tol_e) << "the damping must matter beyond the tolerance";
+        }
+        // Hertz' law with the same kn lasts a different time at every one of these speeds.
+        const double hertz_tc = kHertzConstant * hertz_peak(Law1D{kn, 0.0, meff, 0.25}, v) / v;
+        EXPECT_GT(std::abs(hertz_tc - tc), 20.0 * dt) << "v=" << v;
+      }
+}
+
 // Elastic collisions (gamma_n = 0): e = 1 within 1e-6 when the contact is resolved
 // by >= 240 steps (dt / tc <= 4.1e-3: dt = 1e-4 for v = 0.1 and 1, dt = 5e-5 for
 // v = 10, where dt = 1e-4 gives 150 steps and 1 - e = 2.5e-6 by the (w dt)^2 scaling

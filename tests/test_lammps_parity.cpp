@@ -414,51 +414,93 @@ TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
   EXPECT_NE(summary.find("\"particles_removed\": " + std::to_string(n0 - n1)), std::string::npos) << summary;
 }
 
-// (e) Tangential damping (gamma_t > 0, LAMMPS dampflag 1) with a non-default kt,
-// pair and wall contacts; one wall has its own kt and gamma_t.
-TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
+// Spinning spheres (24, diameters 0.8 to 1, random velocities and spins from
+// the seeds) falling into a box of three wall pairs, the x pair with its own kt
+// and gamma_t: friction, tangential damping and kt all at work.
+Spec spinning_box(const std::string& law, double kn, double side_kt, unsigned seed, unsigned motion_seed) {
   Spec s;
+  s.law = law;
+  s.kn = kn;
   s.steps = 6000;
   s.dump_every = 300;
   s.mu = 0.4;
-  s.kt = 1.2e5;
-  s.gamma_n = 80.0;
-  s.gamma_t = 40.0;
   s.g = {0.0, -2.0, 0.0};
-  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 24, {0.0, 0.0, 0.0}, {4.0, 4.0, 3.0}, 0.8, 1.0, 4242u));
-  std::mt19937 rng(99);
+  add_random_spheres(s.atoms, 24, {0.0, 0.0, 0.0}, {4.0, 4.0, 3.0}, 0.8, 1.0, seed);
+  std::mt19937 rng(motion_seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (Atom& a : s.atoms) {
+  for (Atom& a : s.atoms)
     for (int c = 0; c < 3; ++c) {
       a.v[c] = 0.8 * u(rng);
       a.w[c] = 4.0 * u(rng);
     }
-  }
   s.walls.push_back(Wall('y', 0.0, std::nullopt, 0.5));
   Wall side('x', 0.0, 4.0, 0.3);
-  side.kt = 3.0e4;
+  side.kt = side_kt;
   side.gamma_t = 10.0;
   s.walls.push_back(side);
   s.walls.push_back(Wall('z', 0.0, 3.0, 0.6));
   s.box_lo = {-1, -1, -1};
   s.box_hi = {5, 6, 4};
+  return s;
+}
 
+// Rerunning the kdem scene of `r` with `change` (--set arguments) moves its last
+// frame by more than 1e-4: the scene exercises what the change takes away.
+void expect_sensitive_to(const Runs& r, const std::string& change) {
+  const CommandResult k = run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change, 1);
+  ASSERT_EQ(k.exit_code, 0) << k.output;
+  const auto alt = read_dump(r.dir / "kdem" / "alt" / "traj.dump");
+  ASSERT_EQ(alt.size(), r.kdem.size());
+  EXPECT_GT(max_relative_difference(alt.back(), r.kdem.back(), 1.0), 1e-4)
+      << "changing " << change << " did not change the result: the scene does not exercise it";
+}
+
+// (e) Tangential damping (gamma_t > 0, LAMMPS dampflag 1) with a non-default kt,
+// pair and wall contacts; one wall has its own kt and gamma_t.
+TEST_F(LammpsParity, TangentialDampingAndCustomKt) {
+  Spec s = spinning_box("hertz/history", 2.0e5, 3.0e4, 4242u, 99u);
+  s.kt = 1.2e5;
+  s.gamma_n = 80.0;
+  s.gamma_t = 40.0;
   Runs r;
   ASSERT_NO_FATAL_FAILURE(run_both(s, r));
   ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
-
   // The scene is sensitive to the tangential terms: without gamma_t, or with the
   // default kt, kdem's trajectory changes well beyond the parity tolerance.
-  for (const std::string& change : {std::string("contact.gamma_t=0 --set walls.1.gamma_t=0"),
-                                    std::string("contact.kt=57142.857142857145")}) {
-    const CommandResult k =
-        run_kdem(r.dir / "kdem", "run scene.toml --set output.dir=alt --set " + change, 1);
-    ASSERT_EQ(k.exit_code, 0) << k.output;
-    const auto alt = read_dump(r.dir / "kdem" / "alt" / "traj.dump");
-    ASSERT_EQ(alt.size(), r.kdem.size());
-    EXPECT_GT(max_relative_difference(alt.back(), r.kdem.back(), 1.0), 1e-4)
-        << "changing " << change << " did not change the result: the scene does not exercise it";
-  }
+  expect_sensitive_to(r, "contact.gamma_t=0 --set walls.1.gamma_t=0");
+  expect_sensitive_to(r, "contact.kt=57142.857142857145");
+}
+
+// The scene above under a Hooke law (pairs and walls `law`, each wall its own
+// when `wall_laws` has one), kn 2e4: F = kn delta, t_c = pi sqrt(meff / kn) ~ 80 steps.
+Spec hooke_scene(const std::string& law, const std::vector<std::string>& wall_laws) {
+  Spec s = spinning_box(law, 2.0e4, 3.0e3, 777u, 5u);
+  s.gamma_n = 60.0;
+  s.gamma_t = 30.0;
+  for (std::size_t w = 0; w < wall_laws.size(); ++w) s.walls[w].law = wall_laws[w];
+  return s;
+}
+
+// gran/hooke/history and wall/gran hooke/history (LAMMPS' linear spring with the
+// same shear history as Hertz'), one wall pair under the history-free hooke.
+TEST_F(LammpsParity, HookeHistoryPairsAndWalls) {
+  const Spec s = hooke_scene("hooke/history", {"hooke/history", "hooke/history", "hooke"});
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+  expect_sensitive_to(r, "'contact.law=\"hertz/history\"' --set 'walls.0.law=\"hertz/history\"'");
+  expect_sensitive_to(r, "'walls.2.law=\"hooke/history\"'");
+}
+
+// gran/hooke and wall/gran hooke: no shear history, the tangential force is
+// gamma_t's damping capped by the Coulomb limit.
+TEST_F(LammpsParity, HookeWithoutHistory) {
+  const Spec s = hooke_scene("hooke", {});
+  Runs r;
+  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+  expect_sensitive_to(r, "'contact.law=\"hooke/history\"'");
+  expect_sensitive_to(r, "contact.gamma_t=0 --set walls.1.gamma_t=0");
 }
 
 // `kdem lammps` around the run: a command after the run is refused before a step

@@ -1040,16 +1040,33 @@ TEST(LammpsRuns, AnAtomLeavingTheBoxStopsTheRun) {
 // the step, after every fix's post_force (gravity and walls added, freeze's
 // atoms zeroed), as lmp writes them. A row of frozen atoms under ten falling
 // ones, gravity tilted so that friction spins them.
-TEST(LammpsRuns, ForceAndTorqueDumpsAreLammps) {
-  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
-  const fs::path dir = scratch_dir();
-  const std::string atoms = kTwoTypeBox + R"LMP(variable k loop 10
+// DIR/SCRIPT run by lmp and kdem lammps: their dumps FILE have `frames` frames
+// that agree to the parity tolerance (1e-8 relative); lmp's frames in `lammps`.
+void expect_dumps_agree(const fs::path& dir, const std::string& script, const std::string& file,
+                        std::size_t frames, std::vector<kdem_test::Frame>& lammps) {
+  ASSERT_EQ(run_both(dir, script), "");
+  lammps = read_dump(dir / file);
+  const auto frames_k = read_dump(dir / "kdem-out" / file);
+  ASSERT_EQ(lammps.size(), frames);
+  ASSERT_EQ(frames_k.size(), lammps.size());
+  for (std::size_t f = 0; f < lammps.size(); ++f)
+    EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], lammps[f]), 1e-8) << "step " << lammps[f].step;
+}
+
+// The quasi-2D box with a row of ten type-2 atoms on its floor and ten type-1
+// atoms above them at staggered heights, each a little closer than the last.
+const std::string kRowOverRow = kTwoTypeBox + R"LMP(variable k loop 10
 label row
 create_atoms 2 single $(0.5+(v_k-1)*1.0) 0.5 0.6 units box
 create_atoms 1 single $(0.6+(v_k-1)*0.98) $(1.6+0.3*(v_k%3)) 0.6 units box
 next k
 jump SELF row
 )LMP";
+
+TEST(LammpsRuns, ForceAndTorqueDumpsAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string atoms = kRowOverRow;
   const std::string forces =
       "fix grav all gravity 1 vector 0.2 -1 0\n"
       "fix sides all wall/gran hertz/history 200000 NULL 2000 NULL 0.3 0 xplane 0 10.05\n"
@@ -1100,6 +1117,167 @@ jump SELF row
   EXPECT_EQ(run_kdem(dir, "lammps in.moving --out moving-out", 1).exit_code, 0);
 }
 
+// The Hooke styles as LAMMPS reads them: gamma_t NULL is half of gamma_n (with
+// dampflag 1), a wall's kt NULL is 2/7 of its own kn even when the pair gives kt
+// (kdem's 2.0 / 7.0 * kn, as for the pair's NULL: 1 ulp from LAMMPS' kn * 2.0 / 7.0 here),
+// and the history-free wall/gran hooke beside a hooke/history pair; then the
+// run, against lmp's, to the parity tolerance.
+TEST(LammpsRuns, TheHookeStylesAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string atoms = kRowOverRow;
+  const std::string law = R"LMP(pair_style gran/hooke/history 20000 6000 300 NULL 0.5 1
+pair_coeff * *
+timestep 0.0001
+group two type 2
+group one type 1
+fix frz two freeze
+fix integ one nve/sphere
+fix grav one gravity 1 vector 0.2 -1 0
+fix sides one wall/gran hooke 20000 NULL 300 NULL 0.3 1 xplane 0 10.05
+fix faces one wall/gran hooke/history 20000 NULL 300 NULL 0.3 1 zplane 0 1.2
+dump d all custom 3000 run.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 30000
+)LMP";
+  write_text(dir / "in.scene", atoms + law);  // --to-scene: a scene's velocities are its data file's
+  const CommandResult scene = run_kdem(dir, "lammps in.scene --to-scene > scene.toml", 1);
+  ASSERT_EQ(scene.exit_code, 0) << scene.output;
+  const std::string toml = read_text(dir / "scene.toml");
+  for (const char* line : {"law = \"hooke/history\"\nkn = 20000\nkt = 6000\ngamma_n = 300\ngamma_t = 150\n",
+                           "plane = \"x\"\nlaw = \"hooke\"\n", "plane = \"z\"\nlaw = \"hooke/history\"\n",
+                           "kn = 20000\nkt = 5714.2857142857138\ngamma_n = 300\ngamma_t = 150\n"})
+    EXPECT_NE(toml.find(line), std::string::npos) << line << " not in\n" << toml;
+  write_text(dir / "in.hooke", atoms + "velocity all set 0.7 -0.5 0 units box\n" + law);
+  std::vector<kdem_test::Frame> frames_l;
+  ASSERT_NO_FATAL_FAILURE(expect_dumps_agree(dir, "in.hooke", "run.dump", 11, frames_l));
+  // The spheres slid and rolled: the tangential laws were exercised.
+  double spin = 0.0;
+  for (const auto& [id, v] : frames_l.back().atoms) spin = std::max(spin, std::fabs(v[8]));
+  EXPECT_GT(spin, 0.05) << "no spin: the tangential forces did nothing";
+  // Styles kdem does not have are refused at their line, naming the ones it has.
+  const std::string out = refusal(dir, atoms + "pair_style gran/hertz 1 2 3 4 5 0\n");
+  EXPECT_NE(
+      out.find("in.bad:13: pair_style gran/hertz 1 2 3 4 5 0: kdem's pair styles are gran/hertz/history|"
+               "gran/hooke/history|gran/hooke"),
+      std::string::npos)
+      << out;
+}
+
+// fix gravity's spherical and chute styles (in.pour's: straight down the z axis
+// through spherical 0 -180, whose x component is sin(-pi) = -1.2e-16, then tilted
+// into a chute by redefining the fix between runs), against lmp.
+TEST(LammpsRuns, GravityStylesAndTheirRedefinitionAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string script = R"LMP(units lj
+atom_style sphere
+boundary f f f
+comm_modify vel yes
+region box block 0 6 0 6 0 6 units box
+create_box 1 box
+variable k loop 18
+label row
+create_atoms 1 single $(0.7+((v_k-1)%6)*0.95) $(1.5+0.1*(v_k%4)+floor((v_k-1)/6)*1.1) $(0.8+0.3*(v_k%3)) units box
+next k
+jump SELF row
+pair_style gran/hooke/history 20000 NULL 300 NULL 0.5 0
+pair_coeff * *
+timestep 0.0001
+fix integ all nve/sphere
+fix grav all gravity 1.0 spherical 0.0 -180.0
+fix floor all wall/gran hooke/history 20000 NULL 300 NULL 0.5 0 zplane 0 NULL
+fix sides all wall/gran hooke/history 20000 NULL 300 NULL 0.5 0 xplane 0 6
+fix faces all wall/gran hooke/history 20000 NULL 300 NULL 0.5 0 yplane 0 6
+dump d all custom 2000 run.dump id type x y z vx vy vz omegax omegay omegaz
+dump_modify d sort id format float %.17g
+run 10000
+fix grav all gravity 1.0 chute 26.0
+run 10000
+)LMP";
+  write_text(dir / "in.chute", script);
+  std::vector<kdem_test::Frame> frames_l;
+  ASSERT_NO_FATAL_FAILURE(expect_dumps_agree(dir, "in.chute", "run.dump", 11, frames_l));
+  // The chute's x component moved the atoms along +x (sin 154 degrees = 0.44).
+  double vx = 0.0;
+  for (const auto& [id, v] : frames_l.back().atoms) vx += v[3];
+  EXPECT_GT(vx / frames_l.back().atoms.size(), 0.05) << "the chute did not tilt gravity";
+}
+
+// units si (its defaults: thermo norm no, and the timestep and skin when the
+// script gives none), thermo vol and cpu, and the commands that change where
+// LAMMPS computes on several processes, not what (comm_style, comm_modify mode
+// multi, neighbor multi, balance, fix balance), each with a notice: lmp's table
+// to the digit but for cpu, which is each code's own run time.
+TEST(LammpsRuns, UnitsSiAndTheCommandsOfSeveralProcessesAreLammps) {
+  ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
+  const fs::path dir = scratch_dir();
+  const std::string head = R"LMP(units si
+atom_style sphere
+boundary f f f
+newton off
+comm_style brick
+region box block 0 10.05 -5 20 0 1.2 units box
+create_box 2 box
+create_atoms 1 single 1 1 0.6 units box
+create_atoms 1 single 3 1 0.6 units box
+create_atoms 2 single 5 1 0.6 units box
+pair_style gran/hertz/history 200000 NULL 2000 NULL 0.5 0
+pair_coeff * *
+)LMP";
+  write_text(dir / "in.si", head + R"LMP(neighbor 0.3 multi
+comm_modify mode multi group all vel yes
+timestep 0.0001
+fix integ all nve/sphere
+balance 1.1 shift xyz 20 1.1
+fix bal all balance 1000 1.1 shift xyz 20 1.01
+fix grav all gravity 1 vector 0.3 -1 0
+fix floor all wall/gran hertz/history 200000 NULL 2000 NULL 0.5 0 yplane 0 NULL
+thermo_style custom step atoms ke vol cpu
+thermo 2000
+run 6000
+)LMP");
+  ASSERT_EQ(run_both(dir, "in.si"), "");
+  // The table without its last column (cpu): heads and rows.
+  const auto without_cpu = [](const std::vector<std::string>& lines) {
+    std::vector<std::string> out;
+    const auto trim = [](std::string t) {
+      while (!t.empty() && t.back() == ' ') t.pop_back();
+      return t;
+    };
+    for (const std::string& line : lines) {
+      const std::string t = trim(line);
+      out.push_back(trim(t.substr(0, t.find_last_of(' '))));
+    }
+    return out;
+  };
+  const auto lines_l = table_and_prints(read_text(dir / "lmp.txt"));
+  const std::string kdem_out = read_text(dir / "kdem.txt");
+  ASSERT_EQ(lines_l.size(), 5u) << read_text(dir / "lmp.txt");
+  EXPECT_EQ(lines_l[0], "Step Atoms KinEng Volume CPU ");
+  EXPECT_EQ(without_cpu(table_and_prints(kdem_out)), without_cpu(lines_l));
+  // si's thermo is summed (norm no): 3 atoms of 0.524 at 0.18 units/s after 2000 steps.
+  EXPECT_NE(lines_l[2].find("  0.031415927        301.5"), std::string::npos) << lines_l[2];
+  for (const char* note :
+       {"in.si:5: comm_style: kdem runs on one process", "in.si:13: neighbor multi: kdem bins",
+        "in.si:14: comm_modify: kdem runs on one process", "in.si:17: balance: kdem runs on one",
+        "in.si:18: fix balance: kdem runs on one process"})
+    EXPECT_NE(kdem_out.find(note), std::string::npos) << note << "\n" << kdem_out;
+  // Without a timestep, si's default is LAMMPS' 1e-8 (kdem's scene says so).
+  write_text(dir / "in.scene", head + "fix integ all nve/sphere\nrun 10\n");
+  ASSERT_EQ(run_kdem(dir, "lammps in.scene --to-scene > scene.toml", 1).exit_code, 0);
+  EXPECT_NE(read_text(dir / "scene.toml").find("dt = 1e-08\n"), std::string::npos)
+      << read_text(dir / "scene.toml");
+  EXPECT_NE(read_text(dir / "scene.toml").find("skin = 0.001\n"), std::string::npos);
+  // As in LAMMPS: comm mode multi needs neighbor multi first; units after the box.
+  std::string out = refusal(dir, head + "comm_modify mode multi vel yes\n");
+  EXPECT_NE(out.find("in.bad:13: comm_modify mode multi vel yes: comm mode multi needs neighbor SKIN multi"),
+            std::string::npos)
+      << out;
+  out = refusal(dir, head + "units lj\n");
+  EXPECT_NE(out.find("in.bad:13: units lj: units after the box is defined"), std::string::npos) << out;
+}
+
 // What the checks find stops the script before its first step; what only the
 // real pass reaches is refused at its line.
 TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
@@ -1113,10 +1291,20 @@ TEST(LammpsRuns, BadCommandsAfterTheFirstRunAreRefused) {
             std::string::npos)
       << out;
   EXPECT_FALSE(fs::exists(dir / "bad-out")) << "the refused script ran";
-  out = error_of("run 100\nunfix grav\nrun 100\n");
+  out = error_of("run 100\nunfix integ\nrun 100\n");
   EXPECT_NE(
-      out.find("in.bad:21: unfix grav: after the first run kdem lammps can unfix walls and the outlet only"),
+      out.find("in.bad:21: unfix integ: after the first run kdem lammps can unfix walls, gravity and the "
+               "outlet only (so far), not nve/sphere"),
       std::string::npos)
+      << out;
+  out = error_of("fix g2 all gravity 1 chute 20\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:20: fix g2 all gravity 1 chute 20: fix grav is a gravity fix already"),
+            std::string::npos)
+      << out;
+  out = error_of("fix grav all nve/sphere\nrun 10\n");
+  EXPECT_NE(out.find("in.bad:20: fix grav all nve/sphere: fix grav exists: kdem replaces a gravity fix by a "
+                     "gravity fix only"),
+            std::string::npos)
       << out;
   out = error_of("group huge type 3e107\nrun 10\n");  // once undefined behaviour (fuzz_lammps)
   EXPECT_NE(out.find("in.bad:20: group huge type 3e107: '3e107' is not a whole number from 1 to 1000000"),

@@ -139,6 +139,7 @@ class Engine {
   // count may shrink, never grow; a wall keeps its history column.
   void set_walls(int replica, const WallSet& walls);
   void set_outlet(int replica, bool enabled, double below_y);
+  void set_gravity(int replica, const std::array<double, 3>& g);
   // Removes the replica's particles now (the others continue unaffected); its
   // results then read as empty. Irreversible.
   void retire(int replica);
@@ -199,8 +200,9 @@ class Engine {
     std::int64_t id_offset = 0;
     int id_slots = 0;       // max file id + 1
     int initial_count = 0;  // particles at set-up
-    // Bounds for the resolution guard (see resolution()).
-    double stiffness = 0.0, damping = 0.0;
+    // Bounds for the resolution guard (see resolution()): Hertz laws' (scaling with
+    // the overlap) and Hooke laws' (linear: constant).
+    double stiffness = 0.0, damping = 0.0, linear_stiffness = 0.0, linear_damping = 0.0;
     // Its rows: [begin, end) its particles, then dead rows up to its block's end,
     // initial_count + 1 rows after begin (kernels/segments.hpp).
     int begin = 0, end = 0;

@@ -63,6 +63,7 @@ class SceneBuilder {
     long max_per_step = 0;  // N: LAMMPS deletes at most N a step, chosen at random
   };
   const std::optional<Outlet>& outlet() const { return outlet_; }
+  const std::array<double, 3>& gravity() const { return gravity_; }
   // Why kdem's outlet would not remove what LAMMPS' evaporate does with these
   // atoms ("" when it would): the fix's group leaves out a moving type (kdem's
   // outlet takes every mobile atom), or holds a frozen atom inside the region
@@ -133,13 +134,14 @@ class SceneBuilder {
   // thermo N, thermo_style custom ..., thermo_modify norm (lj: yes).
   struct Thermo {
     long every = 0;
-    bool custom = false;               // thermo_style custom: the only style kdem writes
-    std::vector<std::string> columns;  // its keywords
-    bool norm = true;
+    bool custom = false;                  // thermo_style custom: the only style kdem writes
+    std::vector<std::string> columns;     // its keywords
+    std::optional<bool> norm;             // thermo_modify norm; unset: yes in lj units, no in others (LAMMPS)
     std::string float_format = "%12.8g";  // LAMMPS' default; thermo_modify format float
     bool flush = false;                   // thermo_modify flush yes: the screen flushed at each line
   };
   const Thermo& thermo() const { return thermo_; }
+  bool thermo_norm() const { return thermo_.norm.value_or(units_ == "lj"); }
   // The thermo keywords kdem evaluates, in output and in formulas.
   static const std::set<std::string>& thermo_keywords();
 
@@ -166,6 +168,7 @@ class SceneBuilder {
     std::string id;
     char plane = 'x';
     std::string lo, hi;  // "" for NULL
+    std::string law;     // hertz/history, hooke/history or hooke
     std::string kn, kt, gamma_n, gamma_t, mu;
   };
   std::set<int> group_types(const Command& c, const std::string& group) const;
@@ -175,6 +178,9 @@ class SceneBuilder {
   int new_kdem_type(int from, bool joins);
   int type_for_new_atoms(int lammps_type);
   void pair_style(const Command& c);
+  void units(const Command& c);
+  void comm_modify(const Command& c);
+  void gravity_fix(const Command& c);
   void fix(const Command& c);
   void fix_style(const Command& c);
   void dump(const Command& c);
@@ -198,9 +204,12 @@ class SceneBuilder {
   std::map<std::string, std::set<int>> groups_;
   std::set<int> frozen_types_;
   std::optional<std::array<std::string, 5>> pair_;  // kn kt gamma_n gamma_t mu
+  std::string pair_law_;                            // hertz/history, hooke/history or hooke
   bool pair_coeff_ = false;
-  std::string dt_ = "0.005";  // LAMMPS' lj default
-  std::string skin_ = "0.3";  // LAMMPS' lj default
+  std::string units_ = "lj";
+  bool neighbor_multi_ = false;  // neighbor SKIN multi (comm_modify mode multi needs it)
+  std::string dt_ = "0.005";     // LAMMPS' lj default
+  std::string skin_ = "0.3";     // LAMMPS' lj default
   std::array<double, 3> gravity_{0, 0, 0};
   std::vector<Wall> walls_;
   std::map<std::string, std::array<std::string, 6>> regions_;  // block faces as written

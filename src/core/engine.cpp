@@ -27,7 +27,7 @@ EngineFeatures derive_features(const EngineOptions& o, bool any_frozen) {
   EngineFeatures f;
   f.specialized = o.specialize_kernels;
   f.precision = o.precision;
-  f.pair_friction = !f.specialized || o.contact.mu > 0.0;
+  f.pair_friction = !f.specialized || law_is_frictional(o.contact, o.contact.mu);
   f.walls = o.walls.count;
   for (int w = 0; w < o.walls.count; ++w) {
     const bool frictional = !f.specialized || wall_is_frictional(o.walls.wall[w]);
@@ -100,12 +100,14 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
     rep.options.walls.wall[w].history_column = rep.features.wall_friction[w] ? rep.wall_columns : -1;
     rep.wall_columns += rep.features.wall_friction[w] ? kWallShearColumns : 0;
   }
-  // A contact at overlap delta = q Rs (Rs the smaller radius; the wall: R) has
-  // omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R* delta),
-  // with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no larger
-  // than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate <=
-  // gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the laws.
-  double r_over_m = 0.0, rmax_mobile = 0.0;
+  // A Hertz contact at overlap delta = q Rs (Rs the smaller radius; the wall: R)
+  // has omega^2 = 1.5 kn sqrt(R* delta) / meff and damping rate gamma_n sqrt(R*
+  // delta), with R* <= Rs, 1/meff = 1/mi + 1/mj over its mobile spheres, and Rs no
+  // larger than a mobile sphere's radius: omega^2 <= 3 kn sqrt(q) max(R/m) and rate
+  // <= gamma_n sqrt(q) max(R), maxima over mobile spheres, kn and gamma_n over the
+  // Hertz laws. A Hooke contact's omega^2 = kn / meff <= 2 kn max(1/m) and rate
+  // gamma_n, whatever the overlap.
+  double r_over_m = 0.0, rmax_mobile = 0.0, inv_m = 0.0;
   std::int64_t max_id = 0;
   for (std::size_t i = 0; i < hp.size(); ++i) {
     rmax = std::max(rmax, hp.radius[i]);
@@ -114,15 +116,21 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
     if (!is_frozen_type(*spec.frozen_types, hp.type[i])) {
       r_over_m = std::max(r_over_m, hp.radius[i] / hp.mass[i]);
       rmax_mobile = std::max(rmax_mobile, hp.radius[i]);
+      inv_m = std::max(inv_m, 1.0 / hp.mass[i]);
     }
   }
-  double kn = rep.options.contact.kn, gamma_n = rep.options.contact.gamma_n;
-  for (int k = 0; k < rep.options.walls.count; ++k) {
-    kn = std::max(kn, rep.options.walls.wall[k].contact.kn);
-    gamma_n = std::max(gamma_n, rep.options.walls.wall[k].contact.gamma_n);
-  }
-  rep.stiffness = 3.0 * kn * r_over_m;
-  rep.damping = gamma_n * rmax_mobile;
+  double kn[2] = {0.0, 0.0}, gamma_n[2] = {0.0, 0.0};  // [Hertz, Hooke]
+  auto include = [&](const ContactParams& c) {
+    const int h = c.law == ContactLaw::HertzHistory ? 0 : 1;
+    kn[h] = std::max(kn[h], c.kn);
+    gamma_n[h] = std::max(gamma_n[h], c.gamma_n);
+  };
+  include(rep.options.contact);
+  for (int k = 0; k < rep.options.walls.count; ++k) include(rep.options.walls.wall[k].contact);
+  rep.stiffness = 3.0 * kn[0] * r_over_m;
+  rep.damping = gamma_n[0] * rmax_mobile;
+  rep.linear_stiffness = 2.0 * kn[1] * inv_m;
+  rep.linear_damping = gamma_n[1];
   // Ids offset per replica, increasing with r: partners share a replica, so a
   // particle sums its contacts in the same order as in its single run, and the
   // history keys stay unique. Device ids are int (pair keys and the gather sort
@@ -669,6 +677,12 @@ void Engine::set_outlet(int r, bool enabled, double below_y) {
   Replica& rep = reps_.at(r);
   rep.options.outlet = enabled;
   rep.options.outlet_below_y = below_y;
+  upload_params();
+}
+
+void Engine::set_gravity(int r, const std::array<double, 3>& g) {
+  Replica& rep = reps_.at(r);
+  for (int d = 0; d < 3; ++d) rep.options.gravity[d] = g[d];
   upload_params();
 }
 

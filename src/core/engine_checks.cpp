@@ -50,10 +50,12 @@ void Engine::check() {
 }
 
 namespace {
-// Hertz contact duration for F = K delta^(3/2) with K = kn sqrt(Reff), meff and
-// impact speed v (undamped): t_c = 2.9432 delta_max / v, delta_max = (5 meff v^2 / 4K)^(2/5).
-double hertz_contact_time(double kn, double reff, double meff, double speed) {
-  const double k = kn * std::sqrt(reff);
+// Undamped contact duration at impact speed v. Hertz, F = K delta^(3/2) with K =
+// kn sqrt(Reff): t_c = 2.9432 delta_max / v, delta_max = (5 meff v^2 / 4K)^(2/5).
+// Hooke, F = kn delta: t_c = pi sqrt(meff / kn) at any speed.
+double contact_time(const ContactParams& c, double reff, double meff, double speed) {
+  if (c.law != ContactLaw::HertzHistory) return kPi * std::sqrt(meff / c.kn);
+  const double k = c.kn * std::sqrt(reff);
   const double dmax = std::pow(5.0 * meff * speed * speed / (4.0 * k), 0.4);
   return 2.9432 * dmax / speed;
 }
@@ -96,7 +98,8 @@ double Engine::resolution(int r, double ratio) const {
   if (!(ratio > 0.0)) return 0.0;
   const Replica& rep = reps_[r];
   const double q = std::sqrt(ratio);
-  const double omega = std::sqrt(rep.stiffness * q), rate = rep.damping * q;
+  const double omega = std::max(std::sqrt(rep.stiffness * q), std::sqrt(rep.linear_stiffness));
+  const double rate = std::max(rep.damping * q, rep.linear_damping);
   return 0.5 * rep.options.dt * std::max(omega, rate);
 }
 
@@ -155,7 +158,7 @@ void Engine::fail_initial_overlap(int r, double ratio, const std::string& culpri
   os << " has an overlap of " << ratio << " of the radius";
   if (!culprit.empty()) os << " (" << culprit << ")";
   if (resolution > 1.0)
-    os << ", so deep that its Hertz stiffness needs dt < " << options.dt / resolution
+    os << ", so deep that its stiffness needs dt < " << options.dt / resolution
        << ". The cause is the input, not dt: move these spheres apart (or the wall)";
   else
     os << ", beyond safety.max_overlap_fraction = " << options.max_overlap_fraction
@@ -220,17 +223,17 @@ void Engine::fail_overlap(int r, std::int64_t step, double ratio, bool positions
   if (batch()) os << "replica " << r << ": ";
   if (resolution > 1.0)
     os << "contact under-resolved: at an overlap of " << ratio
-       << " of the radius its Hertz stiffness needs dt < " << options.dt / resolution
+       << " of the radius its contact stiffness needs dt < " << options.dt / resolution
        << " (explicit-integration limit), dt = " << options.dt;
   else
     os << "overlap of " << ratio
        << " of the radius exceeds safety.max_overlap_fraction = " << options.max_overlap_fraction;
   if (!culprit.empty()) os << " (" << culprit << ")";
   const double speed = std::max(2 * vmax, 1e-3);
-  const double tc = hertz_contact_time(options.contact.kn, 0.5 * rmin, 0.5 * mmin, speed);
+  const double tc = contact_time(options.contact, 0.5 * rmin, 0.5 * mmin, speed);
   os << ". Likely cause: dt = " << options.dt << " is too large for kn = " << options.contact.kn
-     << " at impact speeds up to " << speed << " (Hertz contact time ~" << tc << "; dt <= " << tc / 50
-     << " resolves it), or kn is too soft for the load.";
+     << " at impact speeds up to " << speed << " (" << normal_law_name(options.contact.law)
+     << " contact time ~" << tc << "; dt <= " << tc / 50 << " resolves it), or kn is too soft for the load.";
   throw SimulationError(os.str());
 }
 

@@ -137,9 +137,9 @@ void run_scene(const Scene& scene_in) {
   const HostParticles particles = read_lammps_data(scene.particles.data);
   const TimestepEstimate est = scene_timestep(scene, particles);
   apply_timestep_policy(scene, est);
-  std::fprintf(
-      stderr, "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
-      scene.run.dt, est.contact_time, est.impact_speed, est.contact_time / scene.run.dt, est.stable_dt);
+  std::fprintf(stderr, "[dt] %.4g (%s contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
+               scene.run.dt, normal_law_name(est.law), est.contact_time, est.impact_speed,
+               est.contact_time / scene.run.dt, est.stable_dt);
   // Set up (the first force pass and its checks) before anything is written: an
   // initial state beyond the overlap limit is bad input, and leaves no outputs.
   Engine engine(engine_options(scene), particles, scene.particles.frozen_types);
@@ -159,6 +159,7 @@ void run_scene(const Scene& scene_in) {
 
   nlohmann::json summary = summary_header(info, scene, "particles");
   summary["particles_initial"] = particles.size();
+  summary["contact_law"] = contact_law_name(scene.contact.law);
   summary["contact_time"] = est.contact_time;
   summary["stable_dt"] = est.stable_dt;
   summary["impact_speed"] = est.impact_speed;

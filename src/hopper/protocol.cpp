@@ -129,8 +129,9 @@ class HopperReplica {
     apply_timestep_policy(scene_, est_);
     dt_ = scene_.run.dt;
     std::fprintf(stderr,
-                 "[dt] %.4g (Hertz contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n",
-                 dt_, est_.contact_time, est_.impact_speed, est_.contact_time / dt_, est_.stable_dt);
+                 "[dt] %.4g (%s contact time %.4g at impact speed %.3g: t_c/%.0f; stable limit %.3g)\n", dt_,
+                 normal_law_name(est_.law), est_.contact_time, est_.impact_speed, est_.contact_time / dt_,
+                 est_.stable_dt);
     probe_ = make_probe(h, g_);
     acc_.allocate(probe_);
     allocate_exit_samples(h);

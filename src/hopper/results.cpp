@@ -207,6 +207,7 @@ void write_run_parameters(h5::File& f, const Scene& scene, const RuntimeInfo& in
                                                    {"physical_g_m_s2", scene.physical.g_m_s2}};
   for (const auto& [k, v] : params) f.attr("/parameters", k, v);
   f.attr("/parameters", "orifice", std::string(orifice_name(h.orifice)));
+  f.attr("/parameters", "contact_law", std::string(contact_law_name(scene.contact.law)));
   f.attr("/parameters", "fill", h.fill);
   f.attr("/parameters", "seed", static_cast<std::int64_t>(scene.run.seed));
   f.attr("/parameters", "sample_every", h.sample_every);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <sstream>
 
@@ -45,17 +46,17 @@ std::string float_format(const Command& c, const std::string& format) {
 
 const std::set<std::string>& SceneBuilder::commands() {
   static const std::set<std::string> names = {
-      "units",       "atom_style",   "dimension", "boundary",     "newton",        "comm_modify",
-      "read_data",   "group",        "neighbor",  "neigh_modify", "pair_style",    "pair_coeff",
-      "timestep",    "fix",          "region",    "thermo",       "thermo_modify", "dump",
-      "dump_modify", "thermo_style", "unfix",     "create_box",   "create_atoms",  "delete_atoms",
-      "set",         "compute",      "uncompute", "velocity",     "undump"};
+      "units",      "atom_style",   "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
+      "group",      "neighbor",     "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
+      "region",     "thermo",       "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix",
+      "create_box", "create_atoms", "delete_atoms",  "set",        "compute",     "uncompute",    "velocity",
+      "undump",     "comm_style",   "processors",    "balance"};
   return names;
 }
 
 const std::set<std::string>& SceneBuilder::thermo_keywords() {
-  static const std::set<std::string> names = {"step",  "elapsed", "elaplong", "dt",    "time",
-                                              "atoms", "ke",      "pe",       "etotal"};
+  static const std::set<std::string> names = {"step", "elapsed", "elaplong", "dt",  "time", "atoms",
+                                              "ke",   "pe",      "etotal",   "cpu", "vol"};
   return names;
 }
 
@@ -86,16 +87,20 @@ void SceneBuilder::check_while_running(const Command& c) const {
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region" ||
       name == "compute" || name == "uncompute" || name == "dump" || name == "dump_modify" || name == "undump")
     return;
-  if (name == "fix" && w.size() > 3 && w[3] == "evaporate") return;
+  if (name == "fix" && w.size() > 3 && (w[3] == "evaporate" || w[3] == "gravity" || w[3] == "balance"))
+    return;
+  if (name == "balance") return;
   if (name == "unfix" && w.size() == 2) {
     const auto it = fixes_.find(w[1]);
-    if (it == fixes_.end() || it->second == "wall/gran" || it->second == "evaporate") return;
-    refuse(c,
-           "after the first run kdem lammps can unfix walls and the outlet only (so far), not " + it->second);
+    if (it == fixes_.end() || it->second == "wall/gran" || it->second == "evaporate" ||
+        it->second == "gravity" || it->second == "balance")
+      return;
+    refuse(c, "after the first run kdem lammps can unfix walls, gravity and the outlet only (so far), not " +
+                  it->second);
   }
   refuse(c,
-         "after the first run kdem lammps changes walls (unfix), the outlet (fix evaporate, unfix), "
-         "dumps and thermo output only (so far)");
+         "after the first run kdem lammps changes walls (unfix), gravity (fix gravity, unfix), the outlet "
+         "(fix evaporate, unfix), dumps and thermo output only (so far)");
 }
 
 std::set<int> SceneBuilder::group_types(const Command& c, const std::string& group) const {
@@ -110,8 +115,11 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
   const auto& w = c.words;
   const std::string& name = w[0];
   if (running_) check_while_running(c);
-  if (name == "units")
-    return expect_words(c, 2, "units lj"), expect_value(c, 1, "lj", "kdem runs in lj units");
+  if (name == "units") return units(c);
+  if (name == "comm_style" || name == "processors" || name == "balance")
+    return notices_.push_back(c.where() + ": " + name +
+                              ": kdem runs on one process: this changes where LAMMPS computes, not what"),
+           void();
   if (name == "atom_style")
     return expect_words(c, 2, "atom_style sphere"), expect_value(c, 1, "sphere", "kdem's atoms are spheres");
   if (name == "dimension") return expect_words(c, 2, "dimension 3"), expect_value(c, 1, "3", "kdem is 3-d");
@@ -121,9 +129,7 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
     return;
   }
   if (name == "newton") return;  // where a pair's force is summed: the same forces either way
-  if (name == "comm_modify")
-    return expect_words(c, 3, "comm_modify vel yes"),
-           expect_value(c, 2, "yes", "granular pairs need vel yes");
+  if (name == "comm_modify") return comm_modify(c);
   if (name == "read_data") {
     expect_words(c, 2, "read_data FILE");
     if (box_ || !data_file_.empty())
@@ -133,10 +139,16 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
   }
   if (name == "group") return group(c);
   if (name == "neighbor") {
-    expect_words(c, 3, "neighbor SKIN bin");
-    expect_value(c, 2, "bin", "kdem bins its neighbour lists");
+    expect_words(c, 3, "neighbor SKIN bin|multi");
+    if (w[2] != "bin" && w[2] != "multi") refuse(c, "kdem takes neighbor SKIN bin|multi");
     number(c, w[1]);
     skin_ = w[1];
+    neighbor_multi_ = w[2] == "multi";
+    if (w[2] == "multi")
+      notices_.push_back(
+          c.where() +
+          ": neighbor multi: kdem bins by the largest sphere, as it always does (its lists hold "
+          "the pairs LAMMPS' multi lists hold)");
     return;
   }
   if (name == "neigh_modify") {
@@ -156,7 +168,8 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
   if (name == "pair_coeff") {
     expect_words(c, 3, "pair_coeff * *");
     if (w[1] != "*" || w[2] != "*")
-      refuse(c, "gran/hertz/history has one set of coefficients: pair_coeff * *");
+      refuse(c, "gran/" + (pair_law_.empty() ? std::string("hertz/history") : pair_law_) +
+                    " has one set of coefficients: pair_coeff * *");
     pair_coeff_ = true;
     return;
   }
@@ -193,7 +206,7 @@ void SceneBuilder::thermo_command(const Command& c) {
       if (!thermo_keywords().count(w[k]) && w[k].rfind("c_", 0) != 0 && w[k].rfind("v_", 0) != 0)
         refuse(c, "thermo keyword " + w[k] +
                       " is not one kdem writes (step, elapsed, elaplong, dt, time, atoms, ke, pe, etotal, "
-                      "c_ID, v_NAME)");
+                      "cpu, vol, c_ID, v_NAME)");
     // As LAMMPS: a new thermo style has thermo_modify's defaults again.
     const long every = thermo_.every;
     thermo_ = Thermo{};
@@ -248,23 +261,113 @@ void SceneBuilder::unfix(const Command& c) {
   } else if (style == "nve/sphere") {
     integrated_ = false;
     integrated_types_ = std::set<int>{};
-  } else {
+  } else if (style != "balance") {
     refuse(c, "kdem cannot unfix " + style + " (its types stay frozen)");
   }
 }
 
+namespace {
+// A granular style of LAMMPS' classic family: "hertz/history", "hooke/history" or
+// "hooke" (the pair style without its "gran/"), else "".
+std::string granular_law(const std::string& style) {
+  for (const char* law : {"hertz/history", "hooke/history", "hooke"})
+    if (style == law) return law;
+  return "";
+}
+
+// gamma_t as the law takes it: 0 for dampflag 0 (LAMMPS zeroes it, whatever it
+// says), half of gamma_n for NULL, else the number given.
+std::string tangential_damping(const std::string& gamma_n, const std::string& gamma_t,
+                               const std::string& flag) {
+  if (flag == "0") return "0";
+  if (gamma_t != "NULL") return gamma_t;
+  char half[40];
+  std::snprintf(half, sizeof half, "%.17g", 0.5 * std::stod(gamma_n));
+  return half;
+}
+}  // namespace
+
+// units lj or si: the granular styles take their coefficients as given in
+// either, and si changes LAMMPS' defaults (timestep 1e-8, skin 0.001, thermo norm
+// no), which kdem then takes too. Before the box, as LAMMPS asks.
+void SceneBuilder::units(const Command& c) {
+  expect_words(c, 2, "units lj|si");
+  if (c.words[1] != "lj" && c.words[1] != "si") refuse(c, "kdem runs in lj or si units");
+  if (box_ || !data_file_.empty()) refuse(c, "units after the box is defined (LAMMPS refuses it too)");
+  units_ = c.words[1];
+  dt_ = units_ == "lj" ? "0.005" : "1e-08";
+  skin_ = units_ == "lj" ? "0.3" : "0.001";
+}
+
+// comm_modify: vel yes (granular pairs need the ghosts' velocities: LAMMPS
+// refuses a run without it), and mode, group all and cutoff, which change what
+// LAMMPS communicates between processes, not what it computes.
+void SceneBuilder::comm_modify(const Command& c) {
+  const auto& w = c.words;
+  const std::string form = "comm_modify [mode single|multi] [group all] [cutoff X] vel yes";
+  if (w.size() < 3 || w.size() % 2 == 0) refuse(c, "kdem takes " + form);
+  for (std::size_t k = 1; k < w.size(); k += 2) {
+    const std::string &key = w[k], &value = w[k + 1];
+    if (key == "vel") {
+      if (value != "yes") refuse(c, "granular pairs need vel yes");
+    } else if (key == "mode" && (value == "single" || value == "multi")) {
+      if (value == "multi" && !neighbor_multi_)
+        refuse(c, "comm mode multi needs neighbor SKIN multi before it (LAMMPS refuses it too)");
+    } else if (key == "group" && value == "all") {
+    } else if (key == "cutoff") {
+      number(c, value);
+    } else {
+      refuse(c, "kdem takes " + form + " (not " + key + " " + value + ")");
+    }
+  }
+  if (w.size() > 3)
+    notices_.push_back(c.where() +
+                       ": comm_modify: kdem runs on one process: mode, group and cutoff change "
+                       "where LAMMPS computes, not what");
+}
+
 void SceneBuilder::pair_style(const Command& c) {
   const auto& w = c.words;
-  if (w.size() != 8 || w[1] != "gran/hertz/history")
-    refuse(c, "kdem's pair style is gran/hertz/history kn kt|NULL gamma_n gamma_t|NULL mu dampflag");
+  const std::string form =
+      "gran/hertz/history|gran/hooke/history|gran/hooke kn kt|NULL gamma_n gamma_t|NULL mu dampflag";
+  if (w.size() < 2 || w[1].rfind("gran/", 0) != 0 || granular_law(w[1].substr(5)).empty())
+    refuse(c, "kdem's pair styles are " + form);
+  if (w.size() != 8) refuse(c, "kdem takes pair_style " + form + " (no limit_damping)");
   for (int k : {2, 4, 6}) number(c, w[k]);
-  if (w[3] != "NULL") number(c, w[3]);
-  // dampflag 0: no tangential damping, whatever gamma_t says (LAMMPS' rule).
+  for (int k : {3, 5})
+    if (w[k] != "NULL") number(c, w[k]);
   if (w[7] != "0" && w[7] != "1") refuse(c, "dampflag is 0 or 1");
-  const std::string gamma_t = w[7] == "0" ? "0" : w[5] == "NULL" ? "" : w[5];
-  if (gamma_t.empty()) refuse(c, "gamma_t NULL (half of gamma_n) is not yet read by kdem: give it");
-  number(c, gamma_t);
+  const std::string gamma_t = tangential_damping(w[4], w[5], w[7]);
+  pair_law_ = granular_law(w[1].substr(5));
   pair_ = std::array<std::string, 5>{w[2], w[3], w[4], gamma_t, w[6]};
+}
+
+// fix gravity's three styles, with LAMMPS' arithmetic (fix_gravity.cpp
+// set_acceleration, 3D): the unit vector of the direction times the magnitude.
+void SceneBuilder::gravity_fix(const Command& c) {
+  const auto& w = c.words;
+  const std::string form = "fix ID GROUP gravity MAGNITUDE vector X Y Z|chute ANGLE|spherical PHI THETA";
+  if (w.size() < 6) refuse(c, "kdem takes " + form);
+  const double mag = number(c, w[4]);
+  std::array<double, 3> unit{};
+  if (w[5] == "vector") {
+    if (w.size() != 9) refuse(c, "kdem takes " + form);
+    const double x = number(c, w[6]), y = number(c, w[7]), z = number(c, w[8]);
+    const double length = std::sqrt(x * x + y * y + z * z);
+    if (!(length > 0)) refuse(c, "the gravity vector is zero");
+    unit = {x / length, y / length, z / length};
+  } else if (w[5] == "chute" || w[5] == "spherical") {
+    if (w.size() != (w[5] == "chute" ? 7u : 8u)) refuse(c, "kdem takes " + form);
+    // chute ANGLE: phi 0, theta 180 - ANGLE (LAMMPS: the angle from vertical, in x-z).
+    const double phi = w[5] == "chute" ? 0.0 : number(c, w[6]);
+    const double theta = w[5] == "chute" ? 180.0 - number(c, w[6]) : number(c, w[7]);
+    const double degree2rad = 3.14159265358979323846 / 180.0;
+    unit = {std::sin(degree2rad * theta) * std::cos(degree2rad * phi),
+            std::sin(degree2rad * theta) * std::sin(degree2rad * phi), std::cos(degree2rad * theta)};
+  } else {
+    refuse(c, "kdem takes " + form + " (not " + w[5] + ")");
+  }
+  gravity_ = {mag * unit[0], mag * unit[1], mag * unit[2]};
 }
 
 void SceneBuilder::fix(const Command& c) {
@@ -272,9 +375,22 @@ void SceneBuilder::fix(const Command& c) {
   if (w.size() < 4) refuse(c, "fix ID GROUP STYLE ...");
   const std::string& style = w[3];
   const std::set<int> types = group_types(c, w[2]);
-  if (fixes_.count(w[1])) refuse(c, "fix " + w[1] + " exists: kdem does not replace a fix (unfix it first)");
+  const auto existing = fixes_.find(w[1]);
+  // LAMMPS replaces a fix that is defined again with its own style, in its place.
+  if (existing != fixes_.end() && (existing->second != "gravity" || style != "gravity"))
+    refuse(c, "fix " + w[1] + " exists: kdem replaces a gravity fix by a gravity fix only (unfix it first)");
+  if (style == "gravity")
+    for (const auto& [id, s] : fixes_)
+      if (s == "gravity" && id != w[1])
+        refuse(c, "fix " + id + " is a gravity fix already: kdem has one (unfix it, or define " + id +
+                      " again)");
   fix_style(c);
   fixes_[w[1]] = style;
+  if (existing != fixes_.end()) {
+    for (ForceFix& f : force_fixes_)
+      if (f.id == w[1]) f.types = types;
+    return;
+  }
   if (style == "gravity" || style == "wall/gran") {
     bool after_freeze = false;
     for (const auto& [id, s] : fixes_) after_freeze = after_freeze || s == "freeze";
@@ -330,6 +446,12 @@ void SceneBuilder::fix_style(const Command& c) {
   const auto& w = c.words;
   const std::string& style = w[3];
   const std::set<int> types = group_types(c, w[2]);
+  if (style == "balance") {
+    notices_.push_back(c.where() +
+                       ": fix balance: kdem runs on one process: it changes where LAMMPS computes, "
+                       "not what");
+    return;
+  }
   if (style == "freeze") {
     expect_words(c, 4, "fix ID GROUP freeze");
     if (types.empty()) refuse(c, "freezing every atom leaves nothing to run");
@@ -347,20 +469,12 @@ void SceneBuilder::fix_style(const Command& c) {
       integrated_types_->insert(types.begin(), types.end());
     return;
   }
-  if (style == "gravity") {
-    expect_words(c, 9, "fix ID GROUP gravity MAGNITUDE vector X Y Z");
-    expect_value(c, 5, "vector", "kdem takes gravity as MAGNITUDE vector X Y Z");
-    const double mag = number(c, w[4]), x = number(c, w[6]), y = number(c, w[7]), z = number(c, w[8]);
-    const double length = std::sqrt(x * x + y * y + z * z);
-    if (!(length > 0)) refuse(c, "the gravity vector is zero");
-    gravity_ = {mag * (x / length), mag * (y / length), mag * (z / length)};  // as LAMMPS' fix gravity
-    return;
-  }
+  if (style == "gravity") return gravity_fix(c);
   if (style == "wall/gran") {
-    if (w.size() != 14 || w[4] != "hertz/history")
+    if (w.size() != 14 || granular_law(w[4]).empty())
       refuse(c,
-             "kdem takes fix ID GROUP wall/gran hertz/history kn kt gamma_n gamma_t mu dampflag "
-             "xplane|yplane|zplane LO|NULL HI|NULL");
+             "kdem takes fix ID GROUP wall/gran hertz/history|hooke/history|hooke kn kt|NULL gamma_n "
+             "gamma_t|NULL mu dampflag xplane|yplane|zplane LO|NULL HI|NULL");
     const std::string& plane = w[11];
     if (plane != "xplane" && plane != "yplane" && plane != "zplane") refuse(c, "kdem's walls are planes");
     Wall wall;
@@ -371,7 +485,11 @@ void SceneBuilder::fix_style(const Command& c) {
     wall.kn = w[5];
     wall.kt = w[6] == "NULL" ? "" : w[6];
     wall.gamma_n = w[7];
-    wall.gamma_t = w[10] == "0" ? "0" : w[8];
+    wall.law = granular_law(w[4]);
+    number(c, w[7]);
+    if (w[8] != "NULL") number(c, w[8]);
+    if (w[10] != "0" && w[10] != "1") refuse(c, "dampflag is 0 or 1");
+    wall.gamma_t = tangential_damping(w[7], w[8], w[10]);
     wall.mu = w[9];
     for (const std::string* v : {&wall.lo, &wall.hi, &wall.kt})
       if (!v->empty()) number(c, *v);
@@ -394,8 +512,8 @@ void SceneBuilder::fix_style(const Command& c) {
     outlet_ = Outlet{w[1], c.where(), b[3], types, most};
     return;
   }
-  refuse(c,
-         "fix style " + style + " is not one kdem has (freeze, nve/sphere, gravity, wall/gran, evaporate)");
+  refuse(c, "fix style " + style +
+                " is not one kdem has (freeze, nve/sphere, gravity, wall/gran, evaporate, balance)");
 }
 
 const std::vector<std::string>& SceneBuilder::dump_columns() {
@@ -504,7 +622,8 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
         "create_atoms, first");
   if (box_ && atoms_.empty()) throw InputError("the script's run has no atoms: its create_atoms made none");
   if (!pair_ || !pair_coeff_)
-    throw InputError("the script's run has no pair_style gran/hertz/history and pair_coeff");
+    throw InputError(
+        "the script's run has no pair_style gran/... (hertz/history, hooke/history, hooke) and pair_coeff");
   if (!integrated_) throw InputError("the script's run integrates nothing: give fix ID GROUP nve/sphere");
   std::ostringstream os;
   os << "[run]\ndt = " << dt_ << "\nsteps = " << steps << "\nseed = 1\n\n";
@@ -518,17 +637,26 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
     os << "]\n";
   }
   const auto& p = *pair_;
-  os << "\n[contact]\nkn = " << p[0] << "\n" << (p[1] == "NULL" ? "" : "kt = " + p[1] + "\n");
+  os << "\n[contact]\nlaw = \"" << pair_law_ << "\"\nkn = " << p[0] << "\n"
+     << (p[1] == "NULL" ? "" : "kt = " + p[1] + "\n");
   os << "gamma_n = " << p[2] << "\ngamma_t = " << p[3] << "\nmu = " << p[4] << "\n\n";
   char g[160];
   std::snprintf(g, sizeof g, "[gravity]\ng = [%.17g, %.17g, %.17g]\n\n", gravity_[0], gravity_[1],
                 gravity_[2]);
   os << g;
   for (const Wall& w : walls_) {
-    os << "[[walls]]\nplane = \"" << w.plane << "\"\n";
+    os << "[[walls]]\nplane = \"" << w.plane << "\"\nlaw = \"" << w.law << "\"\n";
     if (!w.lo.empty()) os << "lo = " << w.lo << "\n";
     if (!w.hi.empty()) os << "hi = " << w.hi << "\n";
-    os << "mu = " << w.mu << "\nkn = " << w.kn << "\n" << (w.kt.empty() ? "" : "kt = " + w.kt + "\n");
+    os << "mu = " << w.mu << "\nkn = " << w.kn << "\n";
+    if (!w.kt.empty()) {
+      os << "kt = " << w.kt << "\n";
+    } else if (p[1] != "NULL") {  // NULL is 2/7 of the wall's own kn, not the pair's kt
+      char kt[40];
+      std::snprintf(kt, sizeof kt, "%.17g",
+                    2.0 / 7.0 * std::stod(w.kn));  // kdem's default, as [contact] gives
+      os << "kt = " << kt << "\n";
+    }
     os << "gamma_n = " << w.gamma_n << "\ngamma_t = " << w.gamma_t << "\n\n";
   }
   if (outlet_) os << "[outlet]\nbelow_y = " << outlet_->below_y << "\n\n";

@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cstdio>
 #include <fstream>
 #include <map>
@@ -32,9 +33,9 @@ namespace {
 // v_NAME head their columns as written).
 std::string thermo_head(const std::string& keyword) {
   static const std::map<std::string, std::string> heads = {
-      {"step", "Step"}, {"elapsed", "Elapsed"}, {"elaplong", "Elaplong"},
-      {"dt", "Dt"},     {"time", "Time"},       {"atoms", "Atoms"},
-      {"ke", "KinEng"}, {"pe", "PotEng"},       {"etotal", "TotEng"}};
+      {"step", "Step"},     {"elapsed", "Elapsed"}, {"elaplong", "Elaplong"}, {"dt", "Dt"},
+      {"time", "Time"},     {"atoms", "Atoms"},     {"ke", "KinEng"},         {"pe", "PotEng"},
+      {"etotal", "TotEng"}, {"cpu", "CPU"},         {"vol", "Volume"}};
   const auto it = heads.find(keyword);
   return it == heads.end() ? keyword : it->second;
 }
@@ -136,6 +137,7 @@ class ScriptRun {
   std::vector<std::string> wall_ids_;  // the walls at the first run, in the engine's order
   WallSet walls_;                      // and their parameters
   std::int64_t run_start_ = 0;
+  std::chrono::steady_clock::time_point run_clock_;  // the run's start, for thermo cpu
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
@@ -161,7 +163,7 @@ double ScriptRun::thermo_keyword(const std::string& k) const {
   if (!engine_)
     throw InputError((SceneBuilder::thermo_keywords().count(k) ? "thermo keyword " : "") + k +
                      " before the first run (kdem has no engine to read it from yet)");
-  if (k == "elapsed" || k == "elaplong")
+  if (k == "elapsed" || k == "elaplong" || k == "cpu")
     throw InputError("thermo keyword " + k + " cannot be used between runs (nor can it in LAMMPS)");
   return engine_value(builder_.engine_value(k), false);
 }
@@ -201,7 +203,7 @@ double ScriptRun::engine_value(const SceneBuilder::EngineValue& value, bool colu
   const std::int64_t step = engine_->current_step();
   const int atoms = engine_->total_particles();
   const std::string& k = value.text;
-  const double per_atom = builder_.thermo().norm && atoms > 0 ? 1.0 / atoms : 1.0;
+  const double per_atom = builder_.thermo_norm() && atoms > 0 ? 1.0 / atoms : 1.0;
   const std::vector<int> types(value.types.begin(), value.types.end());
   switch (value.kind) {
     case Kind::Translational:
@@ -221,6 +223,12 @@ double ScriptRun::engine_value(const SceneBuilder::EngineValue& value, bool colu
   if (k == "dt") return scene_->run.dt;
   if (k == "time") return static_cast<double>(step) * scene_->run.dt;
   if (k == "atoms") return atoms;
+  if (k == "vol")  // the box: kdem's faces are fixed, so it is create_box's (or the data file's)
+    return (box_hi_[0] - box_lo_[0]) * (box_hi_[1] - box_lo_[1]) * (box_hi_[2] - box_lo_[2]);
+  if (k == "cpu") {  // kdem's own seconds since the run began, 0 on its first line (as LAMMPS')
+    if (step == run_start_) return 0.0;
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - run_clock_).count();
+  }
   if (k == "pe") return 0.0;      // gran/hertz/history and wall/gran tally no energy
   return thermo_ke() * per_atom;  // ke, and etotal = ke + pe
 }
@@ -245,6 +253,7 @@ void ScriptRun::run(const Command& c) {
   builder_.note_unsorted_dumps();
   print_notices();
   resolve_columns();
+  run_clock_ = std::chrono::steady_clock::now();  // LAMMPS' timer starts before the run's set-up
   if (!engine_)
     start(c);
   else
@@ -385,8 +394,9 @@ void ScriptRun::resume_engine() {
   const EngineState& st = resume_.state;
   auto engine =
       std::make_unique<Engine>(engine_options(*scene_), st.particles, scene_->particles.frozen_types);
-  if (runs_ > 1) {  // a later run of the simulation: apply_changes' walls and outlet
+  if (runs_ > 1) {  // a later run of the simulation: apply_changes' walls, gravity and outlet
     engine->set_walls(0, current_walls());
+    engine->set_gravity(0, builder_.gravity());
     const auto& outlet = builder_.outlet();
     engine->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
   }
@@ -506,10 +516,11 @@ void ScriptRun::check_outlet(const Command& run, const HostParticles& atoms) {
 
 // A later run: the walls unfixed since the first run go (a wall with neither
 // plane never touches, and finish_forces resets its history, as unfix drops
-// LAMMPS' wall history); the outlet as the commands left it; then LAMMPS' run
-// set-up (Engine::setup_next_run).
+// LAMMPS' wall history); gravity and the outlet as the commands left them; then
+// LAMMPS' run set-up (Engine::setup_next_run).
 void ScriptRun::apply_changes(const Command& run) {
   engine_->set_walls(0, current_walls());
+  engine_->set_gravity(0, builder_.gravity());
   const auto& outlet = builder_.outlet();
   engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
   if (outlet && outlet->where + outlet->id != outlet_checked_) check_outlet(run, engine_->snapshot(0));

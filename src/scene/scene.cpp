@@ -76,8 +76,18 @@ void apply_override(toml::table& root, const std::string& spec, const std::strin
   table->insert_or_assign(parts.back(), std::move(*parsed.get("v")));
 }
 
+ContactLaw read_law(TableReader& r, ContactLaw base) {
+  const std::string law = r.string("law", contact_law_name(base));
+  for (ContactLaw l : {ContactLaw::HertzHistory, ContactLaw::HookeHistory, ContactLaw::Hooke})
+    if (law == contact_law_name(l)) return l;
+  r.fail("law", "must be \"hertz/history\", \"hooke/history\" or \"hooke\" (LAMMPS' gran/... styles; got \"" +
+                    law + "\")");
+  return base;
+}
+
 ContactParams read_contact(TableReader& r, const ContactParams& base, bool kt_given_base) {
   ContactParams c;
+  c.law = read_law(r, base.law);
   c.kn = r.number("kn", base.kn);
   // kt defaults to 2/7 kn (LAMMPS' NULL), following kn unless kt was given.
   const double kt_default = kt_given_base ? base.kt : 2.0 / 7.0 * c.kn;

@@ -1,5 +1,9 @@
-// The Hertz-history contact law of LAMMPS gran/hertz/history and
-// fix wall/gran hertz/history (version 20220106), shared by pairs and walls.
+// The contact laws of LAMMPS' classic granular styles (version 20220106):
+// gran/hertz/history, gran/hooke/history and gran/hooke, and fix wall/gran with
+// the same three styles, shared by pairs and walls. The law is a run-time field
+// of ContactParams (one predictable branch per contact, the same for every
+// contact of a replica) rather than a compile-time variant: it would multiply the
+// force kernels' instantiations by three for a choice that costs nothing here.
 #pragma once
 
 #include "kdem/compat.hpp"
@@ -52,11 +56,11 @@ KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, Real damp
   if (fs2 > fn * fn) {
     if (shr2 != 0.0) {
       const Real scale = fn / compat::sqrt(fs2);
-      // LAMMPS divides by kt here; with no tangential damping the term is zero, and
-      // kdem keeps it zero (not 0/0) when kt = 0.
-      const Real lag = c.gamma_t > 0.0 ? damp_t / Real(c.kt) : Real(0);
+      // LAMMPS' meff * gammat * vtr / kt, in its order; with no tangential damping
+      // the term is zero, and kdem keeps it zero (not 0/0) when kt = 0.
+      const bool lag = c.gamma_t > 0.0;
       for (int k = 0; k < 3; ++k) {
-        const double lag_v = static_cast<double>(lag * vtr[k]);
+        const double lag_v = lag ? static_cast<double>(damp_t * vtr[k] / Real(c.kt)) : 0.0;
         s[k] = static_cast<double>(scale) * (s[k] + lag_v) - lag_v;
         fs[k] *= scale;
       }
@@ -64,6 +68,65 @@ KOKKOS_FORCEINLINE_FUNCTION void coulomb_limit(const ContactParams& c, Real damp
       fs[0] = fs[1] = fs[2] = Real(0);
     }
   }
+}
+
+// gran/hooke's tangential force (no history): velocity damping meff gamma_t
+// |vtr| capped at the Coulomb limit, along -vtr (LAMMPS' ft = MIN(fn, fs) / vrel).
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION void damping_tangential(const ContactParams& c, Real damp_t, Real fn_abs,
+                                                    const Real vtr[3], Real fs[3]) {
+  const Real vrel = compat::sqrt(vtr[0] * vtr[0] + vtr[1] * vtr[1] + vtr[2] * vtr[2]);
+  const Real fn = Real(c.mu) * fn_abs;
+  const Real fdamp = damp_t * vrel;
+  const Real ft = vrel != Real(0) ? (fn < fdamp ? fn : fdamp) / vrel : Real(0);
+  for (int k = 0; k < 3; ++k) fs[k] = -ft * vtr[k];
+}
+
+// The scaling of Hertz' law, sqrt(overlap Reff); Hooke's laws have none (their
+// forces are then LAMMPS' to the bit: multiplying by 1 is exact).
+template <class Real>
+KOKKOS_FORCEINLINE_FUNCTION Real hertz_scale(const ContactParams& c, Real overlap, Real reff) {
+  return c.law == ContactLaw::HertzHistory ? compat::sqrt(overlap * reff) : Real(1);
+}
+
+// The shear's projection onto the tangent plane of a pair (separation dd): s
+// loses its part along dd, as LAMMPS' rsht.
+struct PairProjection {
+  double dd[3], rsqinv;
+  KOKKOS_FORCEINLINE_FUNCTION void operator()(double s[3]) const {
+    const double rsht = (s[0] * dd[0] + s[1] * dd[1] + s[2] * dd[2]) * rsqinv;
+    for (int k = 0; k < 3; ++k) s[k] -= rsht * dd[k];
+  }
+};
+
+// The same against a plane normal to axis a (separation dist e_a).
+template <int a>
+struct PlaneProjection {
+  double dist, rsqinv;
+  KOKKOS_FORCEINLINE_FUNCTION void operator()(double s[3]) const {
+    const double rsht = s[a] * dist * rsqinv;
+    s[a] -= rsht * dist;
+  }
+};
+
+// The tangential force fs of a touching contact, pair or wall: gran/hooke's
+// damping, or the shear law (increment, projection, kt s + damping scaled by
+// polyhertz, Coulomb rescale) updating s. fn_abs = |Fn| as LAMMPS' |ccel r|.
+template <class Real, class Projection>
+KOKKOS_FORCEINLINE_FUNCTION void tangential_force(const ContactParams& c, double dt, bool update_history,
+                                                  Real polyhertz, Real damp_t, Real fn_abs, const Real vtr[3],
+                                                  const Projection& project, double s[3], Real fs[3]) {
+  if (c.law == ContactLaw::Hooke) {
+    damping_tangential(c, damp_t, fn_abs, vtr, fs);
+    return;
+  }
+  if (update_history)
+    for (int k = 0; k < 3; ++k) s[k] += static_cast<double>(vtr[k]) * dt;
+  // LAMMPS tests |s| != 0 before the projection; the square serves, without a sqrt.
+  const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
+  if (update_history) project(s);
+  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (Real(c.kt) * Real(s[k]) + damp_t * vtr[k]);
+  coulomb_limit(c, damp_t, shr2, fn_abs, vtr, s, fs);
 }
 
 // The normal part of the law (shared by the frictional and frictionless pair
@@ -74,8 +137,8 @@ struct PairNormal {
 };
 
 template <class Real>
-KOKKOS_FORCEINLINE_FUNCTION PairNormal<Real> hertz_pair_normal(const ContactParams& c,
-                                                               const ContactGeometry<Real>& g) {
+KOKKOS_FORCEINLINE_FUNCTION PairNormal<Real> pair_normal(const ContactParams& c,
+                                                         const ContactGeometry<Real>& g) {
   PairNormal<Real> n;
   n.r = compat::sqrt(g.rsq);
   n.rinv = Real(1) / n.r;
@@ -84,18 +147,19 @@ KOKKOS_FORCEINLINE_FUNCTION PairNormal<Real> hertz_pair_normal(const ContactPara
   // Normal force, stiffness and damping both scaled by sqrt(delta Reff).
   const Real damp = g.meff * Real(c.gamma_n) * n.vnnr * n.rsqinv;
   n.overlap = g.radsum - n.r;
-  n.polyhertz = compat::sqrt(n.overlap * g.reff);
+  n.polyhertz = hertz_scale(c, n.overlap, g.reff);
   n.ccel = (Real(c.kn) * n.overlap * n.rinv - damp) * n.polyhertz;
   return n;
 }
 
-// Frictionless contact (mu = 0 everywhere): LAMMPS' tangential force is then
-// exactly zero (the Coulomb limit rescales it to 0), so only the normal part is
-// evaluated and no history is kept. The force equals hertz_history's with mu = 0.
+// Frictionless contact (mu = 0 everywhere, or gran/hooke without gamma_t):
+// LAMMPS' tangential force is then exactly zero (the Coulomb limit rescales it to
+// 0), so only the normal part is evaluated and no history is kept. The force
+// equals frictional_contact's with mu = 0.
 template <class Real>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_frictionless(const ContactParams& c,
-                                                                  const ContactGeometry<Real>& g) {
-  const PairNormal<Real> n = hertz_pair_normal(c, g);
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> frictionless_contact(const ContactParams& c,
+                                                                    const ContactGeometry<Real>& g) {
+  const PairNormal<Real> n = pair_normal(c, g);
   ContactForce<Real> out;
   out.overlap = n.overlap;
   for (int k = 0; k < 3; ++k) {
@@ -107,12 +171,14 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_frictionless(const ContactP
 
 // Evaluates the contact and updates the stored shear `s` (orientation i relative
 // to its partner) exactly as LAMMPS does: increment, projection onto the tangent
-// plane, Coulomb rescale. `update_history` is false during run set-up.
+// plane, Coulomb rescale (gran/hooke: no shear, s untouched). `update_history` is
+// false during run set-up.
 template <class Real>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history(const ContactParams& c, double dt,
-                                                             bool update_history,
-                                                             const ContactGeometry<Real>& g, double s[3]) {
-  const PairNormal<Real> n = hertz_pair_normal(c, g);
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> frictional_contact(const ContactParams& c, double dt,
+                                                                  bool update_history,
+                                                                  const ContactGeometry<Real>& g,
+                                                                  double s[3]) {
+  const PairNormal<Real> n = pair_normal(c, g);
   const Real r = n.r, rinv = n.rinv, rsqinv = n.rsqinv, vnnr = n.vnnr;
   const Real overlap = n.overlap, polyhertz = n.polyhertz, ccel = n.ccel;
   const Real* d = g.d;
@@ -127,20 +193,12 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history(const ContactParams
   vtr[1] = vt[1] - (d[0] * wr[2] - d[2] * wr[0]);
   vtr[2] = vt[2] - (d[1] * wr[0] - d[0] * wr[1]);
 
-  if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] += static_cast<double>(vtr[k]) * dt;
-  // LAMMPS tests |s| != 0 before the projection; the square serves, without a sqrt.
-  const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
-  const double dd[3] = {static_cast<double>(d[0]), static_cast<double>(d[1]), static_cast<double>(d[2])};
-  const double rsht = (s[0] * dd[0] + s[1] * dd[1] + s[2] * dd[2]) * static_cast<double>(rsqinv);
-  if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] -= rsht * dd[k];
-
   const Real damp_t = g.meff * Real(c.gamma_t);
+  const PairProjection project{
+      {static_cast<double>(d[0]), static_cast<double>(d[1]), static_cast<double>(d[2])},
+      static_cast<double>(rsqinv)};
   Real fs[3];
-  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (Real(c.kt) * Real(s[k]) + damp_t * vtr[k]);
-
-  coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
+  tangential_force(c, dt, update_history, polyhertz, damp_t, compat::fabs(ccel * r), vtr, project, s, fs);
 
   ContactForce<Real> out;
   out.overlap = overlap;
@@ -163,17 +221,17 @@ KOKKOS_FORCEINLINE_FUNCTION Real plane_distance(Real dist, Real rsq) {
 
 // The same law against a plane normal to axis `a` (separation dist along it),
 // with the zero components of the separation left out: every operation that
-// remains is the one hertz_history performs, so the result is the same to the bit
+// remains is the one frictional_contact performs, so the result is the same to the bit
 // (up to the sign of zeros), at about half the cost. Walls touch nearly every
 // sphere of a quasi-2D hopper at every step. The axis is a template parameter so
 // that every index is a constant and the small arrays stay in registers.
 // Friction = false is a frictionless wall (mu = 0, band included): the tangential
 // force is exactly zero, so neither the spin nor the history `s` is used.
 template <int a, bool Friction, class Real>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history_plane(const ContactParams& c, double dt,
-                                                                   bool update_history, Real dist,
-                                                                   Real radius, Real mass, const Real v[3],
-                                                                   const Real wsum[3], double s[3]) {
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> plane_contact(const ContactParams& c, double dt,
+                                                             bool update_history, Real dist, Real radius,
+                                                             Real mass, const Real v[3], const Real wsum[3],
+                                                             double s[3]) {
   constexpr int b = a == 2 ? 0 : a + 1;  // (a, b, cc) cyclic
   constexpr int cc = b == 2 ? 0 : b + 1;
   const Real rsq = dist * dist;
@@ -189,7 +247,7 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history_plane(const Contact
   for (int k = 0; k < 3; ++k) wr[k] = wsum[k] * rinv;
   const Real damp = mass * Real(c.gamma_n) * vnnr * rsqinv;
   const Real overlap = radius - r;
-  const Real polyhertz = compat::sqrt(overlap * radius);
+  const Real polyhertz = hertz_scale(c, overlap, radius);
   const Real ccel = (Real(c.kn) * overlap * rinv - damp) * polyhertz;
   ContactForce<Real> out;
   out.overlap = overlap;
@@ -203,16 +261,10 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history_plane(const Contact
   vtr[a] = vt[a];
   vtr[b] = vt[b] - dist * wr[cc];
   vtr[cc] = vt[cc] + dist * wr[b];
-  if (update_history)
-    for (int k = 0; k < 3; ++k) s[k] += static_cast<double>(vtr[k]) * dt;
-  const double shr2 = s[0] * s[0] + s[1] * s[1] + s[2] * s[2];
-  const double dist_d = static_cast<double>(dist);
-  const double rsht = s[a] * dist_d * static_cast<double>(rsqinv);
-  if (update_history) s[a] -= rsht * dist_d;
   const Real damp_t = mass * Real(c.gamma_t);
+  const PlaneProjection<a> project{static_cast<double>(dist), static_cast<double>(rsqinv)};
   Real fs[3];
-  for (int k = 0; k < 3; ++k) fs[k] = -polyhertz * (Real(c.kt) * Real(s[k]) + damp_t * vtr[k]);
-  coulomb_limit(c, damp_t, shr2, compat::fabs(ccel * r), vtr, s, fs);
+  tangential_force(c, dt, update_history, polyhertz, damp_t, compat::fabs(ccel * r), vtr, project, s, fs);
   out.f[a] = dist * ccel + fs[a];
   out.f[b] = fs[b];
   out.f[cc] = fs[cc];
@@ -224,17 +276,17 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_history_plane(const Contact
 
 // Runtime-axis entry point: one switch, then the constant-axis kernel above.
 template <bool Friction, class Real>
-KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> hertz_plane(const ContactParams& c, double dt,
-                                                           bool update_history, int axis, Real dist,
-                                                           Real radius, Real mass, const Real v[3],
-                                                           const Real wsum[3], double s[3]) {
+KOKKOS_FORCEINLINE_FUNCTION ContactForce<Real> wall_contact(const ContactParams& c, double dt,
+                                                            bool update_history, int axis, Real dist,
+                                                            Real radius, Real mass, const Real v[3],
+                                                            const Real wsum[3], double s[3]) {
   switch (axis) {
     case 0:
-      return hertz_history_plane<0, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return plane_contact<0, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
     case 1:
-      return hertz_history_plane<1, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return plane_contact<1, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
     default:
-      return hertz_history_plane<2, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
+      return plane_contact<2, Friction>(c, dt, update_history, dist, radius, mass, v, wsum, s);
   }
 }
 

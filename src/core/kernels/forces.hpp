@@ -71,9 +71,9 @@ KOKKOS_FORCEINLINE_FUNCTION ContactForce<typename Variant::real> pair_contact(
   for (int c = 0; c < 3; ++c) g.vr[c] = Real(p.v(i, c) - p.v(j, c));
   if (Variant::pair_friction) {
     for (int c = 0; c < 3; ++c) g.wsum[c] = ri * Real(p.omega(i, c)) + rj * Real(p.omega(j, c));
-    return hertz_history(contact, step.dt, step.update_history, g, s);
+    return frictional_contact(contact, step.dt, step.update_history, g, s);
   }
-  return hertz_frictionless(contact, g);
+  return frictionless_contact(contact, g);
 }
 
 // Pair forces: one work item per listed pair; stores the pair's terms for the
@@ -216,14 +216,15 @@ void finish_forces(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
             double s[3] = {wall_shear(i, col), wall_shear(i, col + 1), wall_shear(i, col + 2)};
             ContactParams law = wall.contact;
             if (wall.has_band && x(i, 1) < wall.band_below_y) law.mu = wall.band_mu;
-            cf = hertz_plane<true>(law, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r, vi, wsum, s);
+            cf =
+                wall_contact<true>(law, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r, vi, wsum, s);
             for (int c = 0; c < 3; ++c) wall_shear(i, col + c) = s[c];
             tx -= ri * static_cast<double>(cf.n_x_ft[0]);
             ty -= ri * static_cast<double>(cf.n_x_ft[1]);
             tz -= ri * static_cast<double>(cf.n_x_ft[2]);
           } else {
-            cf = hertz_plane<false>(wall.contact, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r, vi,
-                                    vi, nullptr);
+            cf = wall_contact<false>(wall.contact, st.dt, st.update_history, wall.axis, dist_r, ri_r, mi_r,
+                                     vi, vi, nullptr);
           }
           fx += static_cast<double>(cf.f[0]);
           fy += static_cast<double>(cf.f[1]);
