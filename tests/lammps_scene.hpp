@@ -60,6 +60,7 @@ struct Spec {
   std::vector<Wall> walls;
   bool frozen_base = false;  // type 2 is frozen
   std::optional<double> outlet_below_y;
+  bool lost = false;  // atoms leaving the box are deleted (LAMMPS: thermo_modify lost ignore)
   double skin = 0.2;
   long rebuild_every = 0;
 };
@@ -104,7 +105,12 @@ inline std::string kdem_scene(const Spec& s) {
     if (w.gamma_t) os << "gamma_t = " << num(*w.gamma_t) << "\n";
     os << "\n";
   }
-  if (s.outlet_below_y) os << "[outlet]\nbelow_y = " << num(*s.outlet_below_y) << "\n\n";
+  if (s.outlet_below_y || s.lost) {
+    os << "[outlet]\n";
+    if (s.outlet_below_y) os << "below_y = " << num(*s.outlet_below_y) << "\n";
+    if (s.lost) os << "lost = true\n";
+    os << "\n";
+  }
   os << "[neighbor]\nskin = " << num(s.skin) << "\nrebuild_every = " << s.rebuild_every << "\n\n";
   os << "[output]\ndir = \"out\"\ndump = \"traj.dump\"\ndump_every = " << s.dump_every << "\n";
   return os.str();
@@ -147,9 +153,9 @@ inline std::string lammps_input(const Spec& s) {
   }
   if (s.outlet_below_y) {
     os << "region outlet block INF INF INF " << num(*s.outlet_below_y) << " INF INF units box\n"
-       << "fix evap mobile evaporate 1 100000 outlet 1234\n"
-       << "thermo_modify lost ignore\n";
+       << "fix evap mobile evaporate 1 100000 outlet 1234\n";
   }
+  if (s.outlet_below_y || s.lost) os << "thermo_modify lost ignore\n";
   os << "thermo " << s.steps << "\n"
      << "dump d all custom " << s.dump_every << " lmp.dump id type x y z vx vy vz omegax omegay omegaz\n"
      << "dump_modify d sort id format float %.17g\n"

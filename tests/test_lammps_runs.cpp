@@ -1008,9 +1008,11 @@ TEST(LammpsRuns, TheOutletIsRefusedWhereItWouldNotDeleteWhatEvaporateDoes) {
 }
 
 // An atom that leaves the box through a fixed face: LAMMPS loses it at its next
-// neighbour-list build (an error, or a deletion with thermo_modify lost ignore);
-// kdem, which keeps every atom, stops the run at its own next build (exit 3).
-TEST(LammpsRuns, AnAtomLeavingTheBoxStopsTheRun) {
+// neighbour-list build. With thermo_modify lost ignore it is deleted, with warn
+// deleted and warned of once at the next thermo line, as kdem's engine deletes
+// it at that build (its lost box); with error (the default) LAMMPS stops at the
+// next thermo line and kdem at that build (exit 3).
+TEST(LammpsRuns, AnAtomLeavingTheBoxIsLostAsInLammps) {
   ASSERT_TRUE(have_lammps()) << "lmp (Debian lammps) is needed";
   const fs::path dir = scratch_dir();
   const std::string script = kTwoTypeBox +
@@ -1019,27 +1021,30 @@ TEST(LammpsRuns, AnAtomLeavingTheBoxStopsTheRun) {
                              kContactLaw +
                              "group two type 2\n"
                              "velocity two set 0 100 0\n"
-                             "thermo 500\nthermo_style custom step atoms\n";
-  write_text(dir / "in.lost", script + "thermo_modify lost ignore\nrun 2500\nprint \"> left $(atoms)\"\n");
-  const CommandResult lmp = run_command(std::string("'") + KDEM_LMP + "' -in in.lost -log none", dir);
-  EXPECT_EQ(lmp.exit_code, 0) << lmp.output;
-  EXPECT_NE(lmp.output.find("> left 1\n"), std::string::npos) << "lmp deletes the lost atom\n" << lmp.output;
+                             "thermo 25\nthermo_style custom step atoms\n";  // each build's count
+  for (const char* mode : {"ignore", "warn"}) {
+    SCOPED_TRACE(mode);
+    write_text(dir / "in.lost",
+               script + "thermo_modify lost " + mode + "\nrun 2500\nprint \"> left $(atoms)\"\n");
+    ASSERT_EQ(run_both(dir, "in.lost"), "");
+    const std::string lmp = read_text(dir / "lmp.txt"), kdem = read_text(dir / "kdem.txt");
+    EXPECT_NE(lmp.find("> left 1\n"), std::string::npos) << "lmp deletes the lost atom\n" << lmp;
+    EXPECT_EQ(table_and_prints(kdem), table_and_prints(lmp)) << kdem;
+    const std::string warning = "WARNING: Lost atoms: original 2 current 1";
+    EXPECT_EQ(lmp.find(warning) != std::string::npos, std::string(mode) == "warn") << lmp;
+    EXPECT_EQ(kdem.find(warning) != std::string::npos, std::string(mode) == "warn") << kdem;
+    EXPECT_NE(read_text(dir / "kdem-out" / "summary.json").find("\"particles_lost\": 1"), std::string::npos);
+  }
   write_text(dir / "in.error", script + "run 2500\n");
   const CommandResult error = run_command(std::string("'") + KDEM_LMP + "' -in in.error -log none", dir);
   EXPECT_NE(error.output.find("Lost atoms: original 2 current 1"), std::string::npos) << error.output;
-  for (const char* name : {"in.lost", "in.error"}) {
-    const CommandResult k = run_kdem(dir, std::string("lammps ") + name + " --out kdem-out", 1);
-    EXPECT_EQ(k.exit_code, 3) << k.output;
-    EXPECT_NE(k.output.find("atom 2 is outside the box (y = 20."), std::string::npos) << k.output;
-    EXPECT_NE(k.output.find("the box's -5 to 20) at step 19"), std::string::npos) << k.output;
-    EXPECT_NE(read_text(dir / "kdem-out" / "summary.json").find("\"failed\""), std::string::npos);
-  }
+  const CommandResult k = run_kdem(dir, "lammps in.error --out error-out", 1);
+  EXPECT_EQ(k.exit_code, 3) << k.output;
+  EXPECT_NE(k.output.find("atom 2 is outside the box (y = 20."), std::string::npos) << k.output;
+  EXPECT_NE(k.output.find("the box's -5 to 20) at step 19"), std::string::npos) << k.output;
+  EXPECT_NE(read_text(dir / "error-out" / "summary.json").find("\"failed\""), std::string::npos);
 }
 
-// dump custom's fx fy fz tqx tqy tqz: each atom's force and torque at the end of
-// the step, after every fix's post_force (gravity and walls added, freeze's
-// atoms zeroed), as lmp writes them. A row of frozen atoms under ten falling
-// ones, gravity tilted so that friction spins them.
 // DIR/SCRIPT run by lmp and kdem lammps: their dumps FILE have `frames` frames
 // that agree to the parity tolerance (1e-8 relative); lmp's frames in `lammps`.
 void expect_dumps_agree(const fs::path& dir, const std::string& script, const std::string& file,
@@ -1053,6 +1058,10 @@ void expect_dumps_agree(const fs::path& dir, const std::string& script, const st
     EXPECT_LT(kdem_test::max_relative_difference(frames_k[f], lammps[f]), 1e-8) << "step " << lammps[f].step;
 }
 
+// dump custom's fx fy fz tqx tqy tqz: each atom's force and torque at the end of
+// the step, after every fix's post_force (gravity and walls added, freeze's
+// atoms zeroed), as lmp writes them. A row of frozen atoms under ten falling
+// ones, gravity tilted so that friction spins them.
 // The quasi-2D box with a row of ten type-2 atoms on its floor and ten type-1
 // atoms above them at staggered heights, each a little closer than the last.
 const std::string kRowOverRow = kTwoTypeBox + R"LMP(variable k loop 10
@@ -1276,6 +1285,16 @@ run 6000
       << out;
   out = refusal(dir, head + "units lj\n");
   EXPECT_NE(out.find("in.bad:13: units lj: units after the box is defined"), std::string::npos) << out;
+  // neigh_modify's keywords in any order; a schedule kdem does not keep is refused.
+  out = refusal(dir, head + "neigh_modify check yes every 2\n");
+  EXPECT_NE(out.find("in.bad:13: neigh_modify check yes every 2: kdem takes neigh_modify [delay D] [every 1] "
+                     "[check yes] [exclude group FROZEN FROZEN] (not every 2)"),
+            std::string::npos)
+      << out;
+  // Without neigh_modify LAMMPS waits 10 steps between builds: noted, as kdem checks every step.
+  EXPECT_NE(kdem_out.find("in.si:23: run: LAMMPS waits 10 steps after a neighbour-list build"),
+            std::string::npos)
+      << kdem_out;
 }
 
 // What the checks find stops the script before its first step; what only the

@@ -32,6 +32,11 @@ struct EngineOptions {
   WallSet walls;
   bool outlet = false;
   double outlet_below_y = 0.0;
+  // Bit d: a particle outside [lost_lo[d], lost_hi[d]) is removed at the next list
+  // build, as LAMMPS loses an atom through a fixed face ([outlet] lost).
+  int lost_axes = 0;
+  double lost_lo[3] = {0, 0, 0}, lost_hi[3] = {0, 0, 0};
+  bool lost_box_of_particles = false;  // the box: the particles' own (the data file's), not lost_lo/hi
   double max_overlap_fraction = 0.5;
   // Run kernels specialised to the scene's features (false: the general kernels,
   // every feature on; the results are the same, only slower and larger).
@@ -68,6 +73,7 @@ struct EngineState {
   std::int64_t step = 0;
   std::int64_t list_builds = 0;  // statistics, continued on restore
   std::int64_t particles_removed = 0;
+  std::int64_t particles_lost = 0;
   HostParticles particles;
   std::vector<std::array<double, 3>> force, torque;
   std::vector<std::uint32_t> flags;
@@ -140,6 +146,9 @@ class Engine {
   void set_walls(int replica, const WallSet& walls);
   void set_outlet(int replica, bool enabled, double below_y);
   void set_gravity(int replica, const std::array<double, 3>& g);
+  // Particles outside [lo[d], hi[d]) along each axis d of the bit mask `axes` leave
+  // at the replica's next list build (0: none do).
+  void set_lost_box(int replica, int axes, const std::array<double, 3>& lo, const std::array<double, 3>& hi);
   // Removes the replica's particles now (the others continue unaffected); its
   // results then read as empty. Irreversible.
   void retire(int replica);
@@ -150,6 +159,8 @@ class Engine {
   std::int64_t list_builds(int replica) const;
   // Mobile particles removed through the replica's outlet.
   std::int64_t particles_removed(int replica) const;
+  // Particles removed because they left the lost box (set_lost_box).
+  std::int64_t particles_lost(int replica) const;
   // With the replica's own ids and box; bit-identical to a single run's values.
   HostParticles snapshot(int replica) const;
   // The forces and torques of the step just taken, row for row as snapshot(r):
@@ -210,6 +221,7 @@ class Engine {
     std::int64_t list_builds = 0;
     std::array<double, 6> box_at_build{0, 0, 0, 0, 0, 0};
     std::int64_t removed = 0;
+    std::int64_t lost = 0;
     bool retired = false;
   };
   struct Impl;
@@ -237,6 +249,7 @@ class Engine {
   // The list build of the replicas with kRebuild in `plan` (bits per replica:
   // kernels/segments.hpp); whole_plan() is every replica.
   void rebuild(const std::vector<int>& plan, bool history_in_map = false);
+  std::vector<int> setup_plan() const;
   std::vector<int> whole_plan() const;
   void allocate_segments(int rows);
   void sort_members(const std::vector<int>& members, int lo, int hi);

@@ -139,6 +139,7 @@ class SceneBuilder {
     std::optional<bool> norm;             // thermo_modify norm; unset: yes in lj units, no in others (LAMMPS)
     std::string float_format = "%12.8g";  // LAMMPS' default; thermo_modify format float
     bool flush = false;                   // thermo_modify flush yes: the screen flushed at each line
+    std::string lost = "error";           // thermo_modify lost ignore|warn|error (LAMMPS' default: error)
   };
   const Thermo& thermo() const { return thermo_; }
   bool thermo_norm() const { return thermo_.norm.value_or(units_ == "lj"); }
@@ -180,6 +181,7 @@ class SceneBuilder {
   void pair_style(const Command& c);
   void units(const Command& c);
   void comm_modify(const Command& c);
+  void neigh_modify(const Command& c);
   void gravity_fix(const Command& c);
   void fix(const Command& c);
   void fix_style(const Command& c);
@@ -207,9 +209,11 @@ class SceneBuilder {
   std::string pair_law_;                            // hertz/history, hooke/history or hooke
   bool pair_coeff_ = false;
   std::string units_ = "lj";
-  bool neighbor_multi_ = false;  // neighbor SKIN multi (comm_modify mode multi needs it)
-  std::string dt_ = "0.005";     // LAMMPS' lj default
-  std::string skin_ = "0.3";     // LAMMPS' lj default
+  bool neighbor_multi_ = false;
+  long neighbor_delay_ =
+      10;  // neigh_modify delay (LAMMPS' default)  // neighbor SKIN multi (comm_modify mode multi needs it)
+  std::string dt_ = "0.005";  // LAMMPS' lj default
+  std::string skin_ = "0.3";  // LAMMPS' lj default
   std::array<double, 3> gravity_{0, 0, 0};
   std::vector<Wall> walls_;
   std::map<std::string, std::array<std::string, 6>> regions_;  // block faces as written

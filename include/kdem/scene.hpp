@@ -35,6 +35,9 @@ struct ParticlesConfig {
 struct OutletConfig {
   bool enabled = false;
   double below_y = 0.0;
+  // Particles whose centre leaves the data file's box [lo, hi) are removed at the
+  // next list build (LAMMPS' lost atoms, thermo_modify lost ignore or warn).
+  bool lost = false;
 };
 
 struct NeighborConfig {

@@ -53,6 +53,8 @@ EngineOptions engine_options(const Scene& scene) {
   for (std::size_t w = 0; w < scene.walls.size(); ++w) o.walls.wall[w] = scene.walls[w];
   o.outlet = scene.outlet.enabled;
   o.outlet_below_y = scene.outlet.below_y;
+  o.lost_axes = scene.outlet.lost ? 7 : 0;
+  o.lost_box_of_particles = scene.outlet.lost;
   o.max_overlap_fraction = scene.safety.max_overlap_fraction;
   o.specialize_kernels = scene.run.specialize_kernels;
   o.precision = scene.run.precision;
@@ -88,6 +90,11 @@ Engine::Replica Engine::make_replica(const SceneRef& spec, std::int64_t& next_of
   rep.options = *spec.options;
   rep.box_lo = hp.box_lo;
   rep.box_hi = hp.box_hi;
+  if (rep.options.lost_box_of_particles)
+    for (int d = 0; d < 3; ++d) {
+      rep.options.lost_lo[d] = hp.box_lo[d];
+      rep.options.lost_hi[d] = hp.box_hi[d];
+    }
   rep.initial_count = static_cast<int>(hp.size());
   bool any_frozen = false;
   for (std::size_t i = 0; i < hp.size(); ++i)
@@ -277,6 +284,11 @@ kernels::ReplicaParams replica_params(const EngineOptions& o, bool retired) {
   rp.outlet = o.outlet ? 1 : 0;
   rp.outlet_below_y = o.outlet_below_y;
   rp.retired = retired ? 1 : 0;
+  rp.lost = o.lost_axes;
+  for (int d = 0; d < 3; ++d) {
+    rp.lost_lo[d] = o.lost_lo[d];
+    rp.lost_hi[d] = o.lost_hi[d];
+  }
   return rp;
 }
 
@@ -362,7 +374,7 @@ void Engine::allocate_segments(int rows) {
   m.key_base = ints("kdem::key_base", nrep);
   m.grids = Kokkos::View<kernels::BinGrid*, MemSpace>("kdem::replica_grids", nrep);
   m.member_box = Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace>("kdem::replica_box", nrep);
-  m.report = Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace>("kdem::build_report", nrep);
+  m.report = Kokkos::View<int* [3], Kokkos::LayoutRight, MemSpace>("kdem::build_report", nrep);
   // Host copies of a build's inputs and outputs, allocated once (no host
   // allocation per list build on a GPU).
   m.plan_host = Kokkos::create_mirror_view(m.plan);
@@ -449,7 +461,7 @@ void Engine::sort_members(const std::vector<int>& members, int lo, int hi) {
     const long budget = batch() ? std::max<long>(8L * count, 4096L) : kernels::bin_budget(count);
     grids(r) = kernels::make_grid(b, m.cell_width, budget);
     key_base(r) = bins;
-    bins += grids(r).cells() + 1;  // and the key of those leaving
+    bins += grids(r).cells() + 2;  // and the keys of those leaving and those lost
   }
   Kokkos::deep_copy(m.space, m.grids, grids);
   Kokkos::deep_copy(m.space, m.key_base, key_base);
@@ -477,10 +489,11 @@ void Engine::build_member_lists(const std::vector<int>& members, int lo, int hi)
   const auto& report = m.report_host;
   for (int r : members) {
     Replica& rep = reps_[r];
-    const int end = report(r, 0);
+    const int end = report(r, 0), lost = report(r, 2);
     if (!rep.retired) {
-      rep.removed += rep.end - end;
-      stats_.particles_removed += rep.end - end;
+      rep.removed += rep.end - end - lost;
+      rep.lost += lost;
+      stats_.particles_removed += rep.end - end - lost;
     }
     rep.end = end;
     rep.pairs = report(r, 1);
@@ -554,6 +567,10 @@ std::array<double, 6> Engine::union_of_build_boxes() const {
 }
 
 std::vector<int> Engine::whole_plan() const { return std::vector<int>(reps_.size(), kernels::kRebuild); }
+// A run's set-up build is one of LAMMPS' (its exchange loses atoms outside the box).
+std::vector<int> Engine::setup_plan() const {
+  return std::vector<int>(reps_.size(), kernels::kRebuild | kernels::kRemoveLost);
+}
 
 void Engine::compute_forces(bool update_history, bool integrate) {
   const ProfilingRegion region("kdem::forces");
@@ -592,7 +609,7 @@ void Engine::compute_forces(bool update_history, bool integrate) {
 }
 
 void Engine::setup() {
-  rebuild(whole_plan());
+  rebuild(setup_plan());
   compute_forces(/*update_history=*/false, /*integrate=*/false);
   setup_done_ = true;
   check();
@@ -600,7 +617,7 @@ void Engine::setup() {
 
 void Engine::setup_next_run() {
   if (!setup_done_) return setup();
-  rebuild(whole_plan());
+  rebuild(setup_plan());
   compute_forces(/*update_history=*/false, /*integrate=*/false);
   check();
 }
@@ -639,7 +656,8 @@ void Engine::step() {
       const auto& marked = m.plan_host;
       for (int r = 0; r < replicas(); ++r) plan[r] = marked(r);
     } else if (triggered) {
-      plan[0] = kernels::kRebuild | (status.below_outlet > 0 ? kernels::kRemoveOutlet : 0);
+      plan[0] =
+          kernels::kRebuild | kernels::kRemoveLost | (status.below_outlet > 0 ? kernels::kRemoveOutlet : 0);
     }
     for (int r = 0; r < replicas(); ++r)
       if (reps_[r].options.rebuild_every > 0 && step_ % reps_[r].options.rebuild_every == 0)
@@ -680,6 +698,17 @@ void Engine::set_outlet(int r, bool enabled, double below_y) {
   upload_params();
 }
 
+void Engine::set_lost_box(int r, int axes, const std::array<double, 3>& lo, const std::array<double, 3>& hi) {
+  Replica& rep = reps_.at(r);
+  rep.options.lost_axes = axes;
+  rep.options.lost_box_of_particles = false;
+  for (int d = 0; d < 3; ++d) {
+    rep.options.lost_lo[d] = lo[d];
+    rep.options.lost_hi[d] = hi[d];
+  }
+  upload_params();
+}
+
 void Engine::set_gravity(int r, const std::array<double, 3>& g) {
   Replica& rep = reps_.at(r);
   for (int d = 0; d < 3; ++d) rep.options.gravity[d] = g[d];
@@ -705,6 +734,7 @@ bool Engine::retired(int r) const { return reps_.at(r).retired; }
 int Engine::particle_count(int r) const { return reps_.at(r).end - reps_.at(r).begin; }
 
 std::int64_t Engine::particles_removed(int r) const { return reps_.at(r).removed; }
+std::int64_t Engine::particles_lost(int r) const { return reps_.at(r).lost; }
 
 const EngineOptions& Engine::options(int r) const { return reps_.at(r).options; }
 

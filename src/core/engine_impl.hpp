@@ -52,13 +52,13 @@ struct Engine::Impl {
   Kokkos::View<kernels::BinGrid*, MemSpace> grids;
   Kokkos::View<int*, MemSpace> key_base;
   Kokkos::View<int*, MemSpace> row_scan;  // rows + 1
-  Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace> report;
+  Kokkos::View<int* [3], Kokkos::LayoutRight, MemSpace> report;
   kernels::MemberGrids<MemSpace> member_grids;  // of the build in progress
   // Their host copies (allocated with them).
   Kokkos::View<int*, MemSpace>::HostMirror plan_host, members_host, key_base_host;
   Kokkos::View<kernels::BinGrid*, MemSpace>::HostMirror grids_host;
   Kokkos::View<double* [6], Kokkos::LayoutRight, MemSpace>::HostMirror member_box_host;
-  Kokkos::View<int* [2], Kokkos::LayoutRight, MemSpace>::HostMirror report_host;
+  Kokkos::View<int* [3], Kokkos::LayoutRight, MemSpace>::HostMirror report_host;
 
   kernels::BatchScene<MemSpace> batch_scene() const { return {params, p.replica, replica_overlap}; }
   kernels::RebuildSet<MemSpace> rebuild_set(const Kokkos::View<int*, MemSpace>& which, int lo, int hi) const {

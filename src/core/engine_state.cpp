@@ -57,6 +57,7 @@ EngineState Engine::save_state() const {
   st.step = step_;
   st.list_builds = stats_.list_builds;
   st.particles_removed = stats_.particles_removed;
+  st.particles_lost = reps_[0].lost;
   st.particles = snapshot_range(reps_[0].begin, reps_[0].end, 0, reps_[0]);
   const int n = reps_[0].end - reps_[0].begin;
   auto force = Kokkos::create_mirror_view_and_copy(Kokkos::HostSpace(), p.force);
@@ -155,6 +156,7 @@ void Engine::restore_state(const EngineState& st) {
   stats_.list_builds = st.list_builds;
   stats_.particles_removed = st.particles_removed;
   reps_[0].removed = st.particles_removed;
+  reps_[0].lost = st.particles_lost;
   reps_[0].list_builds = st.list_builds;
   setup_done_ = true;
 }
@@ -185,6 +187,7 @@ void Engine::restore_replicas(const std::vector<EngineState>& states) {
       pairs.pair_shear.push_back(st.pair_shear[k]);
     }
     rep.removed = st.particles_removed;
+    rep.lost = st.particles_lost;
     stats_.particles_removed += st.particles_removed;
   }
   rows.upload(p);

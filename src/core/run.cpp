@@ -197,6 +197,7 @@ void run_scene(const Scene& scene_in) {
   summary["steps_requested"] = scene.run.steps;
   summary["particles"] = engine.total_particles();
   summary["particles_removed"] = engine.stats().particles_removed;
+  summary["particles_lost"] = engine.particles_lost(0);
   summary["list_builds"] = engine.stats().list_builds;
   summary["wall_seconds"] = wall;
   summary["particle_steps_per_second"] = wall > 0 ? particle_steps / wall : 0.0;

@@ -32,6 +32,7 @@ void write_engine_state(h5::File& f, const EngineState& st) {
   f.attr("/", "step", st.step);
   f.attr("/", "list_builds", st.list_builds);
   f.attr("/", "particles_removed", st.particles_removed);
+  f.attr("/", "particles_lost", st.particles_lost);
   const HostParticles& p = st.particles;
   f.write("/state/id", std::vector<std::int64_t>(p.id.begin(), p.id.end()));
   f.write("/state/type", to_i64(p.type));
@@ -58,6 +59,8 @@ EngineState read_engine_state(const h5::File& f) {
   st.step = f.attr_int("/", "step");
   st.list_builds = f.attr_int("/", "list_builds");
   st.particles_removed = f.attr_int("/", "particles_removed");
+  // Written since the lost box (issue 40); earlier states lost none.
+  st.particles_lost = f.has_attr("/", "particles_lost") ? f.attr_int("/", "particles_lost") : 0;
   HostParticles& p = st.particles;
   p.id = f.read_int("/state/id");
   const auto type = f.read_int("/state/type");

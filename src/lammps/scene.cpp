@@ -62,6 +62,11 @@ const std::set<std::string>& SceneBuilder::thermo_keywords() {
 
 void SceneBuilder::begin_runs(const Command& run) {
   running_ = true;
+  if (neighbor_delay_ > 0)
+    notices_.push_back(run.where() + ": run: LAMMPS waits " + std::to_string(neighbor_delay_) +
+                       " steps after a neighbour-list build before it checks the next (neigh_modify delay, "
+                       "10 unless given); kdem checks every step (delay 0): the same forces unless LAMMPS "
+                       "misses a contact, but a lost atom may go at another step");
   for (const Dump& d : dumps_) check_loads(run, d);
   if (!thermo_.custom)
     notices_.push_back(run.where() +
@@ -151,19 +156,7 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
           "the pairs LAMMPS' multi lists hold)");
     return;
   }
-  if (name == "neigh_modify") {
-    // kdem rebuilds when a sphere has moved half the skin, checked every step:
-    // LAMMPS' delay 0 every 1 check yes. exclude of the frozen group with itself
-    // is what kdem does anyway (frozen pairs exert nothing).
-    const std::string form = "neigh_modify delay 0 every 1 check yes [exclude group FROZEN FROZEN]";
-    if (w.size() != 7 && w.size() != 11) refuse(c, "kdem takes it as `" + form + "`");
-    if (w[1] != "delay" || w[2] != "0" || w[3] != "every" || w[4] != "1" || w[5] != "check" || w[6] != "yes")
-      refuse(c, "kdem takes it as `" + form + "`");
-    if (w.size() == 11 && (w[7] != "exclude" || w[8] != "group" || w[9] != w[10]))
-      refuse(c, "kdem takes it as `" + form + "`");
-    if (w.size() == 11) excluded_ = Excluded{w[9], group_types(c, w[9])};
-    return;
-  }
+  if (name == "neigh_modify") return neigh_modify(c);
   if (name == "pair_style") return pair_style(c);
   if (name == "pair_coeff") {
     expect_words(c, 3, "pair_coeff * *");
@@ -215,8 +208,9 @@ void SceneBuilder::thermo_command(const Command& c) {
     thermo_.columns.assign(w.begin() + 2, w.end());
     return;
   }
-  // thermo_modify: lost ignore (kdem's outlet removes atoms on purpose), norm,
-  // flush, format float.
+  // thermo_modify: lost (ignore and warn: atoms leaving the box are deleted at the
+  // next list build, as LAMMPS' exchange deletes them; error: kdem stops there),
+  // norm, flush, format float.
   for (std::size_t k = 1; k < w.size(); k += 2) {
     const std::string value = k + 1 < w.size() ? w[k + 1] : "";
     if (w[k] == "format" && value == "float" && k + 2 < w.size()) {
@@ -224,7 +218,10 @@ void SceneBuilder::thermo_command(const Command& c) {
       ++k;
       continue;
     }
-    if (w[k] == "lost" && value == "ignore") continue;
+    if (w[k] == "lost" && (value == "ignore" || value == "warn" || value == "error")) {
+      thermo_.lost = value;
+      continue;
+    }
     if (w[k] == "flush" && (value == "yes" || value == "no")) {
       thermo_.flush = value == "yes";
       continue;
@@ -233,7 +230,9 @@ void SceneBuilder::thermo_command(const Command& c) {
       thermo_.norm = value == "yes";
       continue;
     }
-    refuse(c, "kdem takes thermo_modify lost ignore, norm yes|no, flush yes|no and format float FORMAT");
+    refuse(
+        c,
+        "kdem takes thermo_modify lost ignore|warn|error, norm yes|no, flush yes|no and format float FORMAT");
   }
 }
 
@@ -324,6 +323,33 @@ void SceneBuilder::comm_modify(const Command& c) {
     notices_.push_back(c.where() +
                        ": comm_modify: kdem runs on one process: mode, group and cutoff change "
                        "where LAMMPS computes, not what");
+}
+
+// neigh_modify delay D, every N, check yes|no, exclude group G G, in any order,
+// each keeping the others' values (LAMMPS' defaults: delay 10, every 1, check
+// yes). kdem rebuilds when a sphere has moved half the skin, checked every step:
+// every 1 and check yes are what it does, and a delay is noted at the first run
+// (begin_runs). exclude of the frozen group with itself is what kdem does anyway
+// (frozen pairs exert nothing).
+void SceneBuilder::neigh_modify(const Command& c) {
+  const auto& w = c.words;
+  const std::string form = "neigh_modify [delay D] [every 1] [check yes] [exclude group FROZEN FROZEN]";
+  if (w.size() < 3) refuse(c, "kdem takes " + form);
+  for (std::size_t k = 1; k < w.size(); k += 2) {
+    if (k + 1 >= w.size()) refuse(c, "kdem takes " + form + " (" + w[k] + " without its value)");
+    const std::string &key = w[k], &value = w[k + 1];
+    if (key == "delay") {
+      neighbor_delay_ = static_cast<long>(whole(c, value, 0, 1000000000));
+    } else if (key == "every" && value == "1") {
+    } else if (key == "check" && value == "yes") {
+    } else if (key == "exclude" && value == "group" && k + 3 < w.size() && w[k + 2] == w[k + 3]) {
+      excluded_ = Excluded{w[k + 2], group_types(c, w[k + 2])};
+      k += 2;
+    } else {
+      refuse(c, "kdem takes " + form + " (not " + key + " " + value +
+                    "): it rebuilds when a sphere moved half the skin, checked every step");
+    }
+  }
 }
 
 void SceneBuilder::pair_style(const Command& c) {
@@ -659,7 +685,13 @@ std::string SceneBuilder::scene_toml(long steps, const std::string& out_dir) con
     }
     os << "gamma_n = " << w.gamma_n << "\ngamma_t = " << w.gamma_t << "\n\n";
   }
-  if (outlet_) os << "[outlet]\nbelow_y = " << outlet_->below_y << "\n\n";
+  const bool lost = thermo_.lost != "error";  // ignore, warn: LAMMPS deletes the lost atoms
+  if (outlet_ || lost) {
+    os << "[outlet]\n";
+    if (outlet_) os << "below_y = " << outlet_->below_y << "\n";
+    if (lost) os << "lost = true\n";
+    os << "\n";
+  }
   os << "[neighbor]\nskin = " << skin_ << "\nrebuild_every = 0\n\n";
   os << "[output]\ndir = " << toml_string(out_dir) << "\n";
   if (!dumps_.empty())  // kdem run writes its own columns (id type x y z vx vy vz omega)

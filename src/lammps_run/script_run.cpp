@@ -111,6 +111,8 @@ class ScriptRun {
   void check_box() const;
   void write_checkpoint();
   void write_thermo_line();
+  void set_lost_box(Engine& engine) const;
+  void warn_lost_atoms();
   void dump_if_due();
   void sync_dumps();
   const SceneBuilder::Dump* builder_dump(const std::string& id) const;
@@ -138,6 +140,8 @@ class ScriptRun {
   WallSet walls_;                      // and their parameters
   std::int64_t run_start_ = 0;
   std::chrono::steady_clock::time_point run_clock_;  // the run's start, for thermo cpu
+  std::int64_t lost_seen_ = 0;                       // atoms lost by the last thermo line
+  bool lost_warned_ = false;                         // thermo_modify lost warn warns once
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
@@ -335,11 +339,12 @@ void ScriptRun::check_outlet_count(const SceneBuilder::Outlet& outlet, std::int6
 }
 
 // LAMMPS loses an atom whose centre has left the box through a fixed (f) face at
-// its next neighbour-list build (then an error at the next thermo line, or with
-// thermo_modify lost ignore a silent deletion). kdem keeps every atom, so a run
-// stops at the list build whose bounds show one outside: [lo, hi) as LAMMPS'
-// exchange has it.
+// its next neighbour-list build (then, with thermo_modify lost error, the default,
+// an error at the next thermo line). With lost ignore or warn the engine deletes
+// it at that build (its lost box); with error kdem stops the run at the list
+// build whose bounds show one outside: [lo, hi) as LAMMPS' exchange has it.
 void ScriptRun::check_box() const {
+  if (builder_.thermo().lost != "error") return;  // the engine deleted them (its lost box)
   const std::array<double, 6>& b = engine_->bounds_at_build();
   bool inside = true;
   for (int d = 0; d < 3; ++d) inside = inside && b[d] >= box_lo_[d] && b[3 + d] < box_hi_[d];
@@ -354,9 +359,10 @@ void ScriptRun::check_box() const {
       throw SimulationError(
           "atom " + std::to_string(p.id[i]) + " is outside the box (" + where + ") at step " +
           std::to_string(engine_->current_step()) +
-          ": LAMMPS loses an atom that leaves a fixed (f) boundary at its next neighbour-list build (an "
-          "error at the next thermo line, or with thermo_modify lost ignore a deletion), which kdem does "
-          "not model; make the box hold the atoms (a larger box, walls, or an outlet region inside it)");
+          ": LAMMPS loses an atom that leaves a fixed (f) boundary at its next neighbour-list build, and "
+          "with thermo_modify lost error (the default) stops at the next thermo line; kdem stops here. "
+          "Make the box hold the atoms (a larger box, walls, or an outlet region inside it), or give "
+          "thermo_modify lost ignore|warn to delete them as LAMMPS does");
     }
 }
 
@@ -397,11 +403,13 @@ void ScriptRun::resume_engine() {
   if (runs_ > 1) {  // a later run of the simulation: apply_changes' walls, gravity and outlet
     engine->set_walls(0, current_walls());
     engine->set_gravity(0, builder_.gravity());
+    set_lost_box(*engine);
     const auto& outlet = builder_.outlet();
     engine->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
   }
   engine->restore_state(st);
   engine_ = std::move(engine);
+  lost_seen_ = engine_->particles_lost(0);  // those the run before the checkpoint reported
   box_lo_ = st.particles.box_lo;
   box_hi_ = st.particles.box_hi;
   output_.resume(resume_.journal.file_lengths, resume_.journal.files_present);
@@ -521,6 +529,7 @@ void ScriptRun::check_outlet(const Command& run, const HostParticles& atoms) {
 void ScriptRun::apply_changes(const Command& run) {
   engine_->set_walls(0, current_walls());
   engine_->set_gravity(0, builder_.gravity());
+  set_lost_box(*engine_);
   const auto& outlet = builder_.outlet();
   engine_->set_outlet(0, outlet.has_value(), outlet ? std::stod(outlet->below_y) : 0.0);
   if (outlet && outlet->where + outlet->id != outlet_checked_) check_outlet(run, engine_->snapshot(0));
@@ -584,9 +593,31 @@ void ScriptRun::dump_if_due() {
   }
 }
 
+// thermo_modify lost as the commands left it: ignore and warn delete the atoms
+// that leave the box through its (fixed) faces at the next list build.
+void ScriptRun::set_lost_box(Engine& engine) const {
+  const bool deletes = builder_.thermo().lost != "error";
+  engine.set_lost_box(0, deletes ? 7 : 0, box_lo_, box_hi_);
+}
+
+// LAMMPS' lost check at a thermo line (thermo.cpp lost_check): with lost warn,
+// the first line after atoms were lost warns once.
+void ScriptRun::warn_lost_atoms() {
+  const std::int64_t lost = engine_->particles_lost(0);
+  if (lost == lost_seen_) return;
+  if (builder_.thermo().lost == "warn" && !lost_warned_) {
+    const long long now = engine_->total_particles();
+    output_.line("WARNING: Lost atoms: original " + std::to_string(now + lost - lost_seen_) + " current " +
+                 std::to_string(now));
+    lost_warned_ = true;
+  }
+  lost_seen_ = lost;
+}
+
 void ScriptRun::write_thermo_line() {
   const SceneBuilder::Thermo& thermo = builder_.thermo();
   if (!thermo.custom) return;
+  warn_lost_atoms();
   std::string line;
   char field[64];
   in_line_ = true;
@@ -614,6 +645,7 @@ void ScriptRun::finish(const std::string& status, const std::string& error) {
   summary["particles_initial"] = particles_at_setup_;
   summary["particles"] = engine_->total_particles();
   summary["particles_removed"] = engine_->stats().particles_removed;
+  summary["particles_lost"] = engine_->particles_lost(0);
   summary["features"] = features_json(*engine_, {"thermo"});
   add_memory_report(summary, *engine_, particles_at_setup_);
   summary["status"] = status;
@@ -640,6 +672,8 @@ void ScriptRun::clear(const Command& c) {
   wall_ids_.clear();
   walls_ = {};
   run_start_ = 0;
+  lost_seen_ = 0;
+  lost_warned_ = false;
   replay_step_ = 0;  // a new simulation's steps start at 0
   runs_ = 0;
   particles_at_setup_ = 0;

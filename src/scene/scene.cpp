@@ -432,6 +432,7 @@ void read_outlet(const toml::table* table, const std::string& path, Scene& scene
   TableReader r(table, "outlet", path);
   scene.outlet.enabled = r.has("below_y");
   scene.outlet.below_y = r.number("below_y", 0.0);
+  scene.outlet.lost = r.boolean("lost", false);
   r.finish();
 }
 

@@ -61,11 +61,11 @@ StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemoryS
           return;
         }
         if (d2 > s.max_disp2) s.max_disp2 = d2;
-        if (d2 > trigger2) Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 1);  // kRebuild
+        if (d2 > trigger2) Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 5);  // kRebuild | kRemoveLost
         const ReplicaParams& rp = scene(i);
         if (rp.outlet && x(i, 1) < rp.outlet_below_y) {
           s.below_outlet += 1;
-          Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 3);  // kRebuild | kRemoveOutlet
+          Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 7);  // kRebuild | kRemoveOutlet | kRemoveLost
         }
       },
       StepStatusReducer(status));

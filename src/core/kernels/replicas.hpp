@@ -23,7 +23,20 @@ struct ReplicaParams {
   int outlet;  // 1: particles below outlet_below_y leave at the next list build
   double outlet_below_y;
   int retired;  // 1: every particle of the replica leaves at the next list build
+  // Bit d set: a particle whose centre is outside [lost_lo[d], lost_hi[d]) leaves at
+  // the next list build (LAMMPS' atoms lost through a fixed face, deleted at the
+  // reneighbouring that finds them: comm.cpp exchange).
+  int lost;
+  double lost_lo[3], lost_hi[3];
 };
+
+// Whether particle i's centre x is outside the replica's box along a losing axis.
+template <class Vec3>
+KOKKOS_INLINE_FUNCTION bool outside_lost_box(const ReplicaParams& rp, const Vec3& x, int i) {
+  for (int d = 0; d < 3; ++d)
+    if (((rp.lost >> d) & 1) && !(x(i, d) >= rp.lost_lo[d] && x(i, d) < rp.lost_hi[d])) return true;
+  return false;
+}
 
 struct OneScene {
   ReplicaParams params;

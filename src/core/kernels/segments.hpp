@@ -33,6 +33,9 @@ namespace kernels {
 // Plan bits, per replica, for the next list build.
 constexpr int kRebuild = 1;       // its own particles moved half the skin, or its schedule
 constexpr int kRemoveOutlet = 2;  // some of its mobile particles are below its open outlet
+// Particles outside its lost box leave (ReplicaParams::lost): a build LAMMPS also
+// makes (a trigger's, the run set-up's), not a scheduled one or a restore's.
+constexpr int kRemoveLost = 4;
 
 // The replica whose pair segment holds slot k of a list laid out by `pair_base`
 // (nrep + 1 starts; scale 2: a gather slot).
@@ -52,7 +55,7 @@ KOKKOS_INLINE_FUNCTION int pair_segment(const BaseView& pair_base, int replicas,
 // Which rows a build touches, as the kernels read it.
 template <class MemorySpace>
 struct RebuildSet {
-  Kokkos::View<const int*, MemorySpace> plan;       // per replica: kRebuild | kRemoveOutlet
+  Kokkos::View<const int*, MemorySpace> plan;       // per replica: kRebuild | kRemoveOutlet | kRemoveLost
   Kokkos::View<const int*, MemorySpace> base;       // nrep + 1: row blocks
   Kokkos::View<const int*, MemorySpace> end;        // per replica: one past its last live row
   Kokkos::View<const int*, MemorySpace> pair_base;  // nrep + 1: pair segments
@@ -142,8 +145,9 @@ void member_bounds(const ExecSpace& space, const ParticleViews<MemorySpace>& p,
 }
 
 // Per-replica grids of a build, and where each member's keys start: member r's
-// cells are keys [key_base(r), key_base(r) + cells), then one more key for the
-// particles that leave (they sort to the end of r's rows).
+// cells are keys [key_base(r), key_base(r) + cells), then two more keys for the
+// particles that leave (they sort to the end of r's rows): through the outlet or
+// with a retired replica, then those lost through the box.
 template <class MemorySpace>
 struct MemberGrids {
   Kokkos::View<const BinGrid*, MemorySpace> grid;  // per replica (members only)
@@ -160,7 +164,10 @@ KOKKOS_INLINE_FUNCTION int member_key(const ParticleViews<MemorySpace>& p, const
   const bool below = (set.plan(r) & kRemoveOutlet) && rp.outlet && p.x(i, 1) < rp.outlet_below_y;
   const bool leaves = rp.retired || (!(p.flags(i) & kFrozen) && below);
   const BinGrid& grid = g.grid(r);
-  return g.key_base(r) + (leaves ? grid.cells() : grid.key_of(0, p.x(i, 0), p.x(i, 1), p.x(i, 2)));
+  if (leaves) return g.key_base(r) + grid.cells();
+  if ((set.plan(r) & kRemoveLost) && rp.lost && outside_lost_box(rp, p.x, i))
+    return g.key_base(r) + grid.cells() + 1;
+  return g.key_base(r) + grid.key_of(0, p.x(i, 0), p.x(i, 1), p.x(i, 2));
 }
 
 // Sorts the members' live particles by cell within each member (the leaving ones
@@ -304,11 +311,12 @@ struct MemberStencil {
 };
 
 // Pairs per live member row into row_scan(i - lo), scanned over the span; then
-// per member its pair total (pairs_out) and live end into report(r) = {end, pairs}.
+// per member its pair total (pairs_out), live end and lost particles into
+// report(r) = {end, pairs, lost}.
 template <class ExecSpace, class MemorySpace>
 void member_pair_count(const ExecSpace& space, const MemberStencil<MemorySpace>& stencil,
                        Kokkos::View<int*, MemorySpace> row_scan, Kokkos::View<int*, MemorySpace> pairs_out,
-                       Kokkos::View<int* [2], Kokkos::LayoutRight, MemorySpace> report) {
+                       Kokkos::View<int* [3], Kokkos::LayoutRight, MemorySpace> report) {
   const RebuildSet<MemorySpace> s = stencil.set;
   const MemberStencil<MemorySpace> for_each_partner = stencil;
   const int lo = s.lo, span = s.hi - s.lo;
@@ -325,6 +333,10 @@ void member_pair_count(const ExecSpace& space, const MemberStencil<MemorySpace>&
         if (s.member(r)) pairs_out(r) = row_scan(s.end(r) - lo) - row_scan(s.base(r) - lo);
         report(r, 0) = s.end(r);
         report(r, 1) = pairs_out(r);
+        const int lost_key = for_each_partner.grids.key_base(r) + for_each_partner.grids.grid(r).cells() + 1;
+        report(r, 2) = s.member(r)
+                           ? for_each_partner.bin_offset(lost_key + 1) - for_each_partner.bin_offset(lost_key)
+                           : 0;
       });
 }
 
