@@ -1020,9 +1020,13 @@ TEST(LammpsRuns, AnAtomLeavingTheBoxIsLostAsInLammps) {
                              "create_atoms 2 single 6 1 0.6 units box\n" +
                              kContactLaw +
                              "group two type 2\n"
+                             "velocity all set 0.5 0 0\n"
                              "velocity two set 0 100 0\n"
-                             "thermo 25\nthermo_style custom step atoms\n";  // each build's count
-  for (const char* mode : {"ignore", "warn"}) {
+                             "thermo 25\nthermo_style custom step atoms ke\n";  // each build's count
+  // ke is the temperature times dof / 2 with the dof of the run's 2 atoms, or with
+  // compute_modify thermo_temp dynamic/dof yes of the one left: 3 N - 3 = 0, ke 0.
+  for (const std::string& mode : {std::string("ignore"), std::string("warn"),
+                                  std::string("ignore\ncompute_modify thermo_temp dynamic/dof yes")}) {
     SCOPED_TRACE(mode);
     write_text(dir / "in.lost",
                script + "thermo_modify lost " + mode + "\nrun 2500\nprint \"> left $(atoms)\"\n");
@@ -1031,8 +1035,10 @@ TEST(LammpsRuns, AnAtomLeavingTheBoxIsLostAsInLammps) {
     EXPECT_NE(lmp.find("> left 1\n"), std::string::npos) << "lmp deletes the lost atom\n" << lmp;
     EXPECT_EQ(table_and_prints(kdem), table_and_prints(lmp)) << kdem;
     const std::string warning = "WARNING: Lost atoms: original 2 current 1";
-    EXPECT_EQ(lmp.find(warning) != std::string::npos, std::string(mode) == "warn") << lmp;
-    EXPECT_EQ(kdem.find(warning) != std::string::npos, std::string(mode) == "warn") << kdem;
+    EXPECT_EQ(lmp.find(warning) != std::string::npos, mode == "warn") << lmp;
+    EXPECT_EQ(kdem.find(warning) != std::string::npos, mode == "warn") << kdem;
+    const bool dynamic = mode.find("dynamic") != std::string::npos;
+    EXPECT_EQ(lmp.find("    2500        1            0") != std::string::npos, dynamic) << lmp;
     EXPECT_NE(read_text(dir / "kdem-out" / "summary.json").find("\"particles_lost\": 1"), std::string::npos);
   }
   write_text(dir / "in.error", script + "run 2500\n");

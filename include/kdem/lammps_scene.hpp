@@ -143,6 +143,9 @@ class SceneBuilder {
   };
   const Thermo& thermo() const { return thermo_; }
   bool thermo_norm() const { return thermo_.norm.value_or(units_ == "lj"); }
+  // compute_modify thermo_temp dynamic/dof: thermo's ke counts the atoms now (yes)
+  // or at the run's start (no, LAMMPS' default).
+  bool thermo_temp_dynamic() const { return thermo_temp_dynamic_; }
   // The thermo keywords kdem evaluates, in output and in formulas.
   static const std::set<std::string>& thermo_keywords();
 
@@ -182,6 +185,7 @@ class SceneBuilder {
   void units(const Command& c);
   void comm_modify(const Command& c);
   void neigh_modify(const Command& c);
+  void compute_modify(const Command& c);
   void gravity_fix(const Command& c);
   void fix(const Command& c);
   void fix_style(const Command& c);
@@ -209,11 +213,11 @@ class SceneBuilder {
   std::string pair_law_;                            // hertz/history, hooke/history or hooke
   bool pair_coeff_ = false;
   std::string units_ = "lj";
-  bool neighbor_multi_ = false;
-  long neighbor_delay_ =
-      10;  // neigh_modify delay (LAMMPS' default)  // neighbor SKIN multi (comm_modify mode multi needs it)
-  std::string dt_ = "0.005";  // LAMMPS' lj default
-  std::string skin_ = "0.3";  // LAMMPS' lj default
+  bool neighbor_multi_ = false;       // neighbor SKIN multi (comm_modify mode multi needs it)
+  long neighbor_delay_ = 10;          // neigh_modify delay (LAMMPS' default)
+  bool thermo_temp_dynamic_ = false;  // compute_modify thermo_temp dynamic/dof
+  std::string dt_ = "0.005";          // LAMMPS' lj default
+  std::string skin_ = "0.3";          // LAMMPS' lj default
   std::array<double, 3> gravity_{0, 0, 0};
   std::vector<Wall> walls_;
   std::map<std::string, std::array<std::string, 6>> regions_;  // block faces as written

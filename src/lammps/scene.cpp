@@ -46,11 +46,12 @@ std::string float_format(const Command& c, const std::string& format) {
 
 const std::set<std::string>& SceneBuilder::commands() {
   static const std::set<std::string> names = {
-      "units",      "atom_style",   "dimension",     "boundary",   "newton",      "comm_modify",  "read_data",
-      "group",      "neighbor",     "neigh_modify",  "pair_style", "pair_coeff",  "timestep",     "fix",
-      "region",     "thermo",       "thermo_modify", "dump",       "dump_modify", "thermo_style", "unfix",
-      "create_box", "create_atoms", "delete_atoms",  "set",        "compute",     "uncompute",    "velocity",
-      "undump",     "comm_style",   "processors",    "balance"};
+      "units",       "atom_style",   "dimension",     "boundary",     "newton",        "comm_modify",
+      "read_data",   "group",        "neighbor",      "neigh_modify", "pair_style",    "pair_coeff",
+      "timestep",    "fix",          "region",        "thermo",       "thermo_modify", "dump",
+      "dump_modify", "thermo_style", "unfix",         "create_box",   "create_atoms",  "delete_atoms",
+      "set",         "compute",      "uncompute",     "velocity",     "undump",        "comm_style",
+      "processors",  "balance",      "compute_modify"};
   return names;
 }
 
@@ -90,7 +91,8 @@ void SceneBuilder::check_while_running(const Command& c) const {
   const auto& w = c.words;
   const std::string& name = w[0];
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify" || name == "region" ||
-      name == "compute" || name == "uncompute" || name == "dump" || name == "dump_modify" || name == "undump")
+      name == "compute" || name == "uncompute" || name == "compute_modify" || name == "dump" ||
+      name == "dump_modify" || name == "undump")
     return;
   if (name == "fix" && w.size() > 3 && (w[3] == "evaporate" || w[3] == "gravity" || w[3] == "balance"))
     return;
@@ -176,6 +178,7 @@ void SceneBuilder::command(const Command& c, Interpreter& interpreter) {
   if (name == "thermo" || name == "thermo_style" || name == "thermo_modify") return thermo_command(c);
   if (name == "unfix") return unfix(c);
   if (name == "compute" || name == "uncompute") return compute(c);
+  if (name == "compute_modify") return compute_modify(c);
   if (name == "velocity") return velocity(c);
   if (name == "dump" || name == "dump_modify" || name == "undump") return dump(c);
   refuse(c, "not a command kdem runs (docs/lammps.md lists them)");
@@ -350,6 +353,17 @@ void SceneBuilder::neigh_modify(const Command& c) {
                     "): it rebuilds when a sphere moved half the skin, checked every step");
     }
   }
+}
+
+// compute_modify thermo_temp dynamic/dof yes|no: whether thermo's temperature
+// (so ke, its temperature times dof / 2) counts the atoms at each line or, LAMMPS'
+// default, those at the run's start: with none there ke stays 0 (a pour).
+void SceneBuilder::compute_modify(const Command& c) {
+  const auto& w = c.words;
+  if (w.size() != 4 || w[1] != "thermo_temp" || (w[2] != "dynamic/dof" && w[2] != "dynamic") ||
+      (w[3] != "yes" && w[3] != "no"))
+    refuse(c, "kdem takes compute_modify thermo_temp dynamic/dof yes|no (thermo's own temperature)");
+  thermo_temp_dynamic_ = w[3] == "yes";
 }
 
 void SceneBuilder::pair_style(const Command& c) {

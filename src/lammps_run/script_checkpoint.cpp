@@ -38,7 +38,8 @@ std::string path_of(const fs::path& out_dir, const std::string& name) {
 
 nlohmann::json journal_json(const ScriptJournal& jr, const fs::path& out_dir) {
   nlohmann::json runs = nlohmann::json::array();
-  for (const auto& r : jr.runs) runs.push_back({{"where", r.where}, {"start", r.start}, {"end", r.end}});
+  for (const auto& r : jr.runs)
+    runs.push_back({{"where", r.where}, {"start", r.start}, {"end", r.end}, {"atoms", r.atoms}});
   std::map<std::string, std::int64_t> lengths;
   for (const auto& [file, length] : jr.file_lengths) lengths[name_in(out_dir, file)] = length;
   std::vector<std::string> present;
@@ -51,7 +52,7 @@ ScriptJournal journal_from(const nlohmann::json& j, const fs::path& out_dir) {
   ScriptJournal jr;
   for (const auto& r : j.at("runs"))
     jr.runs.push_back({r.at("where").get<std::string>(), r.at("start").get<std::int64_t>(),
-                       r.at("end").get<std::int64_t>()});
+                       r.at("end").get<std::int64_t>(), r.value("atoms", std::int64_t{0})});
   for (const auto& [name, length] : j.at("file_lengths").get<std::map<std::string, std::int64_t>>())
     jr.file_lengths[path_of(out_dir, name)] = length;
   for (const std::string& name : j.at("files_present").get<std::vector<std::string>>())

@@ -25,6 +25,7 @@ struct ScriptJournal {
   struct RunRecord {
     std::string where;
     std::int64_t start = 0, end = 0;
+    std::int64_t atoms = 0;  // at the run's start (thermo_temp's dof counts them)
   };
   std::vector<RunRecord> runs;
   // Every thermo keyword value the script's formulas read, in order.

@@ -145,6 +145,7 @@ class ScriptRun {
   long runs_ = 0;
   int simulation_ = 1;
   int particles_at_setup_ = 0;
+  int dof_atoms_ = 0;                          // the atoms thermo_temp counts its dof of (the run's start)
   std::vector<Column> columns_;                // the run's thermo columns
   bool in_line_ = false;                       // a thermo line is being written
   mutable std::optional<double> line_ke_;      // and its ke, read once
@@ -191,10 +192,13 @@ double ScriptRun::thermo_column(const Column& column) const {
 }
 
 // LAMMPS' thermo ke: its temperature times dof/2, so the translational
-// 1/2 m v^2 when the dof 3N - 3 is positive, else 0; read once per thermo line.
+// 1/2 m v^2 when the dof 3N - 3 is positive, else 0, with N the atoms at the
+// run's start (compute_modify thermo_temp dynamic/dof yes: the atoms now); read
+// once per thermo line.
 double ScriptRun::thermo_ke() const {
   if (line_ke_) return *line_ke_;
-  const double ke = 3 * engine_->total_particles() - 3 > 0 ? engine_->energy(0, true, false, {}) : 0.0;
+  const int n = builder_.thermo_temp_dynamic() ? engine_->total_particles() : dof_atoms_;
+  const double ke = 3 * n - 3 > 0 ? engine_->energy(0, true, false, {}) : 0.0;
   if (in_line_) line_ke_ = ke;
   return ke;
 }
@@ -257,7 +261,8 @@ void ScriptRun::run(const Command& c) {
   builder_.note_unsorted_dumps();
   print_notices();
   resolve_columns();
-  run_clock_ = std::chrono::steady_clock::now();  // LAMMPS' timer starts before the run's set-up
+  run_clock_ = std::chrono::steady_clock::now();         // LAMMPS' timer starts before the run's set-up
+  if (engine_) dof_atoms_ = engine_->total_particles();  // thermo_temp's dof, counted at the run's init
   if (!engine_)
     start(c);
   else
@@ -265,7 +270,7 @@ void ScriptRun::run(const Command& c) {
   run_start_ = now;
   ++runs_;
   const std::size_t ordinal = journal_.runs.size();
-  journal_.runs.push_back({c.where(), now, now + steps});
+  journal_.runs.push_back({c.where(), now, now + steps, dof_atoms_});
   if (replaying_) {
     if (replay_run(c, ordinal, steps)) return;  // a run the checkpoint's run follows
     resume_engine();
@@ -410,6 +415,8 @@ void ScriptRun::resume_engine() {
   engine->restore_state(st);
   engine_ = std::move(engine);
   lost_seen_ = engine_->particles_lost(0);  // those the run before the checkpoint reported
+  dof_atoms_ = static_cast<int>(resume_.journal.runs.back().atoms);
+  journal_.runs.back().atoms = dof_atoms_;  // the replay's engine did not step to count them
   box_lo_ = st.particles.box_lo;
   box_hi_ = st.particles.box_hi;
   output_.resume(resume_.journal.file_lengths, resume_.journal.files_present);
@@ -499,6 +506,7 @@ void ScriptRun::start(const Command& c) {
     throw InputError(scene_->particles.data + ": " + e.what());
   }
   particles_at_setup_ = static_cast<int>(particles.size());
+  dof_atoms_ = particles_at_setup_;
   std::error_code ec;
   fs::create_directories(scene_->output.dir, ec);
   if (ec)
