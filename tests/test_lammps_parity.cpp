@@ -417,31 +417,37 @@ TEST_F(LammpsParity, OutletRemovesSpheresBelowTheOpening) {
 // (f) Atoms leaving the box: spheres thrown across a floor, with no wall at the
 // box's x faces, leave through them and are deleted at the list build LAMMPS
 // deletes them at (thermo_modify lost ignore; kdem's [outlet] lost), so every
-// frame holds the same atoms in both codes.
+// frame holds the same atoms in both codes. Without an outlet that is the next
+// rebuild trigger's; with one (fix evaporate every 1, here below the box, taking
+// nothing) LAMMPS reneighbours at every step, so the step the atom leaves.
 TEST_F(LammpsParity, AtomsLeavingTheBoxAreLostAtLammpsBuilds) {
-  Spec s;
-  s.steps = 10000;
-  s.dump_every = 20;  // a frame every few steps: a deletion a build early or late shows
-  s.mu = 0.3;
-  s.lost = true;
-  s.g = {0.0, -1.0, 0.0};
-  ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 30, {0.0, 0.0, 0.0}, {6.0, 3.0, 3.0}, 0.8, 1.0, 31u));
-  std::mt19937 rng(17);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (Atom& a : s.atoms)  // outward from the middle, most fast enough to leave
-    a.v = {(a.x[0] < 3.0 ? -1.0 : 1.0) * (2.0 + 4.0 * std::fabs(u(rng))), 0.5 * u(rng), 0.3 * u(rng)};
-  s.walls.push_back(Wall('y', 0.0, std::nullopt, 0.5));
-  s.walls.push_back(Wall('z', 0.0, 3.0, 0.3));
-  s.box_lo = {-1, -1, -1};
-  s.box_hi = {7, 8, 4};
-  Runs r;
-  ASSERT_NO_FATAL_FAILURE(run_both(s, r));
-  ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
-  const std::size_t n0 = r.kdem.front().atoms.size(), n1 = r.kdem.back().atoms.size();
-  EXPECT_LT(n1, n0 - 5) << "too few atoms left the box to test their loss";
-  EXPECT_GT(n1, 0u);
-  const std::string summary = read_text(r.dir / "kdem" / "out" / "summary.json");
-  EXPECT_NE(summary.find("\"particles_lost\": " + std::to_string(n0 - n1)), std::string::npos) << summary;
+  for (const bool outlet : {false, true}) {
+    SCOPED_TRACE(outlet ? "with an outlet" : "without an outlet");
+    Spec s;
+    s.steps = 10000;
+    s.dump_every = 20;  // a frame every few steps: a deletion a build early or late shows
+    s.mu = 0.3;
+    s.lost = true;
+    if (outlet) s.outlet_below_y = -50.0;
+    s.g = {0.0, -1.0, 0.0};
+    ASSERT_NO_FATAL_FAILURE(add_random_spheres(s.atoms, 30, {0.0, 0.0, 0.0}, {6.0, 3.0, 3.0}, 0.8, 1.0, 31u));
+    std::mt19937 rng(17);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (Atom& a : s.atoms)  // outward from the middle, most fast enough to leave
+      a.v = {(a.x[0] < 3.0 ? -1.0 : 1.0) * (2.0 + 4.0 * std::fabs(u(rng))), 0.5 * u(rng), 0.3 * u(rng)};
+    s.walls.push_back(Wall('y', 0.0, std::nullopt, 0.5));
+    s.walls.push_back(Wall('z', 0.0, 3.0, 0.3));
+    s.box_lo = {-1, -1, -1};
+    s.box_hi = {7, 8, 4};
+    Runs r;
+    ASSERT_NO_FATAL_FAILURE(run_both(s, r));
+    ASSERT_NO_FATAL_FAILURE(expect_parity(s, r));
+    const std::size_t n0 = r.kdem.front().atoms.size(), n1 = r.kdem.back().atoms.size();
+    EXPECT_LT(n1, n0 - 5) << "too few atoms left the box to test their loss";
+    EXPECT_GT(n1, 0u);
+    const std::string summary = read_text(r.dir / "kdem" / "out" / "summary.json");
+    EXPECT_NE(summary.find("\"particles_lost\": " + std::to_string(n0 - n1)), std::string::npos) << summary;
+  }
 }
 
 // Spinning spheres (24, diameters 0.8 to 1, random velocities and spins from

@@ -645,7 +645,7 @@ void Engine::step() {
   if (status.non_finite > 0) fail_non_finite(step_);
   // Each replica rebuilds on its own trigger (the kernel marked it in the plan)
   // or schedule; the others keep their lists.
-  const bool triggered = status.max_disp2 > trigger2 || status.below_outlet > 0;
+  const bool triggered = status.max_disp2 > trigger2 || status.below_outlet > 0 || status.outside_box > 0;
   bool scheduled = false;
   for (const Replica& rep : reps_)
     scheduled = scheduled || (rep.options.rebuild_every > 0 && step_ % rep.options.rebuild_every == 0);

@@ -67,6 +67,12 @@ StepStatus initial_integrate(const ExecSpace& space, const ParticleViews<MemoryS
           s.below_outlet += 1;
           Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 7);  // kRebuild | kRemoveOutlet | kRemoveLost
         }
+        // LAMMPS' fix evaporate (every 1) forces a reneighbouring at every step, so
+        // with an outlet an atom outside the box is lost at the step it leaves.
+        if (rp.outlet && rp.lost && outside_lost_box(rp, x, i)) {
+          s.outside_box += 1;
+          Kokkos::atomic_fetch_or(&plan(scene.replica(i)), 5);  // kRebuild | kRemoveLost
+        }
       },
       StepStatusReducer(status));
   return status;

@@ -55,6 +55,7 @@ using BoxReducer = StructReducer<Box, BoxOp>;
 struct StepStatus {
   double max_disp2;    // largest squared displacement since the last list build
   int below_outlet;    // mobile particles below the outlet height
+  int outside_box;     // particles outside the lost box of a replica with an outlet
   int non_finite;      // particles with a NaN/Inf position, velocity or spin
   double max_overlap;  // largest overlap / radius of the previous force evaluation
 };
@@ -64,12 +65,14 @@ struct StepStatusOp {
   KOKKOS_INLINE_FUNCTION static void join(A& dst, B& src) {
     if (src.max_disp2 > dst.max_disp2) dst.max_disp2 = src.max_disp2;
     dst.below_outlet += src.below_outlet;
+    dst.outside_box += src.outside_box;
     dst.non_finite += src.non_finite;
     if (src.max_overlap > dst.max_overlap) dst.max_overlap = src.max_overlap;
   }
   KOKKOS_INLINE_FUNCTION static void init(StepStatus& s) {
     s.max_disp2 = 0.0;
     s.below_outlet = 0;
+    s.outside_box = 0;
     s.non_finite = 0;
     s.max_overlap = 0.0;
   }
